@@ -1,0 +1,38 @@
+# qlk-sumo: every target creates and uses the project's own .venv from pyproject.toml.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: venv demo test lint typecheck unit bench paper clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/qlk-sumo demo
+
+lint: $(STAMP)
+	$(BIN)/ruff check qlk bridge sumo_scenarios tests benchmarks
+
+typecheck: $(STAMP)
+	$(BIN)/mypy qlk bridge
+
+unit: $(STAMP)
+	$(BIN)/pytest -q
+
+test: lint typecheck unit
+
+bench: $(STAMP)
+	$(BIN)/python -m benchmarks
+
+paper: $(STAMP)
+	$(BIN)/qlk-sumo run experiments/paper.toml
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
