@@ -25,7 +25,9 @@ import numpy as np
 __all__ = ["Game"]
 
 
-def _as_tuple_of_str(values: Sequence[str] | None, n: int, what: str, prefix: str) -> tuple[str, ...]:
+def _as_tuple_of_str(
+    values: Sequence[str] | None, n: int, what: str, prefix: str
+) -> tuple[str, ...]:
     if values is None:
         return tuple(f"{prefix}{j}" for j in range(n))
     out = tuple(str(v) for v in values)
@@ -96,13 +98,16 @@ class Game:
         n_agents = ns.ndim - 1
         feats = tuple(self.features)
         if len(feats) != n_agents:
-            raise ValueError(f"features: expected {n_agents} arrays (one per agent), got {len(feats)}")
+            raise ValueError(
+                f"features: expected {n_agents} arrays (one per agent), got {len(feats)}"
+            )
         checked = []
         for i, phi in enumerate(feats):
             phi = np.array(phi, dtype=np.float64)
             if phi.ndim != 2 or phi.shape[0] != n_states or phi.shape[1] == 0:
                 raise ValueError(
-                    f"features[{i}]: expected shape ({n_states}, F_{i}) with F_{i} >= 1, got {phi.shape}"
+                    f"features[{i}]: expected shape ({n_states}, F_{i}) with F_{i} >= 1, "
+                    f"got {phi.shape}"
                 )
             if not np.all(np.isfinite(phi)):
                 s = int(np.argwhere(~np.isfinite(phi))[0][0])
@@ -127,7 +132,9 @@ class Game:
         object.__setattr__(self, "stationary_actions", stat)
 
         object.__setattr__(
-            self, "agent_names", _as_tuple_of_str(self.agent_names or None, n_agents, "agent_names", "agent")
+            self,
+            "agent_names",
+            _as_tuple_of_str(self.agent_names or None, n_agents, "agent_names", "agent"),
         )
         fn = self.feature_names or (None,) * n_agents
         if len(fn) != n_agents:
@@ -209,7 +216,9 @@ class Game:
         for i, w in enumerate(weights):
             w = np.asarray(w, dtype=np.float64)
             if w.shape != (self.n_features[i],):
-                raise ValueError(f"weights[{i}]: expected shape ({self.n_features[i]},), got {w.shape}")
+                raise ValueError(
+                    f"weights[{i}]: expected shape ({self.n_features[i]},), got {w.shape}"
+                )
             parts.append(w)
         return np.concatenate(parts)
 
