@@ -1,0 +1,206 @@
+import numpy as np
+import pytest
+
+from qlk.games.merge import (
+    STEP,
+    MergeConfig,
+    make_merge_game,
+    small_merge_config,
+)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return make_merge_game(small_merge_config())
+
+
+def _scalar_step(cfg, cells, a1, a2):
+    """Reference dynamics written with plain Python scalars."""
+    c1, y1, c2, j1, j2 = cells
+    d1 = cfg.level_changes(1)[a1 // 2]
+    d2 = cfg.level_changes(2)[a2]
+    j1n = min(max(j1 + d1, 0), cfg.n_v1 - 1)
+    j2n = min(max(j2 + d2, 0), cfg.n_v2 - 1)
+    return (
+        min(c1 + j1n, cfg.n_x1 - 1),
+        min(y1 + a1 % 2, cfg.n_y1 - 1),
+        min(c2 + j2n, cfg.n_x2 - 1),
+        j1n,
+        j2n,
+    )
+
+
+def test_default_is_the_papers_grid():
+    cfg = MergeConfig()
+    assert cfg.shape == (50, 4, 50, 5, 5)
+    assert cfg.n_states == 250_000
+    assert cfg.step == STEP == 0.5
+    assert cfg.dv1 == pytest.approx(3.0)
+    assert cfg.dx1 == pytest.approx(1.5)
+    mg = make_merge_game()
+    assert mg.game.n_actions == (10, 5)
+    assert mg.game.next_state.dtype == np.int32
+    assert mg.game.n_features == (3, 3)
+    assert mg.game.stationary_actions == (4, 2)
+    assert mg.game.action_names[0][4] == "a+0/keep"
+
+
+def test_transitions_match_scalar_reference(small):
+    cfg, grid, game = small.config, small.grid, small.game
+    rng = np.random.default_rng(0)
+    for s in rng.choice(game.n_states, 300, replace=False):
+        cells = tuple(int(c) for c in grid.cells(s))
+        for a1 in range(game.n_actions[0]):
+            for a2 in range(game.n_actions[1]):
+                got = int(game.next_state[s, a1, a2])
+                if game.terminal[s]:
+                    assert got == s
+                else:
+                    assert got == int(grid.cell_index(*_scalar_step(cfg, cells, a1, a2)))
+
+
+def test_hand_checked_transition_default():
+    mg = make_merge_game()
+    g = mg.grid
+    s = int(g.cell_index(10, 0, 0, 2, 1))  # x1=-45 m, 6 m/s; x2=-60 m, 3 m/s
+    a1 = 3 * 2 + 1  # +6 m/s^2 and merge
+    a2 = 1  # -6 m/s^2
+    s2 = int(mg.game.next_state[s, a1, a2])
+    assert tuple(int(c) for c in g.cells(s2)) == (13, 1, 0, 3, 0)
+    x1, lat1, x2, v1, v2 = g.decode(s2)
+    assert (x1, lat1, x2, v1, v2) == pytest.approx((-45 + 9 * 0.5, 4 / 3, -60, 9, 0))
+
+
+def test_terminal_states(small):
+    cfg, g, game = small.config, small.grid, small.game
+    # collision: car 1 in the target lane level with car 2
+    assert game.terminal[g.cell_index(3, 3, 3, 0, 0)]
+    # side by side but car 1 still in its own lane: no collision
+    assert not game.terminal[g.cell_index(3, 0, 3, 0, 0)]
+    # lateral cell 1 (1.33 m) does not overlap car 2 (width 1.8 m, lane width 4 m)
+    assert not game.terminal[g.cell_index(3, 1, 3, 0, 0)]
+    assert game.terminal[g.cell_index(3, 2, 3, 0, 0)]
+    # car 1 past the lane end while not merged (x = 1.5 m > 0)
+    assert game.terminal[g.cell_index(9, 2, 0, 1, 1)]
+    assert not game.terminal[g.cell_index(9, 3, 0, 1, 1)]
+    # lane end itself (x = 0) is not yet out of the lane
+    assert not game.terminal[g.cell_index(8, 0, 0, 1, 1)]
+    # both exited
+    assert game.terminal[g.cell_index(9, 3, 9, 0, 0)]
+    # absorbing
+    t = np.flatnonzero(game.terminal)
+    assert np.all(game.next_state[t] == t[:, None, None])
+    assert cfg.lane_end == 0.0
+
+
+def test_features(small):
+    g, game = small.grid, small.game
+    phi1, phi2 = game.features
+    assert np.all(phi1 >= 0) and np.all(phi2 >= 0)
+    assert phi1[:, 0].max() == pytest.approx(2.0)
+    assert phi2[:, 0].max() == pytest.approx(1.0)
+    # far apart, merged, at rest: fully safe, no braking needed, progress = lateral term 1
+    s = int(g.cell_index(8, 3, 0, 0, 0))
+    assert phi1[s] == pytest.approx([1.0, 0.0, 2.0])
+    assert phi2[s] == pytest.approx([0.0, 0.0, (min(12 - 5, 6) / 6) ** 2])
+    # unmerged car 1 at 6 m/s, 3 m before the lane end: a_req = 36 / 6 = 6 = a_max
+    s = int(g.cell_index(6, 0, 0, 2, 0))
+    assert phi1[s, 1] == pytest.approx(1.0)
+    # safety: lane end 3 m away, car 2 at 4 m (longitudinal) x 2.2 m (lateral) gap
+    assert phi1[s, 2] == pytest.approx((3 / 6) ** 2 + (np.hypot(4.0, 2.2) / 6) ** 2)
+    # at 3 m/s: a_req = 9 / 6 = 1.5 -> (1.5 / 6)^2
+    s = int(g.cell_index(6, 0, 0, 1, 0))
+    assert phi1[s, 1] == pytest.approx((1.5 / 6) ** 2)
+    # car 2 closing on a merged car 1 ahead: gap 9 - 5 = 4 m at 6 m/s -> a_req = 4.5
+    s = int(g.cell_index(8, 3, 2, 0, 2))
+    assert phi2[s, 1] == pytest.approx((4.5 / 6) ** 2)
+
+
+def test_encode_decode_roundtrip(small):
+    g = small.grid
+    s = np.arange(small.game.n_states)
+    s2, err = g.encode(*g.decode(s))
+    assert np.array_equal(s2, s)
+    assert err.shape == (s.size, 5)
+    assert np.all(err < 1e-9)
+
+
+def test_encode_nearest_and_clipping():
+    g = make_merge_game(small_merge_config()).grid
+    s, err = g.encode(-10.4, 1.0, -30.0, 2.0, 7.0)
+    assert tuple(int(c) for c in g.cells(s)) == (1, 1, 0, 1, 2)
+    assert err == pytest.approx([0.1, 1 / 3, 18.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="v1"):
+        g.encode(0, 0, 0, np.nan, 0)
+
+
+def test_infer_action(small):
+    g, game = small.grid, small.game
+    rng = np.random.default_rng(1)
+    for s in rng.choice(game.n_states, 200, replace=False):
+        a1 = int(rng.integers(game.n_actions[0]))
+        a2 = int(rng.integers(game.n_actions[1]))
+        s_next = int(game.next_state[s, a1, a2])
+        got = g.infer_action(int(s), s_next)
+        assert got is not None
+        assert int(game.next_state[s, got[0], got[1]]) == s_next
+    # an unreachable successor: jump back upstream
+    s = int(g.cell_index(5, 0, 5, 1, 1))
+    assert g.infer_action(s, int(g.cell_index(0, 0, 0, 1, 1))) is None
+    # ties resolved toward the smallest acceleration, keeping the lane
+    s_term = int(g.cell_index(3, 3, 3, 0, 0))
+    assert g.infer_action(s_term, s_term) == game.stationary_actions
+    with pytest.raises(ValueError, match="s_next"):
+        g.infer_action(0, 10**9)
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        (dict(n_x1=1), "n_x1"),
+        (dict(n_v2=2.0), "n_v2"),
+        (dict(lane_width=-1.0), "lane_width"),
+        (dict(gamma=1.0), "gamma"),
+        (dict(accelerations=(-6.0, 6.0)), "accelerations"),
+        (dict(accelerations=(-3.0, 0.0)), "accelerations"),
+        (dict(lane_end=100.0), "lane_end"),
+        (dict(d_safe=float("inf")), "d_safe"),
+    ],
+)
+def test_config_validation(kw, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        MergeConfig(**kw)
+
+
+def test_config_is_keyword_only():
+    with pytest.raises(TypeError):
+        MergeConfig(50)  # type: ignore[misc]
+
+
+def test_track_follows_a_grid_trajectory_exactly(small):
+    g, game = small.grid, small.game
+    rng = np.random.default_rng(2)
+    s = int(g.cell_index(0, 0, 1, 1, 1))
+    states = [s]
+    for _ in range(5):
+        s = int(game.next_state[s, int(rng.integers(6)), int(rng.integers(3))])
+        states.append(s)
+    cont = g.decode(np.array(states))
+    got, actions, err = g.track(*cont)
+    assert np.array_equal(got, states)
+    assert np.all(err < 1e-9)
+    for t in range(5):
+        assert int(game.next_state[got[t], actions[t, 0], actions[t, 1]]) == got[t + 1]
+
+
+def test_track_noisy_recording_is_consistent(small):
+    g, game = small.grid, small.game
+    t = np.arange(8) * STEP
+    x1 = -11.0 + 2.6 * t
+    x2 = -10.0 + 3.3 * t
+    got, actions, err = g.track(x1, np.linspace(0, 4, 8), x2, np.full(8, 2.6), np.full(8, 3.3))
+    for k in range(7):
+        assert int(game.next_state[got[k], actions[k, 0], actions[k, 1]]) == got[k + 1]
+    assert err[:, 0].max() < 3.0
+    with pytest.raises(ValueError, match="lat1"):
+        g.track(x1, x1[:3], x2, x1, x2)
