@@ -1,0 +1,379 @@
+"""Experiments as configuration: a TOML file read into frozen dataclasses.
+
+An experiment file has one top-level table ``[experiment]`` with sub-tables; every key is
+optional and defaults to the paper's setting (Tian, Tomizuka and Sun, IROS 2021, Sec. V):
+30 training and 15 test interactions, level set {0, 1, 2}, the 50 x 4 x 50 x 5 x 5 merge grid,
+all three algorithms (ours = ``qlk``, ``pr2`` = PR2-MaxEnt IRL, ``lf`` = LF-MaxEnt IRL).
+Settings the paper does not state (optimiser step, iterations, restarts, simulation seeds and
+demand levels) carry our own defaults, documented at each field.
+
+Example::
+
+    [experiment]
+    name = "demo"
+    output = "results/demo"
+
+    [experiment.learner]
+    max_iter = 20
+
+Unknown keys and bad values raise :class:`ValueError` naming the full key, e.g.
+``experiment.learner.max_iter: expected a positive integer, got -3``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+__all__ = [
+    "ALGORITHMS",
+    "BatchConfig",
+    "DataConfig",
+    "ExperimentConfig",
+    "GridConfig",
+    "LearnerConfig",
+    "ReportConfig",
+    "ScenarioConfig",
+    "SimulationConfig",
+    "load_config",
+    "parse_config",
+]
+
+ALGORITHMS: tuple[str, ...] = ("qlk", "pr2", "lf")
+"""Learning algorithms: ours (latent ql-k levels), PR2-MaxEnt IRL, LF-MaxEnt IRL."""
+
+
+# --------------------------------------------------------------------------- value checks
+def _fmt(value: Any) -> str:
+    return repr(value) if isinstance(value, str) else str(value)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_num(value: Any) -> bool:
+    return (isinstance(value, int | float)) and not isinstance(value, bool)
+
+
+def _check(kind: str, value: Any, key: str) -> Any:
+    """Validate and normalise one value of the given kind; ``key`` names it in errors."""
+    if kind == "pos_int":
+        if not _is_int(value) or value <= 0:
+            raise ValueError(f"{key}: expected a positive integer, got {_fmt(value)}")
+        return int(value)
+    if kind == "nonneg_int":
+        if not _is_int(value) or value < 0:
+            raise ValueError(f"{key}: expected a non-negative integer, got {_fmt(value)}")
+        return int(value)
+    if kind == "int_ge2":
+        if not _is_int(value) or value < 2:
+            raise ValueError(f"{key}: expected an integer >= 2, got {_fmt(value)}")
+        return int(value)
+    if kind == "pos_float":
+        if not _is_num(value) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"{key}: expected a positive number, got {_fmt(value)}")
+        return float(value)
+    if kind == "nonneg_float":
+        if not _is_num(value) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"{key}: expected a non-negative number, got {_fmt(value)}")
+        return float(value)
+    if kind == "unit_open":
+        if not _is_num(value) or not 0.0 <= value < 1.0:
+            raise ValueError(f"{key}: expected a number in [0, 1), got {_fmt(value)}")
+        return float(value)
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"{key}: expected true or false, got {_fmt(value)}")
+        return value
+    if kind == "name":
+        if not isinstance(value, str) or not value or any(c in value for c in "/\\ \t\n"):
+            raise ValueError(f"{key}: expected a non-empty name without spaces or slashes, got "
+                             f"{_fmt(value)}")
+        return value
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ValueError(f"{key}: expected a string, got {_fmt(value)}")
+        return value
+    if kind.startswith("choice:"):
+        options = kind.split(":", 1)[1].split("|")
+        if value not in options:
+            raise ValueError(f"{key}: expected one of {', '.join(options)}, got {_fmt(value)}")
+        return value
+    if kind.startswith("list:"):
+        inner = kind.split(":", 1)[1]
+        if not isinstance(value, list | tuple) or len(value) == 0:
+            raise ValueError(f"{key}: expected a non-empty list, got {_fmt(value)}")
+        items = tuple(_check(inner, v, f"{key}[{j}]") for j, v in enumerate(value))
+        if len(set(items)) != len(items):
+            raise ValueError(f"{key}: duplicate entries in {list(items)}")
+        return items
+    raise AssertionError(f"unknown kind {kind}")  # pragma: no cover
+
+
+def _f(kind: str, default: Any) -> Any:
+    """A dataclass field with a validation kind (checked in ``__post_init__``)."""
+    return field(default=default, metadata={"kind": kind})
+
+
+class _Section:
+    """Mixin: validate every field by its ``kind`` metadata, naming the full TOML key."""
+
+    SECTION: ClassVar[str] = "experiment"
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            kind = f.metadata.get("kind")
+            if kind is None:
+                continue
+            value = _check(kind, getattr(self, f.name), f"{self.SECTION}.{f.name}")
+            object.__setattr__(self, f.name, value)
+        self._validate()
+
+    def _validate(self) -> None:
+        """Cross-field checks of a section (override)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain TOML-like dictionary of this section (tuples become lists)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            if isinstance(v, _Section):
+                out[f.name] = v.to_dict()
+            elif isinstance(v, tuple):
+                out[f.name] = list(v)
+            else:
+                out[f.name] = v
+        return out
+
+
+# --------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class ScenarioConfig(_Section):
+    """``[experiment.scenario]``: which SUMO scenarios and which traffic data."""
+
+    SECTION: ClassVar[str] = "experiment.scenario"
+    names: tuple[str, ...] = _f("list:name", ("dr_chn_merging_zs",))
+    """Scenario names of :func:`sumo_scenarios.get`; the batch runs every one of them."""
+    recording: str = _f("str", "")
+    """Directory of a SUMO recording in the INTERACTION raw layout; ``""`` = the recording
+    shipped with the (first) scenario."""
+    tracks: str = _f("str", "")
+    """Optional INTERACTION track files (file, directory or glob); when set they replace the
+    recording as the source of demonstrations."""
+
+
+@dataclass(frozen=True)
+class DataConfig(_Section):
+    """``[experiment.data]``: merge-pair extraction and the train/test split."""
+
+    SECTION: ClassVar[str] = "experiment.data"
+    n_train: int = _f("pos_int", 30)
+    """Training interactions (paper: 30)."""
+    n_test: int = _f("pos_int", 15)
+    """Test interactions (paper: 15)."""
+    split_seed: int = _f("nonneg_int", 0)
+    """Seed of the random train/test split."""
+
+
+@dataclass(frozen=True)
+class GridConfig(_Section):
+    """``[experiment.grid]``: cells of the merge game's state grid (paper: 50 x 4 x 50 x 5 x 5)."""
+
+    SECTION: ClassVar[str] = "experiment.grid"
+    n_x1: int = _f("int_ge2", 50)
+    """Longitudinal cells of car 1 (merger)."""
+    n_y1: int = _f("int_ge2", 4)
+    """Lateral cells of car 1, ending lane to target lane."""
+    n_x2: int = _f("int_ge2", 50)
+    """Longitudinal cells of car 2 (target lane)."""
+    n_v1: int = _f("int_ge2", 5)
+    """Speed cells of car 1."""
+    n_v2: int = _f("int_ge2", 5)
+    """Speed cells of car 2."""
+
+    @property
+    def n_states(self) -> int:
+        """Number of grid states ``n_x1 * n_y1 * n_x2 * n_v1 * n_v2``."""
+        return self.n_x1 * self.n_y1 * self.n_x2 * self.n_v1 * self.n_v2
+
+
+@dataclass(frozen=True)
+class LearnerConfig(_Section):
+    """``[experiment.learner]``: the IRL algorithms and their optimiser."""
+
+    SECTION: ClassVar[str] = "experiment.learner"
+    algorithms: tuple[str, ...] = _f("list:choice:qlk|pr2|lf", ALGORITHMS)
+    """Algorithms to learn with (paper: all three)."""
+    levels: tuple[int, ...] = _f("list:nonneg_int", (0, 1, 2))
+    """Level set K of ours (paper: {0, 1, 2})."""
+    max_iter: int = _f("pos_int", 100)
+    """Optimiser iterations per restart (ours; the paper does not state it)."""
+    restarts: int = _f("pos_int", 5)
+    """Random restarts per algorithm (the paper's Fig. 6 shows weight histories over restarts)."""
+    tol: float = _f("nonneg_float", 1e-6)
+    """Stop when the objective improves by less than this between iterations."""
+    seed: int = _f("nonneg_int", 0)
+    """Seed of the initial weights of the restarts."""
+    backend: str = _f("choice:fast|reference", "fast")
+    """Bellman backend of :mod:`qlk.backends` (numba ``fast`` or numpy ``reference``)."""
+
+
+@dataclass(frozen=True)
+class SimulationConfig(_Section):
+    """``[experiment.simulation]``: co-simulation runs (seeds x scenarios x models x demand)."""
+
+    SECTION: ClassVar[str] = "experiment.simulation"
+    mode: str = _f("choice:replay|live", "replay")
+    """Pair selection: ``replay`` every test interaction, or ``live`` take-over of SUMO pairs."""
+    seeds: tuple[int, ...] = _f("list:nonneg_int", (0, 1, 2, 3, 4))
+    """SUMO ``--seed`` (and controller sampling seed) of each run."""
+    demand: tuple[float, ...] = _f("list:pos_float", (1.0,))
+    """Background-traffic demand levels as factors of the scenario's route flows."""
+    action: str = _f("choice:sample|greedy", "sample")
+    """Controllers sample their ql-k policy with the run's generator, or take the most likely
+    action."""
+    online_levels: bool = _f("bool", True)
+    """Infer each car's level online (Bayes posterior, paper eq. 5) instead of fixing it."""
+    step_length: float = _f("pos_float", 0.5)
+    """SUMO step length [s]; the game's sampling period is 0.5 s."""
+
+    def _validate(self) -> None:
+        if self.step_length != 0.5:
+            raise ValueError(
+                f"{self.SECTION}.step_length: the merge game's sampling period is 0.5 s, "
+                f"got {self.step_length}"
+            )
+
+
+@dataclass(frozen=True)
+class BatchConfig(_Section):
+    """``[experiment.batch]``: how the simulation batch is executed."""
+
+    SECTION: ClassVar[str] = "experiment.batch"
+    workers: int = _f("pos_int", 2)
+    """Parallel worker processes (one SUMO simulation each)."""
+    backend: str = _f("choice:process|ray", "process")
+    """Process pool on this machine, or a Ray cluster."""
+    address: str = _f("str", "")
+    """Ray cluster address (``ray.init(address=...)``); ``""`` starts a local instance."""
+
+
+@dataclass(frozen=True)
+class ReportConfig(_Section):
+    """``[experiment.report]``: figures of the report."""
+
+    SECTION: ClassVar[str] = "experiment.report"
+    figures: bool = _f("bool", True)
+    """Write PNG figures beside the CSV tables."""
+    example_interaction: int = _f("nonneg_int", 0)
+    """Index (in the test split) of the interaction drawn in the road figure (paper Fig. 5)."""
+
+
+_SECTIONS: dict[str, type[_Section]] = {
+    "scenario": ScenarioConfig,
+    "data": DataConfig,
+    "grid": GridConfig,
+    "learner": LearnerConfig,
+    "simulation": SimulationConfig,
+    "batch": BatchConfig,
+    "report": ReportConfig,
+}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig(_Section):
+    """A whole experiment: ``[experiment]`` and its sub-tables."""
+
+    SECTION: ClassVar[str] = "experiment"
+    name: str = _f("name", "paper")
+    """Experiment name (used in run ids and reports)."""
+    output: str = _f("str", "results/paper")
+    """Output folder; relative paths are relative to the current directory."""
+    departures: tuple[str, ...] = field(default=())
+    """Human-readable notes on where this experiment departs from the paper (printed by runs)."""
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    grid: GridConfig = field(default_factory=GridConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    batch: BatchConfig = field(default_factory=BatchConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)
+
+    def _validate(self) -> None:
+        if not self.output:
+            raise ValueError("experiment.output: expected a non-empty path")
+        deps = self.departures
+        if not isinstance(deps, tuple) or not all(isinstance(d, str) for d in deps):
+            raise ValueError("experiment.departures: expected a list of strings")
+
+    def section(self, name: str) -> dict[str, Any]:
+        """The plain dictionary of one sub-table (used for manifests)."""
+        return getattr(self, name).to_dict()  # type: ignore[no-any-return]
+
+
+def parse_config(data: Mapping[str, Any], *, source: str = "<config>") -> ExperimentConfig:
+    """Build an :class:`ExperimentConfig` from a parsed TOML document.
+
+    Args:
+        data: The TOML document as a mapping (top-level table ``experiment``).
+        source: Name of the document, used in error messages.
+
+    Raises:
+        ValueError: on unknown keys or bad values, naming the full key.
+    """
+    unknown = sorted(set(data) - {"experiment"})
+    if unknown:
+        raise ValueError(f"{source}: unknown top-level key {unknown[0]!r} (expected [experiment])")
+    exp = data.get("experiment", {})
+    if not isinstance(exp, Mapping):
+        raise ValueError("experiment: expected a table")
+    top_fields = {"name", "output", "departures"}
+    kwargs: dict[str, Any] = {}
+    for key, value in exp.items():
+        if key in _SECTIONS:
+            cls = _SECTIONS[key]
+            if not isinstance(value, Mapping):
+                raise ValueError(f"experiment.{key}: expected a table")
+            names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+            for sub in value:
+                if sub not in names:
+                    raise ValueError(
+                        f"experiment.{key}.{sub}: unknown key (known: {', '.join(sorted(names))})"
+                    )
+            kwargs[key] = cls(**dict(value))
+        elif key in top_fields:
+            if key == "departures":
+                if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                    raise ValueError("experiment.departures: expected a list of strings")
+                value = tuple(value)
+            kwargs[key] = value
+        else:
+            known = sorted(top_fields | set(_SECTIONS))
+            raise ValueError(f"experiment.{key}: unknown key (known: {', '.join(known)})")
+    return ExperimentConfig(**kwargs)
+
+
+def load_config(path: str | Path) -> ExperimentConfig:
+    """Read an experiment TOML file.
+
+    Raises:
+        FileNotFoundError: if the file does not exist.
+        ValueError: on TOML syntax errors (with the file and position) and on unknown keys or bad
+            values (naming the key).
+    """
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    try:
+        return parse_config(data, source=str(path))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc

@@ -1,0 +1,34 @@
+"""Trivial batch jobs for the batch tests (importable by spawned workers and Ray workers)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from bridge.pipeline.batch import RunSpec
+
+
+def toy_job(spec: RunSpec, out: Path) -> None:
+    """Writes two tables from the run's seed; fails, dies or sleeps on request (params)."""
+    p = spec.params
+    if "counter" in p:
+        Path(p["counter"]).mkdir(parents=True, exist_ok=True)
+        (Path(p["counter"]) / f"{spec.run_id}.{uuid.uuid4().hex}").write_text("")
+    print(f"running {spec.run_id}")
+    if p.get("sleep"):
+        time.sleep(float(p["sleep"]))
+    if p.get("fail") or (p.get("fail_if") and Path(p["fail_if"]).exists()):
+        raise RuntimeError(f"planned failure of {spec.run_id}")
+    if p.get("kill_if") and Path(p["kill_if"]).exists():
+        os.kill(os.getpid(), signal.SIGKILL)
+    rng = np.random.default_rng(spec.seed)
+    x = rng.normal(size=3)
+    rows = "\n".join(f"{j},{v!r}" for j, v in enumerate(x))
+    (out / "scores.csv").write_text(f"step,value\n{rows}\n")
+    total = float(x.sum() * spec.demand)
+    (out / "summary.csv").write_text(f"model,total\n{spec.model},{total!r}\n")

@@ -1,0 +1,85 @@
+from pathlib import Path
+
+import pytest
+
+from bridge.pipeline.config import ExperimentConfig, load_config, parse_config
+
+
+def test_defaults_are_paper_settings():
+    cfg = parse_config({})
+    assert cfg.data.n_train == 30 and cfg.data.n_test == 15
+    assert cfg.learner.levels == (0, 1, 2)
+    assert cfg.learner.algorithms == ("qlk", "pr2", "lf")
+    assert (cfg.grid.n_x1, cfg.grid.n_y1, cfg.grid.n_x2, cfg.grid.n_v1, cfg.grid.n_v2) == (
+        50, 4, 50, 5, 5)
+    assert cfg.grid.n_states == 250_000
+    assert cfg.simulation.step_length == 0.5
+    assert cfg == ExperimentConfig()
+
+
+def test_values_are_read_and_normalised():
+    cfg = parse_config({"experiment": {
+        "name": "x", "output": "out/x",
+        "learner": {"max_iter": 7, "algorithms": ["qlk"], "levels": [0, 1]},
+        "simulation": {"seeds": [3, 4], "demand": [0.5, 1]},
+    }})
+    assert cfg.learner.max_iter == 7
+    assert cfg.learner.algorithms == ("qlk",)
+    assert cfg.simulation.demand == (0.5, 1.0)
+    assert cfg.section("learner")["levels"] == [0, 1]
+
+
+@pytest.mark.parametrize(
+    ("doc", "match"),
+    [
+        ({"experiment": {"learner": {"max_iter": -3}}},
+         r"experiment\.learner\.max_iter: expected a positive integer, got -3"),
+        ({"experiment": {"learner": {"max_iter": 2.5}}}, r"experiment\.learner\.max_iter"),
+        ({"experiment": {"learner": {"max_iter": True}}}, r"experiment\.learner\.max_iter"),
+        ({"experiment": {"learner": {"max_itr": 3}}}, r"experiment\.learner\.max_itr: unknown key"),
+        ({"experiment": {"learnr": {}}}, r"experiment\.learnr: unknown key"),
+        ({"experiments": {}}, r"unknown top-level key 'experiments'"),
+        ({"experiment": {"learner": {"algorithms": ["qlk", "gail"]}}},
+         r"experiment\.learner\.algorithms\[1\]: expected one of qlk, pr2, lf, got 'gail'"),
+        ({"experiment": {"learner": {"algorithms": []}}}, r"experiment\.learner\.algorithms"),
+        ({"experiment": {"learner": {"levels": [0, 0]}}}, r"experiment\.learner\.levels: dup"),
+        ({"experiment": {"grid": {"n_y1": 1}}}, r"experiment\.grid\.n_y1: expected an int"),
+        ({"experiment": {"data": {"n_test": 0}}}, r"experiment\.data\.n_test"),
+        ({"experiment": {"simulation": {"demand": [1.0, -1]}}},
+         r"experiment\.simulation\.demand\[1\]: expected a positive number"),
+        ({"experiment": {"simulation": {"mode": "fly"}}}, r"experiment\.simulation\.mode"),
+        ({"experiment": {"simulation": {"step_length": 0.1}}},
+         r"experiment\.simulation\.step_length"),
+        ({"experiment": {"batch": {"backend": "dask"}}}, r"experiment\.batch\.backend"),
+        ({"experiment": {"batch": "x"}}, r"experiment\.batch: expected a table"),
+        ({"experiment": {"name": "a b"}}, r"experiment\.name"),
+        ({"experiment": {"output": ""}}, r"experiment\.output"),
+        ({"experiment": {"scenario": {"names": ["a/b"]}}}, r"experiment\.scenario\.names\[0\]"),
+    ],
+)
+def test_bad_input_names_the_key(doc, match):
+    with pytest.raises(ValueError, match=match):
+        parse_config(doc)
+
+
+def test_load_config_file_errors(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[experiment]\nname = \n")
+    with pytest.raises(ValueError, match=r"bad\.toml"):
+        load_config(bad)
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text("[experiment.learner]\nmax_iter = -3\n")
+    with pytest.raises(ValueError, match=r"wrong\.toml: experiment\.learner\.max_iter"):
+        load_config(wrong)
+    with pytest.raises(FileNotFoundError):
+        load_config(tmp_path / "absent.toml")
+
+
+@pytest.mark.parametrize("name", ["demo", "paper"])
+def test_shipped_experiments_load(name):
+    path = Path(__file__).resolve().parents[3] / "experiments" / f"{name}.toml"
+    if not path.exists():
+        pytest.skip(f"{path} not written yet")
+    cfg = load_config(path)
+    assert cfg.name == name
+    assert cfg.output == f"results/{name}"

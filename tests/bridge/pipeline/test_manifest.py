@@ -1,0 +1,73 @@
+from pathlib import Path
+
+from bridge.pipeline.manifest import hash_path, is_fresh, read_manifest, write_manifest
+
+
+def _stage(tmp: Path, name: str, inputs: list[Path], config: dict, calls: list[str]) -> Path:
+    """A tiny stage: concatenates its inputs plus the config into out.txt, unless fresh."""
+    d = tmp / name
+    if is_fresh(d, name, inputs=inputs, config=config):
+        return d
+    calls.append(name)
+    d.mkdir(exist_ok=True)
+    text = "".join(p.read_text() for p in inputs) + repr(sorted(config.items()))
+    (d / "out.txt").write_text(text)
+    write_manifest(d, name, inputs=inputs, config=config)
+    return d
+
+
+def _pipeline(tmp: Path, src: Path, cfg_a: dict, cfg_b: dict, calls: list[str]) -> None:
+    a = _stage(tmp, "a", [src], cfg_a, calls)
+    _stage(tmp, "b", [a / "out.txt"], cfg_b, calls)
+
+
+def test_rerun_skips_and_changed_input_reruns_dependents(tmp_path: Path):
+    src = tmp_path / "src.txt"
+    src.write_text("hello")
+    calls: list[str] = []
+    _pipeline(tmp_path, src, {"k": 1}, {"m": (1, 2)}, calls)
+    assert calls == ["a", "b"]
+    calls.clear()
+    _pipeline(tmp_path, src, {"k": 1}, {"m": [1, 2]}, calls)  # tuple == list after JSON
+    assert calls == []
+    _pipeline(tmp_path, src, {"k": 1}, {"m": [1, 3]}, calls)  # only b's config changed
+    assert calls == ["b"]
+    calls.clear()
+    src.write_text("changed")  # input of a changed: a and b rerun
+    _pipeline(tmp_path, src, {"k": 1}, {"m": [1, 3]}, calls)
+    assert calls == ["a", "b"]
+    calls.clear()
+    (tmp_path / "b" / "out.txt").write_text("tampered")  # an output changed: b reruns
+    _pipeline(tmp_path, src, {"k": 1}, {"m": [1, 3]}, calls)
+    assert calls == ["b"]
+
+
+def test_identical_recomputed_output_does_not_rerun_dependents(tmp_path: Path):
+    src = tmp_path / "src.txt"
+    src.write_text("x")
+    calls: list[str] = []
+    _pipeline(tmp_path, src, {"k": 1}, {}, calls)
+    calls.clear()
+    (tmp_path / "a" / "manifest.json").unlink()  # a reruns, writes identical bytes
+    _pipeline(tmp_path, src, {"k": 1}, {}, calls)
+    assert calls == ["a"]
+
+
+def test_hash_path_folder_and_manifest_contents(tmp_path: Path):
+    d = tmp_path / "d"
+    (d / "sub").mkdir(parents=True)
+    (d / "sub" / "x.csv").write_text("1")
+    (d / "y.csv").write_text("2")
+    h1 = hash_path(d)
+    (d / ".hidden").write_text("ignored")
+    assert hash_path(d) == h1
+    (d / "sub" / "x.csv").write_text("3")
+    assert hash_path(d) != h1
+    m = write_manifest(d, "s", inputs=[d / "y.csv"], config={"a": 1})
+    assert set(m.outputs) == {"sub", "y.csv"}
+    back = read_manifest(d)
+    assert back is not None and back.inputs == m.inputs and back.versions["python"]
+    assert "sumo" in back.versions and "qlk-sumo" in back.versions
+    assert read_manifest(tmp_path) is None
+    assert not is_fresh(d, "other", inputs=[d / "y.csv"], config={"a": 1})
+    assert not is_fresh(d, "s", inputs=[tmp_path / "absent"], config={"a": 1})
