@@ -1,0 +1,294 @@
+"""SUMO recordings written in the INTERACTION raw track layout (a stand-in dataset).
+
+:func:`record_samples` steps a running simulation (a connection passed in, libsumo or
+traci, see :mod:`bridge.sim.connection`) and collects every vehicle's state after each
+step; :func:`samples_to_tracks` turns those samples into INTERACTION rows at 10 Hz in the
+dataset frame; :func:`write_tracks` writes them atomically.
+
+Conversions (SUMO 1.28, DEVELOPERS.md):
+
+* ``vehicle.getPosition`` is the *front-bumper centre*; the dataset's ``x, y`` are the
+  vehicle centre: ``centre = front - length / 2 * (cos psi, sin psi)``.
+* ``vehicle.getAngle`` is a navigation angle in degrees (0 = north, clockwise);
+  the dataset's ``psi_rad`` is mathematical (0 = east, counter-clockwise):
+  ``psi = radians(90 - angle)``, wrapped to ``(-pi, pi]``.
+* ``vx, vy = speed * (cos psi, sin psi)``.
+* The shipped network is built with ``--offset.disable-normalization``: SUMO x/y are the
+  dataset's x/y, no offset is applied.
+
+Sampling. If SUMO runs with a step longer than the dataset's 100 ms (the scenario's
+0.5 s), each vehicle's samples are interpolated linearly to the 10 Hz frames between two
+consecutive steps. For positions this is exact, not an approximation: SUMO's default
+Euler update moves a car along a straight segment at its new speed during the step
+(``x' = x + v' dt``), so the 10 Hz points lie on the path SUMO integrates. Speeds and
+headings are piecewise-constant in SUMO between steps; their interpolation is linear.
+"""
+
+from __future__ import annotations
+
+import gzip
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bridge.data.tracks import FRAME_PERIOD_MS, RAW_COLUMNS
+
+__all__ = [
+    "SAMPLE_COLUMNS",
+    "Region",
+    "agent_type_of",
+    "record_samples",
+    "samples_to_tracks",
+    "write_tracks",
+]
+
+SAMPLE_COLUMNS: tuple[str, ...] = (
+    "time",
+    "vehicle",
+    "x_front",
+    "y_front",
+    "angle_deg",
+    "speed",
+    "length",
+    "width",
+    "vclass",
+)
+"""Columns of :func:`record_samples`: time [s] after the step, SUMO vehicle id,
+front-bumper position [m], SUMO angle [deg], speed [m/s], length and width [m], vClass."""
+
+_TRUCKS = frozenset({"truck", "trailer", "delivery", "coach"})
+_PERSONS = frozenset({"pedestrian", "bicycle"})
+
+
+@dataclass(frozen=True)
+class Region:
+    """An axis-aligned box in the dataset frame; only vehicle centres inside are written."""
+
+    x_min: float
+    """[m]"""
+    y_min: float
+    """[m]"""
+    x_max: float
+    """[m]"""
+    y_max: float
+    """[m]"""
+
+    def __post_init__(self) -> None:
+        for f in ("x_min", "y_min", "x_max", "y_max"):
+            if not math.isfinite(float(getattr(self, f))):
+                raise ValueError(f"region.{f}: expected a finite number, got {getattr(self, f)}")
+        if not (self.x_min < self.x_max and self.y_min < self.y_max):
+            raise ValueError(
+                f"region: expected x_min < x_max and y_min < y_max, got "
+                f"({self.x_min}, {self.y_min}, {self.x_max}, {self.y_max})"
+            )
+
+    @classmethod
+    def parse(cls, text: str) -> Region:
+        """``"XMIN,YMIN,XMAX,YMAX"`` -> :class:`Region` (``ValueError`` names the field)."""
+        parts = [p.strip() for p in str(text).split(",")]
+        if len(parts) != 4:
+            raise ValueError(f"region: expected XMIN,YMIN,XMAX,YMAX, got {text!r}")
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            raise ValueError(
+                f"region: expected four numbers XMIN,YMIN,XMAX,YMAX, got {text!r}"
+            ) from None
+        return cls(*vals)
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Boolean mask of points inside the box (borders included)."""
+        return (x >= self.x_min) & (x <= self.x_max) & (y >= self.y_min) & (y <= self.y_max)
+
+
+def agent_type_of(vclass: str) -> str:
+    """INTERACTION ``agent_type`` of a SUMO vClass (``car``, ``truck``, ``bus``, ...)."""
+    if vclass == "bus":
+        return "bus"
+    if vclass in _TRUCKS:
+        return "truck"
+    if vclass in _PERSONS:
+        return "pedestrian/bicycle"
+    return "car"
+
+
+def record_samples(conn: Any, *, duration: float, warmup: float = 0.0) -> pd.DataFrame:
+    """Step a running simulation and collect every vehicle's state after each step.
+
+    Args:
+        conn: a started SUMO connection with ``step()``, ``time()``, ``step_length()`` and
+            the ``vehicle`` domain (:class:`bridge.sim.connection.SumoConnection`).
+        duration: [s] recorded time after the warm-up.
+        warmup: [s] simulated first without recording (the network fills with traffic).
+
+    Returns:
+        Samples with columns :data:`SAMPLE_COLUMNS`; ``time`` is relative to the end of
+        the warm-up (the state at ``time = 0`` is included).
+
+    Raises:
+        ValueError: non-positive ``duration`` or negative ``warmup``.
+    """
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration: expected a positive number of seconds, got {duration}")
+    if not (math.isfinite(warmup) and warmup >= 0):
+        raise ValueError(f"warmup: expected >= 0 s, got {warmup}")
+    dt = float(conn.step_length())
+    veh = conn.vehicle
+    t0 = float(conn.time())
+    while conn.time() < t0 + warmup - 1e-9:
+        conn.step()
+    start = float(conn.time())
+    n_steps = int(round(duration / dt))
+    static: dict[str, tuple[float, float, str]] = {}
+    rows: list[tuple[float, str, float, float, float, float, float, float, str]] = []
+    for k in range(n_steps + 1):
+        if k > 0:
+            conn.step()
+        t = round(float(conn.time()) - start, 6)
+        for vid in veh.getIDList():
+            if vid not in static:
+                static[vid] = (
+                    float(veh.getLength(vid)),
+                    float(veh.getWidth(vid)),
+                    str(veh.getVehicleClass(vid)),
+                )
+            length, width, vclass = static[vid]
+            x, y = veh.getPosition(vid)
+            rows.append(
+                (
+                    t,
+                    str(vid),
+                    float(x),
+                    float(y),
+                    float(veh.getAngle(vid)),
+                    float(veh.getSpeed(vid)),
+                    length,
+                    width,
+                    vclass,
+                )
+            )
+    return pd.DataFrame.from_records(rows, columns=list(SAMPLE_COLUMNS))
+
+
+def samples_to_tracks(
+    samples: pd.DataFrame,
+    *,
+    region: Region | None = None,
+) -> pd.DataFrame:
+    """INTERACTION raw-layout rows at 10 Hz from SUMO samples.
+
+    Args:
+        samples: :func:`record_samples` output (any step that is a multiple of 100 ms).
+        region: keep only rows whose vehicle centre lies in this box (default: all).
+
+    Returns:
+        Columns :data:`~bridge.data.tracks.RAW_COLUMNS`, sorted by ``track_id, frame_id``.
+        Track ids are 1, 2, ... in order of first appearance (ties by SUMO id);
+        ``frame_id = round(time / 0.1 s)``, ``timestamp_ms = 100 * frame_id``.
+
+    Raises:
+        ValueError: missing columns, or sample times not on the 100 ms grid.
+    """
+    missing = [c for c in SAMPLE_COLUMNS if c not in samples.columns]
+    if missing:
+        raise ValueError(f"samples: missing column(s) {', '.join(missing)}")
+    if samples.empty:
+        return pd.DataFrame({c: pd.Series(dtype=float) for c in RAW_COLUMNS})
+    period = FRAME_PERIOD_MS / 1000.0
+    frames_f = samples["time"].to_numpy(dtype=float) / period
+    frames = np.rint(frames_f).astype(np.int64)
+    if np.any(np.abs(frames_f - frames) > 1e-6):
+        raise ValueError("samples.time: not on the 100 ms grid (the SUMO step must be k * 0.1 s)")
+    df = samples.assign(frame=frames)
+    first = df.groupby("vehicle", sort=False)["frame"].min().reset_index()
+    first = first.sort_values(["frame", "vehicle"], kind="stable")
+    ids = {v: k + 1 for k, v in enumerate(first["vehicle"])}
+    psi = np.radians(90.0 - df["angle_deg"].to_numpy(dtype=float))
+    half = df["length"].to_numpy(dtype=float) / 2.0
+    df = df.assign(
+        track_id=df["vehicle"].map(ids).astype(np.int64),
+        psi=psi,
+        xc=df["x_front"].to_numpy(dtype=float) - half * np.cos(psi),
+        yc=df["y_front"].to_numpy(dtype=float) - half * np.sin(psi),
+    )
+    out: list[pd.DataFrame] = []
+    for tid, g in df.sort_values(["track_id", "frame"]).groupby("track_id", sort=True):
+        f = g["frame"].to_numpy()
+        grid = np.arange(f[0], f[-1] + 1, dtype=np.int64)
+        heading = np.unwrap(g["psi"].to_numpy())
+
+        def interp(col: np.ndarray, grid: np.ndarray = grid, f: np.ndarray = f) -> np.ndarray:
+            return np.interp(grid, f, col)
+
+        h = interp(heading)
+        v = interp(g["speed"].to_numpy(dtype=float))
+        out.append(
+            pd.DataFrame(
+                {
+                    "track_id": int(tid),
+                    "frame_id": grid,
+                    "timestamp_ms": grid * FRAME_PERIOD_MS,
+                    "agent_type": agent_type_of(str(g["vclass"].iloc[0])),
+                    "x": interp(g["xc"].to_numpy()),
+                    "y": interp(g["yc"].to_numpy()),
+                    "vx": v * np.cos(h),
+                    "vy": v * np.sin(h),
+                    "psi_rad": np.angle(np.exp(1j * h)),
+                    "length": float(g["length"].iloc[0]),
+                    "width": float(g["width"].iloc[0]),
+                }
+            )
+        )
+    tracks = pd.concat(out, ignore_index=True)
+    if region is not None:
+        tracks = tracks[region.contains(tracks["x"].to_numpy(), tracks["y"].to_numpy())]
+        tracks = tracks.reset_index(drop=True)
+    return tracks[list(RAW_COLUMNS)]
+
+
+def _format(tracks: pd.DataFrame) -> str:
+    cols: Sequence[str] = RAW_COLUMNS
+    missing = [c for c in cols if c not in tracks.columns]
+    if missing:
+        raise ValueError(f"tracks: missing column(s) {', '.join(missing)}")
+    t = tracks[list(cols)].copy()
+    for c in ("x", "y", "vx", "vy", "psi_rad"):
+        t[c] = t[c].map(lambda v: f"{v:.3f}")
+    for c in ("length", "width"):
+        t[c] = t[c].map(lambda v: f"{v:.2f}")
+    text: str = t.to_csv(index=False, lineterminator="\n")
+    return text.replace("-0.000", "0.000")
+
+
+def write_tracks(tracks: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
+    """Write track rows atomically (temp file in the same directory, then ``os.replace``).
+
+    A name ending in ``.gz`` is gzip-compressed (with a zero mtime, so that the bytes
+    depend only on the content). Floats are written with 3 decimals (length and width 2),
+    as in the dataset.
+
+    Returns:
+        The written path.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    data = _format(tracks).encode()
+    if p.name.endswith(".gz"):
+        data = gzip.compress(data, compresslevel=9, mtime=0)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
