@@ -1,0 +1,360 @@
+"""The forced merge of a SUMO network and its merge frame ``(s, lat)``.
+
+On DR_CHN_Merging_ZS the eastbound carriageway's rightmost lane ends (about 118 m long inside the
+map, the last ~22 m a taper) and its cars must merge into the middle lane, which continues
+downstream. :func:`merge_zone` finds such a lane drop in a SUMO network with sumolib and returns
+a :class:`MergeZone` that maps between dataset/SUMO x/y and the merge frame used by the merge
+game (``qlk.games.merge``):
+
+Merge frame
+    - ``s`` [m]: longitudinal distance along the carriageway, measured as arc length along the
+      *reference line* = the centre line of the target lane (the middle lane and its continuation
+      downstream), resampled every 0.5 m and smoothed with a 3 m Gaussian to remove the kinks
+      where SUMO lane shapes meet (it stays within a few cm of the lanes' centre lines).
+      ``s = 0`` at the projection of the END of the ending lane (the lane-end point, where its
+      SUMO shape ends); negative upstream, positive downstream.
+    - ``lat`` [m]: lateral offset towards the target lane, ``lat = 0`` on the centre line of the
+      ending lane and ``lat = lane_offset`` (about 4 m) on the centre line of the target lane.
+      It is measured along the normal of the reference line: ``lat = lane_offset + d_left``,
+      where ``d_left`` is the signed distance to the left of the target lane's centre line
+      (the target lane lies to the left of the ending lane, in driving direction). The ending
+      lane's centre line is thus the parallel of the reference line at ``lane_offset`` to its
+      right; ``lane_offset`` is the median distance between the two SUMO centre lines over the
+      ending lane's length (the ending lane's own centre line bends towards ``lat > 0`` in the
+      taper).
+    - ``heading`` [rad]: direction of the reference line at ``s``, counter-clockwise from +x
+      (the dataset's ``psi_rad`` convention).
+
+Before the first or after the last point of the reference line, ``s`` and ``lat`` continue along
+the extended first/last segment, so the mapping is defined everywhere near the carriageway.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["LaneGeometry", "MergeZone", "find_lane_drops", "merge_zone", "smooth_reference"]
+
+REF_SPACING = 0.5  # [m] point spacing of the reference line
+REF_SIGMA = 3.0  # [m] Gaussian smoothing of the reference line
+
+
+@dataclass(frozen=True, eq=False)
+class LaneGeometry:
+    """A SUMO lane's centre line and width (for mapping points to lanes without sumolib)."""
+
+    id: str
+    """SUMO lane id."""
+    shape: np.ndarray
+    """Centre line, ``shape[i] = (x, y)`` [m], shape (n, 2)."""
+    width: float
+    """Lane width [m]."""
+
+    def __post_init__(self) -> None:
+        if self.shape.ndim != 2 or self.shape.shape[1] != 2 or len(self.shape) < 2:
+            raise ValueError(f"LaneGeometry {self.id}.shape: must be (n >= 2, 2)")
+        if not self.width > 0:
+            raise ValueError(f"LaneGeometry {self.id}.width: must be > 0 [m]")
+
+
+def _project(xy: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Project points ``xy[k] = (x, y)`` onto polyline ``line``; extended end segments.
+
+    Returns:
+        ``s[k]`` arc length from ``line[0]`` [m], ``d[k]`` signed distance to the left [m],
+        ``dist[k]`` Euclidean distance to the (non-extended) polyline [m].
+    """
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    seg = np.hypot(ab[:, 0], ab[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    ap = xy[:, None, :] - a[None, :, :]  # (k, m, 2)
+    t = np.einsum("kmj,mj->km", ap, ab) / seg**2
+    tc = np.clip(t, 0.0, 1.0)
+    foot = a[None] + tc[..., None] * ab[None]
+    dist = np.hypot(*(xy[:, None, :] - foot).transpose(2, 0, 1))
+    j = np.argmin(dist, axis=1)
+    k = np.arange(len(xy))
+    tj = t[k, j]
+    # extend the first and last segment beyond the ends of the line
+    tj = np.where((j == 0) & (tj < 0), tj, np.where((j == len(seg) - 1) & (tj > 1), tj,
+                                                     tc[k, j]))
+    s = cum[j] + tj * seg[j]
+    cross = ab[j, 0] * ap[k, j, 1] - ab[j, 1] * ap[k, j, 0]
+    return s, cross / seg[j], dist[k, j]
+
+
+@dataclass(frozen=True, eq=False)
+class MergeZone:
+    """A forced merge: the ending lane, the target lane and the merge frame (module docstring)."""
+
+    ending_lanes: tuple[str, ...]
+    """SUMO lanes of the ending lane, upstream to downstream; the last has no outgoing link."""
+    target_lanes: tuple[str, ...]
+    """SUMO lanes of the target lane (left neighbours of the ending lanes, then the lanes they
+    continue into downstream), upstream to downstream."""
+    lane_end: tuple[float, float]
+    """End point ``(x, y)`` [m] of the ending lane (end of its SUMO shape)."""
+    lane_offset: float
+    """Distance between the ending lane's and the target lane's centre lines [m] (lat of the
+    target lane's centre)."""
+    reference: np.ndarray = field(repr=False)
+    """Centre line of the target lanes, ``reference[i] = (x, y)`` [m], shape (n, 2)."""
+    s0: float = field(repr=False)
+    """Arc length of the lane-end projection along ``reference`` [m] (s = arc length - s0)."""
+    lanes: tuple[LaneGeometry, ...] = field(repr=False)
+    """All lanes of the edges of the ending and target lanes (for ``lane_id``)."""
+    s_range: tuple[float, float] = (0.0, 0.0)
+    """``(s_min, s_max)`` [m] covered by the reference line."""
+    ending_start_s: float = 0.0
+    """s [m] of the upstream start of the ending lane (negative, about -118 on
+    DR_CHN_Merging_ZS)."""
+
+    def __post_init__(self) -> None:
+        if not self.ending_lanes or not self.target_lanes:
+            raise ValueError("MergeZone: ending_lanes and target_lanes must not be empty")
+        if self.reference.ndim != 2 or self.reference.shape[1] != 2 or len(self.reference) < 2:
+            raise ValueError("MergeZone.reference: must have shape (n >= 2, 2)")
+        if not self.lane_offset > 0:
+            raise ValueError(f"MergeZone.lane_offset: must be > 0 [m], got {self.lane_offset}")
+
+    def project(self, xy: np.ndarray) -> np.ndarray:
+        """Vectorised :meth:`to_merge_frame` without lane ids.
+
+        Args:
+            xy: Points ``xy[k] = (x, y)`` [m], shape (k, 2).
+
+        Returns:
+            ``sl[k] = (s, lat)`` [m], shape (k, 2).
+        """
+        xy = np.asarray(xy, dtype=float)
+        if xy.ndim != 2 or xy.shape[1] != 2:
+            raise ValueError(f"xy: must have shape (k, 2), got {xy.shape}")
+        out = np.empty((len(xy), 2))
+        for i in range(0, len(xy), 2048):  # bound the (k, m, 2) temporaries
+            s, d, _ = _project(xy[i : i + 2048], self.reference)
+            out[i : i + 2048, 0] = s - self.s0
+            out[i : i + 2048, 1] = self.lane_offset + d
+        return out
+
+    def lane_id(self, x: float, y: float) -> str:
+        """SUMO lane (of the merge's edges) containing ``(x, y)``, or ``""`` if none.
+
+        A point is in a lane when its lateral distance from the lane's centre line is at most
+        half the lane width and it lies between the lane's ends; among several, the nearest.
+        """
+        p = np.array([[x, y]], dtype=float)
+        best, best_d = "", math.inf
+        for lane in self.lanes:
+            s, d, dist = _project(p, lane.shape)
+            length = float(np.hypot(*np.diff(lane.shape, axis=0).T).sum())
+            if -1e-6 <= s[0] <= length + 1e-6 and abs(d[0]) <= lane.width / 2 + 1e-9:
+                if dist[0] < best_d:
+                    best, best_d = lane.id, float(dist[0])
+        return best
+
+    def to_merge_frame(self, x: float, y: float) -> tuple[float, float, str]:
+        """Map a point of the dataset/SUMO frame to the merge frame.
+
+        Args:
+            x: x [m].
+            y: y [m].
+
+        Returns:
+            ``(s [m], lat [m], lane_id)``; ``lane_id`` is ``""`` off the merge's lanes.
+        """
+        s, lat = self.project(np.array([[x, y]], dtype=float))[0]
+        return float(s), float(lat), self.lane_id(x, y)
+
+    def from_merge_frame(self, s: float, lat: float) -> tuple[float, float, float]:
+        """Inverse of :meth:`to_merge_frame`.
+
+        Args:
+            s: Longitudinal position [m] (0 at the end of the ending lane).
+            lat: Lateral position [m] (0 on the ending lane's centre line, towards the target).
+
+        Returns:
+            ``(x [m], y [m], heading [rad])``, heading of the reference line at ``s``.
+        """
+        ref = self.reference
+        ab = np.diff(ref, axis=0)
+        seg = np.hypot(ab[:, 0], ab[:, 1])
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        u = s + self.s0
+        j = int(np.clip(np.searchsorted(cum, u, side="right") - 1, 0, len(seg) - 1))
+        t = (u - cum[j]) / seg[j]
+        tangent = ab[j] / seg[j]
+        normal = np.array([-tangent[1], tangent[0]])  # to the left
+        p = ref[j] + t * ab[j] + (lat - self.lane_offset) * normal
+        return float(p[0]), float(p[1]), float(math.atan2(tangent[1], tangent[0]))
+
+
+def _chain_lanes(shapes: list[np.ndarray]) -> np.ndarray:
+    """Concatenate consecutive lane shapes, dropping points that step backwards or repeat."""
+    line = np.concatenate(shapes)
+    keep = [line[0]]
+    for p in line[1:]:
+        step = p - keep[-1]
+        if np.hypot(*step) < 1e-3:
+            continue
+        if len(keep) >= 2 and np.dot(step, keep[-1] - keep[-2]) <= 0:
+            continue  # overlapping ends of two lanes at a junction
+        keep.append(p)
+    return np.array(keep)
+
+
+def _resample(line: np.ndarray, spacing: float) -> np.ndarray:
+    seg = np.hypot(*np.diff(line, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(2, int(np.ceil(cum[-1] / spacing)) + 1)
+    t = np.linspace(0.0, cum[-1], n)
+    return np.column_stack([np.interp(t, cum, line[:, 0]), np.interp(t, cum, line[:, 1])])
+
+
+def smooth_reference(
+    line: np.ndarray, *, spacing: float = REF_SPACING, sigma: float = REF_SIGMA
+) -> np.ndarray:
+    """Resample a centre line at ``spacing`` [m] and smooth it with a Gaussian of ``sigma`` [m].
+
+    Smoothing removes the small kinks where lane shapes meet at junctions, so that the normals
+    of consecutive segments differ by very little and the frame mapping is (nearly) exactly
+    invertible. The ends are padded by linear extrapolation, so straight ends stay in place.
+
+    Args:
+        line: Points ``line[i] = (x, y)`` [m], shape (n, 2).
+        spacing: Spacing of the output points [m].
+        sigma: Standard deviation of the Gaussian kernel [m].
+
+    Returns:
+        The smoothed line, shape (m, 2) [m].
+    """
+    pts = _resample(line, 1.0)
+    k = int(np.ceil(3 * sigma))
+    kernel = np.exp(-0.5 * (np.arange(-k, k + 1) / sigma) ** 2)
+    kernel /= kernel.sum()
+    d0, d1 = pts[1] - pts[0], pts[-1] - pts[-2]
+    pad0 = pts[0] - np.arange(k, 0, -1)[:, None] * d0
+    pad1 = pts[-1] + np.arange(1, k + 1)[:, None] * d1
+    ext = np.concatenate([pad0, pts, pad1])
+    sm = np.column_stack([np.convolve(ext[:, i], kernel, mode="valid") for i in range(2)])
+    return _resample(sm, spacing)
+
+
+def find_lane_drops(net: Any) -> list[Any]:
+    """Lanes of a sumolib net that have no outgoing connection while a lane of their edge has.
+
+    Args:
+        net: A ``sumolib.net.Net``.
+
+    Returns:
+        sumolib lanes, sorted by id.
+    """
+    out = []
+    for edge in net.getEdges():
+        lanes = edge.getLanes()
+        has = [bool(lane.getOutgoing()) for lane in lanes]
+        out += [lane for lane, h in zip(lanes, has) if not h and any(has)]
+    return sorted(out, key=lambda lane: lane.getID())
+
+
+def _heading_x(lane: Any) -> float:
+    sh = np.asarray(lane.getShape(), dtype=float)
+    d = sh[-1] - sh[0]
+    return float(d[0] / max(np.hypot(*d), 1e-12))
+
+
+def merge_zone(net_path: str | Path, *, ending_lane: str | None = None) -> MergeZone:
+    """Find the forced merge of a SUMO network with sumolib.
+
+    Args:
+        net_path: The ``.net.xml``.
+        ending_lane: The SUMO lane that ends (has no outgoing connection). Default: among the
+            network's lane drops whose left neighbour continues, the one driving most towards +x
+            (on DR_CHN_Merging_ZS: the eastbound forced merge).
+
+    Returns:
+        The merge zone.
+
+    Raises:
+        ValueError: No such file, no lane drop, or ``ending_lane`` is not a lane drop.
+    """
+    net_path = Path(net_path)
+    if not net_path.is_file():
+        raise ValueError(f"net {net_path}: no such file")
+    import sumolib  # lazy
+
+    net = sumolib.net.readNet(str(net_path), withInternal=False)
+    drops = [
+        lane
+        for lane in find_lane_drops(net)
+        if lane.getIndex() + 1 < len(lane.getEdge().getLanes())
+        and lane.getEdge().getLanes()[lane.getIndex() + 1].getOutgoing()
+    ]
+    if not drops:
+        raise ValueError(f"net {net_path}: no lane drop (ending lane beside a continuing one)")
+    if ending_lane is None:
+        end = max(drops, key=_heading_x)
+    else:
+        match = [lane for lane in drops if lane.getID() == ending_lane]
+        if not match:
+            ids = ", ".join(lane.getID() for lane in drops)
+            raise ValueError(f"ending_lane: {ending_lane!r} is not a lane drop of {net_path} "
+                             f"(lane drops: {ids})")
+        end = match[0]
+
+    # the ending lane upstream: follow unique predecessors that only lead into it
+    ending = [end]
+    while True:
+        inc = ending[0].getIncoming()
+        if len(inc) != 1 or len(inc[0].getOutgoing()) != 1:
+            break
+        ending.insert(0, inc[0])
+    # target lane: left neighbours, then straight continuation downstream
+    def left_of(lane: Any) -> Any:
+        return lane.getEdge().getLanes()[lane.getIndex() + 1]
+
+    target = [left_of(lane) for lane in ending]
+    while True:
+        outs = target[-1].getOutgoing()
+        if not outs:
+            break
+        nxt = min(outs, key=lambda c: 0 if c.getDirection() == "s" else 1).getToLane()
+        if nxt in target:
+            break
+        target.append(nxt)
+
+    reference = smooth_reference(
+        _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in target])
+    )
+    lane_end = np.asarray(end.getShape()[-1], dtype=float)
+    s_end, _, _ = _project(lane_end[None], reference)
+    ending_pts = _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in ending])
+    s_e, d_e, _ = _project(ending_pts, reference)
+    offset = float(np.median(-d_e))
+    total = float(np.hypot(*np.diff(reference, axis=0).T).sum())
+    edges = []
+    for lane in ending + target:
+        if lane.getEdge() not in edges:
+            edges.append(lane.getEdge())
+    lanes = tuple(
+        LaneGeometry(lane.getID(), np.asarray(lane.getShape(), dtype=float),
+                     float(lane.getWidth()))
+        for edge in edges
+        for lane in edge.getLanes()
+    )
+    return MergeZone(
+        ending_lanes=tuple(lane.getID() for lane in ending),
+        target_lanes=tuple(lane.getID() for lane in target),
+        lane_end=(float(lane_end[0]), float(lane_end[1])),
+        lane_offset=offset,
+        reference=reference,
+        s0=float(s_end[0]),
+        lanes=lanes,
+        s_range=(-float(s_end[0]), total - float(s_end[0])),
+        ending_start_s=float(s_e[0] - s_end[0]),
+    )

@@ -1,0 +1,71 @@
+"""Shipped scenarios: ``get(name)`` returns the paths of a scenario's SUMO files."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+from sumo_scenarios.merge_zone import MergeZone, merge_zone
+
+__all__ = ["SCENARIOS", "Scenario", "get"]
+
+_HERE = Path(__file__).resolve().parent
+SCENARIOS: tuple[str, ...] = ("dr_chn_merging_zs",)
+"""Names of the shipped scenarios (sub-folders of this package)."""
+
+
+@functools.lru_cache(maxsize=8)
+def _merge_zone_cached(net: str, ending_lane: str | None) -> MergeZone:
+    return merge_zone(net, ending_lane=ending_lane)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Paths of one shipped scenario (files need not exist until they are written)."""
+
+    name: str
+    """Scenario name, e.g. ``"dr_chn_merging_zs"``."""
+    directory: Path
+    """Folder of the scenario."""
+    net: Path
+    """SUMO network ``<name>.net.xml``."""
+    routes: Path
+    """Background demand ``<name>.rou.xml``."""
+    vtypes: Path
+    """Vehicle types ``vtypes.add.xml`` (human drivers and externally controlled cars)."""
+    sumocfg: Path
+    """SUMO configuration ``<name>.sumocfg`` (step length 0.5 s, sublane model)."""
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ValueError("Scenario.name: must not be empty")
+
+    def merge_zone(self, *, ending_lane: str | None = None) -> MergeZone:
+        """The forced merge of this scenario's network (cached; see :func:`merge_zone`)."""
+        return _merge_zone_cached(str(self.net), ending_lane)
+
+
+def get(name: str = "dr_chn_merging_zs") -> Scenario:
+    """Paths of a shipped scenario.
+
+    Args:
+        name: One of :data:`SCENARIOS`.
+
+    Returns:
+        The scenario's paths.
+
+    Raises:
+        ValueError: Unknown name.
+    """
+    if name not in SCENARIOS:
+        raise ValueError(f"name: unknown scenario {name!r}; available: {', '.join(SCENARIOS)}")
+    d = _HERE / name
+    return Scenario(
+        name=name,
+        directory=d,
+        net=d / f"{name}.net.xml",
+        routes=d / f"{name}.rou.xml",
+        vtypes=d / "vtypes.add.xml",
+        sumocfg=d / f"{name}.sumocfg",
+    )
