@@ -1,0 +1,240 @@
+"""Controllers that choose a merge-game action for one car of a pair at each step.
+
+A controller sees an :class:`Observation` (the pair's grid state, continuous state,
+step index and the observer's level beliefs) and returns an action index of its car
+(car 1, the merger: ``a1 = lon * 2 + lat``; car 2, the target-lane car: ``a2 = lon``;
+see :mod:`qlk.games.merge`). Randomness comes only from the run's
+``np.random.Generator``.
+
+* :class:`QlkController`: acts from the quantal policies of a solved ql-k hierarchy,
+  ``policies[k][s, a]`` = ``hierarchy.pi[i][k]`` (paper eq. 4), at a fixed level or, in
+  ``levels="online"`` mode, one level above the other car's current MAP level
+  (``min(MAP_other + 1, max level)``), the level-k best response to the inferred level.
+  PR2-MaxEnt models are a ql-1 policy (against ql-0), run as a fixed level 1.
+* :class:`TimePolicyController`: acts from a time-indexed policy ``pi[t][s, a]``
+  (LF-MaxEnt; see :mod:`bridge.sim.lf` for what it best-responds to in closed loop).
+* :class:`ScriptedController`: replays a fixed action sequence (recorded actions), then
+  a fallback action.
+* :class:`ConstantController`: always the same action (e.g. always brake).
+
+:class:`LevelBelief` is the observer's recursive Bayesian level posterior (paper eq. 5),
+``log P(k | a_0..t) = log P(k) + sum_t log pi_k[s_t, a_t] + const``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+__all__ = [
+    "ACTION_MODES",
+    "LEVEL_MODES",
+    "ConstantController",
+    "Controller",
+    "LevelBelief",
+    "Observation",
+    "QlkController",
+    "ScriptedController",
+    "TimePolicyController",
+    "choose_action",
+]
+
+ACTION_MODES = ("sample", "argmax")
+LEVEL_MODES = ("fixed", "online")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a controller of a pair sees at one step."""
+
+    step: int
+    """Step index since the pair was taken over (0 at take-over)."""
+    state: int
+    """Grid state of the pair (:meth:`qlk.games.merge.MergeGrid.encode`)."""
+    continuous: tuple[float, float, float, float, float]
+    """``(x1 [m], lat1 [m], x2 [m], v1 [m/s], v2 [m/s])`` before snapping."""
+    map_levels: tuple[int, int]
+    """The observer's current MAP level of car 1 and car 2."""
+
+
+class Controller(Protocol):
+    """Chooses an action of one car."""
+
+    def choose(self, obs: Observation, rng: np.random.Generator) -> int:
+        """Return the action index of this controller's car."""
+        ...
+
+
+def choose_action(p: np.ndarray, rng: np.random.Generator, mode: str) -> int:
+    """Pick an action from the distribution ``p[a]``: sampled or the most likely one.
+
+    ``sample`` draws exactly one uniform number from ``rng`` (inverse CDF), so runs with
+    the same seed draw the same stream; ``argmax`` draws nothing (ties: lowest index).
+    """
+    if mode == "argmax":
+        return int(np.argmax(p))
+    u = rng.random()
+    c = np.cumsum(p)
+    return int(min(np.searchsorted(c, u * c[-1], side="right"), p.shape[0] - 1))
+
+
+def _check_mode(value: str, allowed: tuple[str, ...], what: str) -> None:
+    if value not in allowed:
+        raise ValueError(f"{what}: expected one of {allowed}, got {value!r}")
+
+
+def _check_policies(policies: Sequence[np.ndarray], what: str) -> tuple[np.ndarray, ...]:
+    out = tuple(np.asarray(p, dtype=np.float64) for p in policies)
+    if not out:
+        raise ValueError(f"{what}: expected at least one policy")
+    for k, p in enumerate(out):
+        if p.ndim != 2 or p.shape != out[0].shape:
+            raise ValueError(f"{what}[{k}]: expected shape {out[0].shape} [S, A], got {p.shape}")
+    return out
+
+
+@dataclass
+class QlkController:
+    """A ql-k driver of one car, from its quantal policies ``policies[k][s, a]``.
+
+    Args:
+        policies: ``hierarchy.pi[i]``: per level ``k = 0..K`` the policy ``[S, A_i]``.
+        car: 1 (merger) or 2 (target-lane car).
+        level: the fixed level (``levels="fixed"``) or the fallback before any belief.
+        levels: ``"fixed"`` or ``"online"`` (one above the other car's MAP level).
+        action: ``"sample"`` (with the run's generator) or ``"argmax"``.
+    """
+
+    policies: Sequence[np.ndarray]
+    car: int
+    level: int
+    levels: str = "fixed"
+    action: str = "sample"
+    allowed_levels: tuple[int, ...] | None = None
+    """Levels it may act at (default: all solved levels)."""
+
+    def __post_init__(self) -> None:
+        self.policies = _check_policies(self.policies, "policies")
+        if self.car not in (1, 2):
+            raise ValueError(f"car: expected 1 or 2, got {self.car}")
+        _check_mode(self.levels, LEVEL_MODES, "levels")
+        _check_mode(self.action, ACTION_MODES, "action")
+        allowed = self.allowed_levels or tuple(range(len(self.policies)))
+        if any(not 0 <= k < len(self.policies) for k in allowed):
+            raise ValueError(f"allowed_levels: {allowed} not all in 0..{len(self.policies) - 1}")
+        self.allowed_levels = tuple(sorted(allowed))
+        if self.level not in self.allowed_levels:
+            raise ValueError(f"level: {self.level} is not one of {self.allowed_levels}")
+
+    def acting_level(self, obs: Observation) -> int:
+        """The level it acts at for this observation."""
+        if self.levels == "fixed":
+            return self.level
+        other = obs.map_levels[1 if self.car == 1 else 0]
+        assert self.allowed_levels is not None
+        fits = [k for k in self.allowed_levels if k <= other + 1]
+        return fits[-1] if fits else self.allowed_levels[0]
+
+    def choose(self, obs: Observation, rng: np.random.Generator) -> int:
+        """Action of its car from ``pi_k[s, :]`` at the acting level."""
+        p = self.policies[self.acting_level(obs)][obs.state]
+        return choose_action(p, rng, self.action)
+
+
+@dataclass
+class TimePolicyController:
+    """Acts from a time-indexed policy ``policy(step)[s, a]`` (LF-MaxEnt style).
+
+    Args:
+        policy_at: function of the step index returning the policy ``[S, A]``.
+        action: ``"sample"`` or ``"argmax"``.
+    """
+
+    policy_at: object
+    action: str = "sample"
+
+    def __post_init__(self) -> None:
+        _check_mode(self.action, ACTION_MODES, "action")
+        if not callable(self.policy_at):
+            raise TypeError("policy_at: expected a callable step -> policy[S, A]")
+
+    def choose(self, obs: Observation, rng: np.random.Generator) -> int:
+        """Action from ``policy_at(step)[s, :]``."""
+        p = self.policy_at(obs.step)  # type: ignore[operator]
+        return choose_action(np.asarray(p)[obs.state], rng, self.action)
+
+
+@dataclass
+class ScriptedController:
+    """Plays ``actions[step]``, then ``fallback`` once the script is exhausted."""
+
+    actions: Sequence[int]
+    fallback: int
+
+    def choose(self, obs: Observation, rng: np.random.Generator) -> int:
+        """The scripted action of this step."""
+        if obs.step < len(self.actions):
+            return int(self.actions[obs.step])
+        return int(self.fallback)
+
+
+@dataclass
+class ConstantController:
+    """Always the same action (e.g. the hardest braking)."""
+
+    action: int
+
+    def choose(self, obs: Observation, rng: np.random.Generator) -> int:
+        """The constant action."""
+        return int(self.action)
+
+
+@dataclass
+class LevelBelief:
+    """Recursive Bayesian posterior over one car's level (paper eq. 5).
+
+    Args:
+        policies: ``policies[j][s, a]`` of the observed car, one per level of ``levels``.
+        levels: the level values ``K[j]`` (default ``0..len(policies) - 1``).
+        prior: prior ``P(K[j])`` (default uniform).
+        floor: probability floor for a policy entry (avoids ``log 0`` for actions a
+            level deems impossible).
+    """
+
+    policies: Sequence[np.ndarray]
+    levels: tuple[int, ...] | None = None
+    prior: np.ndarray | None = None
+    floor: float = 1e-300
+    log_post: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.policies = _check_policies(self.policies, "policies")
+        n = len(self.policies)
+        self.levels = tuple(range(n)) if self.levels is None else tuple(self.levels)
+        if len(self.levels) != n:
+            raise ValueError(f"levels: expected {n} level values, got {self.levels}")
+        prior = np.full(n, 1.0 / n) if self.prior is None else np.asarray(self.prior, float)
+        if prior.shape != (n,) or np.any(prior < 0) or prior.sum() <= 0:
+            raise ValueError(f"prior: expected {n} non-negative values with a positive sum")
+        with np.errstate(divide="ignore"):
+            self.log_post = np.log(prior / prior.sum())
+
+    def update(self, state: int, action: int) -> None:
+        """Multiply in ``pi_k[state, action]`` for every level and renormalise."""
+        lik = np.array([max(float(p[state, action]), self.floor) for p in self.policies])
+        lp = self.log_post + np.log(lik)
+        self.log_post = lp - np.logaddexp.reduce(lp)
+
+    @property
+    def probs(self) -> np.ndarray:
+        """Posterior ``P(K[j])`` per level index ``j`` (sums to 1)."""
+        return np.exp(self.log_post)
+
+    @property
+    def map_level(self) -> int:
+        """Most probable level value (ties: lowest)."""
+        assert self.levels is not None
+        return self.levels[int(np.argmax(self.log_post))]

@@ -1,0 +1,499 @@
+"""The co-simulation step loop: learned drivers take over merge pairs in SUMO traffic.
+
+At every step (``STEP = 0.5 s``), for each controlled pair (sorted by interaction id, so
+the run's generator is drawn in a fixed order):
+
+1. read both cars (front-bumper position, speed, heading) and map them into the merge
+   frame and onto the merge game's grid state (:meth:`MergeGrid.encode`);
+2. check collisions of the pair and its neighbours from outlines (:mod:`.collision`);
+3. end the interaction if the grid state is terminal, the merge has been complete for
+   ``release_after`` steps, a car left the network, or ``max_steps`` were driven;
+4. otherwise ask each car's controller for its action, update the observer's level
+   posterior (paper eq. 5) and apply the action: speed ``v' = v + a * STEP`` by
+   ``setSpeed`` under speedMode 32 (SUMO's Euler update then moves the car by
+   ``v' * STEP``, the merge game's ``x' = x + v' * STEP``), and the merger's lateral cell
+   by ``changeSublane`` to the centre of the chosen cell (sublane model);
+5. log one row per pair car and per background neighbour (in memory; written by
+   :mod:`.logs` at the end of the run).
+
+Speeds are clipped at 0 and, when accelerating, at the grid's top speed ``v_max`` (a car
+already faster keeps its speed unless it brakes). On release the cars go back to SUMO
+(``setSpeed(-1)``, speedMode 31, lane-change mode 1621). Background cars keep SUMO's
+models and react to the controlled cars.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bridge.sim.collision import (
+    Outline,
+    colliding_pairs,
+    heading_from_sumo_angle,
+    time_to_collision,
+)
+from bridge.sim.connection import SumoConnection
+from bridge.sim.controller import Controller, LevelBelief, Observation
+from bridge.sim.pairs import MergeFrame, PairSpec, find_live_pairs, insert_car
+
+__all__ = [
+    "MODES",
+    "CoSimResult",
+    "CoSimSettings",
+    "PairControl",
+    "ControllerFactory",
+    "run_cosim",
+    "speed_command",
+]
+
+MODES = ("replay", "live")
+DEFAULT_SPEED_MODE = 31
+DEFAULT_LANE_CHANGE_MODE = 1621
+
+
+@dataclass(frozen=True, kw_only=True)
+class CoSimSettings:
+    """Settings of one co-simulation run (validated on construction)."""
+
+    run_id: str = "run"
+    """Run id written into every log row."""
+    algorithm: str = "qlk"
+    """Algorithm of the model driving the pairs (logged)."""
+    mode: str = "replay"
+    """``"replay"`` (insert recorded pairs) or ``"live"`` (take over pairs in traffic)."""
+    end_time: float | None = None
+    """Simulation time at which the run stops [s]; replay default: all pairs done."""
+    release_after: int = 4
+    """Steps the merge must be complete before control is released."""
+    neighbour_radius: float = 30.0
+    """Background cars within this distance [m] of a pair car are logged and checked."""
+    insert_type: str = "DEFAULT_VEHTYPE"
+    """vType of inserted (replay) cars."""
+    live_max_gap: float = 15.0
+    """Live mode: largest front-bumper distance of a new pair [m]."""
+    live_max_steps: int = 120
+    """Live mode: steps after which a pair is released in any case."""
+    live_max_pairs: int = 1_000_000
+    """Live mode: most pairs taken over in one run."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
+        if not self.run_id or "," in self.run_id:
+            raise ValueError(f"run_id: expected a non-empty id without commas, got {self.run_id!r}")
+        if self.end_time is not None and not (math.isfinite(self.end_time) and self.end_time > 0):
+            raise ValueError(f"end_time: expected a positive time, got {self.end_time}")
+        if self.mode == "live" and self.end_time is None:
+            raise ValueError("end_time: required in live mode")
+        for name in ("release_after", "live_max_steps", "live_max_pairs"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
+        for name in ("neighbour_radius", "live_max_gap"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
+
+
+@dataclass
+class PairControl:
+    """The controllers of one pair and the observer's level beliefs."""
+
+    merger: Controller
+    target: Controller
+    beliefs: tuple[LevelBelief, LevelBelief] | None = None
+    """Level posteriors of car 1 and car 2 (``None``: no level inference)."""
+    levels: tuple[int | None, int | None] = (None, None)
+    """Assigned levels (logged; ``None`` when not a fixed-level driver)."""
+    level_source: str = "fixed"
+    """``"fixed"`` (assigned levels) or ``"online"`` (MAP of the posterior)."""
+
+
+ControllerFactory = Callable[[str, PairSpec | None], PairControl]
+"""``factory(interaction_id, spec_or_None_in_live_mode) -> PairControl``."""
+
+
+def speed_command(v: float, a: float, dt: float, v_max: float) -> float:
+    """Speed after one step of acceleration ``a`` [m/s^2] from ``v`` [m/s] (see module doc)."""
+    v_next = max(v + a * dt, 0.0)
+    if a > 0:
+        v_next = min(v_next, max(v_max, v))
+    return v_next
+
+
+@dataclass
+class _Car:
+    vid: str
+    length: float
+    width: float
+
+
+@dataclass
+class _Active:
+    pid: str
+    merger: _Car
+    target: _Car
+    control: PairControl
+    spec: PairSpec | None
+    start_time: float
+    max_steps: int
+    dt: float
+    step: int = 0
+    merge_step: int | None = None
+    merge_order: str = "none"
+    merged_for: int = 0
+    min_gap: float = math.inf
+    ttc_min: float = math.inf
+    collision: bool = False
+    collided_with: set[str] = field(default_factory=set)
+
+
+@dataclass
+class CoSimResult:
+    """Everything a run produced (in memory; :mod:`.logs` writes it)."""
+
+    step_rows: list[tuple[Any, ...]]
+    """Rows of ``steps.csv`` in :func:`step_columns` order."""
+    interactions: list[dict[str, Any]]
+    """One summary per controlled pair (``interactions.csv``)."""
+    n_levels: int
+    """Number of level-posterior columns."""
+    n_steps: int
+    """SUMO steps simulated."""
+    sumo_version: str
+
+
+def step_columns(n_levels: int) -> tuple[str, ...]:
+    """Column names of ``steps.csv``."""
+    base = (
+        "run_id", "interaction_id", "time", "vehicle_id", "role", "controlled", "x", "y",
+        "s", "lat", "speed", "acceleration", "lane", "state", "action", "level", "collision",
+    )  # fmt: skip
+    return base + tuple(f"p_level_{k}" for k in range(n_levels))
+
+
+def _frame_sl(frame: MergeFrame, x: float, y: float) -> tuple[float, float]:
+    """``(s, lat)`` of a network point (vectorised ``project`` when the frame has one)."""
+    project = getattr(frame, "project", None)
+    if project is not None:
+        s, lat = project(np.array([[x, y]]))[0]
+        return float(s), float(lat)
+    s, lat, _ = frame.to_merge_frame(x, y)
+    return s, lat
+
+
+def _read(conn: SumoConnection, vid: str) -> tuple[float, float, float, float, float, str]:
+    v = conn.vehicle
+    x, y = v.getPosition(vid)
+    return (x, y, v.getSpeed(vid), v.getAcceleration(vid), v.getAngle(vid), v.getLaneID(vid))
+
+
+def _take_control(conn: SumoConnection, car: _Car) -> None:
+    v = conn.vehicle
+    v.setSpeedMode(car.vid, 32)
+    v.setLaneChangeMode(car.vid, 0)
+    v.setMaxSpeedLat(car.vid, 5.0)
+    v.setParameter(car.vid, "laneChangeModel.lcAccelLat", "50")
+    # a slow or standing car may still move a lateral cell per step, as in the game
+    v.setParameter(car.vid, "laneChangeModel.lcMaxSpeedLatStanding", "5")
+
+
+def _release(conn: SumoConnection, car: _Car, present: set[str]) -> None:
+    if car.vid not in present:
+        return
+    v = conn.vehicle
+    v.setSpeed(car.vid, -1)
+    v.setSpeedMode(car.vid, DEFAULT_SPEED_MODE)
+    v.setLaneChangeMode(car.vid, DEFAULT_LANE_CHANGE_MODE)
+
+
+def run_cosim(
+    conn: SumoConnection,
+    frame: MergeFrame,
+    merge: Any,
+    *,
+    pairs: Sequence[PairSpec] = (),
+    factory: ControllerFactory,
+    settings: CoSimSettings,
+    rng: np.random.Generator,
+    n_levels: int = 0,
+) -> CoSimResult:
+    """Run the co-simulation on an open SUMO connection.
+
+    Args:
+        conn: the open connection (:func:`bridge.sim.connection.open_sumo`).
+        frame: the scenario's merge frame.
+        merge: the merge game (:class:`qlk.games.merge.MergeGame`: ``.game``, ``.grid``,
+            ``.config``).
+        pairs: replay mode: the pairs to insert at their ``start_time``.
+        factory: builds the controllers of each pair.
+        settings: run settings.
+        rng: the run's generator (the only randomness of the bridge).
+        n_levels: number of level-posterior columns of ``steps.csv``.
+
+    Returns:
+        The :class:`CoSimResult`.
+
+    Raises:
+        SumoError: SUMO failed during the run (nothing has been written).
+        ValueError: a pair cannot be inserted (message names it).
+    """
+    cfg = merge.config
+    grid = merge.grid
+    terminal = merge.game.terminal
+    dt = conn.step_length()
+    if abs(dt - cfg.step) > 1e-9:
+        raise ValueError(f"step: SUMO's step {dt} s differs from the merge game's {cfg.step} s")
+    pending = deque(sorted(pairs, key=lambda p: (p.start_time, p.interaction_id)))
+    seen_ids = {p.interaction_id for p in pairs}
+    if len(seen_ids) != len(pairs):
+        raise ValueError("pairs: interaction ids must be unique")
+    active: dict[str, _Active] = {}
+    rows: list[tuple[Any, ...]] = []
+    summaries: list[dict[str, Any]] = []
+    taken: set[str] = set()
+    n_live = 0
+    n_steps = 0
+    blank_levels = ("",) * n_levels
+
+    while True:
+        t = conn.time()
+        if settings.end_time is not None and t >= settings.end_time - 1e-9:
+            break
+        if settings.mode == "replay" and not pending and not active:
+            break
+        while pending and pending[0].start_time <= t + 1e-9:
+            spec = pending.popleft()
+            m = _Car(f"{spec.interaction_id}.merger", cfg.car_length, cfg.car_width)
+            g = _Car(f"{spec.interaction_id}.target", cfg.car_length, cfg.car_width)
+            for car, state in ((m, spec.merger), (g, spec.target)):
+                insert_car(conn, car.vid, state, type_id=settings.insert_type)
+                conn.vehicle.setLength(car.vid, car.length)
+                conn.vehicle.setWidth(car.vid, car.width)
+                _take_control(conn, car)
+                taken.add(car.vid)
+            active[spec.interaction_id] = _Active(
+                spec.interaction_id, m, g, factory(spec.interaction_id, spec), spec, t,
+                spec.max_steps, dt,
+            )  # fmt: skip
+        present: set[str] | None = None
+        positions: dict[str, tuple[float, float]] | None = None
+        if settings.mode == "live" and n_live < settings.live_max_pairs:
+            present = set(conn.vehicle.getIDList())
+            positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
+            found = find_live_pairs(
+                positions, frame, exclude=taken, lane_width=cfg.lane_width,
+                merger_range=(cfg.x1_min, cfg.lane_end), target_range=(cfg.x2_min, cfg.x2_max),
+                max_gap=settings.live_max_gap,
+            )  # fmt: skip
+            for mid, tid in found[: settings.live_max_pairs - n_live]:
+                pid = f"live{n_live:05d}"
+                n_live += 1
+                m = _Car(mid, conn.vehicle.getLength(mid), conn.vehicle.getWidth(mid))
+                g = _Car(tid, conn.vehicle.getLength(tid), conn.vehicle.getWidth(tid))
+                for car in (m, g):
+                    _take_control(conn, car)
+                    taken.add(car.vid)
+                active[pid] = _Active(
+                    pid, m, g, factory(pid, None), None, t, settings.live_max_steps, dt
+                )
+        if active:
+            if present is None:
+                present = set(conn.vehicle.getIDList())
+            if positions is None:
+                positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
+            for pid in sorted(active):
+                ap = active[pid]
+                done = _control_pair(
+                    conn, ap, frame, cfg, grid, terminal, present, positions, rows, rng,
+                    settings, blank_levels, t,
+                )  # fmt: skip
+                if done is not None:
+                    _release(conn, ap.merger, present)
+                    _release(conn, ap.target, present)
+                    summaries.append(_summary(ap, settings, done))
+                    del active[pid]
+        if settings.mode == "replay" and not pending and not active:
+            break
+        conn.step()
+        n_steps += 1
+    present = set(conn.vehicle.getIDList())
+    for pid in sorted(active):
+        ap = active[pid]
+        _release(conn, ap.merger, present)
+        _release(conn, ap.target, present)
+        summaries.append(_summary(ap, settings, "end_of_run"))
+    summaries.sort(key=lambda d: (d["start_time"], d["interaction_id"]))
+    return CoSimResult(rows, summaries, n_levels, n_steps, conn.version())
+
+
+def _control_pair(
+    conn: SumoConnection,
+    ap: _Active,
+    frame: MergeFrame,
+    cfg: Any,
+    grid: Any,
+    terminal: np.ndarray,
+    present: set[str],
+    positions: dict[str, tuple[float, float]],
+    rows: list[tuple[Any, ...]],
+    rng: np.random.Generator,
+    settings: CoSimSettings,
+    blank_levels: tuple[str, ...],
+    t: float,
+) -> str | None:
+    """Observe, log, decide and act for one pair at time ``t``; return an end reason."""
+    m, g = ap.merger, ap.target
+    if m.vid not in present or g.vid not in present:
+        return "left_network"
+    x1, y1, v1, acc1, ang1, lane1 = _read(conn, m.vid)
+    x2, y2, v2, acc2, ang2, lane2 = _read(conn, g.vid)
+    s1, lat1 = _frame_sl(frame, x1, y1)
+    s2, lat2 = _frame_sl(frame, x2, y2)
+    st, _err = grid.encode(s1, lat1, s2, v1, v2)
+    state = int(st)
+    yc = int(grid.cells(state)[1])
+    merged = yc == cfg.n_y1 - 1
+
+    # metrics (merge frame; car 2 on the target-lane centre)
+    gap_lon = max(abs(s1 - s2) - (g.length if s2 > s1 else m.length), 0.0)
+    dlat = abs(lat2 - lat1)
+    gap_lat = max(dlat - (m.width + g.width) / 2, 0.0)
+    ap.min_gap = min(ap.min_gap, math.hypot(gap_lon, gap_lat))
+    if gap_lat == 0.0:
+        if s2 >= s1:
+            ttc = time_to_collision(s2, v2, s1, v1, g.length)
+        else:
+            ttc = time_to_collision(s1, v1, s2, v2, m.length)
+        ap.ttc_min = min(ap.ttc_min, ttc)
+    if merged and ap.merge_step is None:
+        ap.merge_step = ap.step
+        ap.merge_order = "merger_first" if s1 > s2 else "target_first"
+    ap.merged_for = ap.merged_for + 1 if merged else 0
+
+    # collisions: pair cars against each other and against neighbours
+    outlines = {
+        m.vid: Outline(x1, y1, heading_from_sumo_angle(ang1), m.length, m.width),
+        g.vid: Outline(x2, y2, heading_from_sumo_angle(ang2), g.length, g.width),
+    }
+    r = settings.neighbour_radius
+    neighbours = [
+        vid for vid in sorted(positions)
+        if vid not in outlines
+        and min(math.hypot(positions[vid][0] - x1, positions[vid][1] - y1),
+                math.hypot(positions[vid][0] - x2, positions[vid][1] - y2)) <= r
+    ]  # fmt: skip
+    nb_rows = []
+    veh = conn.vehicle
+    for vid in neighbours:
+        nx, ny, nv, na, nang, nlane = _read(conn, vid)
+        outlines[vid] = Outline(
+            nx, ny, heading_from_sumo_angle(nang), veh.getLength(vid), veh.getWidth(vid)
+        )
+        ns, nlat = _frame_sl(frame, nx, ny)
+        nb_rows.append((vid, nx, ny, ns, nlat, nv, na, nlane))
+    hits = [p for p in colliding_pairs(outlines) if m.vid in p or g.vid in p]
+    hit_ids = {vid for p in hits for vid in p}
+    if hits:
+        ap.collision = True
+        ap.collided_with.update(hit_ids - {m.vid, g.vid})
+
+    reason: str | None = None
+    if terminal[state]:
+        reason = "terminal"
+    elif merged and ap.merged_for > settings.release_after:
+        reason = "merged"
+    elif ap.step >= ap.max_steps:
+        reason = "max_steps"
+
+    a1 = a2 = -1
+    levels = ap.control.levels
+    act_levels: tuple[Any, Any] = ("", "")
+    beliefs = ap.control.beliefs
+    if reason is None:
+        maps = (beliefs[0].map_level, beliefs[1].map_level) if beliefs else (0, 0)
+        obs = Observation(ap.step, state, (s1, lat1, s2, v1, v2), maps)
+        a1 = ap.control.merger.choose(obs, rng)
+        a2 = ap.control.target.choose(obs, rng)
+        act_levels = (
+            _acting_level(ap.control.merger, obs, levels[0]),
+            _acting_level(ap.control.target, obs, levels[1]),
+        )
+        if beliefs:
+            beliefs[0].update(state, a1)
+            beliefs[1].update(state, a2)
+        lon1, move = divmod(a1, 2)
+        veh.setSpeed(m.vid, speed_command(v1, cfg.accelerations[lon1], cfg.step, cfg.v_max))
+        veh.setSpeed(g.vid, speed_command(v2, cfg.accelerations[a2], cfg.step, cfg.v_max))
+        lat_target = min(yc + move, cfg.n_y1 - 1) * cfg.dy1
+        veh.changeSublane(m.vid, lat_target - lat1)
+
+    post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank_levels
+    post2 = tuple(float(p) for p in beliefs[1].probs) if beliefs else blank_levels
+    rid, pid = settings.run_id, ap.pid
+    rows.append((rid, pid, t, m.vid, "merger", 1, x1, y1, s1, lat1, v1, acc1, lane1, state, a1,
+                 act_levels[0], int(m.vid in hit_ids), *post1))  # fmt: skip
+    rows.append((rid, pid, t, g.vid, "target", 1, x2, y2, s2, lat2, v2, acc2, lane2, state, a2,
+                 act_levels[1], int(g.vid in hit_ids), *post2))  # fmt: skip
+    for vid, nx, ny, ns, nlat, nv, na, nlane in nb_rows:
+        rows.append((rid, pid, t, vid, "neighbour", 0, nx, ny, ns, nlat, nv, na, nlane, "", "",
+                     "", int(vid in hit_ids), *blank_levels))  # fmt: skip
+    ap.step += 1
+    return reason
+
+
+def _acting_level(controller: Controller, obs: Observation, assigned: int | None) -> Any:
+    """The level a controller acts at this step (``""`` if it has none)."""
+    fn = getattr(controller, "acting_level", None)
+    if fn is not None:
+        return int(fn(obs))
+    return "" if assigned is None else assigned
+
+
+def _summary(ap: _Active, settings: CoSimSettings, reason: str) -> dict[str, Any]:
+    beliefs = ap.control.beliefs
+    maps: tuple[Any, Any] = (
+        (beliefs[0].map_level, beliefs[1].map_level) if beliefs else ("", "")
+    )
+    assigned = ap.control.levels
+    if ap.control.level_source == "online":
+        lv = maps
+    else:
+        lv = tuple("" if a is None else a for a in assigned)  # type: ignore[assignment]
+    labels = ap.spec.labels if ap.spec is not None else {}
+    order = ap.merge_order
+    return {
+        "run_id": settings.run_id,
+        "interaction_id": ap.pid,
+        "algorithm": settings.algorithm,
+        "mode": settings.mode,
+        "merger_id": ap.merger.vid,
+        "target_id": ap.target.vid,
+        "start_time": ap.start_time,
+        "n_steps": ap.step,
+        "end_reason": reason,
+        "level_merger": lv[0],
+        "level_target": lv[1],
+        "level_source": ap.control.level_source,
+        "map_level_merger": maps[0],
+        "map_level_target": maps[1],
+        "merge_order": order,
+        "merger_decision": {"merger_first": "merge_ahead", "target_first": "merge_behind"}.get(
+            order, "none"
+        ),
+        "target_decision": {"merger_first": "yield", "target_first": "not_yield"}.get(
+            order, "none"
+        ),
+        "merge_time": "" if ap.merge_step is None else ap.merge_step * ap.dt,
+        "min_gap": ap.min_gap,
+        "collision": int(ap.collision),
+        "collided_with": ";".join(sorted(ap.collided_with)),
+        "ttc_min": ap.ttc_min,
+        "recorded_merger_decision": labels.get("merger_decision", ""),
+        "recorded_target_decision": labels.get("target_decision", ""),
+    }
+

@@ -1,0 +1,148 @@
+"""Run logs: ``steps.csv``, ``interactions.csv`` and ``run.json``, written atomically.
+
+Written once, at the end of a run, from the rows the step loop collected in memory.
+Every file is first written completely to a temporary file in the run directory, and
+only when all of them are complete are they moved into place with ``os.replace``
+(``run.json`` last, so its presence marks a complete run). A run that fails leaves no
+log file and no temporary file behind.
+
+Floats are written with Python's shortest round-trip ``repr`` (``inf`` for no value),
+so equal runs give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from bridge.sim.cosim import CoSimResult, step_columns
+
+__all__ = [
+    "INTERACTION_COLUMNS",
+    "RUN_FILES",
+    "csv_text",
+    "read_run_json",
+    "write_atomic_files",
+    "write_run",
+]
+
+RUN_FILES = ("steps.csv", "interactions.csv", "run.json")
+
+INTERACTION_COLUMNS: tuple[str, ...] = (
+    "run_id", "interaction_id", "algorithm", "mode", "merger_id", "target_id", "start_time",
+    "n_steps", "end_reason", "level_merger", "level_target", "level_source",
+    "map_level_merger", "map_level_target", "merge_order", "merger_decision",
+    "target_decision", "merge_time", "min_gap", "collision", "collided_with", "ttc_min",
+    "recorded_merger_decision", "recorded_target_decision",
+)  # fmt: skip
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, bool):
+        return str(int(v))
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def csv_text(columns: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """CSV text with a header, Unix line ends and deterministic float formatting."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    n = len(columns)
+    for j, row in enumerate(rows):
+        if len(row) != n:
+            raise ValueError(f"row {j}: expected {n} values, got {len(row)}")
+        w.writerow([_cell(v) for v in row])
+    return buf.getvalue()
+
+
+def write_atomic_files(directory: Path, files: dict[str, str]) -> list[Path]:
+    """Write several text files so that each appears complete or not at all.
+
+    All contents go to temporary files in ``directory`` first; then they are renamed
+    into place in the given order. On any error the temporary files are removed.
+
+    Returns:
+        The final paths, in order.
+    """
+    directory.mkdir(parents=True, exist_ok=True)
+    temps: list[tuple[str, Path]] = []
+    try:
+        for name, text in files.items():
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
+            temps.append((name, Path(tmp_name)))
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+        out = []
+        for name, tmp_path in temps:
+            final = directory / name
+            os.replace(tmp_path, final)
+            out.append(final)
+        return out
+    finally:
+        for _, tmp_path in temps:
+            if tmp_path.exists():
+                tmp_path.unlink()
+
+
+def write_run(run_dir: str | Path, result: CoSimResult, config: dict[str, Any]) -> list[Path]:
+    """Write a run's ``steps.csv``, ``interactions.csv`` and ``run.json``.
+
+    Args:
+        run_dir: output directory (created).
+        result: what :func:`bridge.sim.cosim.run_cosim` returned.
+        config: the run's configuration (JSON-serialisable); versions are added.
+
+    Returns:
+        The written paths.
+    """
+    run_dir = Path(run_dir)
+    steps = csv_text(step_columns(result.n_levels), result.step_rows)
+    inter = csv_text(
+        INTERACTION_COLUMNS, ([d[c] for c in INTERACTION_COLUMNS] for d in result.interactions)
+    )
+    meta = dict(config)
+    meta.setdefault("versions", {})
+    meta["versions"] = {**meta["versions"], "sumo": result.sumo_version, **_package_versions()}
+    meta["n_sumo_steps"] = result.n_steps
+    meta["n_interactions"] = len(result.interactions)
+    meta["files"] = list(RUN_FILES)
+    text = json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n"
+    return write_atomic_files(
+        run_dir, {"steps.csv": steps, "interactions.csv": inter, "run.json": text}
+    )
+
+
+def _package_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {}
+    for name in ("qlk-sumo", "numpy"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "unknown"
+    return out
+
+
+def read_run_json(run_dir: str | Path) -> dict[str, Any]:
+    """Read a run's ``run.json``.
+
+    Raises:
+        FileNotFoundError: if the run directory has no (complete) run.
+    """
+    path = Path(run_dir) / "run.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no run.json (not a complete run directory)")
+    data: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
+    return data

@@ -1,0 +1,247 @@
+"""Merge pairs: recorded ones to insert (replay) and ones that form in SUMO traffic (live).
+
+Coordinates: the *merge frame* of the scenario, ``frame.to_merge_frame(x, y) -> (s, lat,
+lane_id)`` (``sumo_scenarios.merge_zone``): ``s`` [m] along the carriageway with 0 at the
+end of the ending lane, ``lat`` [m] from the ending-lane centre toward the target lane.
+Positions are front-bumper centres (SUMO's ``getPosition``, the merge game's ``x``).
+
+Live pair rule (ours; the paper gives none): an uncontrolled car whose front bumper is in
+the ending lane (``lat < lane_width / 2``) within car 1's grid range upstream of the lane
+end, and the uncontrolled target-lane car (``|lat - lane_width| < lane_width / 2``) inside
+car 2's grid range that is longitudinally nearest to it, if that distance is at most
+``max_gap``. Each car is taken over at most once per run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+__all__ = [
+    "CarState",
+    "MergeFrame",
+    "PairSpec",
+    "RecordedTrack",
+    "find_live_pairs",
+    "insert_car",
+]
+
+
+class MergeFrame(Protocol):
+    """The scenario's merge frame (``sumo_scenarios.merge_zone``)."""
+
+    def to_merge_frame(self, x: float, y: float) -> tuple[float, float, str]:
+        """``(s [m], lat [m], lane_id)`` of a network position."""
+        ...
+
+
+@dataclass(frozen=True)
+class CarState:
+    """A car's state in network coordinates (front-bumper centre)."""
+
+    x: float
+    """Network x [m]."""
+    y: float
+    """Network y [m]."""
+    speed: float
+    """Speed [m/s] >= 0."""
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y", "speed"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"CarState.{name}: expected a finite number, got {v!r}")
+        if self.speed < 0:
+            raise ValueError(f"CarState.speed: expected >= 0, got {self.speed}")
+
+
+@dataclass(frozen=True)
+class RecordedTrack:
+    """A recorded pair trajectory on the step grid (both cars, network frame).
+
+    Arrays are ``[T + 1]`` over steps ``t = 0..T`` of ``STEP = 0.5 s``.
+    """
+
+    x1: np.ndarray
+    """Merger front-bumper network x [m]."""
+    y1: np.ndarray
+    """Merger front-bumper network y [m]."""
+    v1: np.ndarray
+    """Merger speed [m/s]."""
+    x2: np.ndarray
+    """Target-lane car x [m]."""
+    y2: np.ndarray
+    """Target-lane car y [m]."""
+    v2: np.ndarray
+    """Target-lane car speed [m/s]."""
+    states: np.ndarray | None = None
+    """Recorded grid states ``[T + 1]`` (int), if known."""
+    actions: np.ndarray | None = None
+    """Recorded joint actions ``[T, 2]`` (int), if known."""
+
+    def __post_init__(self) -> None:
+        n = None
+        for name in ("x1", "y1", "v1", "x2", "y2", "v2"):
+            arr = np.asarray(getattr(self, name), dtype=np.float64)
+            if arr.ndim != 1 or arr.size == 0:
+                raise ValueError(f"RecordedTrack.{name}: expected a non-empty 1-d array")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"RecordedTrack.{name}: non-finite value")
+            if n is not None and arr.size != n:
+                raise ValueError(f"RecordedTrack.{name}: expected {n} steps, got {arr.size}")
+            n = arr.size
+            object.__setattr__(self, name, arr)
+        assert n is not None
+        if self.states is not None:
+            st = np.asarray(self.states, dtype=np.int64)
+            if st.shape != (n,):
+                raise ValueError(f"RecordedTrack.states: expected shape ({n},), got {st.shape}")
+            object.__setattr__(self, "states", st)
+        if self.actions is not None:
+            ac = np.asarray(self.actions, dtype=np.int64)
+            if ac.shape != (n - 1, 2):
+                raise ValueError(
+                    f"RecordedTrack.actions: expected shape ({n - 1}, 2), got {ac.shape}"
+                )
+            object.__setattr__(self, "actions", ac)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of transitions T."""
+        return int(self.x1.size - 1)
+
+
+@dataclass(frozen=True)
+class PairSpec:
+    """A pair to insert in replay mode (its recorded initial state and record)."""
+
+    interaction_id: str
+    """Interaction id (vehicle ids become ``<id>.merger`` and ``<id>.target``)."""
+    start_time: float
+    """Simulation time at which the pair is inserted [s] (a multiple of the step)."""
+    merger: CarState
+    """Merger's recorded initial state."""
+    target: CarState
+    """Target-lane car's recorded initial state."""
+    max_steps: int
+    """Steps after which control is released in any case."""
+    record: RecordedTrack | None = field(default=None, compare=False)
+    """The recorded trajectory (for scripted replay, LF and analysis)."""
+    labels: dict[str, str] = field(default_factory=dict, compare=False)
+    """Recorded decision labels (``target_decision``, ``merger_decision``)."""
+
+    def __post_init__(self) -> None:
+        if not self.interaction_id or any(c in self.interaction_id for c in " ,\n"):
+            raise ValueError(
+                f"interaction_id: expected a non-empty id without spaces or commas, "
+                f"got {self.interaction_id!r}"
+            )
+        if not math.isfinite(self.start_time) or self.start_time < 0:
+            raise ValueError(f"start_time: expected a finite time >= 0, got {self.start_time}")
+        if int(self.max_steps) < 1:
+            raise ValueError(f"max_steps: expected >= 1, got {self.max_steps}")
+
+
+def _route_from(conn: Any, edge: str) -> str:
+    """Id of a route that starts at ``edge`` and follows an existing route (created once)."""
+    rid = f"qlk_from_{edge}"
+    if rid in conn.route.getIDList():
+        return rid
+    for other in sorted(conn.route.getIDList()):
+        edges = list(conn.route.getEdges(other))
+        if edge in edges:
+            conn.route.add(rid, edges[edges.index(edge) :])
+            return rid
+    raise ValueError(f"no route of the scenario passes edge {edge!r}")
+
+
+def insert_car(conn: Any, vid: str, car: CarState, *, type_id: str) -> None:
+    """Insert a car now at its network position and speed (``add`` + ``moveTo``).
+
+    The car exists at once (before the next step) with the exact lane position; it is
+    put under external control (speedMode 32, lane-change mode 0).
+
+    Raises:
+        ValueError: if the position is not on a road with a route through it.
+    """
+    edge, pos, lane_index = conn.simulation.convertRoad(car.x, car.y)
+    if not edge or edge.startswith(":"):
+        raise ValueError(f"{vid}: position ({car.x:.2f}, {car.y:.2f}) is not on a normal edge")
+    route = _route_from(conn, edge)
+    conn.vehicle.add(
+        vid, route, typeID=type_id, depart="now", departLane=str(lane_index),
+        departPos=f"{pos:.6f}", departSpeed=f"{car.speed:.6f}",
+    )  # fmt: skip
+    conn.vehicle.moveTo(vid, f"{edge}_{lane_index}", float(pos))
+    conn.vehicle.setSpeedMode(vid, 32)
+    conn.vehicle.setLaneChangeMode(vid, 0)
+    conn.vehicle.setSpeed(vid, float(car.speed))
+
+
+def find_live_pairs(
+    positions: dict[str, tuple[float, float]],
+    frame: MergeFrame,
+    *,
+    exclude: set[str],
+    lane_width: float,
+    merger_range: tuple[float, float],
+    target_range: tuple[float, float],
+    max_gap: float,
+) -> list[tuple[str, str]]:
+    """Pairs ``(merger_id, target_id)`` forming at the lane drop (rule in the module doc).
+
+    Args:
+        positions: front-bumper network position of every car, by id.
+        frame: the merge frame.
+        exclude: ids that may not be taken (controlled now or before).
+        lane_width: centre-to-centre distance ending lane -> target lane [m].
+        merger_range: ``[s_min, s_max)`` of the merger's front bumper [m].
+        target_range: ``[s_min, s_max)`` of the target car's front bumper [m].
+        max_gap: largest longitudinal distance between the two front bumpers [m].
+
+    Returns:
+        Pairs sorted by merger id; every car appears at most once.
+    """
+    mergers: list[tuple[str, float]] = []
+    targets: list[tuple[str, float]] = []
+    ids = [vid for vid in sorted(positions) if vid not in exclude]
+    if not ids:
+        return []
+    project = getattr(frame, "project", None)
+    if project is not None:
+        sl = project(np.array([positions[vid] for vid in ids], dtype=np.float64))
+    else:
+        sl = np.array([frame.to_merge_frame(*positions[vid])[:2] for vid in ids])
+    for vid, (s, lat) in zip(ids, sl):
+        if lat < lane_width / 2 and merger_range[0] <= s < merger_range[1]:
+            mergers.append((vid, s))
+        elif abs(lat - lane_width) < lane_width / 2 and target_range[0] <= s < target_range[1]:
+            targets.append((vid, s))
+    pairs: list[tuple[str, str]] = []
+    taken: set[str] = set()
+    for mid, s1 in mergers:
+        best: tuple[float, str] | None = None
+        for tid, s2 in targets:
+            if tid in taken:
+                continue
+            d = abs(s2 - s1)
+            if d <= max_gap and (best is None or d < best[0]):
+                best = (d, tid)
+        if best is not None:
+            taken.add(best[1])
+            pairs.append((mid, best[1]))
+    return pairs
+
+
+def start_times(
+    recorded_starts: Sequence[float], *, warmup: float, step: float
+) -> list[float]:
+    """Insertion times: ``warmup + (t0 - min t0)`` rounded to the step grid [s]."""
+    if not recorded_starts:
+        return []
+    t_min = min(recorded_starts)
+    return [round((warmup + t - t_min) / step) * step for t in recorded_starts]
