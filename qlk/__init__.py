@@ -15,26 +15,42 @@ from qlk.hierarchy import (
     solve_hierarchy,
 )
 from qlk.inference import LevelPosterior, level_posterior
+from qlk.learner import FitResult, History, IterationRecord, Learner, fit_qlk, normalize_weights
+from qlk.metrics import WeightCorrelation, log_likelihood, weight_correlation
+from qlk.model import LearnedModel, load_model, model_from_fit, save_model
 from qlk.objective import ObjectiveResult, objective
 from qlk.smoothmax import SmoothMax, smooth_max, smooth_max_weights
 
 __all__ = [
     "Backend",
     "Demonstration",
+    "FitResult",
     "Game",
     "Hierarchy",
+    "History",
+    "IterationRecord",
+    "LearnedModel",
+    "Learner",
     "LevelPosterior",
     "LevelSolution",
     "ObjectiveResult",
     "QLKSettings",
     "SmoothMax",
+    "WeightCorrelation",
+    "fit_qlk",
     "get_backend",
     "level_posterior",
+    "load_model",
+    "log_likelihood",
+    "model_from_fit",
+    "normalize_weights",
     "objective",
     "quantal_policy",
     "sample_demonstration",
+    "save_model",
     "smooth_max",
     "smooth_max_weights",
     "solve_hierarchy",
     "validate_demonstration",
+    "weight_correlation",
 ]

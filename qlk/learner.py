@@ -1,0 +1,408 @@
+"""Learning reward weights by maximising the cognition-aware IRL objective.
+
+A thin layer over :func:`qlk.objective.objective` (Tian, Tomizuka and Sun, IROS 2021,
+eq. 2). The maximised function is the per-transition objective with an L2 penalty,
+
+    ``F(theta) = J(theta) / N - (l2 / 2) ||theta||^2``,
+
+with ``J`` the expected log-likelihood (eq. 2, or eq. 1 with ``fixed_levels``) and ``N``
+the total number of demonstrated transitions (so the learning rate and ``l2`` do not
+depend on the data size). Methods:
+
+* ``"gd"``: gradient ascent ``theta += learning_rate * dF``; a step that lowers ``F`` is
+  rejected and the learning rate halved (the iteration still counts).
+* ``"lbfgs"``: scipy's L-BFGS-B on ``-F``.
+
+Both warm-start each hierarchy solve from the previous one. Stopping: gradient norm
+``||dF|| <= tol_grad``, objective change ``|F_new - F| <= tol_obj`` or ``max_iter``
+iterations. Initial weights are drawn from the passed ``np.random.Generator`` (standard
+normal; pass ``init=`` for the p-norm, which needs positive rewards).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from qlk.demonstration import Demonstration, validate_demonstration
+from qlk.game import Game
+from qlk.hierarchy import Hierarchy, QLKSettings
+from qlk.objective import ObjectiveResult, objective
+
+__all__ = ["FitResult", "History", "IterationRecord", "Learner", "fit_qlk", "normalize_weights"]
+
+
+def normalize_weights(game: Game, theta: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per-agent weights scaled to unit L2 norm (zero vectors are left at zero)."""
+    out = []
+    for w in game.split_weights(theta):
+        norm = float(np.linalg.norm(w))
+        out.append(w / norm if norm > 0 else w.copy())
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """The state after one iteration (index 0 = the initial weights)."""
+
+    iteration: int
+    """Iteration number (0 = initial point)."""
+    objective: float
+    """``J(theta)``: expected log-likelihood eq. 2 (or eq. 1), summed over demonstrations."""
+    regularised: float
+    """``F(theta) = J / N - (l2 / 2) ||theta||^2``, the maximised function."""
+    marginal_loglik: float
+    """``sum_xi log sum_kbar P(xi | w, kbar) P(kbar)``."""
+    grad_norm: float
+    """``||dF / dtheta||``."""
+    theta: np.ndarray
+    """Flat weights ``[W]``."""
+    posterior: np.ndarray
+    """Level posteriors ``posterior[d, i, k]``."""
+    learning_rate: float
+    """Learning rate in use (gd) or ``nan`` (lbfgs)."""
+
+
+@dataclass(frozen=True)
+class History:
+    """Per-iteration records of a fit."""
+
+    records: tuple[IterationRecord, ...]
+    """One record per iteration, the initial point first."""
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    @property
+    def objective(self) -> np.ndarray:
+        """``objective[iter]``."""
+        return np.array([r.objective for r in self.records])
+
+    @property
+    def marginal_loglik(self) -> np.ndarray:
+        """``marginal_loglik[iter]``."""
+        return np.array([r.marginal_loglik for r in self.records])
+
+    @property
+    def weights(self) -> np.ndarray:
+        """``weights[iter, w]``."""
+        return np.array([r.theta for r in self.records])
+
+    @property
+    def posteriors(self) -> np.ndarray:
+        """``posteriors[iter, d, i, k]``."""
+        return np.array([r.posterior for r in self.records])
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Result of :func:`fit_qlk`."""
+
+    theta: np.ndarray
+    """Learned flat weights ``[W]``."""
+    weights: tuple[np.ndarray, ...]
+    """Learned weights per agent."""
+    normalized_weights: tuple[np.ndarray, ...]
+    """Per-agent weights scaled to unit L2 norm (as in the paper's figures)."""
+    posterior: np.ndarray
+    """Final level posteriors ``posterior[d, i, k]``."""
+    levels: tuple[int, ...]
+    """Level set the posterior's ``k`` axis indexes."""
+    history: History
+    """Per-iteration records."""
+    converged: bool
+    """True if a tolerance (not ``max_iter``) stopped the fit."""
+    reason: str
+    """Why the fit stopped: ``"grad"``, ``"obj"``, ``"max_iter"`` (or scipy's message)."""
+    result: ObjectiveResult
+    """The objective at ``theta``."""
+
+
+def _record(
+    it: int, res: ObjectiveResult, theta: np.ndarray, l2: float, lr: float
+) -> tuple[IterationRecord, float, np.ndarray]:
+    n = max(res.n_transitions, 1)
+    f = res.value / n - 0.5 * l2 * float(theta @ theta)
+    assert res.grad is not None
+    g = res.grad / n - l2 * theta
+    rec = IterationRecord(
+        iteration=it,
+        objective=res.value,
+        regularised=f,
+        marginal_loglik=res.marginal_loglik,
+        grad_norm=float(np.linalg.norm(g)),
+        theta=theta.copy(),
+        posterior=res.posterior.copy(),
+        learning_rate=lr,
+    )
+    return rec, f, g
+
+
+def fit_qlk(
+    game: Game,
+    demos: Sequence[Demonstration],
+    settings: QLKSettings,
+    *,
+    rng: np.random.Generator,
+    learning_rate: float = 0.5,
+    l2: float = 0.0,
+    max_iter: int = 200,
+    tol_grad: float = 1e-6,
+    tol_obj: float = 1e-10,
+    method: Literal["gd", "lbfgs"] = "gd",
+    init: np.ndarray | Sequence[float] | None = None,
+    callback: Callable[[IterationRecord], None] | None = None,
+    progress: bool = False,
+    prior: np.ndarray | Sequence[float] | None = None,
+    fixed_levels: Sequence[int] | None = None,
+) -> FitResult:
+    """Learn the reward weights of all agents from demonstrations (see the module doc).
+
+    Args:
+        game: the game.
+        demos: the demonstrations (validated once here).
+        settings: ql-k settings (level set K, rationality, smooth max, backend).
+        rng: source of the random initial weights.
+        learning_rate: gd step size (> 0).
+        l2: L2 penalty (>= 0) on the flat weights.
+        max_iter: maximum iterations.
+        tol_grad: stop when ``||dF|| <= tol_grad``.
+        tol_obj: stop when ``|F_new - F| <= tol_obj`` after an accepted step.
+        method: ``"gd"`` or ``"lbfgs"``.
+        init: initial weights ``[W]``; default ``rng.standard_normal(W)``.
+        callback: called with every :class:`IterationRecord`.
+        progress: show a tqdm progress bar.
+        prior: level prior (see :func:`qlk.inference.resolve_prior`).
+        fixed_levels: fixed level per agent (plain likelihood, eq. 1).
+
+    Returns:
+        The :class:`FitResult`.
+
+    Raises:
+        ValueError: bad hyperparameters or initial weights.
+    """
+    if not learning_rate > 0:
+        raise ValueError(f"learning_rate: expected > 0, got {learning_rate}")
+    if not l2 >= 0:
+        raise ValueError(f"l2: expected >= 0, got {l2}")
+    if int(max_iter) < 0:
+        raise ValueError(f"max_iter: expected >= 0, got {max_iter}")
+    if method not in ("gd", "lbfgs"):
+        raise ValueError(f"method: expected 'gd' or 'lbfgs', got {method!r}")
+    if init is None:
+        theta = rng.standard_normal(game.n_weights)
+    else:
+        theta = game.join_weights(game.split_weights(init))
+    if len(demos) == 0:
+        raise ValueError("demos: expected at least one demonstration")
+    for d, demo in enumerate(demos):
+        try:
+            validate_demonstration(game, demo)
+        except ValueError as exc:
+            raise ValueError(f"demos[{d}]: {exc}") from exc
+    kw = {"prior": prior, "fixed_levels": fixed_levels, "validate": False}
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(max_iter), desc="fit_qlk", leave=False)
+    records: list[IterationRecord] = []
+
+    def emit(rec: IterationRecord) -> None:
+        records.append(rec)
+        if callback is not None:
+            callback(rec)
+        if bar is not None and rec.iteration > 0:
+            bar.update(1)
+            bar.set_postfix(F=f"{rec.regularised:.6g}", g=f"{rec.grad_norm:.3g}")
+
+    try:
+        if method == "gd":
+            res, reason = _gd(game, demos, settings, theta, learning_rate, l2, max_iter,
+                              tol_grad, tol_obj, kw, emit)  # fmt: skip
+        else:
+            res, reason = _lbfgs(game, demos, settings, theta, l2, max_iter,
+                                 tol_grad, tol_obj, kw, emit)  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.close()
+    final = records[-1].theta
+    return FitResult(
+        theta=final,
+        weights=game.split_weights(final),
+        normalized_weights=normalize_weights(game, final),
+        posterior=res.posterior,
+        levels=res.levels,
+        history=History(tuple(records)),
+        converged=reason in ("grad", "obj"),
+        reason=reason,
+        result=res,
+    )
+
+
+def _gd(
+    game: Game,
+    demos: Sequence[Demonstration],
+    settings: QLKSettings,
+    theta: np.ndarray,
+    lr: float,
+    l2: float,
+    max_iter: int,
+    tol_grad: float,
+    tol_obj: float,
+    kw: dict,
+    emit: Callable[[IterationRecord], None],
+) -> tuple[ObjectiveResult, str]:
+    res = objective(game, theta, demos, settings, **kw)
+    rec, f, g = _record(0, res, theta, l2, lr)
+    emit(rec)
+    for it in range(1, int(max_iter) + 1):
+        if rec.grad_norm <= tol_grad:
+            return res, "grad"
+        cand = theta + lr * g
+        try:
+            res_c = objective(game, cand, demos, settings, warm=res.hierarchy, **kw)
+        except (ValueError, RuntimeError):
+            res_c = None  # e.g. the p-norm left its domain: treat as a failed step
+        if res_c is not None:
+            rec_c, f_c, g_c = _record(it, res_c, cand, l2, lr)
+        if res_c is None or not f_c >= f - 1e-12 * max(1.0, abs(f)):
+            lr *= 0.5
+            rec = replace(rec, iteration=it, learning_rate=lr)
+            emit(rec)
+            continue
+        change = abs(f_c - f)
+        theta, res, rec, f, g = cand, res_c, rec_c, f_c, g_c
+        emit(rec)
+        if change <= tol_obj:
+            return res, "obj"
+    if rec.grad_norm <= tol_grad:
+        return res, "grad"
+    return res, "max_iter"
+
+
+def _lbfgs(
+    game: Game,
+    demos: Sequence[Demonstration],
+    settings: QLKSettings,
+    theta: np.ndarray,
+    l2: float,
+    max_iter: int,
+    tol_grad: float,
+    tol_obj: float,
+    kw: dict,
+    emit: Callable[[IterationRecord], None],
+) -> tuple[ObjectiveResult, str]:
+    from scipy.optimize import minimize
+
+    cache: dict[bytes, tuple[ObjectiveResult, float, np.ndarray]] = {}
+    last: list[Hierarchy | None] = [None]
+
+    def evaluate(x: np.ndarray) -> tuple[ObjectiveResult, float, np.ndarray]:
+        key = np.asarray(x, dtype=np.float64).tobytes()
+        if key not in cache:
+            res = objective(game, x, demos, settings, warm=last[0], **kw)
+            last[0] = res.hierarchy
+            _, f, g = _record(0, res, np.asarray(x, dtype=np.float64), l2, float("nan"))
+            cache.clear()
+            cache[key] = (res, f, g)
+        return cache[key]
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        _, f, g = evaluate(x)
+        return -f, -g
+
+    res0, _, _ = evaluate(theta)
+    emit(_record(0, res0, theta, l2, float("nan"))[0])
+    count = [0]
+
+    def on_iter(xk: np.ndarray) -> None:
+        count[0] += 1
+        res, _, _ = evaluate(xk)
+        emit(_record(count[0], res, np.array(xk, dtype=np.float64), l2, float("nan"))[0])
+
+    if int(max_iter) == 0:
+        return res0, "max_iter"
+    out = minimize(
+        fun,
+        theta,
+        jac=True,
+        method="L-BFGS-B",
+        callback=on_iter,
+        options={"maxiter": int(max_iter), "gtol": tol_grad, "ftol": tol_obj},
+    )
+    res, _, g = evaluate(out.x)
+    if float(np.linalg.norm(g)) <= tol_grad:
+        reason = "grad"
+    elif out.nit >= int(max_iter):
+        reason = "max_iter"
+    elif out.success:
+        reason = "obj"
+    else:
+        reason = str(out.message)
+    return res, reason
+
+
+class Learner:
+    """Holds the game, settings and hyperparameters; :meth:`fit` runs :func:`fit_qlk`."""
+
+    def __init__(
+        self,
+        game: Game,
+        settings: QLKSettings,
+        *,
+        learning_rate: float = 0.5,
+        l2: float = 0.0,
+        max_iter: int = 200,
+        tol_grad: float = 1e-6,
+        tol_obj: float = 1e-10,
+        method: Literal["gd", "lbfgs"] = "gd",
+        prior: np.ndarray | Sequence[float] | None = None,
+        fixed_levels: Sequence[int] | None = None,
+    ) -> None:
+        self.game = game
+        self.settings = settings
+        self.options = {
+            "learning_rate": learning_rate,
+            "l2": l2,
+            "max_iter": max_iter,
+            "tol_grad": tol_grad,
+            "tol_obj": tol_obj,
+            "method": method,
+            "prior": prior,
+            "fixed_levels": fixed_levels,
+        }
+
+    def fit(
+        self,
+        demos: Sequence[Demonstration],
+        *,
+        rng: np.random.Generator,
+        init: np.ndarray | Sequence[float] | None = None,
+        callback: Callable[[IterationRecord], None] | None = None,
+        progress: bool = False,
+    ) -> FitResult:
+        """One fit from ``init`` (or a random start drawn from ``rng``)."""
+        return fit_qlk(
+            self.game, demos, self.settings, rng=rng, init=init, callback=callback,
+            progress=progress, **self.options,  # type: ignore[arg-type]
+        )  # fmt: skip
+
+    def fit_trials(
+        self,
+        demos: Sequence[Demonstration],
+        *,
+        rng: np.random.Generator,
+        n_trials: int,
+        callback: Callable[[IterationRecord], None] | None = None,
+    ) -> tuple[FitResult, list[FitResult]]:
+        """``n_trials`` random restarts; returns the best (highest ``F``) and all."""
+        if n_trials < 1:
+            raise ValueError(f"n_trials: expected >= 1, got {n_trials}")
+        fits = [self.fit(demos, rng=rng, callback=callback) for _ in range(n_trials)]
+        best = max(fits, key=lambda r: r.history.records[-1].regularised)
+        return best, fits

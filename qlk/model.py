@@ -1,0 +1,270 @@
+"""Persistence of learned models as versioned JSON.
+
+A :class:`LearnedModel` holds everything needed to use a learned reward again: the
+algorithm, the game's name and the config its factory needs (``qlk.games.make_game(name,
+**config)``), the per-agent weights, the rationality, the level set, the smooth-max
+settings, the final level posteriors and the training history. Files are written
+atomically; loading checks the schema version and every key.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qlk.game import Game
+from qlk.hierarchy import QLKSettings
+from qlk.learner import FitResult
+from qlk.smoothmax import SmoothMax
+
+__all__ = ["SCHEMA_VERSION", "LearnedModel", "load_model", "model_from_fit", "save_model"]
+
+SCHEMA_VERSION = 1
+"""Version of the JSON layout written by :func:`save_model`."""
+
+_HISTORY_KEYS = ("objective", "regularised", "marginal_loglik", "grad_norm", "weights")
+
+
+def _finite(values: np.ndarray, what: str) -> None:
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"{what}: non-finite value")
+
+
+@dataclass(frozen=True)
+class LearnedModel:
+    """A learned reward model (validated on construction)."""
+
+    algorithm: str
+    """Learning algorithm, e.g. ``"qlk"``, ``"pr2-maxent"``, ``"lf-maxent"``."""
+    game_name: str
+    """Game factory name (``qlk.games.make_game(game_name, **game_config)``)."""
+    game_config: dict[str, Any]
+    """Keyword arguments of the game factory (JSON-serialisable)."""
+    weights: tuple[tuple[float, ...], ...]
+    """Per-agent reward weights ``w_i[f]``."""
+    rationality: tuple[float, ...]
+    """Per-agent lambda."""
+    levels: tuple[int, ...]
+    """Level set K (axis ``k`` of ``posteriors``)."""
+    smooth: SmoothMax
+    """Smooth-max settings used in training."""
+    posteriors: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 0)))
+    """Final level posteriors ``posteriors[d, i, k]`` of the training demonstrations."""
+    history: dict[str, list[Any]] = field(default_factory=dict)
+    """Per-iteration training history: lists under ``objective``, ``regularised``,
+    ``marginal_loglik``, ``grad_norm`` and ``weights`` (flat theta per iteration)."""
+    agent_names: tuple[str, ...] = ()
+    """Agent names (optional)."""
+    feature_names: tuple[tuple[str, ...], ...] = ()
+    """Per-agent feature names (optional)."""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Free JSON-serialisable metadata (seed, metrics, ...)."""
+    schema_version: int = SCHEMA_VERSION
+    """JSON schema version."""
+
+    def __post_init__(self) -> None:
+        if self.schema_version != SCHEMA_VERSION:
+            raise ValueError(
+                f"schema_version: expected {SCHEMA_VERSION}, got {self.schema_version!r}"
+            )
+        for name in ("algorithm", "game_name"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise TypeError(f"{name}: expected a non-empty string")
+        weights = tuple(tuple(float(x) for x in w) for w in self.weights)
+        if len(weights) < 2 or any(len(w) == 0 for w in weights):
+            raise ValueError("weights: expected one non-empty weight vector per agent (n >= 2)")
+        _finite(np.concatenate([np.array(w) for w in weights]), "weights")
+        object.__setattr__(self, "weights", weights)
+        n = len(weights)
+        lam = tuple(float(x) for x in self.rationality)
+        if len(lam) != n or not all(math.isfinite(x) and x > 0 for x in lam):
+            raise ValueError(f"rationality: expected {n} finite values > 0, got {lam}")
+        object.__setattr__(self, "rationality", lam)
+        levels = tuple(int(k) for k in self.levels)
+        if not levels or any(k < 0 for k in levels) or len(set(levels)) != len(levels):
+            raise ValueError(f"levels: expected distinct non-negative ints, got {levels}")
+        object.__setattr__(self, "levels", levels)
+        if not isinstance(self.smooth, SmoothMax):
+            raise TypeError(f"smooth: expected a SmoothMax, got {type(self.smooth).__name__}")
+        post = np.asarray(self.posteriors, dtype=np.float64)
+        if post.size == 0:
+            post = np.zeros((0, n, len(levels)))
+        if post.ndim != 3 or post.shape[1:] != (n, len(levels)):
+            raise ValueError(
+                f"posteriors: expected shape [D, {n}, {len(levels)}], got {post.shape}"
+            )
+        _finite(post, "posteriors")
+        object.__setattr__(self, "posteriors", post)
+        if self.agent_names and len(self.agent_names) != n:
+            raise ValueError(f"agent_names: expected {n} names, got {len(self.agent_names)}")
+        object.__setattr__(self, "agent_names", tuple(str(a) for a in self.agent_names))
+        if self.feature_names:
+            fn = tuple(tuple(str(f) for f in names) for names in self.feature_names)
+            if len(fn) != n or any(len(f) != len(w) for f, w in zip(fn, weights)):
+                raise ValueError("feature_names: expected one name per weight of every agent")
+            object.__setattr__(self, "feature_names", fn)
+        if not isinstance(self.history, Mapping):
+            raise TypeError("history: expected a mapping of lists")
+        for key in ("game_config", "history", "extra"):
+            try:
+                json.dumps(getattr(self, key), allow_nan=False)
+            except (TypeError, ValueError) as exc:
+                raise TypeError(f"{key}: not JSON-serialisable ({exc})") from exc
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The flat weight vector ``[w_1, ..., w_n]``."""
+        return np.concatenate([np.array(w) for w in self.weights])
+
+    def settings(self, **overrides: Any) -> QLKSettings:
+        """The :class:`QLKSettings` of this model (keyword overrides, e.g. ``backend``)."""
+        kw: dict[str, Any] = {
+            "levels": self.levels,
+            "rationality": self.rationality,
+            "smooth": self.smooth,
+        }
+        kw.update(overrides)
+        return QLKSettings(**kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dictionary (the file layout)."""
+        return {
+            "schema_version": self.schema_version,
+            "algorithm": self.algorithm,
+            "game_name": self.game_name,
+            "game_config": self.game_config,
+            "weights": [list(w) for w in self.weights],
+            "rationality": list(self.rationality),
+            "levels": list(self.levels),
+            "smooth": {
+                "kind": self.smooth.kind,
+                "temperature": self.smooth.temperature,
+                "kappa": self.smooth.kappa,
+            },
+            "posteriors": self.posteriors.tolist(),
+            "history": self.history,
+            "agent_names": list(self.agent_names),
+            "feature_names": [list(f) for f in self.feature_names],
+            "extra": self.extra,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<dict>") -> LearnedModel:
+        """Rebuild from :meth:`to_dict` output.
+
+        Raises:
+            ValueError: naming ``source`` and the key for a wrong schema version, a missing
+                key or a bad value.
+        """
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{source}: expected a JSON object at top level")
+        version = data.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise ValueError(
+                f"{source}: key 'schema_version': expected {SCHEMA_VERSION}, got {version!r}"
+            )
+        required = ("algorithm", "game_name", "game_config", "weights", "rationality", "levels")
+        for key in (*required, "smooth"):
+            if key not in data:
+                raise ValueError(f"{source}: missing key {key!r}")
+        sm = data["smooth"]
+        try:
+            smooth = SmoothMax(
+                kind=sm["kind"], temperature=sm.get("temperature"), kappa=sm.get("kappa", 100.0)
+            )
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"{source}: key 'smooth': {exc}") from exc
+        try:
+            return cls(
+                algorithm=data["algorithm"],
+                game_name=data["game_name"],
+                game_config=dict(data["game_config"]),
+                weights=tuple(tuple(w) for w in data["weights"]),
+                rationality=tuple(data["rationality"]),
+                levels=tuple(data["levels"]),
+                smooth=smooth,
+                posteriors=np.array(data.get("posteriors", []), dtype=np.float64),
+                history=dict(data.get("history", {})),
+                agent_names=tuple(data.get("agent_names", ())),
+                feature_names=tuple(tuple(f) for f in data.get("feature_names", ())),
+                extra=dict(data.get("extra", {})),
+            )
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: {exc}") from exc
+
+
+def model_from_fit(
+    fit: FitResult,
+    game: Game,
+    settings: QLKSettings,
+    *,
+    algorithm: str = "qlk",
+    game_config: Mapping[str, Any] | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> LearnedModel:
+    """Package a :class:`~qlk.learner.FitResult` as a :class:`LearnedModel`."""
+    hist = fit.history
+    history = {
+        "objective": hist.objective.tolist(),
+        "regularised": [r.regularised for r in hist.records],
+        "marginal_loglik": hist.marginal_loglik.tolist(),
+        "grad_norm": [r.grad_norm for r in hist.records],
+        "weights": hist.weights.tolist(),
+    }
+    assert set(history) == set(_HISTORY_KEYS)
+    return LearnedModel(
+        algorithm=algorithm,
+        game_name=game.name,
+        game_config=dict(game_config or {}),
+        weights=tuple(tuple(float(x) for x in w) for w in fit.weights),
+        rationality=settings.rationalities(game.n_agents),
+        levels=fit.levels,
+        smooth=settings.smooth,
+        posteriors=fit.posterior,
+        history=history,
+        agent_names=game.agent_names,
+        feature_names=game.feature_names,
+        extra=dict(extra or {}),
+    )
+
+
+def save_model(path: str | os.PathLike[str], model: LearnedModel) -> Path:
+    """Write ``model`` as JSON to ``path`` atomically (temp file + ``os.replace``)."""
+    path = Path(path)
+    text = json.dumps(model.to_dict(), indent=1, allow_nan=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_model(path: str | os.PathLike[str]) -> LearnedModel:
+    """Read a model written by :func:`save_model`.
+
+    Raises:
+        ValueError: corrupt JSON (with line), wrong schema version, missing or bad keys;
+            the message names the file.
+        FileNotFoundError: if ``path`` does not exist.
+    """
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: corrupt JSON at line {exc.lineno}: {exc.msg}") from exc
+    return LearnedModel.from_dict(data, source=str(path))
