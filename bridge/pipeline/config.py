@@ -63,6 +63,12 @@ def _is_num(value: Any) -> bool:
 
 def _check(kind: str, value: Any, key: str) -> Any:
     """Validate and normalise one value of the given kind; ``key`` names it in errors."""
+    if kind.startswith("opt:"):
+        return None if value is None else _check(kind[4:], value, key)
+    if kind == "float":
+        if not _is_num(value) or not math.isfinite(value):
+            raise ValueError(f"{key}: expected a finite number, got {_fmt(value)}")
+        return float(value)
     if kind == "pos_int":
         if not _is_int(value) or value <= 0:
             raise ValueError(f"{key}: expected a positive integer, got {_fmt(value)}")
@@ -196,6 +202,39 @@ class GridConfig(_Section):
     """Speed cells of car 1."""
     n_v2: int = _f("int_ge2", 5)
     """Speed cells of car 2."""
+    x1_min: float | None = _f("opt:float", None)
+    """Car 1's first cell [m] (merge frame, 0 = end of the ending lane); unset = game default."""
+    x2_min: float | None = _f("opt:float", None)
+    """Car 2's first cell [m]; unset = game default."""
+    lane_width: float | None = _f("opt:pos_float", None)
+    """Ending-lane to target-lane centre distance [m]; unset = game default."""
+    v_max: float | None = _f("opt:pos_float", None)
+    """Top speed level [m/s]; unset = game default."""
+    accelerations: tuple[float, ...] | None = _f("opt:list:float", None)
+    """Longitudinal accelerations [m/s^2] (must contain 0); unset = game default."""
+    d_safe: float | None = _f("opt:pos_float", None)
+    """Safety distance of the safety feature [m]; unset = game default."""
+    gamma: float | None = _f("opt:unit_open", None)
+    """Discount factor; unset = game default."""
+
+    def merge_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :class:`qlk.games.MergeConfig` (unset fields left out)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if v is not None:
+                out[f.name] = v
+        return out
+
+    def _validate(self) -> None:
+        try:
+            from qlk.games import MergeConfig
+        except ImportError:  # pragma: no cover - the games package is part of this project
+            return
+        try:
+            MergeConfig(**self.merge_kwargs())
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{self.SECTION}.{exc}") from exc
 
     @property
     def n_states(self) -> int:
@@ -216,8 +255,16 @@ class LearnerConfig(_Section):
     """Optimiser iterations per restart (ours; the paper does not state it)."""
     restarts: int = _f("pos_int", 5)
     """Random restarts per algorithm (the paper's Fig. 6 shows weight histories over restarts)."""
-    tol: float = _f("nonneg_float", 1e-6)
-    """Stop when the objective improves by less than this between iterations."""
+    learning_rate: float = _f("pos_float", 0.5)
+    """Gradient-ascent step on the per-transition objective (ours; not stated in the paper)."""
+    method: str = _f("choice:gd|lbfgs", "gd")
+    """Optimiser: gradient ascent (``gd``, the paper's) or L-BFGS-B (``lbfgs``)."""
+    l2: float = _f("nonneg_float", 0.0)
+    """L2 penalty on the weights."""
+    rationality: float = _f("pos_float", 1.0)
+    """Quantal rationality lambda of every agent [1/reward]."""
+    tol_grad: float = _f("nonneg_float", 1e-6)
+    """Stop when the gradient norm falls below this."""
     seed: int = _f("nonneg_int", 0)
     """Seed of the initial weights of the restarts."""
     backend: str = _f("choice:fast|reference", "fast")
@@ -235,11 +282,12 @@ class SimulationConfig(_Section):
     """SUMO ``--seed`` (and controller sampling seed) of each run."""
     demand: tuple[float, ...] = _f("list:pos_float", (1.0,))
     """Background-traffic demand levels as factors of the scenario's route flows."""
-    action: str = _f("choice:sample|greedy", "sample")
-    """Controllers sample their ql-k policy with the run's generator, or take the most likely
-    action."""
-    online_levels: bool = _f("bool", True)
-    """Infer each car's level online (Bayes posterior, paper eq. 5) instead of fixing it."""
+    action: str = _f("choice:sample|argmax", "sample")
+    """Controllers sample their ql-k policy with the run's generator (``sample``), or take the
+    most likely action (``argmax``)."""
+    levels: str = _f("choice:online|fixed", "online")
+    """``online``: infer each car's level from its actions (Bayes posterior, paper eq. 5);
+    ``fixed``: the level learned for it."""
     step_length: float = _f("pos_float", 0.5)
     """SUMO step length [s]; the game's sampling period is 0.5 s."""
 

@@ -1,0 +1,94 @@
+"""``qlk-sumo run | batch | report | demo``: experiments end to end (:mod:`bridge.pipeline`)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+__all__ = ["register"]
+
+
+def _run(args: argparse.Namespace) -> int:
+    from bridge.pipeline.config import load_config
+    from bridge.pipeline.stages import STAGES, run_experiment
+
+    if args.stage is not None and args.stage not in STAGES:
+        raise ValueError(f"--stage: expected one of {', '.join(STAGES)}, got {args.stage!r}")
+    cfg = load_config(args.experiment)
+    if args.out:
+        from dataclasses import replace
+
+        cfg = replace(cfg, output=args.out)
+    run_experiment(cfg, stage=args.stage, progress=not args.quiet, force=args.force)
+    return 0
+
+
+def _batch(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from bridge.pipeline.config import load_config
+    from bridge.pipeline.stages import run_experiment
+
+    cfg = load_config(args.experiment)
+    batch = cfg.batch
+    if args.workers is not None:
+        batch = replace(batch, workers=args.workers)
+    if args.backend is not None:
+        batch = replace(batch, backend=args.backend)
+    if args.address is not None:
+        batch = replace(batch, address=args.address)
+    cfg = replace(cfg, batch=batch)
+    if args.out:
+        cfg = replace(cfg, output=args.out)
+    run_experiment(cfg, stage="simulate", progress=not args.quiet, resume=args.resume,
+                   upstream=True)
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from bridge.pipeline.stages import regenerate_report
+
+    regenerate_report(args.run_dir)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from bridge.pipeline.demo import run_demo
+
+    return run_demo(out=args.out, progress=not args.quiet)
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``run``, ``batch``, ``report`` and ``demo`` sub-commands."""
+    p = subparsers.add_parser("run", help="run an experiment (all stages, or one with --stage)")
+    p.add_argument("experiment", help="experiment TOML file (see experiments/)")
+    p.add_argument("--stage", default=None,
+                   help="run only this stage: network, recording, extract, learn, simulate, "
+                        "analyse, report")
+    p.add_argument("--out", default=None, help="override [experiment] output")
+    p.add_argument("--force", action="store_true", help="rerun stages even if up to date")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_run)
+
+    p = subparsers.add_parser(
+        "batch", help="run the co-simulation batch (seeds x scenarios x models x demand levels)")
+    p.add_argument("experiment", help="experiment TOML file")
+    p.add_argument("--workers", type=int, default=None, help="parallel worker processes")
+    p.add_argument("--resume", action="store_true", help="rerun only missing or failed runs")
+    p.add_argument("--backend", choices=("process", "ray"), default=None,
+                   help="process pool on this machine (default) or a Ray cluster")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (default: a local Ray instance)")
+    p.add_argument("--out", default=None, help="override [experiment] output")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_batch)
+
+    p = subparsers.add_parser("report", help="regenerate the report (CSV, PNG) of a finished run")
+    p.add_argument("run_dir", help="run folder (the experiment's output)")
+    p.set_defaults(func=_report)
+
+    p = subparsers.add_parser(
+        "demo", help="the main job on the shipped data, small and fast (writes results/demo)")
+    p.add_argument("--out", default=None, help="output folder (default results/demo)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_demo)
