@@ -48,7 +48,8 @@ def test_table1_aggregation_and_format():
     t = aggregate_table1(runs)
     assert list(t["algorithm"]) == ["qlk", "lf"]  # paper order
     q = t.iloc[0]
-    assert q["n_runs"] == 2 and q["traj_score_m"] == 2.0 and q["decision_score"] == pytest.approx(0.9)
+    assert q["n_runs"] == 2 and q["traj_score_m"] == 2.0
+    assert q["decision_score"] == pytest.approx(0.9)
     assert q["traj_score_m_sd"] == pytest.approx(np.sqrt(2.0))
     assert t.iloc[1]["traj_score_m_sd"] == 0.0
     assert "seed" not in t.columns
