@@ -1,0 +1,404 @@
+"""Merge-pair demonstrations of the merge game from track data.
+
+Pipeline (:func:`extract_interactions`): map the tracks to the merge frame and find merge
+pairs (:mod:`bridge.data.pairs`), resample each pair to the game's 0.5 s steps, snap it to
+the grid of :class:`qlk.games.merge.MergeGrid`, infer the actions, and build a
+:class:`qlk.Demonstration` that is consistent with the game's transition table.
+
+Snapping (:func:`snap_pair`), per car ``i``, step ``t``:
+
+* position cell ``c_i[t] = round((x_i[t] - x_min) / dx)`` clipped to the grid, ``x`` the
+  front bumper's ``s`` (the game's coordinate);
+* speed level ``j_i[t] = c_i[t] - c_i[t-1]``: the grid's own speed, the cell displacement
+  over the step (the game moves a car at level ``j`` by ``j`` cells per step, with the
+  *new* speed, ``x' = x + v' dt``), clipped to ``[0, n_v - 1]``; in the exit cell, or
+  when the position one step before the interaction is unknown, the nearest level to the
+  measured speed ``hypot(vx, vy)``. The snapping error in ``v`` compares the level with
+  the measured speed;
+* lateral cell ``y1[t] = round(lat1[t] / dy)`` clipped to ``[0, n_y1 - 1]``.
+
+Each observed transition is checked with ``MergeGrid.infer_action``: the *exact share* is
+the fraction of steps whose inferred action reproduces the next snapped state. Where none
+does, the demonstration follows the grid path nearest to the snapped observation:
+``MergeGrid.track`` on the snapped cells' values, which takes at every step the joint action
+whose successor is nearest (cell units, summed over the five coordinates) to the next
+snapped state -- the exact action whenever one exists, so exact stretches are copied
+unchanged, and after a miss the path rejoins the observation as soon as it is reachable.
+Every demonstration is therefore consistent with ``next_state`` by construction (and is
+checked with ``qlk.validate_demonstration``); the *on-path share* says how many of its
+states equal the snapped observation. A demonstration ends at its first terminal state.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bridge.data.pairs import (
+    STEP_MS,
+    MergePair,
+    PairingConfig,
+    find_merge_pairs,
+    map_to_merge_frame,
+)
+from qlk.demonstration import Demonstration, validate_demonstration
+from qlk.games.merge import MergeConfig, MergeGame, MergeGrid, make_merge_game
+
+__all__ = [
+    "SPLITS",
+    "ExtractionReport",
+    "Interaction",
+    "extract_interactions",
+    "pairing_for_grid",
+    "snap_pair",
+    "split_interactions",
+]
+
+SPLITS: tuple[str, ...] = ("train", "test", "spare")
+_COORDS = ("x1", "lat1", "x2", "v1", "v2")
+
+
+@dataclass(frozen=True)
+class Interaction:
+    """One merge pair as a demonstration of the merge game, with its continuous trajectory."""
+
+    interaction_id: int
+    """Index of the interaction in the extraction (0, 1, ...)."""
+    pair: MergePair
+    """Cars, roles, times and labels."""
+    demonstration: Demonstration
+    """The grid demonstration (agents car1 = merger, car2 = target)."""
+    trajectory: pd.DataFrame = field(repr=False)
+    """Per step ``t`` of the demonstration: time [s] and, per car k in (1, 2), ``x{k}``,
+    ``y{k}`` (dataset frame, centre) [m], ``s{k}`` (front bumper) [m], ``lat{k}`` [m],
+    ``v{k}`` [m/s], ``a{k}`` [m/s^2], ``lane{k}``; the snapped observation ``observed``,
+    ``exact`` (the step's observed transition is reproducible) and ``on_path``."""
+    snap_error: np.ndarray = field(repr=False)
+    """Snapping error ``[T + 1, 5]`` per coordinate (x1, lat1, x2 [m], v1, v2 [m/s])."""
+    split: str = "spare"
+    """``train``, ``test`` or ``spare``."""
+
+    def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(f"split: expected one of {SPLITS}, got {self.split!r}")
+        n = self.demonstration.n_steps + 1
+        if len(self.trajectory) != n or self.snap_error.shape != (n, 5):
+            raise ValueError("trajectory/snap_error: expected one row per demonstration state")
+
+
+@dataclass(frozen=True)
+class ExtractionReport:
+    """Figures of one extraction."""
+
+    mergers: int
+    """Vehicles that merged from the ending into the target lane."""
+    pairs_found: int
+    """Merge pairs found by the pairing rule."""
+    interactions: int
+    """Pairs turned into demonstrations (with at least one transition)."""
+    dropped: dict[str, int]
+    """Mergers or pairs dropped, by reason."""
+    steps: int
+    """Transitions over all demonstrations."""
+    exact_share: float
+    """Share of observed transitions reproduced exactly by an inferred action."""
+    on_path_share: float
+    """Share of demonstration states equal to the snapped observation."""
+    snap_error_cells: tuple[float, float, float, float, float]
+    """Mean snapping error per coordinate (x1, lat1, x2, v1, v2) in grid cells."""
+    miss_reasons: dict[str, int]
+    """Non-reproducible transitions by cause (a transition may have several)."""
+    decisions: dict[str, int]
+    """Interactions per merger decision (``merge-ahead``/``merge-behind``)."""
+    splits: dict[str, int]
+    """Interactions per split."""
+
+    @property
+    def snap_error_mean(self) -> float:
+        """Mean snapping error over the five coordinates, in grid cells."""
+        return float(np.mean(self.snap_error_cells))
+
+    def summary(self) -> str:
+        """A few lines for the command line."""
+        err = ", ".join(f"{c} {e:.3f}" for c, e in zip(_COORDS, self.snap_error_cells))
+        return "\n".join(
+            [
+                f"extract: {self.mergers} mergers, {self.pairs_found} pairs, "
+                f"{self.interactions} interactions, {self.steps} steps",
+                f"  splits: {self.splits}; decisions: {self.decisions}",
+                f"  exact share {self.exact_share:.4f}; on-path share {self.on_path_share:.4f}",
+                f"  mean snapping error {self.snap_error_mean:.3f} cells ({err})",
+                f"  misses by cause: {self.miss_reasons}; dropped: {self.dropped}",
+            ]
+        )
+
+
+def pairing_for_grid(config: MergeConfig, **overrides: Any) -> PairingConfig:
+    """A :class:`PairingConfig` whose grid range is that of ``config`` (car 1's and 2's)."""
+    kw: dict[str, Any] = dict(
+        x_min=max(config.x1_min, config.x2_min), x_max=min(config.x1_max, config.x2_max)
+    )
+    kw.update(overrides)
+    return PairingConfig(**kw)
+
+
+def snap_pair(
+    grid: MergeGrid,
+    x1: np.ndarray,
+    lat1: np.ndarray,
+    x2: np.ndarray,
+    v1: np.ndarray,
+    v2: np.ndarray,
+    *,
+    x1_before: float = float("nan"),
+    x2_before: float = float("nan"),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Snap a continuous pair trajectory to grid cells (rules in the module docstring).
+
+    Args:
+        grid: the merge grid.
+        x1: car 1 front-bumper ``s`` per step ``[T + 1]`` [m].
+        lat1: car 1 lateral offset per step ``[T + 1]`` [m].
+        x2: car 2 front-bumper ``s`` per step ``[T + 1]`` [m].
+        v1: car 1 measured speed per step ``[T + 1]`` [m/s].
+        v2: car 2 measured speed per step ``[T + 1]`` [m/s].
+        x1_before: car 1's ``s`` one step before the first (NaN if unknown) [m].
+        x2_before: car 2's ``s`` one step before the first (NaN if unknown) [m].
+
+    Returns:
+        ``(states[T + 1], cells[T + 1, 5], snap_error[T + 1, 5])``: snapped states, their
+        cells ``(c1, y1, c2, j1, j2)`` and the absolute errors (x1, lat1, x2 [m], v1, v2
+        [m/s]).
+    """
+    cfg = grid.config
+    cols = [np.asarray(c, dtype=np.float64) for c in (x1, lat1, x2, v1, v2)]
+    n = cols[0].shape
+    for name, c in zip(_COORDS, cols):
+        if c.ndim != 1 or c.shape != n or c.size == 0:
+            raise ValueError(f"{name}: expected a 1-D array of the same length >= 1")
+        if not np.all(np.isfinite(c)):
+            raise ValueError(f"{name}: non-finite value")
+
+    def pos_cell(x: np.ndarray, x0: float, dx: float, nx: int) -> np.ndarray:
+        return np.clip(np.rint((x - x0) / dx), 0, nx - 1).astype(np.int64)
+
+    def levels(
+        c: np.ndarray,
+        before: float,
+        v: np.ndarray,
+        x0: float,
+        dx: float,
+        nx: int,
+        dv: float,
+        nv: int,
+    ) -> np.ndarray:
+        prev = np.empty_like(c)
+        prev[1:] = c[:-1]
+        meas = np.clip(np.rint(v / dv), 0, nv - 1).astype(np.int64)
+        j = np.clip(c - prev, 0, nv - 1)
+        if np.isfinite(before):
+            prev[0] = pos_cell(np.array([before]), x0, dx, nx)[0]
+            j[0] = np.clip(c[0] - prev[0], 0, nv - 1)
+        else:
+            j[0] = meas[0]
+        exit_cell = c == nx - 1
+        j[exit_cell] = np.clip(np.maximum(meas, c - prev), 0, nv - 1)[exit_cell]
+        return j
+
+    c1 = pos_cell(cols[0], cfg.x1_min, cfg.dx1, cfg.n_x1)
+    c2 = pos_cell(cols[2], cfg.x2_min, cfg.dx2, cfg.n_x2)
+    y1 = np.clip(np.rint(cols[1] / cfg.dy1), 0, cfg.n_y1 - 1).astype(np.int64)
+    j1 = levels(c1, x1_before, cols[3], cfg.x1_min, cfg.dx1, cfg.n_x1, cfg.dv1, cfg.n_v1)
+    j2 = levels(c2, x2_before, cols[4], cfg.x2_min, cfg.dx2, cfg.n_x2, cfg.dv2, cfg.n_v2)
+    cells = np.stack([c1, y1, c2, j1, j2], axis=1)
+    states = np.asarray(grid.cell_index(c1, y1, c2, j1, j2), dtype=np.int64)
+    values = np.stack(grid.decode(states), axis=1)
+    return states, cells, np.abs(values - np.stack(cols, axis=1))
+
+
+def _miss_reasons(grid: MergeGrid, cells: np.ndarray, t: int) -> list[str]:
+    """Why the observed transition ``t -> t + 1`` is not reproducible (cells ``[T+1, 5]``)."""
+    cfg = grid.config
+    c1, y1, c2, j1, j2 = (int(v) for v in cells[t])
+    n1, ny1, n2, nj1, nj2 = (int(v) for v in cells[t + 1])
+    out = []
+    for car, dj, lo, hi in ((1, nj1 - j1, j1, nj1), (2, nj2 - j2, j2, nj2)):
+        changes = cfg.level_changes(car)
+        n_v = cfg.n_v1 if car == 1 else cfg.n_v2
+        reachable = {min(max(lo + d, 0), n_v - 1) for d in changes}
+        if hi not in reachable:
+            out.append(f"car {car} speed change {dj:+d} levels")
+    if n1 != min(c1 + nj1, cfg.n_x1 - 1) or n2 != min(c2 + nj2, cfg.n_x2 - 1):
+        out.append("position not advanced by the new speed (stopped/reversing or clipped speed)")
+    if ny1 not in (y1, min(y1 + 1, cfg.n_y1 - 1)):
+        out.append("lateral move back or by more than one cell")
+    if not out:
+        out.append("terminal state")
+    return out
+
+
+def _car_series(rows: pd.DataFrame) -> pd.DataFrame:
+    """One car's rows on the 0.5 s grid, indexed by timestamp [ms], with acceleration."""
+    on = rows[rows["t_ms"] % STEP_MS == 0].set_index("t_ms").sort_index()
+    v = np.hypot(on["vx"].to_numpy(dtype=float), on["vy"].to_numpy(dtype=float))
+    t = on.index.to_numpy()
+    a = np.full(len(on), np.nan)
+    nxt = np.flatnonzero(np.diff(t) == STEP_MS)
+    a[nxt] = (v[nxt + 1] - v[nxt]) / (STEP_MS / 1000.0)
+    return on.assign(v=v, a=a)
+
+
+def _build(
+    k: int,
+    pair: MergePair,
+    mapped_by_agent: dict[tuple[str, int, str], pd.DataFrame],
+    mg: MergeGame,
+) -> tuple[Interaction | None, list[str]]:
+    """Interaction for one pair (None if shorter than one transition), miss reasons."""
+    grid = mg.grid
+    s1 = _car_series(mapped_by_agent[(pair.source, pair.case_id, pair.merger)])
+    s2 = _car_series(mapped_by_agent[(pair.source, pair.case_id, pair.target)])
+    times = np.arange(pair.start_ms, pair.end_ms + 1, STEP_MS)
+    r1, r2 = s1.loc[times], s2.loc[times]
+    before = pair.start_ms - STEP_MS
+    x1b = float(s1.loc[before, "s_front"]) if before in s1.index else float("nan")
+    x2b = float(s2.loc[before, "s_front"]) if before in s2.index else float("nan")
+    observed, cells, err = snap_pair(
+        grid,
+        r1["s_front"].to_numpy(),
+        r1["lat"].to_numpy(),
+        r2["s_front"].to_numpy(),
+        r1["v"].to_numpy(),
+        r2["v"].to_numpy(),
+        x1_before=x1b,
+        x2_before=x2b,
+    )
+    term = np.flatnonzero(mg.game.terminal[observed])
+    n_obs = int(term[0]) + 1 if term.size else len(observed)
+    observed, cells, err = observed[:n_obs], cells[:n_obs], err[:n_obs]
+    exact = np.zeros(n_obs, dtype=bool)  # exact[t]: transition t -> t+1 reproducible
+    for t in range(n_obs - 1):
+        exact[t] = grid.infer_action(int(observed[t]), int(observed[t + 1])) is not None
+    states, actions, _ = grid.track(*grid.decode(observed))
+    term = np.flatnonzero(mg.game.terminal[states])
+    n = int(term[0]) + 1 if term.size else len(states)
+    if n < 2:
+        return None, []
+    reasons = [r for t in range(n - 1) if not exact[t] for r in _miss_reasons(grid, cells, t)]
+    demo = Demonstration(states=states[:n], actions=actions[: n - 1], name=f"interaction-{k}")
+    validate_demonstration(mg.game, demo)
+    traj = pd.DataFrame({"time": times[:n] / 1000.0})
+    for car, r in ((1, r1), (2, r2)):
+        traj[f"x{car}"] = r["x"].to_numpy()[:n]
+        traj[f"y{car}"] = r["y"].to_numpy()[:n]
+        traj[f"s{car}"] = r["s_front"].to_numpy()[:n]
+        traj[f"lat{car}"] = r["lat"].to_numpy()[:n]
+        traj[f"v{car}"] = r["v"].to_numpy()[:n]
+        traj[f"a{car}"] = r["a"].to_numpy()[:n]
+        traj[f"lane{car}"] = r["lane"].to_numpy()[:n]
+    traj["observed"] = observed[:n]
+    traj["exact"] = pd.array([*exact[: n - 1].tolist(), None], dtype="boolean")
+    traj["on_path"] = states[:n] == observed[:n]
+    return Interaction(k, pair, demo, traj, err[:n]), reasons
+
+
+def split_interactions(
+    n: int, *, n_train: int = 30, n_test: int = 15, rng: np.random.Generator
+) -> np.ndarray:
+    """Split labels for ``n`` interactions (``train``, ``test`` or ``spare``).
+
+    A random permutation from ``rng``: its first ``n_train`` are train, the next ``n_test``
+    test, the rest spare.
+
+    Raises:
+        ValueError: fewer than ``n_train + n_test`` interactions (message says how many).
+    """
+    if n_train < 0 or n_test < 0:
+        raise ValueError(f"n_train/n_test: expected >= 0, got {n_train}, {n_test}")
+    if n < n_train + n_test:
+        raise ValueError(
+            f"n_train + n_test: {n_train} + {n_test} interactions requested, only {n} extracted"
+        )
+    labels = np.full(n, "spare", dtype=object)
+    perm = rng.permutation(n)
+    labels[perm[:n_train]] = "train"
+    labels[perm[n_train : n_train + n_test]] = "test"
+    return labels
+
+
+def extract_interactions(
+    tracks: pd.DataFrame,
+    zone: Any,
+    *,
+    merge_game: MergeGame | None = None,
+    pairing: PairingConfig | None = None,
+    n_train: int = 30,
+    n_test: int = 15,
+    rng: np.random.Generator,
+) -> tuple[list[Interaction], ExtractionReport]:
+    """Merge-pair demonstrations from track rows.
+
+    Args:
+        tracks: rows from :func:`bridge.data.tracks.read_tracks`.
+        zone: the merge zone (``sumo_scenarios.merge_zone``).
+        merge_game: the game to snap to (default ``make_merge_game()``).
+        pairing: pairing rule hyperparameters (default: :func:`pairing_for_grid` of the game).
+        n_train: training interactions.
+        n_test: test interactions.
+        rng: the generator of the split.
+
+    Returns:
+        ``(interactions, report)``; interactions in order of source, case and merge time.
+
+    Raises:
+        ValueError: fewer interactions than ``n_train + n_test``.
+    """
+    mg = make_merge_game() if merge_game is None else merge_game
+    cfg = pairing_for_grid(mg.config) if pairing is None else pairing
+    mapped = map_to_merge_frame(tracks, zone)
+    search = find_merge_pairs(mapped, config=cfg)
+    by_agent = {
+        (str(src), int(case), str(tid)): g
+        for (src, case, tid), g in mapped.groupby(["source", "case_id", "track_id"], sort=False)
+    }
+    built: list[Interaction] = []
+    reasons: Counter[str] = Counter()
+    dropped = Counter(search.dropped)
+    for pair in search.pairs:
+        inter, why = _build(len(built), pair, by_agent, mg)
+        if inter is None:
+            dropped["terminal state at the start"] += 1
+            continue
+        reasons.update(why)
+        built.append(inter)
+    labels = split_interactions(len(built), n_train=n_train, n_test=n_test, rng=rng)
+    built = [
+        Interaction(i.interaction_id, i.pair, i.demonstration, i.trajectory, i.snap_error, str(s))
+        for i, s in zip(built, labels)
+    ]
+    obs_steps = sum(i.demonstration.n_steps for i in built)
+    exact_steps = sum(int(i.trajectory["exact"].sum()) for i in built)
+    states = sum(len(i.trajectory) for i in built)
+    on_path = sum(int(i.trajectory["on_path"].sum()) for i in built)
+    cfgm = mg.config
+    unit = np.array([cfgm.dx1, cfgm.dy1, cfgm.dx2, cfgm.dv1, cfgm.dv2])
+    errs = np.concatenate([i.snap_error for i in built]) if built else np.zeros((0, 5))
+    mean_cells = tuple(float(e) for e in (errs / unit).mean(axis=0)) if len(errs) else (0.0,) * 5
+    report = ExtractionReport(
+        mergers=search.mergers,
+        pairs_found=len(search.pairs),
+        interactions=len(built),
+        dropped=dict(sorted(dropped.items())),
+        steps=sum(i.demonstration.n_steps for i in built),
+        exact_share=exact_steps / obs_steps if obs_steps else 0.0,
+        on_path_share=on_path / states if states else 0.0,
+        snap_error_cells=mean_cells,  # type: ignore[arg-type]
+        miss_reasons=dict(sorted(reasons.items())),
+        decisions=dict(sorted(Counter(i.pair.merger_decision for i in built).items())),
+        splits={s: int(np.sum(labels == s)) for s in SPLITS},
+    )
+    return built, report
