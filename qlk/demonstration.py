@@ -33,7 +33,7 @@ def _int_array(value: object, what: str, ndim: int) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Demonstration:
     """One demonstrated trajectory (validated for shape on construction).
 

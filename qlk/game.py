@@ -36,11 +36,12 @@ def _as_tuple_of_str(
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Game:
     """A finite, deterministic, n-agent general-sum stochastic game.
 
-    Validation happens on construction; arrays are stored read-only.
+    Validation happens on construction; arrays are stored read-only. Games compare and
+    hash by identity (so they can key caches).
     """
 
     next_state: np.ndarray

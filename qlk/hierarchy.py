@@ -121,7 +121,7 @@ class QLKSettings:
 
 
 # --------------------------------------------------------------------------- game tables
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PreparedGame:
     """Per-game tables that do not depend on the weights (cached by :func:`prepare_game`)."""
 
@@ -211,7 +211,7 @@ def _joint_policy(
 
 
 # --------------------------------------------------------------------------- hierarchy
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Part:
     """All agents' levels 0..k_max reasoning with one lambda (entries may be None)."""
 
@@ -222,7 +222,7 @@ class _Part:
     sweeps: list[list[int]]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Hierarchy:
     """A solved ql-k hierarchy (levels ``0..max(K)`` of every agent).
 

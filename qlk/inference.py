@@ -27,7 +27,7 @@ from qlk.hierarchy import Hierarchy
 __all__ = ["LevelPosterior", "level_posterior", "resolve_prior", "step_logliks"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LevelPosterior:
     """Level posterior of one demonstration (eq. 5) and its gradient."""
 

@@ -44,7 +44,7 @@ def normalize_weights(game: Game, theta: np.ndarray) -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class IterationRecord:
     """The state after one iteration (index 0 = the initial weights)."""
 
@@ -66,7 +66,7 @@ class IterationRecord:
     """Learning rate in use (gd) or ``nan`` (lbfgs)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class History:
     """Per-iteration records of a fit."""
 
@@ -97,7 +97,7 @@ class History:
         return np.array([r.posterior for r in self.records])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FitResult:
     """Result of :func:`fit_qlk`."""
 

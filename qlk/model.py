@@ -38,7 +38,7 @@ def _finite(values: np.ndarray, what: str) -> None:
         raise ValueError(f"{what}: non-finite value")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LearnedModel:
     """A learned reward model (validated on construction)."""
 

@@ -33,7 +33,7 @@ from qlk.inference import level_posterior, resolve_prior, step_logliks
 __all__ = ["ObjectiveResult", "objective"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ObjectiveResult:
     """Value and gradient of the objective at one weight vector."""
 

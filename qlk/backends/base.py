@@ -17,7 +17,7 @@ from qlk.smoothmax import SmoothMax
 __all__ = ["Backend", "LevelSolution"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LevelSolution:
     """Result of one level's value iteration (paper eq. 3) and forward gradient (eq. 6-7)."""
 
