@@ -1,0 +1,195 @@
+"""The fast (numba) backend against the reference on small games (max abs diff <= 1e-9)."""
+
+import numpy as np
+import pytest
+
+from qlk.backends import LevelSolution, get_backend
+from qlk.backends._order import get_ordering
+from qlk.games.merge import make_merge_game, small_merge_config
+from qlk.hierarchy import QLKSettings, solve_hierarchy
+from qlk.smoothmax import SmoothMax
+from tests.qlk.helpers import random_game
+
+REF = get_backend("reference")
+FAST = get_backend("fast")
+TOL = 1e-12
+LSE = SmoothMax("lse", temperature=0.6)
+PNORM = SmoothMax("pnorm", kappa=40.0)
+
+
+def _random_problem(rng, n_s=30, n_a=4, n_b=3, n_w=3, positive=False, n_term=3):
+    ns = rng.integers(0, n_s, size=(n_s, n_a, n_b))
+    cont = np.ones(n_s)
+    cont[rng.choice(n_s, size=n_term, replace=False)] = 0.0
+    return (ns, cont, *_draws(rng, n_s, n_b, n_w, positive))
+
+
+def _draws(rng, n_s, n_b, n_w, positive):
+    reward = rng.uniform(0.5, 1.5, n_s) if positive else rng.normal(size=n_s)
+    logits = rng.normal(size=(n_s, n_b))
+    pi = np.exp(logits) / np.exp(logits).sum(axis=1, keepdims=True)
+    dreward = rng.normal(size=(n_s, n_w))
+    dpi = 0.1 * rng.normal(size=(n_s, n_b, n_w))
+    dpi -= dpi.mean(axis=1, keepdims=True)
+    return reward, pi, dreward, dpi
+
+
+def _merge_problem(rng, positive=False, n_w=6):
+    game = make_merge_game(small_merge_config()).game
+    ns = np.ascontiguousarray(game.next_state.reshape(game.n_states, game.n_actions[0], -1))
+    ns.setflags(write=False)
+    cont = 1.0 - game.terminal.astype(float)
+    return (ns, cont, *_draws(rng, game.n_states, ns.shape[2], n_w, positive))
+
+
+def _both(ns, cont, reward, pi, gamma, smooth, method, **kw):
+    a = REF.solve_level(ns, reward, cont, pi, gamma=gamma, smooth=smooth, tol=TOL, **kw)
+    b = FAST.solve_level(
+        ns, reward, cont, pi, gamma=gamma, smooth=smooth, tol=TOL, method=method, **kw
+    )
+    return a, b
+
+
+def _assert_close(a: LevelSolution, b: LevelSolution) -> None:
+    assert isinstance(b, LevelSolution)
+    assert np.max(np.abs(a.q - b.q)) <= 1e-9
+    assert b.residual <= TOL
+    if a.dq is None:
+        assert b.dq is None
+    else:
+        assert b.dq is not None and b.dq.shape == a.dq.shape
+        assert np.max(np.abs(a.dq - b.dq)) <= 1e-9
+
+
+@pytest.mark.parametrize("method", ["jacobi", "ordered", "auto"])
+@pytest.mark.parametrize("smooth", [LSE, PNORM], ids=["lse", "pnorm"])
+@pytest.mark.parametrize("grad", ["none", "dreward", "dpi"])
+def test_random_games_match_reference(method, smooth, grad):
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        ns, cont, reward, pi, dr, dpi = _random_problem(rng, positive=smooth.kind == "pnorm")
+        kw = {}
+        if grad != "none":
+            kw["dreward"] = dr
+        if grad == "dpi":
+            kw["dpi_others"] = dpi
+        a, b = _both(ns, cont, reward, pi, 0.8, smooth, method, **kw)
+        _assert_close(a, b)
+
+
+@pytest.mark.parametrize("smooth", [LSE, SmoothMax("pnorm", kappa=100.0)], ids=["lse", "pnorm"])
+def test_merge_grid_ordered_matches_reference(smooth):
+    rng = np.random.default_rng(5)
+    ns, cont, reward, pi, dr, dpi = _merge_problem(rng, positive=smooth.kind == "pnorm")
+    order = get_ordering(ns, cont > 0)
+    assert order.suitable(ns.shape[0]) and order.largest <= 8
+    a, b = _both(ns, cont, reward, pi, 0.9, smooth, "auto", dreward=dr, dpi_others=dpi)
+    _assert_close(a, b)
+    # one ordered pass plus one checking Jacobi sweep, for the value and the gradient
+    assert b.sweeps == 4 and a.sweeps > 400
+
+
+def test_jacobi_same_sweeps_as_reference_cold_and_warm():
+    rng = np.random.default_rng(2)
+    ns, cont, reward, pi, dr, dpi = _random_problem(rng)
+    a, b = _both(ns, cont, reward, pi, 0.85, LSE, "jacobi", dreward=dr, dpi_others=dpi)
+    assert a.sweeps == b.sweeps
+    # warm start from a perturbed solution: same iteration, same sweeps, same result
+    q0 = a.q + 1e-3 * rng.normal(size=a.q.shape)
+    dq0 = a.dq + 1e-3 * rng.normal(size=a.dq.shape)
+    kw = dict(dreward=dr, dpi_others=dpi, q_init=q0, dq_init=dq0)
+    a2, b2 = _both(ns, cont, reward, pi, 0.85, LSE, "jacobi", **kw)
+    _assert_close(a2, b2)
+    assert a2.sweeps == b2.sweeps < a.sweeps
+
+
+@pytest.mark.parametrize("method", ["ordered", "auto"])
+def test_ordered_warm_start(method):
+    rng = np.random.default_rng(8)
+    for problem in (_merge_problem(rng), _random_problem(rng)):
+        ns, cont, reward, pi, dr, dpi = problem
+        cold = FAST.solve_level(
+            ns, reward, cont, pi, gamma=0.9, smooth=LSE, tol=TOL, dreward=dr, method=method
+        )
+        q0 = cold.q + 0.1 * rng.normal(size=cold.q.shape)
+        dq0 = cold.dq + 0.1 * rng.normal(size=cold.dq.shape)
+        a, b = _both(
+            ns, cont, reward, pi, 0.9, LSE, method, dreward=dr, q_init=q0, dq_init=dq0
+        )
+        _assert_close(a, b)
+
+
+def test_deterministic():
+    rng = np.random.default_rng(4)
+    ns, cont, reward, pi, dr, dpi = _merge_problem(rng)
+    kw = dict(gamma=0.9, smooth=LSE, tol=1e-10, dreward=dr, dpi_others=dpi)
+    first = FAST.solve_level(ns, reward, cont, pi, **kw)
+    second = FAST.solve_level(ns, reward, cont, pi, **kw)
+    assert first.q.tobytes() == second.q.tobytes()
+    assert first.dq.tobytes() == second.dq.tobytes()
+
+
+def test_ordering_cache_follows_table_contents():
+    rng = np.random.default_rng(6)
+    ns, cont, reward, pi, _, _ = _merge_problem(rng)
+    table = np.array(ns)  # writeable copy: cached by contents
+    a = FAST.solve_level(table, reward, cont, pi, gamma=0.9, smooth=LSE, tol=TOL, method="ordered")
+    table[:, :, :] = table[::-1, :, :]  # a different game in the same array object
+    ref = REF.solve_level(table, reward, cont, pi, gamma=0.9, smooth=LSE, tol=TOL)
+    b = FAST.solve_level(table, reward, cont, pi, gamma=0.9, smooth=LSE, tol=TOL)
+    assert np.max(np.abs(b.q - ref.q)) <= 1e-9
+    assert np.max(np.abs(a.q - b.q)) > 1e-3
+
+
+@pytest.mark.parametrize("backend_kw", [{}, {"rationality": (1.0, 2.0)}])
+def test_hierarchy_with_fast_backend_matches_reference(backend_kw):
+    rng = np.random.default_rng(9)
+    game = random_game(rng, n_states=12, n_actions=(3, 2), n_terminal=2)
+    theta = rng.normal(size=game.n_weights)
+    out = {}
+    for name in ("reference", "fast"):
+        settings = QLKSettings(levels=(0, 1, 2), tol=TOL, backend=name, **backend_kw)
+        out[name] = solve_hierarchy(game, theta, settings, gradients=True)
+    ref, fast = out["reference"], out["fast"]
+    for i in range(game.n_agents):
+        for k in range(3):
+            assert np.max(np.abs(ref.pi[i][k] - fast.pi[i][k])) <= 1e-9
+            assert np.max(np.abs(ref.dq[i][k] - fast.dq[i][k])) <= 1e-9
+            assert np.max(np.abs(ref.dpi[i][k] - fast.dpi[i][k])) <= 1e-9
+
+
+def test_bad_input():
+    rng = np.random.default_rng(1)
+    ns, cont, reward, pi, dr, dpi = _random_problem(rng)
+    kw = dict(gamma=0.8, smooth=LSE)
+    with pytest.raises(ValueError, match="pi_others"):
+        FAST.solve_level(ns, reward, cont, pi[:, :2], **kw)
+    with pytest.raises(ValueError, match="reward"):
+        FAST.solve_level(ns, reward[:-1], cont, pi, **kw)
+    with pytest.raises(ValueError, match="next_state"):
+        FAST.solve_level(ns + 100, reward, cont, pi, **kw)
+    with pytest.raises(ValueError, match="q_init"):
+        FAST.solve_level(ns, reward, cont, pi, q_init=np.zeros((2, 2)), **kw)
+    with pytest.raises(ValueError, match="dpi_others"):
+        FAST.solve_level(ns, reward, cont, pi, dreward=dr, dpi_others=dpi[:, :, :1], **kw)
+    with pytest.raises(ValueError, match="dq_init"):
+        FAST.solve_level(ns, reward, cont, pi, dreward=dr, dq_init=np.zeros(3), **kw)
+    with pytest.raises(ValueError, match="method"):
+        FAST.solve_level(ns, reward, cont, pi, method="magic", **kw)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="temperature"):
+        FAST.solve_level(ns, reward, cont, pi, gamma=0.8, smooth=SmoothMax("lse"))
+    with pytest.raises(ValueError, match="kappa"):
+        FAST.solve_level(ns, reward, cont, pi, gamma=0.8, smooth=SmoothMax("pnorm", kappa=2.0))
+    with pytest.raises(RuntimeError, match="not converged after 3 sweeps"):
+        FAST.solve_level(ns, reward, cont, pi, max_sweeps=3, method="jacobi", **kw)
+
+
+@pytest.mark.parametrize("method", ["jacobi", "ordered"])
+def test_pnorm_refuses_non_positive_q(method):
+    rng = np.random.default_rng(3)
+    ns, cont, reward, pi, _, _ = _random_problem(rng)
+    reward = -np.abs(reward) - 0.1
+    with pytest.raises(ValueError, match="needs positive Q"):
+        REF.solve_level(ns, reward, cont, pi, gamma=0.8, smooth=PNORM)
+    with pytest.raises(ValueError, match="needs positive Q"):
+        FAST.solve_level(ns, reward, cont, pi, gamma=0.8, smooth=PNORM, method=method)
