@@ -26,6 +26,7 @@ import contextlib
 import io
 import socket
 import subprocess
+import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -99,6 +100,7 @@ class SumoConnection:
     api: Any
     args: list[str]
     _proc: subprocess.Popen[bytes] | None = None
+    _err: Any = None
     _closed: bool = False
 
     # domains, the same names in libsumo and traci
@@ -186,6 +188,29 @@ class SumoConnection:
                 if self._proc.poll() is None:
                     self._proc.kill()
                 self._proc.wait()
+            if self._err is not None:
+                self._err.close()
+
+
+def _stderr_of(conn: SumoConnection) -> str:
+    """SUMO's error output of a dead traci process (``""`` for libsumo or a live one)."""
+    proc = conn._proc
+    if proc is None or conn._err is None:
+        return ""
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        return ""
+    err = _read_err(conn._err)
+    return f" ({err})" if err else ""
+
+
+def _read_err(fh: Any) -> str:
+    try:
+        fh.seek(0)
+        return str(fh.read().decode(errors="replace").strip())
+    except (OSError, ValueError):
+        return ""
 
 
 def _backend_module(kind: str) -> Any:
@@ -227,10 +252,11 @@ def _start(args: list[str], kind: str) -> SumoConnection:
 
     binary = sumolib.checkBinary("sumo")
     port = _free_port()
+    err_file = tempfile.TemporaryFile()  # not a pipe: a chatty SUMO must never block
     proc = subprocess.Popen(
         [binary, *args, "--remote-port", str(port)],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        stderr=err_file,
     )
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # traci prints every retry
@@ -240,10 +266,11 @@ def _start(args: list[str], kind: str) -> SumoConnection:
     except Exception as exc:
         if proc.poll() is None:
             proc.kill()
-        _, err = proc.communicate()
-        msg = err.decode(errors="replace").strip() if err else str(exc)
+        proc.wait()
+        msg = _read_err(err_file) or str(exc)
+        err_file.close()
         raise SumoError(f"SUMO (traci) failed to start with {' '.join(args)}: {msg}") from exc
-    return SumoConnection(kind, api, args, _proc=proc)
+    return SumoConnection(kind, api, args, _proc=proc, _err=err_file)
 
 
 @contextlib.contextmanager
@@ -266,9 +293,14 @@ def open_sumo(
         raise ValueError(f"connection: expected one of {CONNECTIONS}, got {connection!r}")
     conn = _start(check_args(args), connection)
     try:
-        if step_length is not None and abs(conn.step_length() - step_length) > 1e-9:
+        try:
+            actual = conn.step_length()
+        except conn.exceptions as exc:
+            raise SumoError(f"SUMO ({connection}) failed to start with {' '.join(args)}: {exc}"
+                            + _stderr_of(conn)) from exc
+        if step_length is not None and abs(actual - step_length) > 1e-9:
             raise SumoError(
-                f"step length: SUMO runs with {conn.step_length()} s, expected {step_length} s"
+                f"step length: SUMO runs with {actual} s, expected {step_length} s"
             )
         yield conn
     finally:

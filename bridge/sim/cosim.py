@@ -149,6 +149,7 @@ class _Active:
     min_gap: float = math.inf
     ttc_min: float = math.inf
     collision: bool = False
+    pair_collision: bool = False
     collided_with: set[str] = field(default_factory=set)
 
 
@@ -400,6 +401,7 @@ def _control_pair(
     hit_ids = {vid for p in hits for vid in p}
     if hits:
         ap.collision = True
+        ap.pair_collision = ap.pair_collision or tuple(sorted((m.vid, g.vid))) in hits
         ap.collided_with.update(hit_ids - {m.vid, g.vid})
 
     reason: str | None = None
@@ -491,6 +493,7 @@ def _summary(ap: _Active, settings: CoSimSettings, reason: str) -> dict[str, Any
         "merge_time": "" if ap.merge_step is None else ap.merge_step * ap.dt,
         "min_gap": ap.min_gap,
         "collision": int(ap.collision),
+        "pair_collision": int(ap.pair_collision),
         "collided_with": ";".join(sorted(ap.collided_with)),
         "ttc_min": ap.ttc_min,
         "recorded_merger_decision": labels.get("merger_decision", ""),

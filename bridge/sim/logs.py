@@ -38,7 +38,8 @@ INTERACTION_COLUMNS: tuple[str, ...] = (
     "run_id", "interaction_id", "algorithm", "mode", "merger_id", "target_id", "start_time",
     "n_steps", "end_reason", "level_merger", "level_target", "level_source",
     "map_level_merger", "map_level_target", "merge_order", "merger_decision",
-    "target_decision", "merge_time", "min_gap", "collision", "collided_with", "ttc_min",
+    "target_decision", "merge_time", "min_gap", "collision", "pair_collision", "collided_with",
+    "ttc_min",
     "recorded_merger_decision", "recorded_target_decision",
 )  # fmt: skip
 

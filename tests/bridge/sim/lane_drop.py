@@ -26,8 +26,8 @@ NODES = """<nodes>
 </nodes>
 """
 EDGES = """<edges>
-  <edge id="up" from="A" to="B" numLanes="2" speed="30" width="3.5"/>
-  <edge id="down" from="B" to="C" numLanes="1" speed="30" width="3.5"/>
+  <edge id="up" from="A" to="B" numLanes="2" speed="15" width="3.5"/>
+  <edge id="down" from="B" to="C" numLanes="1" speed="15" width="3.5"/>
 </edges>
 """
 CONNECTIONS = """<connections>
@@ -35,8 +35,8 @@ CONNECTIONS = """<connections>
 </connections>
 """
 ROUTES = """<routes>
-  <vType id="car" length="4.5" width="1.8" maxSpeed="30" lcAccelLat="2" maxSpeedLat="1"/>
-  <vType id="qlk" length="4.5" width="1.8" maxSpeed="30" lcAccelLat="50" maxSpeedLat="5"/>
+  <vType id="car" length="4.5" width="1.8" maxSpeed="15" lcAccelLat="2" maxSpeedLat="1"/>
+  <vType id="qlk" length="4.5" width="1.8" maxSpeed="15" lcAccelLat="50" maxSpeedLat="5"/>
   <route id="main" edges="up down"/>
   {flows}
 </routes>

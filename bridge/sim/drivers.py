@@ -1,0 +1,199 @@
+"""Drivers from a saved model: the same bridge runs ours (ql-k), PR2-MaxEnt and LF-MaxEnt.
+
+:func:`load_driver_model` rebuilds the merge game from the model's ``game_name`` and
+``game_config`` and, for ql-k and PR2, solves the hierarchy of the learned weights once.
+:func:`make_factory` turns it into the :data:`~bridge.sim.cosim.ControllerFactory` of
+:func:`~bridge.sim.cosim.run_cosim`:
+
+* ``qlk``: each car is a :class:`~bridge.sim.controller.QlkController`. Fixed levels are,
+  in order of preference: ``fixed_levels`` if given; in replay, the MAP level of each car
+  under the model's level posterior (eq. 5) along the *recorded* interaction (the paper
+  regenerates trajectories with inferred levels); otherwise the most frequent MAP level
+  of the model's training posteriors. ``levels="online"``: one above the other car's
+  current MAP level (see :mod:`bridge.sim.controller`).
+* ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
+* ``lf``: :class:`~bridge.sim.lf.LfController`: best response to the other car's recorded
+  trajectory (replay) or a constant-speed prediction (live).
+
+For ``qlk`` and ``pr2`` the observer's level posterior over the model's level set is
+updated every step and logged.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bridge.sim.controller import ACTION_MODES, LEVEL_MODES, LevelBelief, QlkController
+from bridge.sim.cosim import ControllerFactory, PairControl
+from bridge.sim.lf import LfController
+from bridge.sim.pairs import PairSpec
+
+__all__ = ["ALGORITHMS", "DriverModel", "load_driver_model", "make_factory", "normalise_algorithm"]
+
+ALGORITHMS: dict[str, str] = {
+    "qlk": "qlk", "ours": "qlk", "pr2": "pr2", "pr2-maxent": "pr2", "lf": "lf",
+    "lf-maxent": "lf",
+}  # fmt: skip
+
+
+def normalise_algorithm(name: str) -> str:
+    """``qlk``, ``pr2`` or ``lf`` for a model's algorithm name.
+
+    Raises:
+        ValueError: unknown algorithm.
+    """
+    key = str(name).lower()
+    if key not in ALGORITHMS:
+        raise ValueError(f"algorithm: unknown {name!r}; expected one of {sorted(ALGORITHMS)}")
+    return ALGORITHMS[key]
+
+
+@dataclass(frozen=True)
+class DriverModel:
+    """A learned model made ready to drive: game, solved hierarchy, level set."""
+
+    model: Any
+    """The :class:`qlk.model.LearnedModel`."""
+    algorithm: str
+    """``qlk``, ``pr2`` or ``lf``."""
+    merge: Any
+    """The :class:`qlk.games.merge.MergeGame` of the model."""
+    hierarchy: Any
+    """Solved :class:`qlk.hierarchy.Hierarchy` (``None`` for ``lf``)."""
+    levels: tuple[int, ...]
+    """Level set K of the beliefs."""
+
+    @property
+    def n_levels(self) -> int:
+        """Number of level-posterior columns in the logs (0 for ``lf``)."""
+        return 0 if self.hierarchy is None else len(self.levels)
+
+
+def load_driver_model(model: Any, *, backend: str = "reference") -> DriverModel:
+    """Build a :class:`DriverModel` from a ``LearnedModel`` or a model JSON path.
+
+    Raises:
+        ValueError: the model is not a merge-game model, or has an unknown algorithm.
+    """
+    from qlk.games import MergeGame, make_game
+    from qlk.hierarchy import solve_hierarchy
+    from qlk.model import load_model
+
+    if isinstance(model, str | Path):
+        model = load_model(model)
+    algorithm = normalise_algorithm(model.algorithm)
+    merge = make_game(model.game_name, **model.game_config)
+    if not isinstance(merge, MergeGame):
+        raise ValueError(f"model: game {model.game_name!r} is not a merge game")
+    if algorithm == "lf":
+        return DriverModel(model, algorithm, merge, None, tuple(model.levels))
+    levels = tuple(model.levels)
+    if algorithm == "pr2":
+        levels = tuple(sorted(set(levels) | {0, 1}))
+    settings = model.settings(levels=levels, backend=backend)
+    hierarchy = solve_hierarchy(merge.game, model.theta, settings, gradients=False)
+    return DriverModel(model, algorithm, merge, hierarchy, settings.levels)
+
+
+def recorded_map_levels(dm: DriverModel, spec: PairSpec) -> tuple[int, int] | None:
+    """MAP level of each car along the recorded interaction (eq. 5), if it has grid data."""
+    from qlk.demonstration import Demonstration
+    from qlk.inference import level_posterior
+
+    rec = spec.record
+    if rec is None or rec.states is None or rec.actions is None or rec.n_steps == 0:
+        return None
+    demo = Demonstration(states=rec.states, actions=rec.actions, name=spec.interaction_id)
+    post = level_posterior(dm.hierarchy, demo, levels=dm.levels, gradients=False).final
+    return (dm.levels[int(np.argmax(post[0]))], dm.levels[int(np.argmax(post[1]))])
+
+
+def training_map_levels(dm: DriverModel) -> tuple[int, int]:
+    """Most frequent MAP level of each car over the model's training posteriors."""
+    post = np.asarray(dm.model.posteriors)
+    mlev = tuple(dm.model.levels)
+    out = []
+    for i in range(2):
+        if post.shape[0] == 0:
+            out.append(max(mlev))
+            continue
+        counts = Counter(int(mlev[int(np.argmax(p))]) for p in post[:, i, :])
+        out.append(min(counts, key=lambda k: (-counts[k], k)))
+    return out[0], out[1]
+
+
+def _other_cells(dm: DriverModel, spec: PairSpec | None, car: int) -> np.ndarray | None:
+    if spec is None or spec.record is None or spec.record.states is None:
+        return None
+    c = dm.merge.grid.cells(spec.record.states)
+    return np.stack([c[2], c[4]], axis=1) if car == 1 else np.stack([c[0], c[1], c[3]], axis=1)
+
+
+def make_factory(
+    dm: DriverModel,
+    *,
+    levels: str = "fixed",
+    action: str = "sample",
+    fixed_levels: tuple[int, int] | None = None,
+    lf_horizon: int = 20,
+) -> ControllerFactory:
+    """The controller factory of a driver model (rules in the module doc).
+
+    Raises:
+        ValueError: bad ``levels``/``action`` mode, or a fixed level outside the solved ones.
+    """
+    if levels not in LEVEL_MODES:
+        raise ValueError(f"levels: expected one of {LEVEL_MODES}, got {levels!r}")
+    if action not in ACTION_MODES:
+        raise ValueError(f"action: expected one of {ACTION_MODES}, got {action!r}")
+    model = dm.model
+    if dm.algorithm == "lf":
+
+        def lf_factory(pid: str, spec: PairSpec | None) -> PairControl:
+            ctrls = [
+                LfController(
+                    dm.merge, np.asarray(model.weights[car - 1]), model.rationality[car - 1],
+                    car, recorded_other=_other_cells(dm, spec, car), horizon=lf_horizon,
+                    action=action,
+                )  # fmt: skip
+                for car in (1, 2)
+            ]
+            return PairControl(ctrls[0], ctrls[1], None, (None, None), "fixed")
+
+        return lf_factory
+
+    h = dm.hierarchy
+    allowed = (1,) if dm.algorithm == "pr2" else dm.levels
+    if fixed_levels is not None:
+        for i, k in enumerate(fixed_levels):
+            if k not in allowed:
+                raise ValueError(f"fixed_levels[{i}]: {k} is not one of {allowed}")
+
+    def factory(pid: str, spec: PairSpec | None) -> PairControl:
+        if dm.algorithm == "pr2":
+            lv: tuple[int, int] = (1, 1)
+        elif fixed_levels is not None:
+            lv = (int(fixed_levels[0]), int(fixed_levels[1]))
+        else:
+            lv = (recorded_map_levels(dm, spec) if spec is not None else None) or (
+                training_map_levels(dm)
+            )
+        mode = "fixed" if dm.algorithm == "pr2" else levels
+        ctrls = [
+            QlkController(h.pi[car - 1], car=car, level=lv[car - 1], levels=mode, action=action,
+                          allowed_levels=allowed)  # fmt: skip
+            for car in (1, 2)
+        ]
+        beliefs = (
+            LevelBelief([h.pi[0][k] for k in dm.levels], levels=dm.levels),
+            LevelBelief([h.pi[1][k] for k in dm.levels], levels=dm.levels),
+        )
+        source = "online" if mode == "online" else "fixed"
+        return PairControl(ctrls[0], ctrls[1], beliefs, lv, source)
+
+    return factory

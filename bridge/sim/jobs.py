@@ -1,0 +1,255 @@
+"""One co-simulation job: start SUMO, run the step loop, write the logs, always close.
+
+:func:`simulate` is the low-level job (any controllers); :func:`run_simulation` is the
+job the CLI and the pipeline run: a saved model, recorded interactions (replay) or live
+traffic, one seed for both SUMO (``--seed``) and the bridge's generator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bridge.sim.connection import CONNECTIONS, open_sumo
+from bridge.sim.cosim import MODES, ControllerFactory, CoSimResult, CoSimSettings, run_cosim
+from bridge.sim.logs import write_run
+from bridge.sim.pairs import CarState, MergeFrame, PairSpec, RecordedTrack, start_times
+
+__all__ = [
+    "SimulationJob",
+    "pair_spec",
+    "run_simulation",
+    "scenario_sumo_args",
+    "simulate",
+]
+
+
+def simulate(
+    sumo_args: Sequence[str],
+    *,
+    frame: MergeFrame,
+    merge: Any,
+    factory: ControllerFactory,
+    settings: CoSimSettings,
+    seed: int,
+    out_dir: str | Path | None,
+    pairs: Sequence[PairSpec] = (),
+    connection: str = "libsumo",
+    n_levels: int = 0,
+    config: dict[str, Any] | None = None,
+) -> CoSimResult:
+    """Run one co-simulation and write its logs (nothing is written if anything fails).
+
+    Args:
+        sumo_args: SUMO command line without the binary (must contain the same ``--seed``).
+        frame: the scenario's merge frame.
+        merge: the merge game.
+        factory: controllers of each pair.
+        settings: run settings.
+        seed: seed of the bridge's generator (``np.random.default_rng(seed)``).
+        out_dir: run directory for ``steps.csv``, ``interactions.csv``, ``run.json``
+            (``None``: do not write).
+        pairs: replay pairs.
+        connection: ``libsumo`` or ``traci``.
+        n_levels: level-posterior columns.
+        config: extra run configuration for ``run.json``.
+
+    Raises:
+        SumoError: SUMO failed; the message says when.
+    """
+    rng = np.random.default_rng(seed)
+    with open_sumo(sumo_args, connection=connection, step_length=merge.config.step) as conn:
+        result = run_cosim(
+            conn, frame, merge, pairs=pairs, factory=factory, settings=settings, rng=rng,
+            n_levels=n_levels,
+        )  # fmt: skip
+    if out_dir is not None:
+        meta = {
+            "run_id": settings.run_id, "seed": seed, "connection": connection,
+            "settings": asdict(settings), "sumo_args": list(sumo_args),
+            "merge_config": asdict(merge.config), **(config or {}),
+        }  # fmt: skip
+        write_run(out_dir, result, meta)
+    return result
+
+
+def scenario_sumo_args(
+    scenario: str = "dr_chn_merging_zs",
+    *,
+    seed: int,
+    net: str | Path | None = None,
+    routes: str | Path | None = None,
+    extra: Sequence[str] = (),
+) -> list[str]:
+    """SUMO command line of a shipped scenario, or of an explicit net and routes.
+
+    Uses ``sumo_scenarios.sumo_args`` when the scenario package provides it.
+    """
+    base = [
+        "--seed", str(seed), "--collision.action", "warn", "--no-step-log", "true",
+        "--duration-log.disable", "true", "--no-warnings", "true",
+    ]  # fmt: skip
+    if net is not None:
+        if routes is None:
+            raise ValueError("routes: required with net")
+        return [
+            "-n", str(net), "-r", str(routes), "--step-length", "0.5",
+            "--lateral-resolution", "0.8", *base, *extra,
+        ]  # fmt: skip
+    import sumo_scenarios
+
+    sc = sumo_scenarios.get(scenario)
+    maker = getattr(sumo_scenarios, "sumo_args", None)
+    if maker is not None:
+        return list(maker(sc, seed=seed, extra=["--collision.action", "warn", *extra]))
+    if not Path(sc.sumocfg).is_file():
+        raise FileNotFoundError(f"{sc.sumocfg}: scenario {scenario!r} has no SUMO configuration")
+    return ["-c", str(sc.sumocfg), *base, *extra]
+
+
+def pair_spec(
+    interaction_id: str,
+    frame: Any,
+    *,
+    s1: np.ndarray,
+    lat1: np.ndarray,
+    v1: np.ndarray,
+    s2: np.ndarray,
+    lat2: np.ndarray,
+    v2: np.ndarray,
+    start_time: float,
+    states: np.ndarray | None = None,
+    actions: np.ndarray | None = None,
+    labels: dict[str, str] | None = None,
+    max_steps: int | None = None,
+) -> PairSpec:
+    """A replay pair from a recorded merge-frame trajectory (front bumpers, ``[T + 1]``).
+
+    The network positions come from ``frame.from_merge_frame``.
+    """
+    xy1 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s1, lat1)]
+    xy2 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s2, lat2)]
+    rec = RecordedTrack(
+        x1=np.array([p[0] for p in xy1]), y1=np.array([p[1] for p in xy1]), v1=np.asarray(v1),
+        x2=np.array([p[0] for p in xy2]), y2=np.array([p[1] for p in xy2]), v2=np.asarray(v2),
+        states=states, actions=actions,
+    )  # fmt: skip
+    n = rec.n_steps
+    return PairSpec(
+        interaction_id=interaction_id,
+        start_time=start_time,
+        merger=CarState(float(rec.x1[0]), float(rec.y1[0]), float(rec.v1[0])),
+        target=CarState(float(rec.x2[0]), float(rec.y2[0]), float(rec.v2[0])),
+        max_steps=max_steps if max_steps is not None else max(n, 1),
+        record=rec,
+        labels=dict(labels or {}),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationJob:
+    """A ``qlk-sumo simulate`` job (validated on construction)."""
+
+    model: str | Path
+    """Saved model JSON (``qlk.model.save_model``), any of qlk / pr2 / lf."""
+    out: str | Path
+    """Run directory."""
+    interactions: str | Path | None = None
+    """Directory of recorded interactions (``interactions.csv``, ``trajectories.csv``);
+    required in replay mode."""
+    mode: str = "replay"
+    """``replay`` or ``live``."""
+    seed: int = 0
+    """Seed of SUMO and of the bridge's generator."""
+    connection: str = "libsumo"
+    """``libsumo`` or ``traci``."""
+    action: str = "sample"
+    """``sample`` or ``argmax``."""
+    levels: str = "fixed"
+    """``fixed`` or ``online``."""
+    split: str | None = "test"
+    """Replay only interactions of this split (``None``: all)."""
+    scenario: str = "dr_chn_merging_zs"
+    """Shipped scenario (ignored when ``net`` is given)."""
+    net: str | Path | None = None
+    """Explicit SUMO network (with ``routes``) instead of the scenario."""
+    routes: str | Path | None = None
+    """Explicit SUMO routes."""
+    warmup: float = 60.0
+    """Replay: background traffic time before the first pair [s]."""
+    duration: float = 600.0
+    """Live: simulated time [s]."""
+    extra_steps: int = 10
+    """Replay: steps beyond the recorded length before control is released."""
+    run_id: str = "run"
+    """Run id of the log rows."""
+    backend: str = "reference"
+    """Bellman backend for solving the model's hierarchy."""
+    sumo_extra: tuple[str, ...] = field(default=())
+    """Extra SUMO options."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
+        if self.connection not in CONNECTIONS:
+            raise ValueError(f"connection: expected one of {CONNECTIONS}, got {self.connection!r}")
+        if self.mode == "replay" and self.interactions is None:
+            raise ValueError("interactions: required in replay mode")
+        for name in ("warmup", "duration"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"{name}: expected a finite value >= 0, got {v}")
+        if int(self.seed) < 0:
+            raise ValueError(f"seed: expected >= 0, got {self.seed}")
+
+
+def run_simulation(job: SimulationJob) -> CoSimResult:
+    """Run a :class:`SimulationJob`: load the model, build pairs, simulate, write logs.
+
+    Raises:
+        FileNotFoundError: missing model or interactions.
+        ValueError: bad model or interactions (message names the file).
+        SumoError: SUMO failed (no log file is written).
+    """
+    import sumo_scenarios
+    from bridge.sim.drivers import load_driver_model, make_factory
+    from bridge.sim.recorded import load_recorded_pairs
+
+    dm = load_driver_model(job.model, backend=job.backend)
+    if job.net is not None:
+        frame: Any = sumo_scenarios.merge_zone(job.net)
+    else:
+        frame = sumo_scenarios.get(job.scenario).merge_zone()
+    args = scenario_sumo_args(
+        job.scenario, seed=job.seed, net=job.net, routes=job.routes, extra=job.sumo_extra
+    )
+    pairs: list[PairSpec] = []
+    if job.mode == "replay":
+        assert job.interactions is not None
+        pairs = load_recorded_pairs(
+            job.interactions, frame, dm.merge, split=job.split, extra_steps=job.extra_steps
+        )
+        times = start_times(
+            [p.start_time for p in pairs], warmup=job.warmup, step=dm.merge.config.step
+        )
+        pairs = [
+            PairSpec(p.interaction_id, t, p.merger, p.target, p.max_steps, p.record, p.labels)
+            for p, t in zip(pairs, times)
+        ]
+    settings = CoSimSettings(
+        run_id=job.run_id, algorithm=dm.algorithm, mode=job.mode,
+        end_time=job.duration if job.mode == "live" else None,
+    )  # fmt: skip
+    factory = make_factory(dm, levels=job.levels, action=job.action)
+    config = {"job": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(job).items()},
+              "model_algorithm": dm.model.algorithm, "levels": list(dm.levels)}  # fmt: skip
+    return simulate(
+        args, frame=frame, merge=dm.merge, factory=factory, settings=settings, seed=job.seed,
+        out_dir=job.out, pairs=pairs, connection=job.connection, n_levels=dm.n_levels,
+        config=config,
+    )  # fmt: skip

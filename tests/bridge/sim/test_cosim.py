@@ -1,0 +1,206 @@
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bridge.sim import (
+    ConstantController,
+    CoSimSettings,
+    LevelBelief,
+    PairControl,
+    QlkController,
+    ScriptedController,
+    SumoError,
+)
+from bridge.sim.cosim import step_columns
+from bridge.sim.jobs import pair_spec, simulate
+from bridge.sim.logs import RUN_FILES
+from qlk.demonstration import sample_demonstration
+from tests.bridge.sim.lane_drop import LaneDrop
+
+
+def start_state(merge: Any, s1: float, s2: float, v1: float, v2: float) -> int:
+    state, _ = merge.grid.encode(s1, 0.0, s2, v1, v2)
+    return int(state)
+
+
+def recorded_pair(merge: Any, states: np.ndarray, actions: np.ndarray, pid: str, zone: Any,
+                  t0: float) -> Any:
+    x1, lat1, x2, v1, v2 = merge.grid.decode(states)
+    lat2 = np.full(x2.shape, merge.config.lane_width)
+    return pair_spec(pid, zone, s1=x1, lat1=lat1, v1=v1, s2=x2, lat2=lat2, v2=v2,
+                     start_time=t0, states=states, actions=actions)
+
+
+def pair_rows(result: Any, pid: str, role: str) -> list[dict[str, Any]]:
+    cols = step_columns(result.n_levels)
+    return [dict(zip(cols, r)) for r in result.step_rows if r[1] == pid and r[4] == role]
+
+
+def test_replay_of_recorded_actions_reproduces_the_recorded_trajectory(
+    lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any
+) -> None:
+    rng = np.random.default_rng(5)
+    specs = []
+    for j, (s1, s2) in enumerate([(-21.0, -18.0), (-19.5, -21.0), (-16.5, -12.0)]):
+        demo = sample_demonstration(
+            merge.game, hierarchy, (j % 3, 2 - j % 3), start=start_state(merge, s1, s2, 3.0, 3.0),
+            max_steps=30, rng=rng,
+        )
+        assert demo.n_steps >= 3
+        specs.append(recorded_pair(merge, demo.states, demo.actions, f"rec{j}", zone, 10.0 + 7 * j))
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        acts = spec.record.actions
+        return PairControl(ScriptedController(acts[:, 0], 0), ScriptedController(acts[:, 1], 0))
+
+    res = simulate(lane_drop.args(seed=3), frame=zone, merge=merge, factory=factory,
+                   settings=CoSimSettings(), seed=3, out_dir=None, pairs=specs)
+    cfg = merge.config
+    for spec in specs:
+        rec = spec.record
+        m = pair_rows(res, spec.interaction_id, "merger")
+        t = pair_rows(res, spec.interaction_id, "target")
+        n = min(len(m), rec.n_steps + 1)
+        end = next(d for d in res.interactions if d["interaction_id"] == spec.interaction_id)
+        # followed to the end of the record, or released after the completed merge
+        assert n == rec.n_steps + 1 or end["end_reason"] == "merged"
+        assert n >= 4
+        states = [r["state"] for r in m[:n]]
+        assert states == rec.states[:n].tolist()  # identical grid states at every step
+        # continuous positions within half a cell, except in the exit cells (clipped grid)
+        c1, _, c2, _, _ = merge.grid.cells(rec.states[:n])
+        x1, lat1, x2, _, _ = merge.grid.decode(rec.states[:n])
+        for j in range(n):
+            if c1[j] < cfg.n_x1 - 1:
+                assert abs(m[j]["s"] - x1[j]) < cfg.dx1 / 2
+                assert abs(m[j]["lat"] - lat1[j]) < cfg.dy1 / 2
+            if c2[j] < cfg.n_x2 - 1:
+                assert abs(t[j]["s"] - x2[j]) < cfg.dx2 / 2
+
+
+def test_always_braking_target_lets_the_merger_go_first(
+    lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any
+) -> None:
+    cfg = merge.config
+    brake = int(np.argmin(cfg.accelerations))
+    starts = [(-21.0, -19.5), (-21.0, -18.0), (-19.5, -19.5), (-18.0, -16.5)]
+    specs = []
+    for j, (s1, s2) in enumerate(starts):
+        st = np.array([start_state(merge, s1, s2, 3.0, 3.0)])
+        no_actions = np.zeros((0, 2), int)
+        specs.append(recorded_pair(merge, st, no_actions, f"brake{j}", zone, 5.0 + 10 * j))
+    specs = [type(s)(s.interaction_id, s.start_time, s.merger, s.target, 40) for s in specs]
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        return PairControl(QlkController(hierarchy.pi[0], car=1, level=2, action="argmax"),
+                           ConstantController(brake))
+
+    res = simulate(lane_drop.args(seed=4), frame=zone, merge=merge, factory=factory,
+                   settings=CoSimSettings(), seed=4, out_dir=None, pairs=specs)
+    assert len(res.interactions) == len(starts)
+    for d in res.interactions:
+        assert d["merge_order"] == "merger_first", d
+        assert d["target_decision"] == "yield"
+        assert d["pair_collision"] == 0  # (background cars may still run into the stopped car)
+
+
+def test_online_level_inference_concentrates_on_the_true_levels(
+    lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any
+) -> None:
+    """Every level pair of known-level drivers; the posterior is the bridge's online one.
+
+    With these weights the target car's levels 0 and 2 act alike on the states these short
+    interactions visit (a ql-2 target facing a ql-1 merger drives on like a ql-0 one), so
+    for them the posterior can only concentrate on the pair {0, 2}; level 1 is separable.
+    """
+    truths = [(k1, k2) for k1 in range(3) for k2 in range(3)]
+    specs = []
+    for j, _ in enumerate(truths):
+        st = np.array([start_state(merge, -21.0, -19.5 + 1.5 * (j % 2), 3.0, 3.0)])
+        spec = recorded_pair(merge, st, np.zeros((0, 2), int), f"lv{j}", zone, 5.0 + 12 * j)
+        specs.append(type(spec)(spec.interaction_id, spec.start_time, spec.merger, spec.target, 40))
+    truth_of = {s.interaction_id: lv for s, lv in zip(specs, truths)}
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        k1, k2 = truth_of[pid]
+        beliefs = (LevelBelief(hierarchy.pi[0]), LevelBelief(hierarchy.pi[1]))
+        return PairControl(QlkController(hierarchy.pi[0], car=1, level=k1),
+                           QlkController(hierarchy.pi[1], car=2, level=k2), beliefs, (k1, k2))
+
+    res = simulate(lane_drop.args(seed=6), frame=zone, merge=merge, factory=factory,
+                   settings=CoSimSettings(), seed=6, out_dir=None, pairs=specs, n_levels=3)
+    assert len(res.interactions) == len(truths)
+    for d in res.interactions:
+        k1, k2 = truth_of[d["interaction_id"]]
+        m = pair_rows(res, d["interaction_id"], "merger")
+        t = pair_rows(res, d["interaction_id"], "target")
+        assert m[0]["p_level_0"] < 0.6  # starts from the uniform prior, then concentrates
+        assert d["map_level_merger"] == k1
+        assert m[-1][f"p_level_{k1}"] > 0.8
+        if k2 == 1:
+            assert d["map_level_target"] == 1 and t[-1]["p_level_1"] > 0.95
+        else:
+            assert t[-1]["p_level_0"] + t[-1]["p_level_2"] > 0.95
+
+
+def _brake_run(lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any, out: Path | None,
+               seed: int, connection: str = "libsumo") -> Any:
+    specs = []
+    for j in range(2):
+        st = np.array([start_state(merge, -21.0 + 1.5 * j, -19.5, 3.0, 3.0)])
+        s = recorded_pair(merge, st, np.zeros((0, 2), int), f"d{j}", zone, 5.0 + 3 * j)
+        specs.append(type(s)(s.interaction_id, s.start_time, s.merger, s.target, 30))
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        beliefs = (LevelBelief(hierarchy.pi[0]), LevelBelief(hierarchy.pi[1]))
+        return PairControl(QlkController(hierarchy.pi[0], car=1, level=1),
+                           QlkController(hierarchy.pi[1], car=2, level=2), beliefs, (1, 2))
+
+    return simulate(lane_drop.args(seed=seed), frame=zone, merge=merge, factory=factory,
+                    settings=CoSimSettings(run_id="det"), seed=seed, out_dir=out, pairs=specs,
+                    n_levels=3, connection=connection)
+
+
+def test_same_seed_gives_byte_identical_logs(
+    tmp_path: Path, lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any
+) -> None:
+    _brake_run(lane_drop, zone, merge, hierarchy, tmp_path / "a", 11)
+    _brake_run(lane_drop, zone, merge, hierarchy, tmp_path / "b", 11)
+    _brake_run(lane_drop, zone, merge, hierarchy, tmp_path / "c", 11, connection="traci")
+    _brake_run(lane_drop, zone, merge, hierarchy, tmp_path / "d", 12)
+    for name in ("steps.csv", "interactions.csv"):
+        a = (tmp_path / "a" / name).read_bytes()
+        assert a == (tmp_path / "b" / name).read_bytes()
+        assert a == (tmp_path / "c" / name).read_bytes()  # libsumo and traci agree
+    other_seed = (tmp_path / "d" / "steps.csv").read_bytes()
+    assert (tmp_path / "a" / "steps.csv").read_bytes() != other_seed
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == sorted(RUN_FILES)
+
+
+def test_sumo_failing_mid_run_leaves_no_files_and_a_clear_error(
+    tmp_path: Path, lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import libsumo
+
+    real = libsumo.simulationStep
+    calls = {"n": 0}
+
+    def failing(*args: Any) -> Any:
+        calls["n"] += 1
+        if calls["n"] == 15:
+            raise libsumo.TraCIException("injected failure")
+        return real(*args)
+
+    monkeypatch.setattr(libsumo, "simulationStep", failing)
+    out = tmp_path / "run"
+    with pytest.raises(SumoError, match=r"step from t = 7\.00 s: injected failure"):
+        _brake_run(lane_drop, zone, merge, hierarchy, out, 11)
+    assert not out.exists() or list(out.iterdir()) == []
+    monkeypatch.setattr(libsumo, "simulationStep", real)
+    res = _brake_run(lane_drop, zone, merge, hierarchy, out, 11)  # SUMO was closed: runs again
+    assert len(res.interactions) == 2
