@@ -45,7 +45,7 @@ GAMES: tuple[str, ...] = ("merge", "merge-small", "pacman")
 """Names accepted by :func:`make_game`."""
 
 
-def make_game(name: str, **config: Any) -> MergeGame | PacmanGame:
+def make_game(name: str, /, **config: Any) -> MergeGame | PacmanGame:
     """Build a game by name.
 
     Args:

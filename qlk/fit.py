@@ -1,0 +1,346 @@
+"""One interface for the three learning algorithms: ql-k IRL, PR2-MaxEnt and LF-MaxEnt.
+
+``fit(algorithm, game, demonstrations, *, rng, ...)`` returns a
+:class:`~qlk.model.LearnedModel` with the same history records for every algorithm
+(per iteration: ``objective``, ``regularised``, ``marginal_loglik``, ``grad_norm``,
+``weights``). All three share the features, the maximised function
+``F(theta) = J(theta) / N - (l2 / 2) ||theta||^2`` (``N`` = number of transitions) and the
+optimiser settings:
+
+* ``"qlk"``: ``J`` = the expected log-likelihood over the level posterior (eq. 2); the
+  core learner :func:`qlk.learner.fit_qlk`.
+* ``"pr2"``: ``J`` = the plain log-likelihood with every agent at level 1 (eq. 1);
+  :func:`qlk.learner.fit_qlk` with fixed levels.
+* ``"lf"``: ``J`` = the LF-MaxEnt log-likelihood (:func:`qlk.baselines.lf.lf_objective`),
+  maximised here with the same gradient ascent / L-BFGS-B rules as the core learner.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any, Literal
+
+import numpy as np
+
+from qlk.baselines.lf import lf_objective, merge_leader, pacman_leader
+from qlk.baselines.pr2 import pr2_levels
+from qlk.demonstration import Demonstration, validate_demonstration
+from qlk.game import Game
+from qlk.games.merge import MergeGame
+from qlk.games.pacman import PacmanGame
+from qlk.hierarchy import QLKSettings
+from qlk.learner import IterationRecord, fit_qlk
+from qlk.model import LearnedModel, model_from_fit
+
+__all__ = ["ALGORITHMS", "ALGORITHM_LABELS", "Algorithm", "default_leaders", "fit", "game_config"]
+
+Algorithm = Literal["qlk", "pr2", "lf"]
+ALGORITHMS: tuple[str, ...] = ("qlk", "pr2", "lf")
+"""Names accepted by :func:`fit`."""
+ALGORITHM_LABELS: dict[str, str] = {"qlk": "qlk", "pr2": "pr2-maxent", "lf": "lf-maxent"}
+"""The ``algorithm`` field written into learned models."""
+
+GameLike = Game | MergeGame | PacmanGame
+
+
+def _core(game: GameLike) -> Game:
+    if isinstance(game, Game):
+        return game
+    if isinstance(game, MergeGame | PacmanGame):
+        return game.game
+    raise TypeError(f"game: expected a Game, MergeGame or PacmanGame, got {type(game).__name__}")
+
+
+def game_config(game: GameLike) -> dict[str, Any]:
+    """Keyword arguments that rebuild ``game`` with :func:`qlk.games.make_game`.
+
+    A bare :class:`~qlk.game.Game` has no factory config (``{}``).
+    """
+    if isinstance(game, MergeGame):
+        cfg = dataclasses.asdict(game.config)
+        cfg["accelerations"] = list(cfg["accelerations"])
+        return cfg
+    if isinstance(game, PacmanGame):
+        lay = game.layout
+        rows = []
+        for r in range(lay.walls.shape[0]):
+            row = []
+            for c in range(lay.walls.shape[1]):
+                cell = (r, c)
+                row.append(
+                    "#" if lay.walls[r, c] else "P" if cell == lay.pacman
+                    else "G" if cell == lay.ghost else "." if cell in lay.dots else " "
+                )  # fmt: skip
+            rows.append("".join(row))
+        return {"layout": "\n".join(rows) + "\n", "gamma": game.game.gamma, "name": game.game.name}
+    return {}
+
+
+def default_leaders(game: GameLike, demos: Sequence[Demonstration]) -> list[int]:
+    """LF roles by the documented rules (:mod:`qlk.baselines.lf`).
+
+    Merge: the car ahead at the first step leads (ties: car 2); Pac-Man: pac-man leads.
+
+    Raises:
+        ValueError: for a bare :class:`~qlk.game.Game` (pass ``leaders=`` explicitly).
+    """
+    if isinstance(game, MergeGame):
+        out = []
+        for demo in demos:
+            x1, _, x2, _, _ = game.grid.decode(int(demo.states[0]))
+            out.append(merge_leader(float(x1), float(x2)))
+        return out
+    if isinstance(game, PacmanGame):
+        return [pacman_leader()] * len(demos)
+    raise ValueError("leaders: no role rule for a bare Game; pass leaders= (one per demo)")
+
+
+def fit(
+    algorithm: Algorithm | str,
+    game: GameLike,
+    demonstrations: Sequence[Demonstration],
+    *,
+    rng: np.random.Generator,
+    settings: QLKSettings | None = None,
+    learning_rate: float = 0.5,
+    l2: float = 0.0,
+    max_iter: int = 100,
+    tol_grad: float = 1e-6,
+    tol_obj: float = 1e-10,
+    method: Literal["gd", "lbfgs"] = "lbfgs",
+    init: np.ndarray | Sequence[float] | None = None,
+    leaders: Sequence[int] | None = None,
+    callback: Callable[[IterationRecord], None] | None = None,
+    progress: bool = False,
+    extra: dict[str, Any] | None = None,
+) -> LearnedModel:
+    """Learn reward weights with one of the three algorithms.
+
+    Args:
+        algorithm: ``"qlk"``, ``"pr2"`` or ``"lf"``.
+        game: the core Game or a game wrapper from :mod:`qlk.games` (needed for the LF
+            role rule and for the model's ``game_config``).
+        demonstrations: the demonstrations.
+        rng: source of the random initial weights (standard normal, like the core).
+        settings: ql-k settings (level set K, rationality, smooth max, backend, tol);
+            default ``QLKSettings()``. PR2 uses its levels ``(1, ..., 1)``; LF uses only
+            rationality, smooth max and tolerances.
+        learning_rate: gradient-ascent step (``method="gd"``).
+        l2: L2 penalty on the flat weights.
+        max_iter: maximum iterations.
+        tol_grad: stop when ``||dF|| <= tol_grad``.
+        tol_obj: stop when the change of ``F`` is at most this.
+        method: ``"gd"`` (the paper's gradient ascent) or ``"lbfgs"``.
+        init: initial flat weights (default: drawn from ``rng``).
+        leaders: LF only: leading agent per demonstration (default: :func:`default_leaders`).
+        callback: called with every :class:`~qlk.learner.IterationRecord`.
+        progress: show a tqdm progress bar.
+        extra: JSON-serialisable metadata stored in the model.
+
+    Returns:
+        The :class:`~qlk.model.LearnedModel` (``extra`` holds ``converged``, ``reason``
+        and, for LF, the roles).
+
+    Raises:
+        ValueError: unknown algorithm, bad demonstrations or hyperparameters.
+    """
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm: expected one of {ALGORITHMS}, got {algorithm!r}")
+    core = _core(game)
+    settings = QLKSettings() if settings is None else settings
+    if not isinstance(settings, QLKSettings):
+        raise TypeError(f"settings: expected QLKSettings, got {type(settings).__name__}")
+    cfg = game_config(game)
+    meta = dict(extra or {})
+    if algorithm in ("qlk", "pr2"):
+        fixed = pr2_levels(core.n_agents) if algorithm == "pr2" else None
+        used = settings if fixed is None else dataclasses.replace(settings, levels=(1,))
+        res = fit_qlk(
+            core, demonstrations, used, rng=rng, learning_rate=learning_rate, l2=l2,
+            max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method, init=init,
+            callback=callback, progress=progress, fixed_levels=fixed,
+        )  # fmt: skip
+        meta.update(converged=bool(res.converged), reason=str(res.reason))
+        return model_from_fit(
+            res, core, used, algorithm=ALGORITHM_LABELS[algorithm], game_config=cfg, extra=meta
+        )
+    roles = list(default_leaders(game, demonstrations) if leaders is None else leaders)
+    if len(demonstrations) == 0:
+        raise ValueError("demonstrations: expected at least one demonstration")
+    for d, demo in enumerate(demonstrations):
+        try:
+            validate_demonstration(core, demo)
+        except ValueError as exc:
+            raise ValueError(f"demonstrations[{d}]: {exc}") from exc
+    n_trans = int(sum(d.n_steps for d in demonstrations))
+    n = core.n_agents
+
+    def evaluate(theta: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
+        r = lf_objective(core, theta, demonstrations, roles, settings, validate=False)
+        assert r.grad is not None
+        return r.value, r.grad, r.value, np.ones((len(demonstrations), n, 1))
+
+    theta0 = core.join_weights(core.split_weights(init)) if init is not None else (
+        rng.standard_normal(core.n_weights))  # fmt: skip
+    records, converged, reason = _maximise(
+        evaluate, theta0, n_transitions=n_trans, learning_rate=learning_rate, l2=l2,
+        max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method,
+        callback=callback, progress=progress, desc="fit_lf",
+    )  # fmt: skip
+    final = records[-1].theta
+    history = {
+        "objective": [r.objective for r in records],
+        "regularised": [r.regularised for r in records],
+        "marginal_loglik": [r.marginal_loglik for r in records],
+        "grad_norm": [r.grad_norm for r in records],
+        "weights": [r.theta.tolist() for r in records],
+    }
+    meta.update(converged=converged, reason=reason, leaders=[int(x) for x in roles],
+                policy="lf")  # fmt: skip
+    return LearnedModel(
+        algorithm=ALGORITHM_LABELS["lf"],
+        game_name=core.name,
+        game_config=cfg,
+        weights=tuple(tuple(float(x) for x in w) for w in core.split_weights(final)),
+        rationality=settings.rationalities(n),
+        levels=(1,),
+        smooth=settings.smooth,
+        posteriors=np.zeros((0, n, 1)),
+        history=history,
+        agent_names=core.agent_names,
+        feature_names=core.feature_names,
+        extra=meta,
+    )
+
+
+Evaluate = Callable[[np.ndarray], tuple[float, np.ndarray, float, np.ndarray]]
+"""``theta -> (J, dJ, marginal log-likelihood, posterior[d, i, k])``."""
+
+
+def _maximise(
+    evaluate: Evaluate,
+    theta: np.ndarray,
+    *,
+    n_transitions: int,
+    learning_rate: float,
+    l2: float,
+    max_iter: int,
+    tol_grad: float,
+    tol_obj: float,
+    method: str,
+    callback: Callable[[IterationRecord], None] | None,
+    progress: bool,
+    desc: str,
+) -> tuple[list[IterationRecord], bool, str]:
+    """Maximise ``F = J / N - (l2/2)||theta||^2`` with the core learner's rules.
+
+    ``"gd"``: ascent steps; a step that lowers ``F`` is rejected and the rate halved (the
+    iteration still counts). ``"lbfgs"``: scipy L-BFGS-B on ``-F``. Same stopping rules as
+    :func:`qlk.learner.fit_qlk`.
+    """
+    if not learning_rate > 0:
+        raise ValueError(f"learning_rate: expected > 0, got {learning_rate}")
+    if not l2 >= 0:
+        raise ValueError(f"l2: expected >= 0, got {l2}")
+    if int(max_iter) < 0:
+        raise ValueError(f"max_iter: expected >= 0, got {max_iter}")
+    if method not in ("gd", "lbfgs"):
+        raise ValueError(f"method: expected 'gd' or 'lbfgs', got {method!r}")
+    n = max(int(n_transitions), 1)
+    records: list[IterationRecord] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(max_iter), desc=desc, leave=False)
+
+    def record(it: int, x: np.ndarray, lr: float) -> tuple[IterationRecord, float, np.ndarray]:
+        j, dj, marg, post = evaluate(x)
+        f = j / n - 0.5 * l2 * float(x @ x)
+        g = dj / n - l2 * x
+        rec = IterationRecord(
+            iteration=it, objective=j, regularised=f, marginal_loglik=marg,
+            grad_norm=float(np.linalg.norm(g)), theta=np.array(x, dtype=np.float64),
+            posterior=post, learning_rate=lr,
+        )  # fmt: skip
+        return rec, f, g
+
+    def emit(rec: IterationRecord) -> None:
+        records.append(rec)
+        if callback is not None:
+            callback(rec)
+        if bar is not None and rec.iteration > 0:
+            bar.update(1)
+            bar.set_postfix(F=f"{rec.regularised:.6g}", g=f"{rec.grad_norm:.3g}")
+
+    try:
+        if method == "gd":
+            reason = _gd(record, emit, theta, learning_rate, max_iter, tol_grad, tol_obj)
+        else:
+            reason = _lbfgs(record, emit, theta, max_iter, tol_grad, tol_obj)
+    finally:
+        if bar is not None:
+            bar.close()
+    return records, reason in ("grad", "obj"), reason
+
+
+def _gd(record: Callable, emit: Callable, theta: np.ndarray, lr: float, max_iter: int,
+        tol_grad: float, tol_obj: float) -> str:  # fmt: skip
+    rec, f, g = record(0, theta, lr)
+    emit(rec)
+    for it in range(1, int(max_iter) + 1):
+        if rec.grad_norm <= tol_grad:
+            return "grad"
+        cand = theta + lr * g
+        try:
+            rec_c, f_c, g_c = record(it, cand, lr)
+        except (ValueError, RuntimeError):
+            rec_c = None
+        if rec_c is None or not f_c >= f - 1e-12 * max(1.0, abs(f)):
+            lr *= 0.5
+            rec = dataclasses.replace(rec, iteration=it, learning_rate=lr)
+            emit(rec)
+            continue
+        change = abs(f_c - f)
+        theta, rec, f, g = cand, rec_c, f_c, g_c
+        emit(rec)
+        if change <= tol_obj:
+            return "obj"
+    return "grad" if rec.grad_norm <= tol_grad else "max_iter"
+
+
+def _lbfgs(record: Callable, emit: Callable, theta: np.ndarray, max_iter: int,
+           tol_grad: float, tol_obj: float) -> str:  # fmt: skip
+    from scipy.optimize import minimize
+
+    cache: dict[bytes, tuple[IterationRecord, float, np.ndarray]] = {}
+
+    def evaluate(x: np.ndarray) -> tuple[IterationRecord, float, np.ndarray]:
+        key = np.asarray(x, dtype=np.float64).tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = record(0, np.asarray(x, dtype=np.float64), float("nan"))
+        return cache[key]
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        _, f, g = evaluate(x)
+        return -f, -g
+
+    emit(evaluate(theta)[0])
+    if int(max_iter) == 0:
+        return "max_iter"
+    count = [0]
+
+    def on_iter(xk: np.ndarray) -> None:
+        count[0] += 1
+        emit(dataclasses.replace(evaluate(xk)[0], iteration=count[0]))
+
+    out = minimize(fun, theta, jac=True, method="L-BFGS-B", callback=on_iter,
+                   options={"maxiter": int(max_iter), "gtol": tol_grad, "ftol": tol_obj})
+    _, _, g = evaluate(out.x)
+    if float(np.linalg.norm(g)) <= tol_grad:
+        return "grad"
+    if out.nit >= int(max_iter):
+        return "max_iter"
+    return "obj" if out.success else str(out.message)

@@ -1,0 +1,354 @@
+"""The synthetic-agent experiment of the paper (Tian, Tomizuka and Sun, IROS 2021, Sec. V).
+
+Ground-truth agents are ql-k agents with hand-set rewards and random levels drawn from
+the level set K; they play ``n_interactions`` interactions from random initial states.
+From these demonstrations the weights are learned ``n_trials`` times (each trial from its
+own random initial weights) by ql-k IRL and the two baselines (:mod:`qlk.fit`). The
+function :func:`run_synth` is pure: it returns the data; :mod:`qlk.synth_report` writes
+the CSV files and figures.
+
+Default setups (:func:`default_synth_config`), chosen so that one game's full default
+experiment runs within minutes on two cores:
+
+* Pac-Man: the 12-cell, 3-dot layout :data:`SYNTH_PACMAN_LAYOUT` (1152 states); the
+  7056-state default layout of :mod:`qlk.games.pacman` works too (``game_config``) but a
+  fit there takes a few seconds per evaluation.
+* Merge: a 24 x 4 x 24 x 3 x 3 grid (20736 states, ``dx = 1.5 m``, ``v`` in {0, 3, 6}
+  m/s, x from -30 m to 4.5 m, 6 x 3 actions). The paper's 250k-state grid is the
+  performance work's (``game_config`` accepts any :class:`~qlk.games.merge.MergeConfig`
+  fields).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from qlk.demonstration import Demonstration, sample_demonstration
+from qlk.fit import ALGORITHMS, fit
+from qlk.games import make_game
+from qlk.games.merge import MergeGame
+from qlk.games.pacman import PacmanGame
+from qlk.hierarchy import QLKSettings, solve_hierarchy
+from qlk.metrics import weight_correlation
+from qlk.objective import objective
+
+__all__ = [
+    "SYNTH_PACMAN_LAYOUT",
+    "SynthConfig",
+    "SynthResult",
+    "default_synth_config",
+    "random_initial_state",
+    "run_synth",
+    "summary",
+]
+
+SYNTH_PACMAN_LAYOUT = """\
+#######
+#.   .#
+# ### #
+#P . G#
+#######
+"""
+
+_DEFAULTS: dict[str, dict[str, Any]] = {
+    "pacman": {
+        "game_config": {"layout": SYNTH_PACMAN_LAYOUT, "gamma": 0.8, "name": "pacman"},
+        # pac-man: safety, proximity, winning; ghost: closeness, proximity, dots_left
+        "true_weights": ((1.0, 2.0, 3.0), (3.0, -1.0, 1.0)),
+        "rationality": 3.0,
+        "max_steps": 20,
+    },
+    "merge": {
+        "game_config": {
+            "n_x1": 24, "n_y1": 4, "n_x2": 24, "n_v1": 3, "n_v2": 3, "x1_min": -30.0,
+            "x2_min": -30.0, "v_max": 6.0, "accelerations": [-6.0, 0.0, 6.0], "d_safe": 6.0,
+            "gamma": 0.8, "name": "merge",
+        },
+        # car 1 and car 2: progress, comfort, safety
+        "true_weights": ((2.0, -1.0, 3.0), (1.0, -2.0, 3.0)),
+        "rationality": 3.0,
+        "max_steps": 20,
+    },
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class SynthConfig:
+    """Settings of one synthetic experiment (validated on construction)."""
+
+    game: str = "pacman"
+    """``"pacman"`` or ``"merge"``."""
+    game_config: Mapping[str, Any] = field(default_factory=dict)
+    """Keywords of :func:`qlk.games.make_game` (empty: the game's synth default)."""
+    true_weights: tuple[tuple[float, ...], ...] = ()
+    """Ground-truth weights per agent (empty: the game's default)."""
+    n_interactions: int = 30
+    """Number of demonstrated interactions (the paper: 30)."""
+    n_trials: int = 3
+    """Learning trials (random restarts) per algorithm."""
+    max_iter: int = 60
+    """Maximum optimiser iterations per fit."""
+    levels: tuple[int, ...] = (0, 1, 2)
+    """Level set K of the ground truth and of ql-k IRL."""
+    rationality: float = 0.0
+    """lambda of all agents (0: the game's default)."""
+    max_steps: int = 0
+    """Maximum steps per interaction (0: the game's default)."""
+    algorithms: tuple[str, ...] = ALGORITHMS
+    """Algorithms to run."""
+    method: str = "lbfgs"
+    """Optimiser (``"lbfgs"`` or ``"gd"``)."""
+    learning_rate: float = 0.5
+    """Gradient-ascent step (``method="gd"``)."""
+    backend: str = "fast"
+    """Bellman backend (:func:`qlk.backends.get_backend`)."""
+    tol: float = 1e-8
+    """Value-iteration tolerance."""
+    seed: int = 0
+    """Seed of the one random generator of the experiment."""
+
+    def __post_init__(self) -> None:
+        if self.game not in _DEFAULTS:
+            raise ValueError(f"game: expected one of {sorted(_DEFAULTS)}, got {self.game!r}")
+        for name in ("n_interactions", "n_trials"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
+        if int(self.max_iter) < 0:
+            raise ValueError(f"max_iter: expected >= 0, got {self.max_iter}")
+        if int(self.max_steps) < 0:
+            raise ValueError(f"max_steps: expected >= 0, got {self.max_steps}")
+        if not self.rationality >= 0:
+            raise ValueError(f"rationality: expected >= 0, got {self.rationality}")
+        bad = [a for a in self.algorithms if a not in ALGORITHMS]
+        if bad or not self.algorithms:
+            raise ValueError(
+                f"algorithms: expected a subset of {ALGORITHMS}, got {self.algorithms}"
+            )
+        if self.method not in ("lbfgs", "gd"):
+            raise ValueError(f"method: expected 'lbfgs' or 'gd', got {self.method!r}")
+        levels = tuple(int(k) for k in self.levels)
+        if not levels or min(levels) < 0 or len(set(levels)) != len(levels):
+            raise ValueError(f"levels: expected distinct non-negative ints, got {self.levels}")
+        object.__setattr__(self, "levels", tuple(sorted(levels)))
+        d = _DEFAULTS[self.game]
+        object.__setattr__(self, "game_config", dict(self.game_config or d["game_config"]))
+        tw = self.true_weights or d["true_weights"]
+        object.__setattr__(self, "true_weights", tuple(tuple(float(x) for x in w) for w in tw))
+        object.__setattr__(self, "rationality", float(self.rationality or d["rationality"]))
+        object.__setattr__(self, "max_steps", int(self.max_steps or d["max_steps"]))
+
+
+def default_synth_config(game: str, **overrides: Any) -> SynthConfig:
+    """The default experiment for ``game`` with keyword overrides."""
+    return SynthConfig(game=game, **overrides)
+
+
+@dataclass(frozen=True)
+class SynthResult:
+    """Everything the experiment measured (plain data; see :mod:`qlk.synth_report`)."""
+
+    config: SynthConfig
+    """The configuration."""
+    weight_names: tuple[str, ...]
+    """Column names of the flat weights, ``"<agent>.<feature>"``."""
+    true_theta: np.ndarray
+    """Ground-truth flat weights ``[W]``."""
+    true_levels: np.ndarray
+    """``true_levels[d, i]``: level of agent ``i`` in interaction ``d``."""
+    demos: tuple[Demonstration, ...]
+    """The demonstrations."""
+    gt_loglik: float
+    """Marginal log-likelihood (uniform level prior) of the demos at the true weights."""
+    gt_loglik_true_levels: float
+    """Plain log-likelihood (eq. 1) at the true weights and the true levels."""
+    history: tuple[dict[str, Any], ...]
+    """Rows: algorithm, trial, iteration, objective, loglik, one column per weight."""
+    recovery: tuple[dict[str, Any], ...]
+    """Rows: algorithm, trial, pcc, scc (all weights), per-agent pcc/scc, final loglik,
+    gt loglik, relative loglik gap, level accuracy (ql-k only), iterations, converged."""
+    confusion: np.ndarray
+    """``confusion[trial, true k, MAP k]`` of ql-k IRL (counts over interactions x agents)."""
+
+
+def random_initial_state(game: MergeGame | PacmanGame, rng: np.random.Generator) -> int:
+    """A random non-terminal start.
+
+    Pac-Man: pac-man and the ghost on distinct free cells at L1 distance >= 2, pac-man
+    not on a dot, all dots uneaten. Merge: car 1 in the centre of the ending lane at
+    least one cell upstream of the lane end, car 2 anywhere upstream of the exit cell,
+    random speed levels, no collision.
+    """
+    g = game.game
+    for _ in range(10_000):
+        if isinstance(game, PacmanGame):
+            free = game.layout.free_cells
+            p, q = rng.choice(len(free), size=2, replace=False)
+            pc, gc = free[int(p)], free[int(q)]
+            if pc in game.layout.dots or abs(pc[0] - gc[0]) + abs(pc[1] - gc[1]) < 2:
+                continue
+            s = game.state_index(pc, gc, 2 ** len(game.layout.dots) - 1)
+        else:
+            cfg = game.config
+            end_cell = int(np.floor((cfg.lane_end - cfg.x1_min) / cfg.dx1))
+            c1 = int(rng.integers(0, max(end_cell - 1, 1)))
+            c2 = int(rng.integers(0, cfg.n_x2 - 1))
+            s = int(game.grid.cell_index(c1, 0, c2, int(rng.integers(cfg.n_v1)),
+                                         int(rng.integers(cfg.n_v2))))  # fmt: skip
+        if not g.terminal[s]:
+            return int(s)
+    raise RuntimeError("random_initial_state: no non-terminal start found")
+
+
+def _weight_names(game: Any) -> tuple[str, ...]:
+    return tuple(
+        f"{a}.{f}" for a, names in zip(game.agent_names, game.feature_names) for f in names
+    )
+
+
+def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
+    """Run the synthetic-agent experiment (see the module docstring).
+
+    Args:
+        config: the experiment.
+        progress: show a tqdm progress bar over all optimiser iterations.
+
+    Returns:
+        The :class:`SynthResult`. Same config (seed) -> identical result.
+    """
+    rng = np.random.default_rng(config.seed)
+    wrapper = make_game(config.game, **dict(config.game_config))
+    game = wrapper.game
+    true_theta = game.join_weights([np.array(w) for w in config.true_weights])
+    settings = QLKSettings(
+        levels=config.levels, rationality=config.rationality, backend=config.backend,
+        tol=config.tol,
+    )  # fmt: skip
+    truth = solve_hierarchy(game, true_theta, settings, gradients=False)
+    levels = np.array(config.levels)
+    true_levels = levels[rng.integers(len(levels), size=(config.n_interactions, game.n_agents))]
+    demos = []
+    for d in range(config.n_interactions):
+        start = random_initial_state(wrapper, rng)
+        demos.append(sample_demonstration(
+            game, truth, true_levels[d], start=start, max_steps=config.max_steps, rng=rng,
+            name=f"synth-{d}",
+        ))  # fmt: skip
+    gt = objective(game, true_theta, demos, settings, gradients=False, warm=truth)
+    gt_true = 0.0
+    for d, demo in enumerate(demos):
+        for i in range(game.n_agents):
+            s, a = demo.states[:-1], demo.actions[:, i]
+            gt_true += float(np.log(truth.pi[i][int(true_levels[d, i])][s, a]).sum())
+
+    names = _weight_names(game)
+    history: list[dict[str, Any]] = []
+    recovery: list[dict[str, Any]] = []
+    confusion = np.zeros((config.n_trials, len(levels), len(levels)), dtype=np.int64)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        total = config.n_trials * len(config.algorithms) * config.max_iter
+        bar = tqdm(total=total, desc=f"synth {config.game}", unit="it")
+    try:
+        for trial in range(config.n_trials):
+            init = rng.standard_normal(game.n_weights)
+            for alg in config.algorithms:
+                rows: list[dict[str, Any]] = []
+
+                def on_record(rec: Any, alg: str = alg, trial: int = trial,
+                              rows: list[dict[str, Any]] = rows) -> None:  # fmt: skip
+                    row = {"algorithm": alg, "trial": trial, "iteration": rec.iteration,
+                           "objective": rec.objective, "loglik": rec.marginal_loglik}  # fmt: skip
+                    row.update({n: float(x) for n, x in zip(names, rec.theta)})
+                    rows.append(row)
+                    if bar is not None and rec.iteration > 0:
+                        bar.update(1)
+
+                model = fit(
+                    alg, wrapper, demos, rng=rng, settings=settings, init=init,
+                    max_iter=config.max_iter, method=config.method,  # type: ignore[arg-type]
+                    learning_rate=config.learning_rate, callback=on_record,
+                )  # fmt: skip
+                if bar is not None:
+                    bar.update(max(config.max_iter - (len(rows) - 1), 0))
+                history.extend(rows)
+                recovery.append(_recovery_row(alg, trial, model, config, true_theta,
+                                              true_levels, gt.marginal_loglik, confusion))
+    finally:
+        if bar is not None:
+            bar.close()
+    return SynthResult(
+        config=config,
+        weight_names=names,
+        true_theta=true_theta,
+        true_levels=true_levels,
+        demos=tuple(demos),
+        gt_loglik=float(gt.marginal_loglik),
+        gt_loglik_true_levels=gt_true,
+        history=tuple(history),
+        recovery=tuple(recovery),
+        confusion=confusion,
+    )
+
+
+def _recovery_row(
+    alg: str,
+    trial: int,
+    model: Any,
+    config: SynthConfig,
+    true_theta: np.ndarray,
+    true_levels: np.ndarray,
+    gt_loglik: float,
+    confusion: np.ndarray,
+) -> dict[str, Any]:
+    true_w = [np.array(w) for w in config.true_weights]
+    corr = weight_correlation([np.array(w) for w in model.weights], true_w)
+    final = float(model.history["marginal_loglik"][-1])
+    row: dict[str, Any] = {
+        "algorithm": alg,
+        "trial": trial,
+        "pcc": corr.pearson_all,
+        "scc": corr.spearman_all,
+    }
+    for i, (p, s) in enumerate(zip(corr.pearson, corr.spearman)):
+        row[f"pcc_agent{i}"] = p
+        row[f"scc_agent{i}"] = s
+    row.update(
+        final_loglik=final,
+        gt_loglik=gt_loglik,
+        loglik_gap=(final - gt_loglik) / abs(gt_loglik),
+        level_accuracy=float("nan"),
+        iterations=len(model.history["objective"]) - 1,
+        converged=bool(model.extra.get("converged", False)),
+    )
+    if alg == "qlk":
+        post = np.asarray(model.posteriors)  # [d, i, k]
+        map_k = np.asarray(model.levels)[post.argmax(axis=2)]
+        row["level_accuracy"] = float(np.mean(map_k == true_levels))
+        lv = list(model.levels)
+        for t, m in zip(true_levels.ravel(), map_k.ravel()):
+            confusion[trial, lv.index(int(t)), lv.index(int(m))] += 1
+    return row
+
+
+def summary(result: SynthResult) -> list[dict[str, Any]]:
+    """Per algorithm: mean PCC, SCC, level accuracy and log-likelihood gap over trials."""
+    out = []
+    for alg in result.config.algorithms:
+        rows = [r for r in result.recovery if r["algorithm"] == alg]
+        out.append({
+            "algorithm": alg,
+            "pcc": float(np.mean([r["pcc"] for r in rows])),
+            "scc": float(np.mean([r["scc"] for r in rows])),
+            "level_accuracy": float(np.mean([r["level_accuracy"] for r in rows])),
+            "final_loglik": float(np.mean([r["final_loglik"] for r in rows])),
+            "gt_loglik": result.gt_loglik,
+            "loglik_gap": float(np.mean([r["loglik_gap"] for r in rows])),
+        })  # fmt: skip
+    return out
+
