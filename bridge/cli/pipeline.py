@@ -19,7 +19,8 @@ def _run(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         cfg = replace(cfg, output=args.out)
-    run_experiment(cfg, stage=args.stage, progress=not args.quiet, force=args.force)
+    run_experiment(cfg, stage=args.stage, progress=not args.quiet, force=args.force,
+                   upstream=True)
     return 0
 
 
@@ -63,10 +64,11 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("run", help="run an experiment (all stages, or one with --stage)")
     p.add_argument("experiment", help="experiment TOML file (see experiments/)")
     p.add_argument("--stage", default=None,
-                   help="run only this stage: network, recording, extract, learn, simulate, "
-                        "analyse, report")
+                   help="run up to this stage (network, recording, extract, learn, simulate, "
+                        "analyse, report); up-to-date earlier stages are skipped")
     p.add_argument("--out", default=None, help="override [experiment] output")
-    p.add_argument("--force", action="store_true", help="rerun stages even if up to date")
+    p.add_argument("--force", action="store_true",
+                   help="rerun the stage (all stages without --stage) even if up to date")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_run)
 

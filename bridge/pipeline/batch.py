@@ -10,7 +10,7 @@ Layout of a batch folder::
 
     BATCH/runs/<run_id>/           one folder per finished run, written atomically:
         spec.json                  the run's spec
-        run.json                   status ("done" or "failed"), error, wall time [s]
+        status.json                status ("done" or "failed"), error, wall time [s]
         log.txt                    everything the run printed (stdout and stderr, fd level)
         <table>.csv                the job's tables
         DONE                       completion marker (only for successful runs)
@@ -64,7 +64,7 @@ __all__ = [
 
 DONE_MARKER = "DONE"
 SPEC_FILE = "spec.json"
-STATUS_FILE = "run.json"
+STATUS_FILE = "status.json"
 LOG_FILE = "log.txt"
 _RESERVED = {DONE_MARKER, SPEC_FILE, STATUS_FILE, LOG_FILE}
 KEY_COLUMNS = ("run_id", "seed", "scenario", "model", "demand")
@@ -172,7 +172,7 @@ class RunOutcome:
     wall_s: float
     """Wall time of the job [s]."""
     attempt: str = ""
-    """Attempt token (written to ``run.json``)."""
+    """Attempt token (written to ``status.json``)."""
 
 
 def _resolve_job(job: JobFn | str) -> JobFn:

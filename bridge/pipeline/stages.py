@@ -150,35 +150,27 @@ def _recording_run(ctx: Context, out: Path) -> None:
 
 
 def _extract_run(ctx: Context, out: Path) -> None:
-    extract = _api("bridge.data", "extract_interactions")
-    cfg = ctx.config
-    extract(
-        ctx.stage_dir("recording") / "tracks",
-        net=_scenario(ctx).net,
-        out=out,
-        grid=cfg.grid.merge_kwargs(),
-        n_train=cfg.data.n_train,
-        n_test=cfg.data.n_test,
-        rng_seed=cfg.data.split_seed,
-    )
+    from bridge.pipeline.learning import extract_stage
+
+    extract_stage(ctx, out)
 
 
 def _learn_run(ctx: Context, out: Path) -> None:
-    from bridge.pipeline.learning import learn_all
+    from bridge.pipeline.learning import learn_stage
 
-    learn_all(ctx, out)
+    learn_stage(ctx, out)
 
 
 def _simulate_run(ctx: Context, out: Path) -> None:
-    from bridge.pipeline.simulation import simulate_all
+    from bridge.pipeline.simulation import simulate_stage
 
-    simulate_all(ctx, out)
+    simulate_stage(ctx, out)
 
 
 def _analyse_run(ctx: Context, out: Path) -> None:
-    from bridge.pipeline.simulation import analyse_all
+    from bridge.pipeline.analysis import analyse_stage
 
-    analyse_all(ctx, out)
+    analyse_stage(ctx, out)
 
 
 def _report_run(ctx: Context, out: Path) -> None:
@@ -224,10 +216,12 @@ def stage_available(name: str, ctx: Context | None = None) -> str | None:
     probes = {
         "network": [("sumo_scenarios.registry", "get")],
         "recording": [("sumo_scenarios.registry", "get")],
-        "extract": [("bridge.data", "extract_interactions")],
-        "learn": [("qlk.fit", "fit"), ("qlk.model", "save_model")],
-        "simulate": [("bridge.sim", "simulate")],
-        "analyse": [("bridge.sim", "analyse")],
+        "extract": [("bridge.data.extract", "extract_interactions"),
+                    ("bridge.data.demos", "write_extraction")],
+        "learn": [("qlk.fit", "fit"), ("qlk.model", "save_model"),
+                  ("bridge.data.demos", "load_demonstrations")],
+        "simulate": [("bridge.sim.jobs", "run_simulation")],
+        "analyse": [("bridge.pipeline.analysis", "analyse_stage")],
         "report": [],
     }
     for module, attr in probes[name]:

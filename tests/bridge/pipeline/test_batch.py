@@ -137,7 +137,7 @@ def test_interrupted_batch_loses_no_finished_run(tmp_path: Path, sig):
     for d in runs.iterdir():
         if d.name.startswith("."):
             continue  # temporary folders of unfinished attempts (removed by the next batch)
-        assert (d / DONE_MARKER).exists() or json.loads((d / "run.json").read_text())[
+        assert (d / DONE_MARKER).exists() or json.loads((d / "status.json").read_text())[
             "status"] == "failed"
         if (d / DONE_MARKER).exists():
             assert len((d / "scores.csv").read_text().splitlines()) == 4

@@ -1,0 +1,68 @@
+"""The ``simulate`` stage: the co-simulation batch, and its per-run job.
+
+Runs = seeds x scenarios x models (one per algorithm) x demand levels. Each run is
+:func:`simulation_job` in its own worker process: ``bridge.sim.jobs.run_simulation`` replays
+every test interaction of the extraction in SUMO among background traffic, the pair driven by
+the learned model, and writes ``steps.csv``, ``interactions.csv`` and ``run.json`` (the bridge's
+logs). A demand level ``d != 1`` scales SUMO's background demand (``--scale d``). The batch
+collects the tables into ``stages/simulate/tables/{steps,interactions}.csv``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from bridge.pipeline.batch import RunSpec, make_grid, run_batch
+
+if TYPE_CHECKING:  # pragma: no cover
+    from bridge.pipeline.stages import Context
+
+__all__ = ["simulate_specs", "simulate_stage", "simulation_job"]
+
+
+def simulation_job(spec: RunSpec, out: Path) -> None:
+    """One batch run: replay the test interactions with one learned model (``bridge.sim``)."""
+    from bridge.sim.jobs import SimulationJob, run_simulation
+
+    p = spec.params
+    extra: tuple[str, ...] = () if spec.demand == 1.0 else ("--scale", f"{spec.demand:g}")
+    job = SimulationJob(
+        model=p["model"], out=out, interactions=p["interactions"], mode=p["mode"],
+        seed=spec.seed, action=p["action"], levels=p["levels"], split="test",
+        scenario=spec.scenario, run_id=spec.run_id, backend=p["backend"], sumo_extra=extra,
+    )
+    result = run_simulation(job)
+    print(f"{spec.run_id}: {len(result.interactions)} interactions, {result.n_steps} SUMO steps")
+
+
+def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
+    """The experiment's batch grid."""
+    cfg = ctx.config
+    models = ctx.stage_dir("learn") / "models"
+    interactions = ctx.stage_dir("extract")
+
+    def params(scenario: str, model: str, demand: float, seed: int) -> dict[str, Any]:
+        return {"model": str((models / f"{model}.json").resolve()),
+                "interactions": str(interactions.resolve()), "mode": cfg.simulation.mode,
+                "action": cfg.simulation.action, "levels": cfg.simulation.levels,
+                "backend": cfg.learner.backend}
+
+    return make_grid(seeds=cfg.simulation.seeds, scenarios=cfg.scenario.names,
+                     models=cfg.learner.algorithms, demand=cfg.simulation.demand, params=params)
+
+
+def simulate_stage(ctx: Context, out: Path) -> None:
+    """Run the batch into the stage folder (finished runs are kept when resuming)."""
+    cfg = ctx.config.batch
+    specs = simulate_specs(ctx)
+    ctx.log(f"simulate: {len(specs)} runs on {cfg.workers} {cfg.backend} worker(s)")
+    summary = run_batch(specs, "bridge.pipeline.simulation:simulation_job", out,
+                        workers=cfg.workers, resume=ctx.resume, backend=cfg.backend,
+                        address=cfg.address, progress=ctx.progress)
+    ctx.log(f"simulate: {summary.total - len(summary.failed)}/{summary.total} runs done "
+            f"({summary.skipped} kept from before); tables: {', '.join(summary.tables)}")
+    if summary.failed:
+        raise RuntimeError(
+            f"simulate: {len(summary.failed)} run(s) failed, e.g. {summary.failed[0]} (see "
+            f"{out / 'runs' / summary.failed[0] / 'log.txt'}); rerun to retry only those")
