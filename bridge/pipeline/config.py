@@ -172,6 +172,11 @@ class ScenarioConfig(_Section):
     tracks: str = _f("str", "")
     """Optional INTERACTION track files (file, directory or glob); when set they replace the
     recording as the source of demonstrations."""
+    record_duration: float = _f("pos_float", 900.0)
+    """If no recording is given and the scenario ships none: record this long [s] in SUMO
+    (``qlk-sumo record``, merge region)."""
+    record_seed: int = _f("nonneg_int", 0)
+    """Seed of that recording (SUMO and demand)."""
 
 
 @dataclass(frozen=True)

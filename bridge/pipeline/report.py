@@ -328,6 +328,13 @@ def write_report(run_dir: str | os.PathLike[str], *, figures: bool = True,
             files.append(run / f"sim_{name}")
 
     ex_path = stages / "analyse" / "example.csv"
+    if lane_width is None and (stages / "extract" / "extract.json").exists():
+        try:
+            from bridge.data.demos import load_merge_config
+
+            lane_width = float(load_merge_config(stages / "extract").lane_width)
+        except (ImportError, ValueError, OSError):
+            lane_width = None
     if ex_path.exists() and figures:
         files.append(plot_example(pd.read_csv(ex_path), fig_dir / "example_interaction.png",
                                   lane_width=lane_width))

@@ -133,15 +133,27 @@ def _recording_source(ctx: Context) -> Path:
 
 
 def _recording_inputs(ctx: Context) -> list[Path]:
-    return [_recording_source(ctx)]
+    src = _recording_source(ctx)
+    sc = ctx.config.scenario
+    if not src.exists() and (sc.tracks or sc.recording):
+        raise FileNotFoundError(f"{src}: no such recording or track files")
+    return [src] if src.exists() else []
 
 
 def _recording_run(ctx: Context, out: Path) -> None:
     src = _recording_source(ctx)
-    if not src.exists():
-        raise FileNotFoundError(f"{src}: no recording (set [experiment.scenario] recording or "
-                                f"tracks, or run qlk-sumo record)")
     dst = out / "tracks"
+    if not src.exists():  # the scenario ships no recording: record one (qlk-sumo record)
+        from bridge.cli.main import main
+
+        sc = ctx.config.scenario
+        ctx.log(f"recording: {src} not shipped; recording {sc.record_duration:g} s of SUMO "
+                f"traffic (seed {sc.record_seed})")
+        code = main(["record", "--scenario", sc.names[0], "--duration", f"{sc.record_duration:g}",
+                     "--seed", str(sc.record_seed), "--out", str(dst), "--region", "merge"])
+        if code != 0:
+            raise RuntimeError(f"recording: qlk-sumo record failed with exit code {code}")
+        return
     if src.is_dir():
         shutil.copytree(src, dst)
     else:
