@@ -86,24 +86,32 @@ def outline_corners(
     )
 
 
-def _axes(corners: np.ndarray) -> np.ndarray:
-    edges = np.roll(corners, -1, axis=0) - corners
-    normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
-    return normals[:2] / np.linalg.norm(normals[:2], axis=1, keepdims=True)
-
-
 def outlines_overlap(a: Outline, b: Outline, *, tol: float = 1e-9) -> bool:
     """True if the two outlines overlap with positive area (separating-axis theorem).
+
+    The candidate axes are the two edge directions of each rectangle; on each, a
+    rectangle projects to ``centre . u +- (L/2 |f . u| + W/2 |l . u|)`` (``f`` forward,
+    ``l`` left unit vectors).
 
     Args:
         a: first car.
         b: second car.
         tol: overlap depth [m] below which touching is not a collision.
     """
-    ca, cb = a.corners(), b.corners()
-    for axis in np.concatenate([_axes(ca), _axes(cb)]):
-        pa, pb = ca @ axis, cb @ axis
-        if min(pa.max(), pb.max()) - max(pa.min(), pb.min()) <= tol:
+    fa = (math.cos(a.heading), math.sin(a.heading))
+    fb = (math.cos(b.heading), math.sin(b.heading))
+    la, lb = (-fa[1], fa[0]), (-fb[1], fb[0])
+    ca = (a.x - fa[0] * a.length / 2, a.y - fa[1] * a.length / 2)
+    cb = (b.x - fb[0] * b.length / 2, b.y - fb[1] * b.length / 2)
+    dx, dy = cb[0] - ca[0], cb[1] - ca[1]
+    for u in (fa, la, fb, lb):
+        ra = a.length / 2 * abs(fa[0] * u[0] + fa[1] * u[1]) + a.width / 2 * abs(
+            la[0] * u[0] + la[1] * u[1]
+        )
+        rb = b.length / 2 * abs(fb[0] * u[0] + fb[1] * u[1]) + b.width / 2 * abs(
+            lb[0] * u[0] + lb[1] * u[1]
+        )
+        if ra + rb - abs(dx * u[0] + dy * u[1]) <= tol:
             return False
     return True
 

@@ -40,6 +40,7 @@ from bridge.sim.collision import (
 )
 from bridge.sim.connection import SumoConnection
 from bridge.sim.controller import Controller, LevelBelief, Observation
+from bridge.sim.frame import encode_state, fast_frame
 from bridge.sim.pairs import MergeFrame, PairSpec, find_live_pairs, insert_car
 
 __all__ = [
@@ -73,8 +74,9 @@ class CoSimSettings:
     """Steps the merge must be complete before control is released."""
     neighbour_radius: float = 30.0
     """Background cars within this distance [m] of a pair car are logged and checked."""
-    insert_type: str = "DEFAULT_VEHTYPE"
-    """vType of inserted (replay) cars."""
+    insert_type: str | None = None
+    """vType of inserted (replay) cars (default: ``controlled`` if the scenario defines it,
+    else SUMO's ``DEFAULT_VEHTYPE``)."""
     live_max_gap: float = 15.0
     """Live mode: largest front-bumper distance of a new pair [m]."""
     live_max_steps: int = 120
@@ -177,14 +179,28 @@ def step_columns(n_levels: int) -> tuple[str, ...]:
     return base + tuple(f"p_level_{k}" for k in range(n_levels))
 
 
-def _frame_sl(frame: MergeFrame, x: float, y: float) -> tuple[float, float]:
-    """``(s, lat)`` of a network point (vectorised ``project`` when the frame has one)."""
+def _frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``(s, lat)`` of network points (one vectorised ``project`` when the frame has one)."""
     project = getattr(frame, "project", None)
     if project is not None:
-        s, lat = project(np.array([[x, y]]))[0]
-        return float(s), float(lat)
-    s, lat, _ = frame.to_merge_frame(x, y)
-    return s, lat
+        return [(float(s), float(la)) for s, la in project(np.array(xy, dtype=np.float64))]
+    return [frame.to_merge_frame(x, y)[:2] for x, y in xy]
+
+
+def _grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
+    """Bounding box [m] of the grid's road section (10 m margins), for a cheap pre-filter."""
+    if not hasattr(frame, "from_merge_frame"):
+        return None
+    s_lo = min(cfg.x1_min, cfg.x2_min) - 10.0
+    s_hi = max(cfg.x1_max, cfg.x2_max) + 10.0
+    pts = [
+        frame.from_merge_frame(float(s), float(lat))[:2]
+        for s in np.linspace(s_lo, s_hi, 64)
+        for lat in (-cfg.lane_width, 2.0 * cfg.lane_width)
+    ]
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    margin = 10.0
+    return (min(xs) - margin, min(ys) - margin, max(xs) + margin, max(ys) + margin)
 
 
 def _read(conn: SumoConnection, vid: str) -> tuple[float, float, float, float, float, str]:
@@ -246,9 +262,19 @@ def run_cosim(
     cfg = merge.config
     grid = merge.grid
     terminal = merge.game.terminal
+    frame = fast_frame(frame)
+    box = _grid_box(frame, cfg)
+    zone = getattr(frame, "zone", None) or frame
+    zone_lanes = tuple(getattr(zone, "ending_lanes", ())) + tuple(getattr(zone, "target_lanes", ()))
+    lane_vehicles = conn.lane.getLastStepVehicleIDs
     dt = conn.step_length()
     if abs(dt - cfg.step) > 1e-9:
         raise ValueError(f"step: SUMO's step {dt} s differs from the merge game's {cfg.step} s")
+    insert_type = settings.insert_type
+    if insert_type is None:
+        insert_type = (
+            "controlled" if "controlled" in conn.vehicletype.getIDList() else "DEFAULT_VEHTYPE"
+        )
     pending = deque(sorted(pairs, key=lambda p: (p.start_time, p.interaction_id)))
     seen_ids = {p.interaction_id for p in pairs}
     if len(seen_ids) != len(pairs):
@@ -272,7 +298,7 @@ def run_cosim(
             m = _Car(f"{spec.interaction_id}.merger", cfg.car_length, cfg.car_width)
             g = _Car(f"{spec.interaction_id}.target", cfg.car_length, cfg.car_width)
             for car, state in ((m, spec.merger), (g, spec.target)):
-                insert_car(conn, car.vid, state, type_id=settings.insert_type)
+                insert_car(conn, car.vid, state, type_id=insert_type)
                 conn.vehicle.setLength(car.vid, car.length)
                 conn.vehicle.setWidth(car.vid, car.width)
                 _take_control(conn, car)
@@ -284,12 +310,16 @@ def run_cosim(
         present: set[str] | None = None
         positions: dict[str, tuple[float, float]] | None = None
         if settings.mode == "live" and n_live < settings.live_max_pairs:
-            present = set(conn.vehicle.getIDList())
-            positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
+            if zone_lanes:  # candidates: cars on the merge's lanes (cheap SUMO look-up)
+                cand = sorted({v for lane in zone_lanes for v in lane_vehicles(lane)})
+            else:
+                present = set(conn.vehicle.getIDList())
+                cand = sorted(present)
+            cand_pos = {vid: conn.vehicle.getPosition(vid) for vid in cand}
             found = find_live_pairs(
-                positions, frame, exclude=taken, lane_width=cfg.lane_width,
+                cand_pos, frame, exclude=taken, lane_width=cfg.lane_width,
                 merger_range=(cfg.x1_min, cfg.lane_end), target_range=(cfg.x2_min, cfg.x2_max),
-                max_gap=settings.live_max_gap,
+                max_gap=settings.live_max_gap, box=box,
             )  # fmt: skip
             for mid, tid in found[: settings.live_max_pairs - n_live]:
                 pid = f"live{n_live:05d}"
@@ -353,11 +383,18 @@ def _control_pair(
         return "left_network"
     x1, y1, v1, acc1, ang1, lane1 = _read(conn, m.vid)
     x2, y2, v2, acc2, ang2, lane2 = _read(conn, g.vid)
-    s1, lat1 = _frame_sl(frame, x1, y1)
-    s2, lat2 = _frame_sl(frame, x2, y2)
-    st, _err = grid.encode(s1, lat1, s2, v1, v2)
-    state = int(st)
-    yc = int(grid.cells(state)[1])
+    r = settings.neighbour_radius
+    neighbours = [
+        vid for vid in sorted(positions)
+        if vid != m.vid and vid != g.vid
+        and min(math.hypot(positions[vid][0] - x1, positions[vid][1] - y1),
+                math.hypot(positions[vid][0] - x2, positions[vid][1] - y2)) <= r
+    ]  # fmt: skip
+    nb = [_read(conn, vid) for vid in neighbours]
+    sl = _frame_sl(frame, [(x1, y1), (x2, y2), *((n[0], n[1]) for n in nb)])
+    (s1, lat1), (s2, lat2) = sl[0], sl[1]
+    state, cells = encode_state(cfg, s1, lat1, s2, v1, v2)
+    yc = cells[1]
     merged = yc == cfg.n_y1 - 1
 
     # metrics (merge frame; car 2 on the target-lane centre)
@@ -381,21 +418,12 @@ def _control_pair(
         m.vid: Outline(x1, y1, heading_from_sumo_angle(ang1), m.length, m.width),
         g.vid: Outline(x2, y2, heading_from_sumo_angle(ang2), g.length, g.width),
     }
-    r = settings.neighbour_radius
-    neighbours = [
-        vid for vid in sorted(positions)
-        if vid not in outlines
-        and min(math.hypot(positions[vid][0] - x1, positions[vid][1] - y1),
-                math.hypot(positions[vid][0] - x2, positions[vid][1] - y2)) <= r
-    ]  # fmt: skip
     nb_rows = []
     veh = conn.vehicle
-    for vid in neighbours:
-        nx, ny, nv, na, nang, nlane = _read(conn, vid)
+    for vid, (nx, ny, nv, na, nang, nlane), (ns, nlat) in zip(neighbours, nb, sl[2:]):
         outlines[vid] = Outline(
             nx, ny, heading_from_sumo_angle(nang), veh.getLength(vid), veh.getWidth(vid)
         )
-        ns, nlat = _frame_sl(frame, nx, ny)
         nb_rows.append((vid, nx, ny, ns, nlat, nv, na, nlane))
     hits = [p for p in colliding_pairs(outlines) if m.vid in p or g.vid in p]
     hit_ids = {vid for p in hits for vid in p}

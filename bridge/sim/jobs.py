@@ -18,7 +18,7 @@ import numpy as np
 from bridge.sim.connection import CONNECTIONS, open_sumo
 from bridge.sim.cosim import MODES, ControllerFactory, CoSimResult, CoSimSettings, run_cosim
 from bridge.sim.logs import write_run
-from bridge.sim.pairs import CarState, MergeFrame, PairSpec, RecordedTrack, start_times
+from bridge.sim.pairs import CarState, MergeFrame, PairSpec, RecordedTrack
 
 __all__ = [
     "SimulationJob",
@@ -106,7 +106,7 @@ def scenario_sumo_args(
     sc = sumo_scenarios.get(scenario)
     maker = getattr(sumo_scenarios, "sumo_args", None)
     if maker is not None:
-        return list(maker(sc, seed=seed, extra=["--collision.action", "warn", *extra]))
+        return list(maker(sc, seed=seed, extra=list(extra)))
     if not Path(sc.sumocfg).is_file():
         raise FileNotFoundError(f"{sc.sumocfg}: scenario {scenario!r} has no SUMO configuration")
     return ["-c", str(sc.sumocfg), *base, *extra]
@@ -232,15 +232,9 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     if job.mode == "replay":
         assert job.interactions is not None
         pairs = load_recorded_pairs(
-            job.interactions, frame, dm.merge, split=job.split, extra_steps=job.extra_steps
+            job.interactions, frame, dm.merge, split=job.split, extra_steps=job.extra_steps,
+            warmup=job.warmup,
         )
-        times = start_times(
-            [p.start_time for p in pairs], warmup=job.warmup, step=dm.merge.config.step
-        )
-        pairs = [
-            PairSpec(p.interaction_id, t, p.merger, p.target, p.max_steps, p.record, p.labels)
-            for p, t in zip(pairs, times)
-        ]
     settings = CoSimSettings(
         run_id=job.run_id, algorithm=dm.algorithm, mode=job.mode,
         end_time=job.duration if job.mode == "live" else None,

@@ -15,7 +15,6 @@ car 2's grid range that is longitudinally nearest to it, if that distance is at 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -191,6 +190,7 @@ def find_live_pairs(
     merger_range: tuple[float, float],
     target_range: tuple[float, float],
     max_gap: float,
+    box: tuple[float, float, float, float] | None = None,
 ) -> list[tuple[str, str]]:
     """Pairs ``(merger_id, target_id)`` forming at the lane drop (rule in the module doc).
 
@@ -202,6 +202,8 @@ def find_live_pairs(
         merger_range: ``[s_min, s_max)`` of the merger's front bumper [m].
         target_range: ``[s_min, s_max)`` of the target car's front bumper [m].
         max_gap: largest longitudinal distance between the two front bumpers [m].
+        box: optional ``(x_min, y_min, x_max, y_max)`` [m]; cars outside are skipped
+            before projecting (a cheap pre-filter; it must contain the grid ranges).
 
     Returns:
         Pairs sorted by merger id; every car appears at most once.
@@ -209,6 +211,9 @@ def find_live_pairs(
     mergers: list[tuple[str, float]] = []
     targets: list[tuple[str, float]] = []
     ids = [vid for vid in sorted(positions) if vid not in exclude]
+    if box is not None:
+        x0, y0, x1, y1 = box
+        ids = [v for v in ids if x0 <= positions[v][0] <= x1 and y0 <= positions[v][1] <= y1]
     if not ids:
         return []
     project = getattr(frame, "project", None)
@@ -236,12 +241,3 @@ def find_live_pairs(
             pairs.append((mid, best[1]))
     return pairs
 
-
-def start_times(
-    recorded_starts: Sequence[float], *, warmup: float, step: float
-) -> list[float]:
-    """Insertion times: ``warmup + (t0 - min t0)`` rounded to the step grid [s]."""
-    if not recorded_starts:
-        return []
-    t_min = min(recorded_starts)
-    return [round((warmup + t - t_min) / step) * step for t in recorded_starts]

@@ -1,0 +1,134 @@
+"""Fast per-step mappings: merge-frame projection and grid encoding for a handful of cars.
+
+The co-simulation maps a few positions per step; the general-purpose mappings
+(``sumo_scenarios.MergeZone.project``, ``qlk.games.merge.MergeGrid.encode``) cost a
+fraction of a millisecond per call in numpy overhead. These give the same numbers:
+
+* :class:`FastFrame` projects onto the zone's reference line exactly as
+  ``MergeZone.project`` does (nearest point of the polyline, the first and last segment
+  extended; ``s = arc length - s0``, ``lat = lane_offset + signed left distance``), with
+  fewer array operations, all points of a step in one call: the nearest of every 8th
+  vertex first, then the exact nearest segment within 10 segments of it (a road's
+  reference line does not fold back within that distance).
+* :func:`encode_state` snaps one continuous state like ``MergeGrid.encode``
+  (``clip(rint((v - origin) / spacing), 0, n - 1)`` per coordinate, C-order flat index)
+  in plain Python.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FastFrame", "encode_state", "fast_frame"]
+
+_DECIMATE = 8  # coarse-search stride [vertices]; the exact search covers +-(stride + 2)
+
+
+class FastFrame:
+    """Merge-frame projection onto a reference polyline (same results as ``MergeZone``).
+
+    Args:
+        reference: reference line ``[m, 2]`` (x, y) [m].
+        s0: arc length of the lane-end projection [m].
+        lane_offset: lat of the reference line [m].
+        zone: the original zone (for :meth:`to_merge_frame` lane ids and ``from_merge_frame``).
+    """
+
+    def __init__(self, reference: np.ndarray, s0: float, lane_offset: float, zone: Any = None):
+        ref = np.asarray(reference, dtype=np.float64)
+        if ref.ndim != 2 or ref.shape[1] != 2 or len(ref) < 2:
+            raise ValueError(f"reference: expected shape [m >= 2, 2], got {ref.shape}")
+        self._ax, self._ay = ref[:-1, 0].copy(), ref[:-1, 1].copy()
+        ab = np.diff(ref, axis=0)
+        self._bx, self._by = ab[:, 0].copy(), ab[:, 1].copy()
+        self._seg = np.hypot(self._bx, self._by)
+        self._inv2 = 1.0 / self._seg**2
+        self._cum = np.concatenate([[0.0], np.cumsum(self._seg)])
+        self._last = len(self._seg) - 1
+        # coarse search on every D-th vertex, then the exact rule in a window around it
+        self._d = _DECIMATE
+        self._cx, self._cy = self._ax[:: self._d].copy(), self._ay[:: self._d].copy()
+        self._win = np.arange(-self._d - 2, self._d + 3)
+        self.s0 = float(s0)
+        self.lane_offset = float(lane_offset)
+        self.zone = zone
+
+    def project(self, xy: np.ndarray) -> np.ndarray:
+        """``sl[k] = (s, lat)`` [m] of points ``xy[k] = (x, y)``."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        px, py = xy[:, 0:1], xy[:, 1:2]
+        near = np.argmin((px - self._cx) ** 2 + (py - self._cy) ** 2, axis=1) * self._d
+        cand = np.clip(near[:, None] + self._win, 0, self._last)  # [k, W] segment indices
+        apx = px - self._ax[cand]
+        apy = py - self._ay[cand]
+        bx, by = self._bx[cand], self._by[cand]
+        t = (apx * bx + apy * by) * self._inv2[cand]
+        tc = np.minimum(np.maximum(t, 0.0), 1.0)
+        dx = apx - tc * bx
+        dy = apy - tc * by
+        w = np.argmin(dx * dx + dy * dy, axis=1)
+        k = np.arange(len(xy))
+        j = cand[k, w]
+        apx, apy, t, tc = apx[k, w], apy[k, w], t[k, w], tc[k, w]
+        tj = t
+        tj = np.where((j == 0) & (tj < 0), tj, np.where((j == self._last) & (tj > 1), tj, tc))
+        seg = self._seg[j]
+        s = self._cum[j] + tj * seg
+        cross = self._bx[j] * apy - self._by[j] * apx
+        out = np.empty((len(xy), 2))
+        out[:, 0] = s - self.s0
+        out[:, 1] = self.lane_offset + cross / seg
+        return out
+
+    def to_merge_frame(self, x: float, y: float) -> tuple[float, float, str]:
+        """``(s, lat, lane_id)``; the lane id comes from the zone (``""`` without one)."""
+        s, lat = self.project(np.array([[x, y]]))[0]
+        lane = self.zone.lane_id(x, y) if self.zone is not None else ""
+        return float(s), float(lat), lane
+
+    def from_merge_frame(self, s: float, lat: float) -> tuple[float, float, float]:
+        """The zone's inverse mapping ``(x, y, heading)``."""
+        if self.zone is None:
+            raise ValueError("from_merge_frame: FastFrame built without a zone")
+        out = self.zone.from_merge_frame(s, lat)
+        return float(out[0]), float(out[1]), float(out[2])
+
+
+def fast_frame(frame: Any) -> Any:
+    """A :class:`FastFrame` for a ``MergeZone``; other frames are returned unchanged.
+
+    A zone is anything with ``reference``, ``s0`` and ``lane_offset``.
+    """
+    if isinstance(frame, FastFrame):
+        return frame
+    if all(hasattr(frame, a) for a in ("reference", "s0", "lane_offset")):
+        return FastFrame(frame.reference, frame.s0, frame.lane_offset, zone=frame)
+    return frame
+
+
+def encode_state(
+    cfg: Any, x1: float, lat1: float, x2: float, v1: float, v2: float
+) -> tuple[int, tuple[int, int, int, int, int]]:
+    """Grid state and cells ``(c1, y1, c2, j1, j2)`` of one continuous state.
+
+    Same as ``MergeGrid.encode`` for one state (``round`` rounds half to even like
+    ``np.rint``).
+
+    Raises:
+        ValueError: on a non-finite value.
+    """
+    vals = (x1, lat1, x2, v1, v2)
+    origin = (cfg.x1_min, 0.0, cfg.x2_min, 0.0, 0.0)
+    spacing = (cfg.dx1, cfg.dy1, cfg.dx2, cfg.dv1, cfg.dv2)
+    shape = cfg.shape
+    cells = []
+    for name, v, o, d, n in zip(("x1", "lat1", "x2", "v1", "v2"), vals, origin, spacing, shape):
+        q = (float(v) - o) / d
+        if q != q or q in (float("inf"), float("-inf")):
+            raise ValueError(f"{name}: non-finite value")
+        cells.append(min(max(round(q), 0), n - 1))
+    c1, y1, c2, j1, j2 = cells
+    state = (((c1 * shape[1] + y1) * shape[2] + c2) * shape[3] + j1) * shape[4] + j2
+    return state, (c1, y1, c2, j1, j2)
