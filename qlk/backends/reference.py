@@ -15,20 +15,16 @@ from qlk.smoothmax import SmoothMax, smooth_max, smooth_max_weights
 
 __all__ = ["solve_level"]
 
-_CHUNK_ELEMENTS = 4_000_000
-"""Largest temporary ``[S, A, B, w-chunk]`` gathered at once (float64 elements)."""
-
-
 def _gather_sum(coef: np.ndarray, ns: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``out[s, a, w] = sum_b coef[s, a, b] * x[ns[s, a, b], w]`` in chunks of ``w``."""
-    n_s, n_a, n_b = ns.shape
-    n_w = x.shape[1]
-    out = np.empty((n_s, n_a, n_w))
-    step = max(1, _CHUNK_ELEMENTS // max(1, ns.size))
-    for lo in range(0, n_w, step):
-        hi = min(n_w, lo + step)
-        out[:, :, lo:hi] = np.einsum("sab,sabw->saw", coef, x[:, lo:hi][ns])
-    return out
+    """``out[s, a, w] = sum_b coef[s, a, b] * x[ns[s, a, b], w]``, one weight at a time.
+
+    Gathering from contiguous rows of ``x.T`` keeps the temporary at ``[S, A, B]``.
+    """
+    xt = np.ascontiguousarray(x.T)
+    out = np.empty((x.shape[1], *ns.shape[:2]))
+    for w in range(x.shape[1]):
+        np.einsum("sab,sab->sa", coef, xt[w][ns], out=out[w])
+    return np.moveaxis(out, 0, -1)
 
 
 def _validate(
