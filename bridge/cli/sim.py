@@ -1,0 +1,92 @@
+"""``qlk-sumo simulate`` and ``qlk-sumo analyse``: the co-simulation bridge (``bridge.sim``).
+
+``simulate`` runs SUMO with learned drivers taking over merge pairs (replay of recorded
+interactions, or live pairs in traffic) and writes ``steps.csv``, ``interactions.csv`` and
+``run.json`` into the run directory. ``analyse`` compares runs with the recorded
+interactions and writes per-run analyses and a Table-I CSV.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``simulate`` and ``analyse``."""
+    p = subparsers.add_parser(
+        "simulate", help="run SUMO with learned drivers taking over merge pairs",
+        description="Co-simulation: learned ql-k / PR2 / LF drivers take over merge pairs in "
+        "SUMO traffic (replay of recorded interactions, or live pairs).",
+    )  # fmt: skip
+    p.add_argument("--model", required=True, type=Path, help="learned model JSON")
+    p.add_argument("--interactions", type=Path, help="extraction directory (replay mode)")
+    p.add_argument("--out", required=True, type=Path, help="run directory")
+    p.add_argument("--mode", choices=("replay", "live"), default="replay")
+    p.add_argument("--seed", type=int, default=0, help="seed of SUMO and of the drivers")
+    p.add_argument("--connection", choices=("libsumo", "traci"), default="libsumo")
+    p.add_argument("--action", choices=("sample", "argmax"), default="sample")
+    p.add_argument("--levels", choices=("fixed", "online"), default="fixed")
+    p.add_argument("--split", default="test", help="split to replay ('all' for every one)")
+    p.add_argument("--scenario", default="dr_chn_merging_zs")
+    p.add_argument("--net", type=Path, help="SUMO network instead of the scenario's")
+    p.add_argument("--routes", type=Path, help="SUMO routes (with --net)")
+    p.add_argument("--duration", type=float, default=600.0, help="live mode: time [s]")
+    p.add_argument("--warmup", type=float, default=60.0, help="replay: time before pair 1 [s]")
+    p.add_argument("--run-id", default="run")
+    p.add_argument("--backend", default="reference", help="Bellman backend for the model")
+    p.set_defaults(func=_simulate)
+
+    a = subparsers.add_parser(
+        "analyse", help="likelihoods, trajectory and decision similarity of runs (Table I)",
+        description="Analyse run directories against the recorded interactions: per-run "
+        "analysis/*.csv and a Table-I table1.csv (one row per algorithm).",
+    )  # fmt: skip
+    a.add_argument("run_dirs", nargs="+", type=Path, metavar="RUN_DIR")
+    a.add_argument("--recorded", type=Path, help="extraction directory (default: the run's)")
+    a.add_argument("--out", type=Path, help="where table1.csv goes (default: first RUN_DIR)")
+    a.set_defaults(func=_analyse)
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from bridge.sim.connection import SumoError
+    from bridge.sim.jobs import SimulationJob, run_simulation
+
+    if not args.model.is_file():
+        raise FileNotFoundError(f"--model: {args.model} does not exist")
+    if args.mode == "replay" and args.interactions is None:
+        raise ValueError("--interactions: required in replay mode")
+    job = SimulationJob(
+        model=args.model, out=args.out, interactions=args.interactions, mode=args.mode,
+        seed=args.seed, connection=args.connection, action=args.action, levels=args.levels,
+        split=None if args.split == "all" else args.split, scenario=args.scenario,
+        net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
+        run_id=args.run_id, backend=args.backend,
+    )  # fmt: skip
+    try:
+        result = run_simulation(job)
+    except SumoError as exc:
+        print(f"qlk-sumo simulate: SUMO error: {exc} (nothing written to {args.out})",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    n_col = sum(int(d["pair_collision"]) for d in result.interactions)
+    print(f"simulate: {len(result.interactions)} interactions, {result.n_steps} SUMO steps, "
+          f"{n_col} pair collisions -> {args.out}")  # fmt: skip
+    return 0
+
+
+def _analyse(args: argparse.Namespace) -> int:
+    from bridge.sim.analysis import analyse_run, table_one, write_table_one
+
+    analyses = [analyse_run(d, recorded=args.recorded) for d in args.run_dirs]
+    table = table_one(analyses)
+    out = write_table_one(args.out or args.run_dirs[0], table)
+    for r in table:
+        print(f"{r['algorithm']}: {r['interactions']} interactions, Traj. Score "
+              f"{r['traj_score']:.3f} m, ADE {r['ade']:.3f} m, FDE {r['fde']:.3f} m, "
+              f"Deci. Score {r['deci_score']:.3f}")  # fmt: skip
+    print(f"analyse: {out}")
+    return 0

@@ -1,0 +1,250 @@
+"""Analysis of co-simulation runs: likelihoods, trajectory and decision similarity, Table I.
+
+Positions are compared in the merge frame (front bumper ``s``, ``lat`` [m]) at the same step
+``t`` since take-over, over ``t = 0 .. min(T_recorded, T_regenerated)``:
+
+* ``d_t = (||p1_reg(t) - p1_rec(t)|| + ||p2_reg(t) - p2_rec(t)||) / 2``: the mean Euclidean
+  distance of both cars at step ``t`` (``per_step.csv``);
+* **Traj. Score** (the paper's Table I): per interaction ``mean_t d_t``, averaged over
+  interactions [m]; **ADE**: the mean distance over all car-steps of the run pooled [m];
+  **FDE**: the distance at the last compared step, averaged over cars and interactions [m].
+* **Deci. Score**: accuracy of the regenerated target-car decision (``yield`` /
+  ``not_yield``) against the recorded one; an interaction whose merge never happened
+  counts as ``none`` (a miss); ``confusion.csv`` has recorded x regenerated counts.
+* Log-likelihoods under the run's model, of the logged (regenerated) and of the recorded
+  grid trajectories: ``qlk`` the marginal likelihood over the level set (eq. 2's inner
+  term, uniform prior: ``sum_i log sum_k P(k) prod_t pi_i^k(a_t | s_t)``), ``pr2`` the plain
+  likelihood at level 1 (eq. 1), ``lf`` the likelihood of the time-indexed best responses
+  to the other car's trajectory in that same record.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bridge.sim.logs import csv_text, read_run_json, write_atomic_files
+
+__all__ = [
+    "ANALYSIS_COLUMNS",
+    "TABLE_COLUMNS",
+    "analyse_run",
+    "interaction_loglik",
+    "table_one",
+    "write_table_one",
+]
+
+ANALYSIS_COLUMNS: tuple[str, ...] = (
+    "run_id", "interaction_id", "algorithm", "n_compared", "traj_score", "fde",
+    "recorded_target_decision", "target_decision", "decision_correct", "loglik_logged",
+    "loglik_recorded", "logged_steps", "recorded_steps",
+)  # fmt: skip
+TABLE_COLUMNS: tuple[str, ...] = (
+    "algorithm", "runs", "interactions", "traj_score", "ade", "fde", "deci_score",
+    "loglik_recorded_per_step", "loglik_logged_per_step", "collisions",
+)  # fmt: skip
+DECISIONS = ("yield", "not_yield", "none")
+
+
+def _logsumexp(x: np.ndarray) -> float:
+    m = float(np.max(x))
+    return m + math.log(float(np.sum(np.exp(x - m))))
+
+
+def interaction_loglik(dm: Any, states: np.ndarray, actions: np.ndarray) -> float:
+    """Log-likelihood of one grid trajectory under a driver model (module doc).
+
+    Args:
+        dm: a :class:`bridge.sim.drivers.DriverModel`.
+        states: ``states[t]``, ``t = 0..T`` (the last has no action).
+        actions: ``actions[t, i]``, ``t = 0..T-1``.
+    """
+    states = np.asarray(states, dtype=np.int64)
+    actions = np.asarray(actions, dtype=np.int64).reshape(-1, 2)
+    if actions.shape[0] == 0:
+        return 0.0
+    s = states[: actions.shape[0]]
+    if dm.algorithm == "lf":
+        from bridge.sim.lf import _OTHER_AXES, lf_policies
+
+        cells = dm.merge.grid.cells(states)
+        total = 0.0
+        for car in (1, 2):
+            other = np.stack([cells[ax] for ax in _OTHER_AXES[car]], axis=1)
+            pis = lf_policies(
+                dm.merge, np.asarray(dm.model.weights[car - 1]), dm.model.rationality[car - 1],
+                car, other,
+            )  # fmt: skip
+            own_axes = (0, 1, 3) if car == 1 else (2, 4)
+            own_shape = tuple(dm.merge.config.shape[ax] for ax in own_axes)
+            own = np.ravel_multi_index(tuple(cells[ax] for ax in own_axes), own_shape)
+            for t in range(actions.shape[0]):
+                total += math.log(max(float(pis[t][own[t], actions[t, car - 1]]), 1e-300))
+        return total
+    h = dm.hierarchy
+    if dm.algorithm == "pr2":
+        return float(
+            sum(np.log(np.maximum(h.pi[i][1][s, actions[:, i]], 1e-300)).sum() for i in (0, 1))
+        )
+    total = 0.0
+    log_prior = -math.log(len(dm.levels))
+    for i in (0, 1):
+        per_level = np.array(
+            [np.log(np.maximum(h.pi[i][k][s, actions[:, i]], 1e-300)).sum() for k in dm.levels]
+        )
+        total += _logsumexp(per_level + log_prior)
+    return total
+
+
+def _logged(steps: pd.DataFrame) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    pair = steps[steps["role"].isin(["merger", "target"])]
+    for iid, g in pair.groupby("interaction_id", sort=True):
+        m = g[g["role"] == "merger"].sort_values("time")
+        t = g[g["role"] == "target"].sort_values("time")
+        a1 = m["action"].to_numpy(dtype=np.int64)
+        a2 = t["action"].to_numpy(dtype=np.int64)
+        n_act = int(np.sum((a1 >= 0) & (a2 >= 0)))
+        out[str(iid)] = {
+            "s1": m["s"].to_numpy(float), "lat1": m["lat"].to_numpy(float),
+            "s2": t["s"].to_numpy(float), "lat2": t["lat"].to_numpy(float),
+            "states": m["state"].to_numpy(dtype=np.int64),
+            "actions": np.stack([a1[:n_act], a2[:n_act]], axis=1),
+        }  # fmt: skip
+    return out
+
+
+def analyse_run(
+    run_dir: str | Path,
+    *,
+    recorded: str | Path | None = None,
+    model: Any = None,
+    write: bool = True,
+) -> dict[str, Any]:
+    """Analyse one run directory against the recorded interactions.
+
+    Args:
+        run_dir: a complete run directory (``run.json``, ``steps.csv``, ``interactions.csv``).
+        recorded: extraction directory (default: the run's ``interactions`` job setting).
+        model: a :class:`~bridge.sim.drivers.DriverModel` (default: loaded from the run's
+            model path; ``None`` there skips the likelihoods).
+        write: write ``analysis/{analysis,per_step,confusion}.csv`` into the run directory.
+
+    Returns:
+        ``{"algorithm", "rows": [per-interaction dicts], "per_step": DataFrame,
+        "confusion": DataFrame, "ade": float, "collisions": int}``.
+
+    Raises:
+        FileNotFoundError: incomplete run or missing recorded interactions.
+    """
+    from bridge.sim.recorded import recorded_tracks
+
+    run_dir = Path(run_dir)
+    meta = read_run_json(run_dir)
+    job = meta.get("job", {})
+    rec_dir = recorded if recorded is not None else job.get("interactions")
+    if rec_dir in (None, "None"):
+        raise FileNotFoundError(f"{run_dir}: no recorded interactions (give --recorded DIR)")
+    split = job.get("split", "test")
+    recs = recorded_tracks(rec_dir, split=None if split in (None, "None") else split)
+    steps = pd.read_csv(run_dir / "steps.csv", dtype={"interaction_id": str})
+    inter = pd.read_csv(run_dir / "interactions.csv", dtype={"interaction_id": str})
+    logged = _logged(steps)
+    algorithm = str(meta.get("settings", {}).get("algorithm", "unknown"))
+    if model is None and job.get("model"):
+        from bridge.sim.drivers import load_driver_model
+
+        model = load_driver_model(job["model"], backend=job.get("backend", "reference"))
+    rows: list[dict[str, Any]] = []
+    per_step: list[tuple[Any, ...]] = []
+    all_d: list[float] = []
+    for d in inter.to_dict("records"):
+        iid = str(d["interaction_id"])
+        if iid not in recs or iid not in logged:
+            continue
+        rec, lg = recs[iid], logged[iid]
+        n = min(len(rec["s1"]), len(lg["s1"]))
+        d1 = np.hypot(lg["s1"][:n] - rec["s1"][:n], lg["lat1"][:n] - rec["lat1"][:n])
+        d2 = np.hypot(lg["s2"][:n] - rec["s2"][:n], lg["lat2"][:n] - rec["lat2"][:n])
+        dt = (d1 + d2) / 2
+        all_d.extend(d1.tolist())
+        all_d.extend(d2.tolist())
+        for t in range(n):
+            per_step.append((d["run_id"], iid, t, float(d1[t]), float(d2[t]), float(dt[t])))
+        rec_dec = str(rec["target_decision"] or "none")
+        reg_dec = str(d["target_decision"]) if str(d["target_decision"]) in DECISIONS else "none"
+        ll_logged = ll_rec = math.nan
+        if model is not None:
+            ll_logged = interaction_loglik(model, lg["states"], lg["actions"])
+            ll_rec = interaction_loglik(model, rec["states"], rec["actions"])
+        rows.append({
+            "run_id": d["run_id"], "interaction_id": iid, "algorithm": algorithm,
+            "n_compared": n, "traj_score": float(dt.mean()),
+            "fde": float((d1[n - 1] + d2[n - 1]) / 2), "recorded_target_decision": rec_dec,
+            "target_decision": reg_dec, "decision_correct": int(rec_dec == reg_dec),
+            "loglik_logged": ll_logged, "loglik_recorded": ll_rec,
+            "logged_steps": int(lg["actions"].shape[0]), "recorded_steps": int(len(rec["actions"])),
+        })  # fmt: skip
+    conf = pd.DataFrame(0, index=list(DECISIONS), columns=list(DECISIONS))
+    for r in rows:
+        conf.loc[r["recorded_target_decision"], r["target_decision"]] += 1
+    per_step_df = pd.DataFrame(
+        per_step, columns=["run_id", "interaction_id", "step", "dist_merger", "dist_target",
+                           "dist_mean"],
+    )  # fmt: skip
+    collisions = int(inter["pair_collision"].sum()) if "pair_collision" in inter else 0
+    out = {
+        "algorithm": algorithm, "rows": rows, "per_step": per_step_df, "confusion": conf,
+        "ade": float(np.mean(all_d)) if all_d else math.nan, "collisions": collisions,
+    }  # fmt: skip
+    if write:
+        conf_rows = [(k, *(int(conf.loc[k, c]) for c in DECISIONS)) for k in DECISIONS]
+        write_atomic_files(run_dir / "analysis", {
+            "analysis.csv": csv_text(ANALYSIS_COLUMNS, ([r[c] for c in ANALYSIS_COLUMNS]
+                                                        for r in rows)),
+            "per_step.csv": csv_text(tuple(per_step_df.columns), per_step),
+            "confusion.csv": csv_text(("recorded", *DECISIONS), conf_rows),
+        })  # fmt: skip
+    return out
+
+
+def table_one(analyses: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One Table-I row per algorithm (runs of the same algorithm pooled), in qlk, pr2, lf order."""
+    by_alg: dict[str, list[dict[str, Any]]] = {}
+    for a in analyses:
+        by_alg.setdefault(a["algorithm"], []).append(a)
+    order = sorted(by_alg, key=lambda k: (["qlk", "pr2", "lf"] + [k]).index(k))
+    out = []
+    for alg in order:
+        runs = by_alg[alg]
+        rows = [r for a in runs for r in a["rows"]]
+        dists = pd.concat([a["per_step"] for a in runs])
+        ll_rec = [r["loglik_recorded"] for r in rows]
+        ll_log = [r["loglik_logged"] for r in rows]
+        n_rec = sum(r["recorded_steps"] for r in rows)
+        n_log = sum(r["logged_steps"] for r in rows)
+        pooled = np.concatenate([dists["dist_merger"].to_numpy(), dists["dist_target"].to_numpy()])
+        out.append({
+            "algorithm": alg, "runs": len(runs), "interactions": len(rows),
+            "traj_score": float(np.mean([r["traj_score"] for r in rows])) if rows else math.nan,
+            "ade": float(pooled.mean()) if pooled.size else math.nan,
+            "fde": float(np.mean([r["fde"] for r in rows])) if rows else math.nan,
+            "deci_score": (
+                float(np.mean([r["decision_correct"] for r in rows])) if rows else math.nan
+            ),
+            "loglik_recorded_per_step": float(np.sum(ll_rec)) / n_rec if n_rec else math.nan,
+            "loglik_logged_per_step": float(np.sum(ll_log)) / n_log if n_log else math.nan,
+            "collisions": sum(a["collisions"] for a in runs),
+        })  # fmt: skip
+    return out
+
+
+def write_table_one(out_dir: str | Path, table: Sequence[dict[str, Any]]) -> Path:
+    """Write ``table1.csv`` (columns :data:`TABLE_COLUMNS`) atomically."""
+    text = csv_text(TABLE_COLUMNS, ([r[c] for c in TABLE_COLUMNS] for r in table))
+    return write_atomic_files(Path(out_dir), {"table1.csv": text})[0]
