@@ -9,12 +9,13 @@ Snapping (:func:`snap_pair`), per car ``i``, step ``t``:
 
 * position cell ``c_i[t] = round((x_i[t] - x_min) / dx)`` clipped to the grid, ``x`` the
   front bumper's ``s`` (the game's coordinate);
-* speed level ``j_i[t] = c_i[t] - c_i[t-1]``: the grid's own speed, the cell displacement
-  over the step (the game moves a car at level ``j`` by ``j`` cells per step, with the
-  *new* speed, ``x' = x + v' dt``), clipped to ``[0, n_v - 1]``; in the exit cell, or
-  when the position one step before the interaction is unknown, the nearest level to the
-  measured speed ``hypot(vx, vy)``. The snapping error in ``v`` compares the level with
-  the measured speed;
+* speed level ``j_i[t] = r_i[t] - r_i[t-1]`` with ``r = round((x - x_min) / dx)`` the
+  unclipped cell: the grid's own speed, the cell displacement over the step (the game
+  moves a car at level ``j`` by ``j`` cells per step, with the *new* speed,
+  ``x' = x + v' dt``), clipped to ``[0, n_v - 1]``; when the position one step before the
+  interaction is unknown, the nearest level to the measured speed ``hypot(vx, vy)``. The
+  snapping error in ``v`` compares the level with the measured speed; the error in ``x``
+  is 0 for a car beyond the exit cell (it has left the grid, which is what the cell says);
 * lateral cell ``y1[t] = round(lat1[t] / dy)`` clipped to ``[0, n_y1 - 1]``.
 
 Each observed transition is checked with ``MergeGrid.infer_action``: the *exact share* is
@@ -183,11 +184,8 @@ def snap_pair(
         if not np.all(np.isfinite(c)):
             raise ValueError(f"{name}: non-finite value")
 
-    def pos_cell(x: np.ndarray, x0: float, dx: float, nx: int) -> np.ndarray:
-        return np.clip(np.rint((x - x0) / dx), 0, nx - 1).astype(np.int64)
-
     def levels(
-        c: np.ndarray,
+        x: np.ndarray,
         before: float,
         v: np.ndarray,
         x0: float,
@@ -195,29 +193,33 @@ def snap_pair(
         nx: int,
         dv: float,
         nv: int,
-    ) -> np.ndarray:
-        prev = np.empty_like(c)
-        prev[1:] = c[:-1]
-        meas = np.clip(np.rint(v / dv), 0, nv - 1).astype(np.int64)
-        j = np.clip(c - prev, 0, nv - 1)
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raw = np.rint((x - x0) / dx).astype(np.int64)  # unclipped cell index
+        c = np.clip(raw, 0, nx - 1)
+        j = np.empty_like(raw)
+        j[1:] = raw[1:] - raw[:-1]
         if np.isfinite(before):
-            prev[0] = pos_cell(np.array([before]), x0, dx, nx)[0]
-            j[0] = np.clip(c[0] - prev[0], 0, nv - 1)
+            j[0] = raw[0] - int(np.rint((before - x0) / dx))
         else:
-            j[0] = meas[0]
-        exit_cell = c == nx - 1
-        j[exit_cell] = np.clip(np.maximum(meas, c - prev), 0, nv - 1)[exit_cell]
-        return j
+            j[0] = int(np.rint(v[0] / dv))
+        j = np.clip(j, 0, nv - 1)
+        # position error: none beyond the exit cell (the car has left the grid: "exited")
+        err = np.abs(x - (x0 + c * dx))
+        err[(c == nx - 1) & (x >= x0 + (nx - 1) * dx)] = 0.0
+        return c, j, err
 
-    c1 = pos_cell(cols[0], cfg.x1_min, cfg.dx1, cfg.n_x1)
-    c2 = pos_cell(cols[2], cfg.x2_min, cfg.dx2, cfg.n_x2)
+    c1, j1, e1 = levels(
+        cols[0], x1_before, cols[3], cfg.x1_min, cfg.dx1, cfg.n_x1, cfg.dv1, cfg.n_v1
+    )
+    c2, j2, e2 = levels(
+        cols[2], x2_before, cols[4], cfg.x2_min, cfg.dx2, cfg.n_x2, cfg.dv2, cfg.n_v2
+    )
     y1 = np.clip(np.rint(cols[1] / cfg.dy1), 0, cfg.n_y1 - 1).astype(np.int64)
-    j1 = levels(c1, x1_before, cols[3], cfg.x1_min, cfg.dx1, cfg.n_x1, cfg.dv1, cfg.n_v1)
-    j2 = levels(c2, x2_before, cols[4], cfg.x2_min, cfg.dx2, cfg.n_x2, cfg.dv2, cfg.n_v2)
     cells = np.stack([c1, y1, c2, j1, j2], axis=1)
     states = np.asarray(grid.cell_index(c1, y1, c2, j1, j2), dtype=np.int64)
-    values = np.stack(grid.decode(states), axis=1)
-    return states, cells, np.abs(values - np.stack(cols, axis=1))
+    err = np.abs(np.stack(grid.decode(states), axis=1) - np.stack(cols, axis=1))
+    err[:, 0], err[:, 2] = e1, e2
+    return states, cells, err
 
 
 def _miss_reasons(grid: MergeGrid, cells: np.ndarray, t: int) -> list[str]:

@@ -29,8 +29,7 @@ from __future__ import annotations
 import gzip
 import math
 import os
-import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,12 +37,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bridge.data._atomic import write_bytes_atomic
 from bridge.data.tracks import FRAME_PERIOD_MS, RAW_COLUMNS
 
 __all__ = [
     "SAMPLE_COLUMNS",
     "Region",
     "agent_type_of",
+    "merge_region_mask",
     "record_samples",
     "samples_to_tracks",
     "write_tracks",
@@ -120,7 +121,13 @@ def agent_type_of(vclass: str) -> str:
     return "car"
 
 
-def record_samples(conn: Any, *, duration: float, warmup: float = 0.0) -> pd.DataFrame:
+def record_samples(
+    conn: Any,
+    *,
+    duration: float,
+    warmup: float = 0.0,
+    on_new_vehicle: Callable[[Any, str], None] | None = None,
+) -> pd.DataFrame:
     """Step a running simulation and collect every vehicle's state after each step.
 
     Args:
@@ -128,10 +135,14 @@ def record_samples(conn: Any, *, duration: float, warmup: float = 0.0) -> pd.Dat
             the ``vehicle`` domain (:class:`bridge.sim.connection.SumoConnection`).
         duration: [s] recorded time after the warm-up.
         warmup: [s] simulated first without recording (the network fills with traffic).
+        on_new_vehicle: called as ``on_new_vehicle(conn, vehicle_id)`` once per vehicle,
+            in the step it is first seen (also during the warm-up), e.g. to set driver
+            parameters.
 
     Returns:
         Samples with columns :data:`SAMPLE_COLUMNS`; ``time`` is relative to the end of
-        the warm-up (the state at ``time = 0`` is included).
+        the warm-up (the state at ``time = 0`` is included). ``samples.attrs["collisions"]``
+        counts SUMO's collision events (``simulation.getCollisions``) in the recorded steps.
 
     Raises:
         ValueError: non-positive ``duration`` or negative ``warmup``.
@@ -143,15 +154,32 @@ def record_samples(conn: Any, *, duration: float, warmup: float = 0.0) -> pd.Dat
     dt = float(conn.step_length())
     veh = conn.vehicle
     t0 = float(conn.time())
+    seen: set[str] = set()
+
+    def announce() -> None:
+        if on_new_vehicle is None:
+            return
+        for vid in veh.getIDList():
+            if vid not in seen:
+                seen.add(vid)
+                on_new_vehicle(conn, str(vid))
+
+    announce()
     while conn.time() < t0 + warmup - 1e-9:
         conn.step()
+        announce()
     start = float(conn.time())
     n_steps = int(round(duration / dt))
     static: dict[str, tuple[float, float, str]] = {}
     rows: list[tuple[float, str, float, float, float, float, float, float, str]] = []
+    sim = getattr(conn, "simulation", None)
+    collisions = 0
     for k in range(n_steps + 1):
         if k > 0:
             conn.step()
+            announce()
+            if sim is not None:
+                collisions += len(sim.getCollisions())
         t = round(float(conn.time()) - start, 6)
         for vid in veh.getIDList():
             if vid not in static:
@@ -175,7 +203,9 @@ def record_samples(conn: Any, *, duration: float, warmup: float = 0.0) -> pd.Dat
                     vclass,
                 )
             )
-    return pd.DataFrame.from_records(rows, columns=list(SAMPLE_COLUMNS))
+    samples = pd.DataFrame.from_records(rows, columns=list(SAMPLE_COLUMNS))
+    samples.attrs["collisions"] = collisions
+    return samples
 
 
 def samples_to_tracks(
@@ -254,6 +284,39 @@ def samples_to_tracks(
     return tracks[list(RAW_COLUMNS)]
 
 
+def merge_region_mask(tracks: pd.DataFrame, zone: Any, *, margin: float = 0.5) -> np.ndarray:
+    """Rows whose centre lies on the merge's two lanes (for small recordings).
+
+    The band of the merge frame from the ending lane's outer edge to the target lane's outer
+    edge (``lat`` from ``-w_e / 2`` to ``lane_offset + w_t / 2``, ``w_e``, ``w_t`` the
+    largest widths of the zone's ending and target lanes) over ``zone.s_range``, widened by
+    ``margin`` [m]. Cars in other lanes (on DR_CHN_Merging_ZS the median lane and the
+    westbound carriageway) are left out; a car changing into the band appears from then on.
+
+    Args:
+        tracks: rows with ``x, y`` [m] in the dataset frame.
+        zone: a ``sumo_scenarios.MergeZone``.
+        margin: [m] widening on every side.
+
+    Returns:
+        Boolean mask ``[len(tracks)]``.
+    """
+    if len(tracks) == 0:
+        return np.zeros(0, dtype=bool)
+    widths = {lane.id: float(lane.width) for lane in zone.lanes}
+    w_e = max(widths.get(i, 0.0) for i in zone.ending_lanes)
+    w_t = max(widths.get(i, 0.0) for i in zone.target_lanes)
+    lo, hi = -w_e / 2.0, float(zone.lane_offset) + w_t / 2.0
+    sl = zone.project(tracks[["x", "y"]].to_numpy(dtype=float))
+    s_min, s_max = zone.s_range
+    return (
+        (sl[:, 0] >= s_min - margin)
+        & (sl[:, 0] <= s_max + margin)
+        & (sl[:, 1] >= lo - margin)
+        & (sl[:, 1] <= hi + margin)
+    )
+
+
 def _format(tracks: pd.DataFrame) -> str:
     cols: Sequence[str] = RAW_COLUMNS
     missing = [c for c in cols if c not in tracks.columns]
@@ -278,17 +341,7 @@ def write_tracks(tracks: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     Returns:
         The written path.
     """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     data = _format(tracks).encode()
-    if p.name.endswith(".gz"):
+    if Path(path).name.endswith(".gz"):
         data = gzip.compress(data, compresslevel=9, mtime=0)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    return write_bytes_atomic(path, data)

@@ -1,0 +1,350 @@
+"""``qlk-sumo record`` and ``qlk-sumo extract``: traffic recordings and merge-pair demonstrations.
+
+``record`` runs a shipped scenario headless and writes its traffic in the INTERACTION raw
+track layout at 10 Hz (``bridge.data.record``); ``extract`` turns track files (a
+recording or the INTERACTION dataset's own) into merge-game demonstrations
+(``bridge.data.extract``, ``bridge.data.demos``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import tempfile
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register"]
+
+TRACK_FILE = "vehicle_tracks_000.csv"
+
+_RECORD_OPTIONS = (
+    ("scenario", "--scenario"),
+    ("duration", "--duration"),
+    ("seed", "--seed"),
+    ("out_dir", "--out"),
+    ("warmup", "--warmup"),
+    ("step_length", "--step-length"),
+    ("region", "--region"),
+    ("gzip", "--gzip"),
+    ("connection", "--connection"),
+    ("vtype_max_speed", "--vtype-max-speed"),
+    ("lc_strategic", "--lc-strategic"),
+    ("rate_ending", "--rate-ending"),
+    ("rate_main", "--rate-main"),
+    ("rate_west", "--rate-west"),
+    ("rate_ramp", "--rate-ramp"),
+)
+_EXTRACT_OPTIONS = (
+    ("tracks", "--tracks"),
+    ("net", "--net"),
+    ("out", "--out"),
+    ("seed", "--seed"),
+    ("n_train", "--n-train"),
+    ("n_test", "--n-test"),
+    ("merge_config", "--merge-config"),
+    ("ending_lane", "--ending-lane"),
+    ("max_gap", "--max-gap"),
+    ("contact_gap", "--contact-gap"),
+    ("window", "--window"),
+    ("post_steps", "--post-steps"),
+    ("min_steps_before", "--min-steps-before"),
+    ("max_speed", "--max-speed"),
+)
+
+
+def _command(name: str, args: argparse.Namespace, options: tuple[tuple[str, str], ...]) -> str:
+    """The command line equivalent to ``args`` (every option spelled out)."""
+    parts = ["qlk-sumo", name]
+    for attr, flag in options:
+        value = getattr(args, attr)
+        if value is None or value is False:
+            continue
+        parts += (
+            [flag]
+            if value is True
+            else [flag, shlex.quote(f"{value:g}" if isinstance(value, float) else str(value))]
+        )
+    return " ".join(parts)
+
+
+def _record(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from bridge.data._atomic import write_bytes_atomic
+    from bridge.data.record import Region, merge_region_mask, record_samples, samples_to_tracks
+    from bridge.data.record import write_tracks as write
+    from bridge.sim.connection import open_sumo
+    from sumo_scenarios.demand import HUMAN_VTYPE, STEP, sumo_args, write_routes
+    from sumo_scenarios.registry import get
+
+    if args.seed < 0:
+        raise ValueError(f"--seed: expected >= 0, got {args.seed}")
+    step = float(args.step_length)
+    if step <= 0 or abs(step * 10 - round(step * 10)) > 1e-9:
+        raise ValueError(f"--step-length: expected a positive multiple of 0.1 s, got {step}")
+    region = None
+    if args.region not in (None, "all", "merge"):
+        region = Region.parse(args.region)
+    scenario = get(args.scenario)
+    out_dir = Path(args.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="qlk-record-") as tmp:
+        routes = Path(tmp) / "routes.rou.xml"  # seeded demand, regenerated from --seed
+        n_routes = write_routes(
+            routes,
+            rate_east_ending_veh_per_h=args.rate_ending,
+            rate_east_main_veh_per_h=args.rate_main,
+            rate_west_main_veh_per_h=args.rate_west,
+            rate_west_ramp_veh_per_h=args.rate_ramp,
+            end_s=args.warmup + args.duration + 60.0,
+            seed=np.random.default_rng(args.seed),
+        )
+        extra = ["--route-files", str(routes.resolve()), "--no-warnings", "true"]
+        if abs(step - STEP) > 1e-12:
+            extra += ["--step-length", f"{step:g}"]
+        cmd = sumo_args(scenario, seed=args.seed, extra=extra)[1:]  # without the binary
+        lc_strategic = args.lc_strategic
+        if lc_strategic is not None and not lc_strategic > 0:
+            raise ValueError(f"--lc-strategic: expected > 0, got {lc_strategic}")
+
+        def driver_setup(conn: Any, vid: str) -> None:
+            if lc_strategic is not None and conn.vehicle.getTypeID(vid) == HUMAN_VTYPE:
+                conn.vehicle.setParameter(vid, "laneChangeModel.lcStrategic", f"{lc_strategic:g}")
+
+        with open_sumo(cmd, connection=args.connection, step_length=step) as conn:
+            version = conn.version()
+            if args.vtype_max_speed:
+                conn.vehicletype.setMaxSpeed(HUMAN_VTYPE, float(args.vtype_max_speed))
+            samples = record_samples(
+                conn, duration=args.duration, warmup=args.warmup, on_new_vehicle=driver_setup
+            )
+    tracks = samples_to_tracks(samples, region=region)
+    if args.region == "merge":
+        tracks = tracks[merge_region_mask(tracks, scenario.merge_zone())].reset_index(drop=True)
+    name = TRACK_FILE + (".gz" if args.gzip else "")
+    path = write(tracks, out_dir / name)
+    info = {
+        "scenario": scenario.name,
+        "seed": args.seed,
+        "duration_s": args.duration,
+        "warmup_s": args.warmup,
+        "step_length_s": step,
+        "output_period_s": 0.1,
+        "interpolated": step > 0.1 + 1e-12,
+        "region": args.region or "all",
+        "vtype_max_speed_m_per_s": args.vtype_max_speed or None,
+        "lc_strategic": lc_strategic,
+        "rates_veh_per_h": {
+            "east_ending": args.rate_ending,
+            "east_main": args.rate_main,
+            "west_main": args.rate_west,
+            "west_ramp": args.rate_ramp,
+        },
+        "vehicles_in_routes": n_routes,
+        "rows": len(tracks),
+        "tracks": int(tracks["track_id"].nunique()) if len(tracks) else 0,
+        "sumo": version,
+        "sumo_collisions": int(samples.attrs.get("collisions", 0)),
+        "connection": args.connection,
+        "command": _command("record", args, _RECORD_OPTIONS),
+    }
+    write_bytes_atomic(
+        out_dir / "recording.json", (json.dumps(info, indent=2, sort_keys=True) + "\n").encode()
+    )
+    print(
+        f"record: {info['tracks']} tracks, {info['rows']} rows at 10 Hz "
+        f"({args.duration:g} s after {args.warmup:g} s warm-up, SUMO step {step:g} s, "
+        f"{info['sumo_collisions']} SUMO collision events) -> {path}"
+    )
+    return 0
+
+
+def _merge_config(path: str | None) -> object:
+    from qlk.games.merge import MergeConfig
+
+    if path is None:
+        return MergeConfig()
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"--merge-config: no such file {path}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--merge-config: {path} is not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"--merge-config: {path}: expected a JSON object of MergeConfig fields")
+    data = data.get("merge_config", data)  # accept an extract.json too
+    if "accelerations" in data:
+        data["accelerations"] = tuple(data["accelerations"])
+    try:
+        return MergeConfig(**data)
+    except TypeError as exc:
+        raise ValueError(f"--merge-config: {exc}") from None
+
+
+def _extract(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from bridge.data.demos import write_extraction
+    from bridge.data.extract import extract_interactions, pairing_for_grid
+    from bridge.data.tracks import read_tracks
+    from qlk.games.merge import MergeConfig, make_merge_game
+    from sumo_scenarios.merge_zone import merge_zone
+
+    cfg = _merge_config(args.merge_config)
+    assert isinstance(cfg, MergeConfig)
+    tracks, track_report = read_tracks(args.tracks, max_speed=args.max_speed)
+    print(track_report.summary())
+    if track_report.rows_used == 0:
+        raise ValueError(f"--tracks: no usable track rows in {args.tracks}")
+    zone = merge_zone(args.net, ending_lane=args.ending_lane)
+    pairing = pairing_for_grid(
+        cfg,
+        max_gap=args.max_gap,
+        contact_gap=args.contact_gap,
+        window=args.window,
+        post_steps=args.post_steps,
+        min_steps_before=args.min_steps_before,
+    )
+    mg = make_merge_game(cfg)
+    interactions, report = extract_interactions(
+        tracks,
+        zone,
+        merge_game=mg,
+        pairing=pairing,
+        n_train=args.n_train,
+        n_test=args.n_test,
+        rng=np.random.default_rng(args.seed),
+    )
+    provenance = {
+        "command": _command("extract", args, _EXTRACT_OPTIONS),
+        "tracks": list(track_report.files_used),
+        "skipped": [s.path for s in track_report.files_skipped],
+        "rows_used": track_report.rows_used,
+        "net": str(args.net),
+        "ending_lane": zone.ending_lanes[-1],
+        "seed": args.seed,
+    }
+    paths = write_extraction(
+        interactions, report, args.out, grid=mg.grid, pairing=pairing, provenance=provenance
+    )
+    print(report.summary())
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``record`` and ``extract``."""
+    r = subparsers.add_parser(
+        "record", help="run a scenario headless and write its traffic as INTERACTION tracks"
+    )
+    r.add_argument("--scenario", default="dr_chn_merging_zs", help="shipped scenario name")
+    r.add_argument("--duration", type=float, required=True, help="recorded time [s]")
+    r.add_argument("--seed", type=int, required=True, help="seed of SUMO and of the demand")
+    r.add_argument("--out", dest="out_dir", required=True, help="output directory")
+    r.add_argument(
+        "--warmup",
+        type=float,
+        default=60.0,
+        help="simulated before recording starts [s] (default 60)",
+    )
+    r.add_argument(
+        "--step-length",
+        type=float,
+        default=0.5,
+        help="SUMO step [s], a multiple of 0.1; longer steps are interpolated to "
+        "10 Hz (default 0.5, the scenario's)",
+    )
+    r.add_argument(
+        "--region",
+        default=None,
+        help="'merge' (the merge's two lanes only), 'all' (default) or "
+        "XMIN,YMIN,XMAX,YMAX in the dataset frame",
+    )
+    r.add_argument("--gzip", action="store_true", help="write vehicle_tracks_000.csv.gz")
+    r.add_argument("--connection", choices=("libsumo", "traci"), default="libsumo")
+    r.add_argument(
+        "--vtype-max-speed",
+        type=float,
+        default=11.0,
+        help="top speed of the human drivers' vType [m/s], 0 keeps the scenario's (default "
+        "11: slow urban traffic as in the dataset, inside the merge grid's 12 m/s)",
+    )
+    r.add_argument(
+        "--lc-strategic",
+        type=float,
+        default=0.1,
+        help="SL2015 lcStrategic of every human driver (eagerness to leave the ending lane "
+        "early; the scenario's vType has 1.0, which merges most cars more than 60 m before "
+        "the lane end, outside the merge grid); default 0.1",
+    )
+    r.add_argument(
+        "--rate-ending",
+        type=float,
+        default=1000.0,
+        help="eastbound demand starting in the ending lane [veh/h] (default 1000)",
+    )
+    r.add_argument(
+        "--rate-main",
+        type=float,
+        default=1600.0,
+        help="eastbound through-lane demand [veh/h] (default 1600)",
+    )
+    r.add_argument(
+        "--rate-west",
+        type=float,
+        default=1800.0,
+        help="westbound mainline demand [veh/h] (default 1800)",
+    )
+    r.add_argument(
+        "--rate-ramp", type=float, default=600.0, help="westbound ramp demand [veh/h] (default 600)"
+    )
+    r.set_defaults(func=_record)
+
+    e = subparsers.add_parser(
+        "extract", help="merge-pair demonstrations from INTERACTION-layout track files"
+    )
+    e.add_argument("--tracks", required=True, help="track file, directory or glob")
+    e.add_argument("--net", required=True, help="SUMO .net.xml of the road")
+    e.add_argument("--out", required=True, help="output directory")
+    e.add_argument("--seed", type=int, default=0, help="seed of the train/test split")
+    e.add_argument("--n-train", type=int, default=30, help="training interactions (default 30)")
+    e.add_argument("--n-test", type=int, default=15, help="test interactions (default 15)")
+    e.add_argument(
+        "--merge-config",
+        default=None,
+        help="JSON object of MergeConfig fields (default: the game's defaults)",
+    )
+    e.add_argument("--ending-lane", default=None, help="SUMO id of the ending lane")
+    e.add_argument(
+        "--max-gap",
+        type=float,
+        default=30.0,
+        help="largest merger-partner distance at the merge [m] (default 30)",
+    )
+    e.add_argument(
+        "--contact-gap",
+        type=float,
+        default=40.0,
+        help="largest distance during the interaction [m] (default 40)",
+    )
+    e.add_argument(
+        "--window",
+        type=float,
+        default=10.0,
+        help="longest time from first contact to the merge [s] (default 10)",
+    )
+    e.add_argument(
+        "--post-steps", type=int, default=4, help="0.5 s steps kept after the merge (default 4)"
+    )
+    e.add_argument(
+        "--min-steps-before", type=int, default=2, help="fewest steps before the merge (default 2)"
+    )
+    e.add_argument(
+        "--max-speed",
+        type=float,
+        default=60.0,
+        help="track validation: larger speeds/jumps are errors [m/s] (default 60)",
+    )
+    e.set_defaults(func=_extract)
