@@ -71,3 +71,58 @@ def test_random_initial_states_are_valid():
 def test_config_validation(kw, match):
     with pytest.raises(ValueError, match=match):
         _cfg(**kw)
+
+
+def test_report_and_cli_roundtrip(tmp_path, capsys):
+    import csv
+    import json
+
+    from bridge.cli.main import main
+    from qlk.model import load_model
+    from qlk.synth_report import write_report
+
+    res = run_synth(_cfg(seed=3, n_trials=2, max_iter=2))
+    paths = write_report(res, tmp_path / "out")
+    names = {p.name for p in paths}
+    assert {"history.csv", "recovery.csv", "summary.csv", "confusion.csv",
+            "loglik_pacman.png", "correlation_pacman.png"} <= names
+    with open(tmp_path / "out" / "history.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(res.history)
+    assert {"algorithm", "trial", "iteration", "objective", "loglik"} <= set(rows[0])
+    with open(tmp_path / "out" / "recovery.csv") as fh:
+        rec = list(csv.DictReader(fh))
+    assert {"pcc", "scc", "final_loglik", "gt_loglik", "level_accuracy"} <= set(rec[0])
+    assert (tmp_path / "out" / "loglik_pacman.png").read_bytes()[:4] == b"\x89PNG"
+    meta = json.loads((tmp_path / "out" / "demos" / "extract.json").read_text())
+    assert meta["game"] == "pacman"
+
+    # learn from the written demonstrations with every algorithm
+    for alg in ("qlk", "pr2", "lf"):
+        out = tmp_path / f"{alg}.json"
+        rc = main(["learn", "--game", "pacman", "--demonstrations", str(tmp_path / "out" / "demos"),
+                   "--algorithm", alg, "--out", str(out), "--iterations", "2", "--quiet",
+                   "--backend", "reference"])
+        assert rc == 0
+        model = load_model(out)
+        assert len(model.history["objective"]) >= 2
+    # wrong game for the directory: clear error, exit code 1
+    rc = main(["learn", "--game", "merge", "--demonstrations", str(tmp_path / "out" / "demos"),
+               "--out", str(tmp_path / "x.json"), "--quiet"])
+    assert rc == 1
+    assert "holds 'pacman'" in capsys.readouterr().err
+
+
+def test_cli_synth_small(tmp_path):
+    import json
+
+    from bridge.cli.main import main
+
+    small = json.dumps({"n_x1": 8, "n_x2": 8, "n_v1": 3, "n_v2": 3, "x1_min": -9.0,
+                        "x2_min": -9.0, "v_max": 6.0, "accelerations": [-6.0, 0.0, 6.0],
+                        "gamma": 0.8, "name": "merge"})
+    rc = main(["synth", "--game", "merge", "--out", str(tmp_path / "m"), "--interactions", "2",
+               "--trials", "1", "--iterations", "1", "--quiet", "--algorithms", "qlk", "lf",
+               "--game-config", small, "--backend", "reference"])
+    assert rc == 0
+    assert (tmp_path / "m" / "correlation_merge.png").exists()
