@@ -15,7 +15,15 @@ from qlk.hierarchy import (
     solve_hierarchy,
 )
 from qlk.inference import LevelPosterior, level_posterior
-from qlk.learner import FitResult, History, IterationRecord, Learner, fit_qlk, normalize_weights
+from qlk.learner import (
+    FitResult,
+    History,
+    IterationRecord,
+    Learner,
+    fit_qlk,
+    maximize,
+    normalize_weights,
+)
 from qlk.metrics import WeightCorrelation, log_likelihood, weight_correlation
 from qlk.model import LearnedModel, load_model, model_from_fit, save_model
 from qlk.objective import ObjectiveResult, objective
@@ -42,6 +50,7 @@ __all__ = [
     "level_posterior",
     "load_model",
     "log_likelihood",
+    "maximize",
     "model_from_fit",
     "normalize_weights",
     "objective",

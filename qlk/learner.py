@@ -32,7 +32,16 @@ from qlk.game import Game
 from qlk.hierarchy import Hierarchy, QLKSettings
 from qlk.objective import ObjectiveResult, objective
 
-__all__ = ["FitResult", "History", "IterationRecord", "Learner", "fit_qlk", "normalize_weights"]
+__all__ = [
+    "Evaluate",
+    "FitResult",
+    "History",
+    "IterationRecord",
+    "Learner",
+    "fit_qlk",
+    "maximize",
+    "normalize_weights",
+]
 
 
 def normalize_weights(game: Game, theta: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -121,24 +130,189 @@ class FitResult:
     """The objective at ``theta``."""
 
 
-def _record(
-    it: int, res: ObjectiveResult, theta: np.ndarray, l2: float, lr: float
-) -> tuple[IterationRecord, float, np.ndarray]:
-    n = max(res.n_transitions, 1)
-    f = res.value / n - 0.5 * l2 * float(theta @ theta)
-    assert res.grad is not None
-    g = res.grad / n - l2 * theta
-    rec = IterationRecord(
-        iteration=it,
-        objective=res.value,
-        regularised=f,
-        marginal_loglik=res.marginal_loglik,
-        grad_norm=float(np.linalg.norm(g)),
-        theta=theta.copy(),
-        posterior=res.posterior.copy(),
-        learning_rate=lr,
+Evaluate = Callable[[np.ndarray], tuple[float, np.ndarray, float, np.ndarray]]
+"""``theta -> (J, dJ/dtheta, marginal log-likelihood, posterior[d, i, k])``."""
+
+
+def maximize(
+    evaluate: Evaluate,
+    theta: np.ndarray,
+    *,
+    n_transitions: int,
+    learning_rate: float = 0.5,
+    l2: float = 0.0,
+    max_iter: int = 200,
+    tol_grad: float = 1e-6,
+    tol_obj: float = 1e-10,
+    method: Literal["gd", "lbfgs"] = "gd",
+    callback: Callable[[IterationRecord], None] | None = None,
+    progress: bool = False,
+    desc: str = "fit",
+) -> tuple[list[IterationRecord], bool, str]:
+    """Maximise ``F = J / N - (l2/2) ||theta||^2`` for any objective ``J`` (module doc rules).
+
+    The optimiser of :func:`fit_qlk`, reusable for other likelihoods (e.g. the baselines).
+
+    Args:
+        evaluate: ``theta -> (J, dJ, marginal log-likelihood, posterior[d, i, k])``;
+            a ``ValueError``/``RuntimeError`` on a gd candidate counts as a failed step.
+        theta: initial flat weights.
+        n_transitions: ``N`` (the objective is divided by it).
+        learning_rate: gd step size (> 0).
+        l2: L2 penalty (>= 0).
+        max_iter: maximum iterations (>= 0).
+        tol_grad: stop when ``||dF|| <= tol_grad``.
+        tol_obj: stop when ``|F_new - F| <= tol_obj`` (gd) / scipy's ``ftol`` (lbfgs).
+        method: ``"gd"`` or ``"lbfgs"``.
+        callback: called with every :class:`IterationRecord`.
+        progress: show a tqdm bar.
+        desc: the bar's label.
+
+    Returns:
+        ``(records, converged, reason)``; ``records[0]`` is the initial point and
+        ``reason`` is ``"grad"``, ``"obj"``, ``"max_iter"`` or scipy's message.
+
+    Raises:
+        ValueError: bad hyperparameters.
+    """
+    if not learning_rate > 0:
+        raise ValueError(f"learning_rate: expected > 0, got {learning_rate}")
+    if not l2 >= 0:
+        raise ValueError(f"l2: expected >= 0, got {l2}")
+    if int(max_iter) < 0:
+        raise ValueError(f"max_iter: expected >= 0, got {max_iter}")
+    if method not in ("gd", "lbfgs"):
+        raise ValueError(f"method: expected 'gd' or 'lbfgs', got {method!r}")
+    n = max(int(n_transitions), 1)
+
+    def record(it: int, x: np.ndarray, lr: float) -> tuple[IterationRecord, float, np.ndarray]:
+        x = np.array(x, dtype=np.float64)
+        j, dj, marg, post = evaluate(x)
+        f = float(j) / n - 0.5 * l2 * float(x @ x)
+        g = np.asarray(dj, dtype=np.float64) / n - l2 * x
+        rec = IterationRecord(
+            iteration=it,
+            objective=float(j),
+            regularised=f,
+            marginal_loglik=float(marg),
+            grad_norm=float(np.linalg.norm(g)),
+            theta=x,
+            posterior=np.array(post),
+            learning_rate=lr,
+        )
+        return rec, f, g
+
+    records: list[IterationRecord] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(max_iter), desc=desc, leave=False)
+
+    def emit(rec: IterationRecord) -> None:
+        records.append(rec)
+        if callback is not None:
+            callback(rec)
+        if bar is not None and rec.iteration > 0:
+            bar.update(1)
+            bar.set_postfix(F=f"{rec.regularised:.6g}", g=f"{rec.grad_norm:.3g}")
+
+    theta = np.array(theta, dtype=np.float64)
+    try:
+        if method == "gd":
+            reason = _gd(record, emit, theta, learning_rate, max_iter, tol_grad, tol_obj)
+        else:
+            reason = _lbfgs(record, emit, theta, max_iter, tol_grad, tol_obj)
+    finally:
+        if bar is not None:
+            bar.close()
+    return records, reason in ("grad", "obj"), reason
+
+
+_Record = Callable[[int, np.ndarray, float], tuple[IterationRecord, float, np.ndarray]]
+
+
+def _gd(
+    record: _Record,
+    emit: Callable[[IterationRecord], None],
+    theta: np.ndarray,
+    lr: float,
+    max_iter: int,
+    tol_grad: float,
+    tol_obj: float,
+) -> str:
+    rec, f, g = record(0, theta, lr)
+    emit(rec)
+    for it in range(1, int(max_iter) + 1):
+        if rec.grad_norm <= tol_grad:
+            return "grad"
+        cand = theta + lr * g
+        try:
+            rec_c, f_c, g_c = record(it, cand, lr)
+            ok = f_c >= f - 1e-12 * max(1.0, abs(f))
+        except (ValueError, RuntimeError):
+            ok = False  # e.g. the p-norm left its domain: a failed step
+        if not ok:
+            lr *= 0.5
+            rec = replace(rec, iteration=it, learning_rate=lr)
+            emit(rec)
+            continue
+        change = abs(f_c - f)
+        theta, rec, f, g = cand, rec_c, f_c, g_c
+        emit(rec)
+        if change <= tol_obj:
+            return "obj"
+    return "grad" if rec.grad_norm <= tol_grad else "max_iter"
+
+
+def _lbfgs(
+    record: _Record,
+    emit: Callable[[IterationRecord], None],
+    theta: np.ndarray,
+    max_iter: int,
+    tol_grad: float,
+    tol_obj: float,
+) -> str:
+    from scipy.optimize import minimize
+
+    cache: dict[bytes, tuple[IterationRecord, float, np.ndarray]] = {}
+
+    def evaluate(x: np.ndarray) -> tuple[IterationRecord, float, np.ndarray]:
+        key = np.asarray(x, dtype=np.float64).tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = record(0, x, float("nan"))
+        return cache[key]
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        _, f, g = evaluate(x)
+        return -f, -g
+
+    emit(evaluate(theta)[0])
+    if int(max_iter) == 0:
+        return "max_iter"
+    count = [0]
+
+    def on_iter(xk: np.ndarray) -> None:
+        count[0] += 1
+        emit(replace(evaluate(xk)[0], iteration=count[0]))
+
+    out = minimize(
+        fun,
+        theta,
+        jac=True,
+        method="L-BFGS-B",
+        callback=on_iter,
+        options={"maxiter": int(max_iter), "gtol": tol_grad, "ftol": tol_obj},
     )
-    return rec, f, g
+    rec = evaluate(out.x)[0]
+    if rec.grad_norm <= tol_grad:
+        return "grad"
+    if out.nit >= int(max_iter):
+        return "max_iter"
+    if out.success:
+        return "obj"
+    return str(out.message)
 
 
 def fit_qlk(
@@ -184,14 +358,6 @@ def fit_qlk(
     Raises:
         ValueError: bad hyperparameters or initial weights.
     """
-    if not learning_rate > 0:
-        raise ValueError(f"learning_rate: expected > 0, got {learning_rate}")
-    if not l2 >= 0:
-        raise ValueError(f"l2: expected >= 0, got {l2}")
-    if int(max_iter) < 0:
-        raise ValueError(f"max_iter: expected >= 0, got {max_iter}")
-    if method not in ("gd", "lbfgs"):
-        raise ValueError(f"method: expected 'gd' or 'lbfgs', got {method!r}")
     if init is None:
         theta = rng.standard_normal(game.n_weights)
     else:
@@ -203,34 +369,31 @@ def fit_qlk(
             validate_demonstration(game, demo)
         except ValueError as exc:
             raise ValueError(f"demos[{d}]: {exc}") from exc
-    kw = {"prior": prior, "fixed_levels": fixed_levels, "validate": False}
+    results: dict[bytes, ObjectiveResult] = {}
+    last: list[Hierarchy | None] = [None]
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    def evaluate(x: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
+        res = objective(
+            game, x, demos, settings, prior=prior, fixed_levels=fixed_levels,
+            warm=last[0], validate=False,
+        )  # fmt: skip
+        last[0] = res.hierarchy
+        if len(results) >= 4:
+            results.pop(next(iter(results)))
+        results[x.tobytes()] = res
+        assert res.grad is not None
+        return res.value, res.grad, res.marginal_loglik, res.posterior
 
-        bar = tqdm(total=int(max_iter), desc="fit_qlk", leave=False)
-    records: list[IterationRecord] = []
-
-    def emit(rec: IterationRecord) -> None:
-        records.append(rec)
-        if callback is not None:
-            callback(rec)
-        if bar is not None and rec.iteration > 0:
-            bar.update(1)
-            bar.set_postfix(F=f"{rec.regularised:.6g}", g=f"{rec.grad_norm:.3g}")
-
-    try:
-        if method == "gd":
-            res, reason = _gd(game, demos, settings, theta, learning_rate, l2, max_iter,
-                              tol_grad, tol_obj, kw, emit)  # fmt: skip
-        else:
-            res, reason = _lbfgs(game, demos, settings, theta, l2, max_iter,
-                                 tol_grad, tol_obj, kw, emit)  # fmt: skip
-    finally:
-        if bar is not None:
-            bar.close()
+    records, converged, reason = maximize(
+        evaluate, theta, n_transitions=sum(d.n_steps for d in demos),
+        learning_rate=learning_rate, l2=l2, max_iter=max_iter, tol_grad=tol_grad,
+        tol_obj=tol_obj, method=method, callback=callback, progress=progress, desc="fit_qlk",
+    )  # fmt: skip
     final = records[-1].theta
+    res = results.get(final.tobytes())
+    if res is None:
+        res = objective(game, final, demos, settings, prior=prior, fixed_levels=fixed_levels,
+                        warm=last[0], validate=False)  # fmt: skip
     return FitResult(
         theta=final,
         weights=game.split_weights(final),
@@ -238,113 +401,10 @@ def fit_qlk(
         posterior=res.posterior,
         levels=res.levels,
         history=History(tuple(records)),
-        converged=reason in ("grad", "obj"),
+        converged=converged,
         reason=reason,
         result=res,
     )
-
-
-def _gd(
-    game: Game,
-    demos: Sequence[Demonstration],
-    settings: QLKSettings,
-    theta: np.ndarray,
-    lr: float,
-    l2: float,
-    max_iter: int,
-    tol_grad: float,
-    tol_obj: float,
-    kw: dict,
-    emit: Callable[[IterationRecord], None],
-) -> tuple[ObjectiveResult, str]:
-    res = objective(game, theta, demos, settings, **kw)
-    rec, f, g = _record(0, res, theta, l2, lr)
-    emit(rec)
-    for it in range(1, int(max_iter) + 1):
-        if rec.grad_norm <= tol_grad:
-            return res, "grad"
-        cand = theta + lr * g
-        try:
-            res_c = objective(game, cand, demos, settings, warm=res.hierarchy, **kw)
-        except (ValueError, RuntimeError):
-            res_c = None  # e.g. the p-norm left its domain: treat as a failed step
-        if res_c is not None:
-            rec_c, f_c, g_c = _record(it, res_c, cand, l2, lr)
-        if res_c is None or not f_c >= f - 1e-12 * max(1.0, abs(f)):
-            lr *= 0.5
-            rec = replace(rec, iteration=it, learning_rate=lr)
-            emit(rec)
-            continue
-        change = abs(f_c - f)
-        theta, res, rec, f, g = cand, res_c, rec_c, f_c, g_c
-        emit(rec)
-        if change <= tol_obj:
-            return res, "obj"
-    if rec.grad_norm <= tol_grad:
-        return res, "grad"
-    return res, "max_iter"
-
-
-def _lbfgs(
-    game: Game,
-    demos: Sequence[Demonstration],
-    settings: QLKSettings,
-    theta: np.ndarray,
-    l2: float,
-    max_iter: int,
-    tol_grad: float,
-    tol_obj: float,
-    kw: dict,
-    emit: Callable[[IterationRecord], None],
-) -> tuple[ObjectiveResult, str]:
-    from scipy.optimize import minimize
-
-    cache: dict[bytes, tuple[ObjectiveResult, float, np.ndarray]] = {}
-    last: list[Hierarchy | None] = [None]
-
-    def evaluate(x: np.ndarray) -> tuple[ObjectiveResult, float, np.ndarray]:
-        key = np.asarray(x, dtype=np.float64).tobytes()
-        if key not in cache:
-            res = objective(game, x, demos, settings, warm=last[0], **kw)
-            last[0] = res.hierarchy
-            _, f, g = _record(0, res, np.asarray(x, dtype=np.float64), l2, float("nan"))
-            cache.clear()
-            cache[key] = (res, f, g)
-        return cache[key]
-
-    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
-        _, f, g = evaluate(x)
-        return -f, -g
-
-    res0, _, _ = evaluate(theta)
-    emit(_record(0, res0, theta, l2, float("nan"))[0])
-    count = [0]
-
-    def on_iter(xk: np.ndarray) -> None:
-        count[0] += 1
-        res, _, _ = evaluate(xk)
-        emit(_record(count[0], res, np.array(xk, dtype=np.float64), l2, float("nan"))[0])
-
-    if int(max_iter) == 0:
-        return res0, "max_iter"
-    out = minimize(
-        fun,
-        theta,
-        jac=True,
-        method="L-BFGS-B",
-        callback=on_iter,
-        options={"maxiter": int(max_iter), "gtol": tol_grad, "ftol": tol_obj},
-    )
-    res, _, g = evaluate(out.x)
-    if float(np.linalg.norm(g)) <= tol_grad:
-        reason = "grad"
-    elif out.nit >= int(max_iter):
-        reason = "max_iter"
-    elif out.success:
-        reason = "obj"
-    else:
-        reason = str(out.message)
-    return res, reason
 
 
 class Learner:

@@ -122,3 +122,27 @@ def test_metrics():
     assert mean_step_loglik(ll, demos) == ll / sum(d.n_steps for d in demos)
     nw = normalize_weights(game, np.concatenate([np.zeros(4), np.ones(4)]))
     assert np.all(nw[0] == 0) and np.isclose(np.linalg.norm(nw[1]), 1.0)
+
+
+@pytest.mark.parametrize("method", ["gd", "lbfgs"])
+def test_maximize_generic_objective(method):
+    from qlk.learner import maximize
+
+    c = np.array([1.0, -2.0, 0.5])
+
+    def evaluate(x):
+        if method == "gd" and abs(x[0]) > 5:  # outside the "domain": a failed step
+            raise ValueError("domain")
+        j = -10.0 * float((x - c) @ (x - c))
+        return j, -20.0 * (x - c), j, np.zeros((1, 2, 1))
+
+    records, converged, reason = maximize(
+        evaluate, np.array([4.0, 0.0, 0.0]), n_transitions=10, learning_rate=3.0,
+        max_iter=200, tol_grad=1e-9, tol_obj=0.0, method=method,
+    )  # fmt: skip
+    assert converged and reason == "grad", reason
+    np.testing.assert_allclose(records[-1].theta, c, atol=1e-8)
+    if method == "gd":
+        # step 1 leaves the domain, step 2 lowers F: both rejected, the rate halved each time
+        assert [r.learning_rate for r in records[:4]] == [3.0, 1.5, 0.75, 0.75]
+        np.testing.assert_array_equal(records[2].theta, records[0].theta)
