@@ -24,7 +24,9 @@ from numba import njit, prange
 __all__ = [
     "backup",
     "ext_from_dq",
+    "grad_residual_at",
     "grad_sweep",
+    "value_residual_at",
     "value_sweep",
 ]
 
@@ -281,3 +283,66 @@ def grad_sweep(
                 ext_new[s, w] = dreward[s, w] + f * tot[w]
         res_c[c] = res
     return res_c.max()
+
+
+@njit(cache=True)
+def value_residual_at(
+    ns: np.ndarray,
+    pi: np.ndarray,
+    bk: np.ndarray,
+    cont: np.ndarray,
+    q: np.ndarray,
+    states: np.ndarray,
+) -> float:  # pragma: no cover
+    """``max |T(Q) - Q|`` over ``states`` only (same arithmetic as :func:`value_sweep`)."""
+    n_a, n_b = ns.shape[1], ns.shape[2]
+    res = 0.0
+    for s in states:
+        for a in range(n_a):
+            acc = 0.0
+            if cont[s] != 0.0:
+                for b in range(n_b):
+                    acc += pi[s, b] * bk[ns[s, a, b]]
+            d = abs(acc - q[s, a])
+            if not d <= res:
+                res = d if d == d else np.inf
+    return res
+
+
+@njit(cache=True)
+def grad_residual_at(
+    ns: np.ndarray,
+    pi: np.ndarray,
+    dpi: np.ndarray,
+    has_dpi: bool,
+    bk: np.ndarray,
+    ext: np.ndarray,
+    cont: np.ndarray,
+    dq: np.ndarray,
+    states: np.ndarray,
+) -> float:  # pragma: no cover
+    """``max |T(dQ) - dQ|`` over ``states`` only (same arithmetic as :func:`grad_sweep`)."""
+    n_a, n_b = ns.shape[1], ns.shape[2]
+    n_w = ext.shape[1]
+    tmp = np.empty(n_w)
+    res = 0.0
+    for s in states:
+        for a in range(n_a):
+            for w in range(n_w):
+                tmp[w] = 0.0
+            if cont[s] != 0.0:
+                for b in range(n_b):
+                    sp = ns[s, a, b]
+                    p = pi[s, b]
+                    if has_dpi:
+                        bv = bk[sp]
+                        for w in range(n_w):
+                            tmp[w] += dpi[s, b, w] * bv + p * ext[sp, w]
+                    else:
+                        for w in range(n_w):
+                            tmp[w] += p * ext[sp, w]
+            for w in range(n_w):
+                d = abs(tmp[w] - dq[s, a, w])
+                if not d <= res:
+                    res = d if d == d else np.inf
+    return res

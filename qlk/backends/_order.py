@@ -154,6 +154,9 @@ class Ordering:
     """Components sorted by depth ([n_comp])."""
     largest: int
     """Size of the largest component."""
+    cyclic_states: np.ndarray
+    """States of the cyclic components (the only ones an ordered pass leaves with a
+    non-zero residual: every other state is evaluated once from final successors)."""
 
     @property
     def n_levels(self) -> int:
@@ -168,12 +171,16 @@ class Ordering:
 def _build(ns: np.ndarray, active: np.ndarray) -> Ordering:
     comp, n_comp = _tarjan(ns, active)
     mptr, members, cyclic, depth = _depths(ns, active, comp, n_comp)
-    comp_order = np.argsort(depth, kind="stable").astype(np.int64)
+    first = members[mptr[:-1]] if n_comp else np.zeros(0, dtype=np.int64)
+    comp_order = np.lexsort((first, depth)).astype(np.int64)  # by depth, then state index
     counts = np.bincount(depth, minlength=int(depth.max()) + 1 if n_comp else 1)
     level_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     sizes = np.diff(mptr)
-    out = Ordering(mptr, members, cyclic, level_ptr, comp_order, int(sizes.max(initial=0)))
-    for arr in (mptr, members, cyclic, level_ptr, comp_order):
+    cyc_states = members[np.repeat(cyclic, sizes)].astype(np.int64)
+    out = Ordering(
+        mptr, members, cyclic, level_ptr, comp_order, int(sizes.max(initial=0)), cyc_states
+    )
+    for arr in (mptr, members, cyclic, level_ptr, comp_order, cyc_states):
         arr.setflags(write=False)
     return out
 
@@ -182,16 +189,25 @@ _CACHE: dict[tuple[object, ...], tuple[weakref.ref[np.ndarray] | None, Ordering]
 _CACHE_MAX = 16
 
 
+def _fingerprint(arr: np.ndarray) -> str:
+    """Digest of the shape and about 64k evenly spaced entries (cheap mutation guard)."""
+    flat = arr.reshape(-1)
+    step = max(1, flat.size // 65536)
+    sample = np.ascontiguousarray(flat[::step])
+    return hashlib.blake2b(sample.tobytes() + str(arr.shape).encode(), digest_size=16).hexdigest()
+
+
 def get_ordering(ns: np.ndarray, active: np.ndarray) -> Ordering:
     """The :class:`Ordering` of ``ns`` restricted to ``active`` states (cached).
 
-    A read-only table is cached by identity (weakly, as long as it lives); a writeable
-    one by a digest of its contents. ``active`` always enters the key by content.
+    A read-only table (as :class:`qlk.game.Game` stores it) is cached by identity (weakly,
+    as long as it lives, with a sampled fingerprint as a guard); a writeable one by a digest
+    of all its contents. ``active`` always enters the key by content.
     """
     act_key = hashlib.blake2b(np.packbits(active).tobytes(), digest_size=16).hexdigest()
     ref: weakref.ref[np.ndarray] | None
-    if not ns.flags.writeable and ns.base is None:
-        key: tuple[object, ...] = ("id", id(ns), ns.shape, act_key)
+    if not ns.flags.writeable:
+        key: tuple[object, ...] = ("id", id(ns), _fingerprint(ns), act_key)
         hit = _CACHE.get(key)
         if hit is not None and hit[0] is not None and hit[0]() is ns:
             return hit[1]
@@ -208,6 +224,69 @@ def get_ordering(ns: np.ndarray, active: np.ndarray) -> Ordering:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = (ref, order)
     return order
+
+
+_BLOCK = 32
+"""Components per parallel task within one depth (temporaries are allocated per task)."""
+
+
+@njit(cache=True)
+def _value_comp(
+    ns: np.ndarray,
+    pi: np.ndarray,
+    reward: np.ndarray,
+    cont: np.ndarray,
+    gamma: float,
+    kind: int,
+    param: float,
+    m0: int,
+    m1: int,
+    members: np.ndarray,
+    cyc: bool,
+    have_init: bool,
+    eps: float,
+    max_inner: int,
+    q: np.ndarray,
+    bk: np.ndarray,
+) -> int:  # pragma: no cover
+    """Solve the values of one component; returns inner iterations (-1: not converged)."""
+    n_a = ns.shape[1]
+    n_b = ns.shape[2]
+    if not cyc:
+        s = members[m0]
+        if cont[s] == 0.0:
+            return 0
+        for a in range(n_a):
+            acc = 0.0
+            for b in range(n_b):
+                acc += pi[s, b] * bk[ns[s, a, b]]
+            q[s, a] = acc
+        bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
+        return 1
+    for m in range(m0, m1):
+        s = members[m]
+        if have_init:
+            bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
+        else:
+            bk[s] = reward[s]
+    it = 0
+    while it < max_inner:
+        it += 1
+        delta = 0.0
+        for m in range(m0, m1):
+            s = members[m]
+            for a in range(n_a):
+                acc = 0.0
+                for b in range(n_b):
+                    acc += pi[s, b] * bk[ns[s, a, b]]
+                dd = abs(acc - q[s, a])
+                if not dd <= delta:
+                    delta = dd if dd == dd else np.inf
+                q[s, a] = acc
+            bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
+        if (it > 1 or have_init) and delta <= eps:
+            return it
+    return -1
 
 
 @njit(parallel=True, cache=True)
@@ -237,61 +316,100 @@ def wave_value(
     Returns ``(largest number of inner iterations, components not converged)``.
     """
     n_a = ns.shape[1]
-    n_b = ns.shape[2]
     n_comp = comp_order.size
     iters = np.zeros(n_comp, dtype=np.int64)
-    fails = np.zeros(n_comp, dtype=np.int64)
     for s in prange(ns.shape[0]):  # inactive states first: their successors read them
         if cont[s] == 0.0:
             for a in range(n_a):
                 q[s, a] = 0.0
             bk[s] = reward[s]
     for d in range(level_ptr.size - 1):
-        for j in prange(level_ptr[d], level_ptr[d + 1]):
-            c = comp_order[j]
-            m0 = mptr[c]
-            m1 = mptr[c + 1]
-            if not cyclic[c]:
-                s = members[m0]
-                if cont[s] == 0.0:
-                    continue
-                for a in range(n_a):
-                    acc = 0.0
-                    for b in range(n_b):
-                        acc += pi[s, b] * bk[ns[s, a, b]]
-                    q[s, a] = acc
-                bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
-                iters[j] = 1
-                continue
-            for m in range(m0, m1):
-                s = members[m]
-                if have_init:
-                    bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
-                else:
-                    bk[s] = reward[s]
-            done = False
-            it = 0
-            while it < max_inner:
-                it += 1
-                delta = 0.0
-                for m in range(m0, m1):
-                    s = members[m]
+        lo = level_ptr[d]
+        hi = level_ptr[d + 1]
+        for blk in prange((hi - lo + _BLOCK - 1) // _BLOCK):
+            for j in range(lo + blk * _BLOCK, min(hi, lo + (blk + 1) * _BLOCK)):
+                c = comp_order[j]
+                iters[j] = _value_comp(
+                    ns, pi, reward, cont, gamma, kind, param, mptr[c], mptr[c + 1], members,
+                    cyclic[c], have_init, eps, max_inner, q, bk,
+                )  # fmt: skip
+    return int(iters.max()) if n_comp else 0, int((iters < 0).sum())
+
+
+@njit(cache=True)
+def _grad_comp(
+    ns: np.ndarray,
+    pi: np.ndarray,
+    dpi: np.ndarray,
+    has_dpi: bool,
+    bk: np.ndarray,
+    cont: np.ndarray,
+    wts: np.ndarray,
+    gamma: float,
+    dreward: np.ndarray,
+    m0: int,
+    m1: int,
+    members: np.ndarray,
+    cyc: bool,
+    have_init: bool,
+    eps: float,
+    max_inner: int,
+    dq: np.ndarray,
+    ext: np.ndarray,
+    tmp: np.ndarray,
+    tot: np.ndarray,
+) -> int:  # pragma: no cover
+    """Solve the gradient of one component; returns inner iterations (-1: not converged)."""
+    n_a = ns.shape[1]
+    n_b = ns.shape[2]
+    n_w = dreward.shape[1]
+    if cyc:
+        for m in range(m0, m1):
+            s = members[m]
+            f = gamma * cont[s]
+            for w in range(n_w):
+                acc = 0.0
+                if have_init and f != 0.0:
                     for a in range(n_a):
-                        acc = 0.0
-                        for b in range(n_b):
-                            acc += pi[s, b] * bk[ns[s, a, b]]
-                        dd = abs(acc - q[s, a])
+                        acc += wts[s, a] * dq[s, a, w]
+                ext[s, w] = dreward[s, w] + f * acc
+    it = 0
+    while it < max_inner:
+        it += 1
+        delta = 0.0
+        for m in range(m0, m1):
+            s = members[m]
+            if cont[s] == 0.0:
+                continue
+            for w in range(n_w):
+                tot[w] = 0.0
+            for a in range(n_a):
+                for w in range(n_w):
+                    tmp[w] = 0.0
+                for b in range(n_b):
+                    sp = ns[s, a, b]
+                    p = pi[s, b]
+                    if has_dpi:
+                        bv = bk[sp]
+                        for w in range(n_w):
+                            tmp[w] += dpi[s, b, w] * bv + p * ext[sp, w]
+                    else:
+                        for w in range(n_w):
+                            tmp[w] += p * ext[sp, w]
+                g = wts[s, a]
+                for w in range(n_w):
+                    if cyc:
+                        dd = abs(tmp[w] - dq[s, a, w])
                         if not dd <= delta:
                             delta = dd if dd == dd else np.inf
-                        q[s, a] = acc
-                    bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
-                if (it > 1 or have_init) and delta <= eps:
-                    done = True
-                    break
-            iters[j] = it
-            if not done:
-                fails[j] = 1
-    return int(iters.max()) if n_comp else 0, int(fails.sum())
+                    dq[s, a, w] = tmp[w]
+                    tot[w] += g * tmp[w]
+            f = gamma * cont[s]
+            for w in range(n_w):
+                ext[s, w] = dreward[s, w] + f * tot[w]
+        if not cyc or ((it > 1 or have_init) and delta <= eps):
+            return it
+    return -1
 
 
 @njit(parallel=True, cache=True)
@@ -324,11 +442,9 @@ def wave_grad(
     exit; ``ext`` matches it on exit. Returns as :func:`wave_value`.
     """
     n_a = ns.shape[1]
-    n_b = ns.shape[2]
     n_w = dreward.shape[1]
     n_comp = comp_order.size
     iters = np.zeros(n_comp, dtype=np.int64)
-    fails = np.zeros(n_comp, dtype=np.int64)
     for s in prange(ns.shape[0]):  # inactive states first: their successors read them
         if cont[s] == 0.0:
             for a in range(n_a):
@@ -337,62 +453,15 @@ def wave_grad(
             for w in range(n_w):
                 ext[s, w] = dreward[s, w]
     for d in range(level_ptr.size - 1):
-        for j in prange(level_ptr[d], level_ptr[d + 1]):
-            c = comp_order[j]
-            m0 = mptr[c]
-            m1 = mptr[c + 1]
+        lo = level_ptr[d]
+        hi = level_ptr[d + 1]
+        for blk in prange((hi - lo + _BLOCK - 1) // _BLOCK):
             tmp = np.empty(n_w)
             tot = np.empty(n_w)
-            cyc = cyclic[c]
-            if cyc:
-                for m in range(m0, m1):
-                    s = members[m]
-                    f = gamma * cont[s]
-                    for w in range(n_w):
-                        acc = 0.0
-                        if have_init and f != 0.0:
-                            for a in range(n_a):
-                                acc += wts[s, a] * dq[s, a, w]
-                        ext[s, w] = dreward[s, w] + f * acc
-            done = False
-            it = 0
-            while it < max_inner:
-                it += 1
-                delta = 0.0
-                for m in range(m0, m1):
-                    s = members[m]
-                    if cont[s] == 0.0:
-                        continue
-                    for w in range(n_w):
-                        tot[w] = 0.0
-                    for a in range(n_a):
-                        for w in range(n_w):
-                            tmp[w] = 0.0
-                        for b in range(n_b):
-                            sp = ns[s, a, b]
-                            p = pi[s, b]
-                            if has_dpi:
-                                bv = bk[sp]
-                                for w in range(n_w):
-                                    tmp[w] += dpi[s, b, w] * bv + p * ext[sp, w]
-                            else:
-                                for w in range(n_w):
-                                    tmp[w] += p * ext[sp, w]
-                        g = wts[s, a]
-                        for w in range(n_w):
-                            if cyc:
-                                dd = abs(tmp[w] - dq[s, a, w])
-                                if not dd <= delta:
-                                    delta = dd if dd == dd else np.inf
-                            dq[s, a, w] = tmp[w]
-                            tot[w] += g * tmp[w]
-                    f = gamma * cont[s]
-                    for w in range(n_w):
-                        ext[s, w] = dreward[s, w] + f * tot[w]
-                if not cyc or ((it > 1 or have_init) and delta <= eps):
-                    done = True
-                    break
-            iters[j] = it
-            if not done:
-                fails[j] = 1
-    return int(iters.max()) if n_comp else 0, int(fails.sum())
+            for j in range(lo + blk * _BLOCK, min(hi, lo + (blk + 1) * _BLOCK)):
+                c = comp_order[j]
+                iters[j] = _grad_comp(
+                    ns, pi, dpi, has_dpi, bk, cont, wts, gamma, dreward, mptr[c], mptr[c + 1],
+                    members, cyclic[c], have_init, eps, max_inner, dq, ext, tmp, tot,
+                )  # fmt: skip
+    return int(iters.max()) if n_comp else 0, int((iters < 0).sum())

@@ -16,11 +16,14 @@ of two methods:
   large strongly connected component (e.g. random games).
 
 ``"auto"`` (the default) picks ``"ordered"`` when the components are small and the
-wavefronts wide, else ``"jacobi"``. Either way the returned residual is measured by a
-full Jacobi sweep at the end (``max |T(Q) - Q|``, and the same for ``dQ``), and if it is
-not ``<= tol`` Jacobi sweeps continue from there, so the reference's stopping rule always
-holds. Results agree with the reference within its own accuracy (``tol * gamma / (1 -
-gamma)`` from the fixed point); the tests check ``<= 1e-9`` at tight tolerances.
+wavefronts wide, else ``"jacobi"``. Either way the returned residual is the Jacobi
+residual ``max |T(Q) - Q|`` (and the same for ``dQ``) of the returned arrays; after an
+ordered pass it is evaluated on the cyclic components only, because every other state was
+computed once, with the same arithmetic, from final successor values, so its residual is
+exactly 0 (the tests check this against a full sweep). If it is not ``<= tol`` Jacobi
+sweeps continue from there, so the reference's stopping rule always holds. Results agree
+with the reference within its own accuracy (``tol * gamma / (1 - gamma)`` from the fixed
+point); the tests check ``<= 1e-9`` at tight tolerances.
 
 All arrays are float64; ``q_init``/``dq_init`` warm starts are used by ``"jacobi"`` and
 for the cyclic components of ``"ordered"`` (acyclic states need none).
@@ -134,7 +137,8 @@ def solve_level(
         method: ``"auto"``, ``"ordered"`` or ``"jacobi"`` (module docstring).
 
     Returns:
-        The :class:`LevelSolution`; ``sweeps`` counts Jacobi sweeps plus ordered passes.
+        The :class:`LevelSolution`; ``sweeps`` counts Jacobi sweeps plus ordered passes
+        (value and gradient).
 
     Raises:
         ValueError: shape mismatches, unknown method, p-norm without contraction or with
@@ -193,6 +197,7 @@ def solve_level(
 
     # ------------------------------------------------------------------ values
     sweeps = 0
+    residual = np.inf
     bk = np.empty(n_s)
     if use_ordered:
         assert order is not None
@@ -208,6 +213,9 @@ def solve_level(
                 f"solve_level: value iteration not converged in {fails} cyclic components "
                 f"after {max_sweeps} inner sweeps (tol {tol:.3g})"
             )
+        residual = K.value_residual_at(ns, pi, bk, cont, q, order.cyclic_states)
+        if kind == 1 and not np.all(q[active] > 0):
+            _raise_pnorm(q, active)
     elif q_start is not None:
         q = q_start
         if K.backup(q, reward, cont, gamma, kind, param, bk, np.empty((1, 1)), False, _NCHUNK):
@@ -220,10 +228,11 @@ def solve_level(
         )  # fmt: skip
         if bad:
             _raise_pnorm(q, active)
-    q, bk, residual, n = _jacobi_values(
-        ns, pi, reward, cont, gamma, kind, param, q, bk, tol, max_sweeps, active
-    )
-    sweeps += n
+    if not (use_ordered and residual <= tol):
+        q, bk, residual, n = _jacobi_values(
+            ns, pi, reward, cont, gamma, kind, param, q, bk, tol, max_sweeps, active
+        )
+        sweeps += n
     if not grad:
         return LevelSolution(q=q, dq=None, sweeps=sweeps, residual=residual)
 
@@ -237,6 +246,7 @@ def solve_level(
     dpi_arr = dpi if dpi is not None else np.zeros((1, 1, 1))
     ext = np.empty((n_s, n_w))
     g_sweeps = 0
+    d_residual = np.inf
     if use_ordered:
         assert order is not None
         dq = dq_start if dq_start is not None else np.zeros((n_s, n_a, n_w))
@@ -251,6 +261,9 @@ def solve_level(
                 f"solve_level: gradient iteration not converged in {fails} cyclic components "
                 f"after {max_sweeps} inner sweeps (tol {tol:.3g})"
             )
+        d_residual = K.grad_residual_at(
+            ns, pi, dpi_arr, has_dpi, bk, ext, cont, dq, order.cyclic_states
+        )
     elif dq_start is not None:
         dq = dq_start
         K.ext_from_dq(dq, wts, dr, cont, gamma, ext, _NCHUNK)
@@ -260,10 +273,11 @@ def solve_level(
             ns, pi, dpi_arr, has_dpi, bk, dr, cont, wts, gamma, dr,
             np.zeros((n_s, n_a, n_w)), dq, ext, _NCHUNK,
         )  # fmt: skip
-    dq, d_residual, n = _jacobi_grad(
-        ns, pi, dpi_arr, has_dpi, bk, cont, wts, gamma, dr, dq, ext, tol, max_sweeps
-    )
-    g_sweeps += n
+    if not (use_ordered and d_residual <= tol):
+        dq, d_residual, n = _jacobi_grad(
+            ns, pi, dpi_arr, has_dpi, bk, cont, wts, gamma, dr, dq, ext, tol, max_sweeps
+        )
+        g_sweeps += n
     return LevelSolution(
         q=q, dq=dq, sweeps=sweeps + g_sweeps, residual=max(residual, d_residual)
     )

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from qlk.backends import LevelSolution, get_backend
-from qlk.backends._order import get_ordering
+from qlk.backends import _kernels as K
+from qlk.backends._order import get_ordering, wave_grad, wave_value
 from qlk.games.merge import make_merge_game, small_merge_config
 from qlk.hierarchy import QLKSettings, solve_hierarchy
 from qlk.smoothmax import SmoothMax
@@ -85,8 +86,35 @@ def test_merge_grid_ordered_matches_reference(smooth):
     assert order.suitable(ns.shape[0]) and order.largest <= 8
     a, b = _both(ns, cont, reward, pi, 0.9, smooth, "auto", dreward=dr, dpi_others=dpi)
     _assert_close(a, b)
-    # one ordered pass plus one checking Jacobi sweep, for the value and the gradient
-    assert b.sweeps == 4 and a.sweeps > 400
+    # one ordered pass for the value and one for the gradient
+    assert b.sweeps == 2 and a.sweeps > 400
+
+
+def test_ordered_residual_equals_full_sweep_residual():
+    """After an ordered pass only cyclic states have a non-zero Jacobi residual."""
+    rng = np.random.default_rng(7)
+    ns, cont, reward, pi, dr, dpi = _merge_problem(rng)
+    order = get_ordering(ns, cont > 0)
+    n_s, n_a, _ = ns.shape
+    q, bk = np.zeros((n_s, n_a)), np.empty(n_s)
+    args = (order.mptr, order.members, order.cyclic, order.level_ptr, order.comp_order)
+    # a loose inner tolerance leaves visible residuals on the cyclic states
+    wave_value(ns, pi, reward, cont, 0.9, 0, 0.6, *args, False, 1e-3, 10_000, q, bk)
+    full, _ = K.value_sweep(
+        ns, pi, bk, reward, cont, 0.9, 0, 0.6, q, np.empty_like(q), np.empty_like(bk), 64
+    )
+    part = K.value_residual_at(ns, pi, bk, cont, q, order.cyclic_states)
+    assert full > 1e-6 and part == full
+    wts = np.empty_like(q)
+    K.backup(q, reward, cont, 0.9, 0, 0.6, bk, wts, True, 64)
+    dq, ext = np.zeros((n_s, n_a, dr.shape[1])), np.empty_like(dr)
+    wave_grad(ns, pi, dpi, True, bk, cont, wts, 0.9, dr, *args, False, 1e-3, 10_000, dq, ext)
+    full_g = K.grad_sweep(
+        ns, pi, dpi, True, bk, ext, cont, wts, 0.9, dr, dq, np.empty_like(dq),
+        np.empty_like(ext), 64,
+    )  # fmt: skip
+    part_g = K.grad_residual_at(ns, pi, dpi, True, bk, ext, cont, dq, order.cyclic_states)
+    assert full_g > 1e-6 and part_g == full_g
 
 
 def test_jacobi_same_sweeps_as_reference_cold_and_warm():
