@@ -187,6 +187,46 @@ def _frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[fl
     return [frame.to_merge_frame(x, y)[:2] for x, y in xy]
 
 
+def _lane_end_s(conn: SumoConnection, frame: Any, lanes: Sequence[str]) -> dict[str, float]:
+    """Merge-frame ``s`` [m] of the end of each lane (for the cheap live pre-filter)."""
+    out = {}
+    for lane in lanes:
+        x, y = conn.lane.getShape(lane)[-1]
+        out[lane] = _frame_sl(frame, [(x, y)])[0][0]
+    return out
+
+
+def _live_candidates(
+    conn: SumoConnection,
+    ending_lanes: Sequence[str],
+    target_lanes: Sequence[str],
+    end_s: dict[str, float],
+    taken: set[str],
+    s_range: tuple[float, float],
+) -> list[str]:
+    """Cars that may form a live pair (a cheap pre-filter of :func:`find_live_pairs`).
+
+    None unless an untaken car on an ending lane is near the grid's range (``s``
+    estimated from its lane position, 5 m margins); then those and every car on the
+    target lanes. The exact rule is applied by :func:`find_live_pairs`.
+    """
+    lane = conn.lane
+    veh = conn.vehicle
+    mergers = []
+    for ln in ending_lanes:
+        length = lane.getLength(ln)
+        for vid in lane.getLastStepVehicleIDs(ln):
+            if vid in taken:
+                continue
+            s = end_s[ln] - (length - veh.getLanePosition(vid))
+            if s_range[0] <= s <= s_range[1]:
+                mergers.append(vid)
+    if not mergers:
+        return []
+    targets = {v for ln in target_lanes for v in lane.getLastStepVehicleIDs(ln)}
+    return sorted(set(mergers) | targets)
+
+
 def _grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
     """Bounding box [m] of the grid's road section (10 m margins), for a cheap pre-filter."""
     if not hasattr(frame, "from_merge_frame"):
@@ -265,8 +305,9 @@ def run_cosim(
     frame = fast_frame(frame)
     box = _grid_box(frame, cfg)
     zone = getattr(frame, "zone", None) or frame
-    zone_lanes = tuple(getattr(zone, "ending_lanes", ())) + tuple(getattr(zone, "target_lanes", ()))
-    lane_vehicles = conn.lane.getLastStepVehicleIDs
+    ending_lanes = tuple(getattr(zone, "ending_lanes", ()))
+    target_lanes = tuple(getattr(zone, "target_lanes", ()))
+    ending_end_s = _lane_end_s(conn, frame, ending_lanes)
     dt = conn.step_length()
     if abs(dt - cfg.step) > 1e-9:
         raise ValueError(f"step: SUMO's step {dt} s differs from the merge game's {cfg.step} s")
@@ -310,13 +351,16 @@ def run_cosim(
         present: set[str] | None = None
         positions: dict[str, tuple[float, float]] | None = None
         if settings.mode == "live" and n_live < settings.live_max_pairs:
-            if zone_lanes:  # candidates: cars on the merge's lanes (cheap SUMO look-up)
-                cand = sorted({v for lane in zone_lanes for v in lane_vehicles(lane)})
+            if ending_lanes:
+                cand = _live_candidates(
+                    conn, ending_lanes, target_lanes, ending_end_s, taken,
+                    (cfg.x1_min - 5.0, cfg.lane_end + 5.0),
+                )  # fmt: skip
             else:
                 present = set(conn.vehicle.getIDList())
                 cand = sorted(present)
             cand_pos = {vid: conn.vehicle.getPosition(vid) for vid in cand}
-            found = find_live_pairs(
+            found = [] if not cand else find_live_pairs(
                 cand_pos, frame, exclude=taken, lane_width=cfg.lane_width,
                 merger_range=(cfg.x1_min, cfg.lane_end), target_range=(cfg.x2_min, cfg.x2_max),
                 max_gap=settings.live_max_gap, box=box,
