@@ -216,6 +216,7 @@ def write_extraction(
     )
     meta = {
         "schema_version": SCHEMA_VERSION,
+        "game": "merge",
         "merge_config": {
             f.name: (list(v) if isinstance(v := getattr(cfg, f.name), tuple) else v)
             for f in dataclasses.fields(cfg)
