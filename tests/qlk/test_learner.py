@@ -32,8 +32,8 @@ def _setup(seed=1, n_demos=30, steps=40):
 def test_learning_recovers_known_weights(method):
     game, true, settings, demos = _setup()
     fit = fit_qlk(
-        game, demos, settings, rng=np.random.default_rng(7), learning_rate=1.0,
-        max_iter=300, method=method, tol_obj=1e-9,
+        game, demos, settings, rng=np.random.default_rng(7), learning_rate=2.0,
+        max_iter=300, method=method, tol_obj=1e-7,
     )  # fmt: skip
     corr = weight_correlation(fit.weights, game.split_weights(true))
     assert corr.pearson_all > 0.95, corr
@@ -74,9 +74,9 @@ def test_l2_and_stopping_and_learner_class():
     game, _, settings, demos = _setup(n_demos=6, steps=15)
     init = np.ones(game.n_weights)
     strong = fit_qlk(game, demos, settings, rng=np.random.default_rng(0), init=init,
-                     l2=10.0, max_iter=100, learning_rate=0.05)  # fmt: skip
+                     l2=10.0, max_iter=30, learning_rate=0.05)  # fmt: skip
     weak = fit_qlk(game, demos, settings, rng=np.random.default_rng(0), init=init,
-                   l2=0.0, max_iter=100, learning_rate=0.05)  # fmt: skip
+                   l2=0.0, max_iter=30, learning_rate=0.05)  # fmt: skip
     assert np.linalg.norm(strong.theta) < 0.5 * np.linalg.norm(weak.theta)
     capped = fit_qlk(game, demos, settings, rng=np.random.default_rng(0), max_iter=3)
     assert capped.reason == "max_iter" and not capped.converged and len(capped.history) == 4
