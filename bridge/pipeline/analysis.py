@@ -2,9 +2,13 @@
 
 Writes into its stage folder:
 
-* ``table1_runs.csv``: one row per done simulation run, ``run_id, algorithm, seed, demand`` and
-  the scores of ``bridge.sim``'s analysis of that run against the recorded test interactions
-  (at least ``traj_score_m``, the paper's Traj. Score, and ``decision_score``, its Deci. Score);
+* ``table1_runs.csv``: one row per done simulation run, ``run_id, algorithm, seed, scenario,
+  demand`` and ``bridge.sim.analysis.table_one`` of that run against the recorded test
+  interactions (``interactions, traj_score`` [m] (the paper's Traj. Score), ``ade, fde`` [m],
+  ``deci_score`` (its Deci. Score), ``loglik_recorded_per_step, loglik_logged_per_step,
+  collisions``);
+* ``analysis.csv``: one row per run and test interaction (``bridge.sim.analysis.analyse_run``);
+* ``table1_pooled.csv``: ``table_one`` over all runs of each algorithm pooled;
 * ``example.csv``: the test interaction drawn in the road figure (paper Fig. 5, right):
   ``source`` (``recorded`` or an algorithm), ``role`` (``merger`` / ``target``), ``time`` [s]
   from the interaction's start, ``x`` = ``s`` (front bumper along the carriageway, 0 = end of
@@ -68,32 +72,54 @@ def example_frame(recorded: pd.DataFrame, steps: pd.DataFrame, interaction_id: i
     return pd.concat(parts, ignore_index=True)
 
 
-def _table1_rows(ctx: Context) -> pd.DataFrame:
-    """Per-run Table-I rows from ``bridge.sim``'s analysis of every done run."""
+def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """``bridge.sim.analysis`` of every done run.
+
+    Returns:
+        Per-run Table I, per-interaction rows, and the pooled ``table_one`` per algorithm.
+    """
     import pandas as pd
 
     from bridge.pipeline.batch import run_status
     from bridge.pipeline.simulation import simulate_specs
-    from bridge.pipeline.stages import _api
+    from bridge.sim.analysis import analyse_run, table_one
+    from bridge.sim.drivers import load_driver_model
 
-    analyse_run = _api("bridge.sim.analysis", "table1_row")
     runs_dir = ctx.stage_dir("simulate") / "runs"
-    rows: list[dict[str, Any]] = []
-    for spec in simulate_specs(ctx):
-        if run_status(runs_dir, spec) != "done":
-            continue
-        scores = dict(analyse_run(runs_dir / spec.run_id, ctx.stage_dir("extract")))
-        rows.append({"run_id": spec.run_id, "algorithm": spec.model, "seed": spec.seed,
-                     "demand": spec.demand, **scores})
-    return pd.DataFrame(rows)
+    models: dict[str, Any] = {}
+    per_run: list[dict[str, Any]] = []
+    per_interaction: list[dict[str, Any]] = []
+    analyses = []
+    specs = [s for s in simulate_specs(ctx) if run_status(runs_dir, s) == "done"]
+    from tqdm import tqdm
+
+    for spec in tqdm(specs, desc="analyse", unit="run", disable=not ctx.progress):
+        path = str(spec.params["model"])
+        if path not in models:  # solve each model's hierarchy once
+            models[path] = load_driver_model(path, backend=str(spec.params["backend"]))
+        a = analyse_run(runs_dir / spec.run_id, recorded=ctx.stage_dir("extract"),
+                        model=models[path], write=False)
+        analyses.append(a)
+        row = dict(table_one([a])[0])
+        row.pop("algorithm", None)
+        row.pop("runs", None)
+        key = {"run_id": spec.run_id, "algorithm": spec.model, "seed": spec.seed,
+               "scenario": spec.scenario, "demand": spec.demand}
+        per_run.append({**key, **row})
+        per_interaction.extend({**key, **{k: v for k, v in r.items() if k != "run_id"}}
+                               for r in a["rows"])
+    pooled = pd.DataFrame(table_one(analyses)) if analyses else pd.DataFrame()
+    return pd.DataFrame(per_run), pd.DataFrame(per_interaction), pooled
 
 
 def analyse_stage(ctx: Context, out: Path) -> None:
-    """Write ``table1_runs.csv`` and ``example.csv``."""
+    """Write ``table1_runs.csv``, ``analysis.csv``, ``table1_pooled.csv`` and ``example.csv``."""
     import pandas as pd
 
-    table = _table1_rows(ctx)
+    table, per_interaction, pooled = _analyse_runs(ctx)
     atomic_write_text(out / "table1_runs.csv", _csv(table))
+    atomic_write_text(out / "analysis.csv", _csv(per_interaction))
+    atomic_write_text(out / "table1_pooled.csv", _csv(pooled))
     extract = ctx.stage_dir("extract")
     inter = pd.read_csv(extract / "interactions.csv")
     test_ids = sorted(int(i) for i in inter.loc[inter["split"] == "test", "interaction_id"])

@@ -6,7 +6,7 @@ The report of a run folder ``RUN`` is built only from the stage outputs under
 * ``stages/learn/history.csv``: ``algorithm, restart, iteration, objective, loglik`` and one
   column ``w:<car>:<feature>`` per weight (the learning history of every restart);
 * ``stages/analyse/table1_runs.csv``: one Table-I row per (algorithm, seed, demand) run with at
-  least ``algorithm, traj_score_m, decision_score``;
+  least ``algorithm, traj_score, deci_score``;
 * ``stages/analyse/example.csv``: the example test interaction, ``source`` (``recorded`` or an
   algorithm), ``role`` (``merger`` / ``target``), ``time`` [s], ``x``, ``y`` [m].
 
@@ -45,7 +45,7 @@ __all__ = [
 
 ALGORITHM_LABELS = {"qlk": "Ours (ql-k)", "pr2": "PR2-MaxEnt IRL", "lf": "LF-MaxEnt IRL"}
 WEIGHT_PREFIX = "w:"
-TABLE1_MAIN = ("traj_score_m", "decision_score")
+TABLE1_MAIN = ("traj_score", "deci_score")
 """Columns every Table-I row must have (paper Table I: Traj. Score [m], Deci. Score)."""
 
 
@@ -91,7 +91,7 @@ def aggregate_table1(runs: pd.DataFrame) -> pd.DataFrame:
 
     Args:
         runs: One row per simulation run: ``algorithm`` and numeric score columns, at least
-            ``traj_score_m`` and ``decision_score``.
+            ``traj_score`` and ``deci_score``.
 
     Returns:
         One row per algorithm (paper order): ``algorithm, n_runs``, each numeric column's mean
@@ -105,7 +105,7 @@ def aggregate_table1(runs: pd.DataFrame) -> pd.DataFrame:
     missing = [c for c in ("algorithm", *TABLE1_MAIN) if c not in runs.columns]
     if missing:
         raise ValueError(f"table1_runs.csv: missing column(s) {', '.join(missing)}")
-    skip = {"seed", "demand", "run_id"}
+    skip = {"seed", "demand", "run_id", "scenario"}
     numeric = [c for c in runs.columns
                if c not in skip and c != "algorithm" and pd.api.types.is_numeric_dtype(runs[c])]
     rows = []
@@ -124,9 +124,9 @@ def format_table1(table: pd.DataFrame) -> str:
     """The Table-I-style summary as aligned text (algorithm, Traj. Score [m], Deci. Score)."""
     lines = [f"{'algorithm':<18} {'Traj. Score [m]':>16} {'Deci. Score':>12} {'runs':>5}"]
     for _, r in table.iterrows():
-        traj = f"{r['traj_score_m']:.2f} +- {r['traj_score_m_sd']:.2f}"
+        traj = f"{r['traj_score']:.2f} +- {r['traj_score_sd']:.2f}"
         lines.append(f"{_label(str(r['algorithm'])):<18} {traj:>16} "
-                     f"{r['decision_score']:>12.3f} {int(r['n_runs']):>5}")
+                     f"{r['deci_score']:>12.3f} {int(r['n_runs']):>5}")
     return "\n".join(lines)
 
 
@@ -260,10 +260,10 @@ def plot_scores(table: pd.DataFrame, path: Path) -> Path:
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(8, 3.2))
     labels = [_label(str(a)) for a in table["algorithm"]]
     x = range(len(labels))
-    a1.bar(x, table["traj_score_m"], yerr=table.get("traj_score_m_sd"), capsize=3,
+    a1.bar(x, table["traj_score"], yerr=table.get("traj_score_sd"), capsize=3,
            color="tab:blue")
     a1.set_ylabel("Traj. Score [m] (lower is better)")
-    a2.bar(x, table["decision_score"], yerr=table.get("decision_score_sd"), capsize=3,
+    a2.bar(x, table["deci_score"], yerr=table.get("deci_score_sd"), capsize=3,
            color="tab:green")
     a2.set_ylabel("Deci. Score (higher is better)")
     a2.set_ylim(0, 1.05)

@@ -233,7 +233,7 @@ def stage_available(name: str, ctx: Context | None = None) -> str | None:
         "learn": [("qlk.fit", "fit"), ("qlk.model", "save_model"),
                   ("bridge.data.demos", "load_demonstrations")],
         "simulate": [("bridge.sim.jobs", "run_simulation")],
-        "analyse": [("bridge.pipeline.analysis", "analyse_stage")],
+        "analyse": [("bridge.sim.analysis", "analyse_run"), ("bridge.sim.analysis", "table_one")],
         "report": [],
     }
     for module, attr in probes[name]:

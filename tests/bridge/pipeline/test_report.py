@@ -29,7 +29,7 @@ def _run_dir(tmp: Path) -> Path:
     _history().to_csv(run / "stages" / "learn" / "history.csv", index=False)
     pd.DataFrame({
         "algorithm": ["qlk", "qlk", "lf", "lf"], "seed": [0, 1, 0, 1],
-        "traj_score_m": [1.0, 3.0, 4.0, 4.0], "decision_score": [0.8, 0.9, 0.5, 0.7],
+        "traj_score": [1.0, 3.0, 4.0, 4.0], "deci_score": [0.8, 0.9, 0.5, 0.7],
     }).to_csv(run / "stages" / "analyse" / "table1_runs.csv", index=False)
     t = np.arange(0, 3, 0.5)
     ex = []
@@ -44,19 +44,19 @@ def _run_dir(tmp: Path) -> Path:
 
 def test_table1_aggregation_and_format():
     runs = pd.DataFrame({"algorithm": ["lf", "qlk", "qlk"], "seed": [0, 0, 1],
-                         "traj_score_m": [4.0, 1.0, 3.0], "decision_score": [0.5, 0.8, 1.0]})
+                         "traj_score": [4.0, 1.0, 3.0], "deci_score": [0.5, 0.8, 1.0]})
     t = aggregate_table1(runs)
     assert list(t["algorithm"]) == ["qlk", "lf"]  # paper order
     q = t.iloc[0]
-    assert q["n_runs"] == 2 and q["traj_score_m"] == 2.0
-    assert q["decision_score"] == pytest.approx(0.9)
-    assert q["traj_score_m_sd"] == pytest.approx(np.sqrt(2.0))
-    assert t.iloc[1]["traj_score_m_sd"] == 0.0
+    assert q["n_runs"] == 2 and q["traj_score"] == 2.0
+    assert q["deci_score"] == pytest.approx(0.9)
+    assert q["traj_score_sd"] == pytest.approx(np.sqrt(2.0))
+    assert t.iloc[1]["traj_score_sd"] == 0.0
     assert "seed" not in t.columns
     text = format_table1(t)
     assert "Ours (ql-k)" in text and "2.00 +- 1.41" in text and "LF-MaxEnt IRL" in text
-    with pytest.raises(ValueError, match="decision_score"):
-        aggregate_table1(runs.drop(columns="decision_score"))
+    with pytest.raises(ValueError, match="deci_score"):
+        aggregate_table1(runs.drop(columns="deci_score"))
 
 
 def test_final_weights_long_form():
@@ -80,7 +80,7 @@ def test_write_report_and_cli_regenerate(tmp_path: Path, capsys):
         if p.suffix == ".png":
             assert p.read_bytes().startswith(PNG) and p.stat().st_size > 5000
     t1 = pd.read_csv(run / "table1.csv")
-    assert t1.set_index("algorithm")["traj_score_m"].to_dict() == {"qlk": 2.0, "lf": 4.0}
+    assert t1.set_index("algorithm")["traj_score"].to_dict() == {"qlk": 2.0, "lf": 4.0}
     before = (run / "table1.csv").read_bytes()
     (run / "table1.csv").unlink()
     (run / "figures" / "scores.png").unlink()

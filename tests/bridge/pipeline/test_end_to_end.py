@@ -1,0 +1,84 @@
+"""A small end-to-end run of the real stages on a tiny experiment (SUMO recording made here)."""
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from bridge.pipeline.config import parse_config
+from bridge.pipeline.stages import run_experiment, stage_available
+
+pytest.importorskip("libsumo")
+
+TINY = {
+    "name": "tiny",
+    "scenario": {"record_duration": 420.0, "record_seed": 3},
+    "data": {"n_train": 4, "n_test": 2},
+    "grid": {"n_x1": 25, "n_x2": 25, "n_v1": 3, "n_v2": 3, "accelerations": [-12.0, 0.0, 12.0]},
+    "learner": {"algorithms": ["qlk", "pr2"], "max_iter": 1, "restarts": 1},
+    "simulation": {"seeds": [0]},
+    "batch": {"workers": 2},
+}
+
+
+def _cfg(out: Path, **learner) -> object:
+    doc = json.loads(json.dumps(TINY))
+    doc["output"] = str(out)
+    doc["learner"].update(learner)
+    return parse_config({"experiment": doc})
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    for stage in ("network", "recording", "extract", "learn", "simulate"):
+        why = stage_available(stage)
+        if why:
+            pytest.skip(f"stage {stage} not available: {why}")
+    out = tmp_path_factory.mktemp("e2e") / "run"
+    log: list[str] = []
+    run_experiment(_cfg(out), stage="simulate", upstream=True, progress=False, log=log.append)
+    return out, log
+
+
+def test_stages_produce_models_and_simulation_tables(tiny_run):
+    out, log = tiny_run
+    st = out / "stages"
+    for name in ("network", "recording", "extract", "learn", "simulate"):
+        assert (st / name / "manifest.json").exists(), name
+    inter = pd.read_csv(st / "extract" / "interactions.csv")
+    assert (inter["split"] == "train").sum() == 4 and (inter["split"] == "test").sum() == 2
+    hist = pd.read_csv(st / "learn" / "history.csv")
+    assert set(hist["algorithm"]) == {"qlk", "pr2"}
+    assert {c for c in hist.columns if c.startswith("w:")}
+    assert (st / "learn" / "models" / "qlk.json").exists()
+    runs = pd.read_csv(st / "simulate" / "runs.csv")
+    assert list(runs["status"]) == ["done", "done"]
+    sim = pd.read_csv(st / "simulate" / "tables" / "interactions.csv")
+    assert len(sim) == 2 * 2  # two models x two test interactions
+    assert set(sim["model"]) == {"qlk", "pr2"}
+
+
+def test_rerun_skips_and_changed_learner_reruns_only_dependents(tiny_run):
+    out, _ = tiny_run
+    log: list[str] = []
+    run_experiment(_cfg(out), stage="simulate", upstream=True, progress=False, log=log.append)
+    assert [m for m in log if m.endswith("up to date, skipped")] == [
+        f"stage {s}: up to date, skipped"
+        for s in ("network", "recording", "extract", "learn", "simulate")]
+    log.clear()
+    run_experiment(_cfg(out, algorithms=["qlk"]), stage="learn", upstream=True, progress=False,
+                   log=log.append)
+    ran = [m.split()[1].rstrip(":") for m in log if m.endswith(": running")]
+    assert ran == ["learn"]
+
+
+def test_analyse_and_report(tiny_run):
+    why = stage_available("analyse")
+    if why:
+        pytest.skip(f"analyse not available: {why}")
+    out, _ = tiny_run
+    run_experiment(_cfg(out), progress=False, log=lambda m: None)
+    t1 = pd.read_csv(out / "table1.csv")
+    assert set(t1["algorithm"]) <= {"qlk", "pr2"} and "traj_score" in t1.columns
+    assert (out / "figures" / "example_interaction.png").exists()
