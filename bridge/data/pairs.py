@@ -59,6 +59,7 @@ STEP_MS = 500  # [ms] the merge game's step (0.5 s)
 AGENT_KEY: tuple[str, str, str] = ("source", "case_id", "track_id")
 """Columns that identify one agent in the reader's frame."""
 LANE_ENDING, LANE_TARGET, LANE_OTHER = "ending", "target", "other"
+_BBOX_MARGIN = 10.0  # [m] rows farther than this (plus a lane width) from every lane are dropped
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -187,10 +188,22 @@ def map_to_merge_frame(tracks: pd.DataFrame, zone: Any) -> pd.DataFrame:
             ``ending_lanes``, ``target_lanes``).
 
     Returns:
-        The vehicle rows with columns ``s`` (centre, [m]), ``s_front`` (``s + length / 2``),
+        The vehicle rows near the zone's lanes (inside their bounding box widened by a lane
+        width + 10 m) with columns ``s`` (centre, [m]), ``s_front`` (``s + length / 2``),
         ``lat`` [m], ``lane`` (``ending``/``target``/``other``) and ``t_ms`` (timestamp).
     """
-    veh = tracks[tracks["is_vehicle"].astype(bool)].copy()
+    veh = tracks[tracks["is_vehicle"].astype(bool)]
+    # rows far from the merge's lanes cannot be in them: skip their (costly) projection
+    pts = np.concatenate([np.asarray(lane.shape, dtype=float) for lane in zone.lanes])
+    pad = max(float(lane.width) for lane in zone.lanes) + _BBOX_MARGIN
+    x, y = veh["x"].to_numpy(dtype=float), veh["y"].to_numpy(dtype=float)
+    near = (
+        (x >= pts[:, 0].min() - pad)
+        & (x <= pts[:, 0].max() + pad)
+        & (y >= pts[:, 1].min() - pad)
+        & (y <= pts[:, 1].max() + pad)
+    )
+    veh = veh[near].copy()
     if veh.empty:
         return veh.assign(s=[], s_front=[], lat=[], lane=[], t_ms=[])
     sl = zone.project(veh[["x", "y"]].to_numpy(dtype=float))

@@ -179,3 +179,22 @@ def test_pairing_config_validation() -> None:
         PairingConfig(x_min=5.0, x_max=1.0)
     cfg = pairing_for_grid(MergeConfig(), window=5.0)
     assert (cfg.x_min, cfg.x_max, cfg.window) == (-60.0, 13.5, 5.0)
+
+
+def test_case_layout_pairs_stay_within_their_case(tmp_path: Path, game) -> None:  # type: ignore[no-untyped-def]
+    from bridge.data.tracks import CASE_COLUMNS
+
+    ahead = [f"1.0,{r}" for r in syn.merge_ahead_rows()]
+    # case 2 reuses track ids 1 and 2 for a merge-behind at the same times
+    behind = [
+        f"2.0,{r}".replace("2.0,11,", "2.0,1,", 1).replace("2.0,12,", "2.0,2,", 1)
+        for r in syn.merge_behind_rows()
+    ]
+    path = tmp_path / "train.csv"
+    path.write_text("\n".join([",".join(CASE_COLUMNS), *ahead, *behind]) + "\n")
+    inters, report = _extract(path, game, n_train=2)
+    assert [(i.pair.case_id, i.pair.merger, i.pair.target) for i in inters] == [
+        (1, "1", "2"),
+        (2, "1", "2"),
+    ]
+    assert [i.pair.merger_decision for i in inters] == ["merge-ahead", "merge-behind"]
