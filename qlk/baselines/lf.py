@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qlk.backends import get_backend
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.game import Game
 from qlk.hierarchy import QLKSettings, prepare_game, quantal_policy, quantal_policy_grad
@@ -73,42 +74,22 @@ def _leader_values(
     cont: np.ndarray,
     gamma: float,
     smooth: SmoothMax,
-    tol: float,
-    max_sweeps: int,
+    settings: QLKSettings,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Discounted soft VI against stationary others: ``q[s, a]`` and ``dq[s, a, f]``.
 
-    ``reflex[s, a]`` = next state with the others at their stationary actions.
+    ``reflex[s, a]`` = next state with the others at their stationary actions. Solved by
+    the core's backend seam (``solve_level``) with a single, certain joint action of the
+    others (``next_state[s, a, 0] = reflex[s, a]``, ``pi_others[s, 0] = 1``).
     """
-    active = cont > 0
-    imm = reward[reflex]
-    disc = gamma * cont[reflex]
-    q = imm * cont[:, None]
-    for _ in range(max_sweeps):
-        v = smooth_max(q, smooth, active=active)
-        q_new = (imm + disc * v[reflex]) * cont[:, None]
-        diff = float(np.max(np.abs(q_new - q)))
-        q = q_new
-        if diff <= tol:
-            break
-    else:
-        raise RuntimeError(f"LF leader: value iteration not converged in {max_sweeps} sweeps")
-    if dreward is None:
-        return q, None
-    wts = smooth_max_weights(q, smooth, active=active)
-    dimm = dreward[reflex]
-    mask = cont[:, None, None]
-    dq = dimm * mask
-    for _ in range(max_sweeps):
-        dv = np.einsum("sa,saf->sf", wts, dq)
-        dq_new = (dimm + disc[:, :, None] * dv[reflex]) * mask
-        diff = float(np.max(np.abs(dq_new - dq)))
-        dq = dq_new
-        if diff <= tol:
-            break
-    else:
-        raise RuntimeError(f"LF leader: gradient iteration not converged in {max_sweeps} sweeps")
-    return q, dq
+    backend = get_backend(settings.backend)
+    ns = np.ascontiguousarray(reflex[:, :, None])
+    pi = np.ones((reflex.shape[0], 1))
+    sol = backend.solve_level(
+        ns, reward, cont, pi, gamma=gamma, smooth=smooth, tol=settings.tol,
+        max_sweeps=settings.max_sweeps, dreward=dreward,
+    )  # fmt: skip
+    return sol.q, sol.dq
 
 
 def _follower_loglik(
@@ -227,9 +208,8 @@ def lf_objective(
             if int(leaders[d]) == i:
                 if lead_q is None:
                     lead_q = _leader_values(
-                        prep.reflex_next[i], reward, dreward, cont, game.gamma, smooth,
-                        settings.tol, settings.max_sweeps,
-                    )  # fmt: skip
+                        prep.reflex_next[i], reward, dreward, cont, game.gamma, smooth, settings
+                    )
                 q, dq = lead_q
                 pi = quantal_policy(q[s], lams[i])
                 p = pi[np.arange(s.size), a]
