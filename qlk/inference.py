@@ -91,19 +91,27 @@ def step_logliks(
     for k in levels:
         if not 0 <= k <= hierarchy.max_level:
             raise ValueError(f"levels: level {k} is not solved (max level {hierarchy.max_level})")
-    if gradients and hierarchy.dpi is None:
+    if gradients and hierarchy.dq is None:
         raise ValueError("hierarchy: solved without gradients; use gradients=True")
     s = demo.states[:-1]
     n_t, n_k, n_w = demo.n_steps, len(levels), hierarchy.theta.shape[0]
     ll = np.empty((n_t, n, n_k))
     dll = np.empty((n_t, n, n_k, n_w)) if gradients else None
+    rows = np.arange(n_t)
     for i in range(n):
         a = demo.actions[:, i]
+        lam = hierarchy.rationality[i]
         for kk, k in enumerate(levels):
-            p = hierarchy.pi[i][k][s, a]
-            ll[:, i, kk] = np.log(p)
-            if dll is not None and hierarchy.dpi is not None:
-                dll[:, i, kk, :] = hierarchy.dpi[i][k][s, a, :] / p[:, None]
+            # log-softmax from Q (eq. 4), stable even where pi underflows
+            z = lam * hierarchy.q[i][k][s]  # [T, A_i]
+            z = z - z.max(axis=1, keepdims=True)
+            lse = np.log(np.exp(z).sum(axis=1))
+            ll[:, i, kk] = z[rows, a] - lse
+            if dll is not None and hierarchy.dq is not None:
+                pi = np.exp(z - lse[:, None])
+                dq = hierarchy.dq[i][k][s]  # [T, A_i, W]
+                mean = np.einsum("ta,taw->tw", pi, dq)
+                dll[:, i, kk, :] = lam * (dq[rows, a, :] - mean)
     return ll, dll
 
 

@@ -144,3 +144,22 @@ def test_input_errors():
         level_posterior(h, ok, levels=(0, 3))
     with pytest.raises(ValueError, match="solved without gradients"):
         level_posterior(h, ok, levels=(0, 1))
+
+
+def test_loglik_is_finite_where_pi_underflows():
+    rng = np.random.default_rng(25)
+    game = random_game(rng, n_states=5, n_actions=(2, 2), n_terminal=0)
+    theta = 5.0 * rng.normal(size=game.n_weights)
+    h = solve_hierarchy(game, theta, QLKSettings(levels=(0, 1), rationality=2000.0))
+    q = h.q[0][0]
+    s = int(np.argmax(np.abs(q[:, 0] - q[:, 1])))
+    worst = int(np.argmin(q[s]))
+    assert h.pi[0][0][s, worst] == 0.0  # underflow in the policy itself
+    a1 = 0
+    demo = Demonstration(states=[s, int(game.next_state[s, worst, a1])], actions=[[worst, a1]])
+    lp = level_posterior(h, demo, levels=(0, 1))
+    expected = 2000.0 * (q[s, worst] - q[s].max()) - np.log(
+        np.exp(2000.0 * (q[s] - q[s].max())).sum()
+    )
+    np.testing.assert_allclose(lp.loglik[0, 0], expected, rtol=1e-12)
+    assert np.all(np.isfinite(lp.posterior)) and np.all(np.isfinite(lp.dposterior))
