@@ -1,4 +1,4 @@
-"""``qlk-sumo net build`` and ``qlk-sumo net check``: Lanelet2 -> SUMO conversion and its check."""
+"""``qlk-sumo net build|check|run``: Lanelet2 -> SUMO conversion, its check, a headless run."""
 
 from __future__ import annotations
 
@@ -30,6 +30,27 @@ def _check(args: argparse.Namespace) -> int:
     return 0 if res.ok else 1
 
 
+def _run(args: argparse.Namespace) -> int:
+    import libsumo  # the one place this command chooses its SUMO connection
+
+    import sumo_scenarios
+    from sumo_scenarios.runcheck import run_scenario
+
+    sc = sumo_scenarios.get(args.scenario)
+    lo, _, hi = args.seeds.partition("-")
+    try:
+        seeds = range(int(lo), int(hi or lo) + 1)
+    except ValueError as exc:
+        raise ValueError(f"--seeds: expected N or N-M, got {args.seeds!r}") from exc
+    bad = 0
+    for seed in seeds:
+        st = run_scenario(libsumo, sc, seed=seed, end_s=args.end)
+        print(st.summary(), flush=True)
+        bad += bool(st.teleports or st.collisions)
+    print(f"{len(seeds) - bad} of {len(seeds)} runs without teleports and collisions")
+    return 0 if bad == 0 else 1
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``net`` command group (``net build``, ``net check``)."""
     net = subparsers.add_parser("net", help="build and check SUMO networks from Lanelet2 maps")
@@ -49,3 +70,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--max-width-error", type=float, default=0.1,
                    help="tolerance of lane widths [m] (default 0.1)")
     c.set_defaults(func=_check)
+
+    r = sub.add_parser("run", help="headless run of a shipped scenario with background traffic")
+    r.add_argument("--scenario", default="dr_chn_merging_zs", help="shipped scenario name")
+    r.add_argument("--seeds", default="1", help="SUMO seed N or range N-M (default 1)")
+    r.add_argument("--end", type=float, default=600.0, help="simulated time [s] (default 600)")
+    r.set_defaults(func=_run)

@@ -1,0 +1,305 @@
+"""Background demand, vehicle types, ``.sumocfg`` and SUMO command lines for DR_CHN_Merging_ZS.
+
+Streams (edge ids come from the converter: ``e<lanelet ids right to left>``):
+
+| stream | route | depart lanes | default [veh/h] |
+|---|---|---|---|
+| ``east_end`` | eastbound, starts in the ending (rightmost) lane | 0 | 1000 |
+| ``east_main`` | eastbound through lanes | 1, 2 | 1600 |
+| ``west_main`` | westbound mainline | 0, 1 | 1800 |
+| ``west_ramp`` | westbound ramp joining the mainline | 0, 1 | 600 |
+
+Each depart lane gets its share of the stream's rate as a Poisson process with a minimum
+headway (shifted exponential headways, mean = 1 / rate), drawn from ``np.random.Generator``:
+the same seed gives a byte-identical route file.
+
+Measured (600 s runs of the shipped files, SUMO seeds 1..30): 0 teleports and 0 collisions in
+26 runs; one run (seed 27) ends in a deadlock at the end of the ending lane (one teleport after
+300 s, mean speed 8.7 m/s instead of 20.2), three runs have one colliding pair at the merge.
+The deadlocked car stands at the very end of the (2.36 m wide) taper lane, shifted 2.08 m to the
+left: SUMO keeps it on the ending lane although it is beside it. With the taper lane as wide as
+the lane upstream (4.78 m) the deadlock disappears, but the network would then no longer match
+the map's widths.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sumo_scenarios.plainxml import write_atomic
+from sumo_scenarios.registry import Scenario
+
+__all__ = [
+    "CONTROLLED_VTYPE",
+    "HUMAN_VTYPE",
+    "ROUTES",
+    "SUMO_OPTIONS",
+    "Stream",
+    "streams",
+    "sumo_args",
+    "sumo_binary",
+    "write_routes",
+    "write_scenario_files",
+    "write_sumocfg",
+    "write_vtypes",
+]
+
+STEP = 0.5  # [s] simulation step length
+LATERAL_RESOLUTION = 0.8  # [m] sublane width
+HUMAN_VTYPE = "human"
+CONTROLLED_VTYPE = "controlled"
+
+ROUTES: dict[str, tuple[str, ...]] = {
+    "east": (
+        "e30006_30007_30008", "e30003_30004_30005", "e30001_30040_30002",
+        "e30017_30016_30000", "e30021_30022_30039", "e30028_30023_30029", "e30037_30042",
+        "e30018_30019",
+    ),
+    "west_main": (
+        "e30030_30048", "e30038_30027", "e30014_30020", "e30026_30013",
+        "e30036_30031_30015_30012", "e30035_30045_30011", "e30034_30046_30010",
+        "e30033_30047_30009",
+    ),
+    "west_ramp": (
+        "e30041_30043", "e30044_30032", "e30025_30024", "e30036_30031_30015_30012",
+        "e30035_30045_30011", "e30034_30046_30010", "e30033_30047_30009",
+    ),
+}
+"""Routes of the shipped network (edge ids), one per carriageway entry."""
+
+SUMO_OPTIONS: tuple[tuple[str, str], ...] = (
+    ("step-length", f"{STEP}"),
+    ("lateral-resolution", f"{LATERAL_RESOLUTION}"),
+    ("collision.action", "warn"),
+    ("no-step-log", "true"),
+)
+"""Options of the ``.sumocfg`` (besides files); ``--seed`` is given by :func:`sumo_args`."""
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One demand stream."""
+
+    name: str
+    """Vehicle id prefix."""
+    route: str
+    """Route id (key of :data:`ROUTES`)."""
+    lanes: tuple[int, ...]
+    """Depart lane indices on the first edge; the rate is split equally among them."""
+    rate: float
+    """Flow [veh/h] of the whole stream."""
+
+    def __post_init__(self) -> None:
+        if self.route not in ROUTES:
+            raise ValueError(f"Stream {self.name}.route: unknown route {self.route!r}")
+        if not self.lanes:
+            raise ValueError(f"Stream {self.name}.lanes: at least one lane")
+        if not self.rate >= 0:
+            raise ValueError(f"Stream {self.name}.rate: must be >= 0 [veh/h], got {self.rate}")
+
+
+def streams(
+    *,
+    rate_east_ending_veh_per_h: float = 1000.0,
+    rate_east_main_veh_per_h: float = 1600.0,
+    rate_west_main_veh_per_h: float = 1800.0,
+    rate_west_ramp_veh_per_h: float = 600.0,
+) -> tuple[Stream, ...]:
+    """The four demand streams of DR_CHN_Merging_ZS (see the module docstring)."""
+    return (
+        Stream("east_end", "east", (0,), rate_east_ending_veh_per_h),
+        Stream("east_main", "east", (1, 2), rate_east_main_veh_per_h),
+        Stream("west_main", "west_main", (0, 1), rate_west_main_veh_per_h),
+        Stream("west_ramp", "west_ramp", (0, 1), rate_west_ramp_veh_per_h),
+    )
+
+
+def _departures(
+    rng: np.random.Generator, rate: float, end: float, min_headway: float
+) -> list[float]:
+    """Departure times [s] in [0, end): shifted-exponential headways with mean 3600 / rate."""
+    if rate <= 0:
+        return []
+    mean = 3600.0 / rate
+    if mean <= min_headway:
+        raise ValueError(f"rate: {rate} veh/h per lane needs headways below min_headway "
+                         f"{min_headway} s")
+    t = float(rng.uniform(0.0, mean))
+    out = []
+    while t < end:
+        out.append(math.floor(t / STEP) * STEP)  # departures on the step grid
+        t += min_headway + float(rng.exponential(mean - min_headway))
+    return out
+
+
+def write_routes(
+    path: str | Path,
+    *,
+    rate_east_ending_veh_per_h: float = 1000.0,
+    rate_east_main_veh_per_h: float = 1600.0,
+    rate_west_main_veh_per_h: float = 1800.0,
+    rate_west_ramp_veh_per_h: float = 600.0,
+    end_s: float = 1800.0,
+    min_headway_s: float = 1.5,
+    seed: int | np.random.Generator = 0,
+) -> int:
+    """Write the background demand of DR_CHN_Merging_ZS as a SUMO route file.
+
+    Args:
+        path: Output ``.rou.xml``.
+        rate_east_ending_veh_per_h: Eastbound cars starting in the ending lane [veh/h].
+        rate_east_main_veh_per_h: Eastbound cars in the two through lanes [veh/h].
+        rate_west_main_veh_per_h: Westbound mainline [veh/h].
+        rate_west_ramp_veh_per_h: Westbound ramp [veh/h].
+        end_s: Last departure before this time [s].
+        min_headway_s: Minimum headway between departures in one lane [s].
+        seed: Seed or generator of the departure times.
+
+    Returns:
+        Number of vehicles written.
+    """
+    if not end_s > 0:
+        raise ValueError(f"end_s: must be > 0 [s], got {end_s}")
+    if not min_headway_s > 0:
+        raise ValueError(f"min_headway_s: must be > 0 [s], got {min_headway_s}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    vehicles: list[tuple[float, str, str, int]] = []
+    for st in streams(
+        rate_east_ending_veh_per_h=rate_east_ending_veh_per_h,
+        rate_east_main_veh_per_h=rate_east_main_veh_per_h,
+        rate_west_main_veh_per_h=rate_west_main_veh_per_h,
+        rate_west_ramp_veh_per_h=rate_west_ramp_veh_per_h,
+    ):
+        for lane in st.lanes:
+            for t in _departures(rng, st.rate / len(st.lanes), end_s, min_headway_s):
+                vehicles.append((t, st.name, st.route, lane))
+    vehicles.sort(key=lambda v: (v[0], v[1], v[3]))
+    counters: dict[str, int] = {}
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>"]
+    for rid, edges in ROUTES.items():
+        lines.append(f'    <route id="{rid}" edges="{" ".join(edges)}"/>')
+    for t, name, route, lane in vehicles:
+        k = counters.get(name, 0)
+        counters[name] = k + 1
+        lines.append(
+            f'    <vehicle id="{name}.{k}" type="{HUMAN_VTYPE}" route="{route}" depart="{t:.1f}" '
+            f'departLane="{lane}" departSpeed="max" departPos="base"/>'
+        )
+    lines.append("</routes>")
+    write_atomic(Path(path), "\n".join(lines) + "\n")
+    return len(vehicles)
+
+
+def write_vtypes(path: str | Path) -> None:
+    """Write the vehicle types: ``human`` (SUMO's Krauss + SL2015) and ``controlled``.
+
+    ``controlled`` is for cars driven from outside (``setSpeed`` with speed mode 32,
+    ``changeSublane`` with lane-change mode 0): no driver imperfection, and lateral dynamics fast
+    enough to follow any commanded lateral step (``lcAccelLat`` 50 m/s^2, ``maxSpeedLat`` 5 m/s).
+    """
+    text = f"""<?xml version="1.0" encoding="UTF-8"?>
+<additional>
+    <!-- human drivers: Krauss car following, SL2015 sublane lane changing (defaults, except
+         impatience and assertiveness: a car waiting to merge accepts smaller gaps, which
+         resolves most deadlocks SL2015 otherwise produces at the end of the ending lane);
+         speeds spread +-10 % around the 80 km/h limit; dimensions typical of the dataset. -->
+    <vType id="{HUMAN_VTYPE}" vClass="passenger" length="4.6" width="1.8" minGap="2.0"
+           accel="2.6" decel="4.5" emergencyDecel="9.0" sigma="0.5" tau="1.0"
+           speedFactor="normc(1.0,0.1,0.6,1.4)"
+           carFollowModel="Krauss" laneChangeModel="SL2015"
+           lcImpatience="1.0" lcTimeToImpatience="5" lcAssertive="1.5"/>
+    <!-- externally controlled cars (bridge.sim) -->
+    <vType id="{CONTROLLED_VTYPE}" vClass="passenger" length="4.6" width="1.8" minGap="0.5"
+           accel="4.0" decel="6.0" emergencyDecel="9.0" sigma="0.0" tau="1.0"
+           speedFactor="1.0" carFollowModel="Krauss" laneChangeModel="SL2015"
+           lcAccelLat="50" maxSpeedLat="5" latAlignment="center" color="1,0,0"/>
+</additional>
+"""
+    write_atomic(Path(path), text)
+
+
+def write_sumocfg(path: str | Path, *, net: Path, routes: Path, vtypes: Path) -> None:
+    """Write a ``.sumocfg`` (paths relative to its folder; options :data:`SUMO_OPTIONS`)."""
+    path = Path(path)
+
+    def rel(p: Path) -> str:
+        try:
+            return str(Path(p).resolve().relative_to(path.resolve().parent))
+        except ValueError:
+            return str(Path(p).resolve())
+
+    opts = "\n".join(f'        <{k} value="{v}"/>' for k, v in SUMO_OPTIONS)
+    text = f"""<?xml version="1.0" encoding="UTF-8"?>
+<configuration>
+    <input>
+        <net-file value="{rel(net)}"/>
+        <route-files value="{rel(routes)}"/>
+        <additional-files value="{rel(vtypes)}"/>
+    </input>
+    <processing>
+{opts}
+    </processing>
+</configuration>
+"""
+    write_atomic(path, text)
+
+
+def write_scenario_files(scenario: Scenario, **route_options: float | int) -> int:
+    """(Re)write the scenario's routes, vTypes and ``.sumocfg``; options go to :func:`write_routes`.
+
+    Returns:
+        Number of vehicles in the route file.
+    """
+    n = write_routes(scenario.routes, **route_options)  # type: ignore[arg-type]
+    write_vtypes(scenario.vtypes)
+    write_sumocfg(scenario.sumocfg, net=scenario.net, routes=scenario.routes,
+                  vtypes=scenario.vtypes)
+    return n
+
+
+def sumo_binary(*, gui: bool = False) -> str:
+    """Path of the ``sumo`` (or ``sumo-gui``) binary of the installed ``eclipse-sumo`` package."""
+    import os
+
+    import sumo  # lazy: never at import time
+
+    path = os.path.join(sumo.SUMO_HOME, "bin", "sumo-gui" if gui else "sumo")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"SUMO binary not found at {path}")
+    return path
+
+
+def sumo_args(
+    scenario: Scenario,
+    *,
+    seed: int,
+    extra: Sequence[str] = (),
+    gui: bool = False,
+) -> list[str]:
+    """Command line for ``libsumo.start`` / ``traci.start`` / ``subprocess``.
+
+    Args:
+        scenario: The scenario (its ``.sumocfg``).
+        seed: SUMO's ``--seed``.
+        extra: More options, e.g. ``["--end", "600", "--fcd-output", "f.xml"]``.
+        gui: Use ``sumo-gui``.
+
+    Returns:
+        ``[binary, "-c", sumocfg, "--seed", seed, *extra]``.
+
+    Raises:
+        ValueError: ``extra`` repeats an option (SUMO treats a repeated option as fatal).
+    """
+    if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
+        raise TypeError(f"seed: must be an int, got {type(seed).__name__}")
+    base = ["-c", str(scenario.sumocfg), "--seed", str(int(seed))]
+    given = [a for a in list(base) + list(extra) if a.startswith("-")]
+    dup = sorted({a for a in given if given.count(a) > 1})
+    if dup:
+        raise ValueError(f"extra: option(s) given twice: {', '.join(dup)}")
+    return [sumo_binary(gui=gui), *base, *extra]
