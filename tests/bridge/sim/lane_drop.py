@@ -36,6 +36,8 @@ CONNECTIONS = """<connections>
 """
 ROUTES = """<routes>
   <vType id="car" length="4.5" width="1.8" maxSpeed="15" lcAccelLat="2" maxSpeedLat="1"/>
+  <vType id="late" length="4.5" width="1.8" maxSpeed="15" lcAccelLat="2" maxSpeedLat="1"
+         lcStrategic="0.02" lcSpeedGain="0" lcCooperative="0.5"/>
   <vType id="qlk" length="4.5" width="1.8" maxSpeed="15" lcAccelLat="50" maxSpeedLat="5"/>
   <route id="main" edges="up down"/>
   {flows}
@@ -43,6 +45,8 @@ ROUTES = """<routes>
 """
 FLOW = ('<flow id="bg" type="car" route="main" begin="0" end="{end}" '
         'probability="{p}" departLane="1" departSpeed="max"/>')
+FLOW_ENDING = ('<flow id="bge" type="late" route="main" begin="0" end="{end}" '
+               'probability="{p}" departLane="0" departSpeed="8"/>')
 
 
 @dataclass(frozen=True)
@@ -66,11 +70,14 @@ class LaneDrop:
     net: Path
     routes: Path
     routes_empty: Path
+    routes_both: Path
+    """Traffic on both lanes (cars in the ending lane must merge: live pairs)."""
 
-    def args(self, *, seed: int = 1, traffic: bool = True) -> list[str]:
+    def args(self, *, seed: int = 1, traffic: bool = True, both: bool = False) -> list[str]:
+        routes = self.routes_both if both else (self.routes if traffic else self.routes_empty)
         return [
             "-n", str(self.net),
-            "-r", str(self.routes if traffic else self.routes_empty),
+            "-r", str(routes),
             "--step-length", "0.5",
             "--lateral-resolution", "0.8",
             "--seed", str(seed),
@@ -106,4 +113,7 @@ def build_lane_drop(directory: Path) -> LaneDrop:
     routes.write_text(ROUTES.format(flows=FLOW.format(end=3600, p=0.15)))
     empty = directory / "empty.rou.xml"
     empty.write_text(ROUTES.format(flows=""))
-    return LaneDrop(net, routes, empty)
+    both = directory / "both.rou.xml"
+    both.write_text(ROUTES.format(
+        flows=FLOW.format(end=3600, p=0.2) + "\n  " + FLOW_ENDING.format(end=3600, p=0.1)))
+    return LaneDrop(net, routes, empty, both)

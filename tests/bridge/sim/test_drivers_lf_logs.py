@@ -1,0 +1,101 @@
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bridge.sim.controller import Observation
+from bridge.sim.cosim import CoSimResult
+from bridge.sim.drivers import DriverModel, make_factory, normalise_algorithm, training_map_levels
+from bridge.sim.lf import LfController, lf_policies, own_transitions
+from bridge.sim.logs import RUN_FILES, csv_text, read_run_json, write_atomic_files, write_run
+
+
+def test_normalise_algorithm() -> None:
+    assert normalise_algorithm("PR2-MaxEnt") == "pr2"
+    assert normalise_algorithm("lf") == "lf"
+    with pytest.raises(ValueError, match="algorithm"):
+        normalise_algorithm("gail")
+
+
+class _Model:
+    def __init__(self, posteriors: np.ndarray, levels: tuple[int, ...]) -> None:
+        self.posteriors = posteriors
+        self.levels = levels
+
+
+def test_training_map_levels_and_fixed_level_check(merge: Any, hierarchy: Any) -> None:
+    post = np.array([[[0.1, 0.8, 0.1], [0.7, 0.2, 0.1]],
+                     [[0.1, 0.1, 0.8], [0.6, 0.3, 0.1]],
+                     [[0.2, 0.7, 0.1], [0.1, 0.1, 0.8]]])
+    dm = DriverModel(_Model(post, (0, 1, 2)), "qlk", merge, hierarchy, (0, 1, 2))
+    assert training_map_levels(dm) == (1, 0)
+    with pytest.raises(ValueError, match=r"fixed_levels\[1\]"):
+        make_factory(dm, fixed_levels=(1, 4))
+    with pytest.raises(ValueError, match="levels"):
+        make_factory(dm, levels="adaptive")
+    ctrl = make_factory(dm, fixed_levels=(2, 0), levels="fixed")("x", None)
+    assert ctrl.levels == (2, 0) and ctrl.beliefs is not None
+
+
+def test_own_transitions_follow_the_game(merge: Any) -> None:
+    cfg = merge.config
+    for car in (1, 2):
+        cells, nxt = own_transitions(cfg, car)
+        # compare with the game's table from a state where the other car sits still far away
+        for o in range(0, cells.shape[0], 7):
+            c = cells[o]
+            full = (c[0], c[1], 0, c[2], 0) if car == 1 else (0, 0, c[0], 0, c[1])
+            s = int(merge.grid.cell_index(*full))
+            if merge.game.terminal[s]:
+                continue
+            for a in range(nxt.shape[1]):
+                joint = (a, 1) if car == 1 else (0, a)
+                got = merge.grid.cells(int(merge.game.next_state[(s, *joint)]))
+                want = cells[nxt[o, a]]
+                axes = (0, 1, 3) if car == 1 else (2, 4)
+                assert tuple(int(got[ax]) for ax in axes) == tuple(int(w) for w in want)
+
+
+def test_lf_best_response_brakes_for_a_car_cutting_in(merge: Any) -> None:
+    cfg = merge.config
+    w2 = np.array([1.0, -1.0, 2.0])
+    # car 1 (recorded) cuts in 6 m in front of car 2 and drives on at half car 2's speed
+    start, _ = merge.grid.encode(-15.0, 0.0, -21.0, 3.0, 6.0)
+    c = merge.grid.cells(int(start))
+    other_cut = np.array([[min(c[0] + t, cfg.n_x1 - 1), min(t, cfg.n_y1 - 1), 1]
+                          for t in range(12)])
+    other_gone = np.array([[cfg.n_x1 - 1, cfg.n_y1 - 1, 0]] * 12)  # car 1 exited
+    pis_cut = lf_policies(merge, w2, 5.0, 2, other_cut)
+    pis_gone = lf_policies(merge, w2, 5.0, 2, other_gone)
+    assert len(pis_cut) == 11
+    np.testing.assert_allclose(pis_cut[0].sum(axis=1), 1.0)
+    own = int(np.ravel_multi_index((c[2], c[4]), (cfg.n_x2, cfg.n_v2)))
+    acc = np.asarray(cfg.accelerations)
+    mean_cut = float(pis_cut[0][own] @ acc)
+    mean_gone = float(pis_gone[0][own] @ acc)
+    assert mean_cut < -5.0 < 0.0 < mean_gone  # brakes hard for it; drives on without it
+    ctrl = LfController(merge, w2, 5.0, 2, recorded_other=other_cut, action="argmax")
+    obs = Observation(0, int(start), (-15.0, 0.0, -21.0, 3.0, 6.0), (0, 0))
+    assert ctrl.choose(obs, np.random.default_rng(0)) == int(np.argmax(pis_cut[0][own]))
+    live = LfController(merge, w2, 5.0, 2, horizon=8, action="argmax")
+    assert 0 <= live.choose(obs, np.random.default_rng(0)) < len(acc)
+
+
+def test_csv_and_atomic_writes(tmp_path: Path) -> None:
+    assert csv_text(("a", "b"), [(1, 0.1), (True, float("inf"))]) == "a,b\n1,0.1\n1,inf\n"
+    with pytest.raises(ValueError, match="row 0"):
+        csv_text(("a", "b"), [(1,)])
+    with pytest.raises(TypeError):
+        write_atomic_files(tmp_path / "d", {"x.csv": "ok", "y.csv": 3})  # type: ignore[dict-item]
+    assert list((tmp_path / "d").iterdir()) == []  # neither file nor temp file left
+    res = CoSimResult([], [], 2, 10, "SUMO 1.28.0")
+    paths = write_run(tmp_path / "r", res, {"seed": 1})
+    assert [p.name for p in paths] == list(RUN_FILES)
+    meta = read_run_json(tmp_path / "r")
+    assert meta["versions"]["sumo"] == "SUMO 1.28.0" and meta["seed"] == 1
+    assert (tmp_path / "r" / "steps.csv").read_text().startswith("run_id,interaction_id,time")
+    with pytest.raises(FileNotFoundError, match="run.json"):
+        read_run_json(tmp_path)

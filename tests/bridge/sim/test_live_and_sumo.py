@@ -1,0 +1,87 @@
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from bridge.sim import CoSimSettings, LevelBelief, PairControl, QlkController
+from bridge.sim.collision import Outline, colliding_pairs, heading_from_sumo_angle
+from bridge.sim.connection import open_sumo
+from bridge.sim.cosim import step_columns
+from bridge.sim.jobs import simulate
+from bridge.sim.pairs import CarState, insert_car
+from tests.bridge.sim.lane_drop import LaneDrop
+
+
+@pytest.mark.parametrize(("lat", "t_x", "overlap"), [
+    (1.5, -79.0, True),  # side by side, the merger over the lane line
+    (1.5, -77.0, True),  # the merger's front corner in the target car's flank
+    (1.0, -79.0, False),  # still clear of the target lane's car
+])
+def test_collision_check_on_a_straddling_car_in_sumo(
+    lane_drop: LaneDrop, lat: float, t_x: float, overlap: bool
+) -> None:
+    """A merger straddling the lane line (still on its old lane) next to a target-lane car.
+
+    Outlines use SUMO's heading (a car moving sideways is turned, here by about 20 deg).
+    (In this fixture SUMO 1.28 lists these collisions too; our check does not depend on it.)
+    """
+    with open_sumo(lane_drop.args(traffic=False)) as conn:
+        v = conn.vehicle
+        insert_car(conn, "m", CarState(-80.0, -5.25, 5.0), type_id="qlk")
+        insert_car(conn, "t", CarState(t_x, -1.75, 5.0), type_id="qlk")
+        v.setWidth("m", 2.5)
+        v.setParameter("m", "laneChangeModel.lcAccelLat", "50")
+        v.setMaxSpeedLat("m", 5.0)
+        v.changeSublane("m", lat)
+        conn.step()
+        assert v.getLaneID("m") == "up_0" and v.getLaneID("t") == "up_1"  # still straddling
+        assert abs(v.getLateralLanePosition("m") - lat) < 1e-6
+        outlines = {
+            vid: Outline(*v.getPosition(vid), heading_from_sumo_angle(v.getAngle(vid)),
+                         v.getLength(vid), v.getWidth(vid))
+            for vid in ("m", "t")
+        }
+        assert colliding_pairs(outlines) == ([("m", "t")] if overlap else [])
+
+
+def _live(lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any, seed: int,
+          out: Path | None) -> Any:
+    def factory(pid: str, spec: Any) -> PairControl:
+        assert spec is None
+        beliefs = (LevelBelief(hierarchy.pi[0]), LevelBelief(hierarchy.pi[1]))
+        return PairControl(QlkController(hierarchy.pi[0], car=1, level=1, levels="online"),
+                           QlkController(hierarchy.pi[1], car=2, level=1, levels="online"),
+                           beliefs, (None, None), "online")
+
+    settings = CoSimSettings(mode="live", end_time=150.0, run_id="live")
+    return simulate(lane_drop.args(seed=seed, both=True), frame=zone, merge=merge,
+                    factory=factory, settings=settings, seed=seed, out_dir=out, n_levels=3)
+
+
+def test_live_mode_takes_over_pairs_in_traffic_and_releases_them(
+    tmp_path: Path, lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any
+) -> None:
+    res = _live(lane_drop, zone, merge, hierarchy, 8, tmp_path / "a")
+    assert res.n_steps == 300
+    assert len(res.interactions) >= 3
+    cols = step_columns(3)
+    rows = [dict(zip(cols, r)) for r in res.step_rows]
+    taken = set()
+    for d in res.interactions:
+        assert d["mode"] == "live" and d["level_source"] == "online"
+        assert d["merger_id"].startswith("bge.") and d["target_id"].startswith("bg")
+        assert d["end_reason"] in ("merged", "terminal", "left_network", "max_steps",
+                                   "end_of_run")
+        taken |= {d["merger_id"], d["target_id"]}
+        mine = [r for r in rows if r["interaction_id"] == d["interaction_id"]]
+        m0 = next(r for r in mine if r["role"] == "merger")
+        assert m0["lane"] == "up_0" and m0["controlled"] == 1
+    assert len(taken) == 2 * len(res.interactions)  # every car is taken over at most once
+    merged = [d for d in res.interactions if d["end_reason"] == "merged"]
+    assert merged and all(d["merge_order"] != "none" for d in merged)
+    again = _live(lane_drop, zone, merge, hierarchy, 8, tmp_path / "b")
+    assert len(again.interactions) == len(res.interactions)
+    first = (tmp_path / "a" / "steps.csv").read_bytes()
+    assert first == (tmp_path / "b" / "steps.csv").read_bytes()
