@@ -31,6 +31,7 @@ for the cyclic components of ``"ordered"`` (acyclic states need none).
 
 from __future__ import annotations
 
+import weakref
 from typing import Literal
 
 import numba
@@ -53,6 +54,10 @@ _NCHUNK = 64
 """Contiguous state chunks per parallel sweep (load balance over the threads)."""
 
 
+_CHECKED: weakref.WeakValueDictionary[int, np.ndarray] = weakref.WeakValueDictionary()
+"""Read-only tables whose index range was already checked (by identity)."""
+
+
 def _validate(
     ns: np.ndarray, reward: np.ndarray, cont: np.ndarray, pi_others: np.ndarray
 ) -> tuple[int, int, int]:
@@ -61,8 +66,11 @@ def _validate(
             f"next_state: expected an integer array [S, A, B], got {ns.dtype} {ns.shape}"
         )
     n_s, n_a, n_b = ns.shape
-    if ns.size and (ns.min() < 0 or ns.max() >= n_s):
-        raise ValueError(f"next_state: entries must lie in [0, {n_s})")
+    if _CHECKED.get(id(ns)) is not ns:
+        if ns.size and (ns.min() < 0 or ns.max() >= n_s):
+            raise ValueError(f"next_state: entries must lie in [0, {n_s})")
+        if not ns.flags.writeable:
+            _CHECKED[id(ns)] = ns
     if reward.shape != (n_s,):
         raise ValueError(f"reward: expected shape ({n_s},), got {reward.shape}")
     if cont.shape != (n_s,):
@@ -201,7 +209,7 @@ def solve_level(
     bk = np.empty(n_s)
     if use_ordered:
         assert order is not None
-        q = q_start if q_start is not None else np.zeros((n_s, n_a))
+        q = q_start if q_start is not None else np.empty((n_s, n_a))
         _, fails = wave_value(
             ns, pi, reward, cont, gamma, kind, param, order.mptr, order.members,
             order.cyclic, order.level_ptr, order.comp_order, q_start is not None,
@@ -249,7 +257,7 @@ def solve_level(
     d_residual = np.inf
     if use_ordered:
         assert order is not None
-        dq = dq_start if dq_start is not None else np.zeros((n_s, n_a, n_w))
+        dq = dq_start if dq_start is not None else np.empty((n_s, n_a, n_w))
         _, fails = wave_grad(
             ns, pi, dpi_arr, has_dpi, bk, cont, wts, gamma, dr, order.mptr, order.members,
             order.cyclic, order.level_ptr, order.comp_order, dq_start is not None,

@@ -221,3 +221,25 @@ def test_pnorm_refuses_non_positive_q(method):
         REF.solve_level(ns, reward, cont, pi, gamma=0.8, smooth=PNORM)
     with pytest.raises(ValueError, match="needs positive Q"):
         FAST.solve_level(ns, reward, cont, pi, gamma=0.8, smooth=PNORM, method=method)
+
+
+def test_policy_kernels_match_hierarchy_functions():
+    from qlk import hierarchy
+    from qlk.backends import policy
+
+    rng = np.random.default_rng(12)
+    q = 3.0 * rng.normal(size=(50, 4))
+    dq = rng.normal(size=(50, 4, 5))
+    for lam in (0.5, 2.0):
+        pi = hierarchy.quantal_policy(q, lam)
+        np.testing.assert_allclose(policy.quantal_policy(q, lam), pi, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(
+            policy.quantal_policy_grad(pi, dq, lam),
+            hierarchy.quantal_policy_grad(pi, dq, lam),
+            rtol=0,
+            atol=1e-14,
+        )
+    with pytest.raises(ValueError, match="dq"):
+        policy.quantal_policy_grad(pi, dq[:, :3], 1.0)
+    with pytest.raises(ValueError, match="q"):
+        policy.quantal_policy(q[0], 1.0)
