@@ -43,6 +43,9 @@ from bridge.data.tracks import FRAME_PERIOD_MS, RAW_COLUMNS
 __all__ = [
     "SAMPLE_COLUMNS",
     "Region",
+    "VehicleSampler",
+    "check_durations",
+    "track_ids",
     "agent_type_of",
     "merge_region_mask",
     "record_samples",
@@ -121,6 +124,81 @@ def agent_type_of(vclass: str) -> str:
     return "car"
 
 
+class VehicleSampler:
+    """Collects every vehicle's state from a connection, one call per step.
+
+    Args:
+        conn: a started SUMO connection (``vehicle`` domain, ``time()``; optionally
+            ``simulation.getCollisions``).
+        start: [s] simulation time that becomes ``time = 0`` of the samples.
+        on_new_vehicle: called as ``on_new_vehicle(conn, vehicle_id)`` once per vehicle
+            by :meth:`announce`, e.g. to set driver parameters.
+    """
+
+    def __init__(
+        self,
+        conn: Any,
+        *,
+        start: float,
+        on_new_vehicle: Callable[[Any, str], None] | None = None,
+    ) -> None:
+        self.conn = conn
+        self.start = float(start)
+        self.on_new_vehicle = on_new_vehicle
+        self.collisions = 0
+        self._seen: set[str] = set()
+        self._static: dict[str, tuple[float, float, str]] = {}
+        self._rows: list[tuple[float, str, float, float, float, float, float, float, str]] = []
+
+    def announce(self) -> None:
+        """Call ``on_new_vehicle`` for vehicles not seen before."""
+        if self.on_new_vehicle is None:
+            return
+        for vid in self.conn.vehicle.getIDList():
+            if vid not in self._seen:
+                self._seen.add(vid)
+                self.on_new_vehicle(self.conn, str(vid))
+
+    def count_collisions(self) -> None:
+        """Add SUMO's collision events of the last step to :attr:`collisions`."""
+        sim = getattr(self.conn, "simulation", None)
+        if sim is not None:
+            self.collisions += len(sim.getCollisions())
+
+    def sample(self) -> None:
+        """Store the current state of every vehicle."""
+        veh = self.conn.vehicle
+        t = round(float(self.conn.time()) - self.start, 6)
+        for vid in veh.getIDList():
+            if vid not in self._static:
+                self._static[vid] = (
+                    float(veh.getLength(vid)),
+                    float(veh.getWidth(vid)),
+                    str(veh.getVehicleClass(vid)),
+                )
+            length, width, vclass = self._static[vid]
+            x, y = veh.getPosition(vid)
+            self._rows.append(
+                (
+                    t,
+                    str(vid),
+                    float(x),
+                    float(y),
+                    float(veh.getAngle(vid)),
+                    float(veh.getSpeed(vid)),
+                    length,
+                    width,
+                    vclass,
+                )
+            )
+
+    def frame(self) -> pd.DataFrame:
+        """The samples so far (columns :data:`SAMPLE_COLUMNS`; ``attrs["collisions"]``)."""
+        samples = pd.DataFrame.from_records(self._rows, columns=list(SAMPLE_COLUMNS))
+        samples.attrs["collisions"] = self.collisions
+        return samples
+
+
 def record_samples(
     conn: Any,
     *,
@@ -147,65 +225,45 @@ def record_samples(
     Raises:
         ValueError: non-positive ``duration`` or negative ``warmup``.
     """
+    check_durations(duration, warmup)
+    dt = float(conn.step_length())
+    t0 = float(conn.time())
+    sampler = VehicleSampler(conn, start=t0 + warmup, on_new_vehicle=on_new_vehicle)
+    sampler.announce()
+    while conn.time() < t0 + warmup - 1e-9:
+        conn.step()
+        sampler.announce()
+    sampler.start = float(conn.time())
+    for k in range(int(round(duration / dt)) + 1):
+        if k > 0:
+            conn.step()
+            sampler.announce()
+            sampler.count_collisions()
+        sampler.sample()
+    return sampler.frame()
+
+
+def check_durations(duration: float, warmup: float) -> None:
+    """``ValueError`` naming the field unless ``duration > 0`` and ``warmup >= 0`` [s]."""
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration: expected a positive number of seconds, got {duration}")
     if not (math.isfinite(warmup) and warmup >= 0):
         raise ValueError(f"warmup: expected >= 0 s, got {warmup}")
-    dt = float(conn.step_length())
-    veh = conn.vehicle
-    t0 = float(conn.time())
-    seen: set[str] = set()
 
-    def announce() -> None:
-        if on_new_vehicle is None:
-            return
-        for vid in veh.getIDList():
-            if vid not in seen:
-                seen.add(vid)
-                on_new_vehicle(conn, str(vid))
 
-    announce()
-    while conn.time() < t0 + warmup - 1e-9:
-        conn.step()
-        announce()
-    start = float(conn.time())
-    n_steps = int(round(duration / dt))
-    static: dict[str, tuple[float, float, str]] = {}
-    rows: list[tuple[float, str, float, float, float, float, float, float, str]] = []
-    sim = getattr(conn, "simulation", None)
-    collisions = 0
-    for k in range(n_steps + 1):
-        if k > 0:
-            conn.step()
-            announce()
-            if sim is not None:
-                collisions += len(sim.getCollisions())
-        t = round(float(conn.time()) - start, 6)
-        for vid in veh.getIDList():
-            if vid not in static:
-                static[vid] = (
-                    float(veh.getLength(vid)),
-                    float(veh.getWidth(vid)),
-                    str(veh.getVehicleClass(vid)),
-                )
-            length, width, vclass = static[vid]
-            x, y = veh.getPosition(vid)
-            rows.append(
-                (
-                    t,
-                    str(vid),
-                    float(x),
-                    float(y),
-                    float(veh.getAngle(vid)),
-                    float(veh.getSpeed(vid)),
-                    length,
-                    width,
-                    vclass,
-                )
-            )
-    samples = pd.DataFrame.from_records(rows, columns=list(SAMPLE_COLUMNS))
-    samples.attrs["collisions"] = collisions
-    return samples
+def track_ids(samples: pd.DataFrame) -> dict[str, int]:
+    """Track id of every SUMO vehicle: 1, 2, ... in order of first appearance (ties by id)."""
+    if samples.empty:
+        return {}
+    frames = np.rint(samples["time"].to_numpy(dtype=float) * 10.0).astype(np.int64)
+    first = (
+        pd.DataFrame({"vehicle": samples["vehicle"].to_numpy(), "frame": frames})
+        .groupby("vehicle", sort=False)["frame"]
+        .min()
+        .reset_index()
+        .sort_values(["frame", "vehicle"], kind="stable")
+    )
+    return {str(v): k + 1 for k, v in enumerate(first["vehicle"])}
 
 
 def samples_to_tracks(
@@ -238,9 +296,7 @@ def samples_to_tracks(
     if np.any(np.abs(frames_f - frames) > 1e-6):
         raise ValueError("samples.time: not on the 100 ms grid (the SUMO step must be k * 0.1 s)")
     df = samples.assign(frame=frames)
-    first = df.groupby("vehicle", sort=False)["frame"].min().reset_index()
-    first = first.sort_values(["frame", "vehicle"], kind="stable")
-    ids = {v: k + 1 for k, v in enumerate(first["vehicle"])}
+    ids = track_ids(samples)
     psi = np.radians(90.0 - df["angle_deg"].to_numpy(dtype=float))
     half = df["length"].to_numpy(dtype=float) / 2.0
     df = df.assign(
