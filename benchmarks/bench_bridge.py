@@ -65,7 +65,9 @@ def _uncontrolled(args: list[str], n_steps: int) -> float:
         return n_steps / (time.perf_counter() - t0)
 
 
-def _controlled(zone: Any, merge: Any, h: Any, args: list[str]) -> tuple[float, list[float], int]:
+def _controlled(
+    zone: Any, merge: Any, h: Any, args: list[str]
+) -> tuple[float, list[float], int, float]:
     import bridge.sim.cosim as cosim
     from bridge.sim.connection import open_sumo
     from bridge.sim.controller import LevelBelief, QlkController
@@ -88,28 +90,39 @@ def _controlled(zone: Any, merge: Any, h: Any, args: list[str]) -> tuple[float, 
         return out
 
     cosim._control_pair = timed  # type: ignore[assignment]
+    step_time = [0.0]
     try:
         settings = cosim.CoSimSettings(mode="live", end_time=DURATION)
         with open_sumo(args) as conn:
+            real_step = conn.step
+
+            def timed_step() -> float:
+                t = time.perf_counter()
+                out = real_step()
+                step_time[0] += time.perf_counter() - t
+                return out
+
+            conn.step = timed_step  # type: ignore[method-assign]
             t0 = time.perf_counter()
             res = cosim.run_cosim(conn, zone, merge, factory=factory, settings=settings,
                                   rng=np.random.default_rng(SEED), n_levels=3)  # fmt: skip
             wall = time.perf_counter() - t0
     finally:
         cosim._control_pair = real  # type: ignore[assignment]
-    return res.n_steps / wall, costs, len(res.interactions)
+    return res.n_steps / wall, costs, len(res.interactions), step_time[0] / wall
 
 
 def run() -> list[dict[str, object]]:
     """Measure; rows ``name, value, unit, target``."""
     zone, merge, h, args = _setup()
     n_steps = int(round(DURATION / merge.config.step))
-    unc, con, costs, pairs = [], [], [], 0
+    unc, con, costs, pairs, share = [], [], [], 0, []
     for _ in range(REPEATS):
         unc.append(_uncontrolled(args, n_steps))
-        sps, c, pairs = _controlled(zone, merge, h, args)
+        sps, c, pairs, sh = _controlled(zone, merge, h, args)
         con.append(sps)
         costs.extend(c)
+        share.append(sh)
     u, c_med = statistics.median(unc), statistics.median(con)
     ms = np.array(costs) * 1e3
     return [
@@ -123,6 +136,8 @@ def run() -> list[dict[str, object]]:
          "unit": "ms", "target": f"< {TARGET_STEP_MS}"},
         {"name": "bridge: pair-step cost, p95", "value": round(float(np.percentile(ms, 95)), 3),
          "unit": "ms", "target": ""},
+        {"name": "bridge: SUMO's share of controlled run", "value":
+         round(statistics.median(share), 3), "unit": "", "target": ""},
     ]  # fmt: skip
 
 

@@ -37,7 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--duration", type=float, default=600.0, help="live mode: time [s]")
     p.add_argument("--warmup", type=float, default=60.0, help="replay: time before pair 1 [s]")
     p.add_argument("--run-id", default="run")
-    p.add_argument("--backend", default="reference", help="Bellman backend for the model")
+    p.add_argument("--backend", choices=("reference", "fast"), default="fast",
+                   help="Bellman backend for solving the model (default fast)")
     p.set_defaults(func=_simulate)
 
     a = subparsers.add_parser(

@@ -171,7 +171,17 @@ class CoSimResult:
 
 
 def step_columns(n_levels: int) -> tuple[str, ...]:
-    """Column names of ``steps.csv``."""
+    """Column names of ``steps.csv``.
+
+    One row per step (``time`` [s], the observation at the start of the step) and car of
+    each controlled pair and each background neighbour within ``neighbour_radius``:
+    ``role`` (``merger`` / ``target`` / ``background-neighbour``), ``controlled`` (0/1),
+    ``x, y`` network front-bumper position [m], ``s, lat`` merge frame [m], ``speed``
+    [m/s], ``acceleration`` [m/s^2], SUMO ``lane``, the pair's grid ``state``, the car's
+    chosen ``action`` (-1 at the step control ends), the ``level`` it acted at, our
+    outline ``collision`` flag, and the observer's posterior ``p_level_k`` over the level
+    set after this step's action (eq. 5; empty for neighbours and for LF drivers).
+    """
     base = (
         "run_id", "interaction_id", "time", "vehicle_id", "role", "controlled", "x", "y",
         "s", "lat", "speed", "acceleration", "lane", "state", "action", "level", "collision",
@@ -514,8 +524,8 @@ def _control_pair(
     rows.append((rid, pid, t, g.vid, "target", 1, x2, y2, s2, lat2, v2, acc2, lane2, state, a2,
                  act_levels[1], int(g.vid in hit_ids), *post2))  # fmt: skip
     for vid, nx, ny, ns, nlat, nv, na, nlane in nb_rows:
-        rows.append((rid, pid, t, vid, "neighbour", 0, nx, ny, ns, nlat, nv, na, nlane, "", "",
-                     "", int(vid in hit_ids), *blank_levels))  # fmt: skip
+        rows.append((rid, pid, t, vid, "background-neighbour", 0, nx, ny, ns, nlat, nv, na,
+                     nlane, "", "", "", int(vid in hit_ids), *blank_levels))  # fmt: skip
     ap.step += 1
     return reason
 

@@ -106,7 +106,9 @@ def scenario_sumo_args(
     sc = sumo_scenarios.get(scenario)
     maker = getattr(sumo_scenarios, "sumo_args", None)
     if maker is not None:
-        return list(maker(sc, seed=seed, extra=list(extra)))
+        quiet = ["--no-warnings", "true", "--duration-log.disable", "true"]
+        out = list(maker(sc, seed=seed, extra=[*quiet, *extra]))
+        return out[1:] if out and not out[0].startswith("-") else out  # drop the binary
     if not Path(sc.sumocfg).is_file():
         raise FileNotFoundError(f"{sc.sumocfg}: scenario {scenario!r} has no SUMO configuration")
     return ["-c", str(sc.sumocfg), *base, *extra]
@@ -188,8 +190,8 @@ class SimulationJob:
     """Replay: steps beyond the recorded length before control is released."""
     run_id: str = "run"
     """Run id of the log rows."""
-    backend: str = "reference"
-    """Bellman backend for solving the model's hierarchy."""
+    backend: str = "fast"
+    """Bellman backend for solving the model's hierarchy (``fast``: numba)."""
     sumo_extra: tuple[str, ...] = field(default=())
     """Extra SUMO options."""
 
