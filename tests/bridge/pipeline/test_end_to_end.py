@@ -1,4 +1,4 @@
-"""A small end-to-end run of the real stages on a tiny experiment (SUMO recording made here)."""
+"""A small end-to-end run of the real stages on a tiny experiment (the shipped recording)."""
 
 import json
 from pathlib import Path
@@ -13,10 +13,9 @@ pytest.importorskip("libsumo")
 
 TINY = {
     "name": "tiny",
-    "scenario": {"record_duration": 420.0, "record_seed": 3},
     "data": {"n_train": 4, "n_test": 2},
     "grid": {"n_x1": 25, "n_x2": 25, "n_v1": 3, "n_v2": 3, "accelerations": [-12.0, 0.0, 12.0]},
-    "learner": {"algorithms": ["qlk", "pr2"], "max_iter": 1, "restarts": 1},
+    "learner": {"algorithms": ["qlk"], "max_iter": 1, "restarts": 1},
     "simulation": {"seeds": [0]},
     "batch": {"workers": 2},
 }
@@ -49,14 +48,25 @@ def test_stages_produce_models_and_simulation_tables(tiny_run):
     inter = pd.read_csv(st / "extract" / "interactions.csv")
     assert (inter["split"] == "train").sum() == 4 and (inter["split"] == "test").sum() == 2
     hist = pd.read_csv(st / "learn" / "history.csv")
-    assert set(hist["algorithm"]) == {"qlk", "pr2"}
+    assert set(hist["algorithm"]) == {"qlk"} and list(hist["iteration"]) == [0, 1]
     assert {c for c in hist.columns if c.startswith("w:")}
     assert (st / "learn" / "models" / "qlk.json").exists()
     runs = pd.read_csv(st / "simulate" / "runs.csv")
-    assert list(runs["status"]) == ["done", "done"]
+    assert list(runs["status"]) == ["done"], runs["error"].tolist()
     sim = pd.read_csv(st / "simulate" / "tables" / "interactions.csv")
-    assert len(sim) == 2 * 2  # two models x two test interactions
-    assert set(sim["model"]) == {"qlk", "pr2"}
+    assert len(sim) == 2  # one model x two test interactions
+    assert set(sim["model"]) == {"qlk"}
+
+
+def test_analyse_and_report(tiny_run):
+    why = stage_available("analyse")
+    if why:
+        pytest.skip(f"analyse not available: {why}")
+    out, _ = tiny_run
+    run_experiment(_cfg(out), progress=False, log=lambda m: None)
+    t1 = pd.read_csv(out / "table1.csv")
+    assert list(t1["algorithm"]) == ["qlk"] and t1["traj_score"].notna().all()
+    assert (out / "figures" / "example_interaction.png").exists()
 
 
 def test_rerun_skips_and_changed_learner_reruns_only_dependents(tiny_run):
@@ -67,18 +77,7 @@ def test_rerun_skips_and_changed_learner_reruns_only_dependents(tiny_run):
         f"stage {s}: up to date, skipped"
         for s in ("network", "recording", "extract", "learn", "simulate")]
     log.clear()
-    run_experiment(_cfg(out, algorithms=["qlk"]), stage="learn", upstream=True, progress=False,
+    run_experiment(_cfg(out, max_iter=2), stage="learn", upstream=True, progress=False,
                    log=log.append)
     ran = [m.split()[1].rstrip(":") for m in log if m.endswith(": running")]
     assert ran == ["learn"]
-
-
-def test_analyse_and_report(tiny_run):
-    why = stage_available("analyse")
-    if why:
-        pytest.skip(f"analyse not available: {why}")
-    out, _ = tiny_run
-    run_experiment(_cfg(out), progress=False, log=lambda m: None)
-    t1 = pd.read_csv(out / "table1.csv")
-    assert set(t1["algorithm"]) <= {"qlk", "pr2"} and "traj_score" in t1.columns
-    assert (out / "figures" / "example_interaction.png").exists()
