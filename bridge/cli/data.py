@@ -31,6 +31,9 @@ _RECORD_OPTIONS = (
     ("connection", "--connection"),
     ("vtype_max_speed", "--vtype-max-speed"),
     ("lc_strategic", "--lc-strategic"),
+    ("drivers", "--drivers"),
+    ("driver_levels", "--driver-levels"),
+    ("driver_backend", "--driver-backend"),
     ("rate_ending", "--rate-ending"),
     ("rate_main", "--rate-main"),
     ("rate_west", "--rate-west"),
@@ -60,6 +63,8 @@ def _command(name: str, args: argparse.Namespace, options: tuple[tuple[str, str]
     for attr, flag in options:
         value = getattr(args, attr)
         if value is None or value is False:
+            continue
+        if attr.startswith("driver_") and getattr(args, "drivers", None) is None:
             continue
         parts += (
             [flag]
@@ -113,13 +118,39 @@ def _record(args: argparse.Namespace) -> int:
             if lc_strategic is not None and conn.vehicle.getTypeID(vid) == HUMAN_VTYPE:
                 conn.vehicle.setParameter(vid, "laneChangeModel.lcStrategic", f"{lc_strategic:g}")
 
+        driver_model = None
+        if args.drivers is not None:
+            from bridge.sim.drivers import load_driver_model
+
+            levels = _levels(args.driver_levels)
+            driver_model = load_driver_model(args.drivers, backend=args.driver_backend)
+            if abs(driver_model.merge.config.step - step) > 1e-12:
+                raise ValueError(
+                    f"--step-length: the drivers' game steps {driver_model.merge.config.step} s, "
+                    f"got {step} s"
+                )
+        pairs: list[dict[str, Any]] = []
         with open_sumo(cmd, connection=args.connection, step_length=step) as conn:
             version = conn.version()
             if args.vtype_max_speed:
                 conn.vehicletype.setMaxSpeed(HUMAN_VTYPE, float(args.vtype_max_speed))
-            samples = record_samples(
-                conn, duration=args.duration, warmup=args.warmup, on_new_vehicle=driver_setup
-            )
+            if driver_model is None:
+                samples = record_samples(
+                    conn, duration=args.duration, warmup=args.warmup, on_new_vehicle=driver_setup
+                )
+            else:
+                from bridge.data.qlk_record import record_with_drivers
+
+                samples, pairs = record_with_drivers(
+                    conn,
+                    scenario.merge_zone(),
+                    driver_model,
+                    levels=levels,
+                    duration=args.duration,
+                    warmup=args.warmup,
+                    rng=np.random.default_rng(args.seed),
+                    on_new_vehicle=driver_setup,
+                )
     tracks = samples_to_tracks(samples, region=region)
     if args.region == "merge":
         tracks = tracks[merge_region_mask(tracks, scenario.merge_zone())].reset_index(drop=True)
@@ -150,6 +181,21 @@ def _record(args: argparse.Namespace) -> int:
         "connection": args.connection,
         "command": _command("record", args, _RECORD_OPTIONS),
     }
+    if driver_model is not None:
+        from bridge.data.qlk_record import controlled_pairs_table
+
+        table = controlled_pairs_table(samples, pairs, warmup=args.warmup)
+        write_bytes_atomic(
+            out_dir / "controlled_pairs.csv",
+            table.to_csv(index=False, lineterminator="\n").encode(),
+        )
+        info["drivers"] = {
+            "model": str(args.drivers),
+            "algorithm": driver_model.algorithm,
+            "levels": list(levels),
+            "weights": [list(w) for w in driver_model.model.weights],
+            "controlled_pairs": len(table),
+        }
     write_bytes_atomic(
         out_dir / "recording.json", (json.dumps(info, indent=2, sort_keys=True) + "\n").encode()
     )
@@ -159,6 +205,16 @@ def _record(args: argparse.Namespace) -> int:
         f"{info['sumo_collisions']} SUMO collision events) -> {path}"
     )
     return 0
+
+
+def _levels(text: str) -> tuple[int, int]:
+    try:
+        lv = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"--driver-levels: expected K1,K2 (ints), got {text!r}") from None
+    if len(lv) != 2 or min(lv) < 0:
+        raise ValueError(f"--driver-levels: expected two levels >= 0 (merger,target), got {text!r}")
+    return (lv[0], lv[1])
 
 
 def _merge_config(path: str | None) -> object:
@@ -278,6 +334,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="SL2015 lcStrategic of every human driver (eagerness to leave the ending lane "
         "early; the scenario's vType has 1.0, which merges most cars more than 60 m before "
         "the lane end, outside the merge grid); default 0.1",
+    )
+    r.add_argument(
+        "--drivers",
+        default=None,
+        metavar="MODEL.json",
+        help="reward model (qlk.model JSON): merge pairs in the traffic are taken over by "
+        "ql-k drivers of this model at --driver-levels (ground truth for recovery); "
+        "writes controlled_pairs.csv",
+    )
+    r.add_argument("--driver-levels", default="1,2", help="levels of merger,target (default 1,2)")
+    r.add_argument(
+        "--driver-backend",
+        choices=("reference", "fast"),
+        default="fast",
+        help="Bellman backend solving the drivers' hierarchy (default fast)",
     )
     r.add_argument(
         "--rate-ending",

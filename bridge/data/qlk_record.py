@@ -1,0 +1,177 @@
+"""SUMO recordings in which merge pairs are driven by known ql-k drivers (ground truth).
+
+The co-simulation bridge (:func:`bridge.sim.cosim.run_cosim`, live mode) takes over merge
+pairs in SUMO traffic and drives both cars with :class:`bridge.sim.controller.QlkController`
+at fixed, known levels of a given reward model; the rest of the traffic is SUMO's. The
+whole traffic is recorded by the same :class:`bridge.data.record.VehicleSampler` as a plain
+recording: :class:`RecordingConnection` wraps the connection the bridge steps and samples
+every vehicle after each of its steps. The result goes through the same
+``samples_to_tracks`` / INTERACTION layout / ``qlk-sumo extract`` path as any recording, so
+weight and level recovery can be measured through a real simulator; the controlled pairs
+and their true levels are returned beside it (:func:`controlled_pairs_table`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bridge.data.record import VehicleSampler, check_durations, track_ids
+
+__all__ = [
+    "CONTROLLED_PAIR_COLUMNS",
+    "RecordingConnection",
+    "controlled_pairs_table",
+    "record_with_drivers",
+]
+
+CONTROLLED_PAIR_COLUMNS: tuple[str, ...] = (
+    "interaction_id",
+    "merger_track_id",
+    "target_track_id",
+    "merger_vehicle",
+    "target_vehicle",
+    "level_merger",
+    "level_target",
+    "start_time",
+    "n_steps",
+    "end_reason",
+    "merger_decision",
+    "target_decision",
+    "collision",
+)
+"""Columns of ``controlled_pairs.csv`` (times [s] on the recording's clock)."""
+
+
+class RecordingConnection:
+    """A SUMO connection that samples every vehicle after each ``step()``.
+
+    Everything but ``step`` is delegated to the wrapped connection, so the bridge runs on
+    it unchanged.
+
+    Args:
+        conn: the open connection (:class:`bridge.sim.connection.SumoConnection`).
+        sampler: the sampler (its ``start`` is the recording's time 0).
+        record_from: [s] simulation time from which steps are sampled.
+    """
+
+    def __init__(self, conn: Any, sampler: VehicleSampler, *, record_from: float) -> None:
+        self._conn = conn
+        self._sampler = sampler
+        self._record_from = float(record_from)
+
+    def step(self) -> float:
+        """Advance one step, then announce new vehicles and sample (after ``record_from``)."""
+        t = float(self._conn.step())
+        self._sampler.announce()
+        if t >= self._record_from - 1e-9:
+            self._sampler.count_collisions()
+            self._sampler.sample()
+        return t
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._conn, name)
+
+
+def record_with_drivers(
+    conn: Any,
+    frame: Any,
+    driver_model: Any,
+    *,
+    levels: Sequence[int],
+    duration: float,
+    warmup: float,
+    rng: np.random.Generator,
+    on_new_vehicle: Callable[[Any, str], None] | None = None,
+    max_gap: float = 15.0,
+) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
+    """Run live ql-k pair control and record all traffic.
+
+    Args:
+        conn: an open SUMO connection whose step is the driver model's game step.
+        frame: the scenario's merge frame (``MergeZone``).
+        driver_model: a :class:`bridge.sim.drivers.DriverModel` (``load_driver_model``).
+        levels: the fixed ql-k levels of the merger and the target-lane car.
+        duration: [s] recorded time after the warm-up.
+        warmup: [s] simulated first (pairs may be taken over already) without recording.
+        rng: the bridge's generator (action sampling).
+        on_new_vehicle: called once per new vehicle (see ``VehicleSampler``).
+        max_gap: [m] largest front-bumper distance of a pair the bridge takes over.
+
+    Returns:
+        ``(samples, pairs)``: the samples (``bridge.data.record.SAMPLE_COLUMNS``, time 0 at
+        the end of the warm-up) and the bridge's summary of every controlled pair.
+
+    Raises:
+        ValueError: bad durations or levels.
+    """
+    from bridge.sim.cosim import CoSimSettings, run_cosim
+    from bridge.sim.drivers import make_factory
+
+    check_durations(duration, warmup)
+    lv = tuple(int(k) for k in levels)
+    if len(lv) != 2:
+        raise ValueError(f"levels: expected 2 levels (merger, target), got {list(levels)}")
+    t0 = float(conn.time())
+    sampler = VehicleSampler(conn, start=t0 + warmup, on_new_vehicle=on_new_vehicle)
+    sampler.announce()
+    if warmup == 0:
+        sampler.sample()
+    proxy = RecordingConnection(conn, sampler, record_from=t0 + warmup)
+    factory = make_factory(driver_model, fixed_levels=(lv[0], lv[1]), action="sample")
+    settings = CoSimSettings(
+        run_id="record",
+        algorithm=driver_model.algorithm,
+        mode="live",
+        end_time=t0 + warmup + duration,
+        live_max_gap=max_gap,
+    )
+    result = run_cosim(
+        proxy,  # type: ignore[arg-type]
+        frame,
+        driver_model.merge,
+        factory=factory,
+        settings=settings,
+        rng=rng,
+        n_levels=driver_model.n_levels,
+    )
+    return sampler.frame(), list(result.interactions)
+
+
+def controlled_pairs_table(
+    samples: pd.DataFrame, pairs: Sequence[dict[str, Any]], *, warmup: float
+) -> pd.DataFrame:
+    """The controlled pairs with the track ids the recording gives their cars.
+
+    Args:
+        samples: the recording's samples (track ids as in ``samples_to_tracks``).
+        pairs: the bridge's pair summaries (``record_with_drivers``).
+        warmup: [s] the warm-up (the bridge's times are shifted to the recording's clock).
+
+    Returns:
+        Columns :data:`CONTROLLED_PAIR_COLUMNS`; a car never sampled has track id -1.
+    """
+    ids = track_ids(samples)
+    rows = []
+    for p in pairs:
+        rows.append(
+            {
+                "interaction_id": p["interaction_id"],
+                "merger_track_id": ids.get(str(p["merger_id"]), -1),
+                "target_track_id": ids.get(str(p["target_id"]), -1),
+                "merger_vehicle": p["merger_id"],
+                "target_vehicle": p["target_id"],
+                "level_merger": p["level_merger"],
+                "level_target": p["level_target"],
+                "start_time": round(float(p["start_time"]) - warmup, 6),
+                "n_steps": p["n_steps"],
+                "end_reason": p["end_reason"],
+                "merger_decision": p["merger_decision"],
+                "target_decision": p["target_decision"],
+                "collision": p["collision"],
+            }
+        )
+    return pd.DataFrame(rows, columns=list(CONTROLLED_PAIR_COLUMNS))
