@@ -115,6 +115,12 @@ class LoadedInteraction:
     trajectory: pd.DataFrame = field(repr=False)
     """Its ``trajectories.csv`` rows (both cars, sorted by step and car)."""
 
+    def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(f"split: expected one of {SPLITS}, got {self.split!r}")
+        if len(self.trajectory) != 2 * (self.demonstration.n_steps + 1):
+            raise ValueError("trajectory: expected one row per step and car")
+
 
 def _grid_values(grid: MergeGrid, states: np.ndarray) -> tuple[np.ndarray, ...]:
     return grid.decode(states)

@@ -118,6 +118,16 @@ class ExtractionReport:
     splits: dict[str, int]
     """Interactions per split."""
 
+    def __post_init__(self) -> None:
+        for f in ("mergers", "pairs_found", "interactions", "steps"):
+            if int(getattr(self, f)) < 0:
+                raise ValueError(f"{f}: expected >= 0, got {getattr(self, f)}")
+        for f in ("exact_share", "on_path_share"):
+            if not 0.0 <= float(getattr(self, f)) <= 1.0:
+                raise ValueError(f"{f}: expected a share in [0, 1], got {getattr(self, f)}")
+        if len(self.snap_error_cells) != 5 or min(self.snap_error_cells) < 0:
+            raise ValueError("snap_error_cells: expected 5 non-negative values")
+
     @property
     def snap_error_mean(self) -> float:
         """Mean snapping error over the five coordinates, in grid cells."""
