@@ -66,12 +66,13 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "game_config": {
             "n_x1": 24, "n_y1": 4, "n_x2": 24, "n_v1": 3, "n_v2": 3, "x1_min": -30.0,
             "x2_min": -30.0, "v_max": 6.0, "accelerations": [-6.0, 0.0, 6.0], "d_safe": 6.0,
-            "gamma": 0.8, "name": "merge",
+            "gamma": 0.9, "name": "merge",
         },
         # car 1 and car 2: progress, comfort, safety
-        "true_weights": ((2.0, -1.0, 3.0), (1.0, -2.0, 3.0)),
-        "rationality": 3.0,
+        "true_weights": ((2.0, -1.0, 6.0), (1.0, -2.0, 6.0)),
+        "rationality": 5.0,
         "max_steps": 20,
+        "start_gap": 12.0,
     },
 }
 
@@ -110,6 +111,9 @@ class SynthConfig:
     """Value-iteration tolerance."""
     seed: int = 0
     """Seed of the one random generator of the experiment."""
+    start_gap: float = -1.0
+    """Merge: maximal initial distance between the cars [m] (0: anywhere; negative: the
+    game's default)."""
 
     def __post_init__(self) -> None:
         if self.game not in _DEFAULTS:
@@ -140,6 +144,8 @@ class SynthConfig:
         object.__setattr__(self, "true_weights", tuple(tuple(float(x) for x in w) for w in tw))
         object.__setattr__(self, "rationality", float(self.rationality or d["rationality"]))
         object.__setattr__(self, "max_steps", int(self.max_steps or d["max_steps"]))
+        gap = float(self.start_gap)
+        object.__setattr__(self, "start_gap", d.get("start_gap", 0.0) if gap < 0 else gap)
 
 
 def default_synth_config(game: str, **overrides: Any) -> SynthConfig:
@@ -168,19 +174,24 @@ class SynthResult:
     history: tuple[dict[str, Any], ...]
     """Rows: algorithm, trial, iteration, objective, loglik, one column per weight."""
     recovery: tuple[dict[str, Any], ...]
-    """Rows: algorithm, trial, pcc, scc (all weights), per-agent pcc/scc, final loglik,
-    gt loglik, relative loglik gap, level accuracy (ql-k only), iterations, converged."""
+    """Rows: algorithm, trial, ``pcc``/``scc`` (over all agents' weights, each agent's
+    weights scaled to unit norm first, as the paper's figures normalise), ``pcc_raw``/
+    ``scc_raw`` (unscaled), per-agent ``pcc_agent<i>``/``scc_agent<i>``, final loglik, gt
+    loglik, relative loglik gap, level accuracy (ql-k only), iterations, converged."""
     confusion: np.ndarray
     """``confusion[trial, true k, MAP k]`` of ql-k IRL (counts over interactions x agents)."""
 
 
-def random_initial_state(game: MergeGame | PacmanGame, rng: np.random.Generator) -> int:
+def random_initial_state(
+    game: MergeGame | PacmanGame, rng: np.random.Generator, *, max_gap: float = 0.0
+) -> int:
     """A random non-terminal start.
 
     Pac-Man: pac-man and the ghost on distinct free cells at L1 distance >= 2, pac-man
     not on a dot, all dots uneaten. Merge: car 1 in the centre of the ending lane at
-    least one cell upstream of the lane end, car 2 anywhere upstream of the exit cell,
-    random speed levels, no collision.
+    least one cell upstream of the lane end, car 2 upstream of its exit cell and, if
+    ``max_gap > 0``, within ``max_gap`` [m] of car 1 (so that the cars interact), random
+    speed levels, no collision.
     """
     g = game.game
     for _ in range(10_000):
@@ -196,6 +207,10 @@ def random_initial_state(game: MergeGame | PacmanGame, rng: np.random.Generator)
             end_cell = int(np.floor((cfg.lane_end - cfg.x1_min) / cfg.dx1))
             c1 = int(rng.integers(0, max(end_cell - 1, 1)))
             c2 = int(rng.integers(0, cfg.n_x2 - 1))
+            x1 = cfg.x1_min + c1 * cfg.dx1
+            x2 = cfg.x2_min + c2 * cfg.dx2
+            if max_gap > 0 and abs(x1 - x2) > max_gap:
+                continue
             s = int(game.grid.cell_index(c1, 0, c2, int(rng.integers(cfg.n_v1)),
                                          int(rng.integers(cfg.n_v2))))  # fmt: skip
         if not g.terminal[s]:
@@ -232,7 +247,7 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
     true_levels = levels[rng.integers(len(levels), size=(config.n_interactions, game.n_agents))]
     demos = []
     for d in range(config.n_interactions):
-        start = random_initial_state(wrapper, rng)
+        start = random_initial_state(wrapper, rng, max_gap=config.start_gap)
         demos.append(sample_demonstration(
             game, truth, true_levels[d], start=start, max_steps=config.max_steps, rng=rng,
             name=f"synth-{d}",
@@ -296,6 +311,11 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
     )
 
 
+def _unit(ws: list[np.ndarray]) -> list[np.ndarray]:
+    """Per-agent weights scaled to unit L2 norm (the paper's figures normalise so)."""
+    return [w / n if (n := float(np.linalg.norm(w))) > 0 else w for w in ws]
+
+
 def _recovery_row(
     alg: str,
     trial: int,
@@ -307,13 +327,17 @@ def _recovery_row(
     confusion: np.ndarray,
 ) -> dict[str, Any]:
     true_w = [np.array(w) for w in config.true_weights]
-    corr = weight_correlation([np.array(w) for w in model.weights], true_w)
+    learned = [np.array(w) for w in model.weights]
+    corr = weight_correlation(learned, true_w)
+    corr_n = weight_correlation(_unit(learned), _unit(true_w))
     final = float(model.history["marginal_loglik"][-1])
     row: dict[str, Any] = {
         "algorithm": alg,
         "trial": trial,
-        "pcc": corr.pearson_all,
-        "scc": corr.spearman_all,
+        "pcc": corr_n.pearson_all,
+        "scc": corr_n.spearman_all,
+        "pcc_raw": corr.pearson_all,
+        "scc_raw": corr.spearman_all,
     }
     for i, (p, s) in enumerate(zip(corr.pearson, corr.spearman)):
         row[f"pcc_agent{i}"] = p
