@@ -161,13 +161,21 @@ def _route_from(conn: Any, edge: str) -> str:
 def insert_car(conn: Any, vid: str, car: CarState, *, type_id: str) -> None:
     """Insert a car now at its network position and speed (``add`` + ``moveTo``).
 
-    The car exists at once (before the next step) with the exact lane position; it is
-    put under external control (speedMode 32, lane-change mode 0).
+    The car exists at once (before the next step) at the position's projection on the
+    nearest lane (SUMO's ``convertRoad``; on the lane centre: a lateral offset is applied by
+    the first lateral command). A position on a junction's internal lane is moved to the
+    start of the lane it leads to (internal lanes on a straight road are short: 0.1 m on
+    DR_CHN_Merging_ZS). It is put under external control (speedMode 32, lane-change mode 0).
 
     Raises:
         ValueError: if the position is not on a road with a route through it.
     """
     edge, pos, lane_index = conn.simulation.convertRoad(car.x, car.y)
+    if edge.startswith(":"):
+        links = conn.lane.getLinks(f"{edge}_{lane_index}")
+        if links:
+            nxt = links[0][0]
+            edge, pos, lane_index = conn.lane.getEdgeID(nxt), 0.0, int(nxt.rsplit("_", 1)[1])
     if not edge or edge.startswith(":"):
         raise ValueError(f"{vid}: position ({car.x:.2f}, {car.y:.2f}) is not on a normal edge")
     route = _route_from(conn, edge)

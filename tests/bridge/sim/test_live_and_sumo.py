@@ -85,3 +85,16 @@ def test_live_mode_takes_over_pairs_in_traffic_and_releases_them(
     assert len(again.interactions) == len(res.interactions)
     first = (tmp_path / "a" / "steps.csv").read_bytes()
     assert first == (tmp_path / "b" / "steps.csv").read_bytes()
+
+
+def test_insert_car_on_a_junction_moves_to_the_next_lane(lane_drop: LaneDrop) -> None:
+    with open_sumo(lane_drop.args(traffic=False)) as conn:
+        insert_car(conn, "a", CarState(-100.0, -5.25, 4.0), type_id="qlk")
+        insert_car(conn, "j", CarState(1.0, -1.75, 4.0), type_id="qlk")  # inside junction B
+        v = conn.vehicle
+        assert v.getLaneID("a") == "up_0" and abs(v.getPosition("a")[0] + 100.0) < 1e-6
+        assert v.getLaneID("j") == "down_0" and abs(v.getLanePosition("j")) < 1e-9
+        assert v.getSpeedMode("a") == 32 and v.getSpeed("a") == 4.0  # at once, before a step
+        conn.step()
+        assert abs(v.getSpeed("a") - 4.0) < 1e-9  # the commanded speed, exactly
+        assert abs(v.getPosition("a")[0] - (-100.0 + 4.0 * 0.5)) < 1e-9
