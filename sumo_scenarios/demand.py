@@ -13,13 +13,12 @@ Each depart lane gets its share of the stream's rate as a Poisson process with a
 headway (shifted exponential headways, mean = 1 / rate), drawn from ``np.random.Generator``:
 the same seed gives a byte-identical route file.
 
-Measured (600 s runs of the shipped files, SUMO seeds 1..30): 0 teleports and 0 collisions in
-26 runs; one run (seed 27) ends in a deadlock at the end of the ending lane (one teleport after
-300 s, mean speed 8.7 m/s instead of 20.2), three runs have one colliding pair at the merge.
-The deadlocked car stands at the very end of the (2.36 m wide) taper lane, shifted 2.08 m to the
-left: SUMO keeps it on the ending lane although it is beside it. With the taper lane as wide as
-the lane upstream (4.78 m) the deadlock disappears, but the network would then no longer match
-the map's widths.
+Measured with ``qlk-sumo net run --seeds 1-60`` (600 s runs of the shipped files): no teleports
+in any run; 59 of 60 runs without collisions, one run (seed 14) with one colliding pair at the
+merge; mean speed 20.3-20.8 m/s; about 150 merges from the ending lane per run. The lateral
+dynamics of the human vType matter: with SUMO's default ``maxSpeedLat`` / ``lcAccelLat`` (1 m/s,
+1 m/s^2) cars straddle two lanes for long, and one in about 30 runs deadlocks at the end of the
+(2.36 m wide) taper lane with the follower in the target lane; 3 m/s, 3 m/s^2 is much worse.
 """
 
 from __future__ import annotations
@@ -204,15 +203,18 @@ def write_vtypes(path: str | Path) -> None:
     """
     text = f"""<?xml version="1.0" encoding="UTF-8"?>
 <additional>
-    <!-- human drivers: Krauss car following, SL2015 sublane lane changing (defaults, except
-         impatience and assertiveness: a car waiting to merge accepts smaller gaps, which
-         resolves most deadlocks SL2015 otherwise produces at the end of the ending lane);
+    <!-- human drivers: Krauss car following, SL2015 sublane lane changing (defaults, except:
+         impatience and assertiveness, so that a car waiting to merge accepts smaller gaps, and
+         lateral speed/acceleration 2 m/s, 2 m/s^2 (SUMO's defaults are 1 and 1), so that a car
+         does not straddle two lanes for long; with the defaults, straddling cars that reach
+         the end of the ending lane deadlock with the follower in the target lane);
          speeds spread +-10 % around the 80 km/h limit; dimensions typical of the dataset. -->
     <vType id="{HUMAN_VTYPE}" vClass="passenger" length="4.6" width="1.8" minGap="2.0"
            accel="2.6" decel="4.5" emergencyDecel="9.0" sigma="0.5" tau="1.0"
            speedFactor="normc(1.0,0.1,0.6,1.4)"
            carFollowModel="Krauss" laneChangeModel="SL2015"
-           lcImpatience="1.0" lcTimeToImpatience="5" lcAssertive="1.5"/>
+           lcImpatience="1.0" lcTimeToImpatience="5" lcAssertive="1.5"
+           lcAccelLat="2.0" maxSpeedLat="2.0"/>
     <!-- externally controlled cars (bridge.sim) -->
     <vType id="{CONTROLLED_VTYPE}" vClass="passenger" length="4.6" width="1.8" minGap="0.5"
            accel="4.0" decel="6.0" emergencyDecel="9.0" sigma="0.0" tau="1.0"
