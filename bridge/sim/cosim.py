@@ -206,35 +206,53 @@ def _lane_end_s(conn: SumoConnection, frame: Any, lanes: Sequence[str]) -> dict[
     return out
 
 
-def _live_candidates(
+def _live_pairs_by_lane(
     conn: SumoConnection,
     ending_lanes: Sequence[str],
     target_lanes: Sequence[str],
     end_s: dict[str, float],
     taken: set[str],
-    s_range: tuple[float, float],
-) -> list[str]:
-    """Cars that may form a live pair (a cheap pre-filter of :func:`find_live_pairs`).
+    merger_range: tuple[float, float],
+    target_range: tuple[float, float],
+    max_gap: float,
+) -> list[tuple[str, str]]:
+    """Live pairs from SUMO's lanes (the rule of :mod:`bridge.sim.pairs`, lane-based).
 
-    None unless an untaken car on an ending lane is near the grid's range (``s``
-    estimated from its lane position, 5 m margins); then those and every car on the
-    target lanes. The exact rule is applied by :func:`find_live_pairs`.
+    A merger is an untaken car on an ending lane, a target an untaken car on a target
+    lane; ``s`` [m] of each is estimated from its lane position (``s`` of the lane's end
+    minus the distance to it along the lane), which needs no projection. Each merger (in
+    id order) is paired with the nearest untaken target within ``max_gap``.
     """
     lane = conn.lane
     veh = conn.vehicle
-    mergers = []
-    for ln in ending_lanes:
-        length = lane.getLength(ln)
-        for vid in lane.getLastStepVehicleIDs(ln):
-            if vid in taken:
-                continue
-            s = end_s[ln] - (length - veh.getLanePosition(vid))
-            if s_range[0] <= s <= s_range[1]:
-                mergers.append(vid)
+
+    def on(lanes: Sequence[str], lo: float, hi: float) -> list[tuple[str, float]]:
+        out = []
+        for ln in lanes:
+            length = lane.getLength(ln)
+            for vid in lane.getLastStepVehicleIDs(ln):
+                if vid not in taken:
+                    s = end_s[ln] - (length - veh.getLanePosition(vid))
+                    if lo <= s < hi:
+                        out.append((vid, s))
+        return sorted(out)
+
+    mergers = on(ending_lanes, *merger_range)
     if not mergers:
         return []
-    targets = {v for ln in target_lanes for v in lane.getLastStepVehicleIDs(ln)}
-    return sorted(set(mergers) | targets)
+    targets = on(target_lanes, *target_range)
+    pairs: list[tuple[str, str]] = []
+    used: set[str] = set()
+    for mid, s1 in mergers:
+        best: tuple[float, str] | None = None
+        for tid, s2 in targets:
+            d = abs(s2 - s1)
+            if tid not in used and d <= max_gap and (best is None or d < best[0]):
+                best = (d, tid)
+        if best is not None:
+            used.add(best[1])
+            pairs.append((mid, best[1]))
+    return pairs
 
 
 def _grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
@@ -317,7 +335,7 @@ def run_cosim(
     zone = getattr(frame, "zone", None) or frame
     ending_lanes = tuple(getattr(zone, "ending_lanes", ()))
     target_lanes = tuple(getattr(zone, "target_lanes", ()))
-    ending_end_s = _lane_end_s(conn, frame, ending_lanes)
+    lane_end_s = _lane_end_s(conn, frame, ending_lanes + target_lanes)
     dt = conn.step_length()
     if abs(dt - cfg.step) > 1e-9:
         raise ValueError(f"step: SUMO's step {dt} s differs from the merge game's {cfg.step} s")
@@ -361,20 +379,20 @@ def run_cosim(
         present: set[str] | None = None
         positions: dict[str, tuple[float, float]] | None = None
         if settings.mode == "live" and n_live < settings.live_max_pairs:
-            if ending_lanes:
-                cand = _live_candidates(
-                    conn, ending_lanes, target_lanes, ending_end_s, taken,
-                    (cfg.x1_min - 5.0, cfg.lane_end + 5.0),
+            m_range, t_range = (cfg.x1_min, cfg.lane_end), (cfg.x2_min, cfg.x2_max)
+            if ending_lanes and target_lanes:
+                found = _live_pairs_by_lane(
+                    conn, ending_lanes, target_lanes, lane_end_s, taken, m_range, t_range,
+                    settings.live_max_gap,
                 )  # fmt: skip
             else:
                 present = set(conn.vehicle.getIDList())
-                cand = sorted(present)
-            cand_pos = {vid: conn.vehicle.getPosition(vid) for vid in cand}
-            found = [] if not cand else find_live_pairs(
-                cand_pos, frame, exclude=taken, lane_width=cfg.lane_width,
-                merger_range=(cfg.x1_min, cfg.lane_end), target_range=(cfg.x2_min, cfg.x2_max),
-                max_gap=settings.live_max_gap, box=box,
-            )  # fmt: skip
+                cand_pos = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
+                found = find_live_pairs(
+                    cand_pos, frame, exclude=taken, lane_width=cfg.lane_width,
+                    merger_range=m_range, target_range=t_range, max_gap=settings.live_max_gap,
+                    box=box,
+                )  # fmt: skip
             for mid, tid in found[: settings.live_max_pairs - n_live]:
                 pid = f"live{n_live:05d}"
                 n_live += 1

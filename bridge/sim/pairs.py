@@ -5,11 +5,14 @@ lane_id)`` (``sumo_scenarios.merge_zone``): ``s`` [m] along the carriageway with
 end of the ending lane, ``lat`` [m] from the ending-lane centre toward the target lane.
 Positions are front-bumper centres (SUMO's ``getPosition``, the merge game's ``x``).
 
-Live pair rule (ours; the paper gives none): an uncontrolled car whose front bumper is in
-the ending lane (``lat < lane_width / 2``) within car 1's grid range upstream of the lane
-end, and the uncontrolled target-lane car (``|lat - lane_width| < lane_width / 2``) inside
-car 2's grid range that is longitudinally nearest to it, if that distance is at most
-``max_gap``. Each car is taken over at most once per run.
+Live pair rule (ours; the paper gives none): an uncontrolled car in the ending lane within
+car 1's grid range upstream of the lane end, and the uncontrolled target-lane car inside
+car 2's grid range that is longitudinally nearest to it (front bumpers), if that distance
+is at most ``max_gap``. Each car is taken over at most once per run. With a merge zone
+that names its SUMO lanes (``ending_lanes``, ``target_lanes``) the lanes are SUMO's and
+``s`` is estimated from the lane position (``bridge.sim.cosim``); otherwise
+:func:`find_live_pairs` decides from the merge frame (ending lane: ``lat < lane_width /
+2``; target lane: ``|lat - lane_width| < lane_width / 2``).
 """
 
 from __future__ import annotations

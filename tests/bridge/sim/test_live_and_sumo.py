@@ -98,3 +98,20 @@ def test_insert_car_on_a_junction_moves_to_the_next_lane(lane_drop: LaneDrop) ->
         conn.step()
         assert abs(v.getSpeed("a") - 4.0) < 1e-9  # the commanded speed, exactly
         assert abs(v.getPosition("a")[0] - (-100.0 + 4.0 * 0.5)) < 1e-9
+
+
+def test_find_live_pairs_from_the_merge_frame() -> None:
+    from bridge.sim.pairs import find_live_pairs
+    from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET, StraightFrame
+
+    pos = {
+        "m1": (X_END - 10.0, Y_ENDING), "m2": (X_END - 30.0, Y_ENDING + 0.5),
+        "far": (X_END - 100.0, Y_ENDING), "t1": (X_END - 12.0, Y_TARGET),
+        "t2": (X_END - 25.0, Y_TARGET), "t3": (X_END - 9.0, Y_TARGET), "other": (0.0, 10.0),
+    }
+    kw = dict(lane_width=3.5, merger_range=(-40.0, 0.0), target_range=(-40.0, 10.0),
+              max_gap=15.0)
+    got = find_live_pairs(pos, StraightFrame(), exclude=set(), **kw)  # type: ignore[arg-type]
+    assert got == [("m1", "t3"), ("m2", "t2")]
+    got = find_live_pairs(pos, StraightFrame(), exclude={"t3"}, **kw)  # type: ignore[arg-type]
+    assert got == [("m1", "t1"), ("m2", "t2")]
