@@ -100,3 +100,12 @@ def test_synthetic_lane_drop(lane_drop_map: Path, tmp_path: Path) -> None:
         merge_zone(res.net, ending_lane="e102_0")
     with pytest.raises(ValueError, match="no such file"):
         merge_zone(tmp_path / "missing.net.xml")
+
+
+def test_westbound_ramp_lane_drop() -> None:
+    z = merge_zone(sumo_scenarios.get().net, ending_lane="e30036_30031_30015_30012_0")
+    assert z.ending_lanes[0] == "e30041_30043_0" and len(z.ending_lanes) == 4
+    assert -87 < z.ending_start_s < -80  # README: about 83 m long
+    assert 2.5 < z.lane_offset < 3.2  # ramp lanes 2.7-2.9 m wide
+    _, _, heading = z.from_merge_frame(0.0, z.lane_offset)
+    assert abs(abs(heading) - math.pi) < 0.3  # drives towards -x
