@@ -20,14 +20,18 @@ from __future__ import annotations
 
 import hashlib
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 from numba import njit, prange
 
 from qlk.backends._kernels import smooth_row
 
-__all__ = ["Ordering", "get_ordering", "wave_grad", "wave_value"]
+__all__ = ["Ordering", "get_ordering", "get_reverse", "wave_grad", "wave_value"]
+
+T = TypeVar("T")
 
 
 @njit(cache=True)
@@ -169,6 +173,8 @@ class Ordering:
 
 
 def _build(ns: np.ndarray, active: np.ndarray) -> Ordering:
+    ns = ns.view()
+    ns.setflags(write=False)  # one numba specialisation (solve_level passes read-only views)
     comp, n_comp = _tarjan(ns, active)
     mptr, members, cyclic, depth = _depths(ns, active, comp, n_comp)
     first = members[mptr[:-1]] if n_comp else np.zeros(0, dtype=np.int64)
@@ -185,7 +191,7 @@ def _build(ns: np.ndarray, active: np.ndarray) -> Ordering:
     return out
 
 
-_CACHE: dict[tuple[object, ...], tuple[weakref.ref[np.ndarray] | None, Ordering]] = {}
+_CACHE: dict[tuple[object, ...], tuple[weakref.ref[np.ndarray] | None, Any]] = {}
 _CACHE_MAX = 16
 
 
@@ -197,6 +203,28 @@ def _fingerprint(arr: np.ndarray) -> str:
     return hashlib.blake2b(sample.tobytes() + str(arr.shape).encode(), digest_size=16).hexdigest()
 
 
+def _key(ns: np.ndarray, active: np.ndarray) -> tuple[tuple[object, ...], weakref.ref | None]:
+    """Cache key of a table and active set (identity for read-only tables, else contents)."""
+    act_key = hashlib.blake2b(np.packbits(active).tobytes(), digest_size=16).hexdigest()
+    if not ns.flags.writeable:
+        return ("id", id(ns), _fingerprint(ns), act_key), weakref.ref(ns)
+    digest = hashlib.blake2b(np.ascontiguousarray(ns).tobytes(), digest_size=16).hexdigest()
+    return ("digest", digest, ns.shape, str(ns.dtype), act_key), None
+
+
+def _cached(kind: str, ns: np.ndarray, active: np.ndarray, build: Callable[[], T]) -> T:
+    key, ref = _key(ns, active)
+    key = (kind, *key)
+    hit = _CACHE.get(key)
+    if hit is not None and (hit[0] is None or hit[0]() is ns):
+        return hit[1]  # type: ignore[no-any-return]
+    value = build()
+    if len(_CACHE) >= _CACHE_MAX:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = (ref, value)
+    return value
+
+
 def get_ordering(ns: np.ndarray, active: np.ndarray) -> Ordering:
     """The :class:`Ordering` of ``ns`` restricted to ``active`` states (cached).
 
@@ -204,26 +232,22 @@ def get_ordering(ns: np.ndarray, active: np.ndarray) -> Ordering:
     as long as it lives, with a sampled fingerprint as a guard); a writeable one by a digest
     of all its contents. ``active`` always enters the key by content.
     """
-    act_key = hashlib.blake2b(np.packbits(active).tobytes(), digest_size=16).hexdigest()
-    ref: weakref.ref[np.ndarray] | None
-    if not ns.flags.writeable:
-        key: tuple[object, ...] = ("id", id(ns), _fingerprint(ns), act_key)
-        hit = _CACHE.get(key)
-        if hit is not None and hit[0] is not None and hit[0]() is ns:
-            return hit[1]
-        ref = weakref.ref(ns)
-    else:
-        digest = hashlib.blake2b(np.ascontiguousarray(ns).tobytes(), digest_size=16).hexdigest()
-        key = ("digest", digest, ns.shape, str(ns.dtype), act_key)
-        hit = _CACHE.get(key)
-        if hit is not None:
-            return hit[1]
-        ref = None
-    order = _build(ns, active)
-    if len(_CACHE) >= _CACHE_MAX:
-        _CACHE.pop(next(iter(_CACHE)))
-    _CACHE[key] = (ref, order)
-    return order
+    return _cached("order", ns, active, lambda: _build(ns, active))
+
+
+def get_reverse(ns: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reverse CSR ``(rptr, rsrc)`` of the active transitions (cached like the ordering)."""
+    from qlk.backends._adjoint import build_reverse
+
+    def build() -> tuple[np.ndarray, np.ndarray]:
+        view = ns.view()
+        view.setflags(write=False)
+        rptr, rsrc = build_reverse(view, active)
+        rptr.setflags(write=False)
+        rsrc.setflags(write=False)
+        return rptr, rsrc
+
+    return _cached("reverse", ns, active, build)
 
 
 _BLOCK = 32

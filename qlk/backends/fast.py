@@ -101,6 +101,17 @@ def _raise_pnorm(q: np.ndarray, active: np.ndarray) -> None:
     )
 
 
+def readonly(arr: np.ndarray) -> np.ndarray:
+    """A read-only view of ``arr``.
+
+    Kernel inputs are always passed read-only, so numba compiles (and caches) one
+    specialisation per kernel whether callers pass frozen arrays or not.
+    """
+    view = arr.view()
+    view.setflags(write=False)
+    return view
+
+
 def _as_int_table(ns: np.ndarray) -> np.ndarray:
     if ns.dtype in (np.int32, np.int64) and ns.flags.c_contiguous:
         return ns
@@ -158,6 +169,8 @@ def solve_level(
     cont = np.ascontiguousarray(cont, dtype=np.float64)
     pi = np.ascontiguousarray(pi_others, dtype=np.float64)
     n_s, n_a, n_b = _validate(ns, reward, cont, pi)
+    ns_key = ns
+    ns, reward, cont, pi = readonly(ns), readonly(reward), readonly(cont), readonly(pi)
     gamma = float(gamma)
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma: expected 0 <= gamma < 1, got {gamma}")
@@ -200,7 +213,7 @@ def solve_level(
     use_ordered = False
     order = None
     if method != "jacobi":
-        order = get_ordering(ns, active)
+        order = get_ordering(ns_key, active)
         use_ordered = method == "ordered" or order.suitable(n_s)
 
     # ------------------------------------------------------------------ values
@@ -231,8 +244,8 @@ def solve_level(
     else:  # the immediate term: one sweep with V = 0 (bk = reward), not counted
         q = np.empty((n_s, n_a))
         _, bad = K.value_sweep(
-            ns, pi, reward, reward, cont, gamma, kind, param, np.zeros((n_s, n_a)), q, bk,
-            _NCHUNK,
+            ns, pi, np.array(reward), reward, cont, gamma, kind, param, np.zeros((n_s, n_a)),
+            q, bk, _NCHUNK,
         )  # fmt: skip
         if bad:
             _raise_pnorm(q, active)
@@ -251,7 +264,8 @@ def solve_level(
     if K.backup(q, reward, cont, gamma, kind, param, bk, wts, True, _NCHUNK):
         _raise_pnorm(q, active)
     has_dpi = dpi is not None
-    dpi_arr = dpi if dpi is not None else np.zeros((1, 1, 1))
+    dpi_arr = readonly(dpi if dpi is not None else np.zeros((1, 1, 1)))
+    dr = readonly(dr)
     ext = np.empty((n_s, n_w))
     g_sweeps = 0
     d_residual = np.inf
@@ -278,7 +292,7 @@ def solve_level(
     else:  # the immediate term: one sweep with dQ = 0 (ext = dreward), not counted
         dq = np.empty((n_s, n_a, n_w))
         K.grad_sweep(
-            ns, pi, dpi_arr, has_dpi, bk, dr, cont, wts, gamma, dr,
+            ns, pi, dpi_arr, has_dpi, bk, np.array(dr), cont, wts, gamma, dr,
             np.zeros((n_s, n_a, n_w)), dq, ext, _NCHUNK,
         )  # fmt: skip
     if not (use_ordered and d_residual <= tol):

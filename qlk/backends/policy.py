@@ -46,6 +46,12 @@ def _policy_grad(
                 out[s, a, w] = lam * pi[s, a] * (dq[s, a, w] - mean)
 
 
+def _readonly(arr: np.ndarray) -> np.ndarray:
+    view = arr.view()
+    view.setflags(write=False)  # one numba specialisation for frozen and writeable inputs
+    return view
+
+
 def quantal_policy(q: np.ndarray, rationality: float) -> np.ndarray:
     """Quantal best response (eq. 4): ``pi[s, a] = softmax_a(lambda q[s, a])`` (stable).
 
@@ -56,7 +62,7 @@ def quantal_policy(q: np.ndarray, rationality: float) -> np.ndarray:
     if q.ndim != 2:
         raise ValueError(f"q: expected shape [S, A], got {q.shape}")
     out = np.empty_like(q)
-    _policy(q, float(rationality), out)
+    _policy(_readonly(q), float(rationality), out)
     return out
 
 
@@ -71,5 +77,5 @@ def quantal_policy_grad(pi: np.ndarray, dq: np.ndarray, rationality: float) -> n
     if dq.ndim != 3 or pi.shape != dq.shape[:2]:
         raise ValueError(f"dq: expected shape {pi.shape + ('W',)}, got {dq.shape}")
     out = np.empty_like(dq)
-    _policy_grad(pi, dq, float(rationality), out)
+    _policy_grad(_readonly(pi), _readonly(dq), float(rationality), out)
     return out

@@ -6,6 +6,7 @@ import pytest
 from qlk.backends import LevelSolution, get_backend
 from qlk.backends import _kernels as K
 from qlk.backends._order import get_ordering, wave_grad, wave_value
+from qlk.backends.fast import readonly
 from qlk.games.merge import make_merge_game, small_merge_config
 from qlk.hierarchy import QLKSettings, solve_hierarchy
 from qlk.smoothmax import SmoothMax
@@ -93,7 +94,7 @@ def test_merge_grid_ordered_matches_reference(smooth):
 def test_ordered_residual_equals_full_sweep_residual():
     """After an ordered pass only cyclic states have a non-zero Jacobi residual."""
     rng = np.random.default_rng(7)
-    ns, cont, reward, pi, dr, dpi = _merge_problem(rng)
+    ns, cont, reward, pi, dr, dpi = (readonly(x) for x in _merge_problem(rng))
     order = get_ordering(ns, cont > 0)
     n_s, n_a, _ = ns.shape
     q, bk = np.zeros((n_s, n_a)), np.empty(n_s)

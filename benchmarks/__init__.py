@@ -1,0 +1,1 @@
+"""Benchmarks of the fast backend (``make bench`` = ``python -m benchmarks``)."""

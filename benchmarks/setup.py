@@ -1,0 +1,82 @@
+"""Benchmark problems: merge grids of several sizes, true weights, synthetic demonstrations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qlk.demonstration import Demonstration, sample_demonstration
+from qlk.games.merge import MergeConfig, MergeGame, make_merge_game, small_merge_config
+from qlk.hierarchy import QLKSettings, solve_hierarchy
+from qlk.synth import random_initial_state
+
+TRUE_THETA = np.array([1.0, -0.5, 1.0, 1.0, -0.5, 1.0])
+"""car1 (progress, comfort, safety), car2 (progress, comfort, safety)."""
+LEVELS = (0, 1, 2)
+N_DEMOS = 20
+MAX_STEPS = 30
+SEED = 2021
+
+
+def merge_config(n_x: int) -> MergeConfig:
+    """The merge grid with ``n_x`` longitudinal cells per car (``n_x = 50``: the paper's).
+
+    States ``n_x * 4 * n_x * 5 * 5``: 16 -> 25,600, 32 -> 102,400, 50 -> 250,000,
+    100 -> 1,000,000 (a finer/longer road: same 1.5 m cells, more of them).
+    """
+    if n_x == 50:
+        return MergeConfig()
+    x_min = -1.5 * round(0.8 * n_x)
+    return MergeConfig(n_x1=n_x, n_x2=n_x, x1_min=x_min, x2_min=x_min, name=f"merge-{n_x}")
+
+
+def settings(backend: str, tol: float = 1e-10) -> QLKSettings:
+    """K = {0, 1, 2}, lambda = 1, lse with temperature 1/lambda."""
+    return QLKSettings(levels=LEVELS, rationality=1.0, backend=backend, tol=tol)
+
+
+def problem(n_x: int) -> tuple[MergeGame, list[Demonstration]]:
+    """The merge game and ``N_DEMOS`` demonstrations of ql-k agents at ``TRUE_THETA``."""
+    mg = make_merge_game(merge_config(n_x))
+    rng = np.random.default_rng(SEED)
+    truth = solve_hierarchy(mg.game, TRUE_THETA, settings("fast"), gradients=False)
+    demos = []
+    for d in range(N_DEMOS):
+        levels = rng.choice(LEVELS, size=2)
+        start = random_initial_state(mg, rng)
+        demos.append(
+            sample_demonstration(
+                mg.game, truth, levels, start=start, max_steps=MAX_STEPS, rng=rng, name=f"d{d}"
+            )
+        )
+    return mg, demos
+
+
+def warm_up() -> None:
+    """Load (or compile) the numba kernels on a small game, outside every timing.
+
+    Runs the objective (ordered method, the policy kernels) and one Jacobi solve with and
+    without ``dpi_others``; kernels receive read-only views, so these are the only
+    specialisations the benchmarks use.
+    """
+    from qlk.backends import fast, policy
+    from qlk.hierarchy import prepare_game
+    from qlk.objective import objective
+
+    mg = make_merge_game(small_merge_config())
+    game = mg.game
+    truth = solve_hierarchy(game, TRUE_THETA, settings("fast"), gradients=True)
+    rng = np.random.default_rng(0)
+    demo = sample_demonstration(
+        game, truth, (1, 1), start=random_initial_state(mg, rng), max_steps=5, rng=rng
+    )
+    objective(game, TRUE_THETA, [demo], settings("fast"))
+    policy.quantal_policy_grad(truth.pi[0][1], truth.dq[0][1], 1.0)
+    policy.quantal_policy(truth.q[0][1], 1.0)
+    prep = prepare_game(game)
+    smooth = settings("fast").smooth.resolve(1.0)
+    for dpi in (None, truth.dpi[1][0]):
+        fast.solve_level(
+            prep.next_state[0], game.rewards(TRUE_THETA)[0], prep.cont, truth.pi[1][0],
+            gamma=game.gamma, smooth=smooth, dreward=prep.dreward[0], dpi_others=dpi,
+            method="jacobi",
+        )  # fmt: skip

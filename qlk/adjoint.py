@@ -1,0 +1,256 @@
+"""Adjoint (reverse-mode) gradient of the IRL objective: cost independent of the weights.
+
+Tian, Tomizuka and Sun, IROS 2021. :func:`qlk.objective.objective` differentiates the
+ql-k hierarchy forward (eq. 6-7): every level carries ``dq[s, a, w]`` for all ``W``
+weights. Here the hierarchy is solved once *without* gradients, and the exact gradient of
+the same objective (eq. 2, or eq. 1 with fixed levels) is obtained by one linear adjoint
+solve per level, whose cost does not grow with ``W``:
+
+1. ``dJ/dL[d, i, k]`` for the per-agent log-likelihoods ``L`` (eq. 1): with the level
+   posterior ``P = softmax_k(log P(k) + L)`` (eq. 5), ``J = sum P L`` gives
+   ``dJ/dL = P (1 + L - sum_k P L)`` (1 at the fixed level in eq.-1 mode).
+2. Sources ``g_ik[s, a] = dJ/dQ_ik[s, a] = sum_{d,t: s_t = s} dJ/dL[d,i,k] lambda_i
+   (1[a = a_t^i] - pi_ik[s, a])`` (log-softmax, eq. 4).
+3. From the top level down: for level ``k >= 1`` of agent ``i``, ``Q = F(Q)`` (eq. 3) gives
+   the adjoint ``mu = (I - dF/dQ)^-T g`` (:mod:`qlk.backends._adjoint`), the reward part
+   ``dJ/dtheta_i += phi_i^T y`` (``y[s']`` = adjoint occupancy of entering ``s'``), and the
+   others' policy part ``dJ/dpi_others[s, b] = sum_a mu[s, a] (R(s') + gamma cont V(s'))``,
+   pushed through the product policy and the softmax (with agent ``i``'s lambda) into the
+   sources of the others' level ``k - 1``.
+4. Level 0 (``Q0_j[s, a] = R_j(s'_stationary) cont[s]``): ``dJ/dtheta_j`` directly.
+
+With per-agent lambdas the hierarchy holds one part per distinct lambda; each part is
+back-propagated separately (sources only from the agents reasoning with that lambda).
+Values (objective, posteriors, marginal likelihood) come from
+:func:`qlk.objective.objective` itself; only the gradient differs in method, and it
+agrees with the forward gradient to the solver tolerance (tests).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from qlk.backends import _adjoint as KA
+from qlk.backends import _kernels as K
+from qlk.backends._order import get_ordering, get_reverse
+from qlk.backends.fast import readonly
+from qlk.demonstration import Demonstration
+from qlk.game import Game
+from qlk.hierarchy import Hierarchy, PreparedGame, QLKSettings, prepare_game
+from qlk.objective import ObjectiveResult, objective
+
+__all__ = ["objective_adjoint"]
+
+
+def objective_adjoint(
+    game: Game,
+    theta: np.ndarray | Sequence[float],
+    demos: Sequence[Demonstration],
+    settings: QLKSettings,
+    *,
+    prior: np.ndarray | Sequence[float] | None = None,
+    gradients: bool = True,
+    warm: Hierarchy | None = None,
+    fixed_levels: Sequence[int] | None = None,
+    validate: bool = True,
+) -> ObjectiveResult:
+    """:func:`qlk.objective.objective` with the gradient computed by the adjoint method.
+
+    Same arguments and result (``result.hierarchy`` is solved without gradients; pass it
+    as ``warm=`` to the next call).
+
+    Raises:
+        ValueError: as :func:`qlk.objective.objective`.
+        RuntimeError: an adjoint solve did not converge within ``settings.max_sweeps``.
+    """
+    res = objective(
+        game, theta, demos, settings, prior=prior, gradients=False, warm=warm,
+        fixed_levels=fixed_levels, validate=validate,
+    )  # fmt: skip
+    if not gradients:
+        return res
+    if fixed_levels is not None:
+        coef = np.zeros_like(res.loglik)
+        for i, k in enumerate(int(k) for k in fixed_levels):
+            coef[:, i, res.levels.index(k)] = 1.0
+    else:
+        post, ll = res.posterior, res.loglik
+        coef = post * (1.0 + ll - np.sum(post * ll, axis=2, keepdims=True))
+    grad = _backprop(game, res.hierarchy, demos, res.levels, coef, settings)
+    return replace(res, grad=grad)
+
+
+def _sources(
+    game: Game,
+    hier: Hierarchy,
+    demos: Sequence[Demonstration],
+    levels: tuple[int, ...],
+    coef: np.ndarray,
+) -> dict[tuple[int, int], np.ndarray]:
+    """``g[(i, k)][s, a] = dJ/dQ_ik[s, a]`` from the demonstrations (step 2)."""
+    out: dict[tuple[int, int], np.ndarray] = {}
+    for i in range(game.n_agents):
+        lam = hier.rationality[i]
+        for kk, k in enumerate(levels):
+            g = np.zeros((game.n_states, game.n_actions[i]))
+            for d, demo in enumerate(demos):
+                if demo.n_steps == 0 or coef[d, i, kk] == 0.0:
+                    continue
+                s = demo.states[:-1]
+                z = lam * hier.q[i][k][s]
+                z -= z.max(axis=1, keepdims=True)
+                p = np.exp(z)
+                p /= p.sum(axis=1, keepdims=True)
+                p[np.arange(s.size), demo.actions[:, i]] -= 1.0
+                np.add.at(g, s, -coef[d, i, kk] * lam * p)
+            out[(i, k)] = g
+    return out
+
+
+def _backprop(
+    game: Game,
+    hier: Hierarchy,
+    demos: Sequence[Demonstration],
+    levels: tuple[int, ...],
+    coef: np.ndarray,
+    settings: QLKSettings,
+) -> np.ndarray:
+    prep = prepare_game(game)
+    src = _sources(game, hier, demos, levels, coef)
+    rewards = game.rewards(hier.theta)
+    grad = np.zeros(game.n_weights)
+    slices = game.weight_slices()
+    for lam, part in hier.parts.items():
+        # sources of this part: the agents that reason with this lambda
+        g: dict[tuple[int, int], np.ndarray] = {
+            key: val for key, val in src.items() if hier.rationality[key[0]] == lam
+        }
+        smooth = settings.smooth.resolve(lam)
+        for k in range(len(part.q[0]) - 1, 0, -1):
+            for i in range(game.n_agents):
+                gi = g.pop((i, k), None)
+                q_ik = part.q[i][k]
+                if gi is None or q_ik is None or not np.any(gi):
+                    continue
+                others = prep.others[i]
+                pis = [_solved(part.pi[j][k - 1]) for j in others]
+                y, gpo = _level_adjoint(
+                    prep, i, q_ik, rewards[i], _joint(pis), gi, smooth, game.gamma, settings
+                )
+                grad[slices[i]] += game.features[i].T @ y
+                for m, j in enumerate(others):
+                    gpj = _marginal_adjoint(gpo, pis, m)
+                    pj = pis[m]
+                    gq = lam * pj * (gpj - np.sum(pj * gpj, axis=1, keepdims=True))
+                    g[(j, k - 1)] = g[(j, k - 1)] + gq if (j, k - 1) in g else gq
+        for i in range(game.n_agents):  # level 0: Q0 = R(s'_stationary) cont
+            g0 = g.pop((i, 0), None)
+            if g0 is None:
+                continue
+            w = (g0 * prep.cont[:, None]).ravel()
+            occ = np.bincount(prep.reflex_next[i].ravel(), weights=w, minlength=game.n_states)
+            grad[slices[i]] += game.features[i].T @ occ
+    return grad
+
+
+def _solved(arr: np.ndarray | None) -> np.ndarray:
+    assert arr is not None, "a lower level needed by a solved level is missing"
+    return arr
+
+
+def _joint(pis: Sequence[np.ndarray]) -> np.ndarray:
+    """Product policy ``pi_others[s, b]`` (C-order over ``pis``), as the hierarchy forms it."""
+    joint = pis[0]
+    for p in pis[1:]:
+        joint = (joint[:, :, None] * p[:, None, :]).reshape(joint.shape[0], -1)
+    return joint
+
+
+def _marginal_adjoint(gpo: np.ndarray, pis: Sequence[np.ndarray], m: int) -> np.ndarray:
+    """``dJ/dpi_m[s, a_m]`` from ``dJ/dpi_others[s, b]`` through the product policy."""
+    if len(pis) == 1:
+        return gpo
+    n_s = gpo.shape[0]
+    dims = [p.shape[1] for p in pis]
+    acc = gpo.reshape(n_s, *dims)
+    for l_, p in enumerate(pis):
+        if l_ != m:
+            shape = [n_s] + [1] * len(dims)
+            shape[1 + l_] = dims[l_]
+            acc = acc * p.reshape(shape)
+    axes = tuple(1 + l_ for l_ in range(len(dims)) if l_ != m)
+    return acc.sum(axis=axes)
+
+
+def _level_adjoint(
+    prep: PreparedGame,
+    i: int,
+    q: np.ndarray,
+    reward: np.ndarray,
+    pi_others: np.ndarray,
+    g: np.ndarray,
+    smooth: object,
+    gamma: float,
+    settings: QLKSettings,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Adjoint of one level: occupancy ``y[s]`` and ``dJ/dpi_others[s, b]`` (step 3)."""
+    from qlk.smoothmax import SmoothMax
+
+    assert isinstance(smooth, SmoothMax)
+    ns_key = prep.next_state[i]
+    n_s, n_a, _ = ns_key.shape
+    cont = readonly(np.ascontiguousarray(prep.cont, dtype=np.float64))
+    active = prep.cont > 0
+    ns = readonly(ns_key)
+    if smooth.kind == "lse":
+        assert smooth.temperature is not None
+        kind, param = 0, float(smooth.temperature)
+    else:
+        kind, param = 1, float(smooth.kappa)
+    bk = np.empty(n_s)
+    wts = np.empty((n_s, n_a))
+    K.backup(
+        readonly(np.ascontiguousarray(q, dtype=np.float64)),
+        readonly(np.ascontiguousarray(reward, dtype=np.float64)), cont, gamma, kind, param,
+        bk, wts, True, 64,
+    )  # fmt: skip
+    rptr, rsrc = get_reverse(ns_key, active)
+    pi = readonly(np.ascontiguousarray(pi_others, dtype=np.float64))
+    g = readonly(np.ascontiguousarray(g, dtype=np.float64))
+    wts_r = readonly(wts)
+    mu = np.empty((n_s, n_a))
+    y = np.empty(n_s)
+    order = get_ordering(ns_key, active)
+    if order.suitable(n_s):
+        fails = KA.wave_adjoint(
+            rptr, rsrc, pi, g, cont, wts_r, gamma, order.mptr, order.members, order.cyclic,
+            order.level_ptr, order.comp_order, settings.tol * (1.0 - gamma),
+            settings.max_sweeps, mu, y,
+        )  # fmt: skip
+        if fails:
+            raise RuntimeError(
+                f"objective_adjoint: adjoint not converged in {fails} cyclic components "
+                f"after {settings.max_sweeps} inner sweeps"
+            )
+    else:
+        mu[:] = g
+        mu_new = np.empty_like(mu)
+        sweeps = 0
+        while True:
+            res = KA.adjoint_sweep(rptr, rsrc, pi, g, cont, wts_r, gamma, mu, mu_new, y)
+            mu, mu_new = mu_new, mu
+            sweeps += 1
+            if res <= settings.tol:
+                break
+            if sweeps >= settings.max_sweeps:
+                raise RuntimeError(
+                    f"objective_adjoint: adjoint not converged after {sweeps} sweeps "
+                    f"(residual {res:.3g} > tol {settings.tol:.3g})"
+                )
+        KA.adjoint_sweep(rptr, rsrc, pi, g, cont, wts_r, gamma, mu, mu_new, y)  # y(mu)
+    gpo = np.empty_like(pi_others, dtype=np.float64)
+    KA.pi_adjoint(ns, readonly(mu), readonly(bk), cont, gpo)
+    return y, gpo
