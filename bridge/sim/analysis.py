@@ -14,8 +14,9 @@ Positions are compared in the merge frame (front bumper ``s``, ``lat`` [m]) at t
 * Log-likelihoods under the run's model, of the logged (regenerated) and of the recorded
   grid trajectories: ``qlk`` the marginal likelihood over the level set (eq. 2's inner
   term, uniform prior: ``sum_i log sum_k P(k) prod_t pi_i^k(a_t | s_t)``), ``pr2`` the plain
-  likelihood at level 1 (eq. 1), ``lf`` the likelihood of the time-indexed best responses
-  to the other car's trajectory in that same record.
+  likelihood at level 1 (eq. 1), ``lf`` the leader's stationary policy and the follower's
+  time-indexed best response to the other car's trajectory in that same record (roles:
+  the car ahead at the first step leads, as in training).
 """
 
 from __future__ import annotations
@@ -71,14 +72,21 @@ def interaction_loglik(dm: Any, states: np.ndarray, actions: np.ndarray) -> floa
     s = states[: actions.shape[0]]
     if dm.algorithm == "lf":
         from bridge.sim.lf import _OTHER_AXES, lf_policies
+        from qlk.baselines.lf import merge_leader
 
         cells = dm.merge.grid.cells(states)
+        x1, _, x2, _, _ = dm.merge.grid.decode(int(states[0]))
+        lead = merge_leader(float(x1), float(x2)) + 1
         total = 0.0
         for car in (1, 2):
+            if car == lead and dm.leader_pi is not None:
+                p = dm.leader_pi[car - 1][s, actions[:, car - 1]]
+                total += float(np.log(np.maximum(p, 1e-300)).sum())
+                continue
             other = np.stack([cells[ax] for ax in _OTHER_AXES[car]], axis=1)
             pis = lf_policies(
                 dm.merge, np.asarray(dm.model.weights[car - 1]), dm.model.rationality[car - 1],
-                car, other,
+                car, other, smooth=dm.model.smooth,
             )  # fmt: skip
             own_axes = (0, 1, 3) if car == 1 else (2, 4)
             own_shape = tuple(dm.merge.config.shape[ax] for ax in own_axes)

@@ -12,8 +12,10 @@
   of the model's training posteriors. ``levels="online"``: one above the other car's
   current MAP level (see :mod:`bridge.sim.controller`).
 * ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
-* ``lf``: :class:`~bridge.sim.lf.LfController`: best response to the other car's recorded
-  trajectory (replay) or a constant-speed prediction (live).
+* ``lf``: :class:`~bridge.sim.lf.LfController`, roles as in training (the car ahead at the
+  first step leads): the leader acts from its stationary policy against the other's
+  stationary action, the follower best-responds to the other car's recorded trajectory
+  (replay) or to a constant-speed prediction (live).
 
 For ``qlk`` and ``pr2`` the observer's level posterior over the model's level set is
 updated every step and logged.
@@ -67,6 +69,8 @@ class DriverModel:
     """Solved :class:`qlk.hierarchy.Hierarchy` (``None`` for ``lf``)."""
     levels: tuple[int, ...]
     """Level set K of the beliefs."""
+    leader_pi: tuple[np.ndarray, ...] | None = None
+    """``lf``: each car's stationary leader policy ``pi[s, a]``."""
 
     @property
     def n_levels(self) -> int:
@@ -91,7 +95,14 @@ def load_driver_model(model: Any, *, backend: str = "reference") -> DriverModel:
     if not isinstance(merge, MergeGame):
         raise ValueError(f"model: game {model.game_name!r} is not a merge game")
     if algorithm == "lf":
-        return DriverModel(model, algorithm, merge, None, tuple(model.levels))
+        from bridge.sim.lf import leader_policy
+
+        leaders = tuple(
+            leader_policy(merge, np.asarray(model.weights[i]), model.rationality[i], i + 1,
+                          smooth=model.smooth, backend=backend)  # fmt: skip
+            for i in range(2)
+        )
+        return DriverModel(model, algorithm, merge, None, tuple(model.levels), leaders)
     levels = tuple(model.levels)
     if algorithm == "pr2":
         levels = tuple(sorted(set(levels) | {0, 1}))
@@ -159,7 +170,8 @@ def make_factory(
                 LfController(
                     dm.merge, np.asarray(model.weights[car - 1]), model.rationality[car - 1],
                     car, recorded_other=_other_cells(dm, spec, car), horizon=lf_horizon,
-                    action=action,
+                    action=action, smooth=model.smooth,
+                    leader_pi=None if dm.leader_pi is None else dm.leader_pi[car - 1],
                 )  # fmt: skip
                 for car in (1, 2)
             ]

@@ -99,3 +99,43 @@ def test_csv_and_atomic_writes(tmp_path: Path) -> None:
     assert (tmp_path / "r" / "steps.csv").read_text().startswith("run_id,interaction_id,time")
     with pytest.raises(FileNotFoundError, match="run.json"):
         read_run_json(tmp_path)
+
+
+def test_lf_driver_likelihood_matches_the_lf_baseline(merge: Any, hierarchy: Any) -> None:
+    """Leader and follower policies of the bridge give the LF baseline's log-likelihood."""
+    from bridge.sim.analysis import interaction_loglik
+    from bridge.sim.lf import leader_policy
+    from qlk.baselines.lf import lf_objective
+    from qlk.demonstration import sample_demonstration
+    from qlk.fit import default_leaders
+    from qlk.hierarchy import QLKSettings
+    from qlk.smoothmax import SmoothMax
+    from tests.bridge.sim.conftest import WEIGHTS
+
+    rng = np.random.default_rng(4)
+    demos = []
+    for s1, s2 in ((-21.0, -18.0), (-16.5, -21.0)):
+        start, _ = merge.grid.encode(s1, 0.0, s2, 3.0, 3.0)
+        demos.append(sample_demonstration(merge.game, hierarchy, (1, 2), start=int(start),
+                                          max_steps=12, rng=rng))
+    lam = 2.0
+    leaders = default_leaders(merge, demos)
+    assert sorted(leaders) == [0, 1]  # both roles occur
+    ref = lf_objective(merge.game, WEIGHTS, demos, leaders,
+                       QLKSettings(rationality=lam, tol=1e-12), gradients=False)
+
+    class _M:
+        weights = (WEIGHTS[:3], WEIGHTS[3:])
+        rationality = (lam, lam)
+        smooth = SmoothMax()
+
+    lp = tuple(leader_policy(merge, np.asarray(_M.weights[i]), lam, i + 1) for i in range(2))
+    dm = DriverModel(_M(), "lf", merge, None, (0,), lp)
+    for d, demo in enumerate(demos):
+        got = interaction_loglik(dm, demo.states, demo.actions)
+        assert got == pytest.approx(float(ref.loglik[d].sum()), rel=1e-6, abs=1e-6)
+    # in closed loop the car ahead leads
+    state = int(demos[1].states[0])
+    ctrl1 = LfController(merge, np.asarray(_M.weights[0]), lam, 1, leader_pi=lp[0])
+    ctrl1.choose(Observation(0, state, (0.0,) * 5, (0, 0)), np.random.default_rng(0))
+    assert ctrl1.role == ("leader" if leaders[1] == 0 else "follower")
