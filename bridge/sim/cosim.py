@@ -197,12 +197,14 @@ def _frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[fl
     return [frame.to_merge_frame(x, y)[:2] for x, y in xy]
 
 
-def _lane_end_s(conn: SumoConnection, frame: Any, lanes: Sequence[str]) -> dict[str, float]:
-    """Merge-frame ``s`` [m] of the end of each lane (for the cheap live pre-filter)."""
+def _lane_end_s(
+    conn: SumoConnection, frame: Any, lanes: Sequence[str]
+) -> dict[str, tuple[float, float]]:
+    """Per lane: merge-frame ``s`` [m] of its end, and its length [m] (live detection)."""
     out = {}
     for lane in lanes:
         x, y = conn.lane.getShape(lane)[-1]
-        out[lane] = _frame_sl(frame, [(x, y)])[0][0]
+        out[lane] = (_frame_sl(frame, [(x, y)])[0][0], float(conn.lane.getLength(lane)))
     return out
 
 
@@ -210,7 +212,7 @@ def _live_pairs_by_lane(
     conn: SumoConnection,
     ending_lanes: Sequence[str],
     target_lanes: Sequence[str],
-    end_s: dict[str, float],
+    end_s: dict[str, tuple[float, float]],
     taken: set[str],
     merger_range: tuple[float, float],
     target_range: tuple[float, float],
@@ -229,10 +231,10 @@ def _live_pairs_by_lane(
     def on(lanes: Sequence[str], lo: float, hi: float) -> list[tuple[str, float]]:
         out = []
         for ln in lanes:
-            length = lane.getLength(ln)
+            s_end, length = end_s[ln]
             for vid in lane.getLastStepVehicleIDs(ln):
                 if vid not in taken:
-                    s = end_s[ln] - (length - veh.getLanePosition(vid))
+                    s = s_end - (length - veh.getLanePosition(vid))
                     if lo <= s < hi:
                         out.append((vid, s))
         return sorted(out)
