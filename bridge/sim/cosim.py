@@ -338,6 +338,17 @@ def run_cosim(
     ending_lanes = tuple(getattr(zone, "ending_lanes", ()))
     target_lanes = tuple(getattr(zone, "target_lanes", ()))
     lane_end_s = _lane_end_s(conn, frame, ending_lanes + target_lanes)
+    m_range, t_range = (cfg.x1_min, cfg.lane_end), (cfg.x2_min, cfg.x2_max)
+
+    def overlapping(lanes: tuple[str, ...], lo: float, hi: float) -> tuple[str, ...]:
+        """Lanes whose ``s`` extent meets ``[lo, hi)`` (5 m margins)."""
+        return tuple(
+            ln for ln in lanes
+            if lane_end_s[ln][0] >= lo - 5.0 and lane_end_s[ln][0] - lane_end_s[ln][1] < hi + 5.0
+        )  # fmt: skip
+
+    live_ending = overlapping(ending_lanes, *m_range)
+    live_target = overlapping(target_lanes, *t_range)
     dt = conn.step_length()
     if abs(dt - cfg.step) > 1e-9:
         raise ValueError(f"step: SUMO's step {dt} s differs from the merge game's {cfg.step} s")
@@ -381,10 +392,9 @@ def run_cosim(
         present: set[str] | None = None
         positions: dict[str, tuple[float, float]] | None = None
         if settings.mode == "live" and n_live < settings.live_max_pairs:
-            m_range, t_range = (cfg.x1_min, cfg.lane_end), (cfg.x2_min, cfg.x2_max)
             if ending_lanes and target_lanes:
                 found = _live_pairs_by_lane(
-                    conn, ending_lanes, target_lanes, lane_end_s, taken, m_range, t_range,
+                    conn, live_ending, live_target, lane_end_s, taken, m_range, t_range,
                     settings.live_max_gap,
                 )  # fmt: skip
             else:
