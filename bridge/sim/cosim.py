@@ -4,7 +4,9 @@ At every step (``STEP = 0.5 s``), for each controlled pair (sorted by interactio
 the run's generator is drawn in a fixed order):
 
 1. read both cars (front-bumper position, speed, heading) and map them into the merge
-   frame and onto the merge game's grid state (:meth:`MergeGrid.encode`);
+   frame and onto the merge game's grid state (:meth:`MergeGrid.encode`). Values are
+   read with direct getter calls, not subscriptions: with libsumo a call costs about
+   1 us, and subscription results would arrive one step late;
 2. check collisions of the pair and its neighbours from outlines (:mod:`.collision`);
 3. end the interaction if the grid state is terminal, the merge has been complete for
    ``release_after`` steps, a car left the network, or ``max_steps`` were driven;
