@@ -117,7 +117,8 @@ def _logged(steps: pd.DataFrame) -> dict[str, dict[str, Any]]:
         t = g[g["role"] == "target"].sort_values("time")
         a1 = m["action"].to_numpy(dtype=np.int64)
         a2 = t["action"].to_numpy(dtype=np.int64)
-        n_act = int(np.sum((a1 >= 0) & (a2 >= 0)))
+        # transitions t -> t+1 with both actions known (a run can end without a last row)
+        n_act = min(int(np.sum((a1 >= 0) & (a2 >= 0))), len(a1) - 1)
         out[str(iid)] = {
             "s1": m["s"].to_numpy(float), "lat1": m["lat"].to_numpy(float),
             "s2": t["s"].to_numpy(float), "lat2": t["lat"].to_numpy(float),

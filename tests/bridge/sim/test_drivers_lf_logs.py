@@ -139,3 +139,18 @@ def test_lf_driver_likelihood_matches_the_lf_baseline(merge: Any, hierarchy: Any
     ctrl1 = LfController(merge, np.asarray(_M.weights[0]), lam, 1, leader_pi=lp[0])
     ctrl1.choose(Observation(0, state, (0.0,) * 5, (0, 0)), np.random.default_rng(0))
     assert ctrl1.role == ("leader" if leaders[1] == 0 else "follower")
+
+
+def test_logged_transitions_need_a_next_state() -> None:
+    import pandas as pd
+
+    from bridge.sim.analysis import _logged
+
+    rows = []
+    for t, (a1, a2) in enumerate([(1, 0), (3, 2), (1, 1)]):  # no closing row with -1
+        for role, a in (("merger", a1), ("target", a2)):
+            rows.append({"interaction_id": "7", "time": 0.5 * t, "role": role, "s": 0.0,
+                         "lat": 0.0, "state": 10 + t, "action": a})
+    got = _logged(pd.DataFrame(rows))["7"]
+    assert got["states"].tolist() == [10, 11, 12]
+    assert got["actions"].tolist() == [[1, 0], [3, 2]]
