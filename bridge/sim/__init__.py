@@ -1,5 +1,11 @@
-"""Co-simulation bridge: learned ql-k drivers take over merge pairs in SUMO (libsumo/traci)."""
+"""Co-simulation bridge: learned ql-k drivers take over merge pairs in SUMO (libsumo/traci).
 
+Entry points: :func:`run_simulation` (one ``qlk-sumo simulate`` job) and
+:func:`analyse_run` / :func:`table_one` (``qlk-sumo analyse``). Nothing here imports SUMO
+at import time; :func:`open_sumo` is the one place libsumo or traci is started.
+"""
+
+from bridge.sim.analysis import analyse_run, table_one, write_table_one
 from bridge.sim.collision import Outline, colliding_pairs, outlines_overlap
 from bridge.sim.connection import SumoConnection, SumoError, open_sumo
 from bridge.sim.controller import (
@@ -11,8 +17,12 @@ from bridge.sim.controller import (
     ScriptedController,
     TimePolicyController,
 )
-from bridge.sim.cosim import CoSimResult, CoSimSettings, PairControl, run_cosim
+from bridge.sim.cosim import run_cosim
+from bridge.sim.drivers import DriverModel, load_driver_model, make_factory
+from bridge.sim.jobs import SimulationJob, run_simulation, simulate
+from bridge.sim.lf import LfController
 from bridge.sim.pairs import CarState, PairSpec, RecordedTrack
+from bridge.sim.runinfo import CoSimResult, CoSimSettings, PairControl
 
 __all__ = [
     "CarState",
@@ -20,7 +30,9 @@ __all__ = [
     "CoSimSettings",
     "ConstantController",
     "Controller",
+    "DriverModel",
     "LevelBelief",
+    "LfController",
     "Observation",
     "Outline",
     "PairControl",
@@ -28,11 +40,19 @@ __all__ = [
     "QlkController",
     "RecordedTrack",
     "ScriptedController",
+    "SimulationJob",
     "SumoConnection",
     "SumoError",
     "TimePolicyController",
+    "analyse_run",
     "colliding_pairs",
+    "load_driver_model",
+    "make_factory",
     "open_sumo",
     "outlines_overlap",
     "run_cosim",
+    "run_simulation",
+    "simulate",
+    "table_one",
+    "write_table_one",
 ]

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,9 +41,25 @@ from bridge.sim.collision import (
     time_to_collision,
 )
 from bridge.sim.connection import SumoConnection
-from bridge.sim.controller import Controller, LevelBelief, Observation
+from bridge.sim.controller import Controller, Observation
 from bridge.sim.frame import encode_state, fast_frame
-from bridge.sim.pairs import MergeFrame, PairSpec, find_live_pairs, insert_car
+from bridge.sim.pairs import (
+    MergeFrame,
+    PairSpec,
+    find_live_pairs,
+    grid_box,
+    insert_car,
+    lane_end_s,
+    live_pairs_by_lane,
+)
+from bridge.sim.runinfo import (
+    MODES,
+    ControllerFactory,
+    CoSimResult,
+    CoSimSettings,
+    PairControl,
+    step_columns,
+)
 
 __all__ = [
     "MODES",
@@ -53,72 +69,11 @@ __all__ = [
     "ControllerFactory",
     "run_cosim",
     "speed_command",
+    "step_columns",
 ]
 
-MODES = ("replay", "live")
 DEFAULT_SPEED_MODE = 31
 DEFAULT_LANE_CHANGE_MODE = 1621
-
-
-@dataclass(frozen=True, kw_only=True)
-class CoSimSettings:
-    """Settings of one co-simulation run (validated on construction)."""
-
-    run_id: str = "run"
-    """Run id written into every log row."""
-    algorithm: str = "qlk"
-    """Algorithm of the model driving the pairs (logged)."""
-    mode: str = "replay"
-    """``"replay"`` (insert recorded pairs) or ``"live"`` (take over pairs in traffic)."""
-    end_time: float | None = None
-    """Simulation time at which the run stops [s]; replay default: all pairs done."""
-    release_after: int = 4
-    """Steps the merge must be complete before control is released."""
-    neighbour_radius: float = 30.0
-    """Background cars within this distance [m] of a pair car are logged and checked."""
-    insert_type: str | None = None
-    """vType of inserted (replay) cars (default: ``controlled`` if the scenario defines it,
-    else SUMO's ``DEFAULT_VEHTYPE``)."""
-    live_max_gap: float = 15.0
-    """Live mode: largest front-bumper distance of a new pair [m]."""
-    live_max_steps: int = 120
-    """Live mode: steps after which a pair is released in any case."""
-    live_max_pairs: int = 1_000_000
-    """Live mode: most pairs taken over in one run."""
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
-        if not self.run_id or "," in self.run_id:
-            raise ValueError(f"run_id: expected a non-empty id without commas, got {self.run_id!r}")
-        if self.end_time is not None and not (math.isfinite(self.end_time) and self.end_time > 0):
-            raise ValueError(f"end_time: expected a positive time, got {self.end_time}")
-        if self.mode == "live" and self.end_time is None:
-            raise ValueError("end_time: required in live mode")
-        for name in ("release_after", "live_max_steps", "live_max_pairs"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
-        for name in ("neighbour_radius", "live_max_gap"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
-
-
-@dataclass
-class PairControl:
-    """The controllers of one pair and the observer's level beliefs."""
-
-    merger: Controller
-    target: Controller
-    beliefs: tuple[LevelBelief, LevelBelief] | None = None
-    """Level posteriors of car 1 and car 2 (``None``: no level inference)."""
-    levels: tuple[int | None, int | None] = (None, None)
-    """Assigned levels (logged; ``None`` when not a fixed-level driver)."""
-    level_source: str = "fixed"
-    """``"fixed"`` (assigned levels) or ``"online"`` (MAP of the posterior)."""
-
-
-ControllerFactory = Callable[[str, PairSpec | None], PairControl]
-"""``factory(interaction_id, spec_or_None_in_live_mode) -> PairControl``."""
 
 
 def speed_command(v: float, a: float, dt: float, v_max: float) -> float:
@@ -157,122 +112,12 @@ class _Active:
     collided_with: set[str] = field(default_factory=set)
 
 
-@dataclass
-class CoSimResult:
-    """Everything a run produced (in memory; :mod:`.logs` writes it)."""
-
-    step_rows: list[tuple[Any, ...]]
-    """Rows of ``steps.csv`` in :func:`step_columns` order."""
-    interactions: list[dict[str, Any]]
-    """One summary per controlled pair (``interactions.csv``)."""
-    n_levels: int
-    """Number of level-posterior columns."""
-    n_steps: int
-    """SUMO steps simulated."""
-    sumo_version: str
-
-
-def step_columns(n_levels: int) -> tuple[str, ...]:
-    """Column names of ``steps.csv``.
-
-    One row per step (``time`` [s], the observation at the start of the step) and car of
-    each controlled pair and each background neighbour within ``neighbour_radius``:
-    ``role`` (``merger`` / ``target`` / ``background-neighbour``), ``controlled`` (0/1),
-    ``x, y`` network front-bumper position [m], ``s, lat`` merge frame [m], ``speed``
-    [m/s], ``acceleration`` [m/s^2], SUMO ``lane``, the pair's grid ``state``, the car's
-    chosen ``action`` (-1 at the step control ends), the ``level`` it acted at, our
-    outline ``collision`` flag, and the observer's posterior ``p_level_k`` over the level
-    set after this step's action (eq. 5; empty for neighbours and for LF drivers).
-    """
-    base = (
-        "run_id", "interaction_id", "time", "vehicle_id", "role", "controlled", "x", "y",
-        "s", "lat", "speed", "acceleration", "lane", "state", "action", "level", "collision",
-    )  # fmt: skip
-    return base + tuple(f"p_level_{k}" for k in range(n_levels))
-
-
 def _frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[float, float]]:
     """``(s, lat)`` of network points (one vectorised ``project`` when the frame has one)."""
     project = getattr(frame, "project", None)
     if project is not None:
         return [(float(s), float(la)) for s, la in project(np.array(xy, dtype=np.float64))]
     return [frame.to_merge_frame(x, y)[:2] for x, y in xy]
-
-
-def _lane_end_s(
-    conn: SumoConnection, frame: Any, lanes: Sequence[str]
-) -> dict[str, tuple[float, float]]:
-    """Per lane: merge-frame ``s`` [m] of its end, and its length [m] (live detection)."""
-    out = {}
-    for lane in lanes:
-        x, y = conn.lane.getShape(lane)[-1]
-        out[lane] = (_frame_sl(frame, [(x, y)])[0][0], float(conn.lane.getLength(lane)))
-    return out
-
-
-def _live_pairs_by_lane(
-    conn: SumoConnection,
-    ending_lanes: Sequence[str],
-    target_lanes: Sequence[str],
-    end_s: dict[str, tuple[float, float]],
-    taken: set[str],
-    merger_range: tuple[float, float],
-    target_range: tuple[float, float],
-    max_gap: float,
-) -> list[tuple[str, str]]:
-    """Live pairs from SUMO's lanes (the rule of :mod:`bridge.sim.pairs`, lane-based).
-
-    A merger is an untaken car on an ending lane, a target an untaken car on a target
-    lane; ``s`` [m] of each is estimated from its lane position (``s`` of the lane's end
-    minus the distance to it along the lane), which needs no projection. Each merger (in
-    id order) is paired with the nearest untaken target within ``max_gap``.
-    """
-    lane = conn.lane
-    veh = conn.vehicle
-
-    def on(lanes: Sequence[str], lo: float, hi: float) -> list[tuple[str, float]]:
-        out = []
-        for ln in lanes:
-            s_end, length = end_s[ln]
-            for vid in lane.getLastStepVehicleIDs(ln):
-                if vid not in taken:
-                    s = s_end - (length - veh.getLanePosition(vid))
-                    if lo <= s < hi:
-                        out.append((vid, s))
-        return sorted(out)
-
-    mergers = on(ending_lanes, *merger_range)
-    if not mergers:
-        return []
-    targets = on(target_lanes, *target_range)
-    pairs: list[tuple[str, str]] = []
-    used: set[str] = set()
-    for mid, s1 in mergers:
-        best: tuple[float, str] | None = None
-        for tid, s2 in targets:
-            d = abs(s2 - s1)
-            if tid not in used and d <= max_gap and (best is None or d < best[0]):
-                best = (d, tid)
-        if best is not None:
-            used.add(best[1])
-            pairs.append((mid, best[1]))
-    return pairs
-
-
-def _grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
-    """Bounding box [m] of the grid's road section (10 m margins), for a cheap pre-filter."""
-    if not hasattr(frame, "from_merge_frame"):
-        return None
-    s_lo = min(cfg.x1_min, cfg.x2_min) - 10.0
-    s_hi = max(cfg.x1_max, cfg.x2_max) + 10.0
-    pts = [
-        frame.from_merge_frame(float(s), float(lat))[:2]
-        for s in np.linspace(s_lo, s_hi, 64)
-        for lat in (-cfg.lane_width, 2.0 * cfg.lane_width)
-    ]
-    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-    margin = 10.0
-    return (min(xs) - margin, min(ys) - margin, max(xs) + margin, max(ys) + margin)
 
 
 def _read(conn: SumoConnection, vid: str) -> tuple[float, float, float, float, float, str]:
@@ -335,18 +180,18 @@ def run_cosim(
     grid = merge.grid
     terminal = merge.game.terminal
     frame = fast_frame(frame)
-    box = _grid_box(frame, cfg)
+    box = grid_box(frame, cfg)
     zone = getattr(frame, "zone", None) or frame
     ending_lanes = tuple(getattr(zone, "ending_lanes", ()))
     target_lanes = tuple(getattr(zone, "target_lanes", ()))
-    lane_end_s = _lane_end_s(conn, frame, ending_lanes + target_lanes)
+    lane_ends = lane_end_s(conn, frame, ending_lanes + target_lanes)
     m_range, t_range = (cfg.x1_min, cfg.lane_end), (cfg.x2_min, cfg.x2_max)
 
     def overlapping(lanes: tuple[str, ...], lo: float, hi: float) -> tuple[str, ...]:
         """Lanes whose ``s`` extent meets ``[lo, hi)`` (5 m margins)."""
         return tuple(
             ln for ln in lanes
-            if lane_end_s[ln][0] >= lo - 5.0 and lane_end_s[ln][0] - lane_end_s[ln][1] < hi + 5.0
+            if lane_ends[ln][0] >= lo - 5.0 and lane_ends[ln][0] - lane_ends[ln][1] < hi + 5.0
         )  # fmt: skip
 
     live_ending = overlapping(ending_lanes, *m_range)
@@ -395,8 +240,8 @@ def run_cosim(
         positions: dict[str, tuple[float, float]] | None = None
         if settings.mode == "live" and n_live < settings.live_max_pairs:
             if ending_lanes and target_lanes:
-                found = _live_pairs_by_lane(
-                    conn, live_ending, live_target, lane_end_s, taken, m_range, t_range,
+                found = live_pairs_by_lane(
+                    conn, live_ending, live_target, lane_ends, taken, m_range, t_range,
                     settings.live_max_gap,
                 )  # fmt: skip
             else:

@@ -18,6 +18,7 @@ that names its SUMO lanes (``ending_lanes``, ``target_lanes``) the lanes are SUM
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -25,6 +26,9 @@ import numpy as np
 
 __all__ = [
     "CarState",
+    "grid_box",
+    "lane_end_s",
+    "live_pairs_by_lane",
     "MergeFrame",
     "PairSpec",
     "RecordedTrack",
@@ -252,3 +256,80 @@ def find_live_pairs(
             pairs.append((mid, best[1]))
     return pairs
 
+
+def lane_end_s(conn: Any, frame: Any, lanes: Sequence[str]) -> dict[str, tuple[float, float]]:
+    """Per lane: merge-frame ``s`` [m] of its end, and its length [m] (live detection)."""
+    out = {}
+    for lane in lanes:
+        x, y = conn.lane.getShape(lane)[-1]
+        if hasattr(frame, "project"):
+            s_end = float(frame.project(np.array([[x, y]]))[0][0])
+        else:
+            s_end = float(frame.to_merge_frame(x, y)[0])
+        out[lane] = (s_end, float(conn.lane.getLength(lane)))
+    return out
+
+
+def live_pairs_by_lane(
+    conn: Any,
+    ending_lanes: Sequence[str],
+    target_lanes: Sequence[str],
+    end_s: dict[str, tuple[float, float]],
+    taken: set[str],
+    merger_range: tuple[float, float],
+    target_range: tuple[float, float],
+    max_gap: float,
+) -> list[tuple[str, str]]:
+    """Live pairs from SUMO's lanes (the rule of :mod:`bridge.sim.pairs`, lane-based).
+
+    A merger is an untaken car on an ending lane, a target an untaken car on a target
+    lane; ``s`` [m] of each is estimated from its lane position (``s`` of the lane's end
+    minus the distance to it along the lane), which needs no projection. Each merger (in
+    id order) is paired with the nearest untaken target within ``max_gap``.
+    """
+    lane = conn.lane
+    veh = conn.vehicle
+
+    def on(lanes: Sequence[str], lo: float, hi: float) -> list[tuple[str, float]]:
+        out = []
+        for ln in lanes:
+            s_end, length = end_s[ln]
+            for vid in lane.getLastStepVehicleIDs(ln):
+                if vid not in taken:
+                    s = s_end - (length - veh.getLanePosition(vid))
+                    if lo <= s < hi:
+                        out.append((vid, s))
+        return sorted(out)
+
+    mergers = on(ending_lanes, *merger_range)
+    if not mergers:
+        return []
+    targets = on(target_lanes, *target_range)
+    pairs: list[tuple[str, str]] = []
+    used: set[str] = set()
+    for mid, s1 in mergers:
+        best: tuple[float, str] | None = None
+        for tid, s2 in targets:
+            d = abs(s2 - s1)
+            if tid not in used and d <= max_gap and (best is None or d < best[0]):
+                best = (d, tid)
+        if best is not None:
+            used.add(best[1])
+            pairs.append((mid, best[1]))
+    return pairs
+
+
+def grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
+    """Bounding box [m] of the grid's road section (10 m margins), for a cheap pre-filter."""
+    if not hasattr(frame, "from_merge_frame"):
+        return None
+    s_lo = min(cfg.x1_min, cfg.x2_min) - 10.0
+    s_hi = max(cfg.x1_max, cfg.x2_max) + 10.0
+    pts = [
+        frame.from_merge_frame(float(s), float(lat))[:2]
+        for s in np.linspace(s_lo, s_hi, 64)
+        for lat in (-cfg.lane_width, 2.0 * cfg.lane_width)
+    ]
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    margin = 10.0
+    return (min(xs) - margin, min(ys) - margin, max(xs) + margin, max(ys) + margin)
