@@ -5,7 +5,8 @@ task), writes ``benchmarks/results/*.csv``, prints a table and ends with the fou
 machine-readable lines ``speedup_vs_reference=``, ``seconds_per_learner_iteration=``,
 ``bandwidth_fraction=``, ``peak_memory_gib=``.
 
-Options: ``--quick`` skips the 1M-state grid and the validation of the reference estimate.
+Options: ``--quick`` skips the 1M-state grid and the validation of the reference estimate;
+``--smoke`` runs everything on tiny grids (checks the plumbing; the figures mean nothing).
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.tasks import MODES
+
 RESULTS = Path(__file__).resolve().parent / "results"
 GIB = 2**30
 
@@ -34,7 +37,7 @@ def run(task: str, **kwargs: Any) -> dict[str, Any]:
     proc = subprocess.run(
         [sys.executable, "-m", "benchmarks.tasks", task, json.dumps(kwargs)],
         capture_output=True, text=True, env=env, cwd=Path(__file__).resolve().parent.parent,
-    )  # fmt: skip
+    )
     if proc.returncode != 0:
         sys.stderr.write(proc.stdout + proc.stderr)
         raise RuntimeError(f"benchmark task {task} {kwargs} failed ({proc.returncode})")
@@ -60,117 +63,145 @@ def write_csv(name: str, rows: list[dict[str, Any]]) -> None:
 
 def main(argv: list[str]) -> int:
     """Run the benchmark (see the module docstring)."""
-    quick = "--quick" in argv
+    quick = "--quick" in argv or "--smoke" in argv
+    smoke = "--smoke" in argv  # tiny sizes: checks the plumbing only, figures meaningless
+    big, small = (12, 8) if smoke else (50, 10)
+    sizes = (8, 10) if smoke else (16, 32) + (() if quick else (100,))
     t_start = time.perf_counter()
     print("qlk-sumo benchmark: merge grid, K = {0, 1, 2}, both agents, lse, tol 1e-10")
+    print("modes: forward = shipped path (objective, backend 'fast'); forward+policy = plus the")
+    print("  proposed numba policy hook; adjoint = qlk.adjoint.objective_adjoint")
 
-    print("(3) one Bellman sweep at 250k states")
-    bw = run("sweep_bandwidth", n_x=50)
+    print("(3) one Bellman sweep")
+    bw = run("sweep_bandwidth", n_x=big)
     write_csv("sweep.csv", [bw])
 
-    print("(1) cold objective + gradient at 250k, fast backend")
-    ev = run("fast_eval", n_x=50, repeats=3, hook=False)
-    ev_hook = run("fast_eval", n_x=50, repeats=3, hook=True)
+    print("(1) cold objective + gradient, fast backend")
+    ev = {m: run("fast_eval", n_x=big, repeats=3, mode=m) for m in MODES}
+    write_csv("evaluation.csv", list(ev.values()))
 
-    print("(2) learner run at 250k, 10 iterations (warm starts)")
-    ln = run("learner", n_x=50, iters=10, hook=False)
-    ln_hook = run("learner", n_x=50, iters=10, hook=True)
+    print("(2) learner run, 10 iterations (warm starts)")
+    ln = {m: run("learner", n_x=big, iters=10, mode=m) for m in ("forward", "adjoint")}
     write_csv("learner.csv", [
-        {"hook": r["hook"], "iteration": j + 1, "seconds": t}
-        for r in (ln, ln_hook) for j, t in enumerate(r["seconds_per_iteration"])
-    ])  # fmt: skip
+        {"mode": r["mode"], "iteration": j + 1, "seconds": t}
+        for r in ln.values() for j, t in enumerate(r["seconds_per_iteration"])
+    ])
 
-    print("(1) reference at 250k: per-sweep cost x sweep count (see benchmarks.tasks)")
-    est = run("reference_estimate", n_x=50, probe_sweeps=3)
-    overhead = ev["seconds_cold"] - sum(r["fast_ordered_seconds"] for r in est["levels"])
-    ref_250k = sum(r["ref_seconds_estimate"] for r in est["levels"]) + max(overhead, 0.0)
-    speedup = ref_250k / ev["seconds_cold"]
+    print("(1) reference: per-sweep cost x sweep count (see benchmarks.tasks)")
+    est = run("reference_estimate", n_x=big, probe_sweeps=3)
+    solve_fast = sum(r["fast_ordered_seconds"] for r in est["levels"])
+    overhead = max(ev["forward"]["seconds_cold"] - solve_fast, 0.0)
+    ref_250k = sum(r["ref_seconds_estimate"] for r in est["levels"]) + overhead
+    speedup = {m: ref_250k / ev[m]["seconds_cold"] for m in MODES}
     write_csv("reference_estimate.csv", [{"n_states": est["n_states"], **r} for r in est["levels"]])
 
-    print("identity and measured ratio on a 10k-state grid (reference run to convergence)")
-    ident = run("reference_eval", n_x=10, tol=1e-12)
+    print("identity and measured ratio on a small grid (reference run to convergence)")
+    ident = run("reference_eval", n_x=small, tol=1e-12)
     checks = [ident]
     if not quick:
-        measured = run("reference_eval", n_x=10, tol=1e-10)
-        small_est = run("reference_estimate", n_x=10, probe_sweeps=3)
-        small_fast = run("fast_eval", n_x=10, repeats=3, hook=False)
-        small_over = small_fast["seconds_cold"] - sum(
+        measured = run("reference_eval", n_x=small, tol=1e-10)
+        small_est = run("reference_estimate", n_x=small, probe_sweeps=3)
+        small_over = measured["seconds_fast"] - sum(
             r["fast_ordered_seconds"] for r in small_est["levels"]
         )
-        estimated = sum(r["ref_seconds_estimate"] for r in small_est["levels"]) + max(
-            small_over, 0.0
-        )
-        measured["reference_estimate_seconds"] = estimated
+        measured["reference_estimate_seconds"] = sum(
+            r["ref_seconds_estimate"] for r in small_est["levels"]
+        ) + max(small_over, 0.0)
         checks.append(measured)
     write_csv("reference_measured.csv", checks)
 
-    print("(5) scaling")
+    print("(5) scaling (forward and adjoint)")
     scale_rows = []
-    for n_x in (16, 32, 50) + (() if quick else (100,)):
-        r = ev if n_x == 50 else run("fast_eval", n_x=n_x, repeats=2 if n_x < 100 else 1,
-                                     hook=False)  # fmt: skip
-        scale_rows.append({
-            "n_states": r["n_states"], "seconds_cold": r["seconds_cold"],
-            "seconds_first": r["seconds_first"], "peak_memory_gib": r["peak_memory_gib"],
-            "us_per_state": 1e6 * r["seconds_cold"] / r["n_states"],
-        })  # fmt: skip
+    for n_x in sorted({*sizes, big}):
+        for m in ("forward", "adjoint"):
+            r = ev[m] if n_x == big else run(
+                "fast_eval", n_x=n_x, repeats=2 if n_x < 100 else 1, mode=m
+            )
+            scale_rows.append({
+                "n_states": r["n_states"], "mode": m, "seconds_cold": r["seconds_cold"],
+                "seconds_first": r["seconds_first"], "peak_memory_gib": r["peak_memory_gib"],
+                "us_per_state": 1e6 * r["seconds_cold"] / r["n_states"],
+            })
     write_csv("scaling.csv", scale_rows)
-    write_csv("evaluation.csv", [ev, ev_hook])
 
-    # ------------------------------------------------------------------ table
-    print()
-    print("| measurement | value |")
-    print("|---|---|")
-    print(f"| (1) fast objective+gradient, cold, 250k (median of 2 after a first run) "
-          f"| {ev['seconds_cold']:.2f} s (first, incl. ordering: {ev['seconds_first']:.2f} s) |")
-    print(f"| (1) same with the proposed numba policy hook | {ev_hook['seconds_cold']:.2f} s |")
-    print(f"| (1) reference, 250k, ESTIMATED (measured per-sweep cost x sweep counts) "
-          f"| {ref_250k:.0f} s |")
-    print(f"| (1) speedup fast vs reference, 250k | {speedup:.0f}x |")
-    print(f"| (1) max abs diff fast vs reference, 10k grid, tol 1e-12 (q, dq, pi) "
-          f"| {ident['hierarchy_max_abs_diff']:.2g} |")
-    print(f"| (1) objective / gradient diff at 10k, tol 1e-12 | {ident['value_diff']:.2g} / "
-          f"{ident['grad_diff']:.2g} |")
-    print(f"| (1) measured reference / fast at 10k, tol 1e-12 | {ident['seconds_reference']:.1f} s"
-          f" / {ident['seconds_fast']:.2f} s = "
-          f"{ident['seconds_reference'] / ident['seconds_fast']:.0f}x |")
-    if len(checks) > 1:
-        m = checks[1]
-        print(f"| estimator check at 10k, tol 1e-10: measured reference "
-              f"{m['seconds_reference']:.1f} s, estimated {m['reference_estimate_seconds']:.1f} s"
-              " | |")
-    dq_diff = max(r["ordered_vs_jacobi_dq"] for r in est["levels"])
-    q_diff = max(r["ordered_vs_jacobi_q"] for r in est["levels"])
-    print(f"| ordered vs Jacobi (= reference iteration) at 250k, tol 1e-10: q / dq "
-          f"| {q_diff:.2g} / {dq_diff:.2g} |")
-    print(f"| (2) learner, s per iteration (median of {len(ln['seconds_per_iteration'])}) "
-          f"| {ln['median']:.2f} s (with policy hook {ln_hook['median']:.2f} s) |")
-    print(f"| (3) value sweep: {bw['value_sweep_seconds'] * 1e3:.1f} ms, "
-          f"{bw['value_sweep_bytes'] / 1e6:.0f} MB -> {bw['value_sweep_bandwidth'] / 1e9:.1f} GB/s"
-          f" | {bw['value_fraction']:.2f} of the copy bandwidth |")
-    print(f"| (3) value+6-gradient sweep: {bw['grad_sweep_seconds'] * 1e3:.1f} ms, "
-          f"{bw['grad_sweep_bytes'] / 1e6:.0f} MB -> {bw['grad_sweep_bandwidth'] / 1e9:.1f} GB/s "
-          f"| {bw['grad_fraction']:.2f} |")
-    print(f"| (3) copy bandwidth numpy / numba {bw['threads']} threads "
-          f"| {bw['copy_bandwidth_numpy'] / 1e9:.1f} / "
-          f"{bw['copy_bandwidth_numba'] / 1e9:.1f} GB/s |")
-    print(f"| (3) ordered pass (replaces ~{est['levels'][0]['value_sweeps']} sweeps): value / grad "
-          f"| {bw['ordered_value_pass_seconds'] * 1e3:.0f} / "
-          f"{bw['ordered_grad_pass_seconds'] * 1e3:.0f} ms ({bw['n_levels']} depths) |")
-    print(f"| (4) peak memory (ru_maxrss), 250k cold evaluation "
-          f"| {ev['peak_memory_gib']:.2f} GiB |")
-    for r in scale_rows:
-        print(f"| (5) {r['n_states']:>9,} states | {r['seconds_cold']:.2f} s, "
-              f"{r['us_per_state']:.1f} us/state, {r['peak_memory_gib']:.2f} GiB |")
-    per_state = np.array([r["us_per_state"] for r in scale_rows])
-    print(f"| (5) us/state max/min over sizes | {per_state.max() / per_state.min():.2f} |")
+    _table(bw, ev, ln, est, ref_250k, speedup, ident, checks, scale_rows)
     print(f"| total benchmark time | {time.perf_counter() - t_start:.0f} s |")
     print()
-    print(f"speedup_vs_reference={speedup:.1f}")
-    print(f"seconds_per_learner_iteration={ln['median']:.3f}")
+    print(f"speedup_vs_reference={speedup['forward']:.1f}")
+    print(f"seconds_per_learner_iteration={ln['forward']['median']:.3f}")
     print(f"bandwidth_fraction={bw['value_fraction']:.3f}")
-    print(f"peak_memory_gib={ev['peak_memory_gib']:.3f}")
+    print(f"peak_memory_gib={ev['forward']['peak_memory_gib']:.3f}")
     return 0
+
+
+def _table(
+    bw: dict[str, Any],
+    ev: dict[str, dict[str, Any]],
+    ln: dict[str, dict[str, Any]],
+    est: dict[str, Any],
+    ref_250k: float,
+    speedup: dict[str, float],
+    ident: dict[str, Any],
+    checks: list[dict[str, Any]],
+    scale_rows: list[dict[str, Any]],
+) -> None:
+    def row(name: str, value: str) -> None:
+        print(f"| {name} | {value} |")
+
+    big = f"{ev['forward']['n_states']:,} states"
+    small = f"{ident['n_states']:,} states"
+
+    print()
+    row("measurement", "value")
+    print("|---|---|")
+    for m in MODES:
+        e = ev[m]
+        row(f"(1) {m}: objective+gradient, cold, {big} (median of 2 after a first run)",
+            f"{e['seconds_cold']:.2f} s (first, incl. ordering: {e['seconds_first']:.2f} s); "
+            f"{speedup[m]:.0f}x vs reference")
+    row(f"(1) reference, {big}: ESTIMATED (its measured per-sweep cost x the sweep counts of "
+        "the identical Jacobi iteration + measured set-up + shared non-solver time)",
+        f"{ref_250k:.0f} s")
+    row(f"(1) measured at {small}, tol 1e-12: reference / forward / adjoint",
+        f"{ident['seconds_reference']:.1f} / {ident['seconds_fast']:.2f} / "
+        f"{ident['seconds_adjoint']:.2f} s")
+    row(f"(1) max abs diff fast vs reference at {small}, tol 1e-12: hierarchy q, dq, pi",
+        f"{ident['hierarchy_max_abs_diff']:.2g}")
+    row(f"(1) objective / gradient diff (forward, adjoint) at {small}, tol 1e-12",
+        f"{ident['value_diff']:.2g} / {ident['grad_diff']:.2g}, "
+        f"{ident['adjoint_grad_diff']:.2g} (max |grad| {ident['grad_max_abs']:.3g})")
+    if len(checks) > 1:
+        m = checks[1]
+        row(f"estimator check at {small}, tol 1e-10: reference measured / estimated",
+            f"{m['seconds_reference']:.1f} / {m['reference_estimate_seconds']:.1f} s")
+    q_diff = max(r["ordered_vs_jacobi_q"] for r in est["levels"])
+    dq_diff = max(r["ordered_vs_jacobi_dq"] for r in est["levels"])
+    row(f"ordered vs Jacobi (the reference's iteration) at {big}, tol 1e-10: q / dq",
+        f"{q_diff:.2g} / {dq_diff:.2g} (Jacobi is within tol*gamma/(1-gamma) = 9e-10)")
+    for m, r in ln.items():
+        row(f"(2) {m}: learner, s per iteration (median of {len(r['seconds_per_iteration'])})",
+            f"{r['median']:.2f} s (initial cold evaluation {r['seconds_initial']:.2f} s)")
+    row(f"(3) value sweep, {bw['threads']} threads",
+        f"{bw['value_sweep_seconds'] * 1e3:.1f} ms, {bw['value_sweep_bytes'] / 1e6:.0f} MB, "
+        f"{bw['value_sweep_bandwidth'] / 1e9:.1f} GB/s = {bw['value_fraction']:.2f} of bound")
+    row("(3) value + 6-weight gradient sweep",
+        f"{bw['grad_sweep_seconds'] * 1e3:.1f} ms, {bw['grad_sweep_bytes'] / 1e6:.0f} MB, "
+        f"{bw['grad_sweep_bandwidth'] / 1e9:.1f} GB/s = {bw['grad_fraction']:.2f} of bound")
+    row("(3) bound: copy of 512 MiB, numpy / numba",
+        f"{bw['copy_bandwidth_numpy'] / 1e9:.1f} / {bw['copy_bandwidth_numba'] / 1e9:.1f} GB/s")
+    row(f"(3) ordered pass instead of ~{est['levels'][0]['value_sweeps']} sweeps: value / grad",
+        f"{bw['ordered_value_pass_seconds'] * 1e3:.0f} / "
+        f"{bw['ordered_grad_pass_seconds'] * 1e3:.0f} ms ({bw['n_levels']} depths, "
+        f"{bw['cyclic_states']} states in cycles)")
+    for m in MODES:
+        row(f"(4) {m}: peak memory (ru_maxrss), {big}", f"{ev[m]['peak_memory_gib']:.2f} GiB")
+    for r in scale_rows:
+        row(f"(5) {r['mode']}: {r['n_states']:,} states",
+            f"{r['seconds_cold']:.2f} s, {r['us_per_state']:.2f} us/state, "
+            f"{r['peak_memory_gib']:.2f} GiB")
+    for m in ("forward", "adjoint"):
+        per = np.array([r["us_per_state"] for r in scale_rows if r["mode"] == m])
+        row(f"(5) {m}: us/state max/min over sizes", f"{per.max() / per.min():.2f}")
 
 
 if __name__ == "__main__":

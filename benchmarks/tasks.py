@@ -35,22 +35,35 @@ def _init_theta() -> np.ndarray:
     return np.random.default_rng(INIT_SEED).standard_normal(TRUE_THETA.size)
 
 
-def _use_policy_hook() -> None:
-    """The proposed wiring: the hierarchy uses the fused numba policy kernels."""
-    from qlk import hierarchy
+MODES = ("forward", "forward+policy", "adjoint")
+"""``forward``: the shipped path (:func:`qlk.objective.objective`, backend ``fast``);
+``forward+policy``: plus the proposed hook (the hierarchy uses :mod:`qlk.backends.policy`);
+``adjoint``: :func:`qlk.adjoint.objective_adjoint` (in the learner: the proposed wiring,
+``qlk.learner.objective`` replaced by it)."""
+
+
+def _objective_for(mode: str) -> Callable[..., Any]:
+    """Apply ``mode`` in this process and return the objective function it uses."""
+    if mode not in MODES:
+        raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
+    from qlk import hierarchy, learner
+    from qlk.adjoint import objective_adjoint
     from qlk.backends import policy
-
-    hierarchy.quantal_policy = policy.quantal_policy  # type: ignore[assignment]
-    hierarchy.quantal_policy_grad = policy.quantal_policy_grad  # type: ignore[assignment]
-
-
-def fast_eval(n_x: int, repeats: int, hook: bool) -> dict[str, Any]:
-    """One cold objective + gradient evaluation with the fast backend (K = {0,1,2})."""
     from qlk.objective import objective
 
+    if mode == "forward+policy":
+        hierarchy.quantal_policy = policy.quantal_policy  # type: ignore[assignment]
+        hierarchy.quantal_policy_grad = policy.quantal_policy_grad  # type: ignore[assignment]
+    if mode == "adjoint":
+        learner.objective = objective_adjoint  # type: ignore[assignment]
+        return objective_adjoint
+    return objective
+
+
+def fast_eval(n_x: int, repeats: int, mode: str) -> dict[str, Any]:
+    """One cold objective + gradient evaluation with the fast backend (K = {0,1,2})."""
     warm_up()
-    if hook:
-        _use_policy_hook()
+    objective = _objective_for(mode)
     t_setup, (mg, demos) = _timed(lambda: problem(n_x))
     theta = _init_theta()
     game = mg.game
@@ -65,6 +78,7 @@ def fast_eval(n_x: int, repeats: int, hook: bool) -> dict[str, Any]:
         times.append(t)
     return {
         "n_states": game.n_states,
+        "mode": mode,
         "seconds_first": t_first,
         "seconds_cold": float(np.median(times[1:] if repeats > 1 else times)),
         "seconds_setup": t_setup,
@@ -73,17 +87,15 @@ def fast_eval(n_x: int, repeats: int, hook: bool) -> dict[str, Any]:
         "sweeps": [list(r) for r in res.hierarchy.sweeps],
         "n_transitions": res.n_transitions,
         "peak_memory_gib": _maxrss_gib(),
-        "hook": hook,
     }
 
 
-def learner(n_x: int, iters: int, hook: bool) -> dict[str, Any]:
+def learner(n_x: int, iters: int, mode: str) -> dict[str, Any]:
     """A gradient-ascent learner run (warm starts): seconds per iteration."""
     from qlk.learner import fit_qlk
 
     warm_up()
-    if hook:
-        _use_policy_hook()
+    _objective_for(mode)
     mg, demos = problem(n_x)
     stamps: list[float] = []
     t0 = time.perf_counter()
@@ -95,13 +107,13 @@ def learner(n_x: int, iters: int, hook: bool) -> dict[str, Any]:
     per_iter = np.diff(np.array([t0, *stamps]))
     return {
         "n_states": mg.game.n_states,
+        "mode": mode,
         "seconds_per_iteration": per_iter[1:].tolist(),  # [0] is the cold initial evaluation
         "seconds_initial": float(per_iter[0]),
         "median": float(np.median(per_iter[1:])),
         "iterations": len(fit.history) - 1,
         "objective": [float(v) for v in fit.history.objective],
         "peak_memory_gib": _maxrss_gib(),
-        "hook": hook,
     }
 
 
@@ -122,9 +134,15 @@ def reference_eval(n_x: int, tol: float) -> dict[str, Any]:
         out[f"seconds_{name}"] = t
         out[f"sweeps_{name}"] = [list(r) for r in res.hierarchy.sweeps]
         results[name] = res
+    from qlk.adjoint import objective_adjoint
+
+    t, adj = _timed(lambda: objective_adjoint(mg.game, theta, demos, settings("fast", tol=tol)))
+    out["seconds_adjoint"] = t
     f, r = results["fast"], results["reference"]
     out["value_diff"] = abs(f.value - r.value)
     out["grad_diff"] = float(np.max(np.abs(f.grad - r.grad)))
+    out["adjoint_grad_diff"] = float(np.max(np.abs(adj.grad - r.grad)))
+    out["grad_max_abs"] = float(np.max(np.abs(r.grad)))
     hf = solve_hierarchy(mg.game, theta, settings("fast", tol=tol))
     hr = r.hierarchy
     diffs = []

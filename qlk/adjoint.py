@@ -217,7 +217,7 @@ def _level_adjoint(
         readonly(np.ascontiguousarray(reward, dtype=np.float64)), cont, gamma, kind, param,
         bk, wts, True, 64,
     )  # fmt: skip
-    rptr, rsrc = get_reverse(ns_key, active)
+    rev = get_reverse(ns_key, active)
     pi = readonly(np.ascontiguousarray(pi_others, dtype=np.float64))
     g = readonly(np.ascontiguousarray(g, dtype=np.float64))
     wts_r = readonly(wts)
@@ -226,7 +226,7 @@ def _level_adjoint(
     order = get_ordering(ns_key, active)
     if order.suitable(n_s):
         fails = KA.wave_adjoint(
-            rptr, rsrc, pi, g, cont, wts_r, gamma, order.mptr, order.members, order.cyclic,
+            *rev, pi, g, cont, wts_r, gamma, order.mptr, order.members, order.cyclic,
             order.level_ptr, order.comp_order, settings.tol * (1.0 - gamma),
             settings.max_sweeps, mu, y,
         )  # fmt: skip
@@ -240,7 +240,7 @@ def _level_adjoint(
         mu_new = np.empty_like(mu)
         sweeps = 0
         while True:
-            res = KA.adjoint_sweep(rptr, rsrc, pi, g, cont, wts_r, gamma, mu, mu_new, y)
+            res = KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)
             mu, mu_new = mu_new, mu
             sweeps += 1
             if res <= settings.tol:
@@ -250,7 +250,7 @@ def _level_adjoint(
                     f"objective_adjoint: adjoint not converged after {sweeps} sweeps "
                     f"(residual {res:.3g} > tol {settings.tol:.3g})"
                 )
-        KA.adjoint_sweep(rptr, rsrc, pi, g, cont, wts_r, gamma, mu, mu_new, y)  # y(mu)
+        KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)  # y(mu)
     gpo = np.empty_like(pi_others, dtype=np.float64)
     KA.pi_adjoint(ns, readonly(mu), readonly(bk), cont, gpo)
     return y, gpo

@@ -9,8 +9,8 @@ source ``g[s, a] = dJ/dQ[s, a]``, the adjoint ``mu = (I - dF/dQ)^-T g`` solves
 
 (``wts = dV/dQ``). ``y`` is the discounted "occupancy" of entering ``s'``: the gradient of
 ``J`` with respect to ``reward[s']``. The predecessors of each state are stored once per
-table as a reverse CSR (``rptr``, ``rsrc`` with ``rsrc = (s * A + a) * B + b``), so every
-kernel gathers (no scatter, no atomics). The ordered kernel visits components from the
+table as a reverse CSR (:func:`build_reverse`), so every kernel gathers (no scatter, no
+atomics). The ordered kernel visits components from the
 deepest to depth 0 (the reverse of the value solve): a state's predecessors are deeper or
 in its own (cyclic) component.
 """
@@ -25,9 +25,14 @@ __all__ = ["adjoint_sweep", "build_reverse", "pi_adjoint", "wave_adjoint"]
 
 @njit(cache=True)
 def build_reverse(
-    ns: np.ndarray, active: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
-    """Reverse CSR of the active transitions: ``rsrc[rptr[s']:rptr[s' + 1]]`` enter ``s'``."""
+    ns: np.ndarray, active: np.ndarray, idx: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    """Reverse CSR of the active transitions ``(rptr, rsa, rsb)``.
+
+    The entries ``e`` in ``rptr[t]:rptr[t + 1]`` are the transitions ``(s, a, b)`` with
+    ``ns[s, a, b] = t`` and ``s`` active, stored as flat indices ``rsa[e] = s * A + a``
+    (into ``mu``) and ``rsb[e] = s * B + b`` (into ``pi``); ``idx`` only sets their dtype.
+    """
     n_s, n_a, n_b = ns.shape
     rptr = np.zeros(n_s + 1, dtype=np.int64)
     for s in range(n_s):
@@ -38,36 +43,36 @@ def build_reverse(
     for s in range(n_s):
         rptr[s + 1] += rptr[s]
     fill = rptr[:-1].copy()
-    rsrc = np.empty(rptr[n_s], dtype=np.int64)
+    rsa = np.empty(rptr[n_s], dtype=idx.dtype)
+    rsb = np.empty(rptr[n_s], dtype=idx.dtype)
     for s in range(n_s):
         if active[s]:
             for a in range(n_a):
                 for b in range(n_b):
                     t = ns[s, a, b]
-                    rsrc[fill[t]] = (s * n_a + a) * n_b + b
+                    rsa[fill[t]] = s * n_a + a
+                    rsb[fill[t]] = s * n_b + b
                     fill[t] += 1
-    return rptr, rsrc
+    return rptr, rsa, rsb
 
 
 @njit(cache=True, inline="always")
 def _occupancy(
-    rptr: np.ndarray, rsrc: np.ndarray, pi: np.ndarray, mu: np.ndarray, t: int
+    rptr: np.ndarray, rsa: np.ndarray, rsb: np.ndarray, pi: np.ndarray, mu: np.ndarray, t: int
 ) -> float:  # pragma: no cover
-    n_a = mu.shape[1]
-    n_b = pi.shape[1]
+    pi_flat = pi.reshape(-1)
+    mu_flat = mu.reshape(-1)
     y = 0.0
     for e in range(rptr[t], rptr[t + 1]):
-        code = rsrc[e]
-        b = code % n_b
-        sa = code // n_b
-        y += pi[sa // n_a, b] * mu[sa // n_a, sa % n_a]
+        y += pi_flat[rsb[e]] * mu_flat[rsa[e]]
     return y
 
 
 @njit(parallel=True, cache=True)
 def adjoint_sweep(
     rptr: np.ndarray,
-    rsrc: np.ndarray,
+    rsa: np.ndarray,
+    rsb: np.ndarray,
     pi: np.ndarray,
     g: np.ndarray,
     cont: np.ndarray,
@@ -84,7 +89,7 @@ def adjoint_sweep(
     n_s, n_a = g.shape
     res_s = np.zeros(n_s)
     for t in prange(n_s):
-        yt = _occupancy(rptr, rsrc, pi, mu_old, t)
+        yt = _occupancy(rptr, rsa, rsb, pi, mu_old, t)
         y[t] = yt
         f = gamma * cont[t] * yt
         res = 0.0
@@ -101,7 +106,8 @@ def adjoint_sweep(
 @njit(parallel=True, cache=True)
 def wave_adjoint(
     rptr: np.ndarray,
-    rsrc: np.ndarray,
+    rsa: np.ndarray,
+    rsb: np.ndarray,
     pi: np.ndarray,
     g: np.ndarray,
     cont: np.ndarray,
@@ -146,7 +152,7 @@ def wave_adjoint(
                 delta = 0.0
                 for m in range(m0, m1):
                     t = members[m]
-                    yt = _occupancy(rptr, rsrc, pi, mu, t)
+                    yt = _occupancy(rptr, rsa, rsb, pi, mu, t)
                     y[t] = yt
                     f = gamma * cont[t] * yt
                     for a in range(n_a):
@@ -164,10 +170,10 @@ def wave_adjoint(
             elif cyclic[c]:  # y consistent with the final mu of the component
                 for m in range(m0, m1):
                     t = members[m]
-                    y[t] = _occupancy(rptr, rsrc, pi, mu, t)
+                    y[t] = _occupancy(rptr, rsa, rsb, pi, mu, t)
     for t in prange(g.shape[0]):  # inactive states last: every active state precedes them
         if cont[t] == 0.0:
-            y[t] = _occupancy(rptr, rsrc, pi, mu, t)
+            y[t] = _occupancy(rptr, rsa, rsb, pi, mu, t)
             for a in range(n_a):
                 mu[t, a] = g[t, a]
     return int(fails.sum())

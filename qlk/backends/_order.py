@@ -235,17 +235,22 @@ def get_ordering(ns: np.ndarray, active: np.ndarray) -> Ordering:
     return _cached("order", ns, active, lambda: _build(ns, active))
 
 
-def get_reverse(ns: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Reverse CSR ``(rptr, rsrc)`` of the active transitions (cached like the ordering)."""
+def get_reverse(
+    ns: np.ndarray, active: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reverse CSR ``(rptr, rsa, rsb)`` of the active transitions (cached like the ordering)."""
     from qlk.backends._adjoint import build_reverse
 
-    def build() -> tuple[np.ndarray, np.ndarray]:
+    def build() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         view = ns.view()
         view.setflags(write=False)
-        rptr, rsrc = build_reverse(view, active)
-        rptr.setflags(write=False)
-        rsrc.setflags(write=False)
-        return rptr, rsrc
+        n_s, n_a, n_b = ns.shape
+        small = n_s * max(n_a, n_b) < 2**31 - 1
+        idx = np.zeros(0, dtype=np.int32 if small else np.int64)
+        out = build_reverse(view, active, idx)
+        for arr in out:
+            arr.setflags(write=False)
+        return out
 
     return _cached("reverse", ns, active, build)
 
