@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
+from bridge.pipeline.manifest import hash_path
 
 if TYPE_CHECKING:  # pragma: no cover
     from bridge.pipeline.stages import Context
@@ -42,11 +43,19 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
     models = ctx.stage_dir("learn") / "models"
     interactions = ctx.stage_dir("extract")
 
+    data_hash = hash_path(interactions) if interactions.exists() else ""
+    model_hash: dict[str, str] = {}
+
     def params(scenario: str, model: str, demand: float, seed: int) -> dict[str, Any]:
-        return {"model": str((models / f"{model}.json").resolve()),
-                "interactions": str(interactions.resolve()), "mode": cfg.simulation.mode,
-                "action": cfg.simulation.action, "levels": cfg.simulation.levels,
-                "backend": cfg.learner.backend}
+        path = models / f"{model}.json"
+        if model not in model_hash:
+            model_hash[model] = hash_path(path) if path.exists() else ""
+        # the inputs' hashes are part of the spec: a resumed batch reruns runs whose model or
+        # interactions changed, not only missing or failed ones
+        return {"model": str(path.resolve()), "model_sha256": model_hash[model],
+                "interactions": str(interactions.resolve()), "interactions_sha256": data_hash,
+                "mode": cfg.simulation.mode, "action": cfg.simulation.action,
+                "levels": cfg.simulation.levels, "backend": cfg.learner.backend}
 
     return make_grid(seeds=cfg.simulation.seeds, scenarios=cfg.scenario.names,
                      models=cfg.learner.algorithms, demand=cfg.simulation.demand, params=params)
