@@ -153,7 +153,7 @@ def default_synth_config(game: str, **overrides: Any) -> SynthConfig:
     return SynthConfig(game=game, **overrides)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SynthResult:
     """Everything the experiment measured (plain data; see :mod:`qlk.synth_report`)."""
 

@@ -241,7 +241,7 @@ def small_merge_config(**overrides: object) -> MergeConfig:
     return MergeConfig(**kw)  # type: ignore[arg-type]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MergeGrid:
     """Mapping between continuous merge states and grid states.
 
@@ -432,7 +432,7 @@ class MergeGrid:
         return n1, n2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MergeGame:
     """The merge game: the core :class:`~qlk.game.Game`, its grid and configuration."""
 

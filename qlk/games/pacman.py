@@ -85,7 +85,7 @@ PACMAN_FEATURES: tuple[str, ...] = ("safety", "proximity", "winning")
 GHOST_FEATURES: tuple[str, ...] = ("closeness", "proximity", "dots_left")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Layout:
     """A parsed maze. Cells are ``(row, column)``, 0-based."""
 
@@ -177,7 +177,7 @@ def parse_layout(text: str) -> Layout:
     return Layout(walls=walls, dots=tuple(dots), pacman=pac[0], ghost=ghost[0])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PacmanGame:
     """The Pac-Man game: the core :class:`~qlk.game.Game` and its layout."""
 

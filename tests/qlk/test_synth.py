@@ -126,3 +126,23 @@ def test_cli_synth_small(tmp_path):
                "--game-config", small, "--backend", "reference"])
     assert rc == 0
     assert (tmp_path / "m" / "correlation_merge.png").exists()
+
+
+def test_cli_learn_merge_from_synth_demos(tmp_path):
+    import json
+
+    from bridge.cli.main import main
+    from qlk.model import load_model
+
+    small = json.dumps({"n_x1": 6, "n_x2": 6, "n_v1": 3, "n_v2": 3, "x1_min": -6.0,
+                        "x2_min": -6.0, "v_max": 6.0, "accelerations": [-6.0, 0.0, 6.0],
+                        "gamma": 0.8, "name": "merge"})
+    assert main(["synth", "--game", "merge", "--out", str(tmp_path / "m"), "--interactions",
+                 "3", "--trials", "1", "--iterations", "0", "--quiet", "--algorithms", "lf",
+                 "--game-config", small, "--backend", "reference"]) == 0
+    out = tmp_path / "model.json"
+    assert main(["learn", "--game", "merge", "--demonstrations", str(tmp_path / "m" / "demos"),
+                 "--algorithm", "lf", "--out", str(out), "--iterations", "2", "--quiet",
+                 "--backend", "reference"]) == 0
+    model = load_model(out)
+    assert model.game_config["n_x1"] == 6 and model.extra["n_demonstrations"] == 3
