@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-DURATION = 300.0  # [s] simulated time per run
+DURATION = 600.0  # [s] simulated time per run (the default live duration)
 REPEATS = 3
 SEED = 1
 TARGET_RATIO = 0.8

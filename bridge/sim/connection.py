@@ -102,6 +102,7 @@ class SumoConnection:
     _proc: subprocess.Popen[bytes] | None = None
     _err: Any = None
     _closed: bool = False
+    _t: float | None = None  # time before the next step [s] (set by open_sumo and load)
 
     # domains, the same names in libsumo and traci
     @property
@@ -151,12 +152,13 @@ class SumoConnection:
         """
         if self._closed:
             raise SumoError("SUMO connection already closed")
-        t = self.time()
         try:
             self.api.simulationStep()
         except self.exceptions as exc:
+            t = self._t if self._t is not None else float("nan")
             raise SumoError(f"SUMO failed in the step from t = {t:.2f} s: {exc}") from exc
-        return self.time()
+        self._t = self.time()
+        return self._t
 
     def version(self) -> str:
         """SUMO's version string, e.g. ``"SUMO 1.28.0"``."""
@@ -170,6 +172,7 @@ class SumoConnection:
         except self.exceptions as exc:
             raise SumoError(f"SUMO failed to load {' '.join(checked)}: {exc}") from exc
         self.args = checked
+        self._t = self.time()
 
     def close(self) -> None:
         """Close the simulation (idempotent); never raises for an already dead SUMO."""
@@ -295,6 +298,7 @@ def open_sumo(
     try:
         try:
             actual = conn.step_length()
+            conn._t = conn.time()
         except conn.exceptions as exc:
             raise SumoError(f"SUMO ({connection}) failed to start with {' '.join(args)}: {exc}"
                             + _stderr_of(conn)) from exc
