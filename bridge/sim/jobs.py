@@ -242,7 +242,12 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
         end_time=job.duration if job.mode == "live" else None,
     )  # fmt: skip
     factory = make_factory(dm, levels=job.levels, action=job.action)
-    config = {"job": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(job).items()},
+    paths = ("model", "interactions", "net", "routes", "out")
+    job_meta = {
+        k: (str(Path(v).resolve()) if k in paths and v is not None else v)
+        for k, v in asdict(job).items()
+    }
+    config = {"job": job_meta,
               "model_algorithm": dm.model.algorithm, "levels": list(dm.levels)}  # fmt: skip
     return simulate(
         args, frame=frame, merge=dm.merge, factory=factory, settings=settings, seed=job.seed,
