@@ -180,6 +180,15 @@ class SynthResult:
     loglik, relative loglik gap, level accuracy (ql-k only), iterations, converged."""
     confusion: np.ndarray
     """``confusion[trial, true k, MAP k]`` of ql-k IRL (counts over interactions x agents)."""
+    gt_confusion: np.ndarray
+    """``gt_confusion[true k, MAP k]`` of the level posterior at the *true* weights: the
+    best any learner can do with these demonstrations (levels that are not identifiable
+    from the data are confused here too)."""
+
+    @property
+    def gt_level_accuracy(self) -> float:
+        """MAP level accuracy of the posterior at the true weights."""
+        return float(np.trace(self.gt_confusion) / max(self.gt_confusion.sum(), 1))
 
 
 def random_initial_state(
@@ -253,6 +262,10 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
             name=f"synth-{d}",
         ))  # fmt: skip
     gt = objective(game, true_theta, demos, settings, gradients=False, warm=truth)
+    gt_confusion = np.zeros((len(levels), len(levels)), dtype=np.int64)
+    gt_map = gt.posterior.argmax(axis=2)  # [d, i] index into K
+    for t_k, m_k in zip(true_levels.ravel(), gt_map.ravel()):
+        gt_confusion[list(config.levels).index(int(t_k)), int(m_k)] += 1
     gt_true = 0.0
     for d, demo in enumerate(demos):
         for i in range(game.n_agents):
@@ -308,6 +321,7 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
         history=tuple(history),
         recovery=tuple(recovery),
         confusion=confusion,
+        gt_confusion=gt_confusion,
     )
 
 
@@ -373,6 +387,7 @@ def summary(result: SynthResult) -> list[dict[str, Any]]:
             "final_loglik": float(np.mean([r["final_loglik"] for r in rows])),
             "gt_loglik": result.gt_loglik,
             "loglik_gap": float(np.mean([r["loglik_gap"] for r in rows])),
+            "gt_level_accuracy": result.gt_level_accuracy,
         })  # fmt: skip
     return out
 

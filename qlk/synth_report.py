@@ -6,7 +6,9 @@ Writes, into one directory (every file atomically: temp file + ``os.replace``):
 * ``recovery.csv``: algorithm, trial, PCC, SCC (all weights; per agent too), final and
   ground-truth log-likelihood, relative gap, MAP level accuracy (ql-k only), iterations.
 * ``summary.csv``: per algorithm the means over trials.
-* ``confusion.csv``: ql-k IRL's true-level x MAP-level counts, summed over trials.
+* ``confusion.csv``: true-level x MAP-level counts of ql-k IRL's posterior at the learned
+  weights (``posterior = learned``, summed over trials) and at the true weights
+  (``true_weights``: what the demonstrations allow at best).
 * ``loglik_<game>.png``: log-likelihood of the demonstrations per iteration, mean and 95%
   band over trials (normal approximation, mean +- 1.96 standard errors; histories that
   stopped early are carried forward at their final value), ground truth as a line.
@@ -237,9 +239,12 @@ def write_report(result: SynthResult, out_dir: str | os.PathLike[str]) -> list[P
     summ = summary(result)
     files["summary.csv"] = (summ, _columns(summ))
     levels = result.config.levels
-    conf = result.confusion.sum(axis=0)
-    conf_rows = [{"true_level": levels[t], **{f"map_{k}": int(conf[t, j])
-                  for j, k in enumerate(levels)}} for t in range(len(levels))]  # fmt: skip
+    conf_rows = []
+    for label, conf in (("learned", result.confusion.sum(axis=0)),
+                        ("true_weights", result.gt_confusion)):  # fmt: skip
+        conf_rows += [{"posterior": label, "true_level": levels[t], **{
+            f"map_{k}": int(conf[t, j]) for j, k in enumerate(levels)}}
+            for t in range(len(levels))]  # fmt: skip
     files["confusion.csv"] = (conf_rows, _columns(conf_rows))
     for name, (rows, cols) in files.items():
         p = out / name

@@ -116,7 +116,8 @@ def _synth(args: argparse.Namespace) -> int:
     paths = write_report(result, args.out)
     print(f"synth {cfg.game}: {len(result.demos)} interactions, "
           f"{sum(d.n_steps for d in result.demos)} steps, ground-truth log-likelihood "
-          f"{result.gt_loglik:.4f}")  # fmt: skip
+          f"{result.gt_loglik:.4f}, level accuracy at the true weights "
+          f"{result.gt_level_accuracy:.3f}")  # fmt: skip
     for row in summary(result):
         acc = row["level_accuracy"]
         acc_s = "" if acc != acc else f", level accuracy {acc:.3f}"

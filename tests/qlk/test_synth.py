@@ -35,6 +35,7 @@ def test_run_synth_shapes_and_determinism():
     qlk = [r for r in a.recovery if r["algorithm"] == "qlk"]
     assert all(0.0 <= r["level_accuracy"] <= 1.0 for r in qlk)
     assert a.confusion.shape == (2, 3, 3) and a.confusion[0].sum() == 4 * 2
+    assert a.gt_confusion.sum() == 4 * 2 and 0 <= a.gt_level_accuracy <= 1
     # each history ends at the model's final log-likelihood
     for r in a.recovery:
         last = [h for h in a.history if h["algorithm"] == r["algorithm"]
