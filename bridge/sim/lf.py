@@ -15,7 +15,9 @@ a priori: the car ahead at the first step leads (``qlk.baselines.lf.merge_leader
   solved once at take-over; after the record ends the other car is predicted at constant
   speed from its last recorded state);
 * ``live`` mode (no record): a **constant-speed prediction** of the other car from its
-  current observed state, re-solved at every step (receding horizon).
+  observed state, over ``horizon`` steps; the plan is kept while the other car stays on the
+  predicted cells and re-solved from the current state when it leaves them (or the
+  plan runs out).
 
 The time-indexed soft Bellman recursion, over own cells ``o`` and own actions ``a`` with
 ``o' = f(o, a)`` the merge game's own dynamics (the cars' dynamics are decoupled):
@@ -35,7 +37,9 @@ from bridge.sim.controller import ACTION_MODES, Observation, choose_action
 
 __all__ = [
     "LfController",
+    "LfPlan",
     "leader_policy",
+    "lf_plan",
     "lf_policies",
     "own_transitions",
     "predict_constant_speed",
@@ -73,16 +77,6 @@ def own_transitions(cfg: Any, car: int) -> tuple[np.ndarray, np.ndarray]:
     return cells, np.asarray(nxt, dtype=np.int64)
 
 
-def _full_index(cfg: Any, car: int, own_cells: np.ndarray, other: np.ndarray) -> np.ndarray:
-    """Flat grid state of own cells ``own_cells[..., d]`` with the other car at ``other``."""
-    parts: list[Any] = [None] * 5
-    for d, ax in enumerate(_OWN_AXES[car]):
-        parts[ax] = own_cells[..., d]
-    for d, ax in enumerate(_OTHER_AXES[car]):
-        parts[ax] = np.full(own_cells.shape[:-1], int(other[d]))
-    return np.asarray(np.ravel_multi_index(tuple(parts), cfg.shape), dtype=np.int64)
-
-
 def leader_policy(
     merge: Any, weights: np.ndarray, rationality: float, car: int, *, smooth: Any = None,
     backend: str = "reference",
@@ -109,9 +103,29 @@ def leader_policy(
     return np.asarray(quantal_policy(sol.q, rationality))
 
 
+@dataclass(frozen=True)
+class _Tables:
+    """Per car and weights: what every best-response solve needs (computed once)."""
+
+    reward: np.ndarray  # [S] the car's reward for entering each grid state
+    nxt: np.ndarray  # [o, a] own successor index
+    base: np.ndarray  # [o, a] flat grid index of the own successor's cells (other at 0)
+    strides: np.ndarray  # [d] flat-index stride of each of the other car's axes
+
+
+def _tables(merge: Any, weights: np.ndarray, car: int) -> _Tables:
+    cfg = merge.config
+    cells, nxt = own_transitions(cfg, car)
+    stride = np.array([int(np.prod(cfg.shape[ax + 1 :])) for ax in range(5)], dtype=np.int64)
+    own_axes = np.array(_OWN_AXES[car])
+    base = (cells[nxt] * stride[own_axes]).sum(axis=-1)
+    reward = merge.game.features[car - 1] @ np.asarray(weights, dtype=np.float64)
+    return _Tables(reward, nxt, base, stride[np.array(_OTHER_AXES[car])])
+
+
 def lf_policies(
     merge: Any, weights: np.ndarray, rationality: float, car: int, other: np.ndarray,
-    *, smooth: Any = None,
+    *, smooth: Any = None, tables: _Tables | None = None,
 ) -> list[np.ndarray]:
     """Time-indexed best-response policies ``pi_t[o, a]``, ``t = 0..H-1``.
 
@@ -123,21 +137,21 @@ def lf_policies(
         other: the other car's predicted cells ``other[t, d]``, ``t = 0..H`` (its own axes
             in grid order: car 2 ``(c2, j2)``, car 1 ``(c1, y1, j1)``).
         smooth: the model's :class:`qlk.smoothmax.SmoothMax` (default lse, ``1/lambda``).
+        tables: precomputed tables of this car and weights (speed only).
     """
     from qlk.smoothmax import SmoothMax, smooth_max
 
     sm = (smooth or SmoothMax()).resolve(rationality)
-    cfg = merge.config
     game = merge.game
-    reward = game.features[car - 1] @ np.asarray(weights, dtype=np.float64)
-    cells, nxt = own_transitions(cfg, car)
-    next_cells = cells[nxt]  # [o, a, d]
+    tab = tables if tables is not None else _tables(merge, weights, car)
+    reward, nxt = tab.reward, tab.nxt
+    other_flat = np.asarray(other, dtype=np.int64) @ tab.strides  # [H + 1]
     horizon = other.shape[0] - 1
-    v_next = np.zeros(cells.shape[0])
+    v_next = np.zeros(nxt.shape[0])
     out: list[np.ndarray] = [np.empty(0)] * horizon
     lam = float(rationality)
     for t in range(horizon - 1, -1, -1):
-        s_next = _full_index(cfg, car, next_cells, other[t + 1])
+        s_next = tab.base + other_flat[t + 1]
         cont = ~game.terminal[s_next]
         q = reward[s_next] + game.gamma * cont * v_next[nxt]
         z = lam * q
@@ -145,6 +159,61 @@ def lf_policies(
         out[t] = e / e.sum(axis=1, keepdims=True)
         v_next = smooth_max(q, sm)
     return out
+
+
+@dataclass(frozen=True)
+class LfPlan:
+    """Time-indexed best response on the own states reachable from a start state."""
+
+    reach: list[np.ndarray]
+    """``reach[t]``: sorted own-state indices reachable at step ``t`` (``t = 0..H``)."""
+    pi: list[np.ndarray]
+    """``pi[t][r, a]``: the policy in own state ``reach[t][r]`` (``t = 0..H-1``)."""
+
+    def policy(self, t: int, own: int) -> np.ndarray:
+        """``pi_t[own, :]``.
+
+        Raises:
+            KeyError: ``own`` is not reachable at step ``t`` from the plan's start.
+        """
+        r = int(np.searchsorted(self.reach[t], own))
+        if r >= len(self.reach[t]) or self.reach[t][r] != own:
+            raise KeyError(f"own state {own} is not reachable at step {t}")
+        return self.pi[t][r]
+
+
+def lf_plan(
+    merge: Any, weights: np.ndarray, rationality: float, car: int, other: np.ndarray,
+    start: int, *, smooth: Any = None, tables: _Tables | None = None,
+) -> LfPlan:
+    """:func:`lf_policies` restricted to the own states reachable from own state ``start``.
+
+    The same recursion, evaluated only where the car can be (like the LF baseline's
+    training), so a plan over a horizon costs well under a millisecond on the full grid.
+    """
+    from qlk.smoothmax import SmoothMax, smooth_max
+
+    sm = (smooth or SmoothMax()).resolve(rationality)
+    game = merge.game
+    tab = tables if tables is not None else _tables(merge, weights, car)
+    other_flat = np.asarray(other, dtype=np.int64) @ tab.strides
+    horizon = other.shape[0] - 1
+    reach = [np.array([int(start)], dtype=np.int64)]
+    for t in range(horizon):
+        reach.append(np.unique(tab.nxt[reach[t]]))
+    v_next = np.zeros(len(reach[horizon]))
+    out: list[np.ndarray] = [np.empty(0)] * horizon
+    lam = float(rationality)
+    for t in range(horizon - 1, -1, -1):
+        nx = tab.nxt[reach[t]]
+        pos = np.searchsorted(reach[t + 1], nx)
+        s_next = tab.base[reach[t]] + other_flat[t + 1]
+        q = tab.reward[s_next] + game.gamma * (~game.terminal[s_next]) * v_next[pos]
+        z = lam * q
+        e = np.exp(z - z.max(axis=1, keepdims=True))
+        out[t] = e / e.sum(axis=1, keepdims=True)
+        v_next = smooth_max(q, sm)
+    return LfPlan(reach, out)
 
 
 def predict_constant_speed(
@@ -197,7 +266,9 @@ class LfController:
     role: str | None = None
     """``"leader"``, ``"follower"`` or ``None``: decided at the first step by
     ``qlk.baselines.lf.merge_leader`` (the car ahead leads; ties: car 2)."""
-    _plan: list[np.ndarray] = field(default_factory=list, init=False)
+    _tab: Any = field(default=None, init=False)
+    _ext: Any = field(default=None, init=False)  # recorded other cells + constant tail
+    _cur: Any = field(default=None, init=False)  # (step0, other cells, LfPlan)
 
     def __post_init__(self) -> None:
         if self.car not in (1, 2):
@@ -210,15 +281,45 @@ class LfController:
             raise ValueError(f"role: expected 'leader', 'follower' or None, got {self.role!r}")
         if self.role == "leader" and self.leader_pi is None:
             raise ValueError("leader_pi: required for role 'leader'")
+        self._tab = _tables(self.merge, self.weights, self.car)
         if self.recorded_other is not None:
             rec = np.asarray(self.recorded_other, dtype=np.int64)
             tail = np.repeat(rec[-1:], self.horizon, axis=0)
             if rec.ndim != 2 or rec.shape[1] != len(_OTHER_AXES[self.car]):
                 raise ValueError(f"recorded_other: expected [T + 1, {len(_OTHER_AXES[self.car])}]")
-            self._plan = lf_policies(
-                self.merge, self.weights, self.rationality, self.car,
-                np.concatenate([rec, tail]), smooth=self.smooth,
-            )  # fmt: skip
+            self._ext = np.concatenate([rec, tail])
+
+    def _follower_policy(self, obs: Observation) -> np.ndarray:
+        """The follower's time-indexed best response at this step.
+
+        A plan (:func:`lf_plan` from the current own state) is kept while it applies: the
+        own state is one the plan reaches, and in live mode the other car is on the
+        predicted cells; otherwise it is re-solved from the current state (replay: over the
+        rest of the record; live: a new constant-speed prediction).
+        """
+        cells = self.merge.grid.cells(int(obs.state))
+        now = np.array([int(cells[ax]) for ax in _OTHER_AXES[self.car]])
+        own = self._own(obs.state)
+        if self._cur is not None:
+            step0, other, plan = self._cur
+            k = obs.step - step0
+            live_ok = self._ext is not None or np.array_equal(other[k], now)
+            if k < len(plan.pi) and live_ok:
+                try:
+                    return plan.policy(k, own)
+                except KeyError:
+                    pass  # SUMO's snapped state left the plan's reachable set: re-plan
+        if self._ext is not None:
+            other = self._ext[min(obs.step, len(self._ext) - 2) :]
+        else:
+            other = predict_constant_speed(
+                self.merge.grid, 3 - self.car, obs.continuous, self.horizon
+            )
+            other[0] = now
+        plan = lf_plan(self.merge, self.weights, self.rationality, self.car, other, own,
+                       smooth=self.smooth, tables=self._tab)  # fmt: skip
+        self._cur = (obs.step, other, plan)
+        return plan.policy(0, own)
 
     def _own(self, state: int) -> int:
         cells = self.merge.grid.cells(state)
@@ -240,13 +341,4 @@ class LfController:
         if self.role == "leader":
             assert self.leader_pi is not None
             return choose_action(self.leader_pi[obs.state], rng, self.action)
-        if self.recorded_other is None:
-            other = predict_constant_speed(
-                self.merge.grid, 3 - self.car, obs.continuous, self.horizon
-            )
-            pi = lf_policies(
-                self.merge, self.weights, self.rationality, self.car, other, smooth=self.smooth
-            )[0]
-        else:
-            pi = self._plan[min(obs.step, len(self._plan) - 1)]
-        return choose_action(pi[self._own(obs.state)], rng, self.action)
+        return choose_action(self._follower_policy(obs), rng, self.action)

@@ -80,6 +80,16 @@ def test_lf_best_response_brakes_for_a_car_cutting_in(merge: Any) -> None:
     ctrl = LfController(merge, w2, 5.0, 2, recorded_other=other_cut, action="argmax")
     obs = Observation(0, int(start), (-15.0, 0.0, -21.0, 3.0, 6.0), (0, 0))
     assert ctrl.choose(obs, np.random.default_rng(0)) == int(np.argmax(pis_cut[0][own]))
+    # later steps, also from an own state the plan does not reach (SUMO's snapping): the
+    # restricted plans give the full time-indexed policy of the record
+    full = lf_policies(merge, w2, 5.0, 2, np.concatenate([other_cut, other_cut[-1:].repeat(20, 0)]))
+    for step, (s2, v2) in ((1, (-18.0, 6.0)), (3, (-21.0, 0.0)), (5, (-9.0, 3.0))):
+        st, _ = merge.grid.encode(-15.0, 0.0, s2, 3.0, v2)
+        cc = merge.grid.cells(int(st))
+        own_k = int(np.ravel_multi_index((cc[2], cc[4]), (cfg.n_x2, cfg.n_v2)))
+        got = ctrl.choose(Observation(step, int(st), (-15.0, 0.0, s2, 3.0, v2), (0, 0)),
+                          np.random.default_rng(0))
+        assert got == int(np.argmax(full[step][own_k]))
     live = LfController(merge, w2, 5.0, 2, horizon=8, action="argmax")
     assert 0 <= live.choose(obs, np.random.default_rng(0)) < len(acc)
 
