@@ -204,15 +204,20 @@ def lf_plan(
     v_next = np.zeros(len(reach[horizon]))
     out: list[np.ndarray] = [np.empty(0)] * horizon
     lam = float(rationality)
+    # lse at temperature 1/lambda: V comes from the policy's own normaliser
+    soft = sm.kind == "lse" and sm.temperature is not None and abs(sm.temperature * lam - 1) < 1e-12
+    cont = ~game.terminal
     for t in range(horizon - 1, -1, -1):
         nx = tab.nxt[reach[t]]
         pos = np.searchsorted(reach[t + 1], nx)
         s_next = tab.base[reach[t]] + other_flat[t + 1]
-        q = tab.reward[s_next] + game.gamma * (~game.terminal[s_next]) * v_next[pos]
+        q = tab.reward[s_next] + game.gamma * cont[s_next] * v_next[pos]
         z = lam * q
-        e = np.exp(z - z.max(axis=1, keepdims=True))
-        out[t] = e / e.sum(axis=1, keepdims=True)
-        v_next = smooth_max(q, sm)
+        zmax = z.max(axis=1, keepdims=True)
+        e = np.exp(z - zmax)
+        tot = e.sum(axis=1, keepdims=True)
+        out[t] = e / tot
+        v_next = (zmax[:, 0] + np.log(tot[:, 0])) / lam if soft else smooth_max(q, sm)
     return LfPlan(reach, out)
 
 
