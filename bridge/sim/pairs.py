@@ -327,7 +327,7 @@ def grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
     s_hi = max(cfg.x1_max, cfg.x2_max) + 10.0
     pts = [
         frame.from_merge_frame(float(s), float(lat))[:2]
-        for s in np.linspace(s_lo, s_hi, 64)
+        for s in np.linspace(s_lo, s_hi, 16)
         for lat in (-cfg.lane_width, 2.0 * cfg.lane_width)
     ]
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]
