@@ -51,7 +51,9 @@ def make_game(name: str, /, **config: Any) -> MergeGame | PacmanGame:
     Args:
         name: ``"merge"`` (keywords = :class:`MergeConfig` fields), ``"merge-small"``
             (:func:`small_merge_config` with overrides) or ``"pacman"`` (keywords of
-            :func:`make_pacman_game`: ``layout``, ``gamma``, ``name``).
+            :func:`make_pacman_game`: ``layout``, ``gamma``, ``name``). Any other name
+            that starts with ``"merge"`` or ``"pacman"`` (a configuration's own ``name``,
+            as persisted in learned models with the full configuration) selects that game.
         **config: The game's configuration.
 
     Returns:
@@ -60,10 +62,15 @@ def make_game(name: str, /, **config: Any) -> MergeGame | PacmanGame:
     Raises:
         ValueError: for an unknown name or bad configuration.
     """
-    if name == "merge":
-        return make_merge_game(MergeConfig(**config))
     if name == "merge-small":
         return make_merge_game(small_merge_config(**config))
-    if name == "pacman":
+    if name.startswith("merge"):
+        cfg = dict(config)
+        if "accelerations" in cfg:
+            cfg["accelerations"] = tuple(cfg["accelerations"])
+        if name != "merge":
+            cfg.setdefault("name", name)
+        return make_merge_game(MergeConfig(**cfg))
+    if name.startswith("pacman"):
         return make_pacman_game(**config)
     raise ValueError(f"game: unknown name {name!r}; expected one of {', '.join(GAMES)}")

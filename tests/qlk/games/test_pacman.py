@@ -136,6 +136,8 @@ def test_registry():
     assert pg.game.gamma == 0.8
     mg = make_game("merge-small", gamma=0.5)
     assert mg.game.n_states == 3600 and mg.game.gamma == 0.5
+    named = make_game("merge-zs", n_x1=10, n_x2=10, x1_min=-12.0, x2_min=-12.0)
+    assert named.config.name == "merge-zs" and named.game.name == "merge-zs"
     with pytest.raises(ValueError, match="unknown name 'tetris'"):
         make_game("tetris")
     assert parse_layout(DEFAULT_LAYOUT).pacman == (3, 1)
