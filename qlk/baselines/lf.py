@@ -37,7 +37,7 @@ import numpy as np
 from qlk.backends import get_backend
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.game import Game
-from qlk.hierarchy import QLKSettings, prepare_game, quantal_policy, quantal_policy_grad
+from qlk.hierarchy import QLKSettings, prepare_game, quantal_policy
 from qlk.smoothmax import SmoothMax, smooth_max, smooth_max_weights
 
 __all__ = ["LFResult", "lf_objective", "merge_leader", "pacman_leader"]
@@ -55,6 +55,12 @@ class LFResult:
     """``loglik[d, i]``: log-likelihood of agent ``i``'s actions in demonstration ``d``."""
     n_transitions: int
     """Total number of transitions."""
+
+
+def _log_softmax(q: np.ndarray, lam: float) -> np.ndarray:
+    """``log softmax_a(lam q[s, a])`` computed stably (finite even for extreme values)."""
+    z = lam * (q - q.max(axis=1, keepdims=True))
+    return z - np.log(np.exp(z).sum(axis=1, keepdims=True))
 
 
 def merge_leader(x1: float, x2: float) -> int:
@@ -130,13 +136,12 @@ def _follower_loglik(
         assert states[row] == demo_states[t]
         pi = quantal_policy(q[row : row + 1], lam)[0]
         a = int(own_actions[t])
-        ll += float(np.log(pi[a]))
+        ll += float(_log_softmax(q[row : row + 1], lam)[0, a])
         if dreward is not None and dll is not None:
             dq = (dreward[nxt] + disc[:, :, None] * dv_next[pos]) * alive[:, :, None]
             wts = smooth_max_weights(q, smooth, active=active)
             dv = np.einsum("sa,saf->sf", wts, dq)
-            dpi = quantal_policy_grad(pi[None], dq[row : row + 1], lam)[0]
-            dll += dpi[a] / pi[a]
+            dll += lam * (dq[row, a] - pi @ dq[row])  # d log pi[a] (eq. 4)
             dv_next = dv
         v_next = v
     return ll, dll
@@ -211,12 +216,13 @@ def lf_objective(
                         prep.reflex_next[i], reward, dreward, cont, game.gamma, smooth, settings
                     )
                 q, dq = lead_q
-                pi = quantal_policy(q[s], lams[i])
-                p = pi[np.arange(s.size), a]
-                loglik[d, i] = float(np.log(p).sum())
+                rows = np.arange(s.size)
+                loglik[d, i] = float(_log_softmax(q[s], lams[i])[rows, a].sum())
                 if grad is not None and dq is not None:
-                    dpi = quantal_policy_grad(pi, dq[s], lams[i])
-                    grad[slices[i]] += (dpi[np.arange(s.size), a] / p[:, None]).sum(axis=0)
+                    pi = quantal_policy(q[s], lams[i])
+                    dqs = dq[s]  # [t, a, f]
+                    mean = np.einsum("ta,taf->tf", pi, dqs)
+                    grad[slices[i]] += lams[i] * (dqs[rows, a] - mean).sum(axis=0)
             else:
                 b = np.zeros(demo.n_steps, dtype=np.int64)
                 for j in others:

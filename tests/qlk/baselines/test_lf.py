@@ -94,3 +94,13 @@ def test_lf_bad_input():
         lf_objective(game, np.ones(6), [demo], [5], st)
     with pytest.raises(ValueError, match="demos"):
         lf_objective(game, np.ones(6), [], [], st)
+
+
+def test_lf_extreme_weights_stay_finite():
+    pg = make_game("pacman", layout=TINY, gamma=0.8)
+    game = pg.game
+    rng = np.random.default_rng(3)
+    demos = _demos(game, np.ones(6), [pg.initial_state] * 3, rng)
+    res = lf_objective(game, 300.0 * rng.standard_normal(6), demos, [0] * 3,
+                       QLKSettings(rationality=5.0))
+    assert np.isfinite(res.value) and np.all(np.isfinite(res.grad))
