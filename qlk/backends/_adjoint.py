@@ -20,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
+
 __all__ = ["adjoint_sweep", "build_reverse", "pi_adjoint", "wave_adjoint"]
 
 

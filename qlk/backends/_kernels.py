@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
+
 __all__ = [
     "backup",
     "ext_from_dq",

@@ -27,6 +27,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numba import njit, prange
 
+import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
 from qlk.backends._kernels import smooth_row
 
 __all__ = ["Ordering", "get_ordering", "get_reverse", "wave_grad", "wave_value"]
@@ -219,6 +220,8 @@ def _cached(kind: str, ns: np.ndarray, active: np.ndarray, build: Callable[[], T
     if hit is not None and (hit[0] is None or hit[0]() is ns):
         return hit[1]  # type: ignore[no-any-return]
     value = build()
+    for dead in [k for k, (r, _) in _CACHE.items() if r is not None and r() is None]:
+        del _CACHE[dead]  # tables that no longer exist
     if len(_CACHE) >= _CACHE_MAX:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = (ref, value)

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
+
 __all__ = ["quantal_policy", "quantal_policy_grad"]
 
 
