@@ -111,6 +111,12 @@ class SynthConfig:
     """Value-iteration tolerance."""
     seed: int = 0
     """Seed of the one random generator of the experiment."""
+    restarts: int = 3
+    """Random starts per trial and algorithm; each is run for ``screen_iter`` iterations
+    and the one with the highest regularised objective (the learner's own criterion, no
+    ground truth) is then run to ``max_iter``. 1 = a single start."""
+    screen_iter: int = 8
+    """Iterations of the screening runs."""
     start_gap: float = -1.0
     """Merge: maximal initial distance between the cars [m] (0: anywhere; negative: the
     game's default)."""
@@ -121,6 +127,10 @@ class SynthConfig:
         for name in ("n_interactions", "n_trials"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
+        if int(self.restarts) < 1:
+            raise ValueError(f"restarts: expected >= 1, got {self.restarts}")
+        if int(self.screen_iter) < 0:
+            raise ValueError(f"screen_iter: expected >= 0, got {self.screen_iter}")
         if int(self.max_iter) < 0:
             raise ValueError(f"max_iter: expected >= 0, got {self.max_iter}")
         if int(self.max_steps) < 0:
@@ -280,13 +290,26 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
     if progress:
         from tqdm import tqdm
 
-        total = config.n_trials * len(config.algorithms) * config.max_iter
+        per_fit = config.max_iter + (config.restarts * config.screen_iter
+                                     if config.restarts > 1 else 0)  # fmt: skip
+        total = config.n_trials * len(config.algorithms) * per_fit
         bar = tqdm(total=total, desc=f"synth {config.game}", unit="it")
     try:
         for trial in range(config.n_trials):
-            init = rng.standard_normal(game.n_weights)
+            inits = [rng.standard_normal(game.n_weights) for _ in range(config.restarts)]
             for alg in config.algorithms:
                 rows: list[dict[str, Any]] = []
+                init = inits[0]
+                if config.restarts > 1:  # screening: keep the start the learner itself prefers
+                    screened = [
+                        fit(alg, wrapper, demos, rng=rng, settings=settings, init=x,
+                            max_iter=config.screen_iter, method=config.method,  # type: ignore[arg-type]
+                            learning_rate=config.learning_rate).history["regularised"][-1]
+                        for x in inits
+                    ]  # fmt: skip
+                    init = inits[int(np.argmax(screened))]
+                    if bar is not None:
+                        bar.update(config.restarts * config.screen_iter)
 
                 def on_record(rec: Any, alg: str = alg, trial: int = trial,
                               rows: list[dict[str, Any]] = rows) -> None:  # fmt: skip

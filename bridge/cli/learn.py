@@ -110,7 +110,7 @@ def _synth(args: argparse.Namespace) -> int:
         game=args.game, game_config=game_cfg, n_interactions=args.interactions,
         n_trials=args.trials,
         max_iter=args.iterations, levels=args.levels, seed=args.seed, backend=args.backend,
-        algorithms=tuple(args.algorithms), method=args.method,
+        algorithms=tuple(args.algorithms), method=args.method, restarts=args.restarts,
     )  # fmt: skip
     result = run_synth(cfg, progress=not args.quiet)
     paths = write_report(result, args.out)
@@ -167,6 +167,8 @@ def register(subparsers: Any) -> None:
     s.add_argument("--out", required=True, metavar="DIR")
     s.add_argument("--interactions", type=int, default=30, help="interactions (default 30)")
     s.add_argument("--trials", type=int, default=3, help="learning trials (default 3)")
+    s.add_argument("--restarts", type=int, default=3,
+                   help="random starts per trial, screened by the learner's objective (default 3)")
     s.add_argument("--game-config", metavar="JSON", default="",
                    help="make_game keywords as a JSON object (default: the synth default grid)")
     s.add_argument("--algorithms", nargs="+", choices=("qlk", "pr2", "lf"),

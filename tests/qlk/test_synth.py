@@ -17,6 +17,7 @@ def _cfg(**kw):
     base = dict(
         game="pacman", game_config={"layout": TINY, "gamma": 0.8, "name": "pacman"},
         n_interactions=4, n_trials=2, max_iter=3, max_steps=6, backend="reference",
+        restarts=1,
     )
     base.update(kw)
     return SynthConfig(**base)
@@ -67,6 +68,7 @@ def test_random_initial_states_are_valid():
         (dict(algorithms=("qlk", "bc")), "algorithms"),
         (dict(levels=(1, 1)), "levels"),
         (dict(method="adam"), "method"),
+        (dict(restarts=0), "restarts"),
     ],
 )
 def test_config_validation(kw, match):
@@ -124,6 +126,7 @@ def test_cli_synth_small(tmp_path):
                         "gamma": 0.8, "name": "merge"})
     rc = main(["synth", "--game", "merge", "--out", str(tmp_path / "m"), "--interactions", "2",
                "--trials", "1", "--iterations", "1", "--quiet", "--algorithms", "qlk", "lf",
+               "--restarts", "1",
                "--game-config", small, "--backend", "reference"])
     assert rc == 0
     assert (tmp_path / "m" / "correlation_merge.png").exists()
@@ -140,6 +143,7 @@ def test_cli_learn_merge_from_synth_demos(tmp_path):
                         "gamma": 0.8, "name": "merge"})
     assert main(["synth", "--game", "merge", "--out", str(tmp_path / "m"), "--interactions",
                  "3", "--trials", "1", "--iterations", "0", "--quiet", "--algorithms", "lf",
+                 "--restarts", "1",
                  "--game-config", small, "--backend", "reference"]) == 0
     out = tmp_path / "model.json"
     assert main(["learn", "--game", "merge", "--demonstrations", str(tmp_path / "m" / "demos"),
@@ -147,3 +151,10 @@ def test_cli_learn_merge_from_synth_demos(tmp_path):
                  "--backend", "reference"]) == 0
     model = load_model(out)
     assert model.game_config["n_x1"] == 6 and model.extra["n_demonstrations"] == 3
+
+
+def test_restarts_screening_is_deterministic():
+    a = run_synth(_cfg(seed=5, n_trials=1, restarts=2, screen_iter=1, algorithms=("lf",)))
+    b = run_synth(_cfg(seed=5, n_trials=1, restarts=2, screen_iter=1, algorithms=("lf",)))
+    assert a.history == b.history
+    assert a.history[0]["iteration"] == 0 and len(a.recovery) == 1
