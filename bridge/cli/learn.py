@@ -111,6 +111,7 @@ def _synth(args: argparse.Namespace) -> int:
         n_trials=args.trials,
         max_iter=args.iterations, levels=args.levels, seed=args.seed, backend=args.backend,
         algorithms=tuple(args.algorithms), method=args.method, restarts=args.restarts,
+        screen_iter=args.screen_iterations,
     )  # fmt: skip
     result = run_synth(cfg, progress=not args.quiet)
     paths = write_report(result, args.out)
@@ -169,6 +170,8 @@ def register(subparsers: Any) -> None:
     s.add_argument("--trials", type=int, default=3, help="learning trials (default 3)")
     s.add_argument("--restarts", type=int, default=3,
                    help="random starts per trial, screened by the learner's objective (default 3)")
+    s.add_argument("--screen-iterations", type=int, default=8,
+                   help="iterations of each screening run (default 8)")
     s.add_argument("--game-config", metavar="JSON", default="",
                    help="make_game keywords as a JSON object (default: the synth default grid)")
     s.add_argument("--algorithms", nargs="+", choices=("qlk", "pr2", "lf"),
