@@ -176,8 +176,19 @@ def read_manifest(stage_dir: str | Path) -> Manifest | None:
         return None
 
 
-def _hash_inputs(inputs: Iterable[str | Path]) -> dict[str, str]:
-    return {str(p): hash_path(p) for p in inputs}
+def _key(path: str | Path, root: str | Path | None) -> str:
+    """An input's manifest key: relative to ``root`` when inside it (so run folders can move)."""
+    p = Path(path)
+    if root is not None:
+        try:
+            return p.resolve().relative_to(Path(root).resolve()).as_posix()
+        except ValueError:
+            pass
+    return str(p)
+
+
+def _hash_inputs(inputs: Iterable[str | Path], root: str | Path | None) -> dict[str, str]:
+    return {_key(p, root): hash_path(p) for p in inputs}
 
 
 def is_fresh(
@@ -186,6 +197,7 @@ def is_fresh(
     *,
     inputs: Iterable[str | Path],
     config: Mapping[str, Any],
+    root: str | Path | None = None,
 ) -> bool:
     """Whether the stage's recorded work is still valid (a rerun may skip it).
 
@@ -194,13 +206,14 @@ def is_fresh(
         stage: Stage name.
         inputs: Files or folders the stage reads.
         config: Settings the stage depends on.
+        root: Inputs inside this folder are keyed by their relative path.
     """
     stage_dir = Path(stage_dir)
     m = read_manifest(stage_dir)
     if m is None or m.stage != stage:
         return False
     try:
-        current_inputs = _hash_inputs(inputs)
+        current_inputs = _hash_inputs(inputs, root)
     except FileNotFoundError:
         return False
     if m.inputs != current_inputs or m.config != _canonical(dict(config)):
@@ -221,6 +234,7 @@ def write_manifest(
     inputs: Iterable[str | Path],
     config: Mapping[str, Any],
     outputs: Iterable[str] | None = None,
+    root: str | Path | None = None,
 ) -> Manifest:
     """Record a finished stage (write this only after all outputs are in place).
 
@@ -231,6 +245,7 @@ def write_manifest(
         config: Settings the stage depends on.
         outputs: Output paths relative to ``stage_dir``; default every visible top-level entry
             except the manifest itself.
+        root: Inputs inside this folder are keyed by their relative path.
     """
     stage_dir = Path(stage_dir)
     if outputs is None:
@@ -240,7 +255,7 @@ def write_manifest(
         )
     m = Manifest(
         stage=stage,
-        inputs=_hash_inputs(inputs),
+        inputs=_hash_inputs(inputs, root),
         config=dict(config),
         versions=versions(),
         outputs={rel: hash_path(stage_dir / rel) for rel in outputs},

@@ -250,7 +250,7 @@ def _run_stage(ctx: Context, stage: _Stage, *, force: bool) -> bool:
     d = ctx.stage_dir(stage.name)
     inputs = stage.inputs(ctx)
     settings = stage.settings(ctx)
-    if not force and is_fresh(d, stage.name, inputs=inputs, config=settings):
+    if not force and is_fresh(d, stage.name, inputs=inputs, config=settings, root=ctx.run_dir):
         ctx.log(f"stage {stage.name}: up to date, skipped")
         return False
     missing = stage.name not in ("network", "recording") and [
@@ -265,7 +265,7 @@ def _run_stage(ctx: Context, stage: _Stage, *, force: bool) -> bool:
         tmp = Path(tempfile.mkdtemp(prefix=f".{stage.name}-", dir=d.parent))
         try:
             stage.run(ctx, tmp)
-            write_manifest(tmp, stage.name, inputs=inputs, config=settings)
+            write_manifest(tmp, stage.name, inputs=inputs, config=settings, root=ctx.run_dir)
             if d.exists():
                 old = d.parent / f".{stage.name}-old"
                 shutil.rmtree(old, ignore_errors=True)
@@ -280,7 +280,7 @@ def _run_stage(ctx: Context, stage: _Stage, *, force: bool) -> bool:
         d.mkdir(parents=True, exist_ok=True)
         (d / "manifest.json").unlink(missing_ok=True)
         stage.run(ctx, d)
-        write_manifest(d, stage.name, inputs=inputs, config=settings)
+        write_manifest(d, stage.name, inputs=inputs, config=settings, root=ctx.run_dir)
     ctx.log(f"stage {stage.name}: done in {time.perf_counter() - t0:.1f} s")
     return True
 

@@ -71,3 +71,21 @@ def test_hash_path_folder_and_manifest_contents(tmp_path: Path):
     assert read_manifest(tmp_path) is None
     assert not is_fresh(d, "other", inputs=[d / "y.csv"], config={"a": 1})
     assert not is_fresh(d, "s", inputs=[tmp_path / "absent"], config={"a": 1})
+
+
+def test_inputs_inside_root_are_keyed_relative_so_run_folders_can_move(tmp_path: Path):
+    import shutil
+
+    run = tmp_path / "run"
+    (run / "stages" / "a").mkdir(parents=True)
+    (run / "stages" / "a" / "x.csv").write_text("1")
+    b = run / "stages" / "b"
+    b.mkdir()
+    (b / "out.csv").write_text("2")
+    m = write_manifest(b, "b", inputs=[run / "stages" / "a"], config={}, root=run)
+    assert list(m.inputs) == ["stages/a"]
+    moved = tmp_path / "moved"
+    shutil.move(run, moved)
+    assert is_fresh(moved / "stages" / "b", "b", inputs=[moved / "stages" / "a"], config={},
+                    root=moved)
+    assert not is_fresh(moved / "stages" / "b", "b", inputs=[moved / "stages" / "a"], config={})
