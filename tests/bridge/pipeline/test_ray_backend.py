@@ -50,3 +50,16 @@ def test_ray_batch_matches_process_batch(tmp_path: Path, local_ray):
     again = run_batch(specs, JOB, tmp_path / "ray", workers=2, backend="ray", resume=True,
                       progress=False)
     assert again.executed == 4 and again.skipped == 4 and again.failed == ()
+
+
+def test_ray_killed_worker_is_recorded_and_batch_goes_on(tmp_path: Path, local_ray):
+    (tmp_path / "kill.flag").write_text("")
+    specs = make_grid(seeds=[0, 1], scenarios=["toy"], models=["dies"], demand=[1.0],
+                      params=lambda *a: {"kill_if": str(tmp_path / "kill.flag")})
+    specs = specs + make_grid(seeds=[0], scenarios=["toy"], models=["good"], demand=[1.0])
+    out = tmp_path / "b"
+    summary = run_batch(specs, JOB, out, workers=2, backend="ray", progress=False)
+    assert sorted(summary.failed) == ["toy__dies__d1__s0", "toy__dies__d1__s1"]
+    runs = (out / "runs.csv").read_text()
+    assert "toy__good__d1__s0,0,toy,good,1,done" in runs
+    assert runs.count(",failed,") == 2
