@@ -124,6 +124,12 @@ def main(argv: list[str]) -> int:
             })
     write_csv("scaling.csv", scale_rows)
 
+    write_csv("summary.csv", [{
+        "mode": m, "n_states": ev[m]["n_states"], "seconds_cold": ev[m]["seconds_cold"],
+        "reference_seconds_estimated": ref_250k, "speedup_vs_reference": speedup[m],
+        "seconds_per_learner_iteration": ln[m]["median"] if m in ln else "",
+        "peak_memory_gib": ev[m]["peak_memory_gib"], "bandwidth_fraction": bw["value_fraction"],
+    } for m in MODES])  # fmt: skip
     _table(bw, ev, ln, est, ref_250k, speedup, ident, checks, scale_rows)
     print(f"| total benchmark time | {time.perf_counter() - t_start:.0f} s |")
     print()

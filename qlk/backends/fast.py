@@ -113,9 +113,19 @@ def readonly(arr: np.ndarray) -> np.ndarray:
 
 
 def _as_int_table(ns: np.ndarray) -> np.ndarray:
-    if ns.dtype in (np.int32, np.int64) and ns.flags.c_contiguous:
+    """The table as C-contiguous int32 (int64 only beyond 2**31 states).
+
+    One numba specialisation; :class:`qlk.game.Game` tables are int32 already (no copy).
+    """
+    if not np.issubdtype(ns.dtype, np.integer) or ns.ndim != 3:
+        return ns  # rejected by _validate
+    if ns.shape[0] >= 2**31 - 1:
+        return np.ascontiguousarray(ns, dtype=np.int64)
+    if ns.dtype == np.int32 and ns.flags.c_contiguous:
         return ns
-    return np.ascontiguousarray(ns, dtype=np.int64)
+    if ns.size and (ns.min() < 0 or ns.max() >= ns.shape[0]):
+        return ns  # out of range: rejected (with the message) by _validate
+    return np.ascontiguousarray(ns, dtype=np.int32)
 
 
 def solve_level(
