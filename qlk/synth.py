@@ -61,6 +61,9 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "true_weights": ((1.0, 2.0, 3.0), (3.0, -1.0, 1.0)),
         "rationality": 3.0,
         "max_steps": 20,
+        "max_iter": 60,
+        "restarts": 3,
+        "screen_iter": 8,
     },
     "merge": {
         "game_config": {
@@ -73,6 +76,11 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "rationality": 5.0,
         "max_steps": 20,
         "start_gap": 12.0,
+        # slow directions in the merge objective (the scale of the safety weights) and
+        # local optima: more and longer screened restarts, more iterations
+        "max_iter": 100,
+        "restarts": 5,
+        "screen_iter": 20,
     },
 }
 
@@ -91,8 +99,9 @@ class SynthConfig:
     """Number of demonstrated interactions (the paper: 30)."""
     n_trials: int = 3
     """Learning trials (random restarts) per algorithm."""
-    max_iter: int = 60
-    """Maximum optimiser iterations per fit."""
+    max_iter: int = -1
+    """Maximum optimiser iterations per fit (negative: the game's default, 60 for Pac-Man,
+    100 for merge)."""
     levels: tuple[int, ...] = (0, 1, 2)
     """Level set K of the ground truth and of ql-k IRL."""
     rationality: float = 0.0
@@ -111,12 +120,13 @@ class SynthConfig:
     """Value-iteration tolerance."""
     seed: int = 0
     """Seed of the one random generator of the experiment."""
-    restarts: int = 3
-    """Random starts per trial and algorithm; each is run for ``screen_iter`` iterations
-    and the one with the highest regularised objective (the learner's own criterion, no
-    ground truth) is then run to ``max_iter``. 1 = a single start."""
-    screen_iter: int = 8
-    """Iterations of the screening runs."""
+    restarts: int = 0
+    """Random starts per trial and algorithm (0: the game's default, 3 for Pac-Man, 5 for
+    merge); each is run for ``screen_iter`` iterations and the one with the highest
+    regularised objective (the learner's own criterion, no ground truth) is then run to
+    ``max_iter``. 1 = a single start."""
+    screen_iter: int = -1
+    """Iterations of the screening runs (negative: the game's default, 8 / 20)."""
     start_gap: float = -1.0
     """Merge: maximal initial distance between the cars [m] (0: anywhere; negative: the
     game's default)."""
@@ -127,12 +137,8 @@ class SynthConfig:
         for name in ("n_interactions", "n_trials"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
-        if int(self.restarts) < 1:
-            raise ValueError(f"restarts: expected >= 1, got {self.restarts}")
-        if int(self.screen_iter) < 0:
-            raise ValueError(f"screen_iter: expected >= 0, got {self.screen_iter}")
-        if int(self.max_iter) < 0:
-            raise ValueError(f"max_iter: expected >= 0, got {self.max_iter}")
+        if int(self.restarts) < 0:
+            raise ValueError(f"restarts: expected >= 1 (0: default), got {self.restarts}")
         if int(self.max_steps) < 0:
             raise ValueError(f"max_steps: expected >= 0, got {self.max_steps}")
         if not self.rationality >= 0:
@@ -154,6 +160,10 @@ class SynthConfig:
         object.__setattr__(self, "true_weights", tuple(tuple(float(x) for x in w) for w in tw))
         object.__setattr__(self, "rationality", float(self.rationality or d["rationality"]))
         object.__setattr__(self, "max_steps", int(self.max_steps or d["max_steps"]))
+        for name in ("max_iter", "screen_iter"):
+            if int(getattr(self, name)) < 0:
+                object.__setattr__(self, name, int(d[name]))
+        object.__setattr__(self, "restarts", int(self.restarts or d["restarts"]))
         gap = float(self.start_gap)
         object.__setattr__(self, "start_gap", d.get("start_gap", 0.0) if gap < 0 else gap)
 

@@ -75,7 +75,8 @@ def _learn(args: argparse.Namespace) -> int:
                            backend=args.backend, tol=args.tol)  # fmt: skip
     model = fit(
         args.algorithm, wrapper, demos, rng=np.random.default_rng(args.seed), settings=settings,
-        max_iter=args.iterations, method=args.method, learning_rate=args.learning_rate,
+        max_iter=60 if args.iterations is None else args.iterations, method=args.method,
+        learning_rate=args.learning_rate,
         l2=args.l2, progress=not args.quiet,
         extra={"seed": args.seed, "demonstrations": str(args.demonstrations),
                "split": args.split, "n_demonstrations": len(demos)},
@@ -109,7 +110,8 @@ def _synth(args: argparse.Namespace) -> int:
     cfg = SynthConfig(
         game=args.game, game_config=game_cfg, n_interactions=args.interactions,
         n_trials=args.trials,
-        max_iter=args.iterations, levels=args.levels, seed=args.seed, backend=args.backend,
+        max_iter=-1 if args.iterations is None else args.iterations, levels=args.levels,
+        seed=args.seed, backend=args.backend,
         algorithms=tuple(args.algorithms), method=args.method, restarts=args.restarts,
         screen_iter=args.screen_iterations,
     )  # fmt: skip
@@ -135,7 +137,8 @@ def register(subparsers: Any) -> None:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--levels", type=_levels, default=(0, 1, 2),
                         help="level set K, comma-separated (default 0,1,2)")  # fmt: skip
-    common.add_argument("--iterations", type=int, default=60, help="max optimiser iterations")
+    common.add_argument("--iterations", type=int, default=None,
+                        help="max optimiser iterations (learn: 60; synth: the game's default)")
     common.add_argument("--method", choices=("lbfgs", "gd"), default="lbfgs",
                         help="optimiser (default lbfgs)")  # fmt: skip
     common.add_argument("--backend", choices=("reference", "fast"), default="fast",
@@ -168,10 +171,11 @@ def register(subparsers: Any) -> None:
     s.add_argument("--out", required=True, metavar="DIR")
     s.add_argument("--interactions", type=int, default=30, help="interactions (default 30)")
     s.add_argument("--trials", type=int, default=3, help="learning trials (default 3)")
-    s.add_argument("--restarts", type=int, default=3,
-                   help="random starts per trial, screened by the learner's objective (default 3)")
-    s.add_argument("--screen-iterations", type=int, default=8,
-                   help="iterations of each screening run (default 8)")
+    s.add_argument("--restarts", type=int, default=0,
+                   help="random starts per trial, screened by the learner's objective "
+                        "(default: 3 Pac-Man, 5 merge)")
+    s.add_argument("--screen-iterations", type=int, default=-1,
+                   help="iterations of each screening run (default: 8 Pac-Man, 20 merge)")
     s.add_argument("--game-config", metavar="JSON", default="",
                    help="make_game keywords as a JSON object (default: the synth default grid)")
     s.add_argument("--algorithms", nargs="+", choices=("qlk", "pr2", "lf"),

@@ -68,7 +68,7 @@ def test_random_initial_states_are_valid():
         (dict(algorithms=("qlk", "bc")), "algorithms"),
         (dict(levels=(1, 1)), "levels"),
         (dict(method="adam"), "method"),
-        (dict(restarts=0), "restarts"),
+        (dict(restarts=-1), "restarts"),
     ],
 )
 def test_config_validation(kw, match):
