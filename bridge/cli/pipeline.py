@@ -19,9 +19,23 @@ def _run(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         cfg = replace(cfg, output=args.out)
-    run_experiment(cfg, stage=args.stage, progress=not args.quiet, force=args.force,
-                   upstream=True)
+    run_dir = run_experiment(cfg, stage=args.stage, progress=not args.quiet, force=args.force,
+                             upstream=True)
+    _print_table1(run_dir)
     return 0
+
+
+def _print_table1(run_dir: Any) -> None:
+    from pathlib import Path
+
+    table = Path(run_dir) / "table1.csv"
+    if table.exists():
+        import pandas as pd
+
+        from bridge.pipeline.report import format_table1
+
+        print(f"\nTable I ({table}):")
+        print(format_table1(pd.read_csv(table)))
 
 
 def _batch(args: argparse.Namespace) -> int:
