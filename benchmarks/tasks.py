@@ -208,15 +208,19 @@ def _level_costs(
     n_grad = jac.sweeps - n_value
     t_ordered, _ = _timed(lambda: fast.solve_level(*args, **kw))
     # reference per-sweep timings (its own code, stopped by max_sweeps): the difference
-    # of two stopped runs excludes the per-level set-up, which is measured apart
+    # of two stopped runs excludes the per-level set-up, which is measured apart; each the
+    # fastest of 2 runs (robust to load spikes on the shared machine, and in the
+    # reference's favour)
     v1, v2 = (
-        _probe(lambda n=n: reference.solve_level(*args, **vkw, max_sweeps=n))
+        min(_probe(lambda n=n: reference.solve_level(*args, **vkw, max_sweeps=n))
+            for _ in range(2))
         for n in (2, 2 + probe)
-    )
+    )  # fmt: skip
     g1, g2 = (
-        _probe(lambda n=n: reference.solve_level(*args, **kw, q_init=jac.q, max_sweeps=n))
+        min(_probe(lambda n=n: reference.solve_level(*args, **kw, q_init=jac.q, max_sweeps=n))
+            for _ in range(2))
         for n in (2, 2 + probe)
-    )
+    )  # fmt: skip
     per_value = (v2 - v1) / probe
     per_grad = (g2 - g1) / probe
     setup_value = max(v1 - 2 * per_value, 0.0)
