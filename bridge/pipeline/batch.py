@@ -4,7 +4,8 @@ A *run* is one (seed, scenario, model, demand level) combination, described by a
 :class:`RunSpec`. A *job* is a function ``job(spec, out_dir) -> None`` that writes the run's
 tables as CSV files into ``out_dir`` (one file per table, e.g. ``interactions.csv``). libsumo
 holds one simulation per process, so every run gets a fresh worker process (``spawn`` start
-method; on Ray a worker with ``max_calls=1``).
+method; on Ray a worker with ``max_calls=1``). Each worker process gets ``cpu_count // workers``
+threads for BLAS, OpenMP and numba (``OMP_NUM_THREADS`` etc., unless set by the user).
 
 Layout of a batch folder::
 
@@ -27,6 +28,7 @@ spec changed.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib
 import io
@@ -41,7 +43,7 @@ import time
 import traceback
 import uuid
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -338,6 +340,27 @@ def _died(spec: RunSpec, scratch: Path, exitcode: int | None, attempt: str) -> R
                       attempt)
 
 
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+"""Thread-pool sizes set for each worker process (unless already set by the user)."""
+
+
+@contextlib.contextmanager
+def _worker_threads(workers: int) -> Iterator[None]:
+    """Give each worker ``cpu_count // workers`` threads (BLAS, OpenMP, numba).
+
+    Parallel runs then do not oversubscribe the cores; the environment is inherited at start.
+    """
+    n = str(max(1, (os.cpu_count() or 1) // workers))
+    added = [v for v in THREAD_VARS if v not in os.environ]
+    for v in added:
+        os.environ[v] = n
+    try:
+        yield
+    finally:
+        for v in added:
+            os.environ.pop(v, None)
+
+
 def _run_processes(job: JobFn | str, todo: Sequence[RunSpec], runs_dir: Path, *, workers: int,
                    on_finish: Callable[[RunSpec], None], start_method: str) -> None:
     ctx: Any = mp.get_context(start_method)
@@ -354,7 +377,8 @@ def _run_processes(job: JobFn | str, todo: Sequence[RunSpec], runs_dir: Path, *,
                     args=(job, spec.to_dict(), str(runs_dir), str(scratch), attempt),
                     name=f"qlk-run-{spec.run_id}",
                 )
-                proc.start()
+                with _worker_threads(workers):
+                    proc.start()
                 active[proc.sentinel] = (proc, spec, scratch, attempt)
             ready = multiprocessing.connection.wait(list(active), timeout=1.0)
             for sentinel in ready:

@@ -32,3 +32,10 @@ def toy_job(spec: RunSpec, out: Path) -> None:
     (out / "scores.csv").write_text(f"step,value\n{rows}\n")
     total = float(x.sum() * spec.demand)
     (out / "summary.csv").write_text(f"model,total\n{spec.model},{total!r}\n")
+
+
+def env_job(spec: RunSpec, out: Path) -> None:
+    """Writes the worker's thread-pool environment."""
+    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
+    rows = "\n".join(f"{v},{os.environ.get(v, '')}" for v in names)
+    (out / "env.csv").write_text(f"var,value\n{rows}\n")

@@ -151,3 +151,14 @@ def test_interrupted_batch_loses_no_finished_run(tmp_path: Path, sig):
     assert not set(rerun) & done  # finished runs were kept, not redone
     assert len({p.parent.name for p in runs.glob(f"*/{DONE_MARKER}")}) == 8
     assert len((tmp_path / "batch" / "tables" / "scores.csv").read_text().splitlines()) == 1 + 24
+
+
+def test_workers_get_a_share_of_the_cores(tmp_path: Path, monkeypatch):
+    for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        monkeypatch.delenv(v, raising=False)
+    specs = make_grid(seeds=[0], scenarios=["toy"], models=["m"], demand=[1.0])
+    run_batch(specs, "tests.bridge.pipeline.jobs:env_job", tmp_path, workers=2, progress=False)
+    rows = (tmp_path / "tables" / "env.csv").read_text().splitlines()[1:]
+    share = str(max(1, (os.cpu_count() or 1) // 2))
+    assert [r.rsplit(",", 1)[1] for r in rows] == [share] * 3
+    assert "OMP_NUM_THREADS" not in os.environ  # the parent's environment is restored
