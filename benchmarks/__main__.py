@@ -5,8 +5,12 @@ task), writes ``benchmarks/results/*.csv``, prints a table and ends with the fou
 machine-readable lines ``speedup_vs_reference=``, ``seconds_per_learner_iteration=``,
 ``bandwidth_fraction=``, ``peak_memory_gib=``.
 
+Afterwards the other groups' benchmark modules (:data:`OTHERS`) run, each in its own
+process; their rows go to ``results/others.csv`` and the table.
+
 Options: ``--quick`` skips the 1M-state grid and the validation of the reference estimate;
-``--smoke`` runs everything on tiny grids (checks the plumbing; the figures mean nothing).
+``--smoke`` runs everything on tiny grids (checks the plumbing; the figures mean nothing);
+``--no-others`` skips the other modules; ``--only-others`` runs only them.
 """
 
 from __future__ import annotations
@@ -61,8 +65,42 @@ def write_csv(name: str, rows: list[dict[str, Any]]) -> None:
     os.replace(tmp, RESULTS / name)
 
 
+OTHERS = ("bench_batch", "bench_bridge")
+"""Other groups' benchmark modules (each has ``run() -> rows name, value, unit, target``)."""
+
+
+def run_others() -> list[dict[str, Any]]:
+    """Run the other benchmark modules, each in its own process; a failure is reported."""
+    rows: list[dict[str, Any]] = []
+    for name in OTHERS:
+        code = (
+            f"import json, benchmarks.{name} as m; rows = m.run(); "
+            "print(json.dumps(rows, default=str))"
+        )
+        t = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True,
+            cwd=Path(__file__).resolve().parent.parent,
+        )  # fmt: skip
+        print(f"  [{name}: {time.perf_counter() - t:.0f} s]", flush=True)
+        if proc.returncode != 0:
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:]
+            rows.append({"module": name, "name": "FAILED", "value": "", "unit": "",
+                         "target": " ".join(tail)})  # fmt: skip
+            continue
+        for r in json.loads(proc.stdout.strip().splitlines()[-1]):
+            rows.append({"module": name, **r})
+    write_csv("others.csv", rows)
+    for r in rows:
+        print(f"| {r['module']}: {r['name']} | {r['value']} {r['unit']} (target {r['target']}) |")
+    return rows
+
+
 def main(argv: list[str]) -> int:
     """Run the benchmark (see the module docstring)."""
+    if "--only-others" in argv:
+        run_others()
+        return 0
     quick = "--quick" in argv or "--smoke" in argv
     smoke = "--smoke" in argv  # tiny sizes: checks the plumbing only, figures meaningless
     big, small = (12, 8) if smoke else (50, 10)
@@ -130,6 +168,9 @@ def main(argv: list[str]) -> int:
         "seconds_per_learner_iteration": ln[m]["median"] if m in ln else "",
         "peak_memory_gib": ev[m]["peak_memory_gib"], "bandwidth_fraction": bw["value_fraction"],
     } for m in MODES])  # fmt: skip
+    if not smoke and "--no-others" not in argv:
+        print("other benchmarks (batch throughput, co-simulation bridge)")
+        run_others()
     _table(bw, ev, ln, est, ref_250k, speedup, ident, checks, scale_rows)
     print(f"| total benchmark time | {time.perf_counter() - t_start:.0f} s |")
     print()
