@@ -25,6 +25,7 @@ import math
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,7 @@ from qlk.game import Game
 from qlk.smoothmax import SmoothMax
 
 __all__ = [
+    "GRADIENT_METHODS",
     "Hierarchy",
     "PreparedGame",
     "QLKSettings",
@@ -41,6 +43,10 @@ __all__ = [
     "quantal_policy_grad",
     "solve_hierarchy",
 ]
+
+
+GRADIENT_METHODS: tuple[str, ...] = ("auto", "forward", "adjoint")
+"""Values of :attr:`QLKSettings.gradient`."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +66,10 @@ class QLKSettings:
     """Maximum Jacobi sweeps per level."""
     backend: str = "reference"
     """Backend name for :func:`qlk.backends.get_backend`."""
+    gradient: str = "auto"
+    """How :func:`qlk.objective.objective` differentiates: ``"forward"`` (eq. 6-7, carries
+    ``dq[s, a, w]``), ``"adjoint"`` (:mod:`qlk.adjoint`, cost independent of the number of
+    weights) or ``"auto"`` (adjoint on the ``"fast"`` backend, forward on ``"reference"``)."""
 
     def __post_init__(self) -> None:
         try:
@@ -99,6 +109,17 @@ class QLKSettings:
         object.__setattr__(self, "max_sweeps", int(self.max_sweeps))
         if self.backend not in BACKENDS:
             raise ValueError(f"backend: unknown backend {self.backend!r}; expected {BACKENDS}")
+        if self.gradient not in GRADIENT_METHODS:
+            raise ValueError(
+                f"gradient: unknown method {self.gradient!r}; expected one of {GRADIENT_METHODS}"
+            )
+
+    @property
+    def gradient_method(self) -> str:
+        """The resolved gradient method, ``"forward"`` or ``"adjoint"``."""
+        if self.gradient == "auto":
+            return "adjoint" if self.backend == "fast" else "forward"
+        return self.gradient
 
     @property
     def max_level(self) -> int:
@@ -263,6 +284,19 @@ class Hierarchy:
         return int(sum(sum(row) for row in self.sweeps))
 
 
+def _policy_functions(backend: str) -> tuple[Any, Any]:
+    """Quantal policy and its gradient (eq. 4) for ``backend``.
+
+    On ``"fast"`` these are numba kernels, equal to :func:`quantal_policy` and
+    :func:`quantal_policy_grad` to 1e-14 (tested in ``tests/qlk/backends``).
+    """
+    if backend == "fast":
+        from qlk.backends import policy as kernels
+
+        return kernels.quantal_policy, kernels.quantal_policy_grad
+    return quantal_policy, quantal_policy_grad
+
+
 def _solve_part(
     game: Game,
     prep: PreparedGame,
@@ -276,6 +310,7 @@ def _solve_part(
     n, k_max = game.n_agents, settings.max_level
     smooth = settings.smooth.resolve(lam)
     backend = get_backend(settings.backend)
+    policy, policy_grad = _policy_functions(settings.backend)
     empty: list[list[np.ndarray | None]] = [[None] * (k_max + 1) for _ in range(n)]
     pi = [row[:] for row in empty]
     q = [row[:] for row in empty]
@@ -286,11 +321,11 @@ def _solve_part(
     for i in range(n):
         q0 = rewards[i][prep.reflex_next[i]] * cont[:, None]
         q[i][0] = q0
-        pi[i][0] = quantal_policy(q0, lam)
+        pi[i][0] = policy(q0, lam)
         if dq is not None and dpi is not None:
             dq0 = prep.dreward[i][prep.reflex_next[i]] * cont[:, None, None]
             dq[i][0] = dq0
-            dpi[i][0] = quantal_policy_grad(pi[i][0], dq0, lam)  # type: ignore[arg-type]
+            dpi[i][0] = policy_grad(pi[i][0], dq0, lam)  # type: ignore[arg-type]
     for k in range(1, k_max + 1):
         for i in range(n):
             if k == k_max and i not in needed_top:
@@ -318,12 +353,12 @@ def _solve_part(
                 dq_init=dq_init,
             )
             q[i][k] = sol.q
-            pi[i][k] = quantal_policy(sol.q, lam)
+            pi[i][k] = policy(sol.q, lam)
             sweeps[i][k] = sol.sweeps
             if dq is not None and dpi is not None:
                 assert sol.dq is not None
                 dq[i][k] = sol.dq
-                dpi[i][k] = quantal_policy_grad(pi[i][k], sol.dq, lam)  # type: ignore[arg-type]
+                dpi[i][k] = policy_grad(pi[i][k], sol.dq, lam)  # type: ignore[arg-type]
     return _Part(pi=pi, q=q, dq=dq, dpi=dpi, sweeps=sweeps)
 
 

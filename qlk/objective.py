@@ -101,6 +101,13 @@ def objective(
     Raises:
         ValueError: empty or invalid demonstrations, bad prior or fixed levels.
     """
+    if gradients and settings.gradient_method == "adjoint":
+        from qlk.adjoint import objective_adjoint
+
+        return objective_adjoint(
+            game, theta, demos, settings, prior=prior, warm=warm, fixed_levels=fixed_levels,
+            validate=validate,
+        )  # fmt: skip
     _check_demos(game, demos, validate)
     n = game.n_agents
     n_trans = int(sum(d.n_steps for d in demos))

@@ -1,5 +1,7 @@
 """The adjoint gradient of the objective against the forward gradient (eq. 2, 6-7)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -28,9 +30,12 @@ def _demos(game, theta, settings, rng, n=4, starts=None):
 
 
 def _compare(game, theta, demos, settings, **kw):
-    fwd = objective(game, theta, demos, settings, **kw)
+    fwd = objective(game, theta, demos, replace(settings, gradient="forward"), **kw)
+    assert fwd.hierarchy.dq is not None  # really the forward recursion
     adj = objective_adjoint(game, theta, demos, settings, **kw)
     assert adj.value == fwd.value
+    auto = objective(game, theta, demos, replace(settings, gradient="adjoint"), **kw)
+    assert auto.hierarchy.dq is None and np.array_equal(auto.grad, adj.grad)
     scale = max(1.0, float(np.max(np.abs(fwd.grad))))
     assert np.max(np.abs(adj.grad - fwd.grad)) <= 1e-8 * scale, (adj.grad, fwd.grad)
     assert adj.hierarchy.dq is None  # the adjoint never forms dq[s, a, w]

@@ -249,3 +249,11 @@ def test_settings_validation():
         solve_hierarchy(game, np.ones(3), QLKSettings())
     with pytest.raises(RuntimeError, match="not converged"):
         solve_hierarchy(game, np.ones(4), QLKSettings(max_sweeps=2))
+
+
+def test_gradient_method_resolution_and_bad_value():
+    assert QLKSettings(backend="fast").gradient_method == "adjoint"
+    assert QLKSettings(backend="reference").gradient_method == "forward"
+    assert QLKSettings(backend="fast", gradient="forward").gradient_method == "forward"
+    with pytest.raises(ValueError, match="gradient: unknown method"):
+        QLKSettings(gradient="backward")
