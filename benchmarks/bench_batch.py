@@ -6,6 +6,9 @@ worker per run, per-run logs, atomic run folders, table collection): building a 
 controllers means solving the learned model's ql-k hierarchy (levels 0-2, both cars) on the
 merge game (numpy reference backend), here on a 10 x 4 x 10 x 5 x 5 grid with fixed weights,
 followed by a policy-table rollout. Throughput includes the process start-up of every run.
+The runner gives each worker ``cpu_count // workers`` BLAS/OpenMP/numba threads (2 threads with
+1 worker, 1 thread each with 2 workers on this machine). The machine is shared: run it when the
+other core is idle, or the 2-worker figure measures the other load.
 
 ``python benchmarks/bench_batch.py`` prints the rows; ``run()`` returns them for
 ``python -m benchmarks``.
