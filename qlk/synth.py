@@ -74,7 +74,10 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         # car 1 and car 2: progress, comfort, safety
         "true_weights": ((2.0, -1.0, 6.0), (1.0, -2.0, 6.0)),
         "rationality": 5.0,
-        "max_steps": 20,
+        # 40 steps (about 28 on average before a terminal state): with 20 steps the level
+        # posterior at the *true* weights reaches only 0.72-0.83 MAP accuracy (4 seeds),
+        # with 40 steps 0.80-0.87 (measured with the ground-truth hierarchy, lambda 5)
+        "max_steps": 40,
         "start_gap": 12.0,
         # slow directions in the merge objective (the scale of the safety weights) and
         # local optima: more and longer screened restarts, more iterations
