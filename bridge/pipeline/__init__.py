@@ -2,15 +2,23 @@
 
 - :mod:`bridge.pipeline.config`: experiment files -> frozen dataclasses (paper defaults).
 - :mod:`bridge.pipeline.manifest`: per-stage manifests so reruns skip finished work.
+- :mod:`bridge.pipeline.stages`: network, recording, extract, learn, simulate, analyse, report.
 - :mod:`bridge.pipeline.batch`: seeds x scenarios x models x demand levels in worker processes.
 - :mod:`bridge.pipeline.ray_backend`: the same batch on a Ray cluster.
+- :mod:`bridge.pipeline.report`: CSV tables and PNG figures of a run folder.
+- :mod:`bridge.pipeline.demo`: ``qlk-sumo demo`` (``make demo``).
+
+Importing this package is cheap: SUMO, Ray, pandas and matplotlib are imported inside functions.
 """
 
 from bridge.pipeline.batch import BatchSummary, RunSpec, make_grid, run_batch
 from bridge.pipeline.config import ExperimentConfig, load_config, parse_config
 from bridge.pipeline.manifest import hash_path, is_fresh, write_manifest
+from bridge.pipeline.report import write_report
+from bridge.pipeline.stages import STAGES, regenerate_report, run_experiment
 
 __all__ = [
+    "STAGES",
     "BatchSummary",
     "ExperimentConfig",
     "RunSpec",
@@ -19,6 +27,9 @@ __all__ = [
     "load_config",
     "make_grid",
     "parse_config",
+    "regenerate_report",
     "run_batch",
+    "run_experiment",
     "write_manifest",
+    "write_report",
 ]
