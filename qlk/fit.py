@@ -30,7 +30,7 @@ from qlk.game import Game
 from qlk.games.merge import MergeGame
 from qlk.games.pacman import PacmanGame
 from qlk.hierarchy import QLKSettings
-from qlk.learner import IterationRecord, fit_qlk
+from qlk.learner import IterationRecord, fit_qlk, maximize
 from qlk.model import LearnedModel, model_from_fit
 
 __all__ = ["ALGORITHMS", "ALGORITHM_LABELS", "Algorithm", "default_leaders", "fit", "game_config"]
@@ -183,7 +183,7 @@ def fit(
 
     theta0 = core.join_weights(core.split_weights(init)) if init is not None else (
         rng.standard_normal(core.n_weights))  # fmt: skip
-    records, converged, reason = _maximise(
+    records, converged, reason = maximize(
         evaluate, theta0, n_transitions=n_trans, learning_rate=learning_rate, l2=l2,
         max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method,
         callback=callback, progress=progress, desc="fit_lf",
@@ -212,135 +212,3 @@ def fit(
         feature_names=core.feature_names,
         extra=meta,
     )
-
-
-Evaluate = Callable[[np.ndarray], tuple[float, np.ndarray, float, np.ndarray]]
-"""``theta -> (J, dJ, marginal log-likelihood, posterior[d, i, k])``."""
-
-
-def _maximise(
-    evaluate: Evaluate,
-    theta: np.ndarray,
-    *,
-    n_transitions: int,
-    learning_rate: float,
-    l2: float,
-    max_iter: int,
-    tol_grad: float,
-    tol_obj: float,
-    method: str,
-    callback: Callable[[IterationRecord], None] | None,
-    progress: bool,
-    desc: str,
-) -> tuple[list[IterationRecord], bool, str]:
-    """Maximise ``F = J / N - (l2/2)||theta||^2`` with the core learner's rules.
-
-    ``"gd"``: ascent steps; a step that lowers ``F`` is rejected and the rate halved (the
-    iteration still counts). ``"lbfgs"``: scipy L-BFGS-B on ``-F``. Same stopping rules as
-    :func:`qlk.learner.fit_qlk`.
-    """
-    if not learning_rate > 0:
-        raise ValueError(f"learning_rate: expected > 0, got {learning_rate}")
-    if not l2 >= 0:
-        raise ValueError(f"l2: expected >= 0, got {l2}")
-    if int(max_iter) < 0:
-        raise ValueError(f"max_iter: expected >= 0, got {max_iter}")
-    if method not in ("gd", "lbfgs"):
-        raise ValueError(f"method: expected 'gd' or 'lbfgs', got {method!r}")
-    n = max(int(n_transitions), 1)
-    records: list[IterationRecord] = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=int(max_iter), desc=desc, leave=False)
-
-    def record(it: int, x: np.ndarray, lr: float) -> tuple[IterationRecord, float, np.ndarray]:
-        j, dj, marg, post = evaluate(x)
-        f = j / n - 0.5 * l2 * float(x @ x)
-        g = dj / n - l2 * x
-        rec = IterationRecord(
-            iteration=it, objective=j, regularised=f, marginal_loglik=marg,
-            grad_norm=float(np.linalg.norm(g)), theta=np.array(x, dtype=np.float64),
-            posterior=post, learning_rate=lr,
-        )  # fmt: skip
-        return rec, f, g
-
-    def emit(rec: IterationRecord) -> None:
-        records.append(rec)
-        if callback is not None:
-            callback(rec)
-        if bar is not None and rec.iteration > 0:
-            bar.update(1)
-            bar.set_postfix(F=f"{rec.regularised:.6g}", g=f"{rec.grad_norm:.3g}")
-
-    try:
-        if method == "gd":
-            reason = _gd(record, emit, theta, learning_rate, max_iter, tol_grad, tol_obj)
-        else:
-            reason = _lbfgs(record, emit, theta, max_iter, tol_grad, tol_obj)
-    finally:
-        if bar is not None:
-            bar.close()
-    return records, reason in ("grad", "obj"), reason
-
-
-def _gd(record: Callable, emit: Callable, theta: np.ndarray, lr: float, max_iter: int,
-        tol_grad: float, tol_obj: float) -> str:  # fmt: skip
-    rec, f, g = record(0, theta, lr)
-    emit(rec)
-    for it in range(1, int(max_iter) + 1):
-        if rec.grad_norm <= tol_grad:
-            return "grad"
-        cand = theta + lr * g
-        try:
-            rec_c, f_c, g_c = record(it, cand, lr)
-        except (ValueError, RuntimeError):
-            rec_c = None
-        if rec_c is None or not f_c >= f - 1e-12 * max(1.0, abs(f)):
-            lr *= 0.5
-            rec = dataclasses.replace(rec, iteration=it, learning_rate=lr)
-            emit(rec)
-            continue
-        change = abs(f_c - f)
-        theta, rec, f, g = cand, rec_c, f_c, g_c
-        emit(rec)
-        if change <= tol_obj:
-            return "obj"
-    return "grad" if rec.grad_norm <= tol_grad else "max_iter"
-
-
-def _lbfgs(record: Callable, emit: Callable, theta: np.ndarray, max_iter: int,
-           tol_grad: float, tol_obj: float) -> str:  # fmt: skip
-    from scipy.optimize import minimize
-
-    cache: dict[bytes, tuple[IterationRecord, float, np.ndarray]] = {}
-
-    def evaluate(x: np.ndarray) -> tuple[IterationRecord, float, np.ndarray]:
-        key = np.asarray(x, dtype=np.float64).tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = record(0, np.asarray(x, dtype=np.float64), float("nan"))
-        return cache[key]
-
-    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
-        _, f, g = evaluate(x)
-        return -f, -g
-
-    emit(evaluate(theta)[0])
-    if int(max_iter) == 0:
-        return "max_iter"
-    count = [0]
-
-    def on_iter(xk: np.ndarray) -> None:
-        count[0] += 1
-        emit(dataclasses.replace(evaluate(xk)[0], iteration=count[0]))
-
-    out = minimize(fun, theta, jac=True, method="L-BFGS-B", callback=on_iter,
-                   options={"maxiter": int(max_iter), "gtol": tol_grad, "ftol": tol_obj})
-    _, _, g = evaluate(out.x)
-    if float(np.linalg.norm(g)) <= tol_grad:
-        return "grad"
-    if out.nit >= int(max_iter):
-        return "max_iter"
-    return "obj" if out.success else str(out.message)
