@@ -117,6 +117,16 @@ run_batch(specs, "tests.bridge.pipeline.jobs:toy_job", tmp + "/batch", workers=2
 """
 
 
+def _committed(runs: Path) -> set[str]:
+    """Runs whose folder has been renamed into place with its DONE marker.
+
+    pathlib's ``*`` also matches the hidden ``.tmp-*`` folders of runs still being written,
+    which hold the marker just before their rename: those are not finished runs yet.
+    """
+    return {p.parent.name for p in runs.glob(f"*/{DONE_MARKER}")
+            if not p.parent.name.startswith(".")}  # fmt: skip
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupted_batch_loses_no_finished_run(tmp_path: Path, sig):
     proc = subprocess.Popen([sys.executable, "-c", _DRIVER, str(tmp_path)], cwd=ROOT,
@@ -124,7 +134,7 @@ def test_interrupted_batch_loses_no_finished_run(tmp_path: Path, sig):
     runs = tmp_path / "batch" / "runs"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        if runs.exists() and len(list(runs.glob(f"*/{DONE_MARKER}"))) >= 2:
+        if runs.exists() and len(_committed(runs)) >= 2:
             break
         time.sleep(0.05)
     else:
@@ -132,7 +142,7 @@ def test_interrupted_batch_loses_no_finished_run(tmp_path: Path, sig):
         pytest.fail("batch made no progress")
     os.killpg(proc.pid, sig)  # the whole group: parent and workers (Ctrl-C or kill -9)
     proc.wait(timeout=30)
-    done = {p.parent.name for p in runs.glob(f"*/{DONE_MARKER}")}
+    done = _committed(runs)
     assert 2 <= len(done) < 8
     for d in runs.iterdir():
         if d.name.startswith("."):
