@@ -107,8 +107,8 @@ def main(argv: list[str]) -> int:
     sizes = (8, 10) if smoke else (16, 32) + (() if quick else (100,))
     t_start = time.perf_counter()
     print("qlk-sumo benchmark: merge grid, K = {0, 1, 2}, both agents, lse, tol 1e-10")
-    print("modes: forward = shipped path (objective, backend 'fast'); forward+policy = plus the")
-    print("  proposed numba policy hook; adjoint = qlk.adjoint.objective_adjoint")
+    print("modes: adjoint = shipped path (objective, backend 'fast', gradient 'auto' = adjoint);")
+    print("  forward = the same with gradient 'forward' (eq. 6-7 recursion)")
 
     print("(3) one Bellman sweep")
     bw = run("sweep_bandwidth", n_x=big)
@@ -128,7 +128,7 @@ def main(argv: list[str]) -> int:
     print("(1) reference: per-sweep cost x sweep count (see benchmarks.tasks)")
     est = run("reference_estimate", n_x=big, probe_sweeps=3)
     solve_fast = sum(r["fast_ordered_seconds"] for r in est["levels"])
-    overhead = max(ev["forward"]["seconds_cold"] - solve_fast, 0.0)
+    overhead = max(ev["adjoint"]["seconds_cold"] - solve_fast, 0.0)
     ref_250k = sum(r["ref_seconds_estimate"] for r in est["levels"]) + overhead
     speedup = {m: ref_250k / ev[m]["seconds_cold"] for m in MODES}
     write_csv("reference_estimate.csv", [{"n_states": est["n_states"], **r} for r in est["levels"]])
@@ -174,15 +174,15 @@ def main(argv: list[str]) -> int:
     _table(bw, ev, ln, est, ref_250k, speedup, ident, checks, scale_rows)
     print(f"| total benchmark time | {time.perf_counter() - t_start:.0f} s |")
     print()
-    print("# the same figures for the adjoint objective (qlk.adjoint; learner via the proposed")
-    print("# wiring), then the four lines for the shipped path (objective, backend 'fast'):")
-    print(f"speedup_vs_reference_adjoint={speedup['adjoint']:.1f}")
-    print(f"seconds_per_learner_iteration_adjoint={ln['adjoint']['median']:.3f}")
-    print(f"peak_memory_gib_adjoint={ev['adjoint']['peak_memory_gib']:.3f}")
-    print(f"speedup_vs_reference={speedup['forward']:.1f}")
-    print(f"seconds_per_learner_iteration={ln['forward']['median']:.3f}")
+    print("# the forward-gradient figures, then the four lines of the shipped path")
+    print("# (objective, backend 'fast', adjoint gradient):")
+    print(f"speedup_vs_reference_forward={speedup['forward']:.1f}")
+    print(f"seconds_per_learner_iteration_forward={ln['forward']['median']:.3f}")
+    print(f"peak_memory_gib_forward={ev['forward']['peak_memory_gib']:.3f}")
+    print(f"speedup_vs_reference={speedup['adjoint']:.1f}")
+    print(f"seconds_per_learner_iteration={ln['adjoint']['median']:.3f}")
     print(f"bandwidth_fraction={bw['value_fraction']:.3f}")
-    print(f"peak_memory_gib={ev['forward']['peak_memory_gib']:.3f}")
+    print(f"peak_memory_gib={ev['adjoint']['peak_memory_gib']:.3f}")
     return 0
 
 

@@ -29,9 +29,14 @@ def merge_config(n_x: int) -> MergeConfig:
     return MergeConfig(n_x1=n_x, n_x2=n_x, x1_min=x_min, x2_min=x_min, name=f"merge-{n_x}")
 
 
-def settings(backend: str, tol: float = 1e-10) -> QLKSettings:
-    """K = {0, 1, 2}, lambda = 1, lse with temperature 1/lambda."""
-    return QLKSettings(levels=LEVELS, rationality=1.0, backend=backend, tol=tol)
+def settings(backend: str, tol: float = 1e-10, gradient: str = "auto") -> QLKSettings:
+    """K = {0, 1, 2}, lambda = 1, lse with temperature 1/lambda.
+
+    ``gradient="auto"`` is the shipped path: the adjoint gradient on the fast backend, the
+    forward recursion (eq. 6-7) on the reference.
+    """
+    return QLKSettings(levels=LEVELS, rationality=1.0, backend=backend, tol=tol,
+                       gradient=gradient)  # fmt: skip
 
 
 def problem(n_x: int) -> tuple[MergeGame, list[Demonstration]]:

@@ -17,6 +17,7 @@ import numba
 import numpy as np
 
 from benchmarks.setup import TRUE_THETA, problem, settings, warm_up
+from qlk.hierarchy import QLKSettings
 
 INIT_SEED = 7
 
@@ -35,39 +36,28 @@ def _init_theta() -> np.ndarray:
     return np.random.default_rng(INIT_SEED).standard_normal(TRUE_THETA.size)
 
 
-MODES = ("forward", "forward+policy", "adjoint")
-"""``forward``: the shipped path (:func:`qlk.objective.objective`, backend ``fast``);
-``forward+policy``: plus the proposed hook (the hierarchy uses :mod:`qlk.backends.policy`);
-``adjoint``: :func:`qlk.adjoint.objective_adjoint` (in the learner: the proposed wiring,
-``qlk.learner.objective`` replaced by it)."""
+MODES = ("forward", "adjoint")
+"""``adjoint``: the shipped path (:func:`qlk.objective.objective` on backend ``fast``, whose
+``gradient="auto"`` is the adjoint of :mod:`qlk.adjoint`); ``forward``: the same with
+``gradient="forward"`` (the forward recursion, eq. 6-7, carrying ``dq[s, a, w]``)."""
 
 
-def _objective_for(mode: str) -> Callable[..., Any]:
-    """Apply ``mode`` in this process and return the objective function it uses."""
+def _settings_for(mode: str) -> QLKSettings:
+    """Fast-backend settings of ``mode``."""
     if mode not in MODES:
         raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
-    from qlk import hierarchy, learner
-    from qlk.adjoint import objective_adjoint
-    from qlk.backends import policy
-    from qlk.objective import objective
-
-    if mode == "forward+policy":
-        hierarchy.quantal_policy = policy.quantal_policy  # type: ignore[assignment]
-        hierarchy.quantal_policy_grad = policy.quantal_policy_grad  # type: ignore[assignment]
-    if mode == "adjoint":
-        learner.objective = objective_adjoint  # type: ignore[assignment]
-        return objective_adjoint
-    return objective
+    return settings("fast", gradient="forward" if mode == "forward" else "auto")
 
 
 def fast_eval(n_x: int, repeats: int, mode: str) -> dict[str, Any]:
     """One cold objective + gradient evaluation with the fast backend (K = {0,1,2})."""
+    from qlk.objective import objective
+
     warm_up()
-    objective = _objective_for(mode)
+    s = _settings_for(mode)
     t_setup, (mg, demos) = _timed(lambda: problem(n_x))
     theta = _init_theta()
     game = mg.game
-    s = settings("fast")
     from qlk.backends._order import _CACHE
 
     _CACHE.clear()  # the first evaluation includes building the dependency ordering
@@ -95,12 +85,12 @@ def learner(n_x: int, iters: int, mode: str) -> dict[str, Any]:
     from qlk.learner import fit_qlk
 
     warm_up()
-    _objective_for(mode)
+    s = _settings_for(mode)
     mg, demos = problem(n_x)
     stamps: list[float] = []
     t0 = time.perf_counter()
     fit = fit_qlk(
-        mg.game, demos, settings("fast"), rng=np.random.default_rng(INIT_SEED),
+        mg.game, demos, s, rng=np.random.default_rng(INIT_SEED),
         max_iter=iters, tol_grad=0.0, tol_obj=0.0,
         callback=lambda rec: stamps.append(time.perf_counter()),
     )  # fmt: skip
@@ -129,7 +119,9 @@ def reference_eval(n_x: int, tol: float) -> dict[str, Any]:
     results = {}
     for name in ("fast", "reference"):
         t, res = _timed(
-            lambda name=name: objective(mg.game, theta, demos, settings(name, tol=tol))
+            lambda name=name: objective(
+                mg.game, theta, demos, settings(name, tol=tol, gradient="forward")
+            )
         )
         out[f"seconds_{name}"] = t
         out[f"sweeps_{name}"] = [list(r) for r in res.hierarchy.sweeps]
