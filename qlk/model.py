@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from qlk.atomic import write_atomic
 from qlk.game import Game
 from qlk.hierarchy import QLKSettings
 from qlk.learner import FitResult
@@ -238,19 +238,8 @@ def model_from_fit(
 
 def save_model(path: str | os.PathLike[str], model: LearnedModel) -> Path:
     """Write ``model`` as JSON to ``path`` atomically (temp file + ``os.replace``)."""
-    path = Path(path)
     text = json.dumps(model.to_dict(), indent=1, allow_nan=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_atomic(path, text + "\n")
 
 
 def load_model(path: str | os.PathLike[str]) -> LearnedModel:

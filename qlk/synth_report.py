@@ -28,13 +28,13 @@ import io
 import json
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from qlk.atomic import write_atomic
 from qlk.fit import game_config
 from qlk.games import make_game
 from qlk.games.merge import MergeGame
@@ -61,19 +61,6 @@ STEP = 0.5  # [s] time per demonstration step
 
 _LABELS = {"qlk": "ql-k IRL (ours)", "pr2": "PR2-MaxEnt", "lf": "LF-MaxEnt"}
 _COLORS = {"qlk": "tab:blue", "pr2": "tab:orange", "lf": "tab:green"}
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _csv_bytes(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> bytes:
@@ -113,7 +100,7 @@ def _curves(result: SynthResult, alg: str) -> np.ndarray:
 def _savefig(fig: Any, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
-    _atomic_write(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
 
 
 def _plot_loglik(result: SynthResult, path: Path) -> None:
@@ -203,9 +190,9 @@ def write_demonstrations(result: SynthResult, out_dir: str | os.PathLike[str]) -
     if isinstance(wrapper, MergeGame):
         meta["merge_config"] = game_config(wrapper)
     paths = [out / "interactions.csv", out / "trajectories.csv", out / "extract.json"]
-    _atomic_write(paths[0], _csv_bytes(inter, DEMO_INTERACTION_COLUMNS))
-    _atomic_write(paths[1], _csv_bytes(traj, DEMO_TRAJECTORY_COLUMNS))
-    _atomic_write(paths[2], (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
+    write_atomic(paths[0], _csv_bytes(inter, DEMO_INTERACTION_COLUMNS))
+    write_atomic(paths[1], _csv_bytes(traj, DEMO_TRAJECTORY_COLUMNS))
+    write_atomic(paths[2], (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
     return paths
 
 
@@ -248,7 +235,7 @@ def write_report(result: SynthResult, out_dir: str | os.PathLike[str]) -> list[P
     files["confusion.csv"] = (conf_rows, _columns(conf_rows))
     for name, (rows, cols) in files.items():
         p = out / name
-        _atomic_write(p, _csv_bytes(rows, cols))
+        write_atomic(p, _csv_bytes(rows, cols))
         written.append(p)
     game = result.config.game
     for name, plot in ((f"loglik_{game}.png", _plot_loglik),

@@ -77,10 +77,10 @@ def _command(name: str, args: argparse.Namespace, options: tuple[tuple[str, str]
 def _record(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from bridge.data._atomic import write_bytes_atomic
     from bridge.data.record import Region, merge_region_mask, record_samples, samples_to_tracks
     from bridge.data.record import write_tracks as write
     from bridge.sim.connection import open_sumo
+    from qlk.atomic import write_atomic
     from sumo_scenarios.demand import HUMAN_VTYPE, STEP, sumo_args, write_routes
     from sumo_scenarios.registry import get
 
@@ -185,7 +185,7 @@ def _record(args: argparse.Namespace) -> int:
         from bridge.data.qlk_record import controlled_pairs_table
 
         table = controlled_pairs_table(samples, pairs, warmup=args.warmup)
-        write_bytes_atomic(
+        write_atomic(
             out_dir / "controlled_pairs.csv",
             table.to_csv(index=False, lineterminator="\n").encode(),
         )
@@ -196,7 +196,7 @@ def _record(args: argparse.Namespace) -> int:
             "weights": [list(w) for w in driver_model.model.weights],
             "controlled_pairs": len(table),
         }
-    write_bytes_atomic(
+    write_atomic(
         out_dir / "recording.json", (json.dumps(info, indent=2, sort_keys=True) + "\n").encode()
     )
     print(

@@ -38,9 +38,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bridge.data._atomic import write_bytes_atomic
 from bridge.data.extract import SPLITS, ExtractionReport, Interaction
 from bridge.data.pairs import PairingConfig
+from qlk.atomic import write_atomic
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.game import Game
 from qlk.games.merge import MergeConfig, MergeGrid
@@ -212,11 +212,11 @@ def write_extraction(
         if traj_parts
         else pd.DataFrame(columns=list(TRAJECTORY_COLUMNS))
     )
-    p_int = write_bytes_atomic(
+    p_int = write_atomic(
         out / "interactions.csv",
         inter.to_csv(index=False, float_format="%.4f", lineterminator="\n").encode(),
     )
-    p_traj = write_bytes_atomic(
+    p_traj = write_atomic(
         out / "trajectories.csv",
         traj.to_csv(index=False, float_format="%.4f", lineterminator="\n").encode(),
     )
@@ -241,7 +241,7 @@ def write_extraction(
         },
         "provenance": provenance or {},
     }
-    p_meta = write_bytes_atomic(
+    p_meta = write_atomic(
         out / "extract.json", (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
     )
     return p_int, p_traj, p_meta

@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bridge.data._atomic import write_bytes_atomic
 from bridge.data.tracks import FRAME_PERIOD_MS, RAW_COLUMNS
+from qlk.atomic import write_atomic
 
 __all__ = [
     "SAMPLE_COLUMNS",
@@ -400,4 +400,4 @@ def write_tracks(tracks: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     data = _format(tracks).encode()
     if Path(path).name.endswith(".gz"):
         data = gzip.compress(data, compresslevel=9, mtime=0)
-    return write_bytes_atomic(path, data)
+    return write_atomic(path, data)

@@ -1,0 +1,56 @@
+"""Atomic file writes: the one implementation used by qlk and bridge.
+
+A file is written to a temporary file in its own directory and renamed over the target with
+``os.replace``, so that readers see either the old file or the complete new one, never a
+half-written file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["write_atomic"]
+
+
+def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, fsync: bool = True) -> Path:
+    """Write ``data`` (bytes, or text encoded as UTF-8) to ``path`` atomically.
+
+    Creates the parent directory. The file gets the usual permissions (``0o666`` minus the
+    umask), not the ``0o600`` of :func:`tempfile.mkstemp`.
+
+    Args:
+        path: the target file.
+        data: the content; ``str`` is written as UTF-8 without newline translation.
+        fsync: flush the content to disk before the rename.
+
+    Returns:
+        The written path.
+
+    Raises:
+        TypeError: if ``data`` is neither bytes nor str.
+    """
+    if isinstance(data, str):
+        payload = data.encode("utf-8")
+    elif isinstance(data, bytes | bytearray | memoryview):
+        payload = bytes(data)
+    else:
+        raise TypeError(f"data: expected bytes or str, got {type(data).__name__}")
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(payload)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
