@@ -76,23 +76,7 @@ VEHICLE_TYPES: frozenset[str] = frozenset({"car", "truck", "bus"})
 VULNERABLE_TYPES: frozenset[str] = frozenset({"pedestrian/bicycle", "pedestrian", "bicycle"})
 """Known agent types that are kept out of merge pairs (not an error)."""
 
-TRACK_FRAME_COLUMNS: tuple[str, ...] = (
-    "source",
-    "case_id",
-    "track_id",
-    "frame_id",
-    "timestamp_ms",
-    "agent_type",
-    "x",
-    "y",
-    "vx",
-    "vy",
-    "psi_rad",
-    "length",
-    "width",
-    "is_vehicle",
-    "line",
-)
+TRACK_FRAME_COLUMNS: tuple[str, ...] = ("source", "case_id", *RAW_COLUMNS, "is_vehicle", "line")
 """Columns of the frame returned by the readers (``line`` = CSV line in ``source``)."""
 
 _MISSING = frozenset({"", "nan", "NaN", "NAN", "NA", "N/A", "null", "NULL", "None"})

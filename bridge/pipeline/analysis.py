@@ -22,7 +22,7 @@ import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bridge.pipeline.manifest import atomic_write_text
+from qlk.atomic import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -117,9 +117,9 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     import pandas as pd
 
     table, per_interaction, pooled = _analyse_runs(ctx)
-    atomic_write_text(out / "table1_runs.csv", _csv(table))
-    atomic_write_text(out / "analysis.csv", _csv(per_interaction))
-    atomic_write_text(out / "table1_pooled.csv", _csv(pooled))
+    write_atomic(out / "table1_runs.csv", _csv(table))
+    write_atomic(out / "analysis.csv", _csv(per_interaction))
+    write_atomic(out / "table1_pooled.csv", _csv(pooled))
     extract = ctx.stage_dir("extract")
     inter = pd.read_csv(extract / "interactions.csv")
     test_ids = sorted(int(i) for i in inter.loc[inter["split"] == "test", "interaction_id"])
@@ -131,5 +131,5 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     sim = ctx.config.simulation
     ex = example_frame(pd.read_csv(extract / "trajectories.csv"), steps, test_ids[k],
                        seed=sim.seeds[0], demand=sim.demand[0])
-    atomic_write_text(out / "example.csv", _csv(ex))
+    write_atomic(out / "example.csv", _csv(ex))
     ctx.log(f"analyse: {len(table)} runs scored; example interaction {test_ids[k]}")

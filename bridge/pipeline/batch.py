@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bridge.pipeline.manifest import atomic_write_text
+from qlk.atomic import write_atomic
 
 __all__ = [
     "DONE_MARKER",
@@ -440,9 +440,9 @@ def collect_tables(runs_dir: str | Path, specs: Sequence[RunSpec], out_dir: str 
                 for row in reader:
                     rows.append({**row, **key})
     for name, (cols, rows) in tables.items():
-        atomic_write_text(out_dir / "tables" / f"{name}.csv",
+        write_atomic(out_dir / "tables" / f"{name}.csv",
                           _csv_text([*KEY_COLUMNS, *cols], rows))
-    atomic_write_text(out_dir / "runs.csv",
+    write_atomic(out_dir / "runs.csv",
                       _csv_text([*KEY_COLUMNS, "status", "error", "wall_s"], summary))
     return tuple(sorted(tables))
 
@@ -503,7 +503,7 @@ def run_batch(
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     _cleanup_stale(runs_dir)
-    atomic_write_text(out_dir / "batch.json", json.dumps(
+    write_atomic(out_dir / "batch.json", json.dumps(
         {"runs": [s.to_dict() for s in specs], "backend": backend, "workers": workers},
         indent=2, sort_keys=True) + "\n")
     todo = [s for s in specs if not resume or run_status(runs_dir, s) != "done"]

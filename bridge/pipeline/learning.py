@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bridge.pipeline.manifest import atomic_write_text
+from qlk.atomic import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from pathlib import Path
@@ -131,4 +131,4 @@ def learn_stage(ctx: Context, out: Path) -> None:
     for name, rows in (("history.csv", history), ("restarts.csv", summary)):
         buf = io.StringIO()
         pd.DataFrame(rows).to_csv(buf, index=False, lineterminator="\n")
-        atomic_write_text(out / name, buf.getvalue())
+        write_atomic(out / name, buf.getvalue())

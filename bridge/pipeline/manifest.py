@@ -33,8 +33,6 @@ from qlk.atomic import write_atomic
 __all__ = [
     "MANIFEST_NAME",
     "Manifest",
-    "atomic_write_bytes",
-    "atomic_write_text",
     "hash_path",
     "is_fresh",
     "read_manifest",
@@ -44,16 +42,6 @@ __all__ = [
 
 MANIFEST_NAME = "manifest.json"
 _CHUNK = 1 << 20  # [bytes] read size when hashing
-
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then replace)."""
-    write_atomic(path, data)
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write UTF-8 ``text`` to ``path`` atomically."""
-    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def _hash_file(path: Path, h: Any) -> None:
@@ -249,5 +237,5 @@ def write_manifest(
         outputs={rel: hash_path(stage_dir / rel) for rel in outputs},
         finished=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     )
-    atomic_write_text(stage_dir / MANIFEST_NAME, m.to_json())
+    write_atomic(stage_dir / MANIFEST_NAME, m.to_json())
     return m

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bridge.pipeline.manifest import atomic_write_bytes, atomic_write_text
+from qlk.atomic import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -71,12 +71,12 @@ def _save_fig(fig: Any, path: Path) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
     return path
 
 
 def _write_csv(df: pd.DataFrame, path: Path) -> Path:
-    atomic_write_text(path, df.to_csv(index=False, lineterminator="\n"))
+    write_atomic(path, df.to_csv(index=False, lineterminator="\n"))
     return path
 
 
@@ -324,7 +324,7 @@ def write_report(run_dir: str | os.PathLike[str], *, figures: bool = True,
     for name in ("interactions.csv", "runs.csv"):
         src = stages / "simulate" / ("tables" if name != "runs.csv" else "") / name
         if src.exists():
-            atomic_write_bytes(run / f"sim_{name}", src.read_bytes())
+            write_atomic(run / f"sim_{name}", src.read_bytes())
             files.append(run / f"sim_{name}")
 
     ex_path = stages / "analyse" / "example.csv"

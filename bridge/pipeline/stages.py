@@ -34,7 +34,8 @@ from pathlib import Path
 from typing import Any
 
 from bridge.pipeline.config import ExperimentConfig, load_config
-from bridge.pipeline.manifest import atomic_write_text, is_fresh, read_manifest, write_manifest
+from bridge.pipeline.manifest import is_fresh, read_manifest, write_manifest
+from qlk.atomic import write_atomic
 
 __all__ = [
     "STAGES",
@@ -120,7 +121,7 @@ def _network_run(ctx: Context, out: Path) -> None:
             raise FileNotFoundError(f"{sc.net}: the scenario's network is not built "
                                     f"(run qlk-sumo net build)")
         info[name] = {k: str(getattr(sc, k)) for k in ("net", "routes", "vtypes", "sumocfg")}
-    atomic_write_text(out / "network.json", json.dumps(info, indent=2, sort_keys=True) + "\n")
+    write_atomic(out / "network.json", json.dumps(info, indent=2, sort_keys=True) + "\n")
 
 
 def _recording_source(ctx: Context) -> Path:
@@ -189,7 +190,7 @@ def _report_run(ctx: Context, out: Path) -> None:
     from bridge.pipeline.report import write_report
 
     res = write_report(ctx.run_dir, figures=ctx.config.report.figures)
-    atomic_write_text(out / "files.txt",
+    write_atomic(out / "files.txt",
                       "".join(f"{p.relative_to(ctx.run_dir)}\n" for p in res.files))
     for note in res.skipped:
         ctx.log(f"report: skipped {note}")
@@ -332,7 +333,7 @@ def _write_config(config: ExperimentConfig, run_dir: Path) -> None:
     """Keep the experiment beside its results (``RUN/experiment.json``)."""
     import json
 
-    atomic_write_text(run_dir / "experiment.json",
+    write_atomic(run_dir / "experiment.json",
                       json.dumps(config.to_dict(), indent=2, sort_keys=True) + "\n")
 
 
