@@ -96,6 +96,35 @@ def run_others() -> list[dict[str, Any]]:
     return rows
 
 
+def _scale_row(axis: str, r: dict[str, Any]) -> dict[str, Any]:
+    work = r["n_states"] * r["n_joint_actions"]
+    return {
+        "axis": axis, "n_states": r["n_states"], "n_joint_actions": r["n_joint_actions"],
+        "mode": r["mode"], "seconds_cold": r["seconds_cold"],
+        "seconds_first": r["seconds_first"], "peak_memory_gib": r["peak_memory_gib"],
+        "us_per_state": 1e6 * r["seconds_cold"] / r["n_states"],
+        "ns_per_state_joint_action": 1e9 * r["seconds_cold"] / work,
+    }  # fmt: skip
+
+
+def growth_exponent(rows: list[dict[str, Any]], axis: str, mode: str) -> float:
+    """Largest log-log slope ``d log(seconds) / d log(size)`` between consecutive sizes.
+
+    ``size`` is the number of states (``axis="states"``) or of joint actions; 1.0 is linear
+    growth. The largest local slope (not a fit over all sizes) so that a super-linear
+    step between two sizes cannot hide behind fixed costs at the small ones.
+    """
+    key = "n_states" if axis == "states" else "n_joint_actions"
+    pts = sorted(
+        (r[key], r["seconds_cold"]) for r in rows if r["axis"] == axis and r["mode"] == mode
+    )
+    slopes = [
+        float(np.log(t1 / t0) / np.log(n1 / n0))
+        for (n0, t0), (n1, t1) in zip(pts, pts[1:], strict=False) if n1 > n0
+    ]  # fmt: skip
+    return max(slopes) if slopes else float("nan")
+
+
 def main(argv: list[str]) -> int:
     """Run the benchmark (see the module docstring)."""
     if "--only-others" in argv:
@@ -105,6 +134,7 @@ def main(argv: list[str]) -> int:
     smoke = "--smoke" in argv  # tiny sizes: checks the plumbing only, figures meaningless
     big, small = (12, 8) if smoke else (50, 10)
     sizes = (8, 10) if smoke else (16, 32) + (() if quick else (100,))
+    acc_sizes = (3,) if smoke else (3, 7) + (() if quick else (9,))
     t_start = time.perf_counter()
     print("qlk-sumo benchmark: merge grid, K = {0, 1, 2}, both agents, lse, tol 1e-10")
     print("modes: adjoint = shipped path (objective, backend 'fast', gradient 'auto' = adjoint);")
@@ -148,19 +178,22 @@ def main(argv: list[str]) -> int:
         checks.append(measured)
     write_csv("reference_measured.csv", checks)
 
-    print("(5) scaling (forward and adjoint)")
+    print("(5) scaling in states, then in joint actions (both modes, median of 2 after a first)")
     scale_rows = []
     for n_x in sorted({*sizes, big}):
-        for m in ("forward", "adjoint"):
-            r = ev[m] if n_x == big else run(
-                "fast_eval", n_x=n_x, repeats=2 if n_x < 100 else 1, mode=m
+        for m in MODES:
+            r = ev[m] if n_x == big else run("fast_eval", n_x=n_x, repeats=3, mode=m)
+            scale_rows.append(_scale_row("states", r))
+    for n_acc in sorted({*acc_sizes, 5}):
+        for m in MODES:
+            r = ev[m] if n_acc == 5 else run(
+                "fast_eval", n_x=big, repeats=3, mode=m, n_acc=n_acc
             )
-            scale_rows.append({
-                "n_states": r["n_states"], "mode": m, "seconds_cold": r["seconds_cold"],
-                "seconds_first": r["seconds_first"], "peak_memory_gib": r["peak_memory_gib"],
-                "us_per_state": 1e6 * r["seconds_cold"] / r["n_states"],
-            })
+            scale_rows.append(_scale_row("joint_actions", r))
     write_csv("scaling.csv", scale_rows)
+    exponent = {
+        axis: growth_exponent(scale_rows, axis, "adjoint") for axis in ("states", "joint_actions")
+    }
 
     write_csv("summary.csv", [{
         "mode": m, "n_states": ev[m]["n_states"], "seconds_cold": ev[m]["seconds_cold"],
@@ -179,6 +212,8 @@ def main(argv: list[str]) -> int:
     print(f"speedup_vs_reference_forward={speedup['forward']:.1f}")
     print(f"seconds_per_learner_iteration_forward={ln['forward']['median']:.3f}")
     print(f"peak_memory_gib_forward={ev['forward']['peak_memory_gib']:.3f}")
+    print(f"state_scaling_exponent={exponent['states']:.3f}")
+    print(f"action_scaling_exponent={exponent['joint_actions']:.3f}")
     print(f"speedup_vs_reference={speedup['adjoint']:.1f}")
     print(f"seconds_per_learner_iteration={ln['adjoint']['median']:.3f}")
     print(f"bandwidth_fraction={bw['value_fraction']:.3f}")
@@ -248,12 +283,15 @@ def _table(
     for m in MODES:
         row(f"(4) {m}: peak memory (ru_maxrss), {big}", f"{ev[m]['peak_memory_gib']:.2f} GiB")
     for r in scale_rows:
-        row(f"(5) {r['mode']}: {r['n_states']:,} states",
-            f"{r['seconds_cold']:.2f} s, {r['us_per_state']:.2f} us/state, "
+        row(f"(5) {r['mode']}: {r['n_states']:,} states x {r['n_joint_actions']} joint actions",
+            f"{r['seconds_cold']:.2f} s (first {r['seconds_first']:.2f} s), "
+            f"{r['us_per_state']:.2f} us/state, "
+            f"{r['ns_per_state_joint_action']:.1f} ns/(state x joint action), "
             f"{r['peak_memory_gib']:.2f} GiB")
-    for m in ("forward", "adjoint"):
-        per = np.array([r["us_per_state"] for r in scale_rows if r["mode"] == m])
-        row(f"(5) {m}: us/state max/min over sizes", f"{per.max() / per.min():.2f}")
+    for m in MODES:
+        for axis in ("states", "joint_actions"):
+            row(f"(5) {m}: largest log-log growth exponent in {axis.replace('_', ' ')} "
+                "(1 = linear)", f"{growth_exponent(scale_rows, axis, m):.2f}")
 
 
 if __name__ == "__main__":

@@ -17,16 +17,27 @@ MAX_STEPS = 30
 SEED = 2021
 
 
-def merge_config(n_x: int) -> MergeConfig:
+def merge_config(n_x: int, n_acc: int = 5) -> MergeConfig:
     """The merge grid with ``n_x`` longitudinal cells per car (``n_x = 50``: the paper's).
 
     States ``n_x * 4 * n_x * 5 * 5``: 16 -> 25,600, 32 -> 102,400, 50 -> 250,000,
     100 -> 1,000,000 (a finer/longer road: same 1.5 m cells, more of them).
+
+    ``n_acc`` (odd) accelerations ``6 j`` m/s^2, ``|j| <= n_acc // 2``, for both cars:
+    joint actions ``2 n_acc * n_acc`` (3 -> 18, 5 -> 50 (the paper's), 7 -> 98, 9 -> 162).
+    The states stay the same; only the action sets grow (a compute-scaling knob: the
+    larger sets are not physically plausible accelerations).
     """
-    if n_x == 50:
+    if n_acc < 1 or n_acc % 2 == 0:
+        raise ValueError(f"n_acc: expected an odd number >= 1, got {n_acc}")
+    acc = tuple(6.0 * j for j in range(-(n_acc // 2), n_acc // 2 + 1))
+    if n_x == 50 and n_acc == 5:
         return MergeConfig()
-    x_min = -1.5 * round(0.8 * n_x)
-    return MergeConfig(n_x1=n_x, n_x2=n_x, x1_min=x_min, x2_min=x_min, name=f"merge-{n_x}")
+    x_min = -1.5 * round(0.8 * n_x) if n_x != 50 else MergeConfig().x1_min
+    return MergeConfig(
+        n_x1=n_x, n_x2=n_x, x1_min=x_min, x2_min=x_min, accelerations=acc,
+        name=f"merge-{n_x}-a{n_acc}",
+    )  # fmt: skip
 
 
 def settings(backend: str, tol: float = 1e-10, gradient: str = "auto") -> QLKSettings:
@@ -39,9 +50,9 @@ def settings(backend: str, tol: float = 1e-10, gradient: str = "auto") -> QLKSet
                        gradient=gradient)  # fmt: skip
 
 
-def problem(n_x: int) -> tuple[MergeGame, list[Demonstration]]:
+def problem(n_x: int, n_acc: int = 5) -> tuple[MergeGame, list[Demonstration]]:
     """The merge game and ``N_DEMOS`` demonstrations of ql-k agents at ``TRUE_THETA``."""
-    mg = make_merge_game(merge_config(n_x))
+    mg = make_merge_game(merge_config(n_x, n_acc))
     rng = np.random.default_rng(SEED)
     truth = solve_hierarchy(mg.game, TRUE_THETA, settings("fast"), gradients=False)
     demos = []

@@ -49,13 +49,18 @@ def _settings_for(mode: str) -> QLKSettings:
     return settings("fast", gradient="forward" if mode == "forward" else "auto")
 
 
-def fast_eval(n_x: int, repeats: int, mode: str) -> dict[str, Any]:
-    """One cold objective + gradient evaluation with the fast backend (K = {0,1,2})."""
+def fast_eval(n_x: int, repeats: int, mode: str, n_acc: int = 5) -> dict[str, Any]:
+    """Cold objective + gradient evaluations with the fast backend (K = {0,1,2}).
+
+    The first evaluation also builds the dependency ordering (its cache is cleared);
+    ``seconds_cold`` is the median of the ``repeats - 1`` evaluations after it (each cold:
+    no warm start), or the first one if ``repeats == 1``.
+    """
     from qlk.objective import objective
 
     warm_up()
     s = _settings_for(mode)
-    t_setup, (mg, demos) = _timed(lambda: problem(n_x))
+    t_setup, (mg, demos) = _timed(lambda: problem(n_x, n_acc))
     theta = _init_theta()
     game = mg.game
     from qlk.backends._order import _CACHE
@@ -68,6 +73,7 @@ def fast_eval(n_x: int, repeats: int, mode: str) -> dict[str, Any]:
         times.append(t)
     return {
         "n_states": game.n_states,
+        "n_joint_actions": int(np.prod(game.n_actions)),
         "mode": mode,
         "seconds_first": t_first,
         "seconds_cold": float(np.median(times[1:] if repeats > 1 else times)),
