@@ -36,6 +36,7 @@ import numpy as np
 from qlk.backends import _adjoint as KA
 from qlk.backends import _kernels as K
 from qlk.backends._order import get_ordering, get_reverse
+from qlk.backends._workspace import scratch
 from qlk.backends.fast import readonly
 from qlk.demonstration import Demonstration
 from qlk.game import Game
@@ -90,12 +91,16 @@ def _sources(
     levels: tuple[int, ...],
     coef: np.ndarray,
 ) -> dict[tuple[int, int], np.ndarray]:
-    """``g[(i, k)][s, a] = dJ/dQ_ik[s, a]`` from the demonstrations (step 2)."""
+    """``g[(i, k)][s, a] = dJ/dQ_ik[s, a]`` from the demonstrations (step 2).
+
+    The arrays are scratch buffers (:mod:`qlk.backends._workspace`), consumed (and
+    modified) by :func:`_backprop`.
+    """
     out: dict[tuple[int, int], np.ndarray] = {}
     for i in range(game.n_agents):
         lam = hier.rationality[i]
         for kk, k in enumerate(levels):
-            g = np.zeros((game.n_states, game.n_actions[i]))
+            g = scratch(f"adjoint.src.{i}.{k}", (game.n_states, game.n_actions[i]), zero=True)
             for d, demo in enumerate(demos):
                 if demo.n_steps == 0 or coef[d, i, kk] == 0.0:
                     continue
@@ -142,16 +147,22 @@ def _backprop(
                 )
                 grad[slices[i]] += game.features[i].T @ y
                 for m, j in enumerate(others):
-                    gpj = _marginal_adjoint(gpo, pis, m)
-                    pj = pis[m]
-                    gq = lam * pj * (gpj - np.sum(pj * gpj, axis=1, keepdims=True))
-                    g[(j, k - 1)] = g[(j, k - 1)] + gq if (j, k - 1) in g else gq
+                    gpj = readonly(np.ascontiguousarray(_marginal_adjoint(gpo, pis, m)))
+                    acc = g.get((j, k - 1))
+                    if acc is None:  # a buffer of this part (sources belong to one part)
+                        acc = scratch(f"adjoint.acc.{lam!r}.{j}.{k - 1}", gpj.shape)
+                        g[(j, k - 1)] = acc
+                        KA.softmax_adjoint(readonly(pis[m]), gpj, lam, acc, False)
+                    else:
+                        KA.softmax_adjoint(readonly(pis[m]), gpj, lam, acc, True)
         for i in range(game.n_agents):  # level 0: Q0 = R(s'_stationary) cont
             g0 = g.pop((i, 0), None)
             if g0 is None:
                 continue
-            w = (g0 * prep.cont[:, None]).ravel()
-            occ = np.bincount(prep.reflex_next[i].ravel(), weights=w, minlength=game.n_states)
+            g0 *= prep.cont[:, None]  # a buffer of this evaluation: modified in place
+            occ = np.bincount(
+                prep.reflex_next[i].ravel(), weights=g0.ravel(), minlength=game.n_states
+            )
             grad[slices[i]] += game.features[i].T @ occ
     return grad
 
@@ -196,7 +207,10 @@ def _level_adjoint(
     gamma: float,
     settings: QLKSettings,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Adjoint of one level: occupancy ``y[s]`` and ``dJ/dpi_others[s, b]`` (step 3)."""
+    """Adjoint of one level: occupancy ``y[s]`` and ``dJ/dpi_others[s, b]`` (step 3).
+
+    Both are scratch buffers, valid until the next call.
+    """
     from qlk.smoothmax import SmoothMax
 
     assert isinstance(smooth, SmoothMax)
@@ -210,8 +224,8 @@ def _level_adjoint(
         kind, param = 0, float(smooth.temperature)
     else:
         kind, param = 1, float(smooth.kappa)
-    bk = np.empty(n_s)
-    wts = np.empty((n_s, n_a))
+    bk = scratch("adjoint.bk", (n_s,))
+    wts = scratch("adjoint.wts", (n_s, n_a))
     K.backup(
         readonly(np.ascontiguousarray(q, dtype=np.float64)),
         readonly(np.ascontiguousarray(reward, dtype=np.float64)), cont, gamma, kind, param,
@@ -221,8 +235,8 @@ def _level_adjoint(
     pi = readonly(np.ascontiguousarray(pi_others, dtype=np.float64))
     g = readonly(np.ascontiguousarray(g, dtype=np.float64))
     wts_r = readonly(wts)
-    mu = np.empty((n_s, n_a))
-    y = np.empty(n_s)
+    mu = scratch("adjoint.mu", (n_s, n_a))
+    y = scratch("adjoint.y", (n_s,))
     order = get_ordering(ns_key, active)
     if order.suitable(n_s):
         fails = KA.wave_adjoint(
@@ -237,7 +251,7 @@ def _level_adjoint(
             )
     else:
         mu[:] = g
-        mu_new = np.empty_like(mu)
+        mu_new = scratch("adjoint.mu_new", (n_s, n_a))
         sweeps = 0
         while True:
             res = KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)
@@ -251,6 +265,6 @@ def _level_adjoint(
                     f"(residual {res:.3g} > tol {settings.tol:.3g})"
                 )
         KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)  # y(mu)
-    gpo = np.empty_like(pi_others, dtype=np.float64)
+    gpo = scratch("adjoint.gpo", pi_others.shape)
     KA.pi_adjoint(ns, readonly(mu), readonly(bk), cont, gpo)
     return y, gpo

@@ -22,7 +22,7 @@ from numba import njit, prange
 
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
 
-__all__ = ["adjoint_sweep", "build_reverse", "pi_adjoint", "wave_adjoint"]
+__all__ = ["adjoint_sweep", "build_reverse", "pi_adjoint", "softmax_adjoint", "wave_adjoint"]
 
 
 @njit(cache=True)
@@ -194,3 +194,25 @@ def pi_adjoint(
                 for a in range(n_a):
                     acc += mu[s, a] * bk[ns[s, a, b]]
             out[s, b] = acc
+
+
+@njit(parallel=True, cache=True)
+def softmax_adjoint(
+    p: np.ndarray, gp: np.ndarray, lam: float, out: np.ndarray, accumulate: bool
+) -> None:  # pragma: no cover
+    """``dJ/dQ[s, a] = lam p[s, a] (gp[s, a] - sum_a' p[s, a'] gp[s, a'])`` into ``out``.
+
+    The adjoint of ``p = softmax(lam Q)`` (eq. 4) for ``gp = dJ/dp``; added to ``out`` if
+    ``accumulate``, else written.
+    """
+    n_s, n_a = p.shape
+    for s in prange(n_s):
+        m = 0.0
+        for a in range(n_a):
+            m += p[s, a] * gp[s, a]
+        for a in range(n_a):
+            v = lam * p[s, a] * (gp[s, a] - m)
+            if accumulate:
+                out[s, a] += v
+            else:
+                out[s, a] = v
