@@ -86,6 +86,42 @@ def fast_eval(n_x: int, repeats: int, mode: str, n_acc: int = 5) -> dict[str, An
     }
 
 
+def scaling(sizes: list[list[int]], mode: str, rounds: int) -> dict[str, Any]:
+    """Cold evaluations of several grids in one process, interleaved round-robin.
+
+    ``sizes`` lists ``[n_x, n_acc]`` pairs. Every problem is built and evaluated once (its
+    ordering is built then) before ``rounds`` rounds that evaluate each problem once in
+    turn; the medians per problem are therefore taken under the same machine conditions
+    (the 2 shared cores of this VM vary by up to ~30% between minutes), and ratios between
+    sizes are ratios of runs in the same process.
+    """
+    from qlk.objective import objective
+
+    warm_up()
+    s = _settings_for(mode)
+    theta = _init_theta()
+    problems = [problem(n_x, n_acc) for n_x, n_acc in sizes]
+    for mg, demos in problems:
+        objective(mg.game, theta, demos, s)
+    times: list[list[float]] = [[] for _ in problems]
+    for _ in range(rounds):
+        for j, (mg, demos) in enumerate(problems):
+            times[j].append(_timed(lambda mg=mg, demos=demos: objective(
+                mg.game, theta, demos, s))[0])  # fmt: skip
+    return {
+        "mode": mode,
+        "rows": [
+            {
+                "n_x": n_x, "n_acc": n_acc, "n_states": mg.game.n_states,
+                "n_joint_actions": int(np.prod(mg.game.n_actions)),
+                "seconds": t, "seconds_median": float(np.median(t)),
+            }
+            for (n_x, n_acc), (mg, _), t in zip(sizes, problems, times, strict=True)
+        ],
+        "peak_memory_gib_all_problems": _maxrss_gib(),
+    }  # fmt: skip
+
+
 def learner(n_x: int, iters: int, mode: str) -> dict[str, Any]:
     """A gradient-ascent learner run (warm starts): seconds per iteration."""
     from qlk.learner import fit_qlk
@@ -276,12 +312,11 @@ def sweep_bandwidth(n_x: int) -> dict[str, Any]:
     gargs = (ns, pi, dpi, True, bk, ext, cont, wts, 0.9, dr, dq, dq2, ext2, 64)
     t_grad = _median(lambda: K.grad_sweep(*gargs), 7)
     order = get_ordering(ns, cont > 0)
-    oa = (order.mptr, order.members, order.cyclic, order.level_ptr, order.comp_order)
     t_wave_v = _median(lambda: wave_value(
-        ns, pi, reward, cont, 0.9, 0, 1.0, *oa, False, 1e-11, 10_000, q, bk), 5)  # fmt: skip
+        order, pi, reward, cont, 0.9, 0, 1.0, False, 1e-11, 10_000, q, bk), 5)  # fmt: skip
     t_wave_g = _median(
         lambda: wave_grad(
-            ns, pi, dpi, True, bk, cont, wts, 0.9, dr, *oa, False, 1e-11, 10_000, dq, ext
+            order, pi, dpi, True, bk, cont, wts, 0.9, dr, False, 1e-11, 10_000, dq, ext
         ),
         3,
     )
@@ -330,6 +365,7 @@ def _median(f: Callable[[], Any], n: int) -> float:
 
 TASKS: dict[str, Callable[..., dict[str, Any]]] = {
     "fast_eval": fast_eval,
+    "scaling": scaling,
     "learner": learner,
     "reference_eval": reference_eval,
     "reference_estimate": reference_estimate,

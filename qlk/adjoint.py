@@ -231,17 +231,21 @@ def _level_adjoint(
         readonly(np.ascontiguousarray(reward, dtype=np.float64)), cont, gamma, kind, param,
         bk, wts, True, 64,
     )  # fmt: skip
-    rev = get_reverse(ns_key, active)
     pi = readonly(np.ascontiguousarray(pi_others, dtype=np.float64))
     g = readonly(np.ascontiguousarray(g, dtype=np.float64))
     wts_r = readonly(wts)
     mu = scratch("adjoint.mu", (n_s, n_a))
     y = scratch("adjoint.y", (n_s,))
+    gpo = scratch("adjoint.gpo", pi_others.shape)
     order = get_ordering(ns_key, active)
-    if order.suitable(n_s):
+    if order.suitable(n_s):  # in the ordering's solve order (see qlk.backends._order)
+        perm = order.perm
+        rev = get_reverse(order.table, active[perm])
+        pi_p = scratch("adjoint.pi_p", pi.shape)
+        KA.gather_rows(pi, perm, pi_p)
         fails = KA.wave_adjoint(
-            *rev, pi, g, cont, wts_r, gamma, order.mptr, order.members, order.cyclic,
-            order.level_ptr, order.comp_order, settings.tol * (1.0 - gamma),
+            *rev, readonly(pi_p), g, cont, wts_r, gamma, perm, order.level_ptr,
+            order.comp_ptr, order.comp_cyclic, settings.tol * (1.0 - gamma),
             settings.max_sweeps, mu, y,
         )  # fmt: skip
         if fails:
@@ -249,22 +253,26 @@ def _level_adjoint(
                 f"objective_adjoint: adjoint not converged in {fails} cyclic components "
                 f"after {settings.max_sweeps} inner sweeps"
             )
-    else:
-        mu[:] = g
-        mu_new = scratch("adjoint.mu_new", (n_s, n_a))
-        sweeps = 0
-        while True:
-            res = KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)
-            mu, mu_new = mu_new, mu
-            sweeps += 1
-            if res <= settings.tol:
-                break
-            if sweeps >= settings.max_sweeps:
-                raise RuntimeError(
-                    f"objective_adjoint: adjoint not converged after {sweeps} sweeps "
-                    f"(residual {res:.3g} > tol {settings.tol:.3g})"
-                )
-        KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)  # y(mu)
-    gpo = scratch("adjoint.gpo", pi_others.shape)
-    KA.pi_adjoint(ns, readonly(mu), readonly(bk), cont, gpo)
+        bk_p = scratch("adjoint.bk_p", (n_s,))
+        KA.gather_rows(bk, perm, bk_p)
+        KA.pi_adjoint(order.table, perm, readonly(mu), readonly(bk_p), cont, gpo)
+        return y, gpo
+    rev = get_reverse(ns_key, active)
+    mu[:] = g
+    mu_new = scratch("adjoint.mu_new", (n_s, n_a))
+    sweeps = 0
+    while True:
+        res = KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)
+        mu, mu_new = mu_new, mu
+        sweeps += 1
+        if res <= settings.tol:
+            break
+        if sweeps >= settings.max_sweeps:
+            raise RuntimeError(
+                f"objective_adjoint: adjoint not converged after {sweeps} sweeps "
+                f"(residual {res:.3g} > tol {settings.tol:.3g})"
+            )
+    KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)  # y(mu)
+    identity = np.arange(n_s, dtype=np.int64)
+    KA.pi_adjoint(ns, identity, readonly(mu), readonly(bk), cont, gpo)
     return y, gpo

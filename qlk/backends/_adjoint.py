@@ -22,7 +22,14 @@ from numba import njit, prange
 
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
 
-__all__ = ["adjoint_sweep", "build_reverse", "pi_adjoint", "softmax_adjoint", "wave_adjoint"]
+__all__ = [
+    "adjoint_sweep",
+    "build_reverse",
+    "gather_rows",
+    "pi_adjoint",
+    "softmax_adjoint",
+    "wave_adjoint",
+]
 
 
 @njit(cache=True)
@@ -105,96 +112,162 @@ def adjoint_sweep(
     return res_s.max() if n_s else 0.0
 
 
+@njit(cache=True)
+def _self_loop_adjoint(
+    rptr: np.ndarray,
+    rsa: np.ndarray,
+    rsb: np.ndarray,
+    pi_p: np.ndarray,
+    g: np.ndarray,
+    cont: np.ndarray,
+    wts: np.ndarray,
+    gamma: float,
+    perm: np.ndarray,
+    n: int,
+    mu_p: np.ndarray,
+    y: np.ndarray,
+) -> None:  # pragma: no cover
+    """The adjoint of a one-state cycle at position ``n`` in closed form (it is linear).
+
+    ``y = y_other + sum_self pi_e mu[n, a_e]`` with ``mu[n, a] = g[a] + f wts[a] y``
+    (``f = gamma cont``) gives ``y = (y_other + sum_self pi_e g[a_e]) /
+    (1 - f sum_self pi_e wts[a_e])``; the denominator is ``>= 1 - gamma`` for lse.
+    """
+    n_a = g.shape[1]
+    t = perm[n]
+    pi_flat = pi_p.reshape(-1)
+    mu_flat = mu_p.reshape(-1)
+    y_other = 0.0
+    s_g = 0.0
+    s_w = 0.0
+    for e in range(rptr[n], rptr[n + 1]):
+        fa = rsa[e]
+        pred = fa // n_a
+        pe = pi_flat[rsb[e]]
+        if pred == n:
+            a = fa - pred * n_a
+            s_g += pe * g[t, a]
+            s_w += pe * wts[t, a]
+        else:
+            y_other += pe * mu_flat[fa]
+    f = gamma * cont[t]
+    yt = (y_other + s_g) / (1.0 - f * s_w)
+    y[t] = yt
+    for a in range(n_a):
+        mu_p[n, a] = g[t, a] + f * yt * wts[t, a]
+
+
 @njit(parallel=True, cache=True)
 def wave_adjoint(
     rptr: np.ndarray,
     rsa: np.ndarray,
     rsb: np.ndarray,
-    pi: np.ndarray,
+    pi_p: np.ndarray,
     g: np.ndarray,
     cont: np.ndarray,
     wts: np.ndarray,
     gamma: float,
-    mptr: np.ndarray,
-    members: np.ndarray,
-    cyclic: np.ndarray,
+    perm: np.ndarray,
     level_ptr: np.ndarray,
-    comp_order: np.ndarray,
+    comp_ptr: np.ndarray,
+    comp_cyclic: np.ndarray,
     eps: float,
     max_inner: int,
-    mu: np.ndarray,
+    mu_p: np.ndarray,
     y: np.ndarray,
 ) -> int:  # pragma: no cover
     """Solve the adjoint component by component, deepest first; returns failures.
 
-    On exit ``mu`` is the adjoint and ``y = y(mu)`` the occupancy of every state.
-    Inactive states (depth 0, like active states whose successors are all inactive) are
-    visited after all active ones, since they only have predecessors.
+    Works in the solve order of :class:`qlk.backends._order.Ordering` (position ``n`` is
+    state ``perm[n]``): the reverse CSR is that of ``Ordering.table``, ``pi_p[n, b]`` and
+    the result ``mu_p[n, a]`` are in solve order; ``g``, ``cont``, ``wts`` and the
+    occupancy ``y[s]`` (every state, on exit) in state order. Inactive states (depth 0, like
+    active states whose successors are all inactive) are visited after all active ones,
+    since they only have predecessors.
     """
     n_a = g.shape[1]
     n_levels = level_ptr.size - 1
-    fails = np.zeros(comp_order.size, dtype=np.int64)
+    fails = 0
     for dd in range(n_levels):
         d = n_levels - 1 - dd
         for j in prange(level_ptr[d], level_ptr[d + 1]):
-            c = comp_order[j]
-            m0 = mptr[c]
-            m1 = mptr[c + 1]
-            if cont[members[m0]] == 0.0:
+            m0 = comp_ptr[j]
+            m1 = comp_ptr[j + 1]
+            cyc = comp_cyclic[j]
+            if cont[perm[m0]] == 0.0:
                 continue  # inactive (terminal) states are done after the loop
-            if cyclic[c]:
-                for m in range(m0, m1):
-                    t = members[m]
+            if cyc and m1 - m0 == 1:
+                _self_loop_adjoint(rptr, rsa, rsb, pi_p, g, cont, wts, gamma, perm, m0, mu_p, y)
+                continue
+            if cyc:
+                for n in range(m0, m1):
+                    t = perm[n]
                     for a in range(n_a):
-                        mu[t, a] = g[t, a]
+                        mu_p[n, a] = g[t, a]
             it = 0
             done = False
             while it < max_inner:
                 it += 1
                 delta = 0.0
-                for m in range(m0, m1):
-                    t = members[m]
-                    yt = _occupancy(rptr, rsa, rsb, pi, mu, t)
+                for n in range(m0, m1):
+                    t = perm[n]
+                    yt = _occupancy(rptr, rsa, rsb, pi_p, mu_p, n)
                     y[t] = yt
                     f = gamma * cont[t] * yt
                     for a in range(n_a):
                         v = g[t, a] + f * wts[t, a]
-                        if cyclic[c]:
-                            diff = abs(v - mu[t, a])
+                        if cyc:
+                            diff = abs(v - mu_p[n, a])
                             if not diff <= delta:
                                 delta = diff if diff == diff else np.inf
-                        mu[t, a] = v
-                if not cyclic[c] or delta <= eps:
+                        mu_p[n, a] = v
+                if not cyc or delta <= eps:
                     done = True
                     break
             if not done:
-                fails[j] = 1
-            elif cyclic[c]:  # y consistent with the final mu of the component
-                for m in range(m0, m1):
-                    t = members[m]
-                    y[t] = _occupancy(rptr, rsa, rsb, pi, mu, t)
-    for t in prange(g.shape[0]):  # inactive states last: every active state precedes them
+                fails += 1
+            elif cyc:  # y consistent with the final mu of the component
+                for n in range(m0, m1):
+                    y[perm[n]] = _occupancy(rptr, rsa, rsb, pi_p, mu_p, n)
+    for n in prange(perm.size):  # inactive states last: every active state precedes them
+        t = perm[n]
         if cont[t] == 0.0:
-            y[t] = _occupancy(rptr, rsa, rsb, pi, mu, t)
+            y[t] = _occupancy(rptr, rsa, rsb, pi_p, mu_p, n)
             for a in range(n_a):
-                mu[t, a] = g[t, a]
-    return int(fails.sum())
+                mu_p[n, a] = g[t, a]
+    return fails
+
+
+@njit(parallel=True, cache=True)
+def gather_rows(src: np.ndarray, perm: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """``out[n] = src[perm[n]]`` (rows of a 2-D array, or entries of a 1-D one)."""
+    for n in prange(perm.size):
+        out[n] = src[perm[n]]
 
 
 @njit(parallel=True, cache=True)
 def pi_adjoint(
-    ns: np.ndarray, mu: np.ndarray, bk: np.ndarray, cont: np.ndarray, out: np.ndarray
+    table: np.ndarray,
+    perm: np.ndarray,
+    mu_p: np.ndarray,
+    bk_p: np.ndarray,
+    cont: np.ndarray,
+    out: np.ndarray,
 ) -> None:  # pragma: no cover
-    """``out[s, b] = sum_a mu[s, a] bk[ns[s, a, b]]`` (active ``s``; 0 otherwise): dJ/dpi_others."""
-    n_s, n_a, n_b = ns.shape
-    for s in prange(n_s):
+    """``dJ/dpi_others``: ``out[s, b] = sum_a mu[s, a] bk[ns[s, a, b]]`` (active ``s``; else 0).
+
+    ``table``, ``mu_p`` and ``bk_p`` in the solve order ``perm`` (position ``n`` = state
+    ``perm[n]``; the identity for the caller's own order), ``cont`` and ``out`` in state order.
+    """
+    n_s, n_a, n_b = table.shape
+    for n in prange(n_s):
+        s = perm[n]
         for b in range(n_b):
             acc = 0.0
             if cont[s] != 0.0:
                 for a in range(n_a):
-                    acc += mu[s, a] * bk[ns[s, a, b]]
+                    acc += mu_p[n, a] * bk_p[table[n, a, b]]
             out[s, b] = acc
-
 
 @njit(parallel=True, cache=True)
 def softmax_adjoint(

@@ -29,6 +29,7 @@ from numba import njit, prange
 
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
 from qlk.backends._kernels import smooth_row
+from qlk.backends._workspace import scratch
 
 __all__ = ["Ordering", "get_ordering", "get_reverse", "wave_grad", "wave_value"]
 
@@ -145,7 +146,17 @@ def _depths(
 
 @dataclass(frozen=True)
 class Ordering:
-    """SCCs of one transition table grouped by depth (index arrays, all read-only)."""
+    """SCCs of one transition table grouped by depth, and the table in solve order.
+
+    The *solve order* lists the states component by component, components by depth (then
+    by their first state): position ``n`` holds state ``perm[n]``. The ordered kernels keep
+    their internal arrays (the backed-up values ``bk``, the gradient's ``ext``, the
+    adjoint ``mu``) in that order and read successors from :attr:`table`, which is relabelled
+    accordingly, so a depth's states are contiguous and their successors (a few depths
+    below) are near: the gathers stay in cache at any grid size. Inputs and outputs
+    (``q``, ``pi``, ``dq``, ...) keep the caller's state order (read and written via ``perm``).
+    All arrays are read-only.
+    """
 
     mptr: np.ndarray
     """``members[mptr[c]:mptr[c + 1]]`` are the states of component ``c`` ([n_comp + 1])."""
@@ -162,6 +173,16 @@ class Ordering:
     cyclic_states: np.ndarray
     """States of the cyclic components (the only ones an ordered pass leaves with a
     non-zero residual: every other state is evaluated once from final successors)."""
+    perm: np.ndarray
+    """Solve order: ``perm[n]`` is the state at position ``n`` ([S], int64)."""
+    comp_ptr: np.ndarray
+    """Positions ``comp_ptr[j]:comp_ptr[j + 1]`` of the ``j``-th component in solve order
+    (``j`` indexes :attr:`comp_order`: depth ``d`` is ``level_ptr[d] <= j < level_ptr[d + 1]``)."""
+    comp_cyclic: np.ndarray
+    """``cyclic`` in solve order: ``comp_cyclic[j] = cyclic[comp_order[j]]``."""
+    table: np.ndarray
+    """The transition table in solve order: ``table[n, a, b] = inv[ns[perm[n], a, b]]``
+    (``inv`` the inverse of ``perm``; same dtype as the table)."""
 
     @property
     def n_levels(self) -> int:
@@ -171,6 +192,20 @@ class Ordering:
     def suitable(self, n_states: int) -> bool:
         """Whether the ordered solve pays off: small components and wide wavefronts."""
         return self.largest <= 1024 and self.n_levels * 16 <= max(n_states, 16)
+
+
+@njit(parallel=True, cache=True)
+def _relabel(ns: np.ndarray, perm: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """``out[n, a, b] = inv[ns[perm[n], a, b]]`` without temporaries."""
+    n_s, n_a, n_b = ns.shape
+    inv = np.empty(n_s, dtype=np.int64)
+    for n in range(n_s):
+        inv[perm[n]] = n
+    for n in prange(n_s):
+        s = perm[n]
+        for a in range(n_a):
+            for b in range(n_b):
+                out[n, a, b] = inv[ns[s, a, b]]
 
 
 def _build(ns: np.ndarray, active: np.ndarray) -> Ordering:
@@ -184,10 +219,20 @@ def _build(ns: np.ndarray, active: np.ndarray) -> Ordering:
     level_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     sizes = np.diff(mptr)
     cyc_states = members[np.repeat(cyclic, sizes)].astype(np.int64)
+    lens = sizes[comp_order]
+    comp_ptr = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+    starts = mptr[:-1][comp_order]
+    perm = members[np.repeat(starts - comp_ptr[:-1], lens) + np.arange(comp_ptr[-1])]
+    perm = perm.astype(np.int64)
+    table = np.empty_like(ns)
+    _relabel(ns, perm, table)
+    comp_cyclic = cyclic[comp_order]
     out = Ordering(
-        mptr, members, cyclic, level_ptr, comp_order, int(sizes.max(initial=0)), cyc_states
-    )
-    for arr in (mptr, members, cyclic, level_ptr, comp_order, cyc_states):
+        mptr, members, cyclic, level_ptr, comp_order, int(sizes.max(initial=0)), cyc_states,
+        perm, comp_ptr, comp_cyclic, table,
+    )  # fmt: skip
+    for arr in (mptr, members, cyclic, level_ptr, comp_order, cyc_states, perm, comp_ptr,
+                comp_cyclic, table):  # fmt: skip
         arr.setflags(write=False)
     return out
 
@@ -262,9 +307,108 @@ _BLOCK = 32
 """Components per parallel task within one depth (temporaries are allocated per task)."""
 
 
+@njit(cache=True, inline="always")
+def _slope_row(
+    q: np.ndarray, s: int, kind: int, param: float, p: np.ndarray
+) -> float:  # pragma: no cover
+    """``sum_a dV/dQ[s, a] p[a]`` at the row ``q[s, :]`` (weights as ``smooth_weights_row``)."""
+    n_a = q.shape[1]
+    m = q[s, 0]
+    for a in range(1, n_a):
+        if q[s, a] > m:
+            m = q[s, a]
+    if kind == 0:
+        acc = 0.0
+        num = 0.0
+        for a in range(n_a):
+            e = np.exp((q[s, a] - m) / param)
+            acc += e
+            num += e * p[a]
+        return num / acc
+    if m <= 0.0:
+        return 0.0
+    acc = 0.0
+    for a in range(n_a):
+        r = q[s, a] / m
+        if r > 0.0:
+            acc += r**param
+    norm = acc ** (1.0 / param)
+    tot = 0.0
+    for a in range(n_a):
+        r = q[s, a] / m
+        if r > 0.0:
+            tot += (r / norm) ** (param - 1.0) * p[a]
+    return tot
+
+
+@njit(cache=True)
+def _value_self_loop(
+    table: np.ndarray,
+    perm: np.ndarray,
+    pi: np.ndarray,
+    reward: np.ndarray,
+    cont: np.ndarray,
+    gamma: float,
+    kind: int,
+    param: float,
+    n: int,
+    have_init: bool,
+    eps: float,
+    max_inner: int,
+    q: np.ndarray,
+    bkp: np.ndarray,
+) -> int:  # pragma: no cover
+    """A one-state cycle (e.g. both cars stopped) by Newton's method on its scalar backup.
+
+    With the successors other than the state itself final, ``Q[s, a] = c[a] + p[a] x`` for
+    the state's own ``x = bk[s]`` (``p[a]`` = probability of staying), so the fixed point is
+    the root of ``F(x) = x - reward - gamma V(c + p x)``. ``F`` is increasing
+    (``F' = 1 - gamma sum_a dV/dQ_a p_a >= 1 - gamma |A|^(1/kappa) > 0`` under the
+    contraction condition) and concave (``V`` is convex), so Newton converges from any
+    start, monotonically after the first step, and quadratically: a few steps instead of
+    the ~20-180 sweeps of the fixed-point iteration. Stops when the change of ``Q`` is
+    ``<= eps``; returns the steps (-1: not converged in ``max_inner``).
+    """
+    n_a = table.shape[1]
+    n_b = table.shape[2]
+    s = perm[n]
+    c = np.zeros(n_a)
+    p = np.zeros(n_a)
+    p_max = 0.0
+    for a in range(n_a):
+        for b in range(n_b):
+            sp = table[n, a, b]
+            if sp == n:
+                p[a] += pi[s, b]
+            else:
+                c[a] += pi[s, b] * bkp[sp]
+        if p[a] > p_max:
+            p_max = p[a]
+    f = gamma * cont[s]
+    x = reward[s] + f * smooth_row(q, s, kind, param) if have_init else reward[s]
+    it = 0
+    while it < max_inner:
+        it += 1
+        for a in range(n_a):
+            q[s, a] = c[a] + p[a] * x
+        resid = x - reward[s] - f * smooth_row(q, s, kind, param)
+        step = resid / (1.0 - f * _slope_row(q, s, kind, param, p))
+        x -= step
+        change = abs(step) * p_max
+        if not change <= eps and change == change:
+            continue
+        for a in range(n_a):
+            q[s, a] = c[a] + p[a] * x
+        bkp[n] = reward[s] + f * smooth_row(q, s, kind, param)
+        return it if change == change else -1
+    bkp[n] = reward[s] + f * smooth_row(q, s, kind, param)
+    return -1
+
+
 @njit(cache=True)
 def _value_comp(
-    ns: np.ndarray,
+    table: np.ndarray,
+    perm: np.ndarray,
     pi: np.ndarray,
     reward: np.ndarray,
     cont: np.ndarray,
@@ -273,144 +417,249 @@ def _value_comp(
     param: float,
     m0: int,
     m1: int,
-    members: np.ndarray,
     cyc: bool,
     have_init: bool,
     eps: float,
     max_inner: int,
     q: np.ndarray,
-    bk: np.ndarray,
+    bkp: np.ndarray,
 ) -> int:  # pragma: no cover
-    """Solve the values of one component; returns inner iterations (-1: not converged)."""
-    n_a = ns.shape[1]
-    n_b = ns.shape[2]
+    """Solve the values of the component at positions ``m0:m1``.
+
+    ``bkp`` is in solve order, ``q`` in state order. Returns the inner iterations (-1: not
+    converged).
+    """
+    n_a = table.shape[1]
+    n_b = table.shape[2]
     if not cyc:
-        s = members[m0]
+        s = perm[m0]
         if cont[s] == 0.0:
             return 0
         for a in range(n_a):
             acc = 0.0
             for b in range(n_b):
-                acc += pi[s, b] * bk[ns[s, a, b]]
+                acc += pi[s, b] * bkp[table[m0, a, b]]
             q[s, a] = acc
-        bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
+        bkp[m0] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
         return 1
-    for m in range(m0, m1):
-        s = members[m]
+    if m1 - m0 == 1:
+        return _value_self_loop(
+            table, perm, pi, reward, cont, gamma, kind, param, m0, have_init, eps, max_inner,
+            q, bkp,
+        )  # fmt: skip
+    for n in range(m0, m1):
+        s = perm[n]
         if have_init:
-            bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
+            bkp[n] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
         else:
-            bk[s] = reward[s]
+            bkp[n] = reward[s]
     it = 0
     while it < max_inner:
         it += 1
         delta = 0.0
-        for m in range(m0, m1):
-            s = members[m]
+        for n in range(m0, m1):
+            s = perm[n]
             for a in range(n_a):
                 acc = 0.0
                 for b in range(n_b):
-                    acc += pi[s, b] * bk[ns[s, a, b]]
+                    acc += pi[s, b] * bkp[table[n, a, b]]
                 dd = abs(acc - q[s, a])
                 if not dd <= delta:
                     delta = dd if dd == dd else np.inf
                 q[s, a] = acc
-            bk[s] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
+            bkp[n] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
         if (it > 1 or have_init) and delta <= eps:
             return it
     return -1
 
 
 @njit(parallel=True, cache=True)
-def wave_value(
-    ns: np.ndarray,
+def _wave_value(
+    table: np.ndarray,
+    perm: np.ndarray,
+    level_ptr: np.ndarray,
+    comp_ptr: np.ndarray,
+    comp_cyclic: np.ndarray,
     pi: np.ndarray,
     reward: np.ndarray,
     cont: np.ndarray,
     gamma: float,
     kind: int,
     param: float,
-    mptr: np.ndarray,
-    members: np.ndarray,
-    cyclic: np.ndarray,
-    level_ptr: np.ndarray,
-    comp_order: np.ndarray,
     have_init: bool,
     eps: float,
     max_inner: int,
     q: np.ndarray,
     bk: np.ndarray,
-) -> tuple[int, int]:  # pragma: no cover
-    """Solve the value fixed point component by component in dependency order.
-
-    ``q`` holds the warm start on entry if ``have_init`` (used for cyclic components
-    only) and the solution on exit; ``bk[s] = reward[s] + gamma cont[s] V[s]`` on exit.
-    Returns ``(largest number of inner iterations, components not converged)``.
-    """
-    n_a = ns.shape[1]
-    n_comp = comp_order.size
-    iters = np.zeros(n_comp, dtype=np.int64)
-    for s in prange(ns.shape[0]):  # inactive states first: their successors read them
+    bkp: np.ndarray,
+    status: np.ndarray,
+) -> int:  # pragma: no cover
+    n_a = table.shape[1]
+    n_s = table.shape[0]
+    for n in prange(n_s):  # inactive states first: their predecessors read them
+        s = perm[n]
         if cont[s] == 0.0:
             for a in range(n_a):
                 q[s, a] = 0.0
-            bk[s] = reward[s]
+            bkp[n] = reward[s]
     for d in range(level_ptr.size - 1):
         lo = level_ptr[d]
         hi = level_ptr[d + 1]
         for blk in prange((hi - lo + _BLOCK - 1) // _BLOCK):
             for j in range(lo + blk * _BLOCK, min(hi, lo + (blk + 1) * _BLOCK)):
-                c = comp_order[j]
-                iters[j] = _value_comp(
-                    ns, pi, reward, cont, gamma, kind, param, mptr[c], mptr[c + 1], members,
-                    cyclic[c], have_init, eps, max_inner, q, bk,
+                status[j] = _value_comp(
+                    table, perm, pi, reward, cont, gamma, kind, param, comp_ptr[j],
+                    comp_ptr[j + 1], comp_cyclic[j], have_init, eps, max_inner, q, bkp,
                 )  # fmt: skip
-    return int(iters.max()) if n_comp else 0, int((iters < 0).sum())
+    for n in prange(n_s):
+        bk[perm[n]] = bkp[n]
+    fails = 0
+    for j in range(status.size):
+        if status[j] < 0:
+            fails += 1
+    return fails
+
+
+def wave_value(
+    order: Ordering,
+    pi: np.ndarray,
+    reward: np.ndarray,
+    cont: np.ndarray,
+    gamma: float,
+    kind: int,
+    param: float,
+    have_init: bool,
+    eps: float,
+    max_inner: int,
+    q: np.ndarray,
+    bk: np.ndarray,
+) -> int:
+    """Solve the value fixed point component by component in dependency order.
+
+    ``q[s, a]`` holds the warm start on entry if ``have_init`` (used for cyclic components
+    only) and the solution on exit; ``bk[s] = reward[s] + gamma cont[s] V[s]`` on exit
+    (both in state order). Returns the number of components not converged within
+    ``max_inner`` inner sweeps.
+    """
+    n_s = order.perm.size
+    bkp = scratch("order.bkp", (n_s,))
+    status = scratch("order.status", (order.comp_order.size,), np.int64)
+    return int(
+        _wave_value(
+            order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
+            reward, cont, gamma, kind, param, have_init, eps, max_inner, q, bk, bkp, status,
+        )  # fmt: skip
+    )
+
+
+@njit(cache=True)
+def _grad_self_loop(
+    table: np.ndarray,
+    perm: np.ndarray,
+    pi: np.ndarray,
+    dpi: np.ndarray,
+    has_dpi: bool,
+    bkp: np.ndarray,
+    cont: np.ndarray,
+    wts: np.ndarray,
+    gamma: float,
+    dreward: np.ndarray,
+    n: int,
+    dq: np.ndarray,
+    extp: np.ndarray,
+) -> int:  # pragma: no cover
+    """The gradient of a one-state cycle in closed form (the recursion is linear).
+
+    ``dq[s, a, :] = C[a, :] + P[a] ext[s, :]`` (``P[a]`` = probability of staying, ``C`` the
+    final successors' part) and ``ext[s, :] = dreward[s, :] + f sum_a wts[s, a] dq[s, a, :]``
+    give ``ext[s, :] = (dreward + f sum_a wts C) / (1 - f sum_a wts P)``, ``f = gamma cont``.
+    """
+    n_a = table.shape[1]
+    n_b = table.shape[2]
+    n_w = dreward.shape[1]
+    s = perm[n]
+    stay = np.zeros(n_a)
+    for a in range(n_a):
+        for w in range(n_w):
+            dq[s, a, w] = 0.0
+        for b in range(n_b):
+            sp = table[n, a, b]
+            p = pi[s, b]
+            if has_dpi:
+                bv = bkp[sp]
+                for w in range(n_w):
+                    dq[s, a, w] += dpi[s, b, w] * bv
+            if sp == n:
+                stay[a] += p
+            else:
+                for w in range(n_w):
+                    dq[s, a, w] += p * extp[sp, w]
+    f = gamma * cont[s]
+    denom = 1.0
+    for a in range(n_a):
+        denom -= f * wts[s, a] * stay[a]
+    for w in range(n_w):
+        acc = 0.0
+        for a in range(n_a):
+            acc += wts[s, a] * dq[s, a, w]
+        extp[n, w] = (dreward[s, w] + f * acc) / denom
+    for a in range(n_a):
+        for w in range(n_w):
+            dq[s, a, w] += stay[a] * extp[n, w]
+    return 1
 
 
 @njit(cache=True)
 def _grad_comp(
-    ns: np.ndarray,
+    table: np.ndarray,
+    perm: np.ndarray,
     pi: np.ndarray,
     dpi: np.ndarray,
     has_dpi: bool,
-    bk: np.ndarray,
+    bkp: np.ndarray,
     cont: np.ndarray,
     wts: np.ndarray,
     gamma: float,
     dreward: np.ndarray,
     m0: int,
     m1: int,
-    members: np.ndarray,
     cyc: bool,
     have_init: bool,
     eps: float,
     max_inner: int,
     dq: np.ndarray,
-    ext: np.ndarray,
+    extp: np.ndarray,
     tmp: np.ndarray,
     tot: np.ndarray,
 ) -> int:  # pragma: no cover
-    """Solve the gradient of one component; returns inner iterations (-1: not converged)."""
-    n_a = ns.shape[1]
-    n_b = ns.shape[2]
+    """Solve the gradient of the component at positions ``m0:m1``.
+
+    ``bkp`` and ``extp`` are in solve order, the rest in state order. Returns the inner
+    iterations (-1: not converged).
+    """
+    n_a = table.shape[1]
+    n_b = table.shape[2]
     n_w = dreward.shape[1]
+    if cyc and m1 - m0 == 1 and cont[perm[m0]] != 0.0:
+        return _grad_self_loop(
+            table, perm, pi, dpi, has_dpi, bkp, cont, wts, gamma, dreward, m0, dq, extp
+        )
     if cyc:
-        for m in range(m0, m1):
-            s = members[m]
+        for n in range(m0, m1):
+            s = perm[n]
             f = gamma * cont[s]
             for w in range(n_w):
                 acc = 0.0
                 if have_init and f != 0.0:
                     for a in range(n_a):
                         acc += wts[s, a] * dq[s, a, w]
-                ext[s, w] = dreward[s, w] + f * acc
+                extp[n, w] = dreward[s, w] + f * acc
     it = 0
     while it < max_inner:
         it += 1
         delta = 0.0
-        for m in range(m0, m1):
-            s = members[m]
+        for n in range(m0, m1):
+            s = perm[n]
             if cont[s] == 0.0:
                 continue
             for w in range(n_w):
@@ -419,15 +668,15 @@ def _grad_comp(
                 for w in range(n_w):
                     tmp[w] = 0.0
                 for b in range(n_b):
-                    sp = ns[s, a, b]
+                    sp = table[n, a, b]
                     p = pi[s, b]
                     if has_dpi:
-                        bv = bk[sp]
+                        bv = bkp[sp]
                         for w in range(n_w):
-                            tmp[w] += dpi[s, b, w] * bv + p * ext[sp, w]
+                            tmp[w] += dpi[s, b, w] * bv + p * extp[sp, w]
                     else:
                         for w in range(n_w):
-                            tmp[w] += p * ext[sp, w]
+                            tmp[w] += p * extp[sp, w]
                 g = wts[s, a]
                 for w in range(n_w):
                     if cyc:
@@ -438,15 +687,19 @@ def _grad_comp(
                     tot[w] += g * tmp[w]
             f = gamma * cont[s]
             for w in range(n_w):
-                ext[s, w] = dreward[s, w] + f * tot[w]
+                extp[n, w] = dreward[s, w] + f * tot[w]
         if not cyc or ((it > 1 or have_init) and delta <= eps):
             return it
     return -1
 
 
 @njit(parallel=True, cache=True)
-def wave_grad(
-    ns: np.ndarray,
+def _wave_grad(
+    table: np.ndarray,
+    perm: np.ndarray,
+    level_ptr: np.ndarray,
+    comp_ptr: np.ndarray,
+    comp_cyclic: np.ndarray,
     pi: np.ndarray,
     dpi: np.ndarray,
     has_dpi: bool,
@@ -455,35 +708,27 @@ def wave_grad(
     wts: np.ndarray,
     gamma: float,
     dreward: np.ndarray,
-    mptr: np.ndarray,
-    members: np.ndarray,
-    cyclic: np.ndarray,
-    level_ptr: np.ndarray,
-    comp_order: np.ndarray,
     have_init: bool,
     eps: float,
     max_inner: int,
     dq: np.ndarray,
     ext: np.ndarray,
-) -> tuple[int, int]:  # pragma: no cover
-    """Solve the linear gradient recursion (eq. 6-7) in dependency order at fixed ``Q``.
-
-    ``dq[s, a, w] = sum_b dpi[s, b, w] bk[s'] + pi[s, b] ext[s', w]`` with
-    ``ext[s, w] = dreward[s, w] + gamma cont[s] sum_a wts[s, a] dq[s, a, w]``. ``dq`` holds
-    the warm start on entry if ``have_init`` (cyclic components only), the solution on
-    exit; ``ext`` matches it on exit. Returns as :func:`wave_value`.
-    """
-    n_a = ns.shape[1]
+    bkp: np.ndarray,
+    extp: np.ndarray,
+    status: np.ndarray,
+) -> int:  # pragma: no cover
+    n_a = table.shape[1]
+    n_s = table.shape[0]
     n_w = dreward.shape[1]
-    n_comp = comp_order.size
-    iters = np.zeros(n_comp, dtype=np.int64)
-    for s in prange(ns.shape[0]):  # inactive states first: their successors read them
+    for n in prange(n_s):  # inactive states first: their predecessors read them
+        s = perm[n]
+        bkp[n] = bk[s]
         if cont[s] == 0.0:
             for a in range(n_a):
                 for w in range(n_w):
                     dq[s, a, w] = 0.0
             for w in range(n_w):
-                ext[s, w] = dreward[s, w]
+                extp[n, w] = dreward[s, w]
     for d in range(level_ptr.size - 1):
         lo = level_ptr[d]
         hi = level_ptr[d + 1]
@@ -491,9 +736,54 @@ def wave_grad(
             tmp = np.empty(n_w)
             tot = np.empty(n_w)
             for j in range(lo + blk * _BLOCK, min(hi, lo + (blk + 1) * _BLOCK)):
-                c = comp_order[j]
-                iters[j] = _grad_comp(
-                    ns, pi, dpi, has_dpi, bk, cont, wts, gamma, dreward, mptr[c], mptr[c + 1],
-                    members, cyclic[c], have_init, eps, max_inner, dq, ext, tmp, tot,
+                status[j] = _grad_comp(
+                    table, perm, pi, dpi, has_dpi, bkp, cont, wts, gamma, dreward,
+                    comp_ptr[j], comp_ptr[j + 1], comp_cyclic[j], have_init, eps, max_inner,
+                    dq, extp, tmp, tot,
                 )  # fmt: skip
-    return int(iters.max()) if n_comp else 0, int((iters < 0).sum())
+    for n in prange(n_s):
+        s = perm[n]
+        for w in range(n_w):
+            ext[s, w] = extp[n, w]
+    fails = 0
+    for j in range(status.size):
+        if status[j] < 0:
+            fails += 1
+    return fails
+
+
+def wave_grad(
+    order: Ordering,
+    pi: np.ndarray,
+    dpi: np.ndarray,
+    has_dpi: bool,
+    bk: np.ndarray,
+    cont: np.ndarray,
+    wts: np.ndarray,
+    gamma: float,
+    dreward: np.ndarray,
+    have_init: bool,
+    eps: float,
+    max_inner: int,
+    dq: np.ndarray,
+    ext: np.ndarray,
+) -> int:
+    """Solve the linear gradient recursion (eq. 6-7) in dependency order at fixed ``Q``.
+
+    ``dq[s, a, w] = sum_b dpi[s, b, w] bk[s'] + pi[s, b] ext[s', w]`` with
+    ``ext[s, w] = dreward[s, w] + gamma cont[s] sum_a wts[s, a] dq[s, a, w]``. ``dq`` holds
+    the warm start on entry if ``have_init`` (cyclic components only), the solution on
+    exit; ``ext`` matches it on exit (state order). Returns as :func:`wave_value`.
+    """
+    n_s = order.perm.size
+    n_w = dreward.shape[1]
+    bkp = scratch("order.bkp", (n_s,))
+    extp = scratch("order.extp", (n_s, n_w))
+    status = scratch("order.status", (order.comp_order.size,), np.int64)
+    return int(
+        _wave_grad(
+            order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
+            dpi, has_dpi, bk, cont, wts, gamma, dreward, have_init, eps, max_inner, dq, ext,
+            bkp, extp, status,
+        )  # fmt: skip
+    )

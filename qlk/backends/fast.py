@@ -233,9 +233,8 @@ def solve_level(
     if use_ordered:
         assert order is not None
         q = q_start if q_start is not None else np.empty((n_s, n_a))
-        _, fails = wave_value(
-            ns, pi, reward, cont, gamma, kind, param, order.mptr, order.members,
-            order.cyclic, order.level_ptr, order.comp_order, q_start is not None,
+        fails = wave_value(
+            order, pi, reward, cont, gamma, kind, param, q_start is not None,
             tol * (1.0 - gamma), max_sweeps, q, bk,
         )  # fmt: skip
         sweeps += 1
@@ -282,9 +281,8 @@ def solve_level(
     if use_ordered:
         assert order is not None
         dq = dq_start if dq_start is not None else np.empty((n_s, n_a, n_w))
-        _, fails = wave_grad(
-            ns, pi, dpi_arr, has_dpi, bk, cont, wts, gamma, dr, order.mptr, order.members,
-            order.cyclic, order.level_ptr, order.comp_order, dq_start is not None,
+        fails = wave_grad(
+            order, pi, dpi_arr, has_dpi, bk, cont, wts, gamma, dr, dq_start is not None,
             tol * (1.0 - gamma), max_sweeps, dq, ext,
         )  # fmt: skip
         g_sweeps += 1

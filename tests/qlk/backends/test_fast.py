@@ -98,9 +98,8 @@ def test_ordered_residual_equals_full_sweep_residual():
     order = get_ordering(ns, cont > 0)
     n_s, n_a, _ = ns.shape
     q, bk = np.zeros((n_s, n_a)), np.empty(n_s)
-    args = (order.mptr, order.members, order.cyclic, order.level_ptr, order.comp_order)
     # a loose inner tolerance leaves visible residuals on the cyclic states
-    wave_value(ns, pi, reward, cont, 0.9, 0, 0.6, *args, False, 1e-3, 10_000, q, bk)
+    wave_value(order, pi, reward, cont, 0.9, 0, 0.6, False, 1e-3, 10_000, q, bk)
     full, _ = K.value_sweep(
         ns, pi, bk, reward, cont, 0.9, 0, 0.6, q, np.empty_like(q), np.empty_like(bk), 64
     )
@@ -109,7 +108,7 @@ def test_ordered_residual_equals_full_sweep_residual():
     wts = np.empty_like(q)
     K.backup(q, reward, cont, 0.9, 0, 0.6, bk, wts, True, 64)
     dq, ext = np.zeros((n_s, n_a, dr.shape[1])), np.empty_like(dr)
-    wave_grad(ns, pi, dpi, True, bk, cont, wts, 0.9, dr, *args, False, 1e-3, 10_000, dq, ext)
+    wave_grad(order, pi, dpi, True, bk, cont, wts, 0.9, dr, False, 1e-3, 10_000, dq, ext)
     full_g = K.grad_sweep(
         ns, pi, dpi, True, bk, ext, cont, wts, 0.9, dr, dq, np.empty_like(dq),
         np.empty_like(ext), 64,
