@@ -23,7 +23,8 @@ A run folder appears in one ``os.replace`` of a fully written temporary folder, 
 interrupted batch (Ctrl-C, killed worker, killed parent) never leaves a half-written run, and
 a run counts as done only when its ``DONE`` marker exists. A failing run is recorded with its
 error and the batch goes on; ``resume=True`` reruns only runs that are missing, failed, or whose
-spec changed.
+spec changed (input locations that come with a content hash compare by the hash:
+:func:`run_identity`).
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ __all__ = [
     "execute_run",
     "make_grid",
     "run_batch",
+    "run_identity",
     "run_status",
 ]
 
@@ -282,6 +284,19 @@ def commit_run(runs_dir: str | Path, spec: RunSpec, outcome: RunOutcome) -> Path
     return final
 
 
+def run_identity(spec_d: Mapping[str, Any]) -> dict[str, Any]:
+    """What makes two runs the same run: the spec without its input *locations*.
+
+    A parameter ``X`` that comes with ``X_sha256`` (the content hash of the file or folder
+    ``X`` names) is identified by that hash, not by its path, so a batch folder that moved
+    with its inputs, or a clone at another path, resumes instead of rerunning everything.
+    """
+    params = dict(spec_d.get("params", {}))
+    for key in [k for k in params if f"{k}_sha256" in params]:
+        del params[key]
+    return {**dict(spec_d), "params": params}
+
+
 def run_status(runs_dir: str | Path, spec: RunSpec) -> str:
     """``"done"``, ``"failed"`` or ``"missing"`` (also when the stored spec differs)."""
     d = Path(runs_dir) / spec.run_id
@@ -290,7 +305,7 @@ def run_status(runs_dir: str | Path, spec: RunSpec) -> str:
         status = json.loads((d / STATUS_FILE).read_text())
     except (OSError, ValueError):
         return "missing"
-    if stored != spec.to_dict():
+    if run_identity(stored) != run_identity(spec.to_dict()):
         return "missing"
     if (d / DONE_MARKER).exists() and status.get("status") == "done":
         return "done"

@@ -152,15 +152,30 @@ def read_manifest(stage_dir: str | Path) -> Manifest | None:
         return None
 
 
+SOURCE_ROOT = Path(__file__).resolve().parents[2]
+"""The folder holding the ``bridge`` package (the clone, for a development install)."""
+
+SOURCE_PREFIX = "<source>/"
+"""Key prefix of inputs inside :data:`SOURCE_ROOT` (the shipped scenarios)."""
+
+
 def _key(path: str | Path, root: str | Path | None) -> str:
-    """An input's manifest key: relative to ``root`` when inside it (so run folders can move)."""
+    """An input's manifest key, independent of where the run folder and the clone are.
+
+    Relative to ``root`` when inside it (so run folders can move), else ``<source>/...``
+    when inside the project's source tree (so a clone at another path, with the shipped
+    scenario files, keeps its finished stages), else the path as given.
+    """
     p = Path(path)
     if root is not None:
         try:
             return p.resolve().relative_to(Path(root).resolve()).as_posix()
         except ValueError:
             pass
-    return str(p)
+    try:
+        return SOURCE_PREFIX + p.resolve().relative_to(SOURCE_ROOT).as_posix()
+    except ValueError:
+        return str(p)
 
 
 def _hash_inputs(inputs: Iterable[str | Path], root: str | Path | None) -> dict[str, str]:

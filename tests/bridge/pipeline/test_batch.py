@@ -172,3 +172,20 @@ def test_workers_get_a_share_of_the_cores(tmp_path: Path, monkeypatch):
     share = str(max(1, (os.cpu_count() or 1) // 2))
     assert [r.rsplit(",", 1)[1] for r in rows] == [share] * 3
     assert "OMP_NUM_THREADS" not in os.environ  # the parent's environment is restored
+
+
+def test_moved_inputs_with_the_same_content_hash_are_the_same_run(tmp_path: Path):
+    def grid(location: str, digest: str) -> tuple[RunSpec, ...]:
+        return make_grid(seeds=[0], scenarios=["toy"], models=["good"], demand=[1.0],
+                         params=lambda *a: {"data": location, "data_sha256": digest, "k": 1})
+
+    out = tmp_path / "b"
+    run_batch(grid("/old/clone/data", "abc"), JOB, out, progress=False)
+    assert run_status(out / "runs", grid("/new/clone/data", "abc")[0]) == "done"
+    assert run_status(out / "runs", grid("/new/clone/data", "abd")[0]) == "missing"
+    assert run_batch(grid("/new/clone/data", "abc"), JOB, out, resume=True,
+                     progress=False).executed == 0
+    # a parameter without a hash companion is still compared by its value
+    other = make_grid(seeds=[0], scenarios=["toy"], models=["good"], demand=[1.0],
+                      params=lambda *a: {"data": "/old/clone/data", "data_sha256": "abc", "k": 2})
+    assert run_status(out / "runs", other[0]) == "missing"

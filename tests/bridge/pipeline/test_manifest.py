@@ -89,3 +89,29 @@ def test_inputs_inside_root_are_keyed_relative_so_run_folders_can_move(tmp_path:
     assert is_fresh(moved / "stages" / "b", "b", inputs=[moved / "stages" / "a"], config={},
                     root=moved)
     assert not is_fresh(moved / "stages" / "b", "b", inputs=[moved / "stages" / "a"], config={})
+
+
+def test_inputs_in_the_source_tree_are_keyed_so_a_clone_elsewhere_keeps_its_stages(
+    tmp_path: Path, monkeypatch
+):
+    import shutil
+
+    from bridge.pipeline import manifest as M
+
+    real = M.SOURCE_ROOT / "sumo_scenarios" / "dr_chn_merging_zs" / "vtypes.add.xml"
+    assert M._key(real, None) == "<source>/sumo_scenarios/dr_chn_merging_zs/vtypes.add.xml"
+    clone_a = tmp_path / "a"
+    (clone_a / "scen").mkdir(parents=True)
+    (clone_a / "scen" / "net.xml").write_text("<net/>")
+    stage = tmp_path / "results" / "network"
+    stage.mkdir(parents=True)
+    (stage / "out.txt").write_text("x")
+    monkeypatch.setattr(M, "SOURCE_ROOT", clone_a)
+    m = write_manifest(stage, "network", inputs=[clone_a / "scen" / "net.xml"], config={})
+    assert list(m.inputs) == ["<source>/scen/net.xml"]
+    clone_b = tmp_path / "b"
+    shutil.copytree(clone_a, clone_b)
+    monkeypatch.setattr(M, "SOURCE_ROOT", clone_b)
+    assert is_fresh(stage, "network", inputs=[clone_b / "scen" / "net.xml"], config={})
+    (clone_b / "scen" / "net.xml").write_text("<net changed='1'/>")
+    assert not is_fresh(stage, "network", inputs=[clone_b / "scen" / "net.xml"], config={})
