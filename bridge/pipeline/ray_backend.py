@@ -20,12 +20,24 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from bridge.pipeline.batch import JobFn, RunOutcome, RunSpec, commit_run, execute_run
+from bridge.pipeline.batch import (
+    THREAD_VARS,
+    JobFn,
+    RunOutcome,
+    RunSpec,
+    commit_run,
+    execute_run,
+)
 
 __all__ = ["run_ray"]
 
 
 def _task(job: JobFn | str, spec_d: dict[str, Any], attempt: str) -> RunOutcome:
+    # Each task holds one CPU (num_cpus=1) in a fresh worker (max_calls=1): one thread per
+    # pool, as the process backend gives each worker its share, unless the user set them.
+    # Set before the job imports numba or starts OpenMP, which read them once.
+    for var in THREAD_VARS:
+        os.environ.setdefault(var, "1")
     return execute_run(job, RunSpec.from_dict(spec_d), attempt=attempt)
 
 

@@ -63,3 +63,11 @@ def test_ray_killed_worker_is_recorded_and_batch_goes_on(tmp_path: Path, local_r
     runs = (out / "runs.csv").read_text()
     assert "toy__good__d1__s0,0,toy,good,1,done" in runs
     assert runs.count(",failed,") == 2
+
+
+def test_ray_tasks_get_one_thread_per_pool(tmp_path: Path, local_ray):
+    specs = make_grid(seeds=[0], scenarios=["toy"], models=["m"], demand=[1.0])
+    run_batch(specs, "tests.bridge.pipeline.jobs:env_job", tmp_path, workers=2, backend="ray",
+              progress=False)
+    rows = (tmp_path / "tables" / "env.csv").read_text().splitlines()[1:]
+    assert [r.rsplit(",", 1)[1] for r in rows] == ["1"] * 3
