@@ -96,14 +96,15 @@ def run_others() -> list[dict[str, Any]]:
     return rows
 
 
-def _scale_row(axis: str, r: dict[str, Any]) -> dict[str, Any]:
+def _scale_row(axis: str, mode: str, r: dict[str, Any]) -> dict[str, Any]:
     work = r["n_states"] * r["n_joint_actions"]
     return {
         "axis": axis, "n_states": r["n_states"], "n_joint_actions": r["n_joint_actions"],
-        "mode": r["mode"], "seconds_cold": r["seconds_cold"],
-        "seconds_first": r["seconds_first"], "peak_memory_gib": r["peak_memory_gib"],
-        "us_per_state": 1e6 * r["seconds_cold"] / r["n_states"],
-        "ns_per_state_joint_action": 1e9 * r["seconds_cold"] / work,
+        "mode": mode, "seconds_cold": r["seconds_median"],
+        "seconds_rounds": " ".join(f"{t:.3f}" for t in r["seconds"]),
+        "peak_memory_gib": "",
+        "us_per_state": 1e6 * r["seconds_median"] / r["n_states"],
+        "ns_per_state_joint_action": 1e9 * r["seconds_median"] / work,
     }  # fmt: skip
 
 
@@ -178,18 +179,26 @@ def main(argv: list[str]) -> int:
         checks.append(measured)
     write_csv("reference_measured.csv", checks)
 
-    print("(5) scaling in states, then in joint actions (both modes, median of 2 after a first)")
+    print("(5) scaling: all sizes of one axis in one process, interleaved (benchmarks.tasks)")
     scale_rows = []
-    for n_x in sorted({*sizes, big}):
+    axes = {
+        "states": [[n_x, 5] for n_x in sorted({*sizes, big})],
+        "joint_actions": [[big, n_acc] for n_acc in sorted({*acc_sizes, 5})],
+    }
+    for axis, grid in axes.items():
         for m in MODES:
-            r = ev[m] if n_x == big else run("fast_eval", n_x=n_x, repeats=3, mode=m)
-            scale_rows.append(_scale_row("states", r))
-    for n_acc in sorted({*acc_sizes, 5}):
+            sc = run("scaling", sizes=grid, mode=m, rounds=3)
+            scale_rows += [_scale_row(axis, m, r) for r in sc["rows"]]
+    if not quick:
+        print("(4)/(5) peak memory at 1M states (one problem per process)")
         for m in MODES:
-            r = ev[m] if n_acc == 5 else run(
-                "fast_eval", n_x=big, repeats=3, mode=m, n_acc=n_acc
-            )
-            scale_rows.append(_scale_row("joint_actions", r))
+            mem_1m = run("fast_eval", n_x=100, repeats=1, mode=m)
+            for r in scale_rows:
+                if r["mode"] == m and r["n_states"] == mem_1m["n_states"]:
+                    r["peak_memory_gib"] = mem_1m["peak_memory_gib"]
+    for r in scale_rows:
+        if r["n_states"] == ev[r["mode"]]["n_states"] and r["n_joint_actions"] == 50:
+            r["peak_memory_gib"] = ev[r["mode"]]["peak_memory_gib"]
     write_csv("scaling.csv", scale_rows)
     exponent = {
         axis: growth_exponent(scale_rows, axis, "adjoint") for axis in ("states", "joint_actions")
@@ -284,10 +293,10 @@ def _table(
         row(f"(4) {m}: peak memory (ru_maxrss), {big}", f"{ev[m]['peak_memory_gib']:.2f} GiB")
     for r in scale_rows:
         row(f"(5) {r['mode']}: {r['n_states']:,} states x {r['n_joint_actions']} joint actions",
-            f"{r['seconds_cold']:.2f} s (first {r['seconds_first']:.2f} s), "
+            f"{r['seconds_cold']:.2f} s (rounds {r['seconds_rounds']}), "
             f"{r['us_per_state']:.2f} us/state, "
-            f"{r['ns_per_state_joint_action']:.1f} ns/(state x joint action), "
-            f"{r['peak_memory_gib']:.2f} GiB")
+            f"{r['ns_per_state_joint_action']:.1f} ns/(state x joint action)"
+            + (f", {r['peak_memory_gib']:.2f} GiB" if r["peak_memory_gib"] != "" else ""))
     for m in MODES:
         for axis in ("states", "joint_actions"):
             row(f"(5) {m}: largest log-log growth exponent in {axis.replace('_', ' ')} "
