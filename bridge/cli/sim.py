@@ -36,6 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--routes", type=Path, help="SUMO routes (with --net)")
     p.add_argument("--duration", type=float, default=600.0, help="live mode: time [s]")
     p.add_argument("--warmup", type=float, default=60.0, help="replay: time before pair 1 [s]")
+    p.add_argument("--replay-clearance", type=float, default=1.0, metavar="SECONDS",
+                   help="replay: time headway cleared of background cars around an inserted "
+                   "pair (0 keeps them all; default 1.0)")
     p.add_argument("--run-id", default="run")
     p.add_argument("--backend", choices=("reference", "fast"), default="fast",
                    help="Bellman backend for solving the model (default fast)")
@@ -65,7 +68,7 @@ def _simulate(args: argparse.Namespace) -> int:
         seed=args.seed, connection=args.connection, action=args.action, levels=args.levels,
         split=None if args.split == "all" else args.split, scenario=args.scenario,
         net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
-        run_id=args.run_id, backend=args.backend,
+        run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,
     )  # fmt: skip
     try:
         result = run_simulation(job)

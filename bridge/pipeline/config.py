@@ -295,6 +295,9 @@ class SimulationConfig(_Section):
     ``fixed``: the level learned for it."""
     step_length: float = _f("pos_float", 0.5)
     """SUMO step length [s]; the game's sampling period is 0.5 s."""
+    replay_clearance: float = _f("nonneg_float", 1.0)
+    """Replay: time headway [s] cleared of background cars around each inserted pair (the
+    recorded pair is placed into other traffic); 0 keeps every background car."""
 
     def _validate(self) -> None:
         if self.step_length != 0.5:

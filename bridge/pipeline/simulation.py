@@ -32,6 +32,7 @@ def simulation_job(spec: RunSpec, out: Path) -> None:
         model=p["model"], out=out, interactions=p["interactions"], mode=p["mode"],
         seed=spec.seed, action=p["action"], levels=p["levels"], split="test",
         scenario=spec.scenario, run_id=spec.run_id, backend=p["backend"], sumo_extra=extra,
+        replay_clearance=float(p.get("replay_clearance", 1.0)),
     )
     result = run_simulation(job)
     print(f"{spec.run_id}: {len(result.interactions)} interactions, {result.n_steps} SUMO steps")
@@ -55,7 +56,8 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
         return {"model": str(path.resolve()), "model_sha256": model_hash[model],
                 "interactions": str(interactions.resolve()), "interactions_sha256": data_hash,
                 "mode": cfg.simulation.mode, "action": cfg.simulation.action,
-                "levels": cfg.simulation.levels, "backend": cfg.learner.backend}
+                "levels": cfg.simulation.levels, "backend": cfg.learner.backend,
+                "replay_clearance": cfg.simulation.replay_clearance}
 
     return make_grid(seeds=cfg.simulation.seeds, scenarios=cfg.scenario.names,
                      models=cfg.learner.algorithms, demand=cfg.simulation.demand, params=params)

@@ -44,6 +44,7 @@ from bridge.sim.connection import SumoConnection
 from bridge.sim.controller import Controller, Observation
 from bridge.sim.frame import encode_state, fast_frame
 from bridge.sim.pairs import (
+    CarState,
     MergeFrame,
     PairSpec,
     find_live_pairs,
@@ -74,6 +75,8 @@ __all__ = [
 
 DEFAULT_SPEED_MODE = 31
 DEFAULT_LANE_CHANGE_MODE = 1621
+CLEAR_MIN_GAP = 2.5  # [m] SUMO's default minGap: the standstill part of the clearance
+CLEAR_LAT_MARGIN = 0.3  # [m] lateral margin of a pair car's lane band
 
 
 def speed_command(v: float, a: float, dt: float, v_max: float) -> float:
@@ -110,6 +113,49 @@ class _Active:
     collision: bool = False
     pair_collision: bool = False
     collided_with: set[str] = field(default_factory=set)
+    cleared: tuple[str, ...] = ()
+
+
+def _clear_around(
+    conn: SumoConnection,
+    frame: MergeFrame,
+    cars: Sequence[tuple[_Car, CarState]],
+    exclude: set[str],
+    headway: float,
+) -> tuple[str, ...]:
+    """Remove the background cars too close to just-inserted pair cars; return their ids.
+
+    A background car ``B`` conflicts with a pair car ``C`` when their lateral distance in
+    the merge frame is below half their widths plus :data:`CLEAR_LAT_MARGIN` and the
+    bumper-to-bumper gap is below ``CLEAR_MIN_GAP + headway * v_rear`` (``v_rear`` the speed
+    of the car behind).
+    """
+    if headway <= 0.0:
+        return ()
+    veh = conn.vehicle
+    others = [vid for vid in sorted(veh.getIDList()) if vid not in exclude]
+    if not others:
+        return ()
+    pos = {vid: veh.getPosition(vid) for vid in others}
+    reach = 100.0  # [m] nothing farther can conflict at the grid's speeds
+    near = [
+        vid for vid in others
+        if min(math.hypot(pos[vid][0] - st.x, pos[vid][1] - st.y) for _, st in cars) <= reach
+    ]  # fmt: skip
+    sl = _frame_sl(frame, [(st.x, st.y) for _, st in cars] + [pos[v] for v in near])
+    removed = []
+    for vid, (sb, lb) in zip(near, sl[len(cars):], strict=True):
+        length, width, vb = veh.getLength(vid), veh.getWidth(vid), veh.getSpeed(vid)
+        for (car, st), (sc, lc) in zip(cars, sl, strict=False):
+            if abs(lb - lc) >= (width + car.width) / 2 + CLEAR_LAT_MARGIN:
+                continue
+            gap, v_rear = (sb - length - sc, st.speed) if sb >= sc else (sc - car.length - sb, vb)
+            if gap < CLEAR_MIN_GAP + headway * v_rear:
+                removed.append(vid)
+                break
+    for vid in removed:
+        veh.remove(vid)
+    return tuple(removed)
 
 
 def _frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -212,6 +258,7 @@ def run_cosim(
     rows: list[tuple[Any, ...]] = []
     summaries: list[dict[str, Any]] = []
     taken: set[str] = set()
+    gone: set[str] = set()  # removed this step: SUMO drops them at the next step
     n_live = 0
     n_steps = 0
     blank_levels = ("",) * n_levels
@@ -232,9 +279,14 @@ def run_cosim(
                 conn.vehicle.setWidth(car.vid, car.width)
                 _take_control(conn, car)
                 taken.add(car.vid)
+            cleared = _clear_around(
+                conn, frame, ((m, spec.merger), (g, spec.target)), taken,
+                settings.replay_clearance,
+            )  # fmt: skip
+            gone.update(cleared)
             active[spec.interaction_id] = _Active(
                 spec.interaction_id, m, g, factory(spec.interaction_id, spec), spec, t,
-                spec.max_steps, dt,
+                spec.max_steps, dt, cleared=cleared,
             )  # fmt: skip
         present: set[str] | None = None
         positions: dict[str, tuple[float, float]] | None = None
@@ -265,7 +317,7 @@ def run_cosim(
                 )
         if active:
             if present is None:
-                present = set(conn.vehicle.getIDList())
+                present = set(conn.vehicle.getIDList()) - gone
             if positions is None:
                 positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
             for pid in sorted(active):
@@ -282,6 +334,7 @@ def run_cosim(
         if settings.mode == "replay" and not pending and not active:
             break
         conn.step()
+        gone.clear()
         n_steps += 1
     present = set(conn.vehicle.getIDList())
     for pid in sorted(active):
@@ -455,6 +508,7 @@ def _summary(ap: _Active, settings: CoSimSettings, reason: str) -> dict[str, Any
         "pair_collision": int(ap.pair_collision),
         "collided_with": ";".join(sorted(ap.collided_with)),
         "ttc_min": ap.ttc_min,
+        "cleared_vehicles": ";".join(ap.cleared),
         "recorded_merger_decision": labels.get("merger_decision", ""),
         "recorded_target_decision": labels.get("target_decision", ""),
     }

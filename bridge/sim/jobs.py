@@ -194,6 +194,9 @@ class SimulationJob:
     """Bellman backend for solving the model's hierarchy (``fast``: numba)."""
     sumo_extra: tuple[str, ...] = field(default=())
     """Extra SUMO options."""
+    replay_clearance: float = 1.0
+    """Replay: time headway [s] cleared of background cars around an inserted pair
+    (:attr:`bridge.sim.runinfo.CoSimSettings.replay_clearance`; 0 = keep them all)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -202,7 +205,7 @@ class SimulationJob:
             raise ValueError(f"connection: expected one of {CONNECTIONS}, got {self.connection!r}")
         if self.mode == "replay" and self.interactions is None:
             raise ValueError("interactions: required in replay mode")
-        for name in ("warmup", "duration"):
+        for name in ("warmup", "duration", "replay_clearance"):
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"{name}: expected a finite value >= 0, got {v}")
@@ -240,6 +243,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     settings = CoSimSettings(
         run_id=job.run_id, algorithm=dm.algorithm, mode=job.mode,
         end_time=job.duration if job.mode == "live" else None,
+        replay_clearance=job.replay_clearance,
     )  # fmt: skip
     factory = make_factory(dm, levels=job.levels, action=job.action)
     paths = ("model", "interactions", "net", "routes", "out")

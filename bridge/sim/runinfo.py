@@ -50,6 +50,12 @@ class CoSimSettings:
     """Live mode: steps after which a pair is released in any case."""
     live_max_pairs: int = 1_000_000
     """Live mode: most pairs taken over in one run."""
+    replay_clearance: float = 1.0
+    """Replay mode: time headway [s] kept free around an inserted pair. At insertion, a
+    background car in the lane band of a pair car whose bumper-to-bumper gap to it is below
+    ``2.5 m + replay_clearance * (speed of the rear car)`` is removed (logged as
+    ``cleared_vehicles``): a recorded pair placed into other traffic would otherwise start
+    overlapping or on a car's bumper. ``0`` keeps every background car."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -66,6 +72,10 @@ class CoSimSettings:
         for name in ("neighbour_radius", "live_max_gap"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
+        if not (math.isfinite(self.replay_clearance) and self.replay_clearance >= 0):
+            raise ValueError(
+                f"replay_clearance: expected a headway >= 0 [s], got {self.replay_clearance}"
+            )
 
 
 @dataclass

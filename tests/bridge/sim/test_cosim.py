@@ -204,3 +204,62 @@ def test_sumo_failing_mid_run_leaves_no_files_and_a_clear_error(
     monkeypatch.setattr(libsumo, "simulationStep", real)
     res = _brake_run(lane_drop, zone, merge, hierarchy, out, 11)  # SUMO was closed: runs again
     assert len(res.interactions) == 2
+
+
+def _dense_replay(lane_drop: LaneDrop, zone: Any, merge: Any, clearance: float) -> Any:
+    """Eight recorded pairs (constant speed) inserted into traffic on both lanes."""
+    specs = []
+    for j in range(8):
+        s1, s2 = -20.0 + 1.5 * (j % 3), -18.0 - 1.5 * (j % 2)
+        state = start_state(merge, s1, s2, 6.0, 6.0)
+        states = np.array([state] * 4)
+        actions = np.zeros((3, 2), dtype=int)
+        specs.append(recorded_pair(merge, states, actions, f"p{j}", zone, 20.0 + 9.0 * j))
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        return PairControl(ConstantController(4), ConstantController(2))  # keep lane and speed
+
+    return simulate(lane_drop.args(seed=4, both=True), frame=zone, merge=merge,
+                    factory=factory, settings=CoSimSettings(replay_clearance=clearance), seed=4,
+                    out_dir=None, pairs=specs)  # fmt: skip
+
+
+def _conflicts_at_insertion(result: Any, merge: Any) -> int:
+    """(background car, pair car) in one lane band closer than the clearance at step 0."""
+    cfg = merge.config
+    cols = step_columns(result.n_levels)
+    rows = [dict(zip(cols, r)) for r in result.step_rows]
+    n = 0
+    for d in result.interactions:
+        first = [r for r in rows if r["interaction_id"] == d["interaction_id"]]
+        t0 = min(r["time"] for r in first)
+        at0 = [r for r in first if r["time"] == t0]
+        cars = [r for r in at0 if r["role"] in ("merger", "target")]
+        for nb in (r for r in at0 if r["role"] == "background-neighbour"):
+            for car in cars:
+                if abs(nb["lat"] - car["lat"]) >= cfg.car_width + 0.3:
+                    continue
+                behind = nb["s"] < car["s"]
+                gap = car["s"] - cfg.car_length - nb["s"] if behind else nb["s"] - 5.0 - car["s"]
+                v_rear = nb["speed"] if behind else car["speed"]
+                n += gap < 2.5 + 1.0 * v_rear - 1e-6
+    return n
+
+
+def test_replay_clears_background_cars_too_close_to_an_inserted_pair(
+    lane_drop: LaneDrop, zone: Any, merge: Any
+) -> None:
+    kept = _dense_replay(lane_drop, zone, merge, 0.0)
+    cleared = _dense_replay(lane_drop, zone, merge, 1.0)
+    assert all(d["cleared_vehicles"] == "" for d in kept.interactions)
+    removed = [v for d in cleared.interactions for v in d["cleared_vehicles"].split(";") if v]
+    assert removed, "the dense fixture should put some pairs next to background cars"
+    cols = step_columns(cleared.n_levels)
+    rows = [dict(zip(cols, r)) for r in cleared.step_rows]
+    for d in cleared.interactions:  # gone from the network from the pair's insertion on
+        ids = set(d["cleared_vehicles"].split(";")) - {""}
+        assert not {r["vehicle_id"] for r in rows if r["time"] >= d["start_time"]} & ids
+    assert _conflicts_at_insertion(kept, merge) > 0  # the check below can fail
+    assert _conflicts_at_insertion(cleared, merge) == 0
+    with pytest.raises(ValueError, match="replay_clearance"):
+        CoSimSettings(replay_clearance=-1.0)
