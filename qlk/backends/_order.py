@@ -493,7 +493,7 @@ def _wave_value(
     bk: np.ndarray,
     bkp: np.ndarray,
     status: np.ndarray,
-) -> int:  # pragma: no cover
+) -> None:  # pragma: no cover
     n_a = table.shape[1]
     n_s = table.shape[0]
     for n in prange(n_s):  # inactive states first: their predecessors read them
@@ -513,11 +513,6 @@ def _wave_value(
                 )  # fmt: skip
     for n in prange(n_s):
         bk[perm[n]] = bkp[n]
-    fails = 0
-    for j in range(status.size):
-        if status[j] < 0:
-            fails += 1
-    return fails
 
 
 def wave_value(
@@ -544,12 +539,11 @@ def wave_value(
     n_s = order.perm.size
     bkp = scratch("order.bkp", (n_s,))
     status = scratch("order.status", (order.comp_order.size,), np.int64)
-    return int(
-        _wave_value(
-            order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
-            reward, cont, gamma, kind, param, have_init, eps, max_inner, q, bk, bkp, status,
-        )  # fmt: skip
-    )
+    _wave_value(
+        order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
+        reward, cont, gamma, kind, param, have_init, eps, max_inner, q, bk, bkp, status,
+    )  # fmt: skip
+    return int(np.count_nonzero(status < 0))
 
 
 @njit(cache=True)
@@ -716,7 +710,7 @@ def _wave_grad(
     bkp: np.ndarray,
     extp: np.ndarray,
     status: np.ndarray,
-) -> int:  # pragma: no cover
+) -> None:  # pragma: no cover
     n_a = table.shape[1]
     n_s = table.shape[0]
     n_w = dreward.shape[1]
@@ -745,11 +739,6 @@ def _wave_grad(
         s = perm[n]
         for w in range(n_w):
             ext[s, w] = extp[n, w]
-    fails = 0
-    for j in range(status.size):
-        if status[j] < 0:
-            fails += 1
-    return fails
 
 
 def wave_grad(
@@ -780,10 +769,9 @@ def wave_grad(
     bkp = scratch("order.bkp", (n_s,))
     extp = scratch("order.extp", (n_s, n_w))
     status = scratch("order.status", (order.comp_order.size,), np.int64)
-    return int(
-        _wave_grad(
-            order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
-            dpi, has_dpi, bk, cont, wts, gamma, dreward, have_init, eps, max_inner, dq, ext,
-            bkp, extp, status,
-        )  # fmt: skip
-    )
+    _wave_grad(
+        order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
+        dpi, has_dpi, bk, cont, wts, gamma, dreward, have_init, eps, max_inner, dq, ext,
+        bkp, extp, status,
+    )  # fmt: skip
+    return int(np.count_nonzero(status < 0))

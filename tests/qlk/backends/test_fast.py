@@ -243,3 +243,15 @@ def test_policy_kernels_match_hierarchy_functions():
         policy.quantal_policy_grad(pi, dq[:, :3], 1.0)
     with pytest.raises(ValueError, match="q"):
         policy.quantal_policy(q[0], 1.0)
+
+
+def test_ordered_solve_reports_cyclic_components_not_converged():
+    """One inner sweep cannot finish the merge grid's cycles (Newton on one-state cycles
+    needs a few steps, Gauss-Seidel on the five-state ones more)."""
+    rng = np.random.default_rng(3)
+    ns, cont, reward, pi, dr, dpi = _merge_problem(rng)
+    kw = dict(gamma=0.9, smooth=LSE, tol=1e-12, method="ordered", max_sweeps=1)
+    with pytest.raises(RuntimeError, match=r"value iteration not converged in \d+ cyclic"):
+        FAST.solve_level(ns, reward, cont, pi, **kw)
+    ok = FAST.solve_level(ns, reward, cont, pi, **{**kw, "max_sweeps": 10_000})
+    assert ok.residual <= 1e-12
