@@ -101,6 +101,54 @@ def smooth_weights_row(
         out[s, a] = (r / norm) ** (param - 1.0) if r > 0.0 else 0.0
 
 
+@njit(cache=True, inline="always")
+def q_row(
+    tab: np.ndarray, r: int, a: int, pi: np.ndarray, s: int, bk: np.ndarray
+) -> float:  # pragma: no cover
+    """``sum_b pi[s, b] bk[tab[r, a, b]]``: the image of ``Q[s, a]`` (eq. 3).
+
+    ``r`` is the row of state ``s`` in ``tab`` (``s`` itself, or its position in a solve
+    order, with ``bk`` in the same order as ``tab``'s entries).
+    """
+    acc = 0.0
+    for b in range(tab.shape[2]):
+        acc += pi[s, b] * bk[tab[r, a, b]]
+    return acc
+
+
+@njit(cache=True, inline="always")
+def dq_row(
+    tab: np.ndarray,
+    r: int,
+    a: int,
+    pi: np.ndarray,
+    dpi: np.ndarray,
+    has_dpi: bool,
+    s: int,
+    bk: np.ndarray,
+    ext: np.ndarray,
+    tmp: np.ndarray,
+) -> None:  # pragma: no cover
+    """``tmp[w] = sum_b dpi[s, b, w] bk[s'] + pi[s, b] ext[s', w]``, ``s' = tab[r, a, b]``.
+
+    The image of ``dQ[s, a, :]`` (eq. 6-7; the ``dpi`` term only if ``has_dpi``); rows and
+    orders as :func:`q_row`.
+    """
+    n_w = tmp.shape[0]
+    for w in range(n_w):
+        tmp[w] = 0.0
+    for b in range(tab.shape[2]):
+        sp = tab[r, a, b]
+        p = pi[s, b]
+        if has_dpi:
+            bv = bk[sp]
+            for w in range(n_w):
+                tmp[w] += dpi[s, b, w] * bv + p * ext[sp, w]
+        else:
+            for w in range(n_w):
+                tmp[w] += p * ext[sp, w]
+
+
 @njit(parallel=True, cache=True)
 def value_sweep(
     ns: np.ndarray,
@@ -138,9 +186,7 @@ def value_sweep(
                 bk_new[s] = reward[s]
                 continue
             for a in range(n_a):
-                acc = 0.0
-                for b in range(n_b):
-                    acc += pi[s, b] * bk_old[ns[s, a, b]]
+                acc = q_row(ns, s, a, pi, s, bk_old)
                 q_new[s, a] = acc
                 d = abs(acc - q_old[s, a])
                 if not d <= res:
@@ -261,18 +307,7 @@ def grad_sweep(
             for w in range(n_w):
                 tot[w] = 0.0
             for a in range(n_a):
-                for w in range(n_w):
-                    tmp[w] = 0.0
-                for b in range(n_b):
-                    sp = ns[s, a, b]
-                    p = pi[s, b]
-                    if has_dpi:
-                        bv = bk[sp]
-                        for w in range(n_w):
-                            tmp[w] += dpi[s, b, w] * bv + p * ext_old[sp, w]
-                    else:
-                        for w in range(n_w):
-                            tmp[w] += p * ext_old[sp, w]
+                dq_row(ns, s, a, pi, dpi, has_dpi, s, bk, ext_old, tmp)
                 g = wts[s, a]
                 for w in range(n_w):
                     d = abs(tmp[w] - dq_old[s, a, w])
@@ -297,14 +332,11 @@ def value_residual_at(
     states: np.ndarray,
 ) -> float:  # pragma: no cover
     """``max |T(Q) - Q|`` over ``states`` only (same arithmetic as :func:`value_sweep`)."""
-    n_a, n_b = ns.shape[1], ns.shape[2]
+    n_a = ns.shape[1]
     res = 0.0
     for s in states:
         for a in range(n_a):
-            acc = 0.0
-            if cont[s] != 0.0:
-                for b in range(n_b):
-                    acc += pi[s, b] * bk[ns[s, a, b]]
+            acc = q_row(ns, s, a, pi, s, bk) if cont[s] != 0.0 else 0.0
             d = abs(acc - q[s, a])
             if not d <= res:
                 res = d if d == d else np.inf
@@ -324,25 +356,16 @@ def grad_residual_at(
     states: np.ndarray,
 ) -> float:  # pragma: no cover
     """``max |T(dQ) - dQ|`` over ``states`` only (same arithmetic as :func:`grad_sweep`)."""
-    n_a, n_b = ns.shape[1], ns.shape[2]
+    n_a = ns.shape[1]
     n_w = ext.shape[1]
     tmp = np.empty(n_w)
     res = 0.0
     for s in states:
         for a in range(n_a):
-            for w in range(n_w):
-                tmp[w] = 0.0
             if cont[s] != 0.0:
-                for b in range(n_b):
-                    sp = ns[s, a, b]
-                    p = pi[s, b]
-                    if has_dpi:
-                        bv = bk[sp]
-                        for w in range(n_w):
-                            tmp[w] += dpi[s, b, w] * bv + p * ext[sp, w]
-                    else:
-                        for w in range(n_w):
-                            tmp[w] += p * ext[sp, w]
+                dq_row(ns, s, a, pi, dpi, has_dpi, s, bk, ext, tmp)
+            else:
+                tmp[:] = 0.0
             for w in range(n_w):
                 d = abs(tmp[w] - dq[s, a, w])
                 if not d <= res:

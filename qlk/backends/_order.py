@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
-from qlk.backends._kernels import smooth_row
+from qlk.backends._kernels import dq_row, q_row, smooth_row
 from qlk.backends._workspace import scratch
 
 __all__ = ["Ordering", "get_ordering", "get_reverse", "wave_grad", "wave_value"]
@@ -430,16 +430,12 @@ def _value_comp(
     converged).
     """
     n_a = table.shape[1]
-    n_b = table.shape[2]
     if not cyc:
         s = perm[m0]
         if cont[s] == 0.0:
             return 0
         for a in range(n_a):
-            acc = 0.0
-            for b in range(n_b):
-                acc += pi[s, b] * bkp[table[m0, a, b]]
-            q[s, a] = acc
+            q[s, a] = q_row(table, m0, a, pi, s, bkp)
         bkp[m0] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
         return 1
     if m1 - m0 == 1:
@@ -460,9 +456,7 @@ def _value_comp(
         for n in range(m0, m1):
             s = perm[n]
             for a in range(n_a):
-                acc = 0.0
-                for b in range(n_b):
-                    acc += pi[s, b] * bkp[table[n, a, b]]
+                acc = q_row(table, n, a, pi, s, bkp)
                 dd = abs(acc - q[s, a])
                 if not dd <= delta:
                     delta = dd if dd == dd else np.inf
@@ -632,7 +626,6 @@ def _grad_comp(
     iterations (-1: not converged).
     """
     n_a = table.shape[1]
-    n_b = table.shape[2]
     n_w = dreward.shape[1]
     if cyc and m1 - m0 == 1 and cont[perm[m0]] != 0.0:
         return _grad_self_loop(
@@ -659,18 +652,7 @@ def _grad_comp(
             for w in range(n_w):
                 tot[w] = 0.0
             for a in range(n_a):
-                for w in range(n_w):
-                    tmp[w] = 0.0
-                for b in range(n_b):
-                    sp = table[n, a, b]
-                    p = pi[s, b]
-                    if has_dpi:
-                        bv = bkp[sp]
-                        for w in range(n_w):
-                            tmp[w] += dpi[s, b, w] * bv + p * extp[sp, w]
-                    else:
-                        for w in range(n_w):
-                            tmp[w] += p * extp[sp, w]
+                dq_row(table, n, a, pi, dpi, has_dpi, s, bkp, extp, tmp)
                 g = wts[s, a]
                 for w in range(n_w):
                     if cyc:
