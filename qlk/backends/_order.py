@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
-from qlk.backends._kernels import dq_row, q_row, smooth_row
+from qlk.backends._kernels import dq_row, q_row, smooth_row, smooth_weights_row
 from qlk.backends._workspace import scratch
 
 __all__ = ["Ordering", "get_ordering", "get_reverse", "wave_grad", "wave_value"]
@@ -307,40 +307,6 @@ _BLOCK = 32
 """Components per parallel task within one depth (temporaries are allocated per task)."""
 
 
-@njit(cache=True, inline="always")
-def _slope_row(
-    q: np.ndarray, s: int, kind: int, param: float, p: np.ndarray
-) -> float:  # pragma: no cover
-    """``sum_a dV/dQ[s, a] p[a]`` at the row ``q[s, :]`` (weights as ``smooth_weights_row``)."""
-    n_a = q.shape[1]
-    m = q[s, 0]
-    for a in range(1, n_a):
-        if q[s, a] > m:
-            m = q[s, a]
-    if kind == 0:
-        acc = 0.0
-        num = 0.0
-        for a in range(n_a):
-            e = np.exp((q[s, a] - m) / param)
-            acc += e
-            num += e * p[a]
-        return num / acc
-    if m <= 0.0:
-        return 0.0
-    acc = 0.0
-    for a in range(n_a):
-        r = q[s, a] / m
-        if r > 0.0:
-            acc += r**param
-    norm = acc ** (1.0 / param)
-    tot = 0.0
-    for a in range(n_a):
-        r = q[s, a] / m
-        if r > 0.0:
-            tot += (r / norm) ** (param - 1.0) * p[a]
-    return tot
-
-
 @njit(cache=True)
 def _value_self_loop(
     table: np.ndarray,
@@ -374,6 +340,7 @@ def _value_self_loop(
     s = perm[n]
     c = np.zeros(n_a)
     p = np.zeros(n_a)
+    wts = np.empty((1, n_a))
     p_max = 0.0
     for a in range(n_a):
         for b in range(n_b):
@@ -392,7 +359,11 @@ def _value_self_loop(
         for a in range(n_a):
             q[s, a] = c[a] + p[a] * x
         resid = x - reward[s] - f * smooth_row(q, s, kind, param)
-        step = resid / (1.0 - f * _slope_row(q, s, kind, param, p))
+        smooth_weights_row(q[s : s + 1], 0, kind, param, wts)  # dV/dQ[s, :]
+        slope = 0.0
+        for a in range(n_a):
+            slope += wts[0, a] * p[a]
+        step = resid / (1.0 - f * slope)
         x -= step
         change = abs(step) * p_max
         if not change <= eps and change == change:
