@@ -10,7 +10,8 @@ process; their rows go to ``results/others.csv`` and the table.
 
 Options: ``--quick`` skips the 1M-state grid and the validation of the reference estimate;
 ``--smoke`` runs everything on tiny grids (checks the plumbing; the figures mean nothing);
-``--no-others`` skips the other modules; ``--only-others`` runs only them.
+``--no-others`` skips the other modules; ``--only-others`` runs only them. With ``--quick`` or
+``--smoke`` the CSVs go to ``results/quick/`` or ``results/smoke/`` (untracked).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ import numpy as np
 from benchmarks.tasks import MODES
 
 RESULTS = Path(__file__).resolve().parent / "results"
+"""Where ``make bench`` writes its CSVs (``--smoke`` and ``--quick``: ``results/<mode>/``, not
+tracked, so a plumbing check never overwrites the measured figures)."""
 GIB = 2**30
 
 
@@ -50,19 +53,23 @@ def run(task: str, **kwargs: Any) -> dict[str, Any]:
     return out
 
 
+_out_dir = RESULTS
+"""The folder of this invocation's CSVs (set by :func:`main`)."""
+
+
 def write_csv(name: str, rows: list[dict[str, Any]]) -> None:
-    """Write ``rows`` to ``results/name`` atomically."""
-    RESULTS.mkdir(parents=True, exist_ok=True)
+    """Write ``rows`` to ``name`` in this invocation's results folder, atomically."""
+    _out_dir.mkdir(parents=True, exist_ok=True)
     fields: list[str] = []
     for r in rows:
         fields += [k for k in r if k not in fields]
-    fd, tmp = tempfile.mkstemp(dir=RESULTS, prefix=f".{name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=_out_dir, prefix=f".{name}.", suffix=".tmp")
     with os.fdopen(fd, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
         for r in rows:
             w.writerow(r)
-    os.replace(tmp, RESULTS / name)
+    os.replace(tmp, _out_dir / name)
 
 
 OTHERS = ("bench_batch", "bench_bridge")
@@ -128,6 +135,9 @@ def growth_exponent(rows: list[dict[str, Any]], axis: str, mode: str) -> float:
 
 def main(argv: list[str]) -> int:
     """Run the benchmark (see the module docstring)."""
+    global _out_dir
+    trial = next((m for m in ("smoke", "quick") if f"--{m}" in argv), None)
+    _out_dir = RESULTS / trial if trial else RESULTS
     if "--only-others" in argv:
         run_others()
         return 0
