@@ -279,8 +279,11 @@ def run_cosim(
                 conn.vehicle.setWidth(car.vid, car.width)
                 _take_control(conn, car)
                 taken.add(car.vid)
+            controlled = {m.vid, g.vid}.union(
+                *({a.merger.vid, a.target.vid} for a in active.values())
+            )  # released pair cars are background again
             cleared = _clear_around(
-                conn, frame, ((m, spec.merger), (g, spec.target)), taken,
+                conn, frame, ((m, spec.merger), (g, spec.target)), controlled,
                 settings.replay_clearance,
             )  # fmt: skip
             gone.update(cleared)
