@@ -303,8 +303,9 @@ def run_experiment(
         stage: Only this stage (its inputs must exist), or with ``upstream`` this stage and all
             before it; ``None`` = all stages.
         progress: Show progress bars.
-        force: Rerun even up-to-date stages.
-        resume: Simulation batch: keep finished runs (only missing/failed ones run).
+        force: Rerun even up-to-date stages (a forced ``simulate`` reruns every run).
+        resume: Simulation batch: keep finished runs (only missing/failed ones run);
+            ignored when ``simulate`` is forced.
         upstream: With ``stage``: also the stages before it.
         log: Message sink (default: print to stdout).
 
@@ -315,7 +316,8 @@ def run_experiment(
         raise ValueError(f"stage: expected one of {', '.join(STAGES)}, got {stage!r}")
     run_dir = Path(config.output)
     run_dir.mkdir(parents=True, exist_ok=True)
-    ctx = Context(config, run_dir, progress, resume,
+    forced_sim = force and stage in (None, "simulate")
+    ctx = Context(config, run_dir, progress, resume and not forced_sim,
                   log or (lambda m: print(m, flush=True)))
     _write_config(config, run_dir)
     if stage is None:

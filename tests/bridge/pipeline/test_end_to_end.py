@@ -81,3 +81,13 @@ def test_rerun_skips_and_changed_learner_reruns_only_dependents(tiny_run):
                    log=log.append)
     ran = [m.split()[1].rstrip(":") for m in log if m.endswith(": running")]
     assert ran == ["learn"]
+
+
+def test_forced_simulate_reruns_every_run(tiny_run):
+    out, _ = tiny_run
+    log: list[str] = []
+    run_experiment(_cfg(out), stage="simulate", force=True, progress=False, log=log.append)
+    assert "simulate: 1/1 runs done (0 kept from before); tables: interactions, steps" in log
+    log.clear()
+    run_experiment(_cfg(out), stage="simulate", progress=False, log=log.append)
+    assert log[-1] == "stage simulate: up to date, skipped"
