@@ -50,6 +50,8 @@ def test_values_are_read_and_normalised():
         ({"experiment": {"simulation": {"mode": "fly"}}}, r"experiment\.simulation\.mode"),
         ({"experiment": {"simulation": {"step_length": 0.1}}},
          r"experiment\.simulation\.step_length"),
+        ({"experiment": {"simulation": {"replay_clearance": -1}}},
+         r"experiment\.simulation\.replay_clearance: expected a non-negative number"),
         ({"experiment": {"batch": {"backend": "dask"}}}, r"experiment\.batch\.backend"),
         ({"experiment": {"batch": "x"}}, r"experiment\.batch: expected a table"),
         ({"experiment": {"name": "a b"}}, r"experiment\.name"),
