@@ -149,6 +149,54 @@ def dq_row(
                 tmp[w] += p * ext[sp, w]
 
 
+@njit(cache=True, inline="always")
+def dq_state(
+    tab: np.ndarray,
+    r: int,
+    s: int,
+    pi: np.ndarray,
+    dpi: np.ndarray,
+    has_dpi: bool,
+    bk: np.ndarray,
+    ext: np.ndarray,
+    wts: np.ndarray,
+    gamma: float,
+    cont: np.ndarray,
+    dreward: np.ndarray,
+    dq_old: np.ndarray,
+    dq_new: np.ndarray,
+    ext_new: np.ndarray,
+    r_new: int,
+    tmp: np.ndarray,
+    tot: np.ndarray,
+) -> float:  # pragma: no cover
+    """One active state's gradient update (eq. 6-7); returns ``max |dq_new - dq_old|``.
+
+    ``dq_new[s, a, :]`` = :func:`dq_row` for every action, then
+    ``ext_new[r_new, :] = dreward[s, :] + gamma cont[s] sum_a wts[s, a] dq_new[s, a, :]``.
+    ``dq_old`` may be ``dq_new`` (an in-place update: each entry is compared before it is
+    overwritten). A non-finite change counts as ``inf``.
+    """
+    n_a = tab.shape[1]
+    n_w = tmp.shape[0]
+    res = 0.0
+    for w in range(n_w):
+        tot[w] = 0.0
+    for a in range(n_a):
+        dq_row(tab, r, a, pi, dpi, has_dpi, s, bk, ext, tmp)
+        g = wts[s, a]
+        for w in range(n_w):
+            d = abs(tmp[w] - dq_old[s, a, w])
+            if not d <= res:
+                res = d if d == d else np.inf
+            dq_new[s, a, w] = tmp[w]
+            tot[w] += g * tmp[w]
+    f = gamma * cont[s]
+    for w in range(n_w):
+        ext_new[r_new, w] = dreward[s, w] + f * tot[w]
+    return res
+
+
 @njit(parallel=True, cache=True)
 def value_sweep(
     ns: np.ndarray,
@@ -304,20 +352,12 @@ def grad_sweep(
                 for w in range(n_w):
                     ext_new[s, w] = dreward[s, w]
                 continue
-            for w in range(n_w):
-                tot[w] = 0.0
-            for a in range(n_a):
-                dq_row(ns, s, a, pi, dpi, has_dpi, s, bk, ext_old, tmp)
-                g = wts[s, a]
-                for w in range(n_w):
-                    d = abs(tmp[w] - dq_old[s, a, w])
-                    if not d <= res:
-                        res = d if d == d else np.inf
-                    dq_new[s, a, w] = tmp[w]
-                    tot[w] += g * tmp[w]
-            f = gamma * cont[s]
-            for w in range(n_w):
-                ext_new[s, w] = dreward[s, w] + f * tot[w]
+            d = dq_state(
+                ns, s, s, pi, dpi, has_dpi, bk, ext_old, wts, gamma, cont, dreward, dq_old,
+                dq_new, ext_new, s, tmp, tot,
+            )  # fmt: skip
+            if not d <= res:
+                res = d
         res_c[c] = res
     return res_c.max()
 

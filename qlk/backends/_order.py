@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
-from qlk.backends._kernels import dq_row, q_row, smooth_row, smooth_weights_row
+from qlk.backends._kernels import dq_state, q_row, smooth_row, smooth_weights_row
 from qlk.backends._workspace import scratch
 
 __all__ = ["Ordering", "get_ordering", "get_reverse", "wave_grad", "wave_value"]
@@ -620,21 +620,12 @@ def _grad_comp(
             s = perm[n]
             if cont[s] == 0.0:
                 continue
-            for w in range(n_w):
-                tot[w] = 0.0
-            for a in range(n_a):
-                dq_row(table, n, a, pi, dpi, has_dpi, s, bkp, extp, tmp)
-                g = wts[s, a]
-                for w in range(n_w):
-                    if cyc:
-                        dd = abs(tmp[w] - dq[s, a, w])
-                        if not dd <= delta:
-                            delta = dd if dd == dd else np.inf
-                    dq[s, a, w] = tmp[w]
-                    tot[w] += g * tmp[w]
-            f = gamma * cont[s]
-            for w in range(n_w):
-                extp[n, w] = dreward[s, w] + f * tot[w]
+            dd = dq_state(
+                table, n, s, pi, dpi, has_dpi, bkp, extp, wts, gamma, cont, dreward, dq, dq,
+                extp, n, tmp, tot,
+            )  # fmt: skip
+            if not dd <= delta:
+                delta = dd
         if not cyc or ((it > 1 or have_init) and delta <= eps):
             return it
     return -1
