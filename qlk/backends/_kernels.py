@@ -150,6 +150,40 @@ def dq_row(
 
 
 @njit(cache=True, inline="always")
+def q_state(
+    tab: np.ndarray,
+    r: int,
+    s: int,
+    pi: np.ndarray,
+    bk: np.ndarray,
+    reward: np.ndarray,
+    cont: np.ndarray,
+    gamma: float,
+    kind: int,
+    param: float,
+    q_old: np.ndarray,
+    q_new: np.ndarray,
+    bk_new: np.ndarray,
+    r_new: int,
+) -> float:  # pragma: no cover
+    """One active state's value update (eq. 3); returns ``max |q_new - q_old|``.
+
+    ``q_new[s, a]`` = :func:`q_row` for every action, then
+    ``bk_new[r_new] = reward[s] + gamma cont[s] V(q_new[s, :])``. ``q_old`` may be ``q_new``
+    (in place). A non-finite change counts as ``inf``.
+    """
+    res = 0.0
+    for a in range(tab.shape[1]):
+        acc = q_row(tab, r, a, pi, s, bk)
+        d = abs(acc - q_old[s, a])
+        if not d <= res:
+            res = d if d == d else np.inf
+        q_new[s, a] = acc
+    bk_new[r_new] = reward[s] + gamma * cont[s] * smooth_row(q_new, s, kind, param)
+    return res
+
+
+@njit(cache=True, inline="always")
 def dq_state(
     tab: np.ndarray,
     r: int,
@@ -233,15 +267,13 @@ def value_sweep(
                     q_new[s, a] = 0.0
                 bk_new[s] = reward[s]
                 continue
-            for a in range(n_a):
-                acc = q_row(ns, s, a, pi, s, bk_old)
-                q_new[s, a] = acc
-                d = abs(acc - q_old[s, a])
-                if not d <= res:
-                    res = d if d == d else np.inf
+            d = q_state(
+                ns, s, s, pi, bk_old, reward, cont, gamma, kind, param, q_old, q_new, bk_new, s
+            )
+            if not d <= res:
+                res = d
             if row_bad(q_new, s, kind):
                 bad += 1
-            bk_new[s] = reward[s] + gamma * cont[s] * smooth_row(q_new, s, kind, param)
         res_c[c] = res
         bad_c[c] = bad
     return res_c.max(), int(bad_c.sum())

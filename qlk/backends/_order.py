@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
-from qlk.backends._kernels import dq_state, q_row, smooth_row, smooth_weights_row
+from qlk.backends._kernels import dq_state, q_row, q_state, smooth_row, smooth_weights_row
 from qlk.backends._workspace import scratch
 
 __all__ = ["Ordering", "get_ordering", "get_reverse", "wave_grad", "wave_value"]
@@ -425,14 +425,11 @@ def _value_comp(
         it += 1
         delta = 0.0
         for n in range(m0, m1):
-            s = perm[n]
-            for a in range(n_a):
-                acc = q_row(table, n, a, pi, s, bkp)
-                dd = abs(acc - q[s, a])
-                if not dd <= delta:
-                    delta = dd if dd == dd else np.inf
-                q[s, a] = acc
-            bkp[n] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
+            dd = q_state(
+                table, n, perm[n], pi, bkp, reward, cont, gamma, kind, param, q, q, bkp, n
+            )
+            if not dd <= delta:
+                delta = dd
         if (it > 1 or have_init) and delta <= eps:
             return it
     return -1
