@@ -20,10 +20,68 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 __all__ = ["FastFrame", "encode_state", "fast_frame"]
 
 _DECIMATE = 8  # coarse-search stride [vertices]; the exact search covers +-(stride + 2)
+
+
+@njit(cache=True)
+def _project(
+    xy: np.ndarray,
+    cx: np.ndarray,
+    cy: np.ndarray,
+    ax: np.ndarray,
+    ay: np.ndarray,
+    bx: np.ndarray,
+    by: np.ndarray,
+    inv2: np.ndarray,
+    seg: np.ndarray,
+    cum: np.ndarray,
+    d: int,
+    s0: float,
+    lane_offset: float,
+    out: np.ndarray,
+) -> None:  # pragma: no cover
+    """The projection of :meth:`FastFrame.project`, point by point (same arithmetic).
+
+    Coarse search over every ``d``-th vertex (first minimum), then the exact
+    closest-segment rule on the segments within ``d + 2`` of it; the first and last
+    segments extend beyond their ends.
+    """
+    last = seg.size - 1
+    for k in range(xy.shape[0]):
+        px = xy[k, 0]
+        py = xy[k, 1]
+        best = np.inf
+        near = 0
+        for c in range(cx.size):
+            e = (px - cx[c]) ** 2 + (py - cy[c]) ** 2
+            if e < best:
+                best = e
+                near = c
+        near *= d
+        best = np.inf
+        j = 0
+        t_j = 0.0
+        for w in range(-d - 2, d + 3):
+            i = min(max(near + w, 0), last)
+            apx = px - ax[i]
+            apy = py - ay[i]
+            t = (apx * bx[i] + apy * by[i]) * inv2[i]
+            tc = min(max(t, 0.0), 1.0)
+            dx = apx - tc * bx[i]
+            dy = apy - tc * by[i]
+            e = dx * dx + dy * dy
+            if e < best:
+                best = e
+                j = i
+                t_j = t if (i == 0 and t < 0) or (i == last and t > 1) else tc
+        apx = px - ax[j]
+        apy = py - ay[j]
+        out[k, 0] = cum[j] + t_j * seg[j] - s0
+        out[k, 1] = lane_offset + (bx[j] * apy - by[j] * apx) / seg[j]
 
 
 class FastFrame:
@@ -46,40 +104,21 @@ class FastFrame:
         self._seg = np.hypot(self._bx, self._by)
         self._inv2 = 1.0 / self._seg**2
         self._cum = np.concatenate([[0.0], np.cumsum(self._seg)])
-        self._last = len(self._seg) - 1
         # coarse search on every D-th vertex, then the exact rule in a window around it
         self._d = _DECIMATE
         self._cx, self._cy = self._ax[:: self._d].copy(), self._ay[:: self._d].copy()
-        self._win = np.arange(-self._d - 2, self._d + 3)
         self.s0 = float(s0)
         self.lane_offset = float(lane_offset)
         self.zone = zone
 
     def project(self, xy: np.ndarray) -> np.ndarray:
         """``sl[k] = (s, lat)`` [m] of points ``xy[k] = (x, y)``."""
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        px, py = xy[:, 0:1], xy[:, 1:2]
-        near = np.argmin((px - self._cx) ** 2 + (py - self._cy) ** 2, axis=1) * self._d
-        cand = np.clip(near[:, None] + self._win, 0, self._last)  # [k, W] segment indices
-        apx = px - self._ax[cand]
-        apy = py - self._ay[cand]
-        bx, by = self._bx[cand], self._by[cand]
-        t = (apx * bx + apy * by) * self._inv2[cand]
-        tc = np.minimum(np.maximum(t, 0.0), 1.0)
-        dx = apx - tc * bx
-        dy = apy - tc * by
-        w = np.argmin(dx * dx + dy * dy, axis=1)
-        k = np.arange(len(xy))
-        j = cand[k, w]
-        apx, apy, t, tc = apx[k, w], apy[k, w], t[k, w], tc[k, w]
-        tj = t
-        tj = np.where((j == 0) & (tj < 0), tj, np.where((j == self._last) & (tj > 1), tj, tc))
-        seg = self._seg[j]
-        s = self._cum[j] + tj * seg
-        cross = self._bx[j] * apy - self._by[j] * apx
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
         out = np.empty((len(xy), 2))
-        out[:, 0] = s - self.s0
-        out[:, 1] = self.lane_offset + cross / seg
+        _project(
+            xy, self._cx, self._cy, self._ax, self._ay, self._bx, self._by, self._inv2,
+            self._seg, self._cum, self._d, self.s0, self.lane_offset, out,
+        )  # fmt: skip
         return out
 
     def to_merge_frame(self, x: float, y: float) -> tuple[float, float, str]:
