@@ -72,6 +72,9 @@ def write_csv(name: str, rows: list[dict[str, Any]]) -> None:
     os.replace(tmp, _out_dir / name)
 
 
+SCALING_ROUNDS = 5
+"""Interleaved rounds of the scaling measurement (each size's best round counts)."""
+
 OTHERS = ("bench_batch", "bench_bridge")
 """Other groups' benchmark modules (each has ``run() -> rows name, value, unit, target``)."""
 
@@ -104,14 +107,21 @@ def run_others() -> list[dict[str, Any]]:
 
 
 def _scale_row(axis: str, mode: str, r: dict[str, Any]) -> dict[str, Any]:
+    """One size of a scaling axis; its cost is the best of the interleaved rounds.
+
+    Other tenants of the VM slow single rounds down by up to ~50% for seconds at a time
+    (memory bandwidth), more at the sizes whose working set exceeds the caches; the best
+    round is the cost without that interference (as ``timeit`` reports).
+    """
     work = r["n_states"] * r["n_joint_actions"]
+    best = min(r["seconds"])
     return {
         "axis": axis, "n_states": r["n_states"], "n_joint_actions": r["n_joint_actions"],
-        "mode": mode, "seconds_cold": r["seconds_median"],
+        "mode": mode, "seconds_cold": best, "seconds_median": r["seconds_median"],
         "seconds_rounds": " ".join(f"{t:.3f}" for t in r["seconds"]),
         "peak_memory_gib": "",
-        "us_per_state": 1e6 * r["seconds_median"] / r["n_states"],
-        "ns_per_state_joint_action": 1e9 * r["seconds_median"] / work,
+        "us_per_state": 1e6 * best / r["n_states"],
+        "ns_per_state_joint_action": 1e9 * best / work,
     }  # fmt: skip
 
 
@@ -189,7 +199,7 @@ def main(argv: list[str]) -> int:
         checks.append(measured)
     write_csv("reference_measured.csv", checks)
 
-    print("(5) scaling: all sizes of one axis in one process, interleaved (benchmarks.tasks)")
+    print("(5) scaling: all sizes of one axis in one process, interleaved, best of 5 rounds")
     scale_rows = []
     axes = {
         "states": [[n_x, 5] for n_x in sorted({*sizes, big})],
@@ -197,7 +207,7 @@ def main(argv: list[str]) -> int:
     }
     for axis, grid in axes.items():
         for m in MODES:
-            sc = run("scaling", sizes=grid, mode=m, rounds=3)
+            sc = run("scaling", sizes=grid, mode=m, rounds=SCALING_ROUNDS)
             scale_rows += [_scale_row(axis, m, r) for r in sc["rows"]]
     if not quick:
         print("(4)/(5) peak memory at 1M states (one problem per process)")
@@ -303,7 +313,7 @@ def _table(
         row(f"(4) {m}: peak memory (ru_maxrss), {big}", f"{ev[m]['peak_memory_gib']:.2f} GiB")
     for r in scale_rows:
         row(f"(5) {r['mode']}: {r['n_states']:,} states x {r['n_joint_actions']} joint actions",
-            f"{r['seconds_cold']:.2f} s (rounds {r['seconds_rounds']}), "
+            f"{r['seconds_cold']:.2f} s (best of rounds {r['seconds_rounds']}), "
             f"{r['us_per_state']:.2f} us/state, "
             f"{r['ns_per_state_joint_action']:.1f} ns/(state x joint action)"
             + (f", {r['peak_memory_gib']:.2f} GiB" if r["peak_memory_gib"] != "" else ""))
