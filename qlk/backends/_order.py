@@ -158,16 +158,9 @@ class Ordering:
     All arrays are read-only.
     """
 
-    mptr: np.ndarray
-    """``members[mptr[c]:mptr[c + 1]]`` are the states of component ``c`` ([n_comp + 1])."""
-    members: np.ndarray
-    """States grouped by component ([S])."""
-    cyclic: np.ndarray
-    """``cyclic[c]``: component ``c`` has a cycle (needs iterating) ([n_comp], bool)."""
     level_ptr: np.ndarray
-    """``comp_order[level_ptr[d]:level_ptr[d + 1]]`` are the components of depth ``d``."""
-    comp_order: np.ndarray
-    """Components sorted by depth ([n_comp])."""
+    """Components ``j`` in ``level_ptr[d]:level_ptr[d + 1]`` (solve order) have depth ``d``
+    ([n_levels + 1])."""
     largest: int
     """Size of the largest component."""
     cyclic_states: np.ndarray
@@ -177,9 +170,9 @@ class Ordering:
     """Solve order: ``perm[n]`` is the state at position ``n`` ([S], int64)."""
     comp_ptr: np.ndarray
     """Positions ``comp_ptr[j]:comp_ptr[j + 1]`` of the ``j``-th component in solve order
-    (``j`` indexes :attr:`comp_order`: depth ``d`` is ``level_ptr[d] <= j < level_ptr[d + 1]``)."""
+    ([n_comp + 1])."""
     comp_cyclic: np.ndarray
-    """``cyclic`` in solve order: ``comp_cyclic[j] = cyclic[comp_order[j]]``."""
+    """``comp_cyclic[j]``: the ``j``-th component has a cycle (needs iterating) ([n_comp])."""
     table: np.ndarray
     """The transition table in solve order: ``table[n, a, b] = inv[ns[perm[n], a, b]]``
     (``inv`` the inverse of ``perm``; same dtype as the table)."""
@@ -228,11 +221,9 @@ def _build(ns: np.ndarray, active: np.ndarray) -> Ordering:
     _relabel(ns, perm, table)
     comp_cyclic = cyclic[comp_order]
     out = Ordering(
-        mptr, members, cyclic, level_ptr, comp_order, int(sizes.max(initial=0)), cyc_states,
-        perm, comp_ptr, comp_cyclic, table,
-    )  # fmt: skip
-    for arr in (mptr, members, cyclic, level_ptr, comp_order, cyc_states, perm, comp_ptr,
-                comp_cyclic, table):  # fmt: skip
+        level_ptr, int(sizes.max(initial=0)), cyc_states, perm, comp_ptr, comp_cyclic, table
+    )
+    for arr in (level_ptr, cyc_states, perm, comp_ptr, comp_cyclic, table):
         arr.setflags(write=False)
     return out
 
@@ -500,7 +491,7 @@ def wave_value(
     """
     n_s = order.perm.size
     bkp = scratch("order.bkp", (n_s,))
-    status = scratch("order.status", (order.comp_order.size,), np.int64)
+    status = scratch("order.status", (order.comp_cyclic.size,), np.int64)
     _wave_value(
         order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
         reward, cont, gamma, kind, param, have_init, eps, max_inner, q, bk, bkp, status,
@@ -709,7 +700,7 @@ def wave_grad(
     n_w = dreward.shape[1]
     bkp = scratch("order.bkp", (n_s,))
     extp = scratch("order.extp", (n_s, n_w))
-    status = scratch("order.status", (order.comp_order.size,), np.int64)
+    status = scratch("order.status", (order.comp_cyclic.size,), np.int64)
     _wave_grad(
         order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
         dpi, has_dpi, bk, cont, wts, gamma, dreward, have_init, eps, max_inner, dq, ext,
