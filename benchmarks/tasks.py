@@ -168,7 +168,7 @@ def reference_eval(n_x: int, tol: float) -> dict[str, Any]:
         out[f"seconds_{name}"] = t
         out[f"sweeps_{name}"] = [list(r) for r in res.hierarchy.sweeps]
         results[name] = res
-    from qlk.adjoint import objective_adjoint
+    from qlk.objective import objective_adjoint
 
     t, adj = _timed(lambda: objective_adjoint(mg.game, theta, demos, settings("fast", tol=tol)))
     out["seconds_adjoint"] = t

@@ -22,14 +22,14 @@ solve per level, whose cost does not grow with ``W``:
 With per-agent lambdas the hierarchy holds one part per distinct lambda; each part is
 back-propagated separately (sources only from the agents reasoning with that lambda).
 Values (objective, posteriors, marginal likelihood) come from
-:func:`qlk.objective.objective` itself; only the gradient differs in method, and it
-agrees with the forward gradient to the solver tolerance (tests).
+:func:`qlk.objective.objective` itself, which calls :func:`adjoint_gradient` with them
+(this module never imports the objective: the dependency is one way); only the gradient
+differs in method, and it agrees with the forward gradient to the solver tolerance (tests).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 
@@ -41,47 +41,46 @@ from qlk.backends.fast import readonly
 from qlk.demonstration import Demonstration
 from qlk.game import Game
 from qlk.hierarchy import Hierarchy, PreparedGame, QLKSettings, prepare_game
-from qlk.objective import ObjectiveResult, objective
 
-__all__ = ["objective_adjoint"]
+__all__ = ["adjoint_gradient"]
 
 
-def objective_adjoint(
+def adjoint_gradient(
     game: Game,
-    theta: np.ndarray | Sequence[float],
+    hier: Hierarchy,
     demos: Sequence[Demonstration],
     settings: QLKSettings,
     *,
-    prior: np.ndarray | Sequence[float] | None = None,
-    gradients: bool = True,
-    warm: Hierarchy | None = None,
+    levels: tuple[int, ...],
+    posterior: np.ndarray,
+    loglik: np.ndarray,
     fixed_levels: Sequence[int] | None = None,
-    validate: bool = True,
-) -> ObjectiveResult:
-    """:func:`qlk.objective.objective` with the gradient computed by the adjoint method.
+) -> np.ndarray:
+    """The exact gradient ``dJ/dtheta[w]`` of the objective by the adjoint method.
 
-    Same arguments and result (``result.hierarchy`` is solved without gradients; pass it
-    as ``warm=`` to the next call).
+    Args:
+        game: the game.
+        hier: the hierarchy solved without gradients at the weights of interest.
+        demos: the demonstrations.
+        settings: the hierarchy settings (tolerances, backend).
+        levels: the level set of the ``k`` axis of ``posterior`` and ``loglik``.
+        posterior: final level posteriors ``posterior[d, i, k]`` (eq. 5).
+        loglik: per-agent log-likelihoods ``loglik[d, i, k]`` (eq. 1).
+        fixed_levels: one level per agent for the plain log-likelihood (eq. 1 mode).
+
+    Returns:
+        ``grad[w]`` over ``theta = [w_1, ..., w_n]``.
 
     Raises:
-        ValueError: as :func:`qlk.objective.objective`.
         RuntimeError: an adjoint solve did not converge within ``settings.max_sweeps``.
     """
-    res = objective(
-        game, theta, demos, settings, prior=prior, gradients=False, warm=warm,
-        fixed_levels=fixed_levels, validate=validate,
-    )  # fmt: skip
-    if not gradients:
-        return res
     if fixed_levels is not None:
-        coef = np.zeros_like(res.loglik)
+        coef = np.zeros_like(loglik)
         for i, k in enumerate(int(k) for k in fixed_levels):
-            coef[:, i, res.levels.index(k)] = 1.0
+            coef[:, i, levels.index(k)] = 1.0
     else:
-        post, ll = res.posterior, res.loglik
-        coef = post * (1.0 + ll - np.sum(post * ll, axis=2, keepdims=True))
-    grad = _backprop(game, res.hierarchy, demos, res.levels, coef, settings)
-    return replace(res, grad=grad)
+        coef = posterior * (1.0 + loglik - np.sum(posterior * loglik, axis=2, keepdims=True))
+    return _backprop(game, hier, demos, levels, coef, settings)
 
 
 def _sources(
@@ -250,7 +249,7 @@ def _level_adjoint(
         )  # fmt: skip
         if fails:
             raise RuntimeError(
-                f"objective_adjoint: adjoint not converged in {fails} cyclic components "
+                f"adjoint_gradient: adjoint not converged in {fails} cyclic components "
                 f"after {settings.max_sweeps} inner sweeps"
             )
         bk_p = scratch("adjoint.bk_p", (n_s,))
@@ -269,7 +268,7 @@ def _level_adjoint(
             break
         if sweeps >= settings.max_sweeps:
             raise RuntimeError(
-                f"objective_adjoint: adjoint not converged after {sweeps} sweeps "
+                f"adjoint_gradient: adjoint not converged after {sweeps} sweeps "
                 f"(residual {res:.3g} > tol {settings.tol:.3g})"
             )
     KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)  # y(mu)

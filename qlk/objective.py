@@ -25,12 +25,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from qlk.adjoint import adjoint_gradient
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.game import Game
 from qlk.hierarchy import Hierarchy, QLKSettings, solve_hierarchy
 from qlk.inference import level_posterior, resolve_prior, step_logliks
 
-__all__ = ["ObjectiveResult", "objective"]
+__all__ = ["ObjectiveResult", "objective", "objective_adjoint"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,8 +103,6 @@ def objective(
         ValueError: empty or invalid demonstrations, bad prior or fixed levels.
     """
     if gradients and settings.gradient_method == "adjoint":
-        from qlk.adjoint import objective_adjoint
-
         return objective_adjoint(
             game, theta, demos, settings, prior=prior, warm=warm, fixed_levels=fixed_levels,
             validate=validate,
@@ -175,3 +174,37 @@ def objective(
         hierarchy=hier,
         n_transitions=n_trans,
     )
+
+
+def objective_adjoint(
+    game: Game,
+    theta: np.ndarray | Sequence[float],
+    demos: Sequence[Demonstration],
+    settings: QLKSettings,
+    *,
+    prior: np.ndarray | Sequence[float] | None = None,
+    gradients: bool = True,
+    warm: Hierarchy | None = None,
+    fixed_levels: Sequence[int] | None = None,
+    validate: bool = True,
+) -> ObjectiveResult:
+    """:func:`objective` with the gradient computed by the adjoint method (:mod:`qlk.adjoint`).
+
+    Same arguments and result (``result.hierarchy`` is solved without gradients; pass it
+    as ``warm=`` to the next call).
+
+    Raises:
+        ValueError: as :func:`objective`.
+        RuntimeError: an adjoint solve did not converge within ``settings.max_sweeps``.
+    """
+    res = objective(
+        game, theta, demos, settings, prior=prior, gradients=False, warm=warm,
+        fixed_levels=fixed_levels, validate=validate,
+    )  # fmt: skip
+    if not gradients:
+        return res
+    grad = adjoint_gradient(
+        game, res.hierarchy, demos, settings, levels=res.levels, posterior=res.posterior,
+        loglik=res.loglik, fixed_levels=fixed_levels,
+    )  # fmt: skip
+    return replace(res, grad=grad)

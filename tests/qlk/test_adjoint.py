@@ -5,11 +5,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from qlk.adjoint import objective_adjoint
 from qlk.demonstration import sample_demonstration
 from qlk.games.merge import make_merge_game, small_merge_config
 from qlk.hierarchy import QLKSettings, solve_hierarchy
-from qlk.objective import objective
+from qlk.objective import objective, objective_adjoint
 from qlk.smoothmax import SmoothMax
 from tests.qlk.helpers import random_game
 

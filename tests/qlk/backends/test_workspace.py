@@ -4,10 +4,10 @@ import threading
 
 import numpy as np
 
-from qlk.adjoint import objective_adjoint
 from qlk.backends import _workspace as W
 from qlk.demonstration import sample_demonstration
 from qlk.hierarchy import QLKSettings, solve_hierarchy
+from qlk.objective import objective_adjoint
 from tests.qlk.helpers import random_game
 
 
