@@ -139,7 +139,7 @@ def _record(args: argparse.Namespace) -> int:
                     conn, duration=args.duration, warmup=args.warmup, on_new_vehicle=driver_setup
                 )
             else:
-                from bridge.data.qlk_record import record_with_drivers
+                from bridge.sim.record_drivers import record_with_drivers
 
                 samples, pairs = record_with_drivers(
                     conn,
@@ -182,7 +182,7 @@ def _record(args: argparse.Namespace) -> int:
         "command": _command("record", args, _RECORD_OPTIONS),
     }
     if driver_model is not None:
-        from bridge.data.qlk_record import controlled_pairs_table
+        from bridge.sim.record_drivers import controlled_pairs_table
 
         table = controlled_pairs_table(samples, pairs, warmup=args.warmup)
         write_atomic(

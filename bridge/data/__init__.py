@@ -2,7 +2,6 @@
 
 * :mod:`bridge.data.tracks`: read and validate INTERACTION track CSVs (raw and v1.2 layouts).
 * :mod:`bridge.data.record`: SUMO traffic written in the INTERACTION raw layout at 10 Hz.
-* :mod:`bridge.data.qlk_record`: the same, with merge pairs driven by known ql-k drivers.
 * :mod:`bridge.data.pairs`: lanes in the merge frame and the merge-pair rule.
 * :mod:`bridge.data.extract`: merge pairs -> merge-game demonstrations (snapping, actions).
 * :mod:`bridge.data.demos`: the extraction directory on disk and its loaders.
@@ -35,11 +34,6 @@ from bridge.data.pairs import (
     find_merge_pairs,
     map_to_merge_frame,
 )
-from bridge.data.qlk_record import (
-    RecordingConnection,
-    controlled_pairs_table,
-    record_with_drivers,
-)
 from bridge.data.record import (
     Region,
     merge_region_mask,
@@ -71,11 +65,9 @@ __all__ = [
     "MergePair",
     "PairSearch",
     "PairingConfig",
-    "RecordingConnection",
     "Region",
     "SkippedFile",
     "TrackReport",
-    "controlled_pairs_table",
     "extract_interactions",
     "find_merge_pairs",
     "find_track_files",
@@ -88,7 +80,6 @@ __all__ = [
     "read_track_file",
     "read_tracks",
     "record_samples",
-    "record_with_drivers",
     "samples_to_tracks",
     "snap_pair",
     "split_interactions",

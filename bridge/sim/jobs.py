@@ -18,11 +18,10 @@ import numpy as np
 from bridge.sim.connection import CONNECTIONS, open_sumo
 from bridge.sim.cosim import MODES, ControllerFactory, CoSimResult, CoSimSettings, run_cosim
 from bridge.sim.logs import write_run
-from bridge.sim.pairs import CarState, MergeFrame, PairSpec, RecordedTrack
+from bridge.sim.pairs import MergeFrame, PairSpec
 
 __all__ = [
     "SimulationJob",
-    "pair_spec",
     "run_simulation",
     "scenario_sumo_args",
     "simulate",
@@ -112,45 +111,6 @@ def scenario_sumo_args(
     if not Path(sc.sumocfg).is_file():
         raise FileNotFoundError(f"{sc.sumocfg}: scenario {scenario!r} has no SUMO configuration")
     return ["-c", str(sc.sumocfg), *base, *extra]
-
-
-def pair_spec(
-    interaction_id: str,
-    frame: Any,
-    *,
-    s1: np.ndarray,
-    lat1: np.ndarray,
-    v1: np.ndarray,
-    s2: np.ndarray,
-    lat2: np.ndarray,
-    v2: np.ndarray,
-    start_time: float,
-    states: np.ndarray | None = None,
-    actions: np.ndarray | None = None,
-    labels: dict[str, str] | None = None,
-    max_steps: int | None = None,
-) -> PairSpec:
-    """A replay pair from a recorded merge-frame trajectory (front bumpers, ``[T + 1]``).
-
-    The network positions come from ``frame.from_merge_frame``.
-    """
-    xy1 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s1, lat1)]
-    xy2 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s2, lat2)]
-    rec = RecordedTrack(
-        x1=np.array([p[0] for p in xy1]), y1=np.array([p[1] for p in xy1]), v1=np.asarray(v1),
-        x2=np.array([p[0] for p in xy2]), y2=np.array([p[1] for p in xy2]), v2=np.asarray(v2),
-        states=states, actions=actions,
-    )  # fmt: skip
-    n = rec.n_steps
-    return PairSpec(
-        interaction_id=interaction_id,
-        start_time=start_time,
-        merger=CarState(float(rec.x1[0]), float(rec.y1[0]), float(rec.v1[0])),
-        target=CarState(float(rec.x2[0]), float(rec.y2[0]), float(rec.v2[0])),
-        max_steps=max_steps if max_steps is not None else max(n, 1),
-        record=rec,
-        labels=dict(labels or {}),
-    )
 
 
 @dataclass(frozen=True, kw_only=True)

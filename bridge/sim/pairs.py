@@ -34,6 +34,7 @@ __all__ = [
     "RecordedTrack",
     "find_live_pairs",
     "insert_car",
+    "pair_spec",
 ]
 
 
@@ -333,3 +334,42 @@ def grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]
     margin = 10.0
     return (min(xs) - margin, min(ys) - margin, max(xs) + margin, max(ys) + margin)
+
+
+def pair_spec(
+    interaction_id: str,
+    frame: Any,
+    *,
+    s1: np.ndarray,
+    lat1: np.ndarray,
+    v1: np.ndarray,
+    s2: np.ndarray,
+    lat2: np.ndarray,
+    v2: np.ndarray,
+    start_time: float,
+    states: np.ndarray | None = None,
+    actions: np.ndarray | None = None,
+    labels: dict[str, str] | None = None,
+    max_steps: int | None = None,
+) -> PairSpec:
+    """A replay pair from a recorded merge-frame trajectory (front bumpers, ``[T + 1]``).
+
+    The network positions come from ``frame.from_merge_frame``.
+    """
+    xy1 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s1, lat1)]
+    xy2 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s2, lat2)]
+    rec = RecordedTrack(
+        x1=np.array([p[0] for p in xy1]), y1=np.array([p[1] for p in xy1]), v1=np.asarray(v1),
+        x2=np.array([p[0] for p in xy2]), y2=np.array([p[1] for p in xy2]), v2=np.asarray(v2),
+        states=states, actions=actions,
+    )  # fmt: skip
+    n = rec.n_steps
+    return PairSpec(
+        interaction_id=interaction_id,
+        start_time=start_time,
+        merger=CarState(float(rec.x1[0]), float(rec.y1[0]), float(rec.v1[0])),
+        target=CarState(float(rec.x2[0]), float(rec.y2[0]), float(rec.v2[0])),
+        max_steps=max_steps if max_steps is not None else max(n, 1),
+        record=rec,
+        labels=dict(labels or {}),
+    )

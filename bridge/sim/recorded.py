@@ -23,8 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from bridge.sim.jobs import pair_spec
-from bridge.sim.pairs import PairSpec
+from bridge.sim.pairs import PairSpec, pair_spec
 
 __all__ = ["load_recorded_pairs", "recorded_tracks", "schedule"]
 

@@ -16,8 +16,9 @@ from bridge.sim import (
     SumoError,
 )
 from bridge.sim.cosim import step_columns
-from bridge.sim.jobs import pair_spec, simulate
+from bridge.sim.jobs import simulate
 from bridge.sim.logs import RUN_FILES
+from bridge.sim.pairs import pair_spec
 from qlk.demonstration import sample_demonstration
 from tests.bridge.sim.lane_drop import LaneDrop
 

@@ -20,6 +20,8 @@ import numpy as np
 import pandas as pd
 
 from bridge.data.record import VehicleSampler, check_durations, track_ids
+from bridge.sim.cosim import CoSimSettings, run_cosim
+from bridge.sim.drivers import make_factory
 
 __all__ = [
     "CONTROLLED_PAIR_COLUMNS",
@@ -108,9 +110,6 @@ def record_with_drivers(
     Raises:
         ValueError: bad durations or levels.
     """
-    from bridge.sim.cosim import CoSimSettings, run_cosim
-    from bridge.sim.drivers import make_factory
-
     check_durations(duration, warmup)
     lv = tuple(int(k) for k in levels)
     if len(lv) != 2:

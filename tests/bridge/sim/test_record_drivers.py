@@ -6,12 +6,12 @@ import pandas as pd
 import pytest
 
 from bridge.cli.main import main
-from bridge.data.qlk_record import (
+from bridge.data.record import VehicleSampler, samples_to_tracks
+from bridge.sim.record_drivers import (
     CONTROLLED_PAIR_COLUMNS,
     RecordingConnection,
     controlled_pairs_table,
 )
-from bridge.data.record import VehicleSampler, samples_to_tracks
 from tests.bridge.data.test_record import FakeConn
 
 
