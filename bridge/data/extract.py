@@ -5,18 +5,13 @@ pairs (:mod:`bridge.data.pairs`), resample each pair to the game's 0.5 s steps, 
 the grid of :class:`qlk.games.merge.MergeGrid`, infer the actions, and build a
 :class:`qlk.Demonstration` that is consistent with the game's transition table.
 
-Snapping (:func:`snap_pair`), per car ``i``, step ``t``:
-
-* position cell ``c_i[t] = round((x_i[t] - x_min) / dx)`` clipped to the grid, ``x`` the
-  front bumper's ``s`` (the game's coordinate);
-* speed level ``j_i[t] = r_i[t] - r_i[t-1]`` with ``r = round((x - x_min) / dx)`` the
-  unclipped cell: the grid's own speed, the cell displacement over the step (the game
-  moves a car at level ``j`` by ``j`` cells per step, with the *new* speed,
-  ``x' = x + v' dt``), clipped to ``[0, n_v - 1]``; when the position one step before the
-  interaction is unknown, the nearest level to the measured speed ``hypot(vx, vy)``. The
-  snapping error in ``v`` compares the level with the measured speed; the error in ``x``
-  is 0 for a car beyond the exit cell (it has left the grid, which is what the cell says);
-* lateral cell ``y1[t] = round(lat1[t] / dy)`` clipped to ``[0, n_y1 - 1]``.
+Snapping (:func:`snap_pair`) is :mod:`bridge.mapping`'s, the same rule the co-simulation's
+controller observes with: per car and step the front bumper's ``s`` to its nearest position
+cell, car 1's front-bumper ``lat`` to its nearest lateral cell, each clipped to the grid; the
+speed level is the cell displacement over the step (the game's own speed), at the
+interaction's first step the level nearest to the measured speed ``hypot(vx, vy)``. The
+error in ``x`` is 0 for a car beyond the exit cell (it has left the grid, which is what the
+cell says).
 
 Each observed transition is checked with ``MergeGrid.infer_action``: the *exact share* is
 the fraction of steps whose inferred action reproduces the next snapped state. Where none
@@ -46,6 +41,7 @@ from bridge.data.pairs import (
     find_merge_pairs,
     map_to_merge_frame,
 )
+from bridge.mapping import GridMap
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.games.merge import MergeConfig, MergeGame, MergeGrid, make_merge_game
 
@@ -164,72 +160,23 @@ def snap_pair(
     x2: np.ndarray,
     v1: np.ndarray,
     v2: np.ndarray,
-    *,
-    x1_before: float = float("nan"),
-    x2_before: float = float("nan"),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Snap a continuous pair trajectory to grid cells (rules in the module docstring).
+    """Snap a continuous pair trajectory to grid cells: :meth:`bridge.mapping.GridMap.encode_track`.
 
     Args:
         grid: the merge grid.
         x1: car 1 front-bumper ``s`` per step ``[T + 1]`` [m].
-        lat1: car 1 lateral offset per step ``[T + 1]`` [m].
+        lat1: car 1 front-bumper lateral offset per step ``[T + 1]`` [m].
         x2: car 2 front-bumper ``s`` per step ``[T + 1]`` [m].
         v1: car 1 measured speed per step ``[T + 1]`` [m/s].
         v2: car 2 measured speed per step ``[T + 1]`` [m/s].
-        x1_before: car 1's ``s`` one step before the first (NaN if unknown) [m].
-        x2_before: car 2's ``s`` one step before the first (NaN if unknown) [m].
 
     Returns:
         ``(states[T + 1], cells[T + 1, 5], snap_error[T + 1, 5])``: snapped states, their
         cells ``(c1, y1, c2, j1, j2)`` and the absolute errors (x1, lat1, x2 [m], v1, v2
         [m/s]).
     """
-    cfg = grid.config
-    cols = [np.asarray(c, dtype=np.float64) for c in (x1, lat1, x2, v1, v2)]
-    n = cols[0].shape
-    for name, c in zip(_COORDS, cols):
-        if c.ndim != 1 or c.shape != n or c.size == 0:
-            raise ValueError(f"{name}: expected a 1-D array of the same length >= 1")
-        if not np.all(np.isfinite(c)):
-            raise ValueError(f"{name}: non-finite value")
-
-    def levels(
-        x: np.ndarray,
-        before: float,
-        v: np.ndarray,
-        x0: float,
-        dx: float,
-        nx: int,
-        dv: float,
-        nv: int,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        raw = np.rint((x - x0) / dx).astype(np.int64)  # unclipped cell index
-        c = np.clip(raw, 0, nx - 1)
-        j = np.empty_like(raw)
-        j[1:] = raw[1:] - raw[:-1]
-        if np.isfinite(before):
-            j[0] = raw[0] - int(np.rint((before - x0) / dx))
-        else:
-            j[0] = int(np.rint(v[0] / dv))
-        j = np.clip(j, 0, nv - 1)
-        # position error: none beyond the exit cell (the car has left the grid: "exited")
-        err = np.abs(x - (x0 + c * dx))
-        err[(c == nx - 1) & (x >= x0 + (nx - 1) * dx)] = 0.0
-        return c, j, err
-
-    c1, j1, e1 = levels(
-        cols[0], x1_before, cols[3], cfg.x1_min, cfg.dx1, cfg.n_x1, cfg.dv1, cfg.n_v1
-    )
-    c2, j2, e2 = levels(
-        cols[2], x2_before, cols[4], cfg.x2_min, cfg.dx2, cfg.n_x2, cfg.dv2, cfg.n_v2
-    )
-    y1 = np.clip(np.rint(cols[1] / cfg.dy1), 0, cfg.n_y1 - 1).astype(np.int64)
-    cells = np.stack([c1, y1, c2, j1, j2], axis=1)
-    states = np.asarray(grid.cell_index(c1, y1, c2, j1, j2), dtype=np.int64)
-    err = np.abs(np.stack(grid.decode(states), axis=1) - np.stack(cols, axis=1))
-    err[:, 0], err[:, 2] = e1, e2
-    return states, cells, err
+    return GridMap(grid).encode_track(x1, lat1, x2, v1, v2)
 
 
 def _miss_reasons(grid: MergeGrid, cells: np.ndarray, t: int) -> list[str]:
@@ -276,9 +223,6 @@ def _build(
     s2 = _car_series(mapped_by_agent[(pair.source, pair.case_id, pair.target)])
     times = np.arange(pair.start_ms, pair.end_ms + 1, STEP_MS)
     r1, r2 = s1.loc[times], s2.loc[times]
-    before = pair.start_ms - STEP_MS
-    x1b = float(s1.loc[before, "s_front"]) if before in s1.index else float("nan")
-    x2b = float(s2.loc[before, "s_front"]) if before in s2.index else float("nan")
     observed, cells, err = snap_pair(
         grid,
         r1["s_front"].to_numpy(),
@@ -286,8 +230,6 @@ def _build(
         r2["s_front"].to_numpy(),
         r1["v"].to_numpy(),
         r2["v"].to_numpy(),
-        x1_before=x1b,
-        x2_before=x2b,
     )
     term = np.flatnonzero(mg.game.terminal[observed])
     n_obs = int(term[0]) + 1 if term.size else len(observed)

@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bridge.mapping import front_bumper
+
 __all__ = [
     "AGENT_KEY",
     "LANE_ENDING",
@@ -189,8 +191,10 @@ def map_to_merge_frame(tracks: pd.DataFrame, zone: Any) -> pd.DataFrame:
 
     Returns:
         The vehicle rows near the zone's lanes (inside their bounding box widened by a lane
-        width + 10 m) with columns ``s`` (centre, [m]), ``s_front`` (``s + length / 2``),
-        ``lat`` [m], ``lane`` (``ending``/``target``/``other``) and ``t_ms`` (timestamp).
+        width + 10 m) with columns ``s`` (the box centre's, [m]; lanes and the pairing rule
+        use the centre), ``s_front`` and ``lat`` (the front bumper's, [m]: the game's
+        coordinates, :func:`bridge.mapping.front_bumper` from the centre and ``psi_rad``),
+        ``lane`` (``ending``/``target``/``other``, from the centre) and ``t_ms`` (timestamp).
     """
     veh = tracks[tracks["is_vehicle"].astype(bool)]
     # rows far from the merge's lanes cannot be in them: skip their (costly) projection
@@ -206,8 +210,13 @@ def map_to_merge_frame(tracks: pd.DataFrame, zone: Any) -> pd.DataFrame:
     veh = veh[near].copy()
     if veh.empty:
         return veh.assign(s=[], s_front=[], lat=[], lane=[], t_ms=[])
-    sl = zone.project(veh[["x", "y"]].to_numpy(dtype=float))
-    s, lat = sl[:, 0], sl[:, 1]
+    xc, yc = veh["x"].to_numpy(dtype=float), veh["y"].to_numpy(dtype=float)
+    xf, yf = front_bumper(
+        xc, yc, veh["psi_rad"].to_numpy(dtype=float), veh["length"].to_numpy(dtype=float)
+    )
+    sl = zone.project(np.stack([np.concatenate([xc, xf]), np.concatenate([yc, yf])], axis=1))
+    n = len(veh)
+    s, lat = sl[:n, 0], sl[:n, 1]
     w_t = _width_at(s, _lane_widths(zone, tuple(zone.target_lanes)))
     w_e = _width_at(s, _lane_widths(zone, tuple(zone.ending_lanes)))
     off = float(zone.lane_offset)
@@ -216,8 +225,8 @@ def map_to_merge_frame(tracks: pd.DataFrame, zone: Any) -> pd.DataFrame:
     lane[np.abs(lat - off) <= w_t / 2.0] = LANE_TARGET
     lane[(s <= 0.0) & (lat < boundary) & (lat >= boundary - w_e)] = LANE_ENDING
     veh["s"] = s
-    veh["s_front"] = s + veh["length"].to_numpy(dtype=float) / 2.0
-    veh["lat"] = lat
+    veh["s_front"] = sl[n:, 0]
+    veh["lat"] = sl[n:, 1]
     veh["lane"] = lane
     veh["t_ms"] = veh["timestamp_ms"].astype(np.int64)
     return veh

@@ -7,7 +7,7 @@ A car's outline is the rectangle of its ``length`` [m] and ``width`` [m] behind 
 *front-bumper centre* ``(x, y)`` [m] (what SUMO's ``getPosition`` returns), oriented by
 its ``heading`` [rad] (mathematical convention: 0 = +x, counter-clockwise positive).
 SUMO's ``getAngle`` is in navigation degrees (0 = north, clockwise):
-:func:`heading_from_sumo_angle` converts.
+:func:`bridge.mapping.heading_from_sumo_angle` converts.
 
 Overlap is decided by the separating-axis theorem on the two rectangles' four edge
 normals; touching edges (zero-area contact) do not count as a collision.
@@ -22,17 +22,11 @@ import numpy as np
 
 __all__ = [
     "Outline",
-    "heading_from_sumo_angle",
     "outline_corners",
     "outlines_overlap",
     "colliding_pairs",
     "time_to_collision",
 ]
-
-
-def heading_from_sumo_angle(angle_deg: float) -> float:
-    """Convert SUMO's angle [deg, 0 = north, clockwise] to a heading [rad, 0 = +x, ccw]."""
-    return math.radians(90.0 - angle_deg)
 
 
 @dataclass(frozen=True)

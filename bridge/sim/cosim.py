@@ -11,15 +11,19 @@ the run's generator is drawn in a fixed order):
 3. end the interaction if the grid state is terminal, the merge has been complete for
    ``release_after`` steps, a car left the network, or ``max_steps`` were driven;
 4. otherwise ask each car's controller for its action, update the observer's level
-   posterior (paper eq. 5) and apply the action: speed ``v' = v + a * STEP`` by
-   ``setSpeed`` under speedMode 32 (SUMO's Euler update then moves the car by
-   ``v' * STEP``, the merge game's ``x' = x + v' * STEP``), and the merger's lateral cell
-   by ``changeSublane`` to the centre of the chosen cell (sublane model);
+   posterior (paper eq. 5) and apply the action as the game's transition
+   (:meth:`bridge.mapping.GridMap.command`): each car's speed is set to its next speed
+   level (plus a bounded correction toward its next position cell) by ``setSpeed`` under
+   speedMode 32 (SUMO's Euler update then moves the car by ``v' * STEP``, the merge game's
+   ``x' = x + v' * STEP``), and the merger's lateral position by ``changeSublane`` to the
+   centre of its next lateral cell (sublane model);
 5. log one row per pair car and per background neighbour (in memory; written by
-   :mod:`.logs` at the end of the run).
+   :mod:`.logs` at the end of the run). ``on_grid`` says whether the state observed at
+   this step is the game's successor of the previous step's state and actions;
+   ``off_grid`` names the coordinates that differ when it is not.
 
-Speeds are clipped at 0 and, when accelerating, at the grid's top speed ``v_max`` (a car
-already faster keeps its speed unless it brakes). On release the cars go back to SUMO
+So every controlled transition is meant to be the game's; what SUMO still changes (e.g. a
+lateral move it does not complete) shows in ``on_grid``. On release the cars go back to SUMO
 (``setSpeed(-1)``, speedMode 31, lane-change mode 1621). Background cars keep SUMO's
 models and react to the controlled cars.
 """
@@ -34,15 +38,11 @@ from typing import Any
 
 import numpy as np
 
-from bridge.sim.collision import (
-    Outline,
-    colliding_pairs,
-    heading_from_sumo_angle,
-    time_to_collision,
-)
+from bridge.mapping import GridMap, heading_from_sumo_angle
+from bridge.sim.collision import Outline, colliding_pairs, time_to_collision
 from bridge.sim.connection import SumoConnection
 from bridge.sim.controller import Controller, Observation
-from bridge.sim.frame import encode_state, fast_frame
+from bridge.sim.frame import fast_frame
 from bridge.sim.pairs import (
     CarState,
     MergeFrame,
@@ -69,7 +69,6 @@ __all__ = [
     "PairControl",
     "ControllerFactory",
     "run_cosim",
-    "speed_command",
     "step_columns",
 ]
 
@@ -77,14 +76,6 @@ DEFAULT_SPEED_MODE = 31
 DEFAULT_LANE_CHANGE_MODE = 1621
 CLEAR_MIN_GAP = 2.5  # [m] SUMO's default minGap: the standstill part of the clearance
 CLEAR_LAT_MARGIN = 0.3  # [m] lateral margin of a pair car's lane band
-
-
-def speed_command(v: float, a: float, dt: float, v_max: float) -> float:
-    """Speed after one step of acceleration ``a`` [m/s^2] from ``v`` [m/s] (see module doc)."""
-    v_next = max(v + a * dt, 0.0)
-    if a > 0:
-        v_next = min(v_next, max(v_max, v))
-    return v_next
 
 
 @dataclass
@@ -114,6 +105,11 @@ class _Active:
     pair_collision: bool = False
     collided_with: set[str] = field(default_factory=set)
     cleared: tuple[str, ...] = ()
+    expected: int | None = None
+    """The game's successor state the last step's command aimed at."""
+    prev: tuple[float, float] | None = None
+    """``(s1, s2)`` [m] observed at the previous step (speed levels from displacements)."""
+    off_grid_steps: int = 0
 
 
 def _clear_around(
@@ -223,7 +219,7 @@ def run_cosim(
         ValueError: a pair cannot be inserted (message names it).
     """
     cfg = merge.config
-    grid = merge.grid
+    grid = GridMap(merge.grid)
     terminal = merge.game.terminal
     frame = fast_frame(frame)
     box = grid_box(frame, cfg)
@@ -354,7 +350,7 @@ def _control_pair(
     ap: _Active,
     frame: MergeFrame,
     cfg: Any,
-    grid: Any,
+    grid: GridMap,
     terminal: np.ndarray,
     present: set[str],
     positions: dict[str, tuple[float, float]],
@@ -380,9 +376,15 @@ def _control_pair(
     nb = [_read(conn, vid) for vid in neighbours]
     sl = _frame_sl(frame, [(x1, y1), (x2, y2), *((n[0], n[1]) for n in nb)])
     (s1, lat1), (s2, lat2) = sl[0], sl[1]
-    state, cells = encode_state(cfg, s1, lat1, s2, v1, v2)
-    yc = cells[1]
-    merged = yc == cfg.n_y1 - 1
+    state, cells = grid.cells(s1, lat1, s2, v1, v2, prev=ap.prev)
+    ap.prev = (s1, s2)
+    merged = cells[1] == cfg.n_y1 - 1
+    on_grid: Any = ""
+    off_grid = ""
+    if ap.expected is not None:
+        off_grid = grid.check_transition(ap.expected, state)
+        on_grid = int(not off_grid)
+        ap.off_grid_steps += 1 - on_grid
 
     # metrics (merge frame; car 2 on the target-lane centre)
     gap_lon = max(abs(s1 - s2) - (g.length if s2 > s1 else m.length), 0.0)
@@ -443,22 +445,22 @@ def _control_pair(
         if beliefs:
             beliefs[0].update(state, a1)
             beliefs[1].update(state, a2)
-        lon1, move = divmod(a1, 2)
-        veh.setSpeed(m.vid, speed_command(v1, cfg.accelerations[lon1], cfg.step, cfg.v_max))
-        veh.setSpeed(g.vid, speed_command(v2, cfg.accelerations[a2], cfg.step, cfg.v_max))
-        lat_target = min(yc + move, cfg.n_y1 - 1) * cfg.dy1
-        veh.changeSublane(m.vid, lat_target - lat1)
+        cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
+        veh.setSpeed(m.vid, cmd.v1)
+        veh.setSpeed(g.vid, cmd.v2)
+        veh.changeSublane(m.vid, cmd.lat1 - lat1)
+        ap.expected = cmd.next_state
 
     post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank_levels
     post2 = tuple(float(p) for p in beliefs[1].probs) if beliefs else blank_levels
     rid, pid = settings.run_id, ap.pid
     rows.append((rid, pid, t, m.vid, "merger", 1, x1, y1, s1, lat1, v1, acc1, lane1, state, a1,
-                 act_levels[0], int(m.vid in hit_ids), *post1))  # fmt: skip
+                 act_levels[0], int(m.vid in hit_ids), on_grid, off_grid, *post1))  # fmt: skip
     rows.append((rid, pid, t, g.vid, "target", 1, x2, y2, s2, lat2, v2, acc2, lane2, state, a2,
-                 act_levels[1], int(g.vid in hit_ids), *post2))  # fmt: skip
+                 act_levels[1], int(g.vid in hit_ids), on_grid, off_grid, *post2))  # fmt: skip
     for vid, nx, ny, ns, nlat, nv, na, nlane in nb_rows:
         rows.append((rid, pid, t, vid, "background-neighbour", 0, nx, ny, ns, nlat, nv, na,
-                     nlane, "", "", "", int(vid in hit_ids), *blank_levels))  # fmt: skip
+                     nlane, "", "", "", int(vid in hit_ids), "", "", *blank_levels))  # fmt: skip
     ap.step += 1
     return reason
 
@@ -512,6 +514,7 @@ def _summary(ap: _Active, settings: CoSimSettings, reason: str) -> dict[str, Any
         "collided_with": ";".join(sorted(ap.collided_with)),
         "ttc_min": ap.ttc_min,
         "cleared_vehicles": ";".join(ap.cleared),
+        "off_grid_steps": ap.off_grid_steps,
         "recorded_merger_decision": labels.get("merger_decision", ""),
         "recorded_target_decision": labels.get("target_decision", ""),
     }

@@ -1,8 +1,8 @@
-"""Fast per-step mappings: merge-frame projection and grid encoding for a handful of cars.
+"""Fast merge-frame projection for a handful of cars per step.
 
-The co-simulation maps a few positions per step; the general-purpose mappings
-(``sumo_scenarios.MergeZone.project``, ``qlk.games.merge.MergeGrid.encode``) cost a
-fraction of a millisecond per call in numpy overhead. These give the same numbers:
+The co-simulation maps a few positions per step; the general-purpose projection
+(``sumo_scenarios.MergeZone.project``) costs a fraction of a millisecond per call in numpy
+overhead. This gives the same numbers (the grid snapping is :mod:`bridge.mapping`'s):
 
 * :class:`FastFrame` projects onto the zone's reference line exactly as
   ``MergeZone.project`` does (nearest point of the polyline, the first and last segment
@@ -10,9 +10,6 @@ fraction of a millisecond per call in numpy overhead. These give the same number
   fewer array operations, all points of a step in one call: the nearest of every 8th
   vertex first, then the exact nearest segment within 10 segments of it (a road's
   reference line does not fold back within that distance).
-* :func:`encode_state` snaps one continuous state like ``MergeGrid.encode``
-  (``clip(rint((v - origin) / spacing), 0, n - 1)`` per coordinate, C-order flat index)
-  in plain Python.
 """
 
 from __future__ import annotations
@@ -22,7 +19,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-__all__ = ["FastFrame", "encode_state", "fast_frame"]
+__all__ = ["FastFrame", "fast_frame"]
 
 _DECIMATE = 8  # coarse-search stride [vertices]; the exact search covers +-(stride + 2)
 
@@ -145,29 +142,3 @@ def fast_frame(frame: Any) -> Any:
     if all(hasattr(frame, a) for a in ("reference", "s0", "lane_offset")):
         return FastFrame(frame.reference, frame.s0, frame.lane_offset, zone=frame)
     return frame
-
-
-def encode_state(
-    cfg: Any, x1: float, lat1: float, x2: float, v1: float, v2: float
-) -> tuple[int, tuple[int, int, int, int, int]]:
-    """Grid state and cells ``(c1, y1, c2, j1, j2)`` of one continuous state.
-
-    Same as ``MergeGrid.encode`` for one state (``round`` rounds half to even like
-    ``np.rint``).
-
-    Raises:
-        ValueError: on a non-finite value.
-    """
-    vals = (x1, lat1, x2, v1, v2)
-    origin = (cfg.x1_min, 0.0, cfg.x2_min, 0.0, 0.0)
-    spacing = (cfg.dx1, cfg.dy1, cfg.dx2, cfg.dv1, cfg.dv2)
-    shape = cfg.shape
-    cells = []
-    for name, v, o, d, n in zip(("x1", "lat1", "x2", "v1", "v2"), vals, origin, spacing, shape):
-        q = (float(v) - o) / d
-        if q != q or q in (float("inf"), float("-inf")):
-            raise ValueError(f"{name}: non-finite value")
-        cells.append(min(max(round(q), 0), n - 1))
-    c1, y1, c2, j1, j2 = cells
-    state = (((c1 * shape[1] + y1) * shape[2] + c2) * shape[3] + j1) * shape[4] + j2
-    return state, (c1, y1, c2, j1, j2)

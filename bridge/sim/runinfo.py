@@ -120,11 +120,15 @@ def step_columns(n_levels: int) -> tuple[str, ...]:
     ``x, y`` network front-bumper position [m], ``s, lat`` merge frame [m], ``speed``
     [m/s], ``acceleration`` [m/s^2], SUMO ``lane``, the pair's grid ``state``, the car's
     chosen ``action`` (-1 at the step control ends), the ``level`` it acted at, our
-    outline ``collision`` flag, and the observer's posterior ``p_level_k`` over the level
-    set after this step's action (eq. 5; empty for neighbours and for LF drivers).
+    outline ``collision`` flag, ``on_grid`` (1 if ``state`` is the game's successor of the
+    previous step's state and joint action, 0 if not, empty at take-over and for
+    neighbours), ``off_grid`` (the coordinates ``x1;lat1;x2;v1;v2`` that differ from it),
+    and the observer's posterior ``p_level_k`` over the level set after this step's action
+    (eq. 5; empty for neighbours and for LF drivers).
     """
     base = (
         "run_id", "interaction_id", "time", "vehicle_id", "role", "controlled", "x", "y",
         "s", "lat", "speed", "acceleration", "lane", "state", "action", "level", "collision",
+        "on_grid", "off_grid",
     )  # fmt: skip
     return base + tuple(f"p_level_{k}" for k in range(n_levels))

@@ -138,16 +138,10 @@ def test_snap_pair_levels_from_displacement(game) -> None:  # type: ignore[no-un
     t = np.arange(12) * 0.5
     x = -40.0 + 4.4 * t
     states, cells, err = snap_pair(
-        grid,
-        x,
-        np.zeros_like(t),
-        x - 10.0,
-        np.full_like(t, 4.4),
-        np.full_like(t, 4.4),
-        x1_before=-40.0 - 2.2,
-        x2_before=-50.0 - 2.2,
+        grid, x, np.zeros_like(t), x - 10.0, np.full_like(t, 4.4), np.full_like(t, 4.4)
     )
     assert set(cells[:, 3].tolist()) == {1, 2}
+    assert cells[0, 3] == round(4.4 / grid.config.dv1)  # step 0: nearest level to the speed
     for k in range(len(t) - 1):
         assert grid.infer_action(int(states[k]), int(states[k + 1])) is not None
     assert np.all(err[:, 0] <= grid.config.dx1 / 2 + 1e-9)

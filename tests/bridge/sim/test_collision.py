@@ -4,10 +4,10 @@ import math
 
 import pytest
 
+from bridge.mapping import heading_from_sumo_angle
 from bridge.sim.collision import (
     Outline,
     colliding_pairs,
-    heading_from_sumo_angle,
     outline_corners,
     outlines_overlap,
     time_to_collision,

@@ -5,7 +5,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim.frame import FastFrame, encode_state, fast_frame
+from bridge.sim.frame import FastFrame, fast_frame
 
 
 def _zones(zone: Any) -> list[Any]:
@@ -35,23 +35,3 @@ def test_fast_projection_equals_the_zone_projection(zone: Any) -> None:
         np.testing.assert_allclose(ff.project(xy), z.project(xy), rtol=0, atol=1e-9)
         s, lat, lane = ff.to_merge_frame(*pts[0])
         assert (s, lat) == pytest.approx(z.to_merge_frame(*pts[0])[:2], abs=1e-9)
-
-
-def test_encode_state_equals_the_grid_encoding(merge: Any) -> None:
-    rng = np.random.default_rng(1)
-    cfg = merge.config
-    n = 2000
-    vals = [
-        rng.uniform(cfg.x1_min - 5, cfg.x1_max + 5, n), rng.uniform(-1, cfg.lane_width + 1, n),
-        rng.uniform(cfg.x2_min - 5, cfg.x2_max + 5, n), rng.uniform(-1, cfg.v_max + 2, n),
-        rng.uniform(-1, cfg.v_max + 2, n),
-    ]
-    # include exact half-cell values (rounding half to even must agree)
-    vals[0][:50] = cfg.x1_min + (np.arange(50) % cfg.n_x1 + 0.5) * cfg.dx1
-    ref, _ = merge.grid.encode(*vals)
-    for j in range(n):
-        state, cells = encode_state(cfg, *(float(v[j]) for v in vals))
-        assert state == int(ref[j])
-        assert cells == tuple(int(c) for c in merge.grid.cells(int(ref[j])))
-    with pytest.raises(ValueError, match="x2"):
-        encode_state(cfg, 0.0, 0.0, float("nan"), 0.0, 0.0)

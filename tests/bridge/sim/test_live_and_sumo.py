@@ -5,8 +5,9 @@ from typing import Any
 
 import pytest
 
+from bridge.mapping import heading_from_sumo_angle
 from bridge.sim import CoSimSettings, LevelBelief, PairControl, QlkController
-from bridge.sim.collision import Outline, colliding_pairs, heading_from_sumo_angle
+from bridge.sim.collision import Outline, colliding_pairs
 from bridge.sim.connection import open_sumo
 from bridge.sim.cosim import step_columns
 from bridge.sim.jobs import simulate
