@@ -54,6 +54,7 @@ _EXTRACT_OPTIONS = (
     ("post_steps", "--post-steps"),
     ("min_steps_before", "--min-steps-before"),
     ("max_speed", "--max-speed"),
+    ("pairs", "--pairs"),
 )
 
 
@@ -130,6 +131,7 @@ def _record(args: argparse.Namespace) -> int:
                     f"got {step} s"
                 )
         pairs: list[dict[str, Any]] = []
+        step_rows: list[tuple[Any, ...]] = []
         with open_sumo(cmd, connection=args.connection, step_length=step) as conn:
             version = conn.version()
             if args.vtype_max_speed:
@@ -141,7 +143,7 @@ def _record(args: argparse.Namespace) -> int:
             else:
                 from bridge.sim.record_drivers import record_with_drivers
 
-                samples, pairs = record_with_drivers(
+                samples, pairs, step_rows = record_with_drivers(
                     conn,
                     scenario.merge_zone(),
                     driver_model,
@@ -182,12 +184,18 @@ def _record(args: argparse.Namespace) -> int:
         "command": _command("record", args, _RECORD_OPTIONS),
     }
     if driver_model is not None:
-        from bridge.sim.record_drivers import controlled_pairs_table
+        from bridge.data.controlled import CONTROLLED_PAIRS_FILE, CONTROLLED_STEPS_FILE
+        from bridge.sim.record_drivers import controlled_pairs_table, controlled_steps_table
 
         table = controlled_pairs_table(samples, pairs, warmup=args.warmup)
         write_atomic(
-            out_dir / "controlled_pairs.csv",
+            out_dir / CONTROLLED_PAIRS_FILE,
             table.to_csv(index=False, lineterminator="\n").encode(),
+        )
+        steps = controlled_steps_table(step_rows, driver_model.n_levels, warmup=args.warmup)
+        write_atomic(
+            out_dir / CONTROLLED_STEPS_FILE,
+            steps.to_csv(index=False, lineterminator="\n").encode(),
         )
         info["drivers"] = {
             "model": str(args.drivers),
@@ -243,7 +251,7 @@ def _extract(args: argparse.Namespace) -> int:
     import numpy as np
 
     from bridge.data.demos import write_extraction
-    from bridge.data.extract import extract_interactions, pairing_for_grid
+    from bridge.data.extract import extract_interactions, pairing_for_grid, parse_split_size
     from bridge.data.tracks import read_tracks
     from qlk.games.merge import MergeConfig, make_merge_game
     from sumo_scenarios.merge_zone import merge_zone
@@ -264,14 +272,26 @@ def _extract(args: argparse.Namespace) -> int:
         min_steps_before=args.min_steps_before,
     )
     mg = make_merge_game(cfg)
+    search = None
+    controlled = None
+    if args.pairs == "controlled":
+        from bridge.data.controlled import controlled_pair_search, read_controlled
+
+        controlled = read_controlled(sorted(set(tracks["source"].astype(str))))
+
+        def search(mapped: Any) -> Any:
+            assert controlled is not None
+            return controlled_pair_search(mapped, controlled[0])
+
     interactions, report = extract_interactions(
         tracks,
         zone,
         merge_game=mg,
         pairing=pairing,
-        n_train=args.n_train,
-        n_test=args.n_test,
+        n_train=parse_split_size(args.n_train, "--n-train"),
+        n_test=parse_split_size(args.n_test, "--n-test"),
         rng=np.random.default_rng(args.seed),
+        pair_search=search,
     )
     provenance = {
         "command": _command("extract", args, _EXTRACT_OPTIONS),
@@ -282,10 +302,29 @@ def _extract(args: argparse.Namespace) -> int:
         "ending_lane": zone.ending_lanes[-1],
         "seed": args.seed,
     }
-    paths = write_extraction(
+    paths: tuple[Path, ...] = write_extraction(
         interactions, report, args.out, grid=mg.grid, pairing=pairing, provenance=provenance
     )
     print(report.summary())
+    if controlled is not None:
+        import pandas as pd
+
+        from bridge.data.controlled import fidelity
+        from qlk.atomic import write_atomic
+
+        fig, per_pair = fidelity(interactions, controlled[0], controlled[1], mg.grid)
+        out = Path(args.out)
+        paths += (
+            write_atomic(
+                out / "controlled_pairs.csv",
+                per_pair.to_csv(index=False, lineterminator="\n").encode(),
+            ),
+            write_atomic(
+                out / "fidelity.csv",
+                pd.DataFrame([fig.row()]).to_csv(index=False, lineterminator="\n").encode(),
+            ),
+        )
+        print(fig.summary())
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -341,7 +380,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="MODEL.json",
         help="reward model (qlk.model JSON): merge pairs in the traffic are taken over by "
         "ql-k drivers of this model at --driver-levels (ground truth for recovery); "
-        "writes controlled_pairs.csv",
+        "writes controlled_pairs.csv and the controllers' own log controlled_steps.csv",
     )
     r.add_argument("--driver-levels", default="1,2", help="levels of merger,target (default 1,2)")
     r.add_argument(
@@ -380,8 +419,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--net", required=True, help="SUMO .net.xml of the road")
     e.add_argument("--out", required=True, help="output directory")
     e.add_argument("--seed", type=int, default=0, help="seed of the train/test split")
-    e.add_argument("--n-train", type=int, default=30, help="training interactions (default 30)")
-    e.add_argument("--n-test", type=int, default=15, help="test interactions (default 15)")
+    e.add_argument(
+        "--n-train",
+        default="30",
+        help="training interactions: a count, a fraction (0.5) or 'all' (default 30)",
+    )
+    e.add_argument(
+        "--n-test",
+        default="15",
+        help="test interactions: a count, a fraction (0.3) or 'all' (default 15)",
+    )
+    e.add_argument(
+        "--pairs",
+        choices=("found", "controlled"),
+        default="found",
+        help="'found': merge pairs by the pairing rule (default); 'controlled': the pairs a "
+        "`record --drivers` run drove (its controlled_pairs.csv beside the tracks), with "
+        "their true levels in controlled_pairs.csv and the round trip checked against the "
+        "controllers' own log in fidelity.csv",
+    )
     e.add_argument(
         "--merge-config",
         default=None,

@@ -28,6 +28,7 @@ states equal the snapped observation. A demonstration ends at its first terminal
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,6 +39,7 @@ from bridge.data.pairs import (
     STEP_MS,
     MergePair,
     PairingConfig,
+    PairSearch,
     find_merge_pairs,
     map_to_merge_frame,
 )
@@ -50,9 +52,12 @@ __all__ = [
     "ExtractionReport",
     "Interaction",
     "extract_interactions",
+    "SplitSize",
     "pairing_for_grid",
+    "parse_split_size",
     "snap_pair",
     "split_interactions",
+    "split_sizes",
 ]
 
 SPLITS: tuple[str, ...] = ("train", "test", "spare")
@@ -260,8 +265,70 @@ def _build(
     return Interaction(k, pair, demo, traj, err[:n]), reasons
 
 
+SplitSize = int | float | str
+"""A split's size: a count, a fraction in ``(0, 1]`` of the interactions, or ``"all"``."""
+
+
+def parse_split_size(text: str, what: str) -> SplitSize:
+    """``"all"``, a fraction (``"0.5"``) or a count (``"30"``) from the command line.
+
+    Raises:
+        ValueError: anything else (names ``what``).
+    """
+    t = str(text).strip().lower()
+    if t == "all":
+        return "all"
+    try:
+        return int(t)
+    except ValueError:
+        pass
+    try:
+        f = float(t)
+    except ValueError:
+        raise ValueError(
+            f"{what}: expected a count, a fraction in (0, 1] or 'all', got {text!r}"
+        ) from None
+    return f
+
+
+def split_sizes(n: int, n_train: SplitSize, n_test: SplitSize) -> tuple[int, int]:
+    """Counts of train and test interactions out of ``n``.
+
+    A fraction ``f`` means ``round(f * n)``; ``"all"`` means every interaction the other
+    split leaves (both ``"all"`` is an error).
+
+    Raises:
+        ValueError: a negative count, a fraction outside ``(0, 1]``, both ``"all"``.
+    """
+
+    def count(v: SplitSize, what: str) -> int | None:
+        if isinstance(v, str):
+            if v != "all":
+                raise ValueError(f"{what}: expected a count, a fraction or 'all', got {v!r}")
+            return None
+        if isinstance(v, bool):
+            raise ValueError(f"{what}: expected a count, a fraction or 'all', got {v!r}")
+        if isinstance(v, int):
+            if v < 0:
+                raise ValueError(f"{what}: expected >= 0, got {v}")
+            return v
+        if not 0.0 < float(v) <= 1.0:
+            raise ValueError(f"{what}: expected a fraction in (0, 1], got {v}")
+        return int(round(float(v) * n))
+
+    a, b = count(n_train, "n_train"), count(n_test, "n_test")
+    if a is None and b is None:
+        raise ValueError("n_train/n_test: only one of them can be 'all'")
+    if a is None:
+        assert b is not None
+        a = max(n - b, 0)
+    if b is None:
+        b = max(n - a, 0)
+    return a, b
+
+
 def split_interactions(
-    n: int, *, n_train: int = 30, n_test: int = 15, rng: np.random.Generator
+    n: int, *, n_train: SplitSize = 30, n_test: SplitSize = 15, rng: np.random.Generator
 ) -> np.ndarray:
     """Split labels for ``n`` interactions (``train``, ``test`` or ``spare``).
 
@@ -271,8 +338,7 @@ def split_interactions(
     Raises:
         ValueError: fewer than ``n_train + n_test`` interactions (message says how many).
     """
-    if n_train < 0 or n_test < 0:
-        raise ValueError(f"n_train/n_test: expected >= 0, got {n_train}, {n_test}")
+    n_train, n_test = split_sizes(n, n_train, n_test)
     if n < n_train + n_test:
         raise ValueError(
             f"n_train + n_test: {n_train} + {n_test} interactions requested, only {n} extracted"
@@ -290,9 +356,10 @@ def extract_interactions(
     *,
     merge_game: MergeGame | None = None,
     pairing: PairingConfig | None = None,
-    n_train: int = 30,
-    n_test: int = 15,
+    n_train: SplitSize = 30,
+    n_test: SplitSize = 15,
     rng: np.random.Generator,
+    pair_search: Callable[[pd.DataFrame], PairSearch] | None = None,
 ) -> tuple[list[Interaction], ExtractionReport]:
     """Merge-pair demonstrations from track rows.
 
@@ -301,9 +368,12 @@ def extract_interactions(
         zone: the merge zone (``sumo_scenarios.merge_zone``).
         merge_game: the game to snap to (default ``make_merge_game()``).
         pairing: pairing rule hyperparameters (default: :func:`pairing_for_grid` of the game).
-        n_train: training interactions.
-        n_test: test interactions.
+        n_train: training interactions (a count, a fraction or ``"all"``, see
+            :func:`split_sizes`).
+        n_test: test interactions (the same).
         rng: the generator of the split.
+        pair_search: finds the pairs in the mapped rows instead of the pairing rule
+            (e.g. :func:`bridge.data.controlled.controlled_pair_search`).
 
     Returns:
         ``(interactions, report)``; interactions in order of source, case and merge time.
@@ -314,7 +384,7 @@ def extract_interactions(
     mg = make_merge_game() if merge_game is None else merge_game
     cfg = pairing_for_grid(mg.config) if pairing is None else pairing
     mapped = map_to_merge_frame(tracks, zone)
-    search = find_merge_pairs(mapped, config=cfg)
+    search = find_merge_pairs(mapped, config=cfg) if pair_search is None else pair_search(mapped)
     by_agent = {
         (str(src), int(case), str(tid)): g
         for (src, case, tid), g in mapped.groupby(["source", "case_id", "track_id"], sort=False)

@@ -55,6 +55,7 @@ __all__ = [
     "PairSearch",
     "find_merge_pairs",
     "map_to_merge_frame",
+    "merge_time_ms",
 ]
 
 STEP_MS = 500  # [ms] the merge game's step (0.5 s)
@@ -232,7 +233,7 @@ def map_to_merge_frame(tracks: pd.DataFrame, zone: Any) -> pd.DataFrame:
     return veh
 
 
-def _merge_time(g: pd.DataFrame) -> int | None:
+def merge_time_ms(g: pd.DataFrame) -> int | None:
     """Merge timestamp of one agent's rows (sorted by time), or None if it is no merger."""
     lanes = g["lane"].to_numpy()
     in_two = np.flatnonzero((lanes == LANE_ENDING) | (lanes == LANE_TARGET))
@@ -266,7 +267,7 @@ def find_merge_pairs(mapped: pd.DataFrame, *, config: PairingConfig | None = Non
         by_agent = {str(k): g for k, g in scene.groupby("track_id", sort=True)}
         at = scene.set_index(["track_id", "t_ms"])
         for tid, g in by_agent.items():
-            t_m = _merge_time(g)
+            t_m = merge_time_ms(g)
             if t_m is None:
                 continue
             n_mergers += 1

@@ -38,6 +38,7 @@ __all__ = [
     "FRAME_PERIOD_MS",
     "MAX_REPORTED",
     "RAW_COLUMNS",
+    "RECORDING_SIDE_FILES",
     "TRACK_FRAME_COLUMNS",
     "VEHICLE_TYPES",
     "VULNERABLE_TYPES",
@@ -76,6 +77,9 @@ VEHICLE_TYPES: frozenset[str] = frozenset({"car", "truck", "bus"})
 VULNERABLE_TYPES: frozenset[str] = frozenset({"pedestrian/bicycle", "pedestrian", "bicycle"})
 """Known agent types that are kept out of merge pairs (not an error)."""
 
+RECORDING_SIDE_FILES: tuple[str, ...] = ("controlled_pairs.csv", "controlled_steps.csv")
+"""Files of a ``record --drivers`` recording that are not track files (the controlled pairs
+and the controllers' own log, :mod:`bridge.data.controlled`)."""
 TRACK_FRAME_COLUMNS: tuple[str, ...] = ("source", "case_id", *RAW_COLUMNS, "is_vehicle", "line")
 """Columns of the frame returned by the readers (``line`` = CSV line in ``source``)."""
 
@@ -133,7 +137,9 @@ class TrackReport:
 def find_track_files(path: str | os.PathLike[str]) -> list[Path]:
     """The track files named by ``path``: a directory, a single file or a glob.
 
-    A directory yields its ``*.csv`` and ``*.csv.gz`` files (recursively), sorted by path.
+    A directory yields its ``*.csv`` and ``*.csv.gz`` files (recursively), sorted by path,
+    except the side files a ``record --drivers`` run writes beside its tracks
+    (:data:`RECORDING_SIDE_FILES`).
 
     Raises:
         FileNotFoundError: nothing matches.
@@ -141,7 +147,11 @@ def find_track_files(path: str | os.PathLike[str]) -> list[Path]:
     p = Path(path)
     if p.is_dir():
         files = sorted(
-            f for f in p.rglob("*") if f.is_file() and f.name.endswith((".csv", ".csv.gz"))
+            f
+            for f in p.rglob("*")
+            if f.is_file()
+            and f.name.endswith((".csv", ".csv.gz"))
+            and f.name not in RECORDING_SIDE_FILES
         )
         if not files:
             raise FileNotFoundError(f"tracks: no *.csv or *.csv.gz files in directory {p}")

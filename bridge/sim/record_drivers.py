@@ -8,7 +8,10 @@ recording: :class:`RecordingConnection` wraps the connection the bridge steps an
 every vehicle after each of its steps. The result goes through the same
 ``samples_to_tracks`` / INTERACTION layout / ``qlk-sumo extract`` path as any recording, so
 weight and level recovery can be measured through a real simulator; the controlled pairs
-and their true levels are returned beside it (:func:`controlled_pairs_table`).
+and their true levels are returned beside it (:func:`controlled_pairs_table`), and so is the
+controllers' own log of every controlled step (:func:`controlled_steps_table`: the grid
+state each controller acted on and the actions it chose), the ground truth against which
+extraction is checked (:mod:`bridge.data.controlled`).
 """
 
 from __future__ import annotations
@@ -22,11 +25,14 @@ import pandas as pd
 from bridge.data.record import VehicleSampler, check_durations, track_ids
 from bridge.sim.cosim import CoSimSettings, run_cosim
 from bridge.sim.drivers import make_factory
+from bridge.sim.runinfo import step_columns
 
 __all__ = [
     "CONTROLLED_PAIR_COLUMNS",
+    "CONTROLLED_STEP_COLUMNS",
     "RecordingConnection",
     "controlled_pairs_table",
+    "controlled_steps_table",
     "record_with_drivers",
 ]
 
@@ -46,6 +52,23 @@ CONTROLLED_PAIR_COLUMNS: tuple[str, ...] = (
     "collision",
 )
 """Columns of ``controlled_pairs.csv`` (times [s] on the recording's clock)."""
+
+CONTROLLED_STEP_COLUMNS: tuple[str, ...] = (
+    "interaction_id",
+    "time",
+    "state",
+    "action_merger",
+    "action_target",
+    "level_merger",
+    "level_target",
+    "on_grid",
+    "off_grid",
+)
+"""Columns of ``controlled_steps.csv``: one row per controlled pair and step, ``time`` [s]
+on the recording's clock, the grid ``state`` the controllers observed, the actions they
+chose (-1 at the step control ended), the levels they acted at, and the bridge's
+``on_grid``/``off_grid`` check of the transition into this step (see
+:func:`bridge.sim.runinfo.step_columns`)."""
 
 
 class RecordingConnection:
@@ -89,7 +112,7 @@ def record_with_drivers(
     rng: np.random.Generator,
     on_new_vehicle: Callable[[Any, str], None] | None = None,
     max_gap: float = 15.0,
-) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
+) -> tuple[pd.DataFrame, list[dict[str, Any]], list[tuple[Any, ...]]]:
     """Run live ql-k pair control and record all traffic.
 
     Args:
@@ -104,8 +127,9 @@ def record_with_drivers(
         max_gap: [m] largest front-bumper distance of a pair the bridge takes over.
 
     Returns:
-        ``(samples, pairs)``: the samples (``bridge.data.record.SAMPLE_COLUMNS``, time 0 at
-        the end of the warm-up) and the bridge's summary of every controlled pair.
+        ``(samples, pairs, steps)``: the samples (``bridge.data.record.SAMPLE_COLUMNS``, time
+        0 at the end of the warm-up), the bridge's summary of every controlled pair and its
+        step rows (:func:`bridge.sim.runinfo.step_columns` of ``driver_model.n_levels``).
 
     Raises:
         ValueError: bad durations or levels.
@@ -137,7 +161,7 @@ def record_with_drivers(
         rng=rng,
         n_levels=driver_model.n_levels,
     )
-    return sampler.frame(), list(result.interactions)
+    return sampler.frame(), list(result.interactions), list(result.step_rows)
 
 
 def controlled_pairs_table(
@@ -174,3 +198,36 @@ def controlled_pairs_table(
             }
         )
     return pd.DataFrame(rows, columns=list(CONTROLLED_PAIR_COLUMNS))
+
+
+def controlled_steps_table(
+    step_rows: Sequence[tuple[Any, ...]], n_levels: int, *, warmup: float
+) -> pd.DataFrame:
+    """The controllers' own log of every controlled step (:data:`CONTROLLED_STEP_COLUMNS`).
+
+    Args:
+        step_rows: the bridge's step rows (``record_with_drivers``).
+        n_levels: the driver model's number of level columns.
+        warmup: [s] the warm-up (times are shifted to the recording's clock).
+
+    Returns:
+        One row per pair and step, sorted by interaction and time.
+    """
+    cols = step_columns(n_levels)
+    steps = pd.DataFrame.from_records(list(step_rows), columns=list(cols))
+    m = steps[steps["role"] == "merger"].set_index(["interaction_id", "time"])
+    t = steps[steps["role"] == "target"].set_index(["interaction_id", "time"])
+    out = pd.DataFrame(
+        {
+            "state": m["state"],
+            "action_merger": m["action"],
+            "action_target": t["action"],
+            "level_merger": m["level"],
+            "level_target": t["level"],
+            "on_grid": m["on_grid"],
+            "off_grid": m["off_grid"],
+        }
+    ).reset_index()
+    out["time"] = (out["time"].astype(float) - float(warmup)).round(6)
+    out = out.sort_values(["interaction_id", "time"], kind="stable").reset_index(drop=True)
+    return out[list(CONTROLLED_STEP_COLUMNS)]
