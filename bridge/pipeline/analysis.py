@@ -82,7 +82,7 @@ def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
 
     from bridge.pipeline.batch import run_status
     from bridge.pipeline.simulation import simulate_specs
-    from bridge.sim.analysis import analyse_run, table_one
+    from bridge.sim.analysis import analyse_run, majority_row, table_one
     from bridge.sim.drivers import load_driver_model
 
     runs_dir = ctx.stage_dir("simulate") / "runs"
@@ -100,7 +100,7 @@ def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
         a = analyse_run(runs_dir / spec.run_id, recorded=ctx.stage_dir("extract"),
                         model=models[path], write=False)
         analyses.append(a)
-        row = dict(table_one([a])[0])
+        row = dict(table_one([a], majority=False)[0])
         row.pop("algorithm", None)
         row.pop("runs", None)
         key = {"run_id": spec.run_id, "algorithm": spec.model, "seed": spec.seed,
@@ -108,6 +108,10 @@ def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
         per_run.append({**key, **row})
         per_interaction.extend({**key, **{k: v for k, v in r.items() if k != "run_id"}}
                                for r in a["rows"])
+    if per_interaction:  # the trivial rule on the same test interactions, as its own "run"
+        row = majority_row(per_interaction)
+        row.pop("runs", None)
+        per_run.append({"run_id": "majority", "scenario": "", **row})
     pooled = pd.DataFrame(table_one(analyses)) if analyses else pd.DataFrame()
     return pd.DataFrame(per_run), pd.DataFrame(per_interaction), pooled
 

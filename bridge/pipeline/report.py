@@ -43,7 +43,8 @@ __all__ = [
     "write_report",
 ]
 
-ALGORITHM_LABELS = {"qlk": "Ours (ql-k)", "pr2": "PR2-MaxEnt IRL", "lf": "LF-MaxEnt IRL"}
+ALGORITHM_LABELS = {"qlk": "Ours (ql-k)", "pr2": "PR2-MaxEnt IRL", "lf": "LF-MaxEnt IRL",
+                    "true": "True model", "majority": "Majority decision"}
 WEIGHT_PREFIX = "w:"
 TABLE1_MAIN = ("traj_score", "deci_score")
 """Columns every Table-I row must have (paper Table I: Traj. Score [m], Deci. Score)."""
@@ -122,11 +123,16 @@ def aggregate_table1(runs: pd.DataFrame) -> pd.DataFrame:
 
 def format_table1(table: pd.DataFrame) -> str:
     """The Table-I-style summary as aligned text (algorithm, Traj. Score [m], Deci. Score)."""
-    lines = [f"{'algorithm':<18} {'Traj. Score [m]':>16} {'Deci. Score':>12} {'runs':>5}"]
+    lines = [f"{'algorithm':<18} {'Traj. Score [m]':>16} {'Deci. Score':>12} "
+             f"{'balanced':>9} {'runs':>5}"]
     for _, r in table.iterrows():
-        traj = f"{r['traj_score']:.2f} +- {r['traj_score_sd']:.2f}"
+        traj = (f"{r['traj_score']:.2f} +- {r['traj_score_sd']:.2f}"
+                if r['traj_score'] == r['traj_score'] else "-")
+        bal = r.get("deci_balanced", float("nan"))
         lines.append(f"{_label(str(r['algorithm'])):<18} {traj:>16} "
-                     f"{r['deci_score']:>12.3f} {int(r['n_runs']):>5}")
+                     f"{r['deci_score']:>12.3f} {bal:>9.3f} {int(r['n_runs']):>5}")
+    if "base_rate" in table.columns and len(table):
+        lines.append(f"test split: base rate (recorded yield) {table['base_rate'].iloc[0]:.3f}")
     return "\n".join(lines)
 
 

@@ -10,7 +10,13 @@ Positions are compared in the merge frame (front bumper ``s``, ``lat`` [m]) at t
   **FDE**: the distance at the last compared step, averaged over cars and interactions [m].
 * **Deci. Score**: accuracy of the regenerated target-car decision (``yield`` /
   ``not_yield``) against the recorded one; an interaction whose merge never happened
-  counts as ``none`` (a miss); ``confusion.csv`` has recorded x regenerated counts.
+  counts as ``none`` (a miss); ``confusion.csv`` has recorded x regenerated counts. What a
+  score means depends on the classes' balance, so Table I also gives the test split's
+  ``base_rate`` (share of recorded ``yield``), ``deci_balanced`` (balanced accuracy: the mean
+  over the recorded classes of the share decided right), ``undecided`` (interactions that
+  ended without a decision: a collision, a terminal state, the end of control before the
+  merge) and a ``majority`` row, the trivial rule that always predicts the more frequent
+  recorded decision.
 * Log-likelihoods under the run's model, of the logged (regenerated) and of the recorded
   grid trajectories: ``qlk`` the marginal likelihood over the level set (eq. 2's inner
   term, uniform prior: ``sum_i log sum_k P(k) prod_t pi_i^k(a_t | s_t)``), ``pr2`` the plain
@@ -34,8 +40,11 @@ from bridge.sim.logs import csv_text, read_run_json, write_atomic_files
 __all__ = [
     "ANALYSIS_COLUMNS",
     "TABLE_COLUMNS",
+    "ALGORITHM_ORDER",
     "analyse_run",
+    "decision_scores",
     "interaction_loglik",
+    "majority_row",
     "table_one",
     "write_table_one",
 ]
@@ -47,8 +56,11 @@ ANALYSIS_COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 TABLE_COLUMNS: tuple[str, ...] = (
     "algorithm", "runs", "interactions", "traj_score", "ade", "fde", "deci_score",
-    "loglik_recorded_per_step", "loglik_logged_per_step", "collisions",
+    "deci_balanced", "base_rate", "undecided", "loglik_recorded_per_step",
+    "loglik_logged_per_step", "collisions",
 )  # fmt: skip
+ALGORITHM_ORDER: tuple[str, ...] = ("qlk", "pr2", "lf", "true", "majority")
+"""Row order of Table I (others follow in order of appearance)."""
 DECISIONS = ("yield", "not_yield", "none")
 
 
@@ -222,12 +234,53 @@ def analyse_run(
     return out
 
 
-def table_one(analyses: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One Table-I row per algorithm (runs of the same algorithm pooled), in qlk, pr2, lf order."""
+def decision_scores(recorded: Sequence[str], regenerated: Sequence[str]) -> dict[str, float]:
+    """Deci. Score and what it means, from recorded and regenerated target decisions.
+
+    Returns:
+        ``deci_score`` (accuracy), ``deci_balanced`` (mean over the recorded classes
+        ``yield``/``not_yield`` present of the share decided right), ``base_rate`` (share of
+        recorded ``yield``) and ``undecided`` (count of regenerated ``none``); NaN when empty.
+    """
+    rec = np.asarray(list(recorded), dtype=object)
+    reg = np.asarray(list(regenerated), dtype=object)
+    if rec.size == 0:
+        return {"deci_score": math.nan, "deci_balanced": math.nan, "base_rate": math.nan,
+                "undecided": 0}  # fmt: skip
+    recalls = [
+        float(np.mean(reg[rec == c] == c)) for c in ("yield", "not_yield") if (rec == c).any()
+    ]
+    return {
+        "deci_score": float(np.mean(rec == reg)),
+        "deci_balanced": float(np.mean(recalls)) if recalls else math.nan,
+        "base_rate": float(np.mean(rec == "yield")),
+        "undecided": int(np.sum(reg == "none")),
+    }
+
+
+def majority_row(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Table-I row of the trivial rule "always the more frequent recorded decision"."""
+    seen: dict[str, str] = {}
+    for r in rows:  # each test interaction once (runs repeat them)
+        seen.setdefault(str(r["interaction_id"]), str(r["recorded_target_decision"]))
+    rec = list(seen.values())
+    n_yield = sum(d == "yield" for d in rec)
+    guess = "yield" if n_yield > len(rec) - n_yield else "not_yield"
+    row: dict[str, Any] = {c: math.nan for c in TABLE_COLUMNS}
+    row.update(algorithm="majority", runs=0, interactions=len(rec), collisions=0)
+    row.update(decision_scores(rec, [guess] * len(rec)))
+    return row
+
+
+def table_one(analyses: Sequence[dict[str, Any]], *, majority: bool = True) -> list[dict[str, Any]]:
+    """One Table-I row per algorithm (its runs pooled), then the trivial majority row.
+
+    Rows are in :data:`ALGORITHM_ORDER`; ``majority=False`` leaves the majority row out.
+    """
     by_alg: dict[str, list[dict[str, Any]]] = {}
     for a in analyses:
         by_alg.setdefault(a["algorithm"], []).append(a)
-    order = sorted(by_alg, key=lambda k: (["qlk", "pr2", "lf"] + [k]).index(k))
+    order = sorted(by_alg, key=lambda k: (list(ALGORITHM_ORDER) + [k]).index(k))
     out = []
     for alg in order:
         runs = by_alg[alg]
@@ -243,13 +296,15 @@ def table_one(analyses: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "traj_score": float(np.mean([r["traj_score"] for r in rows])) if rows else math.nan,
             "ade": float(pooled.mean()) if pooled.size else math.nan,
             "fde": float(np.mean([r["fde"] for r in rows])) if rows else math.nan,
-            "deci_score": (
-                float(np.mean([r["decision_correct"] for r in rows])) if rows else math.nan
-            ),
+            **decision_scores([r["recorded_target_decision"] for r in rows],
+                              [r["target_decision"] for r in rows]),
             "loglik_recorded_per_step": float(np.sum(ll_rec)) / n_rec if n_rec else math.nan,
             "loglik_logged_per_step": float(np.sum(ll_log)) / n_log if n_log else math.nan,
             "collisions": sum(a["collisions"] for a in runs),
         })  # fmt: skip
+    all_rows = [r for a in analyses for r in a["rows"]]
+    if majority and all_rows:
+        out.append(majority_row(all_rows))
     return out
 
 

@@ -39,8 +39,10 @@ __all__ = ["ALGORITHMS", "DriverModel", "load_driver_model", "make_factory", "no
 
 ALGORITHMS: dict[str, str] = {
     "qlk": "qlk", "ours": "qlk", "pr2": "pr2", "pr2-maxent": "pr2", "lf": "lf",
-    "lf-maxent": "lf",
+    "lf-maxent": "lf", "true": "true",
 }  # fmt: skip
+"""Model labels: ``true`` is a ground-truth ql-k model (given weights, no training); it drives
+and scores like ``qlk`` and is reported as its own row."""
 
 
 def normalise_algorithm(name: str) -> str:

@@ -65,7 +65,9 @@ def test_analyse_and_report(tiny_run):
     out, _ = tiny_run
     run_experiment(_cfg(out), progress=False, log=lambda m: None)
     t1 = pd.read_csv(out / "table1.csv")
-    assert list(t1["algorithm"]) == ["qlk"] and t1["traj_score"].notna().all()
+    assert list(t1["algorithm"]) == ["qlk", "majority"]
+    assert t1["traj_score"].iloc[0] == t1["traj_score"].iloc[0]  # finite for the model
+    assert 0.5 <= t1["deci_score"].iloc[1] <= 1.0 and t1["deci_balanced"].iloc[1] == 0.5
     assert (out / "figures" / "example_interaction.png").exists()
 
 

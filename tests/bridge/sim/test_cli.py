@@ -58,9 +58,16 @@ def test_simulate_and_analyse_three_algorithms(
     code = main(["analyse", *map(str, runs), "--out", str(tmp_path)])
     assert code == 0, capsys.readouterr().err
     table = _read(tmp_path / "table1.csv")
-    assert [r["algorithm"] for r in table] == ["qlk", "pr2", "lf"]
+    assert [r["algorithm"] for r in table] == ["qlk", "pr2", "lf", "majority"]
     assert list(table[0]) == list(TABLE_COLUMNS)
+    majority = table.pop()
+    recorded = [r["recorded_target_decision"] for r in _read(runs[0] / "analysis" / "analysis.csv")]
+    share = recorded.count("yield") / len(recorded)
+    assert float(majority["base_rate"]) == share
+    assert float(majority["deci_score"]) == max(share, 1 - share)
+    assert float(majority["deci_balanced"]) == 0.5
     for r in table:
+        assert 0.0 <= float(r["deci_balanced"]) <= 1.0 and float(r["base_rate"]) == share
         assert int(r["interactions"]) == 4
         assert 0.0 <= float(r["deci_score"]) <= 1.0
         assert float(r["traj_score"]) >= 0 and np.isfinite(float(r["loglik_recorded_per_step"]))
