@@ -29,7 +29,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--seed", type=int, default=0, help="seed of SUMO and of the drivers")
     p.add_argument("--connection", choices=("libsumo", "traci"), default="libsumo")
     p.add_argument("--action", choices=("sample", "argmax"), default="sample")
-    p.add_argument("--levels", choices=("fixed", "online"), default="fixed")
+    p.add_argument(
+        "--levels",
+        choices=("online", "fixed"),
+        default="online",
+        help="online (default, as the pipeline): each car acts one level above the other's "
+        "current MAP level, inferred from its actions so far (paper eq. 5); fixed: each pair's "
+        "levels are the MAP of its own recorded test trajectory, which uses the answer the "
+        "run is scored against (live mode: the most frequent training MAP level)",
+    )
     p.add_argument("--split", default="test", help="split to replay ('all' for every one)")
     p.add_argument("--scenario", default="dr_chn_merging_zs")
     p.add_argument("--net", type=Path, help="SUMO network instead of the scenario's")

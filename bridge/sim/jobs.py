@@ -132,8 +132,10 @@ class SimulationJob:
     """``libsumo`` or ``traci``."""
     action: str = "sample"
     """``sample`` or ``argmax``."""
-    levels: str = "fixed"
-    """``fixed`` or ``online``."""
+    levels: str = "online"
+    """``online`` (levels inferred from the actions so far) or ``fixed`` (see
+    :func:`bridge.sim.drivers.make_factory`: in replay the MAP of the recorded test
+    trajectory, which uses the answer the run is scored against)."""
     split: str | None = "test"
     """Replay only interactions of this split (``None``: all)."""
     scenario: str = "dr_chn_merging_zs"
