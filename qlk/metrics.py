@@ -23,8 +23,14 @@ __all__ = [
     "WeightCorrelation",
     "log_likelihood",
     "mean_step_loglik",
+    "unit_weights",
     "weight_correlation",
 ]
+
+
+def unit_weights(ws: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Per-agent weights scaled to unit L2 norm (the paper's figures normalise so)."""
+    return [w / n if (n := float(np.linalg.norm(w))) > 0 else w for w in ws]
 
 
 @dataclass(frozen=True)

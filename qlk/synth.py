@@ -33,7 +33,7 @@ from qlk.games import make_game
 from qlk.games.merge import MergeGame
 from qlk.games.pacman import PacmanGame
 from qlk.hierarchy import QLKSettings, solve_hierarchy
-from qlk.metrics import weight_correlation
+from qlk.metrics import unit_weights, weight_correlation
 from qlk.objective import objective
 
 __all__ = [
@@ -361,11 +361,6 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
     )
 
 
-def _unit(ws: list[np.ndarray]) -> list[np.ndarray]:
-    """Per-agent weights scaled to unit L2 norm (the paper's figures normalise so)."""
-    return [w / n if (n := float(np.linalg.norm(w))) > 0 else w for w in ws]
-
-
 def _recovery_row(
     alg: str,
     trial: int,
@@ -379,7 +374,7 @@ def _recovery_row(
     true_w = [np.array(w) for w in config.true_weights]
     learned = [np.array(w) for w in model.weights]
     corr = weight_correlation(learned, true_w)
-    corr_n = weight_correlation(_unit(learned), _unit(true_w))
+    corr_n = weight_correlation(unit_weights(learned), unit_weights(true_w))
     final = float(model.history["marginal_loglik"][-1])
     row: dict[str, Any] = {
         "algorithm": alg,

@@ -307,23 +307,10 @@ def _extract(args: argparse.Namespace) -> int:
     )
     print(report.summary())
     if controlled is not None:
-        import pandas as pd
+        from bridge.data.controlled import write_fidelity
 
-        from bridge.data.controlled import fidelity
-        from qlk.atomic import write_atomic
-
-        fig, per_pair = fidelity(interactions, controlled[0], controlled[1], mg.grid)
-        out = Path(args.out)
-        paths += (
-            write_atomic(
-                out / "controlled_pairs.csv",
-                per_pair.to_csv(index=False, lineterminator="\n").encode(),
-            ),
-            write_atomic(
-                out / "fidelity.csv",
-                pd.DataFrame([fig.row()]).to_csv(index=False, lineterminator="\n").encode(),
-            ),
-        )
+        fig, more = write_fidelity(Path(args.out), interactions, controlled, mg.grid)
+        paths += more
         print(fig.summary())
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0

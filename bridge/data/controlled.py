@@ -41,6 +41,7 @@ __all__ = [
     "controlled_pair_search",
     "fidelity",
     "read_controlled",
+    "write_fidelity",
 ]
 
 CONTROLLED_PAIRS_FILE, CONTROLLED_STEPS_FILE = RECORDING_SIDE_FILES
@@ -313,3 +314,28 @@ def fidelity(
         },
     )
     return fig, pd.DataFrame(rows)
+
+
+def write_fidelity(
+    out_dir: Path, interactions: list[Any], controlled: tuple[pd.DataFrame, pd.DataFrame],
+    grid: MergeGrid,
+) -> tuple[Fidelity, tuple[Path, Path]]:
+    """Compare with the controllers' log (:func:`fidelity`) and write the two tables.
+
+    Writes ``controlled_pairs.csv`` (per extracted interaction: its controlled pair, true
+    levels and shares) and ``fidelity.csv`` (one row, :meth:`Fidelity.row`) into ``out_dir``.
+
+    Returns:
+        The figures and the two paths.
+    """
+    from qlk.atomic import write_atomic
+
+    fig, per_pair = fidelity(interactions, controlled[0], controlled[1], grid)
+    out = Path(out_dir)
+    paths = (
+        write_atomic(out / "controlled_pairs.csv",
+                     per_pair.to_csv(index=False, lineterminator="\n").encode()),
+        write_atomic(out / "fidelity.csv",
+                     pd.DataFrame([fig.row()]).to_csv(index=False, lineterminator="\n").encode()),
+    )  # fmt: skip
+    return fig, paths

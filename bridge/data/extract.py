@@ -52,6 +52,8 @@ __all__ = [
     "ExtractionReport",
     "Interaction",
     "extract_interactions",
+    "grid_fit",
+    "grid_fit_warnings",
     "SplitSize",
     "pairing_for_grid",
     "parse_split_size",
@@ -118,6 +120,14 @@ class ExtractionReport:
     """Interactions per merger decision (``merge-ahead``/``merge-behind``)."""
     splits: dict[str, int]
     """Interactions per split."""
+    grid_fit: dict[str, float] = field(default_factory=dict)
+    """How well the grid holds the data: per coordinate ``x1, lat1, x2, v1, v2`` the share
+    of the interactions' samples within a quarter of a step of a grid value
+    (``near_<c>``; about 0.5 for values spread evenly over the cells), and the median
+    measured speed in speed steps (``median_speed_steps``: below 1 most of the motion is
+    between the standing level and the first moving level)."""
+    warnings: tuple[str, ...] = ()
+    """What the grid cannot hold (:func:`grid_fit_warnings`)."""
 
     def __post_init__(self) -> None:
         for f in ("mergers", "pairs_found", "interactions", "steps"):
@@ -145,8 +155,55 @@ class ExtractionReport:
                 f"  exact share {self.exact_share:.4f}; on-path share {self.on_path_share:.4f}",
                 f"  mean snapping error {self.snap_error_mean:.3f} cells ({err})",
                 f"  misses by cause: {self.miss_reasons}; dropped: {self.dropped}",
+                *(
+                    [
+                        "  grid fit (share within 1/4 step of a grid value): "
+                        + ", ".join(
+                            f"{c} {self.grid_fit[f'near_{c}']:.2f}"
+                            for c in _COORDS
+                            if f"near_{c}" in self.grid_fit
+                        )
+                    ]
+                    if self.grid_fit
+                    else []
+                ),
+                *(f"  warning: {w}" for w in self.warnings),
             ]
         )
+
+
+def grid_fit(interactions: list[Interaction], grid: MergeGrid) -> dict[str, float]:
+    """:attr:`ExtractionReport.grid_fit` of the interactions' continuous samples."""
+    if not interactions:
+        return {}
+    tr = pd.concat([i.trajectory for i in interactions], ignore_index=True)
+    cols = [tr[c].to_numpy(dtype=float) for c in ("s1", "lat1", "s2", "v1", "v2")]
+    off = np.abs(GridMap(grid).offsets(*cols))  # [n, 5] in steps
+    out = {f"near_{c}": float(np.mean(off[:, k] <= 0.25)) for k, c in enumerate(_COORDS)}
+    cfg = grid.config
+    speeds = np.concatenate([cols[3] / cfg.dv1, cols[4] / cfg.dv2])
+    out["median_speed_steps"] = float(np.median(speeds))
+    return out
+
+
+def grid_fit_warnings(fit: dict[str, float], config: MergeConfig) -> tuple[str, ...]:
+    """Warnings when the grid is too coarse for the data (empty if it fits)."""
+    out = []
+    med = fit.get("median_speed_steps")
+    if med is not None and med < 1.0:
+        out.append(
+            f"the median speed is {med:.2f} speed steps ({config.dv1:g} m/s each): most of the "
+            "motion lies between standing and the first moving level; use a finer grid "
+            "(more speed levels, experiment.grid n_v1/n_v2 or --merge-config)"
+        )
+    for c in ("v1", "v2"):
+        near = fit.get(f"near_{c}")
+        if near is not None and near < 0.5:
+            out.append(
+                f"only {near:.0%} of the {c} samples lie within a quarter step of a speed "
+                "level: the speeds are snapped by more than the grid resolves"
+            )
+    return tuple(out)
 
 
 def pairing_for_grid(config: MergeConfig, **overrides: Any) -> PairingConfig:
@@ -424,5 +481,7 @@ def extract_interactions(
         miss_reasons=dict(sorted(reasons.items())),
         decisions=dict(sorted(Counter(i.pair.merger_decision for i in built).items())),
         splits={s: int(np.sum(labels == s)) for s in SPLITS},
+        grid_fit=(fit := grid_fit(built, mg.grid)),
+        warnings=grid_fit_warnings(fit, cfgm),
     )
     return built, report

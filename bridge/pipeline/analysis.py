@@ -136,4 +136,18 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     ex = example_frame(pd.read_csv(extract / "trajectories.csv"), steps, test_ids[k],
                        seed=sim.seeds[0], demand=sim.demand[0])
     write_atomic(out / "example.csv", _csv(ex))
+    if ctx.config.drivers.enabled:
+        from bridge.pipeline.known import TRUE_MODEL, recovery_rows
+        from qlk.model import load_model
+
+        learned = {a: load_model(ctx.stage_dir("learn") / "models" / f"{a}.json")
+                   for a in ctx.config.learner.algorithms}  # fmt: skip
+        truth = load_model(ctx.stage_dir("recording") / TRUE_MODEL)
+        rec = pd.DataFrame(recovery_rows(learned, truth, extract,
+                                         backend=ctx.config.learner.backend))  # fmt: skip
+        write_atomic(out / "recovery.csv", _csv(rec))
+        if (extract / "fidelity.csv").exists():
+            write_atomic(out / "fidelity.csv", (extract / "fidelity.csv").read_bytes())
+        ctx.log("analyse: recovery " + "; ".join(
+            f"{r.algorithm} PCC {r.pcc:.3f} SCC {r.scc:.3f}" for r in rec.itertuples()))
     ctx.log(f"analyse: {len(table)} runs scored; example interaction {test_ids[k]}")

@@ -34,6 +34,7 @@ __all__ = [
     "ALGORITHMS",
     "BatchConfig",
     "DataConfig",
+    "DriversConfig",
     "ExperimentConfig",
     "GridConfig",
     "LearnerConfig",
@@ -93,6 +94,28 @@ def _check(kind: str, value: Any, key: str) -> Any:
         if not _is_num(value) or not 0.0 <= value < 1.0:
             raise ValueError(f"{key}: expected a number in [0, 1), got {_fmt(value)}")
         return float(value)
+    if kind == "split":
+        if value == "all" or (_is_int(value) and value >= 0):
+            return value
+        if _is_num(value) and 0.0 < value <= 1.0 and not _is_int(value):
+            return float(value)
+        raise ValueError(f"{key}: expected a count >= 0, a fraction in (0, 1] or \"all\", "
+                         f"got {_fmt(value)}")
+    if kind == "weights":
+        ok = (isinstance(value, list | tuple) and all(
+            isinstance(w, list | tuple) and w and all(_is_num(x) and math.isfinite(x) for x in w)
+            for w in value))
+        if not ok:
+            raise ValueError(f"{key}: expected one list of numbers per car, got {_fmt(value)}")
+        return tuple(tuple(float(x) for x in w) for w in value)
+    if kind == "level_pairs":
+        ok = isinstance(value, list | tuple) and all(
+            isinstance(p, list | tuple) and len(p) == 2 and all(_is_int(k) and k >= 0 for k in p)
+            for p in value)
+        if not ok or not value:
+            raise ValueError(f"{key}: expected a non-empty list of [merger, target] level pairs, "
+                             f"got {_fmt(value)}")
+        return tuple((int(p[0]), int(p[1])) for p in value)
     if kind == "bool":
         if not isinstance(value, bool):
             raise ValueError(f"{key}: expected true or false, got {_fmt(value)}")
@@ -184,12 +207,24 @@ class DataConfig(_Section):
     """``[experiment.data]``: merge-pair extraction and the train/test split."""
 
     SECTION: ClassVar[str] = "experiment.data"
-    n_train: int = _f("pos_int", 30)
-    """Training interactions (paper: 30)."""
-    n_test: int = _f("pos_int", 15)
-    """Test interactions (paper: 15)."""
+    n_train: int | float | str = _f("split", 30)
+    """Training interactions (paper: 30): a count, a fraction in (0, 1] of the extracted
+    interactions, or ``"all"`` (every one the test split leaves)."""
+    n_test: int | float | str = _f("split", 15)
+    """Test interactions (paper: 15): a count, a fraction or ``"all"``."""
     split_seed: int = _f("nonneg_int", 0)
     """Seed of the random train/test split."""
+    pairs: str = _f("choice:found|controlled", "found")
+    """``found``: merge pairs by the pairing rule; ``controlled``: the pairs known drivers
+    drove in the recording (``[experiment.drivers]``), checked against their own log."""
+
+    def _validate(self) -> None:
+        if self.n_train == "all" and self.n_test == "all":
+            raise ValueError(f"{self.SECTION}: only one of n_train and n_test can be \"all\"")
+        for name in ("n_train", "n_test"):  # the pipeline learns and replays both splits
+            if getattr(self, name) == 0:
+                raise ValueError(f"{self.SECTION}.{name}: expected at least one interaction, "
+                                 "got 0")
 
 
 @dataclass(frozen=True)
@@ -321,6 +356,49 @@ class BatchConfig(_Section):
 
 
 @dataclass(frozen=True)
+class DriversConfig(_Section):
+    """``[experiment.drivers]``: known ql-k drivers that make the recording (ground truth).
+
+    When ``weights`` is set, the ``recording`` stage writes the true model (the experiment's
+    grid, these weights, ``rationality`` and ``levels``) and records SUMO traffic in which
+    merge pairs are taken over by its ql-k drivers, one recording per entry of
+    ``level_pairs`` (seed from ``seeds``); the truth is also simulated (model ``true``) and
+    the report gives weight and level recovery (``recovery.csv``) and the round trip's
+    fidelity (``fidelity.csv``).
+    """
+
+    SECTION: ClassVar[str] = "experiment.drivers"
+    weights: tuple[tuple[float, ...], ...] = _f("weights", ())
+    """True reward weights per car (progress, comfort, safety); empty = no known drivers."""
+    rationality: float = _f("pos_float", 1.0)
+    """True lambda of both cars."""
+    levels: tuple[int, ...] = _f("list:nonneg_int", (0, 1, 2))
+    """The true model's level set."""
+    level_pairs: tuple[tuple[int, int], ...] = _f("level_pairs", ((0, 1), (1, 2), (2, 1), (1, 1)))
+    """``[merger, target]`` levels of each recording."""
+    seeds: tuple[int, ...] = _f("list:nonneg_int", (21, 22, 23, 24))
+    """SUMO and demand seed of each recording (one per level pair)."""
+    duration: float = _f("pos_float", 300.0)
+    """Recorded time of each recording [s]."""
+    warmup: float = _f("nonneg_float", 60.0)
+    """Warm-up before recording [s]."""
+
+    def _validate(self) -> None:
+        if len(self.seeds) != len(self.level_pairs):
+            raise ValueError(f"{self.SECTION}.seeds: expected one seed per level pair "
+                             f"({len(self.level_pairs)}), got {len(self.seeds)}")
+        if self.weights and len(self.weights) != 2:
+            raise ValueError(f"{self.SECTION}.weights: expected 2 cars, got {len(self.weights)}")
+        if any(k not in self.levels for p in self.level_pairs for k in p):
+            raise ValueError(f"{self.SECTION}.level_pairs: levels must be in {list(self.levels)}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the recording is made by known drivers."""
+        return bool(self.weights)
+
+
+@dataclass(frozen=True)
 class ReportConfig(_Section):
     """``[experiment.report]``: figures of the report."""
 
@@ -339,6 +417,7 @@ _SECTIONS: dict[str, type[_Section]] = {
     "simulation": SimulationConfig,
     "batch": BatchConfig,
     "report": ReportConfig,
+    "drivers": DriversConfig,
 }
 
 
@@ -360,10 +439,14 @@ class ExperimentConfig(_Section):
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     batch: BatchConfig = field(default_factory=BatchConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
+    drivers: DriversConfig = field(default_factory=DriversConfig)
 
     def _validate(self) -> None:
         if not self.output:
             raise ValueError("experiment.output: expected a non-empty path")
+        if self.data.pairs == "controlled" and not self.drivers.enabled:
+            raise ValueError("experiment.data.pairs: \"controlled\" needs known drivers "
+                             "(experiment.drivers.weights)")
         deps = self.departures
         if not isinstance(deps, tuple) or not all(isinstance(d, str) for d in deps):
             raise ValueError("experiment.departures: expected a list of strings")

@@ -54,9 +54,20 @@ def extract_stage(ctx: Context, out: Path) -> None:
     mc = MergeConfig(**cfg.grid.merge_kwargs())
     mg = make_merge_game(mc)
     pairing = pairing_for_grid(mc)
+    search = controlled = None
+    if cfg.data.pairs == "controlled":
+        from bridge.data.controlled import controlled_pair_search, read_controlled
+
+        controlled = read_controlled(sorted(set(tracks["source"].astype(str))))
+
+        def search(mapped: Any) -> Any:
+            assert controlled is not None
+            return controlled_pair_search(mapped, controlled[0])
+
     interactions, report = extract_interactions(
         tracks, zone, merge_game=mg, pairing=pairing, n_train=cfg.data.n_train,
         n_test=cfg.data.n_test, rng=np.random.default_rng(cfg.data.split_seed),
+        pair_search=search,
     )
     ctx.log(report.summary())
     write_extraction(interactions, report, out, grid=mg.grid, pairing=pairing, provenance={
@@ -64,6 +75,11 @@ def extract_stage(ctx: Context, out: Path) -> None:
         "rows_used": track_report.rows_used, "net": str(scenario.net),
         "split_seed": cfg.data.split_seed,
     })
+    if controlled is not None:
+        from bridge.data.controlled import write_fidelity
+
+        fig, _ = write_fidelity(out, interactions, controlled, mg.grid)
+        ctx.log(fig.summary())
 
 
 def history_rows(model: Any, algorithm: str, restart: int) -> list[dict[str, Any]]:

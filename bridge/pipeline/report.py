@@ -327,6 +327,12 @@ def write_report(run_dir: str | os.PathLike[str], *, figures: bool = True,
     else:
         skipped.append("Table I and score bars (no stages/analyse/table1_runs.csv)")
 
+    for name in ("recovery.csv", "fidelity.csv"):  # experiments with known drivers
+        src = stages / "analyse" / name
+        if src.exists():
+            write_atomic(run / name, src.read_bytes())
+            files.append(run / name)
+
     for name in ("interactions.csv", "runs.csv"):
         src = stages / "simulate" / ("tables" if name != "runs.csv" else "") / name
         if src.exists():

@@ -47,8 +47,15 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
     data_hash = hash_path(interactions) if interactions.exists() else ""
     model_hash: dict[str, str] = {}
 
+    def model_path(model: str) -> Path:
+        if model == "true":  # the known drivers' model (bridge.pipeline.known)
+            from bridge.pipeline.known import TRUE_MODEL
+
+            return ctx.stage_dir("recording") / TRUE_MODEL
+        return models / f"{model}.json"
+
     def params(scenario: str, model: str, demand: float, seed: int) -> dict[str, Any]:
-        path = models / f"{model}.json"
+        path = model_path(model)
         if model not in model_hash:
             model_hash[model] = hash_path(path) if path.exists() else ""
         # the inputs' hashes are part of the spec: a resumed batch reruns runs whose model or
@@ -59,8 +66,9 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
                 "levels": cfg.simulation.levels, "backend": cfg.learner.backend,
                 "replay_clearance": cfg.simulation.replay_clearance}
 
+    names = tuple(cfg.learner.algorithms) + (("true",) if cfg.drivers.enabled else ())
     return make_grid(seeds=cfg.simulation.seeds, scenarios=cfg.scenario.names,
-                     models=cfg.learner.algorithms, demand=cfg.simulation.demand, params=params)
+                     models=names, demand=cfg.simulation.demand, params=params)
 
 
 def simulate_stage(ctx: Context, out: Path) -> None:

@@ -134,6 +134,8 @@ def _recording_source(ctx: Context) -> Path:
 
 
 def _recording_inputs(ctx: Context) -> list[Path]:
+    if ctx.config.drivers.enabled:
+        return []
     src = _recording_source(ctx)
     sc = ctx.config.scenario
     if not src.exists() and (sc.tracks or sc.recording):
@@ -141,7 +143,21 @@ def _recording_inputs(ctx: Context) -> list[Path]:
     return [src] if src.exists() else []
 
 
+def _recording_settings(ctx: Context) -> dict[str, Any]:
+    out = {"scenario": ctx.config.section("scenario")}
+    if ctx.config.drivers.enabled:  # the known drivers' recordings depend on these too
+        out.update(drivers=ctx.config.section("drivers"), grid=ctx.config.section("grid"))
+    return out
+
+
 def _recording_run(ctx: Context, out: Path) -> None:
+    if ctx.config.drivers.enabled:
+        from bridge.pipeline.known import record_known
+
+        record_known(out, scenario=ctx.config.scenario.names[0],
+                     grid=ctx.config.grid.merge_kwargs(), drivers=ctx.config.drivers,
+                     log=ctx.log)  # fmt: skip
+        return
     src = _recording_source(ctx)
     dst = out / "tracks"
     if not src.exists():  # the scenario ships no recording: record one (qlk-sumo record)
@@ -208,15 +224,18 @@ _ALL: dict[str, _Stage] = {
     s.name: s for s in (
         _Stage("network", _network_inputs, lambda c: {"names": list(c.config.scenario.names)},
                _network_run),
-        _Stage("recording", _recording_inputs, _sections("scenario"), _recording_run),
+        _Stage("recording", _recording_inputs, _recording_settings, _recording_run),
         _Stage("extract", _dirs("recording", "network"), _sections("data", "grid"), _extract_run),
         _Stage("learn", _dirs("extract"), _sections("grid", "learner"), _learn_run),
-        _Stage("simulate", _dirs("learn", "extract", "network"),
+        _Stage("simulate", lambda c: _dirs("learn", "extract", "network")(c) + (
+                   [c.stage_dir("recording")] if c.config.drivers.enabled else []),
                lambda c: {"simulation": c.config.section("simulation"),
                           "grid": c.config.section("grid"),
                           "scenarios": list(c.config.scenario.names)},
                _simulate_run, atomic=False),
-        _Stage("analyse", _dirs("simulate", "extract", "learn"), _sections("report", "grid"),
+        _Stage("analyse", _dirs("simulate", "extract", "learn"),
+               lambda c: _sections("report", "grid")(c) | (
+                   {"drivers": c.config.section("drivers")} if c.config.drivers.enabled else {}),
                _analyse_run),
         _Stage("report", _dirs("analyse", "learn"), _sections("report"), _report_run),
     )

@@ -85,3 +85,29 @@ def test_shipped_experiments_load(name):
     cfg = load_config(path)
     assert cfg.name == name
     assert cfg.output == f"results/{name}"
+
+
+def test_known_drivers_and_split_sizes():
+    cfg = load_config(Path(__file__).parents[3] / "experiments" / "known_levels.toml")
+    assert cfg.drivers.enabled and cfg.data.pairs == "controlled"
+    assert cfg.drivers.weights == ((10.0, -5.0, 30.0), (5.0, -10.0, 30.0))
+    assert cfg.drivers.level_pairs == ((0, 1), (1, 2), (2, 1), (1, 1))
+    assert cfg.data.n_train == 0.6 and cfg.data.n_test == "all"
+    assert not parse_config({}).drivers.enabled
+
+
+@pytest.mark.parametrize(
+    ("doc", "match"),
+    [
+        ({"experiment": {"data": {"n_train": "most"}}}, r"experiment\.data\.n_train: expected"),
+        ({"experiment": {"data": {"n_train": 1.5}}}, r"experiment\.data\.n_train"),
+        ({"experiment": {"data": {"n_train": "all", "n_test": "all"}}}, r"only one"),
+        ({"experiment": {"data": {"pairs": "controlled"}}}, r"needs known drivers"),
+        ({"experiment": {"drivers": {"weights": [[1.0], "x"]}}}, r"experiment\.drivers\.weights"),
+        ({"experiment": {"drivers": {"seeds": [1]}}}, r"one seed per level pair"),
+        ({"experiment": {"drivers": {"level_pairs": [[0, 5]], "seeds": [1]}}}, r"levels must"),
+    ],
+)
+def test_bad_known_driver_settings_name_the_key(doc, match):
+    with pytest.raises(ValueError, match=match):
+        parse_config(doc)

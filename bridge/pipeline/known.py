@@ -1,0 +1,149 @@
+"""Experiments with known drivers: the true model, its recordings, and recovery against it.
+
+With ``[experiment.drivers] weights`` set (:class:`bridge.pipeline.config.DriversConfig`):
+
+* the ``recording`` stage writes the true model ``true.json`` (label ``true``: the
+  experiment's grid, the given weights, rationality and level set; no training) and one
+  recording per level pair, ``tracks/L<merger>-<target>_s<seed>/``, by ``qlk-sumo record
+  --drivers true.json`` in its own process (libsumo holds one simulation per process);
+  each recording carries its ``controlled_pairs.csv`` and ``controlled_steps.csv``;
+* the ``extract`` stage (``[experiment.data] pairs = "controlled"``) keeps exactly the
+  controlled pairs and writes ``fidelity.csv`` (:mod:`bridge.data.controlled`);
+* the ``simulate`` stage also runs the true model (model ``true``);
+* the ``analyse`` stage writes ``recovery.csv`` (:func:`recovery_rows`).
+
+Recovery (``recovery.csv``, one row per learned algorithm): ``pcc`` and ``scc`` between the
+learned and the true weights after the synthetic experiment's normalisation (each car's
+weight vector scaled to unit length, :func:`qlk.metrics.unit_weights`); for ``qlk`` also
+``level_accuracy``, the share of cars (of all extracted controlled pairs, train and test)
+whose MAP level under the learned weights (posterior eq. 5, uniform prior) is the level
+they were driven at, and ``level_accuracy_true``, the same at the true weights.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TRUE_MODEL", "record_known", "recovery_rows", "truth_model"]
+
+TRUE_MODEL = "true.json"
+"""File name of the true model in the recording stage."""
+
+
+def truth_model(grid: dict[str, Any], drivers: Any) -> Any:
+    """The true model (a :class:`qlk.model.LearnedModel` labelled ``true``).
+
+    Args:
+        grid: keyword arguments of :class:`qlk.games.merge.MergeConfig`.
+        drivers: the :class:`~bridge.pipeline.config.DriversConfig`.
+    """
+    import dataclasses
+
+    from qlk.games.merge import FEATURE_NAMES, MergeConfig
+    from qlk.model import LearnedModel
+    from qlk.smoothmax import SmoothMax
+
+    cfg = MergeConfig(**grid)
+    game_config = {
+        f.name: (list(v) if isinstance(v := getattr(cfg, f.name), tuple) else v)
+        for f in dataclasses.fields(cfg)
+    }
+    return LearnedModel(
+        algorithm="true", game_name="merge", game_config=game_config,
+        weights=drivers.weights, rationality=(drivers.rationality,) * 2,
+        levels=drivers.levels, smooth=SmoothMax("lse"), agent_names=("car1", "car2"),
+        feature_names=(FEATURE_NAMES, FEATURE_NAMES),
+        extra={"truth": True, "level_pairs": [list(p) for p in drivers.level_pairs]},
+    )  # fmt: skip
+
+
+def record_known(
+    out: Path, *, scenario: str, grid: dict[str, Any], drivers: Any, log: Any = print
+) -> Path:
+    """Write the true model and one known-driver recording per level pair into ``out``.
+
+    Returns:
+        The ``tracks`` folder.
+
+    Raises:
+        RuntimeError: a recording failed (names its level pair and seed, with its message).
+    """
+    from qlk.model import save_model
+
+    model = save_model(out / TRUE_MODEL, truth_model(grid, drivers))
+    tracks = out / "tracks"
+    for (k1, k2), seed in zip(drivers.level_pairs, drivers.seeds):
+        dst = tracks / f"L{k1}-{k2}_s{seed}"
+        log(f"recording: ql-k drivers at levels {k1},{k2} (seed {seed}, "
+            f"{drivers.duration:g} s after {drivers.warmup:g} s warm-up)")  # fmt: skip
+        cmd = [sys.executable, "-m", "bridge.cli.main", "record", "--scenario", scenario,
+               "--drivers", str(model), "--driver-levels", f"{k1},{k2}", "--duration",
+               f"{drivers.duration:g}", "--warmup", f"{drivers.warmup:g}", "--seed", str(seed),
+               "--out", str(dst), "--region", "merge"]  # fmt: skip
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            msg = (res.stderr.strip().splitlines() or ["(no message)"])[-1]
+            raise RuntimeError(f"recording L{k1}-{k2} seed {seed}: {msg}")
+        log(res.stdout.strip().splitlines()[-1] if res.stdout.strip() else "")
+    return tracks
+
+
+def recovery_rows(
+    models: dict[str, Any], truth: Any, extract_dir: Path, *, backend: str = "fast"
+) -> list[dict[str, Any]]:
+    """One ``recovery.csv`` row per learned model (module docstring).
+
+    Args:
+        models: learned :class:`qlk.model.LearnedModel` per algorithm (``qlk``, ``pr2``,
+            ``lf``).
+        truth: the true model.
+        extract_dir: the extraction of the controlled pairs (its ``controlled_pairs.csv``
+            holds the true levels).
+        backend: Bellman backend for the level posteriors.
+    """
+    import pandas as pd
+
+    from bridge.data.demos import load_interactions, load_merge_config
+    from qlk.games.merge import make_merge_game
+    from qlk.hierarchy import solve_hierarchy
+    from qlk.inference import level_posterior
+    from qlk.metrics import unit_weights, weight_correlation
+
+    true_w = [np.array(w) for w in truth.weights]
+    mg = make_merge_game(load_merge_config(extract_dir))
+    loaded = load_interactions(extract_dir, split=None, game=mg.game)
+    levels_of = pd.read_csv(extract_dir / "controlled_pairs.csv").set_index("interaction_id")
+    demos = [li.demonstration for li in loaded]
+    true_k = np.array([[levels_of.loc[li.interaction_id, "level_merger"],
+                        levels_of.loc[li.interaction_id, "level_target"]] for li in loaded])
+
+    def map_accuracy(model: Any) -> float:
+        lv = tuple(model.levels)
+        hier = solve_hierarchy(mg.game, model.theta, model.settings(backend=backend),
+                               gradients=False)  # fmt: skip
+        hits = []
+        for demo, k in zip(demos, true_k):
+            post = level_posterior(hier, demo, levels=lv, gradients=False).final  # [i, k]
+            hits.extend(np.asarray(lv)[post.argmax(axis=1)] == k)
+        return float(np.mean(hits)) if hits else float("nan")
+
+    acc_true = map_accuracy(truth)
+    rows = []
+    for alg, model in models.items():
+        corr = weight_correlation(unit_weights([np.array(w) for w in model.weights]),
+                                  unit_weights(true_w))  # fmt: skip
+        row: dict[str, Any] = {
+            "algorithm": alg, "pcc": corr.pearson_all, "scc": corr.spearman_all,
+            "level_accuracy": float("nan"), "level_accuracy_true": float("nan"),
+            "pairs": len(demos),
+        }  # fmt: skip
+        if alg == "qlk":
+            row["level_accuracy"] = map_accuracy(model)
+            row["level_accuracy_true"] = acc_true
+        rows.append(row)
+    return rows
