@@ -84,7 +84,7 @@ def record_known(
         cmd = [sys.executable, "-m", "bridge.cli.main", "record", "--scenario", scenario,
                "--drivers", str(model), "--driver-levels", f"{k1},{k2}", "--duration",
                f"{drivers.duration:g}", "--warmup", f"{drivers.warmup:g}", "--seed", str(seed),
-               "--out", str(dst), "--region", "merge"]  # fmt: skip
+               "--out", str(dst), "--region", "merge", "--gzip"]  # fmt: skip
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             msg = (res.stderr.strip().splitlines() or ["(no message)"])[-1]
