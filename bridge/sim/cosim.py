@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +64,7 @@ from bridge.sim.runinfo import (
 
 __all__ = [
     "MODES",
+    "CoSimEngine",
     "CoSimResult",
     "CoSimSettings",
     "PairControl",
@@ -191,6 +192,248 @@ def _release(conn: SumoConnection, car: _Car, present: set[str]) -> None:
     v.setLaneChangeMode(car.vid, DEFAULT_LANE_CHANGE_MODE)
 
 
+_LC_PARAMS = ("laneChangeModel.lcAccelLat", "laneChangeModel.lcMaxSpeedLatStanding")
+
+
+def _save_control(conn: SumoConnection, car: _Car) -> tuple[Any, ...]:
+    """What :func:`_take_control` changes on a car (``""``: a parameter not set)."""
+    v = conn.vehicle
+    params = []
+    for name in _LC_PARAMS:
+        try:
+            params.append(v.getParameter(car.vid, name))
+        except conn.exceptions:
+            params.append("")
+    return (v.getSpeedMode(car.vid), v.getLaneChangeMode(car.vid), v.getMaxSpeedLat(car.vid),
+            *params)  # fmt: skip
+
+
+def _restore_control(conn: SumoConnection, car: _Car, saved: tuple[Any, ...]) -> None:
+    """Undo :func:`_take_control` with what :func:`_save_control` read."""
+    v = conn.vehicle
+    speed_mode, lc_mode, max_lat, *params = saved
+    v.setSpeed(car.vid, -1)
+    v.setSpeedMode(car.vid, int(speed_mode))
+    v.setLaneChangeMode(car.vid, int(lc_mode))
+    v.setMaxSpeedLat(car.vid, float(max_lat))
+    for name, value in zip(_LC_PARAMS, params, strict=True):
+        if value != "":
+            v.setParameter(car.vid, name, str(value))
+
+
+class CoSimEngine:
+    """The co-simulation as a stateful engine: one :meth:`step` per SUMO step.
+
+    :func:`run_cosim` is a loop over it (``step`` then ``conn.step()``);
+    :class:`bridge.sim.listener.LearnedDrivers` calls it from a step listener of a
+    simulation the user owns. Each :meth:`step` does, at the current SUMO time ``t``
+    (before SUMO's next step): insert the replay pairs due at ``t``, take over the live
+    pairs that formed (live mode), and observe, log, decide and act for every controlled
+    pair (module doc), releasing the pairs whose interaction ended.
+
+    Args:
+        conn: the open connection (:func:`bridge.sim.connection.open_sumo` or
+            :func:`bridge.sim.connection.attach`).
+        frame: the scenario's merge frame.
+        merge: the merge game (``.game``, ``.grid``, ``.config``).
+        pairs: replay mode: the pairs to insert at their ``start_time``.
+        factory: builds the controllers of each pair.
+        settings: run settings (``end_time`` is the caller's loop's business).
+        rng: the run's generator (the only randomness of the bridge).
+        n_levels: number of level-posterior columns of ``steps.csv``.
+        restore: on release, give a live car back the speed mode, lane-change mode,
+            lateral speed and lateral acceleration it had at take-over (``False``:
+            SUMO's defaults, as :func:`run_cosim` does).
+        exclude: vehicles never taken over in live mode (a predicate on the id).
+
+    Raises:
+        ValueError: SUMO's step length differs from the game's, or ids are not unique.
+    """
+
+    def __init__(
+        self,
+        conn: SumoConnection,
+        frame: MergeFrame,
+        merge: Any,
+        *,
+        pairs: Sequence[PairSpec] = (),
+        factory: ControllerFactory,
+        settings: CoSimSettings,
+        rng: np.random.Generator,
+        n_levels: int = 0,
+        restore: bool = False,
+        exclude: Callable[[str], bool] | None = None,
+    ) -> None:
+        cfg = merge.config
+        self.conn, self.merge, self.cfg = conn, merge, cfg
+        self.factory, self.settings, self.rng = factory, settings, rng
+        self.n_levels = n_levels
+        self.restore, self.exclude = restore, exclude
+        self.frame = frame = fast_frame(frame)
+        self.box = grid_box(frame, cfg)
+        zone = getattr(frame, "zone", None) or frame
+        self.ending_lanes = tuple(getattr(zone, "ending_lanes", ()))
+        self.target_lanes = tuple(getattr(zone, "target_lanes", ()))
+        self.lane_ends = lane_ends = lane_end_s(conn, frame, self.ending_lanes + self.target_lanes)
+        self.m_range, self.t_range = (cfg.x1_min, cfg.lane_end), (cfg.x2_min, cfg.x2_max)
+
+        def overlapping(lanes: tuple[str, ...], lo: float, hi: float) -> tuple[str, ...]:
+            """Lanes whose ``s`` extent meets ``[lo, hi)`` (5 m margins)."""
+            return tuple(
+                ln for ln in lanes
+                if lane_ends[ln][0] >= lo - 5.0 and lane_ends[ln][0] - lane_ends[ln][1] < hi + 5.0
+            )  # fmt: skip
+
+        self.live_ending = overlapping(self.ending_lanes, *self.m_range)
+        self.live_target = overlapping(self.target_lanes, *self.t_range)
+        self.dt = dt = conn.step_length()
+        if abs(dt - cfg.step) > 1e-9:
+            raise ValueError(f"step: SUMO's step {dt} s differs from the merge game's {cfg.step} s")
+        insert_type = settings.insert_type
+        if insert_type is None and pairs:
+            insert_type = (
+                "controlled" if "controlled" in conn.vehicletype.getIDList() else "DEFAULT_VEHTYPE"
+            )
+        self.insert_type = insert_type
+        self.pending = deque(sorted(pairs, key=lambda p: (p.start_time, p.interaction_id)))
+        if len({p.interaction_id for p in pairs}) != len(pairs):
+            raise ValueError("pairs: interaction ids must be unique")
+        self.active: dict[str, _Active] = {}
+        self.rows: list[tuple[Any, ...]] = []
+        self.summaries: list[dict[str, Any]] = []
+        self.taken: set[str] = set()
+        self.gone: set[str] = set()  # removed this step: SUMO drops them at the next step
+        self.saved: dict[str, tuple[Any, ...]] = {}  # restore: control state at take-over
+        self.n_live = 0
+        self.blank_levels = ("",) * n_levels
+
+    @property
+    def idle(self) -> bool:
+        """Replay mode with nothing left to insert or control (the run is over)."""
+        return self.settings.mode == "replay" and not self.pending and not self.active
+
+    def step(self, t: float | None = None) -> None:
+        """Insert, take over, control and release at SUMO time ``t`` (default: now)."""
+        if t is None:
+            t = self.conn.time()
+        self._insert_due(t)
+        present, positions = self._take_live(t)
+        if self.active:
+            self._control(t, present, positions)
+        self.gone.clear()
+
+    def _insert_due(self, t: float) -> None:
+        conn, cfg, active = self.conn, self.cfg, self.active
+        while self.pending and self.pending[0].start_time <= t + 1e-9:
+            spec = self.pending.popleft()
+            m = _Car(f"{spec.interaction_id}.merger", cfg.car_length, cfg.car_width)
+            g = _Car(f"{spec.interaction_id}.target", cfg.car_length, cfg.car_width)
+            for car, state in ((m, spec.merger), (g, spec.target)):
+                insert_car(conn, car.vid, state, type_id=str(self.insert_type))
+                conn.vehicle.setLength(car.vid, car.length)
+                conn.vehicle.setWidth(car.vid, car.width)
+                _take_control(conn, car)
+                self.taken.add(car.vid)
+            controlled = {m.vid, g.vid}.union(
+                *({a.merger.vid, a.target.vid} for a in active.values())
+            )  # released pair cars are background again
+            cleared = _clear_around(
+                conn, self.frame, ((m, spec.merger), (g, spec.target)), controlled,
+                self.settings.replay_clearance,
+            )  # fmt: skip
+            self.gone.update(cleared)
+            active[spec.interaction_id] = _Active(
+                spec.interaction_id, m, g, self.factory(spec.interaction_id, spec), spec, t,
+                spec.max_steps, self.dt, cleared=cleared,
+            )  # fmt: skip
+
+    def _take_live(
+        self, t: float
+    ) -> tuple[set[str] | None, dict[str, tuple[float, float]] | None]:
+        """Live mode: take over the pairs that formed; return what it read of the network."""
+        conn, settings, cfg = self.conn, self.settings, self.cfg
+        present: set[str] | None = None
+        positions: dict[str, tuple[float, float]] | None = None
+        if settings.mode != "live" or self.n_live >= settings.live_max_pairs:
+            return present, positions
+        blocked = self.taken
+        if self.exclude is not None:
+            blocked = blocked | {v for v in conn.vehicle.getIDList() if self.exclude(v)}
+        if self.ending_lanes and self.target_lanes:
+            found = live_pairs_by_lane(
+                conn, self.live_ending, self.live_target, self.lane_ends, blocked, self.m_range,
+                self.t_range, settings.live_max_gap,
+            )  # fmt: skip
+        else:
+            present = set(conn.vehicle.getIDList())
+            cand_pos = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
+            found = find_live_pairs(
+                cand_pos, self.frame, exclude=blocked, lane_width=cfg.lane_width,
+                merger_range=self.m_range, target_range=self.t_range,
+                max_gap=settings.live_max_gap, box=self.box,
+            )  # fmt: skip
+        for mid, tid in found[: settings.live_max_pairs - self.n_live]:
+            pid = f"live{self.n_live:05d}"
+            self.n_live += 1
+            m = _Car(mid, conn.vehicle.getLength(mid), conn.vehicle.getWidth(mid))
+            g = _Car(tid, conn.vehicle.getLength(tid), conn.vehicle.getWidth(tid))
+            for car in (m, g):
+                if self.restore:
+                    self.saved[car.vid] = _save_control(conn, car)
+                _take_control(conn, car)
+                self.taken.add(car.vid)
+            self.active[pid] = _Active(
+                pid, m, g, self.factory(pid, None), None, t, settings.live_max_steps, self.dt
+            )
+        return present, positions
+
+    def _control(
+        self,
+        t: float,
+        present: set[str] | None,
+        positions: dict[str, tuple[float, float]] | None,
+    ) -> None:
+        conn, active = self.conn, self.active
+        if present is None:
+            present = set(conn.vehicle.getIDList()) - self.gone
+        if positions is None:
+            positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
+        for pid in sorted(active):
+            ap = active[pid]
+            done = _control_pair(
+                conn, ap, self.frame, self.cfg, self.merge.grid, self.merge.game.terminal,
+                present, positions, self.rows, self.rng, self.settings, self.blank_levels, t,
+            )  # fmt: skip
+            if done is not None:
+                self._release_pair(ap, present)
+                self.summaries.append(_summary(ap, self.settings, done))
+                del active[pid]
+
+    def _release_pair(self, ap: _Active, present: set[str]) -> None:
+        for car in (ap.merger, ap.target):
+            saved = self.saved.pop(car.vid, None)
+            if saved is None:
+                _release(self.conn, car, present)
+            elif car.vid in present:
+                _restore_control(self.conn, car, saved)
+
+    def release_all(self) -> None:
+        """Give every controlled pair back to SUMO (end reason ``end_of_run``)."""
+        present = set(self.conn.vehicle.getIDList())
+        for pid in sorted(self.active):
+            ap = self.active.pop(pid)
+            self._release_pair(ap, present)
+            self.summaries.append(_summary(ap, self.settings, "end_of_run"))
+
+    def result(self, n_steps: int) -> CoSimResult:
+        """What the run produced so far; pairs still controlled count as ``end_of_run``."""
+        summaries = self.summaries + [
+            _summary(self.active[pid], self.settings, "end_of_run") for pid in sorted(self.active)
+        ]
+        summaries.sort(key=lambda d: (d["start_time"], d["interaction_id"]))
+        return CoSimResult(list(self.rows), summaries, self.n_levels, n_steps, self.conn.version())
+
+
 def run_cosim(
     conn: SumoConnection,
     frame: MergeFrame,
@@ -202,7 +445,7 @@ def run_cosim(
     rng: np.random.Generator,
     n_levels: int = 0,
 ) -> CoSimResult:
-    """Run the co-simulation on an open SUMO connection.
+    """Run the co-simulation on an open SUMO connection (a loop over :class:`CoSimEngine`).
 
     Args:
         conn: the open connection (:func:`bridge.sim.connection.open_sumo`).
@@ -220,133 +463,29 @@ def run_cosim(
 
     Raises:
         SumoError: SUMO failed during the run (nothing has been written).
-        ValueError: a pair cannot be inserted (message names it).
+        ValueError: a pair cannot be inserted (message names it), or live mode without
+            ``end_time``.
     """
-    cfg = merge.config
-    grid = merge.grid
-    terminal = merge.game.terminal
-    frame = fast_frame(frame)
-    box = grid_box(frame, cfg)
-    zone = getattr(frame, "zone", None) or frame
-    ending_lanes = tuple(getattr(zone, "ending_lanes", ()))
-    target_lanes = tuple(getattr(zone, "target_lanes", ()))
-    lane_ends = lane_end_s(conn, frame, ending_lanes + target_lanes)
-    m_range, t_range = (cfg.x1_min, cfg.lane_end), (cfg.x2_min, cfg.x2_max)
-
-    def overlapping(lanes: tuple[str, ...], lo: float, hi: float) -> tuple[str, ...]:
-        """Lanes whose ``s`` extent meets ``[lo, hi)`` (5 m margins)."""
-        return tuple(
-            ln for ln in lanes
-            if lane_ends[ln][0] >= lo - 5.0 and lane_ends[ln][0] - lane_ends[ln][1] < hi + 5.0
-        )  # fmt: skip
-
-    live_ending = overlapping(ending_lanes, *m_range)
-    live_target = overlapping(target_lanes, *t_range)
-    dt = conn.step_length()
-    if abs(dt - cfg.step) > 1e-9:
-        raise ValueError(f"step: SUMO's step {dt} s differs from the merge game's {cfg.step} s")
-    insert_type = settings.insert_type
-    if insert_type is None:
-        insert_type = (
-            "controlled" if "controlled" in conn.vehicletype.getIDList() else "DEFAULT_VEHTYPE"
-        )
-    pending = deque(sorted(pairs, key=lambda p: (p.start_time, p.interaction_id)))
-    seen_ids = {p.interaction_id for p in pairs}
-    if len(seen_ids) != len(pairs):
-        raise ValueError("pairs: interaction ids must be unique")
-    active: dict[str, _Active] = {}
-    rows: list[tuple[Any, ...]] = []
-    summaries: list[dict[str, Any]] = []
-    taken: set[str] = set()
-    gone: set[str] = set()  # removed this step: SUMO drops them at the next step
-    n_live = 0
+    if settings.mode == "live" and settings.end_time is None:
+        raise ValueError("end_time: required in live mode")
+    engine = CoSimEngine(
+        conn, frame, merge, pairs=pairs, factory=factory, settings=settings, rng=rng,
+        n_levels=n_levels,
+    )  # fmt: skip
     n_steps = 0
-    blank_levels = ("",) * n_levels
-
     while True:
         t = conn.time()
         if settings.end_time is not None and t >= settings.end_time - 1e-9:
             break
-        if settings.mode == "replay" and not pending and not active:
+        if engine.idle:
             break
-        while pending and pending[0].start_time <= t + 1e-9:
-            spec = pending.popleft()
-            m = _Car(f"{spec.interaction_id}.merger", cfg.car_length, cfg.car_width)
-            g = _Car(f"{spec.interaction_id}.target", cfg.car_length, cfg.car_width)
-            for car, state in ((m, spec.merger), (g, spec.target)):
-                insert_car(conn, car.vid, state, type_id=insert_type)
-                conn.vehicle.setLength(car.vid, car.length)
-                conn.vehicle.setWidth(car.vid, car.width)
-                _take_control(conn, car)
-                taken.add(car.vid)
-            controlled = {m.vid, g.vid}.union(
-                *({a.merger.vid, a.target.vid} for a in active.values())
-            )  # released pair cars are background again
-            cleared = _clear_around(
-                conn, frame, ((m, spec.merger), (g, spec.target)), controlled,
-                settings.replay_clearance,
-            )  # fmt: skip
-            gone.update(cleared)
-            active[spec.interaction_id] = _Active(
-                spec.interaction_id, m, g, factory(spec.interaction_id, spec), spec, t,
-                spec.max_steps, dt, cleared=cleared,
-            )  # fmt: skip
-        present: set[str] | None = None
-        positions: dict[str, tuple[float, float]] | None = None
-        if settings.mode == "live" and n_live < settings.live_max_pairs:
-            if ending_lanes and target_lanes:
-                found = live_pairs_by_lane(
-                    conn, live_ending, live_target, lane_ends, taken, m_range, t_range,
-                    settings.live_max_gap,
-                )  # fmt: skip
-            else:
-                present = set(conn.vehicle.getIDList())
-                cand_pos = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
-                found = find_live_pairs(
-                    cand_pos, frame, exclude=taken, lane_width=cfg.lane_width,
-                    merger_range=m_range, target_range=t_range, max_gap=settings.live_max_gap,
-                    box=box,
-                )  # fmt: skip
-            for mid, tid in found[: settings.live_max_pairs - n_live]:
-                pid = f"live{n_live:05d}"
-                n_live += 1
-                m = _Car(mid, conn.vehicle.getLength(mid), conn.vehicle.getWidth(mid))
-                g = _Car(tid, conn.vehicle.getLength(tid), conn.vehicle.getWidth(tid))
-                for car in (m, g):
-                    _take_control(conn, car)
-                    taken.add(car.vid)
-                active[pid] = _Active(
-                    pid, m, g, factory(pid, None), None, t, settings.live_max_steps, dt
-                )
-        if active:
-            if present is None:
-                present = set(conn.vehicle.getIDList()) - gone
-            if positions is None:
-                positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
-            for pid in sorted(active):
-                ap = active[pid]
-                done = _control_pair(
-                    conn, ap, frame, cfg, grid, terminal, present, positions, rows, rng,
-                    settings, blank_levels, t,
-                )  # fmt: skip
-                if done is not None:
-                    _release(conn, ap.merger, present)
-                    _release(conn, ap.target, present)
-                    summaries.append(_summary(ap, settings, done))
-                    del active[pid]
-        if settings.mode == "replay" and not pending and not active:
+        engine.step(t)
+        if engine.idle:
             break
         conn.step()
-        gone.clear()
         n_steps += 1
-    present = set(conn.vehicle.getIDList())
-    for pid in sorted(active):
-        ap = active[pid]
-        _release(conn, ap.merger, present)
-        _release(conn, ap.target, present)
-        summaries.append(_summary(ap, settings, "end_of_run"))
-    summaries.sort(key=lambda d: (d["start_time"], d["interaction_id"]))
-    return CoSimResult(rows, summaries, n_levels, n_steps, conn.version())
+    engine.release_all()
+    return engine.result(n_steps)
 
 
 def _control_pair(

@@ -36,7 +36,9 @@ class CoSimSettings:
     mode: str = "replay"
     """``"replay"`` (insert recorded pairs) or ``"live"`` (take over pairs in traffic)."""
     end_time: float | None = None
-    """Simulation time at which the run stops [s]; replay default: all pairs done."""
+    """Simulation time at which the run stops [s]; replay default: all pairs done
+    (:func:`bridge.sim.cosim.run_cosim` needs it in live mode; a step listener runs as
+    long as the user's simulation)."""
     release_after: int = 4
     """Steps the merge must be complete before control is released."""
     neighbour_radius: float = 30.0
@@ -64,8 +66,6 @@ class CoSimSettings:
             raise ValueError(f"run_id: expected a non-empty id without commas, got {self.run_id!r}")
         if self.end_time is not None and not (math.isfinite(self.end_time) and self.end_time > 0):
             raise ValueError(f"end_time: expected a positive time, got {self.end_time}")
-        if self.mode == "live" and self.end_time is None:
-            raise ValueError("end_time: required in live mode")
         for name in ("release_after", "live_max_steps", "live_max_pairs"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
