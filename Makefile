@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/qlk-sumo demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check qlk bridge sumo_scenarios tests benchmarks
+	$(BIN)/ruff check qlk bridge sumo_scenarios tests benchmarks examples
 
 typecheck: $(STAMP)
 	$(BIN)/mypy qlk bridge

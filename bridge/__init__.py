@@ -2,6 +2,22 @@
 
 Nothing here imports SUMO at import time: the SUMO connection is created in
 one place (``bridge.sim.connection``) and passed in.
+
+Public entry points for a user's own code:
+
+* :class:`LearnedDrivers` (``bridge.sim.listener``): learned drivers as a step listener
+  of the user's traci / libsumo simulation;
+* ``bridge.env.parallel_env(**options)``: a PettingZoo ``ParallelEnv`` of the SUMO merge.
 """
 
-__all__: list[str] = []
+from typing import Any
+
+__all__ = ["LearnedDrivers"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "LearnedDrivers":  # lazy: importing bridge stays cheap and SUMO-free
+        from bridge.sim.listener import LearnedDrivers
+
+        return LearnedDrivers
+    raise AttributeError(f"module 'bridge' has no attribute {name!r}")

@@ -1,9 +1,12 @@
 """Co-simulation bridge: learned ql-k drivers take over merge pairs in SUMO (libsumo/traci).
 
-Entry points: :func:`run_simulation` (one ``qlk-sumo simulate`` job) and
+Entry points: :func:`run_simulation` (one ``qlk-sumo simulate`` job),
+:class:`LearnedDrivers` (a step listener for the user's own simulation) and
 :func:`analyse_run` / :func:`table_one` (``qlk-sumo analyse``). Nothing here imports SUMO
 at import time; :func:`open_sumo` is the one place libsumo or traci is started.
 """
+
+from typing import Any
 
 from bridge.sim.analysis import analyse_run, table_one, write_table_one
 from bridge.sim.collision import Outline, colliding_pairs, outlines_overlap
@@ -31,6 +34,7 @@ __all__ = [
     "ConstantController",
     "Controller",
     "DriverModel",
+    "LearnedDrivers",
     "LevelBelief",
     "LfController",
     "Observation",
@@ -56,3 +60,11 @@ __all__ = [
     "table_one",
     "write_table_one",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "LearnedDrivers":  # lazy: it subclasses traci's StepListener
+        from bridge.sim.listener import LearnedDrivers
+
+        return LearnedDrivers
+    raise AttributeError(f"module 'bridge.sim' has no attribute {name!r}")

@@ -36,6 +36,7 @@ __all__ = [
     "ConnectionKind",
     "SumoConnection",
     "SumoError",
+    "attach",
     "check_args",
     "open_sumo",
 ]
@@ -103,6 +104,7 @@ class SumoConnection:
     _err: Any = None
     _closed: bool = False
     _t: float | None = None  # time before the next step [s] (set by open_sumo and load)
+    _owned: bool = True  # False: the caller's simulation (attach): never closed here
 
     # domains, the same names in libsumo and traci
     @property
@@ -177,7 +179,7 @@ class SumoConnection:
     def close(self) -> None:
         """Close the simulation (idempotent); never raises for an already dead SUMO."""
         global _libsumo_open
-        if self._closed:
+        if self._closed or not self._owned:
             return
         self._closed = True
         try:
@@ -274,6 +276,38 @@ def _start(args: list[str], kind: str) -> SumoConnection:
         err_file.close()
         raise SumoError(f"SUMO (traci) failed to start with {' '.join(args)}: {msg}") from exc
     return SumoConnection(kind, api, args, _proc=proc, _err=err_file)
+
+
+def attach(api: Any) -> SumoConnection:
+    """A connection on a simulation the caller started and owns (``close`` leaves it open).
+
+    Args:
+        api: the ``libsumo`` module, the ``traci`` module or a ``traci.Connection``, with a
+            simulation loaded.
+
+    Raises:
+        TypeError: ``api`` is none of these.
+        SumoError: no simulation is loaded on it.
+    """
+    kind = _api_kind(api)
+    conn = SumoConnection(kind, api, [], _owned=False)
+    try:
+        conn._t = conn.time()
+        conn.step_length()
+    except conn.exceptions as exc:
+        raise SumoError(f"{kind}: no simulation is running ({exc}); start SUMO first") from exc
+    return conn
+
+
+def _api_kind(api: Any) -> str:
+    name = api.__name__ if isinstance(api, type(contextlib)) else type(api).__module__
+    root = str(name).split(".", 1)[0]
+    if root in CONNECTIONS:
+        return root
+    raise TypeError(
+        f"sumo: expected the libsumo module, the traci module or a traci.Connection, "
+        f"got {type(api).__name__}"
+    )
 
 
 @contextlib.contextmanager

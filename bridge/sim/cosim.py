@@ -306,6 +306,7 @@ class CoSimEngine:
         self.saved: dict[str, tuple[Any, ...]] = {}  # restore: control state at take-over
         self.n_live = 0
         self.blank_levels = ("",) * n_levels
+        self.sumo_version = conn.version()
 
     @property
     def idle(self) -> bool:
@@ -431,7 +432,7 @@ class CoSimEngine:
             _summary(self.active[pid], self.settings, "end_of_run") for pid in sorted(self.active)
         ]
         summaries.sort(key=lambda d: (d["start_time"], d["interaction_id"]))
-        return CoSimResult(list(self.rows), summaries, self.n_levels, n_steps, self.conn.version())
+        return CoSimResult(list(self.rows), summaries, self.n_levels, n_steps, self.sumo_version)
 
 
 def run_cosim(
