@@ -317,13 +317,29 @@ class CoSimEngine:
         """Insert, take over, control and release at SUMO time ``t`` (default: now)."""
         if t is None:
             t = self.conn.time()
-        self._insert_due(t)
+        self.insert_due(t)
         present, positions = self._take_live(t)
         if self.active:
             self._control(t, present, positions)
         self.gone.clear()
 
-    def _insert_due(self, t: float) -> None:
+    def observe(self, pid: str) -> tuple[int, tuple[float, float, float, float, float]] | None:
+        """Grid state and ``(s1, lat1, s2, v1, v2)`` of a controlled pair now.
+
+        Read and mapped as the control step reads them (``None``: a car has left).
+        """
+        ap = self.active[pid]
+        present = set(self.conn.vehicle.getIDList()) - self.gone
+        if ap.merger.vid not in present or ap.target.vid not in present:
+            return None
+        x1, y1, v1, *_ = _read(self.conn, ap.merger.vid)
+        x2, y2, v2, *_ = _read(self.conn, ap.target.vid)
+        (s1, lat1), (s2, _) = _frame_sl(self.frame, [(x1, y1), (x2, y2)])
+        state, _ = encode_state(self.cfg, s1, lat1, s2, v1, v2)
+        return state, (s1, lat1, s2, v1, v2)
+
+    def insert_due(self, t: float) -> None:
+        """Insert the replay pairs due at ``t`` and take them over (part of :meth:`step`)."""
         conn, cfg, active = self.conn, self.cfg, self.active
         while self.pending and self.pending[0].start_time <= t + 1e-9:
             spec = self.pending.popleft()
