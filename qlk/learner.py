@@ -207,7 +207,7 @@ def maximize(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=int(max_iter), desc=desc, leave=False)
+        bar = tqdm(total=int(max_iter), desc=desc, leave=False, disable=None)  # off if no TTY
 
     def emit(rec: IterationRecord) -> None:
         records.append(rec)

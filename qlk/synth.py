@@ -306,7 +306,7 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
         per_fit = config.max_iter + (config.restarts * config.screen_iter
                                      if config.restarts > 1 else 0)  # fmt: skip
         total = config.n_trials * len(config.algorithms) * per_fit
-        bar = tqdm(total=total, desc=f"synth {config.game}", unit="it")
+        bar = tqdm(total=total, desc=f"synth {config.game}", unit="it", disable=None)  # no TTY: off
     try:
         for trial in range(config.n_trials):
             inits = [rng.standard_normal(game.n_weights) for _ in range(config.restarts)]

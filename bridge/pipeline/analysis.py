@@ -93,7 +93,7 @@ def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
     specs = [s for s in simulate_specs(ctx) if run_status(runs_dir, s) == "done"]
     from tqdm import tqdm
 
-    for spec in tqdm(specs, desc="analyse", unit="run", disable=not ctx.progress):
+    for spec in tqdm(specs, desc="analyse", unit="run", disable=None if ctx.progress else True):
         path = str(spec.params["model"])
         if path not in models:  # solve each model's hierarchy once
             models[path] = load_driver_model(path, backend=str(spec.params["backend"]))

@@ -526,7 +526,8 @@ def run_batch(
 
     from tqdm import tqdm
 
-    bar = tqdm(total=len(todo), desc="batch", unit="run", disable=not progress, file=sys.stderr)
+    bar = tqdm(total=len(todo), desc="batch", unit="run", disable=None if progress else True,
+               file=sys.stderr)  # fmt: skip
     n_failed = 0
 
     def on_finish(spec: RunSpec) -> None:
