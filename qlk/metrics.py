@@ -23,7 +23,9 @@ __all__ = [
     "WeightCorrelation",
     "log_likelihood",
     "mean_step_loglik",
+    "unit_weights",
     "weight_correlation",
+    "weight_recovery",
 ]
 
 
@@ -83,6 +85,37 @@ def weight_correlation(
         pearson_all=allp,
         spearman_all=alls,
     )
+
+
+def unit_weights(ws: Sequence[np.ndarray | Sequence[float]]) -> list[np.ndarray]:
+    """Per-agent weights scaled to unit L2 norm (the paper's figures normalise so)."""
+    out = [np.asarray(w, dtype=np.float64) for w in ws]
+    return [w / n if (n := float(np.linalg.norm(w))) > 0 else w for w in out]
+
+
+def weight_recovery(
+    learned: Sequence[np.ndarray | Sequence[float]], true: Sequence[np.ndarray | Sequence[float]]
+) -> dict[str, float]:
+    """Recovery of true weights by learned ones (the synthetic experiment's metrics).
+
+    ``pcc``/``scc``: Pearson/Spearman of the unit-normalised weights of all agents;
+    ``pcc_raw``/``scc_raw``: of the raw weights; ``pcc_agent{i}``/``scc_agent{i}``: per agent.
+
+    Raises:
+        ValueError: if the agent counts or shapes differ.
+    """
+    corr = weight_correlation(learned, true)
+    corr_n = weight_correlation(unit_weights(learned), unit_weights(true))
+    row = {
+        "pcc": corr_n.pearson_all,
+        "scc": corr_n.spearman_all,
+        "pcc_raw": corr.pearson_all,
+        "scc_raw": corr.spearman_all,
+    }
+    for i, (p, s) in enumerate(zip(corr.pearson, corr.spearman)):
+        row[f"pcc_agent{i}"] = p
+        row[f"scc_agent{i}"] = s
+    return row
 
 
 def log_likelihood(

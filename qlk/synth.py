@@ -33,7 +33,7 @@ from qlk.games import make_game
 from qlk.games.merge import MergeGame
 from qlk.games.pacman import PacmanGame
 from qlk.hierarchy import QLKSettings, solve_hierarchy
-from qlk.metrics import weight_correlation
+from qlk.metrics import weight_recovery
 from qlk.objective import objective
 
 __all__ = [
@@ -361,11 +361,6 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
     )
 
 
-def _unit(ws: list[np.ndarray]) -> list[np.ndarray]:
-    """Per-agent weights scaled to unit L2 norm (the paper's figures normalise so)."""
-    return [w / n if (n := float(np.linalg.norm(w))) > 0 else w for w in ws]
-
-
 def _recovery_row(
     alg: str,
     trial: int,
@@ -378,20 +373,8 @@ def _recovery_row(
 ) -> dict[str, Any]:
     true_w = [np.array(w) for w in config.true_weights]
     learned = [np.array(w) for w in model.weights]
-    corr = weight_correlation(learned, true_w)
-    corr_n = weight_correlation(_unit(learned), _unit(true_w))
     final = float(model.history["marginal_loglik"][-1])
-    row: dict[str, Any] = {
-        "algorithm": alg,
-        "trial": trial,
-        "pcc": corr_n.pearson_all,
-        "scc": corr_n.spearman_all,
-        "pcc_raw": corr.pearson_all,
-        "scc_raw": corr.spearman_all,
-    }
-    for i, (p, s) in enumerate(zip(corr.pearson, corr.spearman)):
-        row[f"pcc_agent{i}"] = p
-        row[f"scc_agent{i}"] = s
+    row: dict[str, Any] = {"algorithm": alg, "trial": trial, **weight_recovery(learned, true_w)}
     row.update(
         final_loglik=final,
         gt_loglik=gt_loglik,

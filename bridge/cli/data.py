@@ -34,6 +34,7 @@ _RECORD_OPTIONS = (
     ("drivers", "--drivers"),
     ("driver_levels", "--driver-levels"),
     ("driver_backend", "--driver-backend"),
+    ("merge_config", "--merge-config"),
     ("rate_ending", "--rate-ending"),
     ("rate_main", "--rate-main"),
     ("rate_west", "--rate-west"),
@@ -129,6 +130,12 @@ def _record(args: argparse.Namespace) -> int:
                     f"--step-length: the drivers' game steps {driver_model.merge.config.step} s, "
                     f"got {step} s"
                 )
+            if args.merge_config is not None:
+                from bridge.data.gridcheck import check_same_grid
+
+                check_same_grid(_merge_config(args.merge_config), driver_model.merge.config,
+                                expected_what=f"--merge-config {args.merge_config}",
+                                got_what=f"--drivers {args.drivers}")  # fmt: skip
         pairs: list[dict[str, Any]] = []
         with open_sumo(cmd, connection=args.connection, step_length=step) as conn:
             version = conn.version()
@@ -194,6 +201,7 @@ def _record(args: argparse.Namespace) -> int:
             "algorithm": driver_model.algorithm,
             "levels": list(levels),
             "weights": [list(w) for w in driver_model.model.weights],
+            "merge_config": driver_model.model.game_config,
             "controlled_pairs": len(table),
         }
     write_atomic(
@@ -239,6 +247,24 @@ def _merge_config(path: str | None) -> object:
         raise ValueError(f"--merge-config: {exc}") from None
 
 
+def _check_drivers_grid(tracks: str, cfg: object) -> None:
+    """Refuse a grid other than that of the ``--drivers`` model a recording was made with."""
+    from bridge.data.gridcheck import check_same_grid
+
+    where = Path(tracks)
+    meta = (where if where.is_dir() else where.parent) / "recording.json"
+    if not meta.is_file():
+        return
+    try:
+        drivers = json.loads(meta.read_text()).get("drivers") or {}
+    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+        return
+    grid = drivers.get("merge_config") if isinstance(drivers, dict) else None
+    if isinstance(grid, dict):
+        check_same_grid(grid, cfg, expected_what=f"the grid of the drivers that made {meta} "
+                        "(give it as --merge-config)", got_what="--merge-config")  # fmt: skip
+
+
 def _extract(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -250,6 +276,7 @@ def _extract(args: argparse.Namespace) -> int:
 
     cfg = _merge_config(args.merge_config)
     assert isinstance(cfg, MergeConfig)
+    _check_drivers_grid(args.tracks, cfg)
     tracks, track_report = read_tracks(args.tracks, max_speed=args.max_speed)
     print(track_report.summary())
     if track_report.rows_used == 0:
@@ -344,6 +371,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "writes controlled_pairs.csv",
     )
     r.add_argument("--driver-levels", default="1,2", help="levels of merger,target (default 1,2)")
+    r.add_argument("--merge-config", default=None, metavar="JSON",
+                   help="the merge grid the recording is for (MergeConfig JSON or an "
+                        "extract.json): a --drivers model on another grid is refused")
     r.add_argument(
         "--driver-backend",
         choices=("reference", "fast"),

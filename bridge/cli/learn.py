@@ -60,6 +60,40 @@ def _load_game_and_demos(directory: Path, game_name: str, split: str | None) -> 
     return wrapper, demos
 
 
+def _with_merge_config(wrapper: Any, path: str | None, directory: Path) -> Any:
+    """The merge game with ``--merge-config`` fields applied (the grid must stay the demos')."""
+    import dataclasses
+
+    from bridge.data.gridcheck import check_same_grid
+    from qlk.games import make_merge_game
+
+    if path is None:
+        return wrapper
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"--merge-config: no such file {path}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"--merge-config: {path} is not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"--merge-config: {path}: expected a JSON object of MergeConfig fields")
+    fields = data.get("merge_config", data)  # an extract.json works too
+    known = {f.name for f in dataclasses.fields(wrapper.config)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ValueError(f"--merge-config: {path}: unknown field(s) {', '.join(unknown)}")
+    if "accelerations" in fields:
+        fields["accelerations"] = tuple(fields["accelerations"])
+    try:
+        cfg = dataclasses.replace(wrapper.config, **fields)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"--merge-config: {path}: {exc}") from None
+    check_same_grid(wrapper.config, cfg, expected_what=f"the demonstrations' grid "
+                    f"({directory / 'extract.json'}); extract them again on that grid",
+                    got_what=f"--merge-config {path}")  # fmt: skip
+    return make_merge_game(cfg)
+
+
 def _learn(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -69,21 +103,39 @@ def _learn(args: argparse.Namespace) -> int:
 
     if args.seed < 0:
         raise ValueError(f"--seed: expected >= 0, got {args.seed}")
+    if args.restarts < 1:
+        raise ValueError(f"--restarts: expected >= 1, got {args.restarts}")
+    if args.merge_config is not None and args.game != "merge":
+        raise ValueError("--merge-config: only for --game merge")
     split = None if args.split == "all" else args.split
-    wrapper, demos = _load_game_and_demos(Path(args.demonstrations), args.game, split)
+    directory = Path(args.demonstrations)
+    wrapper, demos = _load_game_and_demos(directory, args.game, split)
+    if args.game == "merge":
+        wrapper = _with_merge_config(wrapper, args.merge_config, directory)
     settings = QLKSettings(levels=args.levels, rationality=args.rationality,
                            backend=args.backend, tol=args.tol)  # fmt: skip
-    model = fit(
-        args.algorithm, wrapper, demos, rng=np.random.default_rng(args.seed), settings=settings,
-        max_iter=60 if args.iterations is None else args.iterations, method=args.method,
-        learning_rate=args.learning_rate,
-        l2=args.l2, progress=not args.quiet,
-        extra={"seed": args.seed, "demonstrations": str(args.demonstrations),
-               "split": args.split, "n_demonstrations": len(demos)},
-    )  # fmt: skip
+    models = []
+    for r in range(args.restarts):  # restart r of N > 1 starts from default_rng([seed, r])
+        rng = np.random.default_rng(args.seed if args.restarts == 1 else [args.seed, r])
+        models.append(fit(
+            args.algorithm, wrapper, demos, rng=rng, settings=settings,
+            max_iter=60 if args.iterations is None else args.iterations, method=args.method,
+            learning_rate=args.learning_rate,
+            l2=args.l2, progress=not args.quiet,
+            extra={"seed": args.seed, "demonstrations": str(args.demonstrations),
+                   "split": args.split, "n_demonstrations": len(demos),
+                   **({"restart": r} if args.restarts > 1 else {})},
+        ))  # fmt: skip
+        if args.restarts > 1:
+            ll = models[-1].history["marginal_loglik"][-1]
+            print(f"  restart {r + 1}/{args.restarts}: log-likelihood {ll:.4f}")
+    finals = [m.history["marginal_loglik"][-1] for m in models]
+    model = models[int(np.argmax(finals))]  # ties: the first
     path = save_model(args.out, model)
     final = model.history["marginal_loglik"][-1]
     n = sum(d.n_steps for d in demos)
+    if args.restarts > 1:
+        print(f"best of {args.restarts} restarts: restart {int(np.argmax(finals)) + 1}")
     print(f"learned {model.algorithm} from {len(demos)} demonstrations ({n} steps): "
           f"log-likelihood {final:.4f} ({final / max(n, 1):.4f} per step), "
           f"{len(model.history['objective']) - 1} iterations, {model.extra.get('reason')}")
@@ -161,6 +213,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--tol", type=float, default=1e-8, help="value-iteration tolerance")
     p.add_argument("--learning-rate", type=float, default=0.5, help="gd step (default 0.5)")
     p.add_argument("--l2", type=float, default=0.0, help="L2 penalty (default 0)")
+    p.add_argument("--restarts", type=int, default=1,
+                   help="random starts; the one with the highest final log-likelihood is "
+                        "saved (default 1; restart r of N > 1 draws from seed [SEED, r])")
+    p.add_argument("--merge-config", metavar="JSON", default=None,
+                   help="MergeConfig fields (a JSON object or an extract.json) overriding the "
+                        "reward-side fields (gamma, d_safe, a_max, car sizes); grid fields "
+                        "must equal the demonstrations' grid")  # fmt: skip
     p.set_defaults(func=_learn)
 
     s = subparsers.add_parser(

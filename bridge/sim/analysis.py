@@ -223,11 +223,11 @@ def analyse_run(
 
 
 def table_one(analyses: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One Table-I row per algorithm (runs of the same algorithm pooled), in qlk, pr2, lf order."""
+    """One Table-I row per algorithm (runs of one algorithm pooled): true, qlk, pr2, lf."""
     by_alg: dict[str, list[dict[str, Any]]] = {}
     for a in analyses:
         by_alg.setdefault(a["algorithm"], []).append(a)
-    order = sorted(by_alg, key=lambda k: (["qlk", "pr2", "lf"] + [k]).index(k))
+    order = sorted(by_alg, key=lambda k: (["true", "qlk", "pr2", "lf"] + [k]).index(k))
     out = []
     for alg in order:
         runs = by_alg[alg]

@@ -39,8 +39,10 @@ __all__ = ["ALGORITHMS", "DriverModel", "load_driver_model", "make_factory", "no
 
 ALGORITHMS: dict[str, str] = {
     "qlk": "qlk", "ours": "qlk", "pr2": "pr2", "pr2-maxent": "pr2", "lf": "lf",
-    "lf-maxent": "lf",
+    "lf-maxent": "lf", "true": "qlk",
 }  # fmt: skip
+"""Model labels -> how they drive; ``true`` (a ground-truth model, ``qlk-sumo model new``)
+drives as ql-k and keeps its label in the logs (:attr:`DriverModel.label`)."""
 
 
 def normalise_algorithm(name: str) -> str:
@@ -71,6 +73,11 @@ class DriverModel:
     """Level set K of the beliefs."""
     leader_pi: tuple[np.ndarray, ...] | None = None
     """``lf``: each car's stationary leader policy ``pi[s, a]``."""
+
+    @property
+    def label(self) -> str:
+        """The algorithm written into run logs: ``true`` for a ground-truth model."""
+        return "true" if str(self.model.algorithm).lower() == "true" else self.algorithm
 
     @property
     def n_levels(self) -> int:

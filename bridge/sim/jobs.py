@@ -241,7 +241,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
             warmup=job.warmup,
         )
     settings = CoSimSettings(
-        run_id=job.run_id, algorithm=dm.algorithm, mode=job.mode,
+        run_id=job.run_id, algorithm=dm.label, mode=job.mode,
         end_time=job.duration if job.mode == "live" else None,
         replay_clearance=job.replay_clearance,
     )  # fmt: skip

@@ -119,7 +119,7 @@ class LearnedDrivers(StepListener):  # type: ignore[misc]
         self.seed = seed if isinstance(seed, int) else None
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self.settings = CoSimSettings(
-            run_id=run_id, algorithm=self.driver.algorithm, mode="live",
+            run_id=run_id, algorithm=self.driver.label, mode="live",
             release_after=release_after, neighbour_radius=neighbour_radius,
             live_max_gap=max_gap, live_max_steps=max_steps, live_max_pairs=max_pairs,
         )  # fmt: skip
