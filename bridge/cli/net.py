@@ -30,11 +30,33 @@ def _check(args: argparse.Namespace) -> int:
     return 0 if res.ok else 1
 
 
-def _run(args: argparse.Namespace) -> int:
-    import libsumo  # the one place this command chooses its SUMO connection
+class _GuiTraci:
+    """traci whose ``start`` runs the GUI binary (``bridge.sim.connection.gui_binary``)."""
 
+    def __init__(self) -> None:
+        import traci
+
+        self._traci = traci
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._traci, name)
+
+    def start(self, args: list[str]) -> None:
+        from bridge.sim.connection import gui_binary
+
+        self._traci.start([gui_binary(), *args[1:], "--start", "true", "--quit-on-end", "true"])
+
+
+def _run(args: argparse.Namespace) -> int:
     import sumo_scenarios
     from sumo_scenarios.runcheck import run_scenario
+
+    if args.gui:  # the one place this command chooses its SUMO connection
+        sumo: object = _GuiTraci()
+    else:
+        import libsumo
+
+        sumo = libsumo
 
     sc = sumo_scenarios.get(args.scenario)
     lo, _, hi = args.seeds.partition("-")
@@ -44,7 +66,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seeds: expected N or N-M, got {args.seeds!r}") from exc
     bad = 0
     for seed in seeds:
-        st = run_scenario(libsumo, sc, seed=seed, end_s=args.end)
+        st = run_scenario(sumo, sc, seed=seed, end_s=args.end)  # type: ignore[arg-type]
         print(st.summary(), flush=True)
         bad += bool(st.teleports or st.collisions)
     print(f"{len(seeds) - bad} of {len(seeds)} runs without teleports and collisions")
@@ -75,4 +97,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--scenario", default="dr_chn_merging_zs", help="shipped scenario name")
     r.add_argument("--seeds", default="1", help="SUMO seed N or range N-M (default 1)")
     r.add_argument("--end", type=float, default=600.0, help="simulated time [s] (default 600)")
+    r.add_argument("--gui", action="store_true", help="watch the runs in sumo-gui (traci)")
     r.set_defaults(func=_run)

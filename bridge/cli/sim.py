@@ -42,6 +42,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--run-id", default="run")
     p.add_argument("--backend", choices=("reference", "fast"), default="fast",
                    help="Bellman backend for solving the model (default fast)")
+    p.add_argument("--gui", action="store_true",
+                   help="watch it in sumo-gui (over traci): mergers red, target cars blue, "
+                        "darker for a higher inferred level; vehicle parameters qlk.role, "
+                        "qlk.level, qlk.inferred_level")  # fmt: skip
     p.set_defaults(func=_simulate)
 
     a = subparsers.add_parser(
@@ -65,7 +69,8 @@ def _simulate(args: argparse.Namespace) -> int:
         raise ValueError("--interactions: required in replay mode")
     job = SimulationJob(
         model=args.model, out=args.out, interactions=args.interactions, mode=args.mode,
-        seed=args.seed, connection=args.connection, action=args.action, levels=args.levels,
+        seed=args.seed, connection="traci" if args.gui else args.connection,
+        action=args.action, levels=args.levels, gui=args.gui,
         split=None if args.split == "all" else args.split, scenario=args.scenario,
         net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
         run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,

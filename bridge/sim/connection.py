@@ -35,9 +35,11 @@ __all__ = [
     "CONNECTIONS",
     "ConnectionKind",
     "SumoConnection",
+    "GUI_BINARY_ENV",
     "SumoError",
     "attach",
     "check_args",
+    "gui_binary",
     "open_sumo",
 ]
 
@@ -45,6 +47,8 @@ ConnectionKind = Literal["libsumo", "traci"]
 CONNECTIONS: tuple[str, ...] = ("libsumo", "traci")
 
 _libsumo_open = False  # libsumo: at most one simulation per process
+GUI_BINARY_ENV = "QLK_SUMO_GUI"
+"""Environment variable naming the GUI binary (default ``sumo-gui``; tests set ``sumo``)."""
 
 
 class SumoError(RuntimeError):
@@ -236,7 +240,16 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _start(args: list[str], kind: str) -> SumoConnection:
+def gui_binary() -> str:
+    """The ``sumo-gui`` binary (or what :data:`GUI_BINARY_ENV` names)."""
+    import os
+
+    import sumolib
+
+    return os.environ.get(GUI_BINARY_ENV) or str(sumolib.checkBinary("sumo-gui"))
+
+
+def _start(args: list[str], kind: str, binary: str | None = None) -> SumoConnection:
     global _libsumo_open
     mod = _backend_module(kind)
     if kind == "libsumo":
@@ -255,7 +268,7 @@ def _start(args: list[str], kind: str) -> SumoConnection:
         return SumoConnection(kind, mod, args)
     import sumolib
 
-    binary = sumolib.checkBinary("sumo")
+    binary = binary or sumolib.checkBinary("sumo")
     port = _free_port()
     err_file = tempfile.TemporaryFile()  # not a pipe: a chatty SUMO must never block
     proc = subprocess.Popen(
@@ -312,7 +325,11 @@ def _api_kind(api: Any) -> str:
 
 @contextlib.contextmanager
 def open_sumo(
-    args: Sequence[str], *, connection: str = "libsumo", step_length: float | None = 0.5
+    args: Sequence[str],
+    *,
+    connection: str = "libsumo",
+    step_length: float | None = 0.5,
+    gui: bool = False,
 ) -> Iterator[SumoConnection]:
     """Start SUMO, yield the connection, and always close it.
 
@@ -321,6 +338,8 @@ def open_sumo(
             ``sumo_scenarios.sumo_args(scenario, seed=..., extra=...)``).
         connection: ``"libsumo"`` (default; about 1 us per call) or ``"traci"``.
         step_length: if given, the step length [s] SUMO must report after starting.
+        gui: start :func:`gui_binary` (needs ``connection="traci"``); it starts running at
+            once (``--start``) and closes at the end (``--quit-on-end``).
 
     Raises:
         ValueError: bad ``connection`` or arguments.
@@ -328,7 +347,16 @@ def open_sumo(
     """
     if connection not in CONNECTIONS:
         raise ValueError(f"connection: expected one of {CONNECTIONS}, got {connection!r}")
-    conn = _start(check_args(args), connection)
+    args = check_args(args)
+    binary = None
+    if gui:
+        if connection != "traci":
+            raise ValueError("gui: sumo-gui runs over traci; use connection='traci'")
+        binary = gui_binary()
+        for opt in ("--start", "--quit-on-end"):
+            if opt not in args:
+                args += [opt, "true"]
+    conn = _start(args, connection, binary)
     try:
         try:
             actual = conn.step_length()

@@ -461,6 +461,7 @@ def run_cosim(
     settings: CoSimSettings,
     rng: np.random.Generator,
     n_levels: int = 0,
+    on_step: Callable[[CoSimEngine], None] | None = None,
 ) -> CoSimResult:
     """Run the co-simulation on an open SUMO connection (a loop over :class:`CoSimEngine`).
 
@@ -474,6 +475,8 @@ def run_cosim(
         settings: run settings.
         rng: the run's generator (the only randomness of the bridge).
         n_levels: number of level-posterior columns of ``steps.csv``.
+        on_step: called with the engine after each control step, before SUMO's step
+            (e.g. :func:`bridge.sim.gui.paint`; it must not change the simulation).
 
     Returns:
         The :class:`CoSimResult`.
@@ -497,6 +500,8 @@ def run_cosim(
         if engine.idle:
             break
         engine.step(t)
+        if on_step is not None:
+            on_step(engine)
         if engine.idle:
             break
         conn.step()

@@ -42,6 +42,7 @@ def simulate(
     connection: str = "libsumo",
     n_levels: int = 0,
     config: dict[str, Any] | None = None,
+    gui: bool = False,
 ) -> CoSimResult:
     """Run one co-simulation and write its logs (nothing is written if anything fails).
 
@@ -58,15 +59,24 @@ def simulate(
         connection: ``libsumo`` or ``traci``.
         n_levels: level-posterior columns.
         config: extra run configuration for ``run.json``.
+        gui: run in sumo-gui (traci) with the controlled cars coloured by role and level
+            (:mod:`bridge.sim.gui`).
 
     Raises:
         SumoError: SUMO failed; the message says when.
     """
     rng = np.random.default_rng(seed)
-    with open_sumo(sumo_args, connection=connection, step_length=merge.config.step) as conn:
+    on_step = None
+    if gui:
+        from bridge.sim.gui import paint
+
+        on_step = paint
+    with open_sumo(
+        sumo_args, connection=connection, step_length=merge.config.step, gui=gui
+    ) as conn:
         result = run_cosim(
             conn, frame, merge, pairs=pairs, factory=factory, settings=settings, rng=rng,
-            n_levels=n_levels,
+            n_levels=n_levels, on_step=on_step,
         )  # fmt: skip
     if out_dir is not None:
         meta = {
@@ -197,12 +207,16 @@ class SimulationJob:
     replay_clearance: float = 1.0
     """Replay: time headway [s] cleared of background cars around an inserted pair
     (:attr:`bridge.sim.runinfo.CoSimSettings.replay_clearance`; 0 = keep them all)."""
+    gui: bool = False
+    """Run in sumo-gui (needs ``connection="traci"``), controlled cars coloured."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
         if self.connection not in CONNECTIONS:
             raise ValueError(f"connection: expected one of {CONNECTIONS}, got {self.connection!r}")
+        if self.gui and self.connection != "traci":
+            raise ValueError("gui: sumo-gui runs over traci; use connection='traci'")
         if self.mode == "replay" and self.interactions is None:
             raise ValueError("interactions: required in replay mode")
         for name in ("warmup", "duration", "replay_clearance"):
@@ -256,5 +270,5 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     return simulate(
         args, frame=frame, merge=dm.merge, factory=factory, settings=settings, seed=job.seed,
         out_dir=job.out, pairs=pairs, connection=job.connection, n_levels=dm.n_levels,
-        config=config,
+        config=config, gui=job.gui,
     )  # fmt: skip
