@@ -126,7 +126,7 @@ def recovery(
         **weight_recovery(dm.model.weights, dt.model.weights),
     }  # fmt: skip
     hits = [[], []]  # type: list[list[bool]]
-    if dm.hierarchy is not None and dm.algorithm == "qlk":
+    if dm.hierarchy is not None and dm.algorithm in ("qlk", "true"):
         for li, lv in zip(loaded, levels):
             if lv is None:
                 continue

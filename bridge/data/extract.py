@@ -5,18 +5,13 @@ pairs (:mod:`bridge.data.pairs`), resample each pair to the game's 0.5 s steps, 
 the grid of :class:`qlk.games.merge.MergeGrid`, infer the actions, and build a
 :class:`qlk.Demonstration` that is consistent with the game's transition table.
 
-Snapping (:func:`snap_pair`), per car ``i``, step ``t``:
-
-* position cell ``c_i[t] = round((x_i[t] - x_min) / dx)`` clipped to the grid, ``x`` the
-  front bumper's ``s`` (the game's coordinate);
-* speed level ``j_i[t] = r_i[t] - r_i[t-1]`` with ``r = round((x - x_min) / dx)`` the
-  unclipped cell: the grid's own speed, the cell displacement over the step (the game
-  moves a car at level ``j`` by ``j`` cells per step, with the *new* speed,
-  ``x' = x + v' dt``), clipped to ``[0, n_v - 1]``; when the position one step before the
-  interaction is unknown, the nearest level to the measured speed ``hypot(vx, vy)``. The
-  snapping error in ``v`` compares the level with the measured speed; the error in ``x``
-  is 0 for a car beyond the exit cell (it has left the grid, which is what the cell says);
-* lateral cell ``y1[t] = round(lat1[t] / dy)`` clipped to ``[0, n_y1 - 1]``.
+Snapping (:func:`snap_pair`) is :mod:`bridge.mapping`'s, the same rule the co-simulation's
+controller observes with: per car and step the front bumper's ``s`` to its nearest position
+cell, car 1's front-bumper ``lat`` to its nearest lateral cell, each clipped to the grid; the
+speed level is the cell displacement over the step (the game's own speed), at the
+interaction's first step the level nearest to the measured speed ``hypot(vx, vy)``. The
+error in ``x`` is 0 for a car beyond the exit cell (it has left the grid, which is what the
+cell says).
 
 Each observed transition is checked with ``MergeGrid.infer_action``: the *exact share* is
 the fraction of steps whose inferred action reproduces the next snapped state. Where none
@@ -33,6 +28,7 @@ states equal the snapped observation. A demonstration ends at its first terminal
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,9 +39,11 @@ from bridge.data.pairs import (
     STEP_MS,
     MergePair,
     PairingConfig,
+    PairSearch,
     find_merge_pairs,
     map_to_merge_frame,
 )
+from bridge.mapping import GridMap
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.games.merge import MergeConfig, MergeGame, MergeGrid, make_merge_game
 
@@ -54,9 +52,12 @@ __all__ = [
     "ExtractionReport",
     "Interaction",
     "extract_interactions",
+    "SplitSize",
     "pairing_for_grid",
+    "parse_split_size",
     "snap_pair",
     "split_interactions",
+    "split_sizes",
 ]
 
 SPLITS: tuple[str, ...] = ("train", "test", "spare")
@@ -164,72 +165,23 @@ def snap_pair(
     x2: np.ndarray,
     v1: np.ndarray,
     v2: np.ndarray,
-    *,
-    x1_before: float = float("nan"),
-    x2_before: float = float("nan"),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Snap a continuous pair trajectory to grid cells (rules in the module docstring).
+    """Snap a continuous pair trajectory to grid cells: :meth:`bridge.mapping.GridMap.encode_track`.
 
     Args:
         grid: the merge grid.
         x1: car 1 front-bumper ``s`` per step ``[T + 1]`` [m].
-        lat1: car 1 lateral offset per step ``[T + 1]`` [m].
+        lat1: car 1 front-bumper lateral offset per step ``[T + 1]`` [m].
         x2: car 2 front-bumper ``s`` per step ``[T + 1]`` [m].
         v1: car 1 measured speed per step ``[T + 1]`` [m/s].
         v2: car 2 measured speed per step ``[T + 1]`` [m/s].
-        x1_before: car 1's ``s`` one step before the first (NaN if unknown) [m].
-        x2_before: car 2's ``s`` one step before the first (NaN if unknown) [m].
 
     Returns:
         ``(states[T + 1], cells[T + 1, 5], snap_error[T + 1, 5])``: snapped states, their
         cells ``(c1, y1, c2, j1, j2)`` and the absolute errors (x1, lat1, x2 [m], v1, v2
         [m/s]).
     """
-    cfg = grid.config
-    cols = [np.asarray(c, dtype=np.float64) for c in (x1, lat1, x2, v1, v2)]
-    n = cols[0].shape
-    for name, c in zip(_COORDS, cols):
-        if c.ndim != 1 or c.shape != n or c.size == 0:
-            raise ValueError(f"{name}: expected a 1-D array of the same length >= 1")
-        if not np.all(np.isfinite(c)):
-            raise ValueError(f"{name}: non-finite value")
-
-    def levels(
-        x: np.ndarray,
-        before: float,
-        v: np.ndarray,
-        x0: float,
-        dx: float,
-        nx: int,
-        dv: float,
-        nv: int,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        raw = np.rint((x - x0) / dx).astype(np.int64)  # unclipped cell index
-        c = np.clip(raw, 0, nx - 1)
-        j = np.empty_like(raw)
-        j[1:] = raw[1:] - raw[:-1]
-        if np.isfinite(before):
-            j[0] = raw[0] - int(np.rint((before - x0) / dx))
-        else:
-            j[0] = int(np.rint(v[0] / dv))
-        j = np.clip(j, 0, nv - 1)
-        # position error: none beyond the exit cell (the car has left the grid: "exited")
-        err = np.abs(x - (x0 + c * dx))
-        err[(c == nx - 1) & (x >= x0 + (nx - 1) * dx)] = 0.0
-        return c, j, err
-
-    c1, j1, e1 = levels(
-        cols[0], x1_before, cols[3], cfg.x1_min, cfg.dx1, cfg.n_x1, cfg.dv1, cfg.n_v1
-    )
-    c2, j2, e2 = levels(
-        cols[2], x2_before, cols[4], cfg.x2_min, cfg.dx2, cfg.n_x2, cfg.dv2, cfg.n_v2
-    )
-    y1 = np.clip(np.rint(cols[1] / cfg.dy1), 0, cfg.n_y1 - 1).astype(np.int64)
-    cells = np.stack([c1, y1, c2, j1, j2], axis=1)
-    states = np.asarray(grid.cell_index(c1, y1, c2, j1, j2), dtype=np.int64)
-    err = np.abs(np.stack(grid.decode(states), axis=1) - np.stack(cols, axis=1))
-    err[:, 0], err[:, 2] = e1, e2
-    return states, cells, err
+    return GridMap(grid).encode_track(x1, lat1, x2, v1, v2)
 
 
 def _miss_reasons(grid: MergeGrid, cells: np.ndarray, t: int) -> list[str]:
@@ -276,9 +228,6 @@ def _build(
     s2 = _car_series(mapped_by_agent[(pair.source, pair.case_id, pair.target)])
     times = np.arange(pair.start_ms, pair.end_ms + 1, STEP_MS)
     r1, r2 = s1.loc[times], s2.loc[times]
-    before = pair.start_ms - STEP_MS
-    x1b = float(s1.loc[before, "s_front"]) if before in s1.index else float("nan")
-    x2b = float(s2.loc[before, "s_front"]) if before in s2.index else float("nan")
     observed, cells, err = snap_pair(
         grid,
         r1["s_front"].to_numpy(),
@@ -286,8 +235,6 @@ def _build(
         r2["s_front"].to_numpy(),
         r1["v"].to_numpy(),
         r2["v"].to_numpy(),
-        x1_before=x1b,
-        x2_before=x2b,
     )
     term = np.flatnonzero(mg.game.terminal[observed])
     n_obs = int(term[0]) + 1 if term.size else len(observed)
@@ -318,8 +265,70 @@ def _build(
     return Interaction(k, pair, demo, traj, err[:n]), reasons
 
 
+SplitSize = int | float | str
+"""A split's size: a count, a fraction in ``(0, 1]`` of the interactions, or ``"all"``."""
+
+
+def parse_split_size(text: str, what: str) -> SplitSize:
+    """``"all"``, a fraction (``"0.5"``) or a count (``"30"``) from the command line.
+
+    Raises:
+        ValueError: anything else (names ``what``).
+    """
+    t = str(text).strip().lower()
+    if t == "all":
+        return "all"
+    try:
+        return int(t)
+    except ValueError:
+        pass
+    try:
+        f = float(t)
+    except ValueError:
+        raise ValueError(
+            f"{what}: expected a count, a fraction in (0, 1] or 'all', got {text!r}"
+        ) from None
+    return f
+
+
+def split_sizes(n: int, n_train: SplitSize, n_test: SplitSize) -> tuple[int, int]:
+    """Counts of train and test interactions out of ``n``.
+
+    A fraction ``f`` means ``round(f * n)``; ``"all"`` means every interaction the other
+    split leaves (both ``"all"`` is an error).
+
+    Raises:
+        ValueError: a negative count, a fraction outside ``(0, 1]``, both ``"all"``.
+    """
+
+    def count(v: SplitSize, what: str) -> int | None:
+        if isinstance(v, str):
+            if v != "all":
+                raise ValueError(f"{what}: expected a count, a fraction or 'all', got {v!r}")
+            return None
+        if isinstance(v, bool):
+            raise ValueError(f"{what}: expected a count, a fraction or 'all', got {v!r}")
+        if isinstance(v, int):
+            if v < 0:
+                raise ValueError(f"{what}: expected >= 0, got {v}")
+            return v
+        if not 0.0 < float(v) <= 1.0:
+            raise ValueError(f"{what}: expected a fraction in (0, 1], got {v}")
+        return int(round(float(v) * n))
+
+    a, b = count(n_train, "n_train"), count(n_test, "n_test")
+    if a is None and b is None:
+        raise ValueError("n_train/n_test: only one of them can be 'all'")
+    if a is None:
+        assert b is not None
+        a = max(n - b, 0)
+    if b is None:
+        b = max(n - a, 0)
+    return a, b
+
+
 def split_interactions(
-    n: int, *, n_train: int = 30, n_test: int = 15, rng: np.random.Generator
+    n: int, *, n_train: SplitSize = 30, n_test: SplitSize = 15, rng: np.random.Generator
 ) -> np.ndarray:
     """Split labels for ``n`` interactions (``train``, ``test`` or ``spare``).
 
@@ -329,8 +338,7 @@ def split_interactions(
     Raises:
         ValueError: fewer than ``n_train + n_test`` interactions (message says how many).
     """
-    if n_train < 0 or n_test < 0:
-        raise ValueError(f"n_train/n_test: expected >= 0, got {n_train}, {n_test}")
+    n_train, n_test = split_sizes(n, n_train, n_test)
     if n < n_train + n_test:
         raise ValueError(
             f"n_train + n_test: {n_train} + {n_test} interactions requested, only {n} extracted"
@@ -348,9 +356,10 @@ def extract_interactions(
     *,
     merge_game: MergeGame | None = None,
     pairing: PairingConfig | None = None,
-    n_train: int = 30,
-    n_test: int = 15,
+    n_train: SplitSize = 30,
+    n_test: SplitSize = 15,
     rng: np.random.Generator,
+    pair_search: Callable[[pd.DataFrame], PairSearch] | None = None,
 ) -> tuple[list[Interaction], ExtractionReport]:
     """Merge-pair demonstrations from track rows.
 
@@ -359,9 +368,12 @@ def extract_interactions(
         zone: the merge zone (``sumo_scenarios.merge_zone``).
         merge_game: the game to snap to (default ``make_merge_game()``).
         pairing: pairing rule hyperparameters (default: :func:`pairing_for_grid` of the game).
-        n_train: training interactions.
-        n_test: test interactions.
+        n_train: training interactions (a count, a fraction or ``"all"``, see
+            :func:`split_sizes`).
+        n_test: test interactions (the same).
         rng: the generator of the split.
+        pair_search: finds the pairs in the mapped rows instead of the pairing rule
+            (e.g. :func:`bridge.data.controlled.controlled_pair_search`).
 
     Returns:
         ``(interactions, report)``; interactions in order of source, case and merge time.
@@ -372,7 +384,7 @@ def extract_interactions(
     mg = make_merge_game() if merge_game is None else merge_game
     cfg = pairing_for_grid(mg.config) if pairing is None else pairing
     mapped = map_to_merge_frame(tracks, zone)
-    search = find_merge_pairs(mapped, config=cfg)
+    search = find_merge_pairs(mapped, config=cfg) if pair_search is None else pair_search(mapped)
     by_agent = {
         (str(src), int(case), str(tid)): g
         for (src, case, tid), g in mapped.groupby(["source", "case_id", "track_id"], sort=False)

@@ -62,12 +62,17 @@ def test_an_episode_against_a_qlk_driver_is_deterministic_under_a_seed(paper_dri
 
 
 def test_observations_and_rewards_follow_the_game(paper_driver: Any) -> None:
-    """Grid observation = the game's own encoding of the continuous one; reward = w . phi."""
+    """Grid observation = the mapping's encoding of the continuous one (speed levels from
+    the displacement since the last observation); reward = w . phi of that state."""
+    from bridge.mapping import GridMap
+
     env = parallel_env(model=paper_driver, observation="both", weights=[[1.0, 0.0, 0.0],
                                                                         [0.0, 1.0, 2.0]])
     merge, w = paper_driver.merge, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 2.0]])
+    gm = GridMap(merge.grid)
     try:
-        obs, _ = env.reset(seed=3)
+        obs, info0 = env.reset(seed=3)
+        prev = (info0["merger"]["continuous"][0], info0["merger"]["continuous"][2])
         env.action_space("merger").seed(3)
         env.action_space("target").seed(4)
         n = 0
@@ -77,11 +82,12 @@ def test_observations_and_rewards_follow_the_game(paper_driver: Any) -> None:
             o = obs["merger"]
             assert o == obs["target"] or o["grid"] == obs["target"]["grid"]
             s1, lat1, s2, v1, v2 = (float(v) for v in info["merger"]["continuous"])
-            state, _ = merge.grid.encode(s1, lat1, s2, v1, v2)
-            assert int(state) == o["grid"] == info["merger"]["state"]
             if info["merger"]["left_network"]:  # the last observation stays; no reward
                 assert rew == {"merger": 0.0, "target": 0.0} and term["merger"]
                 break
+            state, _ = gm.cells(s1, lat1, s2, v1, v2, prev=prev)
+            prev = (s1, s2)
+            assert int(state) == o["grid"] == info["merger"]["state"]
             assert np.allclose(o["continuous"], info["merger"]["continuous"])
             for i, a in enumerate(("merger", "target")):
                 assert rew[a] == pytest.approx(float(w[i] @ merge.game.features[i][int(state)]))

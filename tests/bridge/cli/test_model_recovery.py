@@ -41,7 +41,7 @@ def test_model_new_writes_a_true_model_that_drives_as_qlk(tmp_path: Path, synth:
 
     res, demos = synth
     dm = load_driver_model(_truth(tmp_path, res, demos), backend="reference")
-    assert dm.model.algorithm == "true" and dm.algorithm == "qlk" and dm.label == "true"
+    assert dm.model.algorithm == "true" and dm.algorithm == "true" and dm.label == "true"
     assert dm.levels == (0, 1, 2) and dm.hierarchy is not None
     assert [list(w) for w in dm.model.weights] == [list(w) for w in res.config.true_weights]
 

@@ -51,16 +51,24 @@ def test_simulate_and_analyse_three_algorithms(
         assert [r["interaction_id"] for r in inter] == ["0", "1", "2", "3"]
         runs.append(out)
     qlk_inter = _read(runs[0] / "interactions.csv")
-    assert all(r["level_source"] == "fixed" and r["level_merger"] != "" for r in qlk_inter)
+    # levels are inferred online by default (fixed levels would use the recorded answer)
+    assert all(r["level_source"] == "online" and r["level_merger"] != "" for r in qlk_inter)
     steps = _read(runs[0] / "steps.csv")
     assert {"p_level_0", "p_level_1", "p_level_2"} <= set(steps[0])
 
     code = main(["analyse", *map(str, runs), "--out", str(tmp_path)])
     assert code == 0, capsys.readouterr().err
     table = _read(tmp_path / "table1.csv")
-    assert [r["algorithm"] for r in table] == ["qlk", "pr2", "lf"]
+    assert [r["algorithm"] for r in table] == ["qlk", "pr2", "lf", "majority"]
     assert list(table[0]) == list(TABLE_COLUMNS)
+    majority = table.pop()
+    recorded = [r["recorded_target_decision"] for r in _read(runs[0] / "analysis" / "analysis.csv")]
+    share = recorded.count("yield") / len(recorded)
+    assert float(majority["base_rate"]) == share
+    assert float(majority["deci_score"]) == max(share, 1 - share)
+    assert float(majority["deci_balanced"]) == 0.5
     for r in table:
+        assert 0.0 <= float(r["deci_balanced"]) <= 1.0 and float(r["base_rate"]) == share
         assert int(r["interactions"]) == 4
         assert 0.0 <= float(r["deci_score"]) <= 1.0
         assert float(r["traj_score"]) >= 0 and np.isfinite(float(r["loglik_recorded_per_step"]))

@@ -117,6 +117,8 @@ def test_traci_step_listener_leaves_the_users_cars_and_subscriptions_alone(
                         released_ok += 1
                 if "bge.1" in present:  # the user's car: taken over without the exclusion
                     assert api.vehicle.getSpeedMode("bge.1") == 31
+            if kind == "libsumo":  # libsumo.close() does not clean up listeners; traci's does
+                drivers.close()
         ids = {v for d in drivers.interactions for v in (d["merger_id"], d["target_id"])}
         assert "bge.0" in ids and "bge.1" not in ids  # excluded: never taken over
         assert len(drivers.interactions) >= 3 and released_ok > 0, drivers.interactions
