@@ -20,7 +20,12 @@ GRID_FIELDS: tuple[str, ...] = (
 
 
 def _raw(cfg: Any, name: str) -> Any:
-    v = cfg.get(name) if isinstance(cfg, dict) else getattr(cfg, name)
+    if isinstance(cfg, dict):  # a model's game_config may leave defaults out
+        from qlk.games.merge import MergeConfig
+
+        v = cfg.get(name, getattr(MergeConfig, name, None))
+    else:
+        v = getattr(cfg, name)
     return tuple(v) if isinstance(v, list | tuple) else v
 
 
