@@ -33,7 +33,7 @@ from qlk.games import make_game
 from qlk.games.merge import MergeGame
 from qlk.games.pacman import PacmanGame
 from qlk.hierarchy import QLKSettings, solve_hierarchy
-from qlk.metrics import unit_weights, weight_correlation
+from qlk.metrics import weight_recovery
 from qlk.objective import objective
 
 __all__ = [
@@ -306,7 +306,7 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
         per_fit = config.max_iter + (config.restarts * config.screen_iter
                                      if config.restarts > 1 else 0)  # fmt: skip
         total = config.n_trials * len(config.algorithms) * per_fit
-        bar = tqdm(total=total, desc=f"synth {config.game}", unit="it")
+        bar = tqdm(total=total, desc=f"synth {config.game}", unit="it", disable=None)  # no TTY: off
     try:
         for trial in range(config.n_trials):
             inits = [rng.standard_normal(game.n_weights) for _ in range(config.restarts)]
@@ -373,20 +373,8 @@ def _recovery_row(
 ) -> dict[str, Any]:
     true_w = [np.array(w) for w in config.true_weights]
     learned = [np.array(w) for w in model.weights]
-    corr = weight_correlation(learned, true_w)
-    corr_n = weight_correlation(unit_weights(learned), unit_weights(true_w))
     final = float(model.history["marginal_loglik"][-1])
-    row: dict[str, Any] = {
-        "algorithm": alg,
-        "trial": trial,
-        "pcc": corr_n.pearson_all,
-        "scc": corr_n.spearman_all,
-        "pcc_raw": corr.pearson_all,
-        "scc_raw": corr.spearman_all,
-    }
-    for i, (p, s) in enumerate(zip(corr.pearson, corr.spearman)):
-        row[f"pcc_agent{i}"] = p
-        row[f"scc_agent{i}"] = s
+    row: dict[str, Any] = {"algorithm": alg, "trial": trial, **weight_recovery(learned, true_w)}
     row.update(
         final_loglik=final,
         gt_loglik=gt_loglik,

@@ -35,8 +35,11 @@ __all__ = [
     "CONNECTIONS",
     "ConnectionKind",
     "SumoConnection",
+    "GUI_BINARY_ENV",
     "SumoError",
+    "attach",
     "check_args",
+    "gui_binary",
     "open_sumo",
 ]
 
@@ -44,6 +47,8 @@ ConnectionKind = Literal["libsumo", "traci"]
 CONNECTIONS: tuple[str, ...] = ("libsumo", "traci")
 
 _libsumo_open = False  # libsumo: at most one simulation per process
+GUI_BINARY_ENV = "QLK_SUMO_GUI"
+"""Environment variable naming the GUI binary (default ``sumo-gui``; tests set ``sumo``)."""
 
 
 class SumoError(RuntimeError):
@@ -103,6 +108,7 @@ class SumoConnection:
     _err: Any = None
     _closed: bool = False
     _t: float | None = None  # time before the next step [s] (set by open_sumo and load)
+    _owned: bool = True  # False: the caller's simulation (attach): never closed here
 
     # domains, the same names in libsumo and traci
     @property
@@ -177,7 +183,7 @@ class SumoConnection:
     def close(self) -> None:
         """Close the simulation (idempotent); never raises for an already dead SUMO."""
         global _libsumo_open
-        if self._closed:
+        if self._closed or not self._owned:
             return
         self._closed = True
         try:
@@ -234,7 +240,16 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _start(args: list[str], kind: str) -> SumoConnection:
+def gui_binary() -> str:
+    """The ``sumo-gui`` binary (or what :data:`GUI_BINARY_ENV` names)."""
+    import os
+
+    import sumolib
+
+    return os.environ.get(GUI_BINARY_ENV) or str(sumolib.checkBinary("sumo-gui"))
+
+
+def _start(args: list[str], kind: str, binary: str | None = None) -> SumoConnection:
     global _libsumo_open
     mod = _backend_module(kind)
     if kind == "libsumo":
@@ -253,7 +268,7 @@ def _start(args: list[str], kind: str) -> SumoConnection:
         return SumoConnection(kind, mod, args)
     import sumolib
 
-    binary = sumolib.checkBinary("sumo")
+    binary = binary or sumolib.checkBinary("sumo")
     port = _free_port()
     err_file = tempfile.TemporaryFile()  # not a pipe: a chatty SUMO must never block
     proc = subprocess.Popen(
@@ -276,9 +291,45 @@ def _start(args: list[str], kind: str) -> SumoConnection:
     return SumoConnection(kind, api, args, _proc=proc, _err=err_file)
 
 
+def attach(api: Any) -> SumoConnection:
+    """A connection on a simulation the caller started and owns (``close`` leaves it open).
+
+    Args:
+        api: the ``libsumo`` module, the ``traci`` module or a ``traci.Connection``, with a
+            simulation loaded.
+
+    Raises:
+        TypeError: ``api`` is none of these.
+        SumoError: no simulation is loaded on it.
+    """
+    kind = _api_kind(api)
+    conn = SumoConnection(kind, api, [], _owned=False)
+    try:
+        conn._t = conn.time()
+        conn.step_length()
+    except conn.exceptions as exc:
+        raise SumoError(f"{kind}: no simulation is running ({exc}); start SUMO first") from exc
+    return conn
+
+
+def _api_kind(api: Any) -> str:
+    name = api.__name__ if isinstance(api, type(contextlib)) else type(api).__module__
+    root = str(name).split(".", 1)[0]
+    if root in CONNECTIONS:
+        return root
+    raise TypeError(
+        f"sumo: expected the libsumo module, the traci module or a traci.Connection, "
+        f"got {type(api).__name__}"
+    )
+
+
 @contextlib.contextmanager
 def open_sumo(
-    args: Sequence[str], *, connection: str = "libsumo", step_length: float | None = 0.5
+    args: Sequence[str],
+    *,
+    connection: str = "libsumo",
+    step_length: float | None = 0.5,
+    gui: bool = False,
 ) -> Iterator[SumoConnection]:
     """Start SUMO, yield the connection, and always close it.
 
@@ -287,6 +338,8 @@ def open_sumo(
             ``sumo_scenarios.sumo_args(scenario, seed=..., extra=...)``).
         connection: ``"libsumo"`` (default; about 1 us per call) or ``"traci"``.
         step_length: if given, the step length [s] SUMO must report after starting.
+        gui: start :func:`gui_binary` (needs ``connection="traci"``); it starts running at
+            once (``--start``) and closes at the end (``--quit-on-end``).
 
     Raises:
         ValueError: bad ``connection`` or arguments.
@@ -294,7 +347,16 @@ def open_sumo(
     """
     if connection not in CONNECTIONS:
         raise ValueError(f"connection: expected one of {CONNECTIONS}, got {connection!r}")
-    conn = _start(check_args(args), connection)
+    args = check_args(args)
+    binary = None
+    if gui:
+        if connection != "traci":
+            raise ValueError("gui: sumo-gui runs over traci; use connection='traci'")
+        binary = gui_binary()
+        for opt in ("--start", "--quit-on-end"):
+            if opt not in args:
+                args += [opt, "true"]
+    conn = _start(args, connection, binary)
     try:
         try:
             actual = conn.step_length()

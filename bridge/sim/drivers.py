@@ -75,6 +75,11 @@ class DriverModel:
     """``lf``: each car's stationary leader policy ``pi[s, a]``."""
 
     @property
+    def label(self) -> str:
+        """The algorithm written into run logs: ``true`` for a ground-truth model."""
+        return "true" if str(self.model.algorithm).lower() == "true" else self.algorithm
+
+    @property
     def n_levels(self) -> int:
         """Number of level-posterior columns in the logs (0 for ``lf``)."""
         return 0 if self.hierarchy is None else len(self.levels)
