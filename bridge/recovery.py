@@ -9,8 +9,10 @@ it in SUMO traffic, ``qlk-sumo extract`` turns the recording into demonstrations
 * levels: for every demonstration whose true levels are known, the MAP level of each car
   under the learned model's level posterior at its learned weights (eq. 5) against the true
   level (``level_accuracy``; ql-k models only). True levels come from ``car1_level`` /
-  ``car2_level`` columns of ``interactions.csv`` (the synthetic experiment's demos) or
-  from the recording's ``controlled_pairs.csv`` (matched on both track ids);
+  ``car2_level`` columns of ``interactions.csv`` (the synthetic experiment's demos), from
+  the extraction's own ``controlled_pairs.csv`` (``extract --pairs controlled``: one row
+  per interaction id, any number of recordings), or from a recording's
+  ``controlled_pairs.csv`` (matched on both track ids: one recording only);
 * log-likelihoods of the demonstrations under both models (``bridge.sim.analysis``).
 
 :func:`write_recovery` writes the rows as CSV (``qlk-sumo recovery``).
@@ -56,6 +58,13 @@ def true_levels(
     out: list[tuple[int, int] | None] = []
     if infos and all(str(i.get("car1_level", "")) not in ("", "nan") for i in infos):
         return [(int(float(i["car1_level"])), int(float(i["car2_level"]))) for i in infos]
+    own = Path(directory) / "controlled_pairs.csv"  # written by extract --pairs controlled
+    if controlled_pairs is None and own.is_file():
+        table = pd.read_csv(own)
+        if {"interaction_id", "controlled_id", "level_merger"} <= set(table.columns):
+            by_id = {int(r.interaction_id): (int(r.level_merger), int(r.level_target))
+                     for r in table.itertuples()}  # fmt: skip
+            return [by_id.get(int(float(i["interaction_id"]))) for i in infos]
     path = Path(controlled_pairs) if controlled_pairs else _controlled_pairs_path(Path(directory))
     if path is None:
         raise ValueError(

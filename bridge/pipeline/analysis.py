@@ -138,11 +138,10 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     write_atomic(out / "example.csv", _csv(ex))
     if ctx.config.drivers.enabled:
         from bridge.pipeline.known import TRUE_MODEL, recovery_rows
-        from qlk.model import load_model
 
-        learned = {a: load_model(ctx.stage_dir("learn") / "models" / f"{a}.json")
+        learned = {a: ctx.stage_dir("learn") / "models" / f"{a}.json"
                    for a in ctx.config.learner.algorithms}  # fmt: skip
-        truth = load_model(ctx.stage_dir("recording") / TRUE_MODEL)
+        truth = ctx.stage_dir("recording") / TRUE_MODEL
         rec = pd.DataFrame(recovery_rows(learned, truth, extract,
                                          backend=ctx.config.learner.backend))  # fmt: skip
         write_atomic(out / "recovery.csv", _csv(rec))

@@ -12,9 +12,9 @@ With ``[experiment.drivers] weights`` set (:class:`bridge.pipeline.config.Driver
 * the ``simulate`` stage also runs the true model (model ``true``);
 * the ``analyse`` stage writes ``recovery.csv`` (:func:`recovery_rows`).
 
-Recovery (``recovery.csv``, one row per learned algorithm): ``pcc`` and ``scc`` between the
-learned and the true weights after the synthetic experiment's normalisation (each car's
-weight vector scaled to unit length, :func:`qlk.metrics.unit_weights`); for ``qlk`` also
+Recovery (``recovery.csv``, one row per learned algorithm, :func:`bridge.recovery.recovery`):
+``pcc`` and ``scc`` between the learned and the true weights after the synthetic
+experiment's normalisation (each car's weight vector scaled to unit length); for ``qlk`` also
 ``level_accuracy``, the share of cars (of all extracted controlled pairs, train and test)
 whose MAP level under the learned weights (posterior eq. 5, uniform prior) is the level
 they were driven at, and ``level_accuracy_true``, the same at the true weights.
@@ -26,8 +26,6 @@ import subprocess
 import sys
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 __all__ = ["TRUE_MODEL", "record_known", "recovery_rows", "truth_model"]
 
@@ -94,56 +92,31 @@ def record_known(
 
 
 def recovery_rows(
-    models: dict[str, Any], truth: Any, extract_dir: Path, *, backend: str = "fast"
+    models: dict[str, Path], truth: Path, extract_dir: Path, *, backend: str = "fast"
 ) -> list[dict[str, Any]]:
     """One ``recovery.csv`` row per learned model (module docstring).
 
     Args:
-        models: learned :class:`qlk.model.LearnedModel` per algorithm (``qlk``, ``pr2``,
-            ``lf``).
-        truth: the true model.
+        models: the learned model file per algorithm (``qlk``, ``pr2``, ``lf``).
+        truth: the true model file.
         extract_dir: the extraction of the controlled pairs (its ``controlled_pairs.csv``
             holds the true levels).
         backend: Bellman backend for the level posteriors.
+
+    Returns:
+        :func:`bridge.recovery.recovery`'s rows with ``algorithm`` the experiment's name of
+        the model, and ``level_accuracy_true`` (the true model's own level accuracy on the
+        same pairs) on the ``qlk`` row.
     """
-    import pandas as pd
+    from bridge.recovery import recovery
 
-    from bridge.data.demos import load_interactions, load_merge_config
-    from qlk.games.merge import make_merge_game
-    from qlk.hierarchy import solve_hierarchy
-    from qlk.inference import level_posterior
-    from qlk.metrics import unit_weights, weight_correlation
-
-    true_w = [np.array(w) for w in truth.weights]
-    mg = make_merge_game(load_merge_config(extract_dir))
-    loaded = load_interactions(extract_dir, split=None, game=mg.game)
-    levels_of = pd.read_csv(extract_dir / "controlled_pairs.csv").set_index("interaction_id")
-    demos = [li.demonstration for li in loaded]
-    true_k = np.array([[levels_of.loc[li.interaction_id, "level_merger"],
-                        levels_of.loc[li.interaction_id, "level_target"]] for li in loaded])
-
-    def map_accuracy(model: Any) -> float:
-        lv = tuple(model.levels)
-        hier = solve_hierarchy(mg.game, model.theta, model.settings(backend=backend),
-                               gradients=False)  # fmt: skip
-        hits = []
-        for demo, k in zip(demos, true_k):
-            post = level_posterior(hier, demo, levels=lv, gradients=False).final  # [i, k]
-            hits.extend(np.asarray(lv)[post.argmax(axis=1)] == k)
-        return float(np.mean(hits)) if hits else float("nan")
-
-    acc_true = map_accuracy(truth)
+    at_truth = recovery(truth, truth, extract_dir, backend=backend)["level_accuracy"]
     rows = []
-    for alg, model in models.items():
-        corr = weight_correlation(unit_weights([np.array(w) for w in model.weights]),
-                                  unit_weights(true_w))  # fmt: skip
-        row: dict[str, Any] = {
-            "algorithm": alg, "pcc": corr.pearson_all, "scc": corr.spearman_all,
-            "level_accuracy": float("nan"), "level_accuracy_true": float("nan"),
-            "pairs": len(demos),
-        }  # fmt: skip
-        if alg == "qlk":
-            row["level_accuracy"] = map_accuracy(model)
-            row["level_accuracy_true"] = acc_true
+    for alg, path in models.items():
+        row = recovery(path, truth, extract_dir, backend=backend)
+        row["algorithm"] = alg
+        row["level_accuracy_true"] = at_truth if alg == "qlk" else float("nan")
+        if alg != "qlk":
+            row["level_accuracy"] = float("nan")
         rows.append(row)
     return rows
