@@ -296,6 +296,7 @@ class CoSimEngine:
         if len({p.interaction_id for p in pairs}) != len(pairs):
             raise ValueError("pairs: interaction ids must be unique")
         self.active: dict[str, _Active] = {}
+        self.arriving: dict[str, _Active] = {}  # inserted one step ahead (exact placement)
         self.rows: list[tuple[Any, ...]] = []
         self.summaries: list[dict[str, Any]] = []
         self.taken: set[str] = set()
@@ -308,7 +309,12 @@ class CoSimEngine:
     @property
     def idle(self) -> bool:
         """Replay mode with nothing left to insert or control (the run is over)."""
-        return self.settings.mode == "replay" and not self.pending and not self.active
+        return (
+            self.settings.mode == "replay"
+            and not self.pending
+            and not self.active
+            and not self.arriving
+        )
 
     def step(self, t: float | None = None) -> None:
         """Insert, take over, control and release at SUMO time ``t`` (default: now)."""
@@ -336,30 +342,52 @@ class CoSimEngine:
         return int(state), (s1, lat1, s2, v1, v2)
 
     def insert_due(self, t: float) -> None:
-        """Insert the replay pairs due at ``t`` and take them over (part of :meth:`step`)."""
+        """Insert the replay pairs due at ``t + dt`` and take them over (part of :meth:`step`).
+
+        A pair is inserted one step before its start time, placed by ``moveToXY`` so that it
+        stands at exactly its recorded position (lateral offset included) when it is first
+        observed, at its start time (:func:`~bridge.sim.pairs.insert_car`). A pair due at
+        the very first step of a run is inserted at once, on its lane's centre.
+        """
         conn, cfg, active = self.conn, self.cfg, self.active
-        while self.pending and self.pending[0].start_time <= t + 1e-9:
+        for pid in sorted(self.arriving):
+            if self.arriving[pid].start_time <= t + 1e-9:  # placed: clear around, take over
+                ap = active[pid] = self.arriving.pop(pid)
+                ap.cleared = self._clear(ap)
+        while self.pending and self.pending[0].start_time <= t + self.dt + 1e-9:
             spec = self.pending.popleft()
+            ahead = spec.start_time > t + 1e-9
             m = _Car(f"{spec.interaction_id}.merger", cfg.car_length, cfg.car_width)
             g = _Car(f"{spec.interaction_id}.target", cfg.car_length, cfg.car_width)
             for car, state in ((m, spec.merger), (g, spec.target)):
-                insert_car(conn, car.vid, state, type_id=str(self.insert_type))
+                insert_car(conn, car.vid, state, type_id=str(self.insert_type), exact=ahead)
                 conn.vehicle.setLength(car.vid, car.length)
                 conn.vehicle.setWidth(car.vid, car.width)
                 _take_control(conn, car)
                 self.taken.add(car.vid)
-            controlled = {m.vid, g.vid}.union(
-                *({a.merger.vid, a.target.vid} for a in active.values())
-            )  # released pair cars are background again
-            cleared = _clear_around(
-                conn, self.frame, ((m, spec.merger), (g, spec.target)), controlled,
-                self.settings.replay_clearance,
+            ap = _Active(
+                spec.interaction_id, m, g, self.factory(spec.interaction_id, spec), spec,
+                max(spec.start_time, t), spec.max_steps, self.dt,
             )  # fmt: skip
-            self.gone.update(cleared)
-            active[spec.interaction_id] = _Active(
-                spec.interaction_id, m, g, self.factory(spec.interaction_id, spec), spec, t,
-                spec.max_steps, self.dt, cleared=cleared,
-            )  # fmt: skip
+            if ahead:
+                self.arriving[spec.interaction_id] = ap
+            else:
+                active[spec.interaction_id] = ap
+                ap.cleared = self._clear(ap)
+
+    def _clear(self, ap: _Active) -> tuple[str, ...]:
+        """Remove the background cars too close to a pair at its start (``replay_clearance``)."""
+        assert ap.spec is not None
+        pairs = (*self.active.values(), *self.arriving.values())
+        controlled = {ap.merger.vid, ap.target.vid}.union(
+            *({a.merger.vid, a.target.vid} for a in pairs)
+        )  # released pair cars are background again
+        cleared = _clear_around(
+            self.conn, self.frame, ((ap.merger, ap.spec.merger), (ap.target, ap.spec.target)),
+            controlled, self.settings.replay_clearance,
+        )  # fmt: skip
+        self.gone.update(cleared)
+        return cleared
 
     def _take_live(
         self, t: float

@@ -166,14 +166,21 @@ def _route_from(conn: Any, edge: str) -> str:
     raise ValueError(f"no route of the scenario passes edge {edge!r}")
 
 
-def insert_car(conn: Any, vid: str, car: CarState, *, type_id: str) -> None:
+def insert_car(
+    conn: Any, vid: str, car: CarState, *, type_id: str, exact: bool = False
+) -> None:
     """Insert a car now at its network position and speed (``add`` + ``moveTo``).
 
     The car exists at once (before the next step) at the position's projection on the
-    nearest lane (SUMO's ``convertRoad``; on the lane centre: a lateral offset is applied by
-    the first lateral command). A position on a junction's internal lane is moved to the
-    start of the lane it leads to (internal lanes on a straight road are short: 0.1 m on
-    DR_CHN_Merging_ZS). It is put under external control (speedMode 32, lane-change mode 0).
+    nearest lane (SUMO's ``convertRoad``), on the lane centre. A position on a junction's
+    internal lane is moved to the start of the lane it leads to (internal lanes on a
+    straight road are short: 0.1 m on DR_CHN_Merging_ZS). It is put under external control
+    (speedMode 32, lane-change mode 0).
+
+    With ``exact``, ``moveToXY`` also places it at exactly ``(x, y)``, its lateral offset
+    included (a merger in the middle of its lane change), with speed ``speed``: SUMO applies
+    this at the end of the *next* step, so insert one step ahead of the car's first
+    observation.
 
     Raises:
         ValueError: if the position is not on a road with a route through it.
@@ -192,6 +199,8 @@ def insert_car(conn: Any, vid: str, car: CarState, *, type_id: str) -> None:
         departPos=f"{pos:.6f}", departSpeed=f"{car.speed:.6f}",
     )  # fmt: skip
     conn.vehicle.moveTo(vid, f"{edge}_{lane_index}", float(pos))
+    if exact:
+        conn.vehicle.moveToXY(vid, edge, int(lane_index), float(car.x), float(car.y), keepRoute=1)
     conn.vehicle.setSpeedMode(vid, 32)
     conn.vehicle.setLaneChangeMode(vid, 0)
     conn.vehicle.setSpeed(vid, float(car.speed))

@@ -264,3 +264,30 @@ def test_replay_clears_background_cars_too_close_to_an_inserted_pair(
     assert _conflicts_at_insertion(cleared, merge) == 0
     with pytest.raises(ValueError, match="replay_clearance"):
         CoSimSettings(replay_clearance=-1.0)
+
+
+def test_replay_places_a_merger_in_the_middle_of_its_lane_change(
+    lane_drop: LaneDrop, zone: Any, merge: Any
+) -> None:
+    """grid state -> SUMO car: a recorded merger between the lanes starts exactly there."""
+    cfg = merge.config
+    specs = []
+    for j, y1 in enumerate((1, 2)):  # lateral cells between the ending and the target lane
+        s, _ = merge.grid.encode(-18.0, y1 * cfg.dy1, -21.0 - 6.0 * j, 3.0, 3.0)
+        states = np.array([int(s)] * 3)
+        actions = np.zeros((2, 2), dtype=np.int64)
+        specs.append(recorded_pair(merge, states, actions, f"mid{j}", zone, 12.0 + 9.0 * j))
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        return PairControl(ConstantController(0), ConstantController(0))
+
+    res = simulate(lane_drop.args(seed=1), frame=zone, merge=merge, factory=factory,
+                   settings=CoSimSettings(replay_clearance=0.0), seed=1, out_dir=None,
+                   pairs=specs)  # fmt: skip
+    for spec in specs:
+        first = pair_rows(res, spec.interaction_id, "merger")[0]
+        assert first["time"] == spec.start_time
+        assert first["state"] == int(spec.record.states[0])  # the recorded lateral cell
+        s_rec, lat_rec = zone.to_merge_frame(spec.merger.x, spec.merger.y)[:2]
+        assert abs(first["lat"] - lat_rec) < 1e-6 and abs(first["s"] - s_rec) < 1e-6
+        assert abs(first["speed"] - spec.merger.speed) < 1e-9
