@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bridge.data.demos import read_table
 from bridge.data.pairs import STEP_MS, MergePair, PairSearch, merge_time_ms
 from bridge.data.tracks import RECORDING_SIDE_FILES
 from qlk.games.merge import MergeGrid
@@ -50,17 +51,6 @@ _PAIR_COLUMNS = ("interaction_id", "merger_track_id", "target_track_id", "level_
 _STEP_COLUMNS = ("interaction_id", "time", "state", "action_merger", "action_target", "on_grid")
 
 
-def _read(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
-    try:
-        df = pd.read_csv(path)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable CSV ({exc})") from None
-    missing = [c for c in columns if c not in df.columns]
-    if missing:
-        raise ValueError(f"{path}: line 1: missing column(s) {', '.join(missing)}")
-    return df
-
-
 def read_controlled(sources: list[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The controlled pairs and steps of every track file in ``sources``.
 
@@ -78,15 +68,10 @@ def read_controlled(sources: list[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
     pairs, steps = [], []
     for src in sorted(set(sources)):
         folder = Path(src).parent
+        what = "--pairs controlled (record the tracks with `qlk-sumo record --drivers MODEL`)"
         p, s = folder / CONTROLLED_PAIRS_FILE, folder / CONTROLLED_STEPS_FILE
-        for f in (p, s):
-            if not f.is_file():
-                raise FileNotFoundError(
-                    f"--pairs controlled: no {f.name} in {folder} (record the tracks with "
-                    "`qlk-sumo record --drivers MODEL`)"
-                )
-        pairs.append(_read(p, _PAIR_COLUMNS).assign(source=src))
-        steps.append(_read(s, _STEP_COLUMNS).assign(source=src))
+        pairs.append(read_table(p, _PAIR_COLUMNS, what=what).assign(source=src))
+        steps.append(read_table(s, _STEP_COLUMNS, what=what).assign(source=src))
     if not pairs:
         return pd.DataFrame(columns=[*_PAIR_COLUMNS, "source"]), pd.DataFrame(
             columns=[*_STEP_COLUMNS, "source"]

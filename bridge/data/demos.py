@@ -53,6 +53,7 @@ __all__ = [
     "load_demonstrations",
     "load_interactions",
     "load_merge_config",
+    "read_table",
     "write_extraction",
 ]
 
@@ -247,9 +248,17 @@ def write_extraction(
     return p_int, p_traj, p_meta
 
 
-def _read_csv(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
+def read_table(
+    path: Path, columns: tuple[str, ...], *, what: str = "demonstrations"
+) -> pd.DataFrame:
+    """A CSV table with at least ``columns``; errors name the file (and ``what`` it is for).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not a readable CSV, or a missing column.
+    """
     if not path.is_file():
-        raise FileNotFoundError(f"demonstrations: no {path.name} in {path.parent}")
+        raise FileNotFoundError(f"{what}: no {path.name} in {path.parent}")
     try:
         df = pd.read_csv(path, keep_default_na=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -306,8 +315,8 @@ def load_interactions(
     if split is not None and split not in SPLITS:
         raise ValueError(f"split: expected one of {SPLITS} or None, got {split!r}")
     d = Path(directory)
-    inter = _read_csv(d / "interactions.csv", INTERACTION_COLUMNS)
-    traj = _read_csv(d / "trajectories.csv", TRAJECTORY_COLUMNS)
+    inter = read_table(d / "interactions.csv", INTERACTION_COLUMNS)
+    traj = read_table(d / "trajectories.csv", TRAJECTORY_COLUMNS)
     bad = ~inter["split"].isin(SPLITS)
     if bad.any():
         line = int(np.flatnonzero(bad.to_numpy())[0]) + 2
