@@ -251,7 +251,11 @@ def load_model(path: str | os.PathLike[str]) -> LearnedModel:
         FileNotFoundError: if ``path`` does not exist.
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a model file (not UTF-8 text: {exc.reason} at byte "
+                         f"{exc.start})") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -15,6 +15,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from bridge.cli.common import owns
+
 __all__ = ["register"]
 
 TRACK_FILE = "vehicle_tracks_000.csv"
@@ -427,7 +429,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument(
         "--rate-ramp", type=float, default=600.0, help="westbound ramp demand [veh/h] (default 600)"
     )
-    r.set_defaults(func=_record)
+    r.set_defaults(func=owns("out_dir")(_record))
 
     e = subparsers.add_parser(
         "extract", help="merge-pair demonstrations from INTERACTION-layout track files"
@@ -491,4 +493,4 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=60.0,
         help="track validation: larger speeds/jumps are errors [m/s] (default 60)",
     )
-    e.set_defaults(func=_extract)
+    e.set_defaults(func=owns("out")(_extract))

@@ -95,11 +95,7 @@ def _with_merge_config(wrapper: Any, path: str | None, directory: Path) -> Any:
 
 
 def _learn(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from qlk.fit import fit
-    from qlk.hierarchy import QLKSettings
-    from qlk.model import save_model
+    from bridge.pipeline.ownership import own_output
 
     if args.seed < 0:
         raise ValueError(f"--seed: expected >= 0, got {args.seed}")
@@ -107,6 +103,20 @@ def _learn(args: argparse.Namespace) -> int:
         raise ValueError(f"--restarts: expected >= 1, got {args.restarts}")
     if args.merge_config is not None and args.game != "merge":
         raise ValueError("--merge-config: only for --game merge")
+    out = Path(args.out)
+    if out.is_dir():
+        raise ValueError(f"--out: {out} is a folder; expected the model file (MODEL.json)")
+    # hold the output (and so check that it can be written) before the fit, not after it
+    with own_output(out, file=True):
+        return _learn_owned(args, out)
+
+
+def _learn_owned(args: argparse.Namespace, out: Path) -> int:
+    import numpy as np
+
+    from qlk.fit import fit
+    from qlk.hierarchy import QLKSettings
+
     split = None if args.split == "all" else args.split
     directory = Path(args.demonstrations)
     wrapper, demos = _load_game_and_demos(directory, args.game, split)
@@ -131,7 +141,7 @@ def _learn(args: argparse.Namespace) -> int:
             print(f"  restart {r + 1}/{args.restarts}: log-likelihood {ll:.4f}")
     finals = [m.history["marginal_loglik"][-1] for m in models]
     model = models[int(np.argmax(finals))]  # ties: the first
-    path = save_model(args.out, model)
+    path = _save_or_rescue(out, model)
     final = model.history["marginal_loglik"][-1]
     n = sum(d.n_steps for d in demos)
     if args.restarts > 1:
@@ -143,6 +153,30 @@ def _learn(args: argparse.Namespace) -> int:
         print(f"  {name}: " + ", ".join(f"{f}={x:+.4f}" for f, x in zip(feats, w)))
     print(f"wrote {path}")
     return 0
+
+
+def _save_or_rescue(out: Path, model: Any) -> Path:
+    """Save the model; if that fails (e.g. the disk filled up), keep the fit in a temp folder.
+
+    Raises:
+        CommandError: exit code 74, naming the output and where the fitted model went.
+    """
+    import tempfile
+
+    from bridge.cli.errors import CommandError, ExitCode
+    from qlk.model import save_model
+
+    try:
+        return save_model(out, model)
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        try:
+            rescue = save_model(Path(tempfile.mkdtemp(prefix="qlk-sumo-learn-")) / out.name,
+                                model)
+            kept = f"the fitted model is saved in {rescue}"
+        except OSError:
+            kept = "the fitted model could not be saved anywhere"
+        raise CommandError(f"{out}: cannot write ({why}); {kept}", ExitCode.IO) from exc
 
 
 def _synth(args: argparse.Namespace) -> int:
@@ -167,8 +201,11 @@ def _synth(args: argparse.Namespace) -> int:
         algorithms=tuple(args.algorithms), method=args.method, restarts=args.restarts,
         screen_iter=args.screen_iterations,
     )  # fmt: skip
-    result = run_synth(cfg, progress=not args.quiet)
-    paths = write_report(result, args.out)
+    from bridge.pipeline.ownership import own_output
+
+    with own_output(args.out):
+        result = run_synth(cfg, progress=not args.quiet)
+        paths = write_report(result, args.out)
     print(f"synth {cfg.game}: {len(result.demos)} interactions, "
           f"{sum(d.n_steps for d in result.demos)} steps, ground-truth log-likelihood "
           f"{result.gt_loglik:.4f}, level accuracy at the true weights "

@@ -4,6 +4,9 @@ Each module listed in :data:`COMMAND_MODULES` exposes ``register(subparsers)``,
 which adds its sub-commands with ``set_defaults(func=handler)``. Modules import
 their heavy dependencies (SUMO, numba, pandas) inside the handlers, so that
 ``qlk-sumo --help`` stays fast and nothing looks for SUMO at import time.
+
+Every handler runs inside :func:`bridge.cli.errors.run_command`, the one place where failures
+become one line and an exit code (listed by ``--help``; no traceback reaches a user).
 """
 
 from __future__ import annotations
@@ -12,8 +15,9 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import Any
 
-__all__ = ["build_parser", "main"]
+__all__ = ["HelpFormatter", "build_parser", "main"]
 
 COMMAND_MODULES: tuple[str, ...] = (
     "bridge.cli.net",  # net build / net check            (sumo_scenarios)
@@ -25,11 +29,28 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """Fills paragraphs as usual, but keeps indented lines (the exit-code table) as written."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        out = []
+        for para in text.split("\n\n"):
+            if para.startswith("  ") or "\n  " in para:
+                out.append("\n".join(indent + ln for ln in para.splitlines()))
+            else:
+                out.append(super()._fill_text(para, width, indent))
+        return "\n\n".join(out)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the top-level parser with every available sub-command."""
+    from bridge.cli.errors import exit_code_help
+
+    epilog = exit_code_help()
     parser = argparse.ArgumentParser(
         prog="qlk-sumo",
         description="Quantal level-k inverse reinforcement learning coupled to SUMO.",
+        epilog=epilog, formatter_class=HelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
@@ -40,7 +61,18 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.register(sub)
+    _add_epilog(sub, epilog)
     return parser
+
+
+def _add_epilog(sub: Any, epilog: str) -> None:
+    """Give every sub-command's ``--help`` the exit codes (keeping its own text's layout)."""
+    for p in sub.choices.values():
+        p.epilog = f"{p.epilog}\n\n{epilog}" if p.epilog else epilog
+        p.formatter_class = HelpFormatter
+        for action in p._actions:  # nested groups (net build, ...)
+            if isinstance(action, argparse._SubParsersAction):
+                _add_epilog(action, epilog)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -50,14 +82,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not hasattr(args, "func"):
         parser.print_help()
         return 2
-    try:
-        return int(args.func(args) or 0)
-    except (ValueError, TypeError, FileNotFoundError) as exc:
-        print(f"qlk-sumo {args.command}: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"qlk-sumo {args.command}: interrupted", file=sys.stderr)
-        return 130
+    from bridge.cli.errors import run_command
+    from bridge.pipeline.ownership import set_command_line
+
+    name = " ".join(x for x in (args.command, getattr(args, "net_command", None)) if x)
+    set_command_line(["qlk-sumo", *(sys.argv[1:] if argv is None else argv)])
+    return run_command(name, lambda: int(args.func(args) or 0))
 
 
 if __name__ == "__main__":  # pragma: no cover

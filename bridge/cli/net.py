@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import shlex
 
+from bridge.cli.common import owns
+
 __all__ = ["register"]
 
 
@@ -82,7 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--map", dest="map_path", required=True, help="Lanelet2 .osm map")
     b.add_argument("--out", required=True, help="output directory")
     b.add_argument("--name", default=None, help="base name of the outputs (default: map stem)")
-    b.set_defaults(func=_build)
+    b.set_defaults(func=owns("out")(_build))
 
     c = sub.add_parser("check", help="check a SUMO network against its Lanelet2 map")
     c.add_argument("--net", required=True, help="SUMO .net.xml")

@@ -9,7 +9,6 @@ interactions and writes per-run analyses and a Table-I CSV.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 __all__ = ["register"]
@@ -38,7 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "levels are the MAP of its own recorded test trajectory, which uses the answer the "
         "run is scored against (live mode: the most frequent training MAP level)",
     )
-    p.add_argument("--split", default="test", help="split to replay ('all' for every one)")
+    p.add_argument("--split", choices=("train", "test", "spare", "all"), default="test",
+                   help="split to replay (default test; 'all' for every one)")
     p.add_argument("--scenario", default="dr_chn_merging_zs")
     p.add_argument("--net", type=Path, help="SUMO network instead of the scenario's")
     p.add_argument("--routes", type=Path, help="SUMO routes (with --net)")
@@ -48,6 +48,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    help="replay: time headway cleared of background cars around an inserted "
                    "pair (0 keeps them all; default 1.0)")
     p.add_argument("--run-id", default="run")
+    p.add_argument("--force", action="store_true",
+                   help="replace the contents of a non-empty --out that is not a simulate run "
+                   "folder (without it, such a folder is refused)")
     p.add_argument("--backend", choices=("reference", "fast"), default="fast",
                    help="Bellman backend for solving the model (default fast)")
     p.add_argument("--gui", action="store_true",
@@ -68,6 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from bridge.pipeline.ownership import own_output
     from bridge.sim.connection import SumoError
     from bridge.sim.jobs import SimulationJob, run_simulation
 
@@ -83,24 +87,76 @@ def _simulate(args: argparse.Namespace) -> int:
         net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
         run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,
     )  # fmt: skip
-    try:
-        result = run_simulation(job)
-    except SumoError as exc:
-        print(f"qlk-sumo simulate: SUMO error: {exc} (nothing written to {args.out})",
-              file=sys.stderr)  # fmt: skip
-        return 1
+    _check_target(args.out, force=args.force)
+    with own_output(args.out):
+        try:
+            result = run_simulation(job)  # writes its files only when the run succeeded
+        except SumoError as exc:
+            raise SumoError(f"{exc} (nothing new written to {args.out})") from exc
+        _remove_older_files(args.out)
     n_col = sum(int(d["pair_collision"]) for d in result.interactions)
     print(f"simulate: {len(result.interactions)} interactions, {result.n_steps} SUMO steps, "
           f"{n_col} pair collisions -> {args.out}")  # fmt: skip
     return 0
 
 
+def _is_run_folder(path: Path) -> bool:
+    """Whether ``path`` holds a run written by ``simulate`` (its ``run.json``)."""
+    import json
+
+    try:
+        meta = json.loads((path / "run.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and "n_sumo_steps" in meta and "files" in meta
+
+
+def _visible(path: Path) -> list[str]:
+    return sorted(p.name for p in path.iterdir() if not p.name.startswith("."))
+
+
+def _check_target(out: Path, *, force: bool) -> None:
+    """Refuse a non-empty ``--out`` that is not a run folder of ``simulate`` (unless forced)."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ValueError(f"--out: {out} is a file; expected a run folder")
+    names = _visible(out)
+    if names and not force and not _is_run_folder(out):
+        shown = ", ".join(names[:4]) + (", ..." if len(names) > 4 else "")
+        raise ValueError(f"--out: {out} is not empty and not a simulate run folder (holds "
+                         f"{shown}); choose an empty folder, or --force to replace its "
+                         f"contents")
+
+
+def _remove_older_files(out: Path) -> None:
+    """After a successful run: remove what the earlier contents left (e.g. ``analysis/``)."""
+    import shutil
+
+    from bridge.sim.logs import RUN_FILES
+
+    for name in _visible(out):
+        if name not in RUN_FILES:
+            p = out / name
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+
+
 def _analyse(args: argparse.Namespace) -> int:
+    import contextlib
+
+    from bridge.pipeline.ownership import own_output
     from bridge.sim.analysis import analyse_run, table_one, write_table_one
 
-    analyses = [analyse_run(d, recorded=args.recorded) for d in args.run_dirs]
-    table = table_one(analyses)
-    out = write_table_one(args.out or args.run_dirs[0], table)
+    with contextlib.ExitStack() as owned:  # analyse writes RUN_DIR/analysis/ and table1.csv
+        for d in dict.fromkeys([*args.run_dirs, args.out or args.run_dirs[0]]):
+            if d == args.out or Path(d).is_dir():
+                owned.enter_context(own_output(d))
+        analyses = [analyse_run(d, recorded=args.recorded) for d in args.run_dirs]
+        table = table_one(analyses)
+        out = write_table_one(args.out or args.run_dirs[0], table)
     for r in table:
         print(f"{r['algorithm']}: {r['interactions']} interactions, Traj. Score "
               f"{r['traj_score']:.3f} m, ADE {r['ade']:.3f} m, FDE {r['fde']:.3f} m, "

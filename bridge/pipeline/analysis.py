@@ -27,7 +27,7 @@ from qlk.atomic import write_atomic
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-    from bridge.pipeline.stages import Context
+    from bridge.pipeline.context import Context
 
 __all__ = ["analyse_stage", "example_frame"]
 

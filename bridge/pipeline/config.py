@@ -464,11 +464,18 @@ def parse_config(data: Mapping[str, Any], *, source: str = "<config>") -> Experi
         source: Name of the document, used in error messages.
 
     Raises:
-        ValueError: on unknown keys or bad values, naming the full key.
+        ValueError: on unknown keys or bad values, naming ``source`` and the full key.
     """
+    try:
+        return _parse(data)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from exc
+
+
+def _parse(data: Mapping[str, Any]) -> ExperimentConfig:
     unknown = sorted(set(data) - {"experiment"})
     if unknown:
-        raise ValueError(f"{source}: unknown top-level key {unknown[0]!r} (expected [experiment])")
+        raise ValueError(f"unknown top-level key {unknown[0]!r} (expected [experiment])")
     exp = data.get("experiment", {})
     if not isinstance(exp, Mapping):
         raise ValueError("experiment: expected a table")
@@ -503,8 +510,8 @@ def load_config(path: str | Path) -> ExperimentConfig:
 
     Raises:
         FileNotFoundError: if the file does not exist.
-        ValueError: on TOML syntax errors (with the file and position) and on unknown keys or bad
-            values (naming the key).
+        ValueError: on TOML syntax errors (with the file and position), on unknown keys or bad
+            values (naming the key), and when ``experiment.output`` is missing.
     """
     path = Path(path)
     try:
@@ -512,7 +519,13 @@ def load_config(path: str | Path) -> ExperimentConfig:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: {exc}") from exc
-    try:
-        return parse_config(data, source=str(path))
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    cfg = parse_config(data, source=str(path))
+    exp = data.get("experiment")
+    if not exp or "output" not in exp:
+        # every key has a default, but an empty or output-less file would silently run the
+        # paper-size experiment into results/paper
+        raise ValueError(f"{path}: experiment.output: required (where the results go), e.g. "
+                         f"[experiment] output = \"results/{cfg.name}\"; see experiments/")
+    return cfg

@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from bridge.pipeline.config import ExperimentConfig, load_config
+from bridge.pipeline.ownership import own_output
 from bridge.pipeline.stages import STAGES, run_experiment, stage_available
 
 __all__ = ["demo_config", "run_demo"]
@@ -69,8 +70,9 @@ def run_demo(*, out: str | None = None, progress: bool = True) -> int:
             print(f"  - {n}: {why}")
         if runnable:
             print(f"Running what exists: {', '.join(runnable)}")
-    for name in runnable:
-        run_experiment(cfg, stage=name, progress=progress)
+    with own_output(cfg.output):  # one owner for the whole demo, not stage by stage
+        for name in runnable:
+            run_experiment(cfg, stage=name, progress=progress)
     if not missing:
         import pandas as pd
 

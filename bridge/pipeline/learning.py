@@ -30,7 +30,7 @@ from qlk.atomic import write_atomic
 if TYPE_CHECKING:  # pragma: no cover
     from pathlib import Path
 
-    from bridge.pipeline.stages import Context
+    from bridge.pipeline.context import Context
 
 __all__ = ["extract_stage", "history_rows", "learn_stage"]
 

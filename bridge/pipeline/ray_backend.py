@@ -2,7 +2,7 @@
 
 Each run is one Ray task on a worker that runs a single task (``max_calls=1``: libsumo holds
 one simulation per process) and never retries (a failure is recorded, not hidden). The task
-runs :func:`bridge.pipeline.batch.execute_run` in a scratch folder on whatever node it lands on
+runs :func:`bridge.pipeline.runs.execute_run` in a scratch folder on whatever node it lands on
 and returns the run's files, log and status to the driver, which commits the run folder
 exactly as the process backend does; so the cluster needs no shared file system, and the
 results are identical to the process backend's.
@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from bridge.pipeline.batch import (
+from bridge.pipeline.runs import (
     THREAD_VARS,
     JobFn,
     RunOutcome,

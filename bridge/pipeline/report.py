@@ -33,7 +33,9 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "ALGORITHM_LABELS",
     "ReportResult",
+    "REPORT_FILES",
     "aggregate_table1",
+    "clear_report",
     "final_weights",
     "format_table1",
     "plot_example",
@@ -48,6 +50,10 @@ ALGORITHM_LABELS = {"qlk": "Ours (ql-k)", "pr2": "PR2-MaxEnt IRL", "lf": "LF-Max
 WEIGHT_PREFIX = "w:"
 TABLE1_MAIN = ("traj_score", "deci_score")
 """Columns every Table-I row must have (paper Table I: Traj. Score [m], Deci. Score)."""
+REPORT_FILES = ("table1.csv", "table1_runs.csv", "history.csv", "weights.csv",
+                "sim_interactions.csv", "sim_runs.csv")
+"""The tables :func:`write_report` writes into ``RUN/`` (figures go to ``RUN/figures/``)."""
+FIGURES = "figures"
 
 
 @dataclass(frozen=True)
@@ -281,6 +287,37 @@ def plot_scores(table: pd.DataFrame, path: Path) -> Path:
 
 
 # ----------------------------------------------------------------------------- driver
+def clear_report(run_dir: str | os.PathLike[str]) -> list[Path]:
+    """Remove the report of a run folder (its tables, figures and ``stages/report``).
+
+    Called when a stage reruns, so that ``RUN/`` never shows tables of earlier stage outputs
+    beside newer ones (a failed rerun then leaves no report rather than an outdated one).
+
+    Returns:
+        The removed files.
+    """
+    import shutil
+
+    run = Path(run_dir)
+    names = [*REPORT_FILES]
+    listing = run / "stages" / "report" / "files.txt"
+    if listing.is_file():
+        names += [ln.strip() for ln in listing.read_text(errors="replace").splitlines()]
+    removed: list[Path] = []
+    fig_dir = run / FIGURES
+    targets = [run / n for n in dict.fromkeys(names) if n and ".." not in Path(n).parts]
+    targets += sorted(fig_dir.glob("*.png")) if fig_dir.is_dir() else []
+    for p in dict.fromkeys(targets):
+        if p.is_file() and run in p.parents:
+            p.unlink()
+            removed.append(p)
+    if fig_dir.is_dir() and not any(fig_dir.iterdir()):
+        fig_dir.rmdir()
+    if (run / "stages" / "report").is_dir():
+        shutil.rmtree(run / "stages" / "report")
+    return removed
+
+
 def write_report(run_dir: str | os.PathLike[str], *, figures: bool = True,
                  lane_width: float | None = None) -> ReportResult:
     """(Re)generate the report of a run folder from its stage outputs.
@@ -301,7 +338,7 @@ def write_report(run_dir: str | os.PathLike[str], *, figures: bool = True,
         raise FileNotFoundError(f"{run}: not a run folder (no stages/ inside)")
     files: list[Path] = []
     skipped: list[str] = []
-    fig_dir = run / "figures"
+    fig_dir = run / FIGURES
 
     hist_path = stages / "learn" / "history.csv"
     if hist_path.exists():

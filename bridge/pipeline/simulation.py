@@ -10,16 +10,19 @@ collects the tables into ``stages/simulate/tables/{steps,interactions}.csv``.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bridge.pipeline.batch import RunSpec, make_grid, run_batch
+from bridge.pipeline.batch import RunSpec, make_grid, pending_runs, run_batch
+from bridge.pipeline.context import StageFailed
 from bridge.pipeline.manifest import hash_path
 
 if TYPE_CHECKING:  # pragma: no cover
-    from bridge.pipeline.stages import Context
+    from bridge.pipeline.context import Context
 
-__all__ = ["simulate_specs", "simulate_stage", "simulation_job"]
+__all__ = ["check_workers_import", "simulate_specs", "simulate_stage", "simulation_job"]
 
 
 def simulation_job(spec: RunSpec, out: Path) -> None:
@@ -71,17 +74,58 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
                      models=names, demand=cfg.simulation.demand, params=params)
 
 
+def check_workers_import(module: str = "libsumo") -> None:
+    """Fail now, not in every run, if a fresh worker process cannot import ``module``.
+
+    Imports it in a child interpreter (the workers are fresh ``spawn`` processes with this
+    environment), so this process does not load libsumo itself.
+
+    Raises:
+        ImportError: naming the module and the worker's error.
+    """
+    res = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
+                         text=True, check=False)
+    if res.returncode != 0:
+        lines = [ln.strip() for ln in res.stderr.splitlines() if ln.strip()]
+        why = lines[-1] if lines else f"exit code {res.returncode}"
+        raise ImportError(f"{module}: the simulation workers cannot import it ({why})",
+                          name=module)
+
+
 def simulate_stage(ctx: Context, out: Path) -> None:
-    """Run the batch into the stage folder (finished runs are kept when resuming)."""
+    """Run the batch into the stage folder (finished runs are kept when resuming).
+
+    Raises:
+        ImportError: the workers cannot import libsumo (checked before any run starts).
+        StageFailed: some runs failed; the finished ones are kept, a rerun retries the rest.
+    """
     cfg = ctx.config.batch
     specs = simulate_specs(ctx)
-    ctx.log(f"simulate: {len(specs)} runs on {cfg.workers} {cfg.backend} worker(s)")
+    todo = pending_runs(specs, out / "runs", resume=ctx.resume)
+    if todo and cfg.backend == "process":
+        check_workers_import("libsumo")
+    kept = f", {len(specs) - len(todo)} done before" if len(todo) < len(specs) else ""
+    ctx.log(f"simulate: {len(todo)} of {len(specs)} runs to run on "
+            f"{min(cfg.workers, max(len(todo), 1))} {cfg.backend} worker(s){kept}")
     summary = run_batch(specs, "bridge.pipeline.simulation:simulation_job", out,
                         workers=cfg.workers, resume=ctx.resume, backend=cfg.backend,
                         address=cfg.address, progress=ctx.progress)
     ctx.log(f"simulate: {summary.total - len(summary.failed)}/{summary.total} runs done "
             f"({summary.skipped} kept from before); tables: {', '.join(summary.tables)}")
     if summary.failed:
-        raise RuntimeError(
-            f"simulate: {len(summary.failed)} run(s) failed, e.g. {summary.failed[0]} (see "
-            f"{out / 'runs' / summary.failed[0] / 'log.txt'}); rerun to retry only those")
+        first = summary.failed[0]
+        error = _run_error(out / "runs" / first)
+        raise StageFailed(
+            f"simulate: {len(summary.failed)} of {summary.total} run(s) failed, e.g. {first}"
+            f"{f' ({error})' if error else ''}; log: {out / 'runs' / first / 'log.txt'}; "
+            f"the {summary.total - len(summary.failed)} finished runs are kept, rerun to retry "
+            f"only the failed ones")
+
+
+def _run_error(run_dir: Path) -> str:
+    import json
+
+    try:
+        return str(json.loads((run_dir / "status.json").read_text()).get("error", ""))
+    except (OSError, ValueError):
+        return ""

@@ -26,7 +26,6 @@ import importlib
 import os
 import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,7 +33,9 @@ from pathlib import Path
 from typing import Any
 
 from bridge.pipeline.config import ExperimentConfig, load_config
+from bridge.pipeline.context import Context, StageFailed, StageUnavailable
 from bridge.pipeline.manifest import is_fresh, read_manifest, write_manifest
+from bridge.pipeline.ownership import own_output, scratch_dir
 from qlk.atomic import write_atomic
 
 __all__ = [
@@ -51,10 +52,6 @@ STAGES: tuple[str, ...] = (
 )
 
 
-class StageUnavailable(RuntimeError):
-    """A stage needs an API of another part of the project that does not exist yet."""
-
-
 def _api(module: str, name: str) -> Any:
     """``module.name``, or :class:`StageUnavailable` naming what is missing."""
     try:
@@ -66,26 +63,6 @@ def _api(module: str, name: str) -> Any:
     if not hasattr(mod, name):
         raise StageUnavailable(f"{module}.{name} does not exist yet")
     return getattr(mod, name)
-
-
-@dataclass(frozen=True)
-class Context:
-    """What every stage function gets."""
-
-    config: ExperimentConfig
-    """The experiment."""
-    run_dir: Path
-    """The experiment's output folder."""
-    progress: bool
-    """Show progress bars."""
-    resume: bool = True
-    """Simulation batch: keep finished runs."""
-    log: Callable[[str], None] = print
-    """Where stage messages go."""
-
-    def stage_dir(self, name: str) -> Path:
-        """``RUN/stages/<name>``."""
-        return self.run_dir / "stages" / name
 
 
 @dataclass(frozen=True)
@@ -161,15 +138,20 @@ def _recording_run(ctx: Context, out: Path) -> None:
     src = _recording_source(ctx)
     dst = out / "tracks"
     if not src.exists():  # the scenario ships no recording: record one (qlk-sumo record)
-        from bridge.cli.main import main
+        import subprocess
 
         sc = ctx.config.scenario
         ctx.log(f"recording: {src} not shipped; recording {sc.record_duration:g} s of SUMO "
                 f"traffic (seed {sc.record_seed})")
-        code = main(["record", "--scenario", sc.names[0], "--duration", f"{sc.record_duration:g}",
-                     "--seed", str(sc.record_seed), "--out", str(dst), "--region", "merge"])
+        # a separate process: the pipeline does not import the command line above it, and
+        # libsumo's one simulation per process stays out of this one
+        cmd = [sys.executable, "-m", "bridge.cli.main", "record", "--scenario", sc.names[0],
+               "--duration", f"{sc.record_duration:g}", "--seed", str(sc.record_seed),
+               "--out", str(dst), "--region", "merge"]
+        code = subprocess.run(cmd, check=False).returncode
         if code != 0:
-            raise RuntimeError(f"recording: qlk-sumo record failed with exit code {code}")
+            raise StageFailed(f"recording: qlk-sumo record failed with exit code {code} "
+                              f"({' '.join(cmd[1:])})")
         return
     if src.is_dir():
         shutil.copytree(src, dst)
@@ -279,17 +261,17 @@ def _run_stage(ctx: Context, stage: _Stage, *, force: bool) -> bool:
         raise FileNotFoundError(
             f"stage {stage.name} needs stage {missing[0].name} first (no manifest in {missing[0]})")
     ctx.log(f"stage {stage.name}: running")
+    _invalidate_report(ctx, stage.name)
     t0 = time.perf_counter()
     d.parent.mkdir(parents=True, exist_ok=True)
     if stage.atomic:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{stage.name}-", dir=d.parent))
+        tmp = scratch_dir(d.parent, stage.name)
         try:
             stage.run(ctx, tmp)
             write_manifest(tmp, stage.name, inputs=inputs, config=settings, root=ctx.run_dir)
             if d.exists():
-                old = d.parent / f".{stage.name}-old"
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(d, old)
+                old = scratch_dir(d.parent, f"{stage.name}-old")
+                os.replace(d, old / stage.name)
                 os.replace(tmp, d)
                 shutil.rmtree(old, ignore_errors=True)
             else:
@@ -303,6 +285,19 @@ def _run_stage(ctx: Context, stage: _Stage, *, force: bool) -> bool:
         write_manifest(d, stage.name, inputs=inputs, config=settings, root=ctx.run_dir)
     ctx.log(f"stage {stage.name}: done in {time.perf_counter() - t0:.1f} s")
     return True
+
+
+def _invalidate_report(ctx: Context, stage: str) -> None:
+    """A stage reruns: the report in ``RUN/`` no longer shows the current results; remove it.
+
+    It comes back when the report stage runs on the new outputs (``qlk-sumo run``, ``report``).
+    """
+    from bridge.pipeline.report import clear_report
+
+    removed = clear_report(ctx.run_dir)
+    if removed:
+        ctx.log(f"stage {stage}: removed the old report in {ctx.run_dir} ({len(removed)} files); "
+                f"it is rewritten when the report stage runs")
 
 
 def run_experiment(
@@ -330,23 +325,28 @@ def run_experiment(
 
     Returns:
         The run folder.
+
+    Raises:
+        OutputLocked: another process holds the run folder (nothing was changed).
+        StageFailed: a stage could not finish (e.g. simulation runs failed); what finished is
+            kept and a rerun retries the rest.
     """
     if stage is not None and stage not in STAGES:
         raise ValueError(f"stage: expected one of {', '.join(STAGES)}, got {stage!r}")
     run_dir = Path(config.output)
-    run_dir.mkdir(parents=True, exist_ok=True)
     forced_sim = force and stage in (None, "simulate")
-    ctx = Context(config, run_dir, progress, resume and not forced_sim,
-                  log or (lambda m: print(m, flush=True)))
-    _write_config(config, run_dir)
+    sink = log or (lambda m: print(m, flush=True))
+    ctx = Context(config, run_dir, progress, resume and not forced_sim, sink)
     if stage is None:
         names = list(STAGES)
     elif upstream:
         names = list(STAGES[: STAGES.index(stage) + 1])
     else:
         names = [stage]
-    for name in names:
-        _run_stage(ctx, _ALL[name], force=force and (stage is None or name == stage))
+    with own_output(run_dir, log=sink):  # one owner for the whole run (exit 75 for a second)
+        _write_config(config, run_dir)
+        for name in names:
+            _run_stage(ctx, _ALL[name], force=force and (stage is None or name == stage))
     return run_dir
 
 
@@ -367,6 +367,8 @@ def regenerate_report(run_dir: str | os.PathLike[str]) -> Path:
     from bridge.pipeline.report import format_table1, write_report
 
     run = Path(run_dir)
+    if not (run / "stages").is_dir():
+        raise FileNotFoundError(f"{run}: not a run folder (no stages/ inside)")
     cfg_path = run / "experiment.json"
     figures = True
     if cfg_path.exists():
@@ -376,7 +378,8 @@ def regenerate_report(run_dir: str | os.PathLike[str]) -> Path:
 
         cfg = parse_config({"experiment": json.loads(cfg_path.read_text())}, source=str(cfg_path))
         figures = cfg.report.figures
-    res = write_report(run, figures=figures)
+    with own_output(run):
+        res = write_report(run, figures=figures)
     for note in res.skipped:
         print(f"report: skipped {note}", file=sys.stderr)
     if res.table1 is not None:

@@ -95,10 +95,15 @@ def load_driver_model(model: Any, *, backend: str = "reference") -> DriverModel:
     from qlk.hierarchy import solve_hierarchy
     from qlk.model import load_model
 
+    source = "model"
     if isinstance(model, str | Path):
+        source = str(model)
         model = load_model(model)
     algorithm = normalise_algorithm(model.algorithm)
-    merge = make_game(model.game_name, **model.game_config)
+    try:
+        merge = make_game(model.game_name, **model.game_config)
+    except (ValueError, TypeError) as exc:  # name the file, not only the key
+        raise ValueError(f"{source}: game_config: {exc}") from exc
     if not isinstance(merge, MergeGame):
         raise ValueError(f"model: game {model.game_name!r} is not a merge game")
     if algorithm == "lf":

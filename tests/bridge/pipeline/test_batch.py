@@ -60,7 +60,7 @@ def test_failures_are_recorded_and_resume_reruns_only_missing_or_failed(tmp_path
     bad = [r for r in runs if "__bad__" in r]
     assert all(",failed,RuntimeError: planned failure of" in r for r in bad)
     dies = [r for r in runs if "__dies__" in r]
-    assert all("worker process died (exit code -9)" in r for r in dies)
+    assert all("worker process died (killed by SIGKILL)" in r for r in dies)
     bad_dir = out / "runs" / "toy__bad__d1__s0"
     assert not (bad_dir / DONE_MARKER).exists()
     log = (bad_dir / "log.txt").read_text()
