@@ -30,6 +30,7 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, fsync: bool
 
     Raises:
         TypeError: if ``data`` is neither bytes nor str.
+        OSError: the file cannot be written (it names ``path``, also for a full disk).
     """
     if isinstance(data, str):
         payload = data.encode("utf-8")
@@ -50,6 +51,11 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, fsync: bool
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, p)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if exc.filename is None:  # write() and fsync() errors (disk full) name no file
+            raise OSError(exc.errno, exc.strerror, str(p)) from exc
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -63,10 +63,10 @@ EXIT_CODES: tuple[tuple[ExitCode, str], ...] = (
 
 _INPUT_OS_ERRORS = (FileNotFoundError, IsADirectoryError, NotADirectoryError, FileExistsError)
 _HINTS = {
-    errno.ENOSPC: "disk full: free space and rerun; finished results are kept",
-    errno.EDQUOT: "disk quota exceeded: free space and rerun; finished results are kept",
-    errno.EROFS: "read-only file system: choose another output folder",
-    errno.EACCES: "choose a folder you may write, or fix its permissions",
+    errno.ENOSPC: "free space and rerun; finished results are kept",
+    errno.EDQUOT: "free space and rerun; finished results are kept",
+    errno.EROFS: "choose another output folder",
+    errno.EACCES: "choose another output folder, or fix its permissions",
 }
 
 
@@ -91,7 +91,9 @@ def _one_line(text: str) -> str:
 def _os_message(exc: OSError) -> str:
     if not exc.strerror:
         return str(exc)
-    where = exc.filename if exc.filename is not None else ""
+    from bridge.pipeline.ownership import last_output
+
+    where = exc.filename if exc.filename is not None else (last_output() or "")
     if exc.filename2 is not None:
         where = f"{where} -> {exc.filename2}"
     hint = _HINTS.get(exc.errno or 0)
@@ -118,7 +120,7 @@ def classify(exc: BaseException) -> tuple[ExitCode, str] | None:
     if _is(exc, "bridge.pipeline.context", "StageUnavailable"):
         return ExitCode.UNAVAILABLE, str(exc)
     if isinstance(exc, ImportError):
-        name = exc.name or "a module"
+        name = exc.name or _failing_module(exc)
         text = str(exc)
         msg = text if text.startswith(f"{name}:") else f"cannot import {name}: {text}"
         if name in ("libsumo", "traci", "sumolib"):
@@ -131,6 +133,16 @@ def classify(exc: BaseException) -> tuple[ExitCode, str] | None:
     if isinstance(exc, ValueError | TypeError):
         return ExitCode.INPUT, str(exc)
     return None
+
+
+def _failing_module(exc: BaseException) -> str:
+    """The package whose import raised ``exc`` (from its deepest non-frozen frame)."""
+    frames = [f for f in traceback.extract_tb(exc.__traceback__)
+              if not f.filename.startswith("<")]
+    if not frames:
+        return "a module"
+    path = Path(frames[-1].filename)
+    return path.parent.name if path.name == "__init__.py" else path.stem
 
 
 def _write_traceback(command: str, exc: BaseException) -> Path | None:

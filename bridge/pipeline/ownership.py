@@ -95,7 +95,7 @@ class OutputLocked(RuntimeError):
         who = holder.describe() if holder else "pid unknown"
         cmd = f" ({holder.command})" if holder and holder.command else ""
         super().__init__(
-            f"{folder}: in use by another qlk-sumo process ({who}){cmd}; nothing was "
+            f"{folder}: in use by another qlk-sumo process, {who}{cmd}; nothing was "
             f"changed; wait for it to finish or stop it, then rerun")
 
 
@@ -168,6 +168,7 @@ def _same_file(fd: int, path: Path) -> bool:
 
 def _acquire(lock: Path) -> tuple[int, Holder | None]:
     """Lock ``lock`` (create it); return the descriptor and a dead previous holder, if any."""
+    orphaned: Holder | None = None
     for _ in range(50):
         fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
         try:
@@ -180,6 +181,7 @@ def _acquire(lock: Path) -> tuple[int, Holder | None]:
                 # the lock file (new inode); that orphan no longer owns anything
                 os.unlink(lock)
                 os.close(fd)
+                orphaned = holder
                 continue
             os.close(fd)
             raise OutputLocked(lock.parent, holder) from None
@@ -190,7 +192,7 @@ def _acquire(lock: Path) -> tuple[int, Holder | None]:
             os.close(fd)
             continue
         previous = _read_holder(fd) if os.fstat(fd).st_size else None
-        return fd, previous
+        return fd, previous or orphaned
     raise OSError(errno.EAGAIN, "lock file keeps changing", str(lock))  # pragma: no cover
 
 
@@ -252,9 +254,12 @@ def own_output(output: str | os.PathLike[str], *, file: bool = False,
         if previous is not None and previous.pid != os.getpid():
             (log or _stderr)(f"note: {folder}: took over from {previous.describe()} "
                              f"(no longer running)")
-        _record(fd)
-        check_writable(folder)
         _roots.append(folder.resolve())
+        try:
+            _record(fd)
+            check_writable(folder)
+        except OSError as exc:  # e.g. a full disk: name the folder
+            raise OSError(exc.errno, exc.strerror, str(folder)) from None
         if not file:
             sweep_stale(folder, owner=True)
         yield folder

@@ -145,7 +145,7 @@ def _recording_run(ctx: Context, out: Path) -> None:
                 f"traffic (seed {sc.record_seed})")
         # a separate process: the pipeline does not import the command line above it, and
         # libsumo's one simulation per process stays out of this one
-        cmd = [sys.executable, "-m", "bridge.cli.main", "record", "--scenario", sc.names[0],
+        cmd = [sys.executable, "-m", "bridge.cli", "record", "--scenario", sc.names[0],
                "--duration", f"{sc.record_duration:g}", "--seed", str(sc.record_seed),
                "--out", str(dst), "--region", "merge"]
         code = subprocess.run(cmd, check=False).returncode
