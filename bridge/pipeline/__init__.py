@@ -2,7 +2,11 @@
 
 - :mod:`bridge.pipeline.config`: experiment files -> frozen dataclasses (paper defaults).
 - :mod:`bridge.pipeline.manifest`: per-stage manifests so reruns skip finished work.
+- :mod:`bridge.pipeline.ownership`: one owner per output folder (lock), pid-owned scratch
+  folders and the sweep of stale ones.
+- :mod:`bridge.pipeline.context`: what every stage gets, and the stage errors.
 - :mod:`bridge.pipeline.stages`: network, recording, extract, learn, simulate, analyse, report.
+- :mod:`bridge.pipeline.runs`: one run of a batch: spec, execution, atomic commit.
 - :mod:`bridge.pipeline.batch`: seeds x scenarios x models x demand levels in worker processes.
 - :mod:`bridge.pipeline.ray_backend`: the same batch on a Ray cluster.
 - :mod:`bridge.pipeline.report`: CSV tables and PNG figures of a run folder.
@@ -14,6 +18,7 @@ Importing this package is cheap: SUMO, Ray, pandas and matplotlib are imported i
 from bridge.pipeline.batch import BatchSummary, RunSpec, make_grid, run_batch
 from bridge.pipeline.config import ExperimentConfig, load_config, parse_config
 from bridge.pipeline.manifest import hash_path, is_fresh, write_manifest
+from bridge.pipeline.ownership import OutputLocked, own_output
 from bridge.pipeline.report import write_report
 from bridge.pipeline.stages import STAGES, regenerate_report, run_experiment
 
@@ -21,11 +26,13 @@ __all__ = [
     "STAGES",
     "BatchSummary",
     "ExperimentConfig",
+    "OutputLocked",
     "RunSpec",
     "hash_path",
     "is_fresh",
     "load_config",
     "make_grid",
+    "own_output",
     "parse_config",
     "regenerate_report",
     "run_batch",

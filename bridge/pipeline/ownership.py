@@ -63,6 +63,9 @@ _LEGACY = re.compile(r"^\.(tmp-|work-|old-|(network|recording|extract|learn|simu
 _TMP_FILE = re.compile(r"^\..+\.tmp$")
 """Temporary files of :func:`qlk.atomic.write_atomic` and ``bridge.sim.logs``."""
 
+SWEEP_DEPTH = 4
+"""Folder levels :func:`sweep_stale` looks at (``RUN/stages/simulate/runs/.work-*`` is 4)."""
+
 _held: dict[str, list[int]] = {}  # lock file -> [fd, depth]: re-entrant within one process
 _roots: list[Path] = []  # output folders locked by this process, most recent last
 _command: list[str] = []  # the command line recorded in lock files (default sys.argv)
@@ -299,32 +302,47 @@ def scratch_owner(name: str) -> int | None:
     return int(m.group("pid")) if m else None
 
 
-def sweep_stale(root: str | os.PathLike[str], *, owner: bool = False) -> list[Path]:
+def _is_run_folder(root: Path) -> bool:
+    """An experiment or batch folder of the pipeline (whose every hidden leftover is ours)."""
+    return any((root / n).exists() for n in ("experiment.json", "batch.json", "stages"))
+
+
+def sweep_stale(root: str | os.PathLike[str], *, owner: bool = False,
+                depth: int = SWEEP_DEPTH) -> list[Path]:
     """Remove scratch state under ``root`` whose owner is dead.
 
+    Only names this project makes are touched, and only ``depth`` levels deep (an output folder
+    may be any folder of the user's, e.g. the home folder).
+
     Args:
-        root: The folder to sweep (recursively; removed folders are not entered).
-        owner: The caller holds ``root``'s lock: also remove the pid-less leftovers of older
-            versions and half-written ``.*.tmp`` files (nothing else can be writing them).
+        root: The folder to sweep (removed folders are not entered, hidden ones neither).
+        owner: The caller holds ``root``'s lock: in a pipeline run or batch folder, also remove
+            the pid-less leftovers of older versions and half-written ``.*.tmp`` files
+            (nothing else can be writing them there).
+        depth: How many folder levels below ``root`` are looked at.
 
     Returns:
         The removed paths.
     """
+    root = Path(root)
     removed: list[Path] = []
     me = os.getpid()
+    ours = owner and _is_run_folder(root)
+    base = len(root.parts)
     for dirpath, dirnames, filenames in os.walk(root):
+        level = len(Path(dirpath).parts) - base
         for name in list(dirnames):
             pid = scratch_owner(name)
             stale = (pid is not None and pid != me and not pid_alive(pid)) or (
-                owner and pid is None and _LEGACY.match(name) is not None)
+                ours and pid is None and _LEGACY.match(name) is not None)
             if stale:
                 path = Path(dirpath, name)
                 shutil.rmtree(path, ignore_errors=True)
                 removed.append(path)
                 dirnames.remove(name)
-            elif name.startswith("."):
-                dirnames.remove(name)  # never enter live scratch or foreign hidden folders
-        if owner:
+            elif name.startswith(".") or level + 1 >= depth:
+                dirnames.remove(name)  # never enter live scratch, hidden folders, or too deep
+        if ours:
             for name in filenames:
                 if _TMP_FILE.match(name):
                     path = Path(dirpath, name)

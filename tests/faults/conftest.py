@@ -87,10 +87,10 @@ def cmd(*args: str | Path) -> list[str]:
     return [sys.executable, "-m", "bridge.cli", *map(str, args)]
 
 
-def qlk(*args: str | Path, env: dict[str, str] | None = None, timeout: float = 600
-        ) -> subprocess.CompletedProcess[str]:
+def qlk(*args: str | Path, env: dict[str, str] | None = None, timeout: float = 600,
+        cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     """Run ``qlk-sumo ARGS`` to the end."""
-    return subprocess.run(cmd(*args), capture_output=True, text=True, cwd=ROOT,
+    return subprocess.run(cmd(*args), capture_output=True, text=True, cwd=cwd,
                           env=env or qlk_env(), timeout=timeout, check=False)
 
 

@@ -153,6 +153,19 @@ def test_sweep_removes_only_what_dead_owners_left(tmp_path: Path):
     assert sorted(p.name for p in removed) == sorted([f".work-b@{dead}-abc", f".tmp-b@{dead}-abc"])
     assert live.exists() and (runs / ".work-legacy-abc").exists()
     assert (runs / ".table1.csv.x1y2.tmp").exists()
-    removed = sweep_stale(tmp_path, owner=True)  # the lock holder: also pid-less leftovers
+    # the lock holder of any folder (e.g. the user's home): the names of other programs stay
+    assert sweep_stale(tmp_path, owner=True) == []
+    (tmp_path / "experiment.json").write_text("{}")  # a run folder: also pid-less leftovers
+    removed = sweep_stale(tmp_path, owner=True)
     assert sorted(p.name for p in removed) == [".table1.csv.x1y2.tmp", ".work-legacy-abc"]
     assert live.exists() and (runs / "done_run").exists()
+
+
+def test_sweep_stays_within_its_depth(tmp_path: Path):
+    dead = _dead_pid()
+    deep = tmp_path / "a" / "b" / "c" / "d" / f".work-x@{dead}-abc"
+    deep.mkdir(parents=True)
+    shallow = tmp_path / "a" / "b" / "c" / f".work-x@{dead}-abc"
+    shallow.mkdir()
+    assert sweep_stale(tmp_path) == [shallow]
+    assert deep.exists()
