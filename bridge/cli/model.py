@@ -14,6 +14,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from bridge.cli.common import owns
+
 __all__ = ["register"]
 
 
@@ -119,7 +121,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    help="MergeConfig fields (JSON object, extract.json or a model JSON); "
                         "default: the paper's grid")  # fmt: skip
     n.add_argument("--out", required=True, metavar="MODEL.json")
-    n.set_defaults(func=_new)
+    n.set_defaults(func=owns("out", file=True)(_new))
 
     r = subparsers.add_parser(
         "recovery", help="weight and level recovery against the known drivers of a recording",
@@ -135,4 +137,4 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     r.add_argument("--split", choices=("train", "test", "spare", "all"), default="all")
     r.add_argument("--backend", choices=("reference", "fast"), default="fast")
     r.add_argument("--out", required=True, metavar="CSV")
-    r.set_defaults(func=_recovery)
+    r.set_defaults(func=owns("out", file=True)(_recovery))

@@ -51,7 +51,7 @@ WEIGHT_PREFIX = "w:"
 TABLE1_MAIN = ("traj_score", "deci_score")
 """Columns every Table-I row must have (paper Table I: Traj. Score [m], Deci. Score)."""
 REPORT_FILES = ("table1.csv", "table1_runs.csv", "history.csv", "weights.csv",
-                "sim_interactions.csv", "sim_runs.csv")
+                "sim_interactions.csv", "sim_runs.csv", "recovery.csv", "fidelity.csv")
 """The tables :func:`write_report` writes into ``RUN/`` (figures go to ``RUN/figures/``)."""
 FIGURES = "figures"
 
