@@ -290,9 +290,13 @@ def scratch_dir(parent: str | os.PathLike[str], label: str) -> Path:
     parent = Path(parent)
     parent.mkdir(parents=True, exist_ok=True)
     path = Path(tempfile.mkdtemp(prefix=f".{label}@{os.getpid()}-", dir=parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o777 & ~umask)
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(path, 0o777 & ~umask)
+    except BaseException:  # also Ctrl-C: leave nothing behind
+        shutil.rmtree(path, ignore_errors=True)
+        raise
     return path
 
 

@@ -265,8 +265,9 @@ def _run_stage(ctx: Context, stage: _Stage, *, force: bool) -> bool:
     t0 = time.perf_counter()
     d.parent.mkdir(parents=True, exist_ok=True)
     if stage.atomic:
-        tmp = scratch_dir(d.parent, stage.name)
+        tmp = d.parent / f".{stage.name}@{os.getpid()}-none"  # replaced before any work
         try:
+            tmp = scratch_dir(d.parent, stage.name)
             stage.run(ctx, tmp)
             write_manifest(tmp, stage.name, inputs=inputs, config=settings, root=ctx.run_dir)
             if d.exists():

@@ -221,6 +221,7 @@ def test_learn_interrupted_leaves_no_stale_folder_and_the_rerun_matches(
     cfg = toml(tmp_path / "e.toml", x)
     proc = start("run", cfg, "--stage", "learn", "--quiet")
     wait_for(lambda: any((x / "stages").glob(".learn@*")), what="the learn stage")
+    time.sleep(0.05)  # into the fit
     rc, out, err = kill(proc, sig)
     stale = list((x / "stages").glob(".learn@*"))
     if sig == signal.SIGKILL:

@@ -90,3 +90,15 @@ def test_folders_have_the_usual_permissions(reference: Path):
     folders += [reference / "figures", reference / "stages/learn/models"]
     for d in folders:
         assert d.stat().st_mode & 0o777 == want, d
+
+
+@pytest.mark.parametrize("command", [[], ["run"], ["simulate"], ["net", "build"]])
+def test_help_lists_the_exit_codes(command: list[str], capsys):
+    with pytest.raises(SystemExit) as info:
+        main([*command, "--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    assert "exit codes:" in text
+    for code in ("0", "1", "2", "3", "69", "70", "74", "75", "130"):
+        assert f"\n  {code:>3}  " in text
+    assert "QLK_SUMO_DEBUG=1" in text
