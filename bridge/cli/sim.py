@@ -47,6 +47,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--replay-clearance", type=float, default=1.0, metavar="SECONDS",
                    help="replay: time headway cleared of background cars around an inserted "
                    "pair (0 keeps them all; default 1.0)")
+    p.add_argument("--safety", choices=("on", "off"), default="on",
+                   help="safety layer around the learned pair: bound its commands by the other "
+                   "traffic (on, default) or apply the model's commands unchanged (off)")
     p.add_argument("--run-id", default="run")
     p.add_argument("--force", action="store_true",
                    help="replace the contents of a non-empty --out that is not a simulate run "
@@ -86,6 +89,7 @@ def _simulate(args: argparse.Namespace) -> int:
         split=None if args.split == "all" else args.split, scenario=args.scenario,
         net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
         run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,
+        safety=args.safety == "on",
     )  # fmt: skip
     _check_target(args.out, force=args.force)
     with own_output(args.out):
@@ -95,8 +99,9 @@ def _simulate(args: argparse.Namespace) -> int:
             raise SumoError(f"{exc} (nothing new written to {args.out})") from exc
         _remove_older_files(args.out)
     n_col = sum(int(d["pair_collision"]) for d in result.interactions)
+    n_over = sum(int(d["safety_overrides"]) for d in result.interactions)
     print(f"simulate: {len(result.interactions)} interactions, {result.n_steps} SUMO steps, "
-          f"{n_col} pair collisions -> {args.out}")  # fmt: skip
+          f"{n_col} pair collisions, {n_over} safety overrides -> {args.out}")  # fmt: skip
     return 0
 
 

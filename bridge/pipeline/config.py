@@ -333,6 +333,9 @@ class SimulationConfig(_Section):
     replay_clearance: float = _f("nonneg_float", 1.0)
     """Replay: time headway [s] cleared of background cars around each inserted pair (the
     recorded pair is placed into other traffic); 0 keeps every background car."""
+    safety: str = _f("choice:on|off", "on")
+    """The safety layer around the learned pairs (:mod:`bridge.sim.safety`): ``on`` bounds
+    their commands by the other traffic; ``off`` applies the model's commands unchanged."""
 
     def _validate(self) -> None:
         if self.step_length != 0.5:

@@ -36,6 +36,7 @@ def simulation_job(spec: RunSpec, out: Path) -> None:
         seed=spec.seed, action=p["action"], levels=p["levels"], split="test",
         scenario=spec.scenario, run_id=spec.run_id, backend=p["backend"], sumo_extra=extra,
         replay_clearance=float(p.get("replay_clearance", 1.0)),
+        safety=p.get("safety", "on") == "on",
     )
     result = run_simulation(job)
     print(f"{spec.run_id}: {len(result.interactions)} interactions, {result.n_steps} SUMO steps")
@@ -67,7 +68,8 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
                 "interactions": str(interactions.resolve()), "interactions_sha256": data_hash,
                 "mode": cfg.simulation.mode, "action": cfg.simulation.action,
                 "levels": cfg.simulation.levels, "backend": cfg.learner.backend,
-                "replay_clearance": cfg.simulation.replay_clearance}
+                "replay_clearance": cfg.simulation.replay_clearance,
+                "safety": cfg.simulation.safety}
 
     names = tuple(cfg.learner.algorithms) + (("true",) if cfg.drivers.enabled else ())
     return make_grid(seeds=cfg.simulation.seeds, scenarios=cfg.scenario.names,

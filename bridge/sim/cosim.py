@@ -16,7 +16,9 @@ the run's generator is drawn in a fixed order):
    level (plus a bounded correction toward its next position cell) by ``setSpeed`` under
    speedMode 32 (SUMO's Euler update then moves the car by ``v' * STEP``, the merge game's
    ``x' = x + v' * STEP``), and the merger's lateral position by ``changeSublane`` to the
-   centre of its next lateral cell (sublane model);
+   centre of its next lateral cell (sublane model); with
+   ``settings.safety`` the commands first pass the safety layer (:mod:`.safety`), which
+   bounds them by the traffic other than the partner and reports its overrides;
 5. log one row per pair car and per background neighbour (in memory; written by
    :mod:`.logs` at the end of the run). ``on_grid`` says whether the state observed at
    this step is the game's successor of the previous step's state and actions;
@@ -61,6 +63,7 @@ from bridge.sim.runinfo import (
     PairControl,
     step_columns,
 )
+from bridge.sim.safety import FrameCar, PairCommand, bound_pair, log_fields
 
 __all__ = [
     "MODES",
@@ -111,6 +114,8 @@ class _Active:
     prev: tuple[float, float] | None = None
     """``(s1, s2)`` [m] observed at the previous step (speed levels from displacements)."""
     off_grid_steps: int = 0
+    commanded: int = 0  # car-steps with a command applied
+    overridden: int = 0  # of them, changed by the safety layer
 
 
 def _clear_around(
@@ -620,6 +625,7 @@ def _control_pair(
         reason = "max_steps"
 
     a1 = a2 = -1
+    overrides: tuple[Any, ...] = ()
     levels = ap.control.levels
     act_levels: tuple[Any, Any] = ("", "")
     beliefs = ap.control.beliefs
@@ -636,21 +642,35 @@ def _control_pair(
             beliefs[0].update(state, a1)
             beliefs[1].update(state, a2)
         cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
-        veh.setSpeed(m.vid, cmd.v1)
-        veh.setSpeed(g.vid, cmd.v2)
-        veh.changeSublane(m.vid, cmd.lat1 - lat1)
+        applied = PairCommand(cmd.v1, cmd.v2, cmd.lat1, int(cells[1]) * cfg.dy1)
+        if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
+            near = [FrameCar(r[0], r[3], r[4], r[5], outlines[r[0]].length, outlines[r[0]].width)
+                    for r in nb_rows]  # fmt: skip
+            applied, overrides = bound_pair(
+                conn, FrameCar(m.vid, s1, lat1, v1, m.length, m.width),
+                FrameCar(g.vid, s2, lat2, v2, g.length, g.width), applied, near, dt=cfg.step,
+                brake=-min(cfg.accelerations),
+            )  # fmt: skip
+        ap.commanded += 2
+        ap.overridden += len({o.role for o in overrides})
+        veh.setSpeed(m.vid, applied.speed1)
+        veh.setSpeed(g.vid, applied.speed2)
+        veh.changeSublane(m.vid, applied.lat1 - lat1)
         ap.expected = cmd.next_state
 
     post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank_levels
     post2 = tuple(float(p) for p in beliefs[1].probs) if beliefs else blank_levels
     rid, pid = settings.run_id, ap.pid
     rows.append((rid, pid, t, m.vid, "merger", 1, x1, y1, s1, lat1, v1, acc1, lane1, state, a1,
-                 act_levels[0], int(m.vid in hit_ids), on_grid, off_grid, *post1))  # fmt: skip
+                 act_levels[0], int(m.vid in hit_ids), on_grid, off_grid,
+                 *log_fields(overrides, "merger"), *post1))  # fmt: skip
     rows.append((rid, pid, t, g.vid, "target", 1, x2, y2, s2, lat2, v2, acc2, lane2, state, a2,
-                 act_levels[1], int(g.vid in hit_ids), on_grid, off_grid, *post2))  # fmt: skip
+                 act_levels[1], int(g.vid in hit_ids), on_grid, off_grid,
+                 *log_fields(overrides, "target"), *post2))  # fmt: skip
     for vid, nx, ny, ns, nlat, nv, na, nlane in nb_rows:
         rows.append((rid, pid, t, vid, "background-neighbour", 0, nx, ny, ns, nlat, nv, na,
-                     nlane, "", "", "", int(vid in hit_ids), "", "", *blank_levels))  # fmt: skip
+                     nlane, "", "", "", int(vid in hit_ids), "", "", "", "", "",
+                     *blank_levels))  # fmt: skip
     ap.step += 1
     return reason
 
@@ -705,6 +725,8 @@ def _summary(ap: _Active, settings: CoSimSettings, reason: str) -> dict[str, Any
         "ttc_min": ap.ttc_min,
         "cleared_vehicles": ";".join(ap.cleared),
         "off_grid_steps": ap.off_grid_steps,
+        "safety_overrides": ap.overridden,
+        "override_share": ap.overridden / ap.commanded if ap.commanded else 0.0,
         "recorded_merger_decision": labels.get("merger_decision", ""),
         "recorded_target_decision": labels.get("target_decision", ""),
     }

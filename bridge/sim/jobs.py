@@ -171,6 +171,8 @@ class SimulationJob:
     (:attr:`bridge.sim.runinfo.CoSimSettings.replay_clearance`; 0 = keep them all)."""
     gui: bool = False
     """Run in sumo-gui (needs ``connection="traci"``), controlled cars coloured."""
+    safety: bool = True
+    """Run the safety layer (:mod:`bridge.sim.safety`); ``False``: the pure model."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -187,6 +189,8 @@ class SimulationJob:
                 raise ValueError(f"{name}: expected a finite value >= 0, got {v}")
         if int(self.seed) < 0:
             raise ValueError(f"seed: expected >= 0, got {self.seed}")
+        if not isinstance(self.safety, bool):
+            raise TypeError(f"safety: expected a bool, got {self.safety!r}")
 
 
 def run_simulation(job: SimulationJob) -> CoSimResult:
@@ -219,7 +223,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     settings = CoSimSettings(
         run_id=job.run_id, algorithm=dm.label, mode=job.mode,
         end_time=job.duration if job.mode == "live" else None,
-        replay_clearance=job.replay_clearance,
+        replay_clearance=job.replay_clearance, safety=job.safety,
     )  # fmt: skip
     factory = make_factory(dm, levels=job.levels, action=job.action)
     paths = ("model", "interactions", "net", "routes", "out")

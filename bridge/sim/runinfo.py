@@ -58,6 +58,9 @@ class CoSimSettings:
     ``2.5 m + replay_clearance * (speed of the rear car)`` is removed (logged as
     ``cleared_vehicles``): a recorded pair placed into other traffic would otherwise start
     overlapping or on a car's bumper. ``0`` keeps every background car."""
+    safety: bool = True
+    """Bound the controlled cars' commands by the non-partner traffic
+    (:mod:`bridge.sim.safety`); ``False`` applies the model's commands unchanged."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -123,12 +126,17 @@ def step_columns(n_levels: int) -> tuple[str, ...]:
     outline ``collision`` flag, ``on_grid`` (1 if ``state`` is the game's successor of the
     previous step's state and joint action, 0 if not, empty at take-over and for
     neighbours), ``off_grid`` (the coordinates ``x1;lat1;x2;v1;v2`` that differ from it),
-    and the observer's posterior ``p_level_k`` over the level set after this step's action
-    (eq. 5; empty for neighbours and for LF drivers).
+    the safety layer's changes to the car's command at this step
+    (:func:`bridge.sim.safety.log_fields`: ``safety_override`` = ``bound:obstacle`` or empty,
+    ``safety_speed_cut`` [m/s], ``safety_lat_held`` [m]; empty for neighbours), and the
+    observer's posterior ``p_level_k`` over the level set after this step's action (eq. 5;
+    empty for neighbours and for LF drivers). The ``action`` is the model's choice, also
+    when the safety layer changed the command, and the posterior is updated with it
+    (:mod:`bridge.sim.safety`).
     """
     base = (
         "run_id", "interaction_id", "time", "vehicle_id", "role", "controlled", "x", "y",
         "s", "lat", "speed", "acceleration", "lane", "state", "action", "level", "collision",
-        "on_grid", "off_grid",
+        "on_grid", "off_grid", "safety_override", "safety_speed_cut", "safety_lat_held",
     )  # fmt: skip
     return base + tuple(f"p_level_{k}" for k in range(n_levels))

@@ -58,8 +58,9 @@ def test_replay_of_recorded_actions_reproduces_the_recorded_trajectory(
         acts = spec.record.actions
         return PairControl(ScriptedController(acts[:, 0], 0), ScriptedController(acts[:, 1], 0))
 
+    # the pure model (no safety layer): the recorded actions must be applied unchanged
     res = simulate(lane_drop.args(seed=3), frame=zone, merge=merge, factory=factory,
-                   settings=CoSimSettings(), seed=3, out_dir=None, pairs=specs)
+                   settings=CoSimSettings(safety=False), seed=3, out_dir=None, pairs=specs)
     cfg = merge.config
     for spec in specs:
         rec = spec.record
@@ -132,8 +133,10 @@ def test_online_level_inference_concentrates_on_the_true_levels(
         return PairControl(QlkController(hierarchy.pi[0], car=1, level=k1),
                            QlkController(hierarchy.pi[1], car=2, level=k2), beliefs, (k1, k2))
 
+    # the pure model: the states the known-level drivers visit are theirs, not the layer's
     res = simulate(lane_drop.args(seed=6), frame=zone, merge=merge, factory=factory,
-                   settings=CoSimSettings(), seed=6, out_dir=None, pairs=specs, n_levels=3)
+                   settings=CoSimSettings(safety=False), seed=6, out_dir=None, pairs=specs,
+                   n_levels=3)
     assert len(res.interactions) == len(truths)
     for d in res.interactions:
         k1, k2 = truth_of[d["interaction_id"]]
