@@ -43,6 +43,27 @@ lateral centre distance ``< car_width``, neither car exited); car 1 running out 
 lane (``x1 > lane_end`` while not yet fully in the target lane, ``y1 < n_y1 - 1``); both
 cars in their exit cells.
 
+What a terminal state is worth (:attr:`MergeConfig.terminal_reward`). The core
+:class:`~qlk.game.Game` pays the reward for *entering* a state and nothing after a
+terminal one. With ``"once"`` (the default, the paper's game) a terminal state pays its
+reward one time and the game is over: every later step is worth 0. Then linear rewards
+are not shift-invariant: a feature that is nearly constant over the visited states (car
+1's safety feature on the paper run's demonstrations: its lane-end term is 1 in every
+visited state) acts as a per-step bias, and a negative bias makes ending the game early
+better than driving on (``/work/shared/notes/numerics.md``). With ``"absorbing"`` a
+terminal state is an absorbing state that keeps paying its own reward at every later
+step: its features are stored multiplied by ``1 / (1 - gamma)``, so that entering it
+pays ``sum_t gamma**t R(s) = R(s) / (1 - gamma)``. A level ``k >= 1`` solved against
+given policies of the others then gets the same ``c / (1 - gamma)`` added to every action
+value by a constant reward ``c``, however the game ends, and keeps its policy (tested).
+ql-0, which looks one step ahead only, still weighs a terminal successor ``1 / (1 -
+gamma)`` times as much as a live one, so the whole hierarchy is not shift-invariant. The
+Bellman equations, their gradients and the backends are untouched (only the feature
+table changes), and every algorithm (ql-k, PR2, LF, the synthetic ground truth) sees the
+same game. It is not the
+default: relearned on the paper run it did not remove the learned pairs' collisions
+(README, "Why learned pairs collide").
+
 Features (per car, ``phi[s, f]`` with ``f`` = progress, comfort, safety; paper Sec. V-B).
 All features are raw, non-negative "magnitudes"; the *weights* carry the signs. The
 convention, identical for every algorithm (ql-k, PR2, LF) and for the ground truth of
@@ -66,6 +87,9 @@ comfort is a cost (negative true weight).
   (``d`` = Euclidean gap between the outlines; no obstacle, i.e. ``d = d_safe``, once
   either car has exited) and, for car 1 while not merged, the lane end
   (``d = max(lane_end - x1, 0)``; ``d_safe`` once merged).
+
+In terminal states the stored features are these values times ``1 / (1 - gamma)`` when
+``terminal_reward = "absorbing"`` (see above).
 """
 
 from __future__ import annotations
@@ -79,6 +103,7 @@ from qlk.game import Game
 
 __all__ = [
     "STEP",
+    "TERMINAL_REWARDS",
     "MergeConfig",
     "MergeGame",
     "MergeGrid",
@@ -91,6 +116,8 @@ STEP = 0.5  # [s] sampling period of the merge game (and of SUMO)
 FEATURE_NAMES: tuple[str, ...] = ("progress", "comfort", "safety")
 AGENT_NAMES: tuple[str, ...] = ("car1", "car2")
 _LATERAL = ("keep", "merge")
+TERMINAL_REWARDS: tuple[str, ...] = ("absorbing", "once")
+"""Values of :attr:`MergeConfig.terminal_reward` (see the module doc)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -135,6 +162,10 @@ class MergeConfig:
     """Sampling period [s]."""
     gamma: float = 0.9
     """Discount factor of the game."""
+    terminal_reward: str = "once"
+    """What a terminal state is worth: ``"once"`` (its reward once, then 0: the paper's game
+    and the default) or ``"absorbing"`` (it keeps paying its reward at every later step:
+    its features are stored times ``1 / (1 - gamma)``). See the module doc."""
     name: str = "merge"
     """Name of this configuration (persisted with learned models)."""
 
@@ -175,6 +206,10 @@ class MergeConfig:
             )
         if not self.name:
             raise ValueError("name: expected a non-empty string")
+        if self.terminal_reward not in TERMINAL_REWARDS:
+            raise ValueError(
+                f"terminal_reward: expected one of {TERMINAL_REWARDS}, got {self.terminal_reward!r}"
+            )
 
     # ----------------------------------------------------------- derived sizes
     @property
@@ -507,11 +542,12 @@ def _terminal_and_features(cfg: MergeConfig) -> tuple[np.ndarray, np.ndarray, np
             np.float64
         )
 
-    return (
-        np.broadcast_to(terminal, shape).reshape(-1).copy(),
-        flat(progress1, comfort1, safety1),
-        flat(progress2, comfort2, safety2),
-    )
+    term = np.broadcast_to(terminal, shape).reshape(-1).copy()
+    phi1, phi2 = flat(progress1, comfort1, safety1), flat(progress2, comfort2, safety2)
+    if cfg.terminal_reward == "absorbing":  # R(s) / (1 - gamma): the reward kept for ever
+        for phi in (phi1, phi2):
+            phi[term] /= 1.0 - cfg.gamma
+    return term, phi1, phi2
 
 
 def _transitions(cfg: MergeConfig, terminal: np.ndarray) -> np.ndarray:

@@ -96,9 +96,10 @@ def test_terminal_states(small):
 def test_features(small):
     g, game = small.grid, small.game
     phi1, phi2 = game.features
+    live = ~game.terminal
     assert np.all(phi1 >= 0) and np.all(phi2 >= 0)
-    assert phi1[:, 0].max() == pytest.approx(2.0)
-    assert phi2[:, 0].max() == pytest.approx(1.0)
+    assert phi1[live, 0].max() == pytest.approx(2.0)
+    assert phi2[live, 0].max() == pytest.approx(1.0)
     # far apart, merged, at rest: fully safe, no braking needed, progress = lateral term 1
     s = int(g.cell_index(8, 3, 0, 0, 0))
     assert phi1[s] == pytest.approx([1.0, 0.0, 2.0])
@@ -204,3 +205,49 @@ def test_track_noisy_recording_is_consistent(small):
     assert err[:, 0].max() < 3.0
     with pytest.raises(ValueError, match="lat1"):
         g.track(x1, x1[:3], x2, x1, x2)
+
+
+def test_absorbing_terminal_states_keep_their_reward(small):
+    assert small.config.terminal_reward == "once"  # the default: the paper's game
+    absorbing = make_merge_game(small_merge_config(terminal_reward="absorbing"))
+    term = small.game.terminal
+    assert np.array_equal(term, absorbing.game.terminal)
+    for a, b in zip(absorbing.game.features, small.game.features):
+        assert np.array_equal(a[~term], b[~term])  # live states: the features themselves
+        assert np.allclose(a[term], b[term] / (1.0 - small.config.gamma))  # R / (1 - gamma)
+    with pytest.raises(ValueError, match="terminal_reward"):
+        small_merge_config(terminal_reward="never")
+
+
+@pytest.mark.parametrize("terminal_reward", ["absorbing", "once"])
+def test_a_per_step_bias_changes_a_level_solve_only_with_terminal_rewards_once(terminal_reward):
+    """Shift invariance of one ql-k level solve (eq. 3) against given policies of the other.
+
+    A constant reward ``c`` per step (kept in absorbing terminal states) shifts every action
+    value by ``c / (1 - gamma)`` and leaves the policy alone; with terminal states worth 0
+    afterwards, ending the game becomes attractive.
+    """
+    from qlk.backends import get_backend
+    from qlk.hierarchy import prepare_game, quantal_policy
+    from qlk.smoothmax import SmoothMax
+
+    mg = make_merge_game(small_merge_config(terminal_reward=terminal_reward))
+    game, gamma, lam = mg.game, mg.config.gamma, 2.0
+    prep = prepare_game(game)
+    reward = game.rewards(np.array([1.0, -1.0, 2.0, 1.0, -1.0, 2.0]))[0]
+    const = np.ones(game.n_states)
+    if terminal_reward == "absorbing":
+        const[game.terminal] /= 1.0 - gamma
+    n_b = prep.next_state[0].shape[2]
+    pi_other = np.full((game.n_states, n_b), 1.0 / n_b)
+    solve = get_backend("reference").solve_level
+    sols = [solve(prep.next_state[0], reward + c * const, prep.cont, pi_other, gamma=gamma,
+                  smooth=SmoothMax().resolve(lam), tol=1e-12) for c in (0.0, -1.0)]  # fmt: skip
+    live = ~game.terminal
+    dq = sols[1].q[live] - sols[0].q[live]
+    gap = np.abs(quantal_policy(sols[1].q, lam) - quantal_policy(sols[0].q, lam))[live].max()
+    if terminal_reward == "absorbing":
+        assert np.allclose(dq, -1.0 / (1.0 - gamma), atol=1e-9)
+        assert gap < 1e-9
+    else:
+        assert gap > 1e-2
