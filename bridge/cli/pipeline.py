@@ -10,7 +10,15 @@ __all__ = ["register"]
 
 def _run(args: argparse.Namespace) -> int:
     from bridge.pipeline.config import load_config
+    from bridge.pipeline.live import has_live_section, run_live
     from bridge.pipeline.stages import STAGES, run_experiment
+
+    if has_live_section(args.experiment):  # [experiment.live]: bridge.pipeline.live
+        if args.stage is not None:
+            raise ValueError("--stage: a live experiment has no stages")
+        out = run_live(args.experiment, out=args.out, progress=not args.quiet)
+        print(f"live: {out / 'live.csv'}")
+        return 0
 
     if args.stage is not None and args.stage not in STAGES:
         raise ValueError(f"--stage: expected one of {', '.join(STAGES)}, got {args.stage!r}")

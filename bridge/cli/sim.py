@@ -50,6 +50,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--safety", choices=("on", "off"), default="on",
                    help="safety layer around the learned pair: bound its commands by the other "
                    "traffic (on, default) or apply the model's commands unchanged (off)")
+    p.add_argument("--drivers", choices=("model", "sumo"), default="model",
+                   help="live mode: 'sumo' detects the pairs on the model's grid and leaves "
+                   "them to SUMO's own drivers (the baseline)")
     p.add_argument("--run-id", default="run")
     p.add_argument("--force", action="store_true",
                    help="replace the contents of a non-empty --out that is not a simulate run "
@@ -89,7 +92,7 @@ def _simulate(args: argparse.Namespace) -> int:
         split=None if args.split == "all" else args.split, scenario=args.scenario,
         net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
         run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,
-        safety=args.safety == "on",
+        safety=args.safety == "on", drivers=args.drivers,
     )  # fmt: skip
     _check_target(args.out, force=args.force)
     with own_output(args.out):

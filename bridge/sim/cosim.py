@@ -424,13 +424,17 @@ class CoSimEngine:
             self.n_live += 1
             m = _Car(mid, conn.vehicle.getLength(mid), conn.vehicle.getWidth(mid))
             g = _Car(tid, conn.vehicle.getLength(tid), conn.vehicle.getWidth(tid))
+            control = self.factory(pid, None)
             for car in (m, g):
+                if control.observe:  # the sumo baseline: SUMO keeps driving the pair
+                    self.taken.add(car.vid)
+                    continue
                 if self.restore:
                     self.saved[car.vid] = _save_control(conn, car)
                 _take_control(conn, car)
                 self.taken.add(car.vid)
             self.active[pid] = _Active(
-                pid, m, g, self.factory(pid, None), None, t, settings.live_max_steps, self.dt
+                pid, m, g, control, None, t, settings.live_max_steps, self.dt
             )
         return present, positions
 
@@ -457,6 +461,8 @@ class CoSimEngine:
                 del active[pid]
 
     def _release_pair(self, ap: _Active, present: set[str]) -> None:
+        if ap.control.observe:  # never taken over
+            return
         for car in (ap.merger, ap.target):
             saved = self.saved.pop(car.vid, None)
             if saved is None:
@@ -629,7 +635,7 @@ def _control_pair(
     levels = ap.control.levels
     act_levels: tuple[Any, Any] = ("", "")
     beliefs = ap.control.beliefs
-    if reason is None:
+    if reason is None and not ap.control.observe:
         maps = (beliefs[0].map_level, beliefs[1].map_level) if beliefs else (0, 0)
         obs = Observation(ap.step, state, (s1, lat1, s2, v1, v2), maps)
         a1 = ap.control.merger.choose(obs, rng)
@@ -726,6 +732,7 @@ def _summary(ap: _Active, settings: CoSimSettings, reason: str) -> dict[str, Any
         "cleared_vehicles": ";".join(ap.cleared),
         "off_grid_steps": ap.off_grid_steps,
         "safety_overrides": ap.overridden,
+        "commanded_car_steps": ap.commanded,
         "override_share": ap.overridden / ap.commanded if ap.commanded else 0.0,
         "recorded_merger_decision": labels.get("merger_decision", ""),
         "recorded_target_decision": labels.get("target_decision", ""),

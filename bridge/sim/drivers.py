@@ -19,6 +19,9 @@
 
 For ``qlk`` and ``pr2`` the observer's level posterior over the model's level set is
 updated every step and logged.
+
+:func:`sumo_factory` is the ``sumo`` baseline of a live experiment: the same pair
+detection, the pairs left to SUMO's own drivers (:attr:`PairControl.observe`).
 """
 
 from __future__ import annotations
@@ -30,12 +33,25 @@ from typing import Any
 
 import numpy as np
 
-from bridge.sim.controller import ACTION_MODES, LEVEL_MODES, LevelBelief, QlkController
+from bridge.sim.controller import (
+    ACTION_MODES,
+    LEVEL_MODES,
+    ConstantController,
+    LevelBelief,
+    QlkController,
+)
 from bridge.sim.cosim import ControllerFactory, PairControl
 from bridge.sim.lf import LfController
 from bridge.sim.pairs import PairSpec
 
-__all__ = ["ALGORITHMS", "DriverModel", "load_driver_model", "make_factory", "normalise_algorithm"]
+__all__ = [
+    "ALGORITHMS",
+    "DriverModel",
+    "load_driver_model",
+    "make_factory",
+    "normalise_algorithm",
+    "sumo_factory",
+]
 
 ALGORITHMS: dict[str, str] = {
     "qlk": "qlk", "ours": "qlk", "pr2": "pr2", "pr2-maxent": "pr2", "lf": "lf",
@@ -219,5 +235,15 @@ def make_factory(
         )
         source = "online" if mode == "online" else "fixed"
         return PairControl(ctrls[0], ctrls[1], beliefs, lv, source)
+
+    return factory
+
+
+def sumo_factory() -> ControllerFactory:
+    """Pairs that SUMO keeps driving: detected and logged, never taken over."""
+
+    def factory(pid: str, spec: PairSpec | None) -> PairControl:
+        idle = ConstantController(-1)  # never asked (PairControl.observe)
+        return PairControl(idle, idle, None, (None, None), "fixed", observe=True)
 
     return factory

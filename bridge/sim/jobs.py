@@ -21,11 +21,16 @@ from bridge.sim.logs import write_run
 from bridge.sim.pairs import MergeFrame, PairSpec
 
 __all__ = [
+    "DRIVERS",
     "SimulationJob",
     "run_simulation",
     "scenario_sumo_args",
     "simulate",
 ]
+
+
+DRIVERS = ("model", "sumo")
+"""Values of :attr:`SimulationJob.drivers`."""
 
 
 def simulate(
@@ -173,6 +178,9 @@ class SimulationJob:
     """Run in sumo-gui (needs ``connection="traci"``), controlled cars coloured."""
     safety: bool = True
     """Run the safety layer (:mod:`bridge.sim.safety`); ``False``: the pure model."""
+    drivers: str = "model"
+    """``model``: the model drives the pairs; ``sumo`` (live mode only): the same pair
+    detection on the model's grid, the pairs left to SUMO's drivers (the baseline)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -191,6 +199,10 @@ class SimulationJob:
             raise ValueError(f"seed: expected >= 0, got {self.seed}")
         if not isinstance(self.safety, bool):
             raise TypeError(f"safety: expected a bool, got {self.safety!r}")
+        if self.drivers not in DRIVERS:
+            raise ValueError(f"drivers: expected one of {DRIVERS}, got {self.drivers!r}")
+        if self.drivers == "sumo" and self.mode != "live":
+            raise ValueError("drivers: 'sumo' (pairs left to SUMO) needs mode 'live'")
 
 
 def run_simulation(job: SimulationJob) -> CoSimResult:
@@ -202,10 +214,19 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
         SumoError: SUMO failed (no log file is written).
     """
     import sumo_scenarios
-    from bridge.sim.drivers import load_driver_model, make_factory
+    from bridge.sim.drivers import DriverModel, load_driver_model, make_factory, sumo_factory
     from bridge.sim.recorded import load_recorded_pairs
 
-    dm = load_driver_model(job.model, backend=job.backend)
+    observe = job.drivers == "sumo"
+    if observe:  # only the model's grid is needed: no hierarchy to solve
+        from qlk.games import make_game
+        from qlk.model import load_model
+
+        model = load_model(job.model)
+        dm: Any = DriverModel(model, "sumo", make_game(model.game_name, **model.game_config),
+                              None, tuple(model.levels))  # fmt: skip
+    else:
+        dm = load_driver_model(job.model, backend=job.backend)
     if job.net is not None:
         frame: Any = sumo_scenarios.merge_zone(job.net)
     else:
@@ -221,11 +242,14 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
             warmup=job.warmup,
         )
     settings = CoSimSettings(
-        run_id=job.run_id, algorithm=dm.label, mode=job.mode,
+        run_id=job.run_id, algorithm="sumo" if observe else dm.label, mode=job.mode,
         end_time=job.duration if job.mode == "live" else None,
         replay_clearance=job.replay_clearance, safety=job.safety,
     )  # fmt: skip
-    factory = make_factory(dm, levels=job.levels, action=job.action)
+    if observe:
+        factory = sumo_factory()
+    else:
+        factory = make_factory(dm, levels=job.levels, action=job.action)
     paths = ("model", "interactions", "net", "routes", "out")
     job_meta = {
         k: (str(Path(v).resolve()) if k in paths and v is not None else v)
@@ -235,6 +259,6 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
               "model_algorithm": dm.model.algorithm, "levels": list(dm.levels)}  # fmt: skip
     return simulate(
         args, frame=frame, merge=dm.merge, factory=factory, settings=settings, seed=job.seed,
-        out_dir=job.out, pairs=pairs, connection=job.connection, n_levels=dm.n_levels,
-        config=config, gui=job.gui,
+        out_dir=job.out, pairs=pairs, connection=job.connection,
+        n_levels=0 if observe else dm.n_levels, config=config, gui=job.gui,
     )  # fmt: skip

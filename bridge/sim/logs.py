@@ -39,7 +39,8 @@ INTERACTION_COLUMNS: tuple[str, ...] = (
     "n_steps", "end_reason", "level_merger", "level_target", "level_source",
     "map_level_merger", "map_level_target", "merge_order", "merger_decision",
     "target_decision", "merge_time", "min_gap", "collision", "pair_collision", "collided_with",
-    "ttc_min", "cleared_vehicles", "off_grid_steps", "safety_overrides", "override_share",
+    "ttc_min", "cleared_vehicles", "off_grid_steps", "safety_overrides", "commanded_car_steps",
+    "override_share",
     "recorded_merger_decision", "recorded_target_decision",
 )  # fmt: skip
 

@@ -93,6 +93,10 @@ class PairControl:
     """Assigned levels (logged; ``None`` when not a fixed-level driver)."""
     level_source: str = "fixed"
     """``"fixed"`` (assigned levels) or ``"online"`` (MAP of the posterior)."""
+    observe: bool = False
+    """SUMO drives the pair (the ``sumo`` baseline of a live experiment): the pair is
+    detected, checked for collisions and logged like a learned one, but never taken over
+    (its controllers are not asked; actions are logged as -1)."""
 
 
 ControllerFactory = Callable[[str, PairSpec | None], PairControl]

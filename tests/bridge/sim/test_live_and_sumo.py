@@ -116,3 +116,33 @@ def test_find_live_pairs_from_the_merge_frame() -> None:
     assert got == [("m1", "t3"), ("m2", "t2")]
     got = find_live_pairs(pos, StraightFrame(), exclude={"t3"}, **kw)  # type: ignore[arg-type]
     assert got == [("m1", "t1"), ("m2", "t2")]
+
+
+def test_sumo_baseline_detects_pairs_and_leaves_them_to_sumo(
+    lane_drop: LaneDrop, zone: Any, merge: Any
+) -> None:
+    """``drivers = sumo``: the same live pair rule, but SUMO keeps driving every car."""
+    from bridge.sim.drivers import sumo_factory
+
+    settings = CoSimSettings(mode="live", end_time=80.0, run_id="sumo", algorithm="sumo")
+    res = simulate(lane_drop.args(seed=5, both=True), frame=zone, merge=merge,
+                   factory=sumo_factory(), settings=settings, seed=5, out_dir=None)
+    assert len(res.interactions) >= 2
+    assert all(d["commanded_car_steps"] == 0 and d["safety_overrides"] == 0
+               for d in res.interactions)  # fmt: skip
+    cols = step_columns(0)
+    rows = [dict(zip(cols, r)) for r in res.step_rows if r[4] in ("merger", "target")]
+    assert rows and all(r["action"] == -1 for r in rows)
+    # the same SUMO run without the bridge: every observed car is where the bridge logged it
+    logged = {(r["time"], r["vehicle_id"]): (r["x"], r["y"], r["speed"]) for r in rows}
+    seen = 0
+    with open_sumo(lane_drop.args(seed=5, both=True)) as conn:
+        while conn.time() < 80.0 - 1e-9:
+            t = conn.time()
+            for vid in conn.vehicle.getIDList():
+                if (t, vid) in logged:
+                    x, y = conn.vehicle.getPosition(vid)
+                    assert (x, y, conn.vehicle.getSpeed(vid)) == logged[(t, vid)]
+                    seen += 1
+            conn.step()
+    assert seen == len(rows)

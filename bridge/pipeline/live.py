@@ -1,0 +1,235 @@
+"""Live experiments: learned pairs, and SUMO's own, in the shipped traffic (``live.csv``).
+
+``qlk-sumo run experiments/live.toml`` runs this module when the TOML has an
+``[experiment.live]`` section. Runs = algorithms x seeds, each a live co-simulation
+(:func:`bridge.sim.jobs.run_simulation`, ``mode = "live"``) of ``duration`` seconds in which
+merge pairs that form in the traffic are taken over by a learned model of an earlier run
+(``models/<algorithm>.json``), or, for ``algorithm = "sumo"``, detected by the same rule on
+the same grid (the ``qlk`` model's) and left to SUMO's own drivers. The runs go through the
+batch runner (:mod:`bridge.pipeline.batch`; finished runs are kept when rerun).
+
+``OUTPUT/live.csv`` has one row per algorithm and seed:
+
+* ``interactions``: pairs taken over (or observed);
+* ``pair_collisions``: pairs whose two cars collided (our outline check);
+* ``background_collisions``: collisions of a pair car with a non-pair car (pairs x cars);
+* ``override_share``: share of the controlled car-steps whose command the safety layer
+  changed (:mod:`bridge.sim.safety`; 0 for ``sumo``);
+* ``background_mean_speed`` [m/s]: mean trip speed (route length / duration, SUMO's
+  tripinfo) of the vehicles that arrived and were never part of a pair;
+* ``throughput`` [veh/h]: vehicles that completed their trip through the merge, per hour
+  of simulated time;
+* ``emergency_braking``: SUMO's own count of emergency braking events (statistic output).
+
+TOML keys of ``[experiment.live]`` (all optional): ``models``, ``algorithms``, ``seeds``,
+``duration`` [s], ``scenario``, ``safety`` (``on``/``off``), ``action``, ``levels``,
+``workers``; ``[experiment]`` gives ``name`` and ``output``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import tomllib
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bridge.pipeline.batch import RunSpec, make_grid, run_batch
+from qlk.atomic import write_atomic
+
+__all__ = ["LIVE_COLUMNS", "LiveConfig", "has_live_section", "live_job", "run_live"]
+
+LIVE_COLUMNS: tuple[str, ...] = (
+    "algorithm", "seed", "interactions", "pair_collisions", "background_collisions",
+    "override_share", "background_mean_speed", "throughput", "emergency_braking",
+)  # fmt: skip
+ALGORITHMS = ("qlk", "pr2", "lf", "sumo")
+_KEYS = ("models", "algorithms", "seeds", "duration", "scenario", "safety", "action", "levels",
+         "workers")  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True)
+class LiveConfig:
+    """A live experiment (validated on construction; errors name the key)."""
+
+    name: str = "live"
+    """Experiment name."""
+    output: str = "results/live"
+    """Output folder."""
+    models: str = "results/paper/stages/learn/models"
+    """Folder of the learned models (``<algorithm>.json``)."""
+    algorithms: tuple[str, ...] = ALGORITHMS
+    """Drivers of the pairs: ``qlk``, ``pr2``, ``lf`` (learned) and ``sumo`` (SUMO's own)."""
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """SUMO ``--seed`` and the drivers' generator of each run."""
+    duration: float = 600.0
+    """Simulated time of each run [s]."""
+    scenario: str = "dr_chn_merging_zs"
+    """Shipped scenario."""
+    safety: str = "on"
+    """Safety layer around the learned pairs (``on``/``off``)."""
+    action: str = "sample"
+    """``sample`` or ``argmax``."""
+    levels: str = "online"
+    """``online`` or ``fixed`` (ql-k levels)."""
+    workers: int = 2
+    """Worker processes."""
+
+    def __post_init__(self) -> None:
+        sec = "experiment.live"
+        bad = [a for a in self.algorithms if a not in ALGORITHMS]
+        if not self.algorithms or bad or len(set(self.algorithms)) != len(self.algorithms):
+            raise ValueError(f"{sec}.algorithms: expected distinct values of {ALGORITHMS}, "
+                             f"got {list(self.algorithms)}")  # fmt: skip
+        if not self.seeds or any(not isinstance(s, int) or s < 0 for s in self.seeds):
+            raise ValueError(f"{sec}.seeds: expected non-negative integers, got {self.seeds}")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"{sec}.duration: expected a time > 0 [s], got {self.duration}")
+        for key, allowed in (("safety", ("on", "off")), ("action", ("sample", "argmax")),
+                             ("levels", ("online", "fixed"))):  # fmt: skip
+            if getattr(self, key) not in allowed:
+                raise ValueError(f"{sec}.{key}: expected one of {allowed}, "
+                                 f"got {getattr(self, key)!r}")  # fmt: skip
+        if not isinstance(self.workers, int) or self.workers < 1:
+            raise ValueError(f"{sec}.workers: expected an integer >= 1, got {self.workers!r}")
+
+    @classmethod
+    def from_toml(cls, data: Mapping[str, Any], source: str) -> LiveConfig:
+        """Parse the ``[experiment]`` table of a live TOML file.
+
+        Raises:
+            ValueError: unknown or bad keys (message names the file and key).
+        """
+        exp = dict(data.get("experiment", {}))
+        live = dict(exp.pop("live", {}))
+        unknown = sorted(set(live) - set(_KEYS))
+        if unknown:
+            raise ValueError(f"{source}: experiment.live: unknown key {unknown[0]!r}")
+        extra = sorted(set(exp) - {"name", "output"})
+        if extra:
+            raise ValueError(f"{source}: experiment: unknown key {extra[0]!r} in a live "
+                             f"experiment")  # fmt: skip
+        kw: dict[str, Any] = {k: exp[k] for k in ("name", "output") if k in exp}
+        for k, v in live.items():
+            kw[k] = tuple(v) if k in ("algorithms", "seeds") else v
+        if "duration" in kw:
+            kw["duration"] = float(kw["duration"])
+        try:
+            return cls(**kw)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: {exc}") from exc
+
+
+def has_live_section(path: str | Path) -> bool:
+    """Whether a TOML experiment is a live one (``[experiment.live]``); False if unreadable."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
+    exp = data.get("experiment")
+    return isinstance(exp, dict) and "live" in exp
+
+
+def live_job(spec: RunSpec, out: Path) -> None:
+    """One batch run: a live co-simulation, then its ``live.csv`` row (module doc)."""
+    from bridge.sim.jobs import SimulationJob, run_simulation
+
+    p = spec.params
+    sumo = spec.model == "sumo"
+    stats, trips = out / "sumo_statistics.xml", out / "sumo_tripinfo.xml"
+    job = SimulationJob(
+        model=p["model"], out=out / "run", mode="live", seed=spec.seed, action=p["action"],
+        levels=p["levels"], scenario=spec.scenario, run_id=spec.run_id, duration=p["duration"],
+        safety=p["safety"] == "on", drivers="sumo" if sumo else "model",
+        sumo_extra=("--statistic-output", str(stats), "--tripinfo-output", str(trips)),
+    )  # fmt: skip
+    result = run_simulation(job)
+    row = live_row(spec.model, spec.seed, result.interactions, stats, trips, p["duration"])
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(LIVE_COLUMNS), lineterminator="\n")
+    w.writeheader()
+    w.writerow(row)
+    write_atomic(out / "live.csv", buf.getvalue())
+    print(f"{spec.run_id}: {row}")
+
+
+def live_row(
+    algorithm: str,
+    seed: int,
+    interactions: list[dict[str, Any]],
+    statistics: Path,
+    tripinfo: Path,
+    duration: float,
+) -> dict[str, Any]:
+    """The ``live.csv`` row of one run from its summaries and SUMO's output files."""
+    taken = {d[k] for d in interactions for k in ("merger_id", "target_id")}
+    speeds, arrived = [], 0
+    for trip in ET.parse(tripinfo).getroot().iter("tripinfo"):
+        arrived += 1
+        dur = float(trip.get("duration", "0"))
+        if trip.get("id") not in taken and dur > 0:
+            speeds.append(float(trip.get("routeLength", "0")) / dur)
+    safety = ET.parse(statistics).getroot().find("safety")
+    commanded = sum(int(d["commanded_car_steps"]) for d in interactions)
+    overrides = sum(int(d["safety_overrides"]) for d in interactions)
+    return {
+        "algorithm": algorithm,
+        "seed": seed,
+        "interactions": len(interactions),
+        "pair_collisions": sum(int(d["pair_collision"]) for d in interactions),
+        "background_collisions": sum(
+            len([v for v in str(d["collided_with"]).split(";") if v]) for d in interactions
+        ),
+        "override_share": overrides / commanded if commanded else 0.0,
+        "background_mean_speed": sum(speeds) / len(speeds) if speeds else float("nan"),
+        "throughput": arrived / duration * 3600.0,
+        "emergency_braking": int(safety.get("emergencyBraking", "0")) if safety is not None else 0,
+    }
+
+
+def run_live(path: str | Path, *, out: str | None = None, progress: bool = True) -> Path:
+    """Run a live experiment TOML; return the output folder (``live.csv`` in it).
+
+    Raises:
+        ValueError: bad TOML (file and key named), or a missing model file.
+        RuntimeError: runs failed (the message names one and its log).
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    cfg = LiveConfig.from_toml(data, str(path))
+    output = Path(out or cfg.output)
+    models = Path(cfg.models)
+    for alg in cfg.algorithms:
+        m = models / f"{'qlk' if alg == 'sumo' else alg}.json"
+        if not m.is_file():
+            raise ValueError(f"{path}: experiment.live.models: {m} does not exist")
+
+    def params(scenario: str, model: str, demand: float, seed: int) -> dict[str, Any]:
+        m = models / f"{'qlk' if model == 'sumo' else model}.json"
+        return {"model": str(m.resolve()), "duration": cfg.duration, "safety": cfg.safety,
+                "action": cfg.action, "levels": cfg.levels}  # fmt: skip
+
+    specs = make_grid(seeds=cfg.seeds, scenarios=[cfg.scenario], models=cfg.algorithms,
+                      demand=[1.0], params=params)  # fmt: skip
+    summary = run_batch(specs, "bridge.pipeline.live:live_job", output, workers=cfg.workers,
+                        resume=True, progress=progress)  # fmt: skip
+    if summary.failed:
+        raise RuntimeError(f"live: {len(summary.failed)} run(s) failed, e.g. "
+                           f"{summary.failed[0]} (see {output / 'runs' / summary.failed[0]})")
+    table = output / "tables" / "live.csv"
+    with table.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(LIVE_COLUMNS), extrasaction="ignore",
+                       lineterminator="\n")  # fmt: skip
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(output / "live.csv", buf.getvalue())
+    return output

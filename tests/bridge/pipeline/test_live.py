@@ -1,0 +1,70 @@
+"""The live experiment (bridge.pipeline.live): its TOML, its row, one short run."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from bridge.pipeline.live import LIVE_COLUMNS, LiveConfig, has_live_section, live_row, run_live
+
+REPO = Path(__file__).resolve().parents[3]
+MODELS = REPO / "results" / "paper" / "stages" / "learn" / "models"
+
+
+def test_the_shipped_live_toml_parses_to_the_issue_s_experiment() -> None:
+    import tomllib
+
+    path = REPO / "experiments" / "live.toml"
+    assert has_live_section(path)
+    cfg = LiveConfig.from_toml(tomllib.loads(path.read_text()), str(path))
+    assert cfg.algorithms == ("qlk", "pr2", "lf", "sumo")
+    assert cfg.seeds == (0, 1, 2, 3, 4) and cfg.duration == 600.0 and cfg.safety == "on"
+    assert not has_live_section(REPO / "experiments" / "paper.toml")
+
+
+@pytest.mark.parametrize(("live", "match"), [
+    ({"algorithms": ["qlk", "human"]}, "experiment.live.algorithms"),
+    ({"duration": -1}, "experiment.live.duration"),
+    ({"safety": "maybe"}, "experiment.live.safety"),
+    ({"seeds": [-1]}, "experiment.live.seeds"),
+    ({"speed": 3}, "unknown key 'speed'"),
+])
+def test_bad_live_keys_are_named(live: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        LiveConfig.from_toml({"experiment": {"live": live}}, "x.toml")
+
+
+def test_live_row_from_summaries_and_sumo_output(tmp_path: Path) -> None:
+    stats = tmp_path / "s.xml"
+    stats.write_text('<statistics><safety collisions="0" emergencyStops="0" '
+                     'emergencyBraking="3"/></statistics>')
+    trips = tmp_path / "t.xml"
+    trips.write_text('<tripinfos><tripinfo id="a" duration="10" routeLength="100"/>'
+                     '<tripinfo id="m1" duration="10" routeLength="50"/>'
+                     '<tripinfo id="b" duration="20" routeLength="100"/></tripinfos>')
+    inter = [{"merger_id": "m1", "target_id": "t1", "pair_collision": 1,
+              "collided_with": "a;b", "safety_overrides": 3, "commanded_car_steps": 12},
+             {"merger_id": "m2", "target_id": "t2", "pair_collision": 0,
+              "collided_with": "", "safety_overrides": 0, "commanded_car_steps": 8}]
+    row = live_row("qlk", 4, inter, stats, trips, 60.0)
+    assert list(row) == list(LIVE_COLUMNS)
+    assert row["interactions"] == 2 and row["pair_collisions"] == 1
+    assert row["background_collisions"] == 2
+    assert row["override_share"] == pytest.approx(3 / 20)
+    assert row["background_mean_speed"] == pytest.approx((10.0 + 5.0) / 2)  # m1 excluded
+    assert row["throughput"] == pytest.approx(3 / 60 * 3600)
+    assert row["emergency_braking"] == 3
+
+
+def test_a_short_live_run_of_the_sumo_baseline(tmp_path: Path) -> None:
+    toml = tmp_path / "live.toml"
+    toml.write_text(f'[experiment]\nname = "t"\noutput = "{tmp_path / "out"}"\n'
+                    f'[experiment.live]\nmodels = "{MODELS}"\nalgorithms = ["sumo"]\n'
+                    f'seeds = [1]\nduration = 30.0\nworkers = 1\n')
+    out = run_live(toml, progress=False)
+    with (out / "live.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["algorithm"] for r in rows] == ["sumo"]
+    assert float(rows[0]["throughput"]) > 0 and float(rows[0]["override_share"]) == 0.0
