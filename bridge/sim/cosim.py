@@ -655,7 +655,7 @@ def _control_pair(
             applied, overrides = bound_pair(
                 conn, FrameCar(m.vid, s1, lat1, v1, m.length, m.width),
                 FrameCar(g.vid, s2, lat2, v2, g.length, g.width), applied, near, dt=cfg.step,
-                brake=-min(cfg.accelerations),
+                target_lat=cfg.lane_width, brake=-min(cfg.accelerations),
             )  # fmt: skip
         ap.commanded += 2
         ap.overridden += len({o.role for o in overrides})

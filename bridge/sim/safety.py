@@ -5,15 +5,24 @@ sits between the model's intended commands and SUMO (:func:`bound_pair` is calle
 :mod:`bridge.sim.cosim` where a pair's commands are applied) and changes them only where
 they would drive a controlled car into a car that is *not its partner*:
 
-1. **Lateral gate** (the merger only). A lateral move toward the target lane starts only
-   when every non-partner car that the move brings into the merger's lane band (lateral
-   overlap at the commanded offset but not at the current one) leaves a safe gap:
+1. **Lateral gate** (the merger only). A lateral move toward the target lane *starts*
+   (leaves the ending-lane cell) only when every non-partner car on the target side of
+   the merger (``lat`` above the merger's) whose lane band meets the merger's band
+   anywhere between the commanded offset and the target-lane centre leaves a safe gap:
+   the merger checks the target-lane gap as if it were already there, so that it waits
+   in its own lane, not straddling the lane line (where SUMO may move a straddling car on
+   its own at a lane taper, see README). A move under way is not held: a merger held
+   astride the lane line and then released to SUMO can stop there for good and block the
+   ending lane (``/work/shared/notes/sumo.md``; measured on the paper replays, README);
+   the follow bound still applies to it. A safe gap means:
    no longitudinal overlap; at least the standstill gap ``minGap`` of the rear car;
-   a car ahead must not force the merger to brake harder than its vType's ``decel``
-   (SUMO's car-following answer ``vehicle.getFollowSpeed`` for the merger behind it),
-   and a car behind must not have to brake harder than its own ``decel`` for the merger
-   (its ``getFollowSpeed`` with the merger's commanded speed as the leader speed). This is
-   the acceptance rule of SUMO's lane-change models, with SUMO's car-following numbers.
+   a car ahead must not force the merger to brake harder than its vType's
+   ``emergencyDecel`` (SUMO's car-following answer ``vehicle.getFollowSpeed`` for the
+   merger behind it), and a car behind must not have to brake harder than its own
+   ``emergencyDecel`` for the merger (its ``getFollowSpeed`` with the merger's commanded
+   speed as the leader speed): no collision, with SUMO's car-following numbers. (With the
+   comfortable ``decel`` instead, mergers waited for gaps that dense traffic at the merge
+   does not offer and stood at the lane end: README.)
    A held move keeps the merger on the centre of its current lateral cell.
 2. **Follow bound** (both cars). The commanded speed ``v'`` of each controlled car is at
    most the safe following speed to its nearest non-partner leader: the car whose front
@@ -27,7 +36,9 @@ they would drive a controlled car into a car that is *not its partner*:
    leader under the bridge's control, i.e. in speedMode 32), and never more than the
    speed that would reach the leader's current rear bumper within the step (``gap / dt``):
    SUMO caps its answer from below by an emergency deceleration, which is not safe when
-   the gap is already gone. A bound below ``STOP_SPEED`` is a stop.
+   the gap is already gone. It never asks for more braking than the car can give in one
+   step (the larger of the game's hardest braking and the vType's ``emergencyDecel``).
+   A bound below ``STOP_SPEED`` is a stop.
    ``getFollowSpeed`` also caps its answer at ``v + accel * dt`` (the vType's
    acceleration); that cap is not a safety bound, so when it binds the speed is asked
    again with the commanded speed as the current one.
@@ -151,6 +162,9 @@ class _Sumo:
     def min_gap(self, vid: str) -> float:
         return self._get("getMinGap", vid)
 
+    def emergency_decel(self, vid: str) -> float:
+        return self._get("getEmergencyDecel", vid)
+
     def decel(self, vid: str) -> float:
         return self._get("getDecel", vid)
 
@@ -186,11 +200,11 @@ def _lane_gap_conflict(sumo: _Sumo, m: FrameCar, v_cmd: float, n: FrameCar, dt: 
         if ahead < sumo.min_gap(m.vid):
             return True
         fs = sumo.follow_speed(m.vid, m.speed, max(v_cmd, m.speed), ahead, n.vid, n.speed)
-        return fs < m.speed - sumo.decel(m.vid) * dt - 1e-6
+        return fs < m.speed - sumo.emergency_decel(m.vid) * dt - 1e-6
     if behind < sumo.min_gap(n.vid):
         return True
     fs = sumo.follow_speed(n.vid, n.speed, n.speed, behind, m.vid, v_cmd)
-    return fs < n.speed - sumo.decel(n.vid) * dt - 1e-6
+    return fs < n.speed - sumo.emergency_decel(n.vid) * dt - 1e-6
 
 
 def _sumo_leader(conn: Any, car: FrameCar, partner: str) -> tuple[str, float] | None:
@@ -234,6 +248,9 @@ def _speed_bound(
         fs = sumo.follow_speed(car.vid, car.speed, v_cmd, leaders[lid], lid, v_lead)
         if fs < best:
             best, who = fs, lid
+    if who:  # never brake harder than the car can: the game's hardest braking
+        best = max(best, car.speed - max(sumo.brake, sumo.emergency_decel(car.vid)) * sumo.dt)
+        best = best if best >= STOP_SPEED else 0.0
     return best, who
 
 
@@ -245,6 +262,7 @@ def bound_pair(
     nearby: Sequence[FrameCar],
     *,
     dt: float,
+    target_lat: float,
     brake: float = 0.0,
 ) -> tuple[PairCommand, tuple[Override, ...]]:
     """Bound a pair's intended commands (rules in the module doc).
@@ -257,6 +275,8 @@ def bound_pair(
         intended: the model's commands.
         nearby: the other cars near the pair (the partner excluded or not: it is skipped).
         dt: step length [s].
+        target_lat: merge-frame offset of the target-lane centre [m] (the game's
+            ``lane_width``).
         brake: hardest braking of a controlled car [m/s^2] (the game's); a leader is
             controlled when it runs under :data:`CONTROLLED_SPEED_MODE`.
 
@@ -268,14 +288,14 @@ def bound_pair(
     out: list[Override] = []
     cmd = intended
     others = [n for n in nearby if n.vid not in (merger.vid, target.vid)]
-    if cmd.lat1 > cmd.lat1_keep + _EPS and cmd.lat1 > merger.lat + _EPS:
-        lo_now, hi_now = merger.lat, merger.lat
-        entering = [
+    starting = cmd.lat1_keep <= _EPS  # the move leaves the ending-lane cell
+    if starting and cmd.lat1 > cmd.lat1_keep + _EPS and cmd.lat1 > merger.lat + _EPS:
+        lo, hi = min(cmd.lat1, target_lat), max(cmd.lat1, target_lat)
+        beside = [
             n for n in others
-            if _band_overlap(n.lat, n.width, cmd.lat1, cmd.lat1, merger.width)
-            and not _band_overlap(n.lat, n.width, lo_now, hi_now, merger.width)
+            if n.lat > merger.lat + _EPS and _band_overlap(n.lat, n.width, lo, hi, merger.width)
         ]  # fmt: skip
-        for n in sorted(entering, key=lambda c: (abs(c.s - merger.s), c.vid)):
+        for n in sorted(beside, key=lambda c: (abs(c.s - merger.s), c.vid)):
             if _lane_gap_conflict(sumo, merger, cmd.speed1, n, dt):
                 out.append(Override("merger", "lane_gap", n.vid, cmd.lat1 - cmd.lat1_keep))
                 cmd = replace(cmd, lat1=cmd.lat1_keep)
