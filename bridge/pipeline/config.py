@@ -256,6 +256,9 @@ class GridConfig(_Section):
     """Safety distance of the safety feature [m]; unset = game default."""
     gamma: float | None = _f("opt:unit_open", None)
     """Discount factor; unset = game default."""
+    terminal_reward: str | None = _f("opt:choice:once|absorbing", None)
+    """What a terminal state is worth (:attr:`qlk.games.MergeConfig.terminal_reward`):
+    ``once`` (the paper's game, the default) or ``absorbing``; unset = game default."""
 
     def merge_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`qlk.games.MergeConfig` (unset fields left out)."""
