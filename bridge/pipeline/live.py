@@ -31,6 +31,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import shutil
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
@@ -148,6 +149,8 @@ def live_job(spec: RunSpec, out: Path) -> None:
         sumo_extra=("--statistic-output", str(stats), "--tripinfo-output", str(trips)),
     )  # fmt: skip
     result = run_simulation(job)
+    for name in ("interactions.csv", "steps.csv"):  # batch tables (steps.csv is not committed)
+        shutil.copyfile(out / "run" / name, out / name)
     row = live_row(spec.model, spec.seed, result.interactions, stats, trips, p["duration"])
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(LIVE_COLUMNS), lineterminator="\n")
