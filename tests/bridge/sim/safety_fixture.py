@@ -7,7 +7,8 @@ layer has something to override. The actions do not depend on the observed state
 trajectories depend only on the bridge's command path and on SUMO.
 
 ``safety_off_golden.csv`` holds the trajectories this run produced *before* the safety layer
-existed (commit 12ae61e). Regenerate it only when the pure-model command path changes on
+existed (main at 670f7db, after the round-trip issue 12). Regenerate it (from a checkout of
+the code without the layer) only when the pure-model command path changes on
 purpose::
 
     PYTHONPATH=. .venv/bin/python -m tests.bridge.sim.safety_fixture
@@ -33,7 +34,8 @@ TARGET_SCRIPT = (2, 2, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1)
 def scripted_traffic_run(lane_drop: Any, zone: Any, merge: Any, **settings: Any) -> Any:
     """Run the scripted pairs; ``settings`` go to :class:`bridge.sim.CoSimSettings`."""
     from bridge.sim import CoSimSettings, PairControl, ScriptedController
-    from bridge.sim.jobs import pair_spec, simulate
+    from bridge.sim.jobs import simulate
+    from bridge.sim.pairs import pair_spec
 
     specs = []
     for j, (s1, s2) in enumerate([(-21.0, -18.0), (-19.5, -21.0), (-18.0, -19.5)]):

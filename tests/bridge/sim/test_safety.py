@@ -10,7 +10,7 @@ import pytest
 from bridge.sim import ConstantController, CoSimSettings, PairControl
 from bridge.sim.connection import open_sumo
 from bridge.sim.cosim import run_cosim, step_columns
-from bridge.sim.jobs import pair_spec
+from bridge.sim.pairs import pair_spec
 from tests.bridge.sim.lane_drop import X_END, LaneDrop
 from tests.bridge.sim.safety_fixture import golden_rows, read_golden, scripted_traffic_run
 
