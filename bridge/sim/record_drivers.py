@@ -151,6 +151,7 @@ def record_with_drivers(
         mode="live",
         end_time=t0 + warmup + duration,
         live_max_gap=max_gap,
+        safety=False,  # ground truth: every controlled step is the known drivers' own
     )
     result = run_cosim(
         proxy,  # type: ignore[arg-type]
