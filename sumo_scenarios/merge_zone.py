@@ -27,6 +27,14 @@ Merge frame
 
 Before the first or after the last point of the reference line, ``s`` and ``lat`` continue along
 the extended first/last segment, so the mapping is defined everywhere near the carriageway.
+
+Any merge of any network (:mod:`.merges`: ``lane_end``, ``lane_drop``, ``on_ramp``,
+``zipper``) gets this frame: ``merge_zone(net, merge_id=ID)``. Where the target lane lies to
+the right of the ending lane (a left lane drops), ``lat`` is measured along the right-hand
+normal (``side = -1``). Where the ending lane's centre line comes in at an angle (more than
+``W + RIBBON_TOL`` from the target lane's: a ramp or a zipper), the frame is the ribbon of
+:mod:`.ribbon` between the two centre lines, with the same meaning of ``s`` and ``lat``; the
+lane spacing ``W`` is then the mean of the two lanes' widths.
 """
 
 from __future__ import annotations
@@ -38,10 +46,21 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LaneGeometry", "MergeZone", "find_lane_drops", "merge_zone", "smooth_reference"]
+from sumo_scenarios.merges import Merge, find_merges, read_net
+from sumo_scenarios.ribbon import ending_rungs, ribbon_point, ribbon_project
+
+__all__ = [
+    "LaneGeometry",
+    "MergeZone",
+    "find_lane_drops",
+    "list_merges",
+    "merge_zone",
+    "smooth_reference",
+]
 
 REF_SPACING = 0.5  # [m] point spacing of the reference line
 REF_SIGMA = 3.0  # [m] Gaussian smoothing of the reference line
+RIBBON_TOL = 1.0  # [m] ending line farther than W + this from the target line: ribbon frame
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,6 +133,15 @@ class MergeZone:
     ending_start_s: float = 0.0
     """s [m] of the upstream start of the ending lane (negative, about -118 on
     DR_CHN_Merging_ZS)."""
+    merge_id: str = ""
+    """Id of the merge (:class:`~sumo_scenarios.merges.Merge`; the last ending lane)."""
+    kind: str = "lane_end"
+    """Merge kind (:data:`~sumo_scenarios.merges.KINDS`)."""
+    side: int = 1
+    """+1: target lane left of the ending lane (``lat`` along the left normal); -1: right."""
+    ending_reference: np.ndarray | None = field(default=None, repr=False)
+    """Ribbon frame only (:mod:`.ribbon`): ending end ``E[k] = (x, y)`` [m] of the rung at
+    ``reference[k]``, shape like ``reference``; ``None`` for the single-line frame."""
 
     def __post_init__(self) -> None:
         if not self.ending_lanes or not self.target_lanes:
@@ -122,6 +150,16 @@ class MergeZone:
             raise ValueError("MergeZone.reference: must have shape (n >= 2, 2)")
         if not self.lane_offset > 0:
             raise ValueError(f"MergeZone.lane_offset: must be > 0 [m], got {self.lane_offset}")
+        if self.side not in (1, -1):
+            raise ValueError(f"MergeZone.side: must be +1 or -1, got {self.side}")
+        er = self.ending_reference
+        if er is not None and er.shape != self.reference.shape:
+            raise ValueError("MergeZone.ending_reference: must have the shape of reference")
+
+    @property
+    def single_line(self) -> bool:
+        """Whether ``lat = lane_offset + d_left`` (the frame of DR_CHN_Merging_ZS's merge)."""
+        return self.side == 1 and self.ending_reference is None
 
     def project(self, xy: np.ndarray) -> np.ndarray:
         """Vectorised :meth:`to_merge_frame` without lane ids.
@@ -135,11 +173,14 @@ class MergeZone:
         xy = np.asarray(xy, dtype=float)
         if xy.ndim != 2 or xy.shape[1] != 2:
             raise ValueError(f"xy: must have shape (k, 2), got {xy.shape}")
+        if self.ending_reference is not None:
+            return ribbon_project(xy, self.reference, self.ending_reference, self.s0,
+                                  self.lane_offset)
         out = np.empty((len(xy), 2))
         for i in range(0, len(xy), 2048):  # bound the (k, m, 2) temporaries
             s, d, _ = _project(xy[i : i + 2048], self.reference)
             out[i : i + 2048, 0] = s - self.s0
-            out[i : i + 2048, 1] = self.lane_offset + d
+            out[i : i + 2048, 1] = self.lane_offset + self.side * d
         return out
 
     def lane_id(self, x: float, y: float) -> str:
@@ -181,6 +222,9 @@ class MergeZone:
         Returns:
             ``(x [m], y [m], heading [rad])``, heading of the reference line at ``s``.
         """
+        if self.ending_reference is not None:
+            return ribbon_point(s, lat, self.reference, self.ending_reference, self.s0,
+                                self.lane_offset)
         ref = self.reference
         ab = np.diff(ref, axis=0)
         seg = np.hypot(ab[:, 0], ab[:, 1])
@@ -190,7 +234,7 @@ class MergeZone:
         t = (u - cum[j]) / seg[j]
         tangent = ab[j] / seg[j]
         normal = np.array([-tangent[1], tangent[0]])  # to the left
-        p = ref[j] + t * ab[j] + (lat - self.lane_offset) * normal
+        p = ref[j] + t * ab[j] + self.side * (lat - self.lane_offset) * normal
         return float(p[0]), float(p[1]), float(math.atan2(tangent[1], tangent[0]))
 
 
@@ -268,66 +312,57 @@ def _heading_x(lane: Any) -> float:
     return float(d[0] / max(np.hypot(*d), 1e-12))
 
 
-def merge_zone(net_path: str | Path, *, ending_lane: str | None = None) -> MergeZone:
-    """Find the forced merge of a SUMO network with sumolib.
+def list_merges(net_path: str | Path) -> tuple[Merge, ...]:
+    """Every forced merge of a SUMO network (:func:`sumo_scenarios.merges.find_merges`).
+
+    Raises:
+        ValueError: No such file, or not a SUMO network.
+    """
+    return find_merges(read_net(net_path))
+
+
+def merge_zone(
+    net_path: str | Path, *, merge_id: str | None = None, ending_lane: str | None = None
+) -> MergeZone:
+    """The merge frame of one forced merge of a SUMO network (sumolib).
 
     Args:
         net_path: The ``.net.xml``.
-        ending_lane: The SUMO lane that ends (has no outgoing connection). Default: among the
-            network's lane drops whose left neighbour continues, the one driving most towards +x
-            (on DR_CHN_Merging_ZS: the eastbound forced merge).
+        merge_id: Id of the merge (``qlk-sumo net merges``). Default: of the network's merges,
+            the one whose ending lane drives most towards +x (on DR_CHN_Merging_ZS: the
+            eastbound forced merge).
+        ending_lane: The same as ``merge_id`` (the id is the last ending lane's SUMO id).
 
     Returns:
         The merge zone.
 
     Raises:
-        ValueError: No such file, no lane drop, or ``ending_lane`` is not a lane drop.
+        ValueError: No such file, no merge, or ``merge_id`` is not a merge of the network.
     """
-    net_path = Path(net_path)
-    if not net_path.is_file():
-        raise ValueError(f"net {net_path}: no such file")
-    import sumolib  # lazy
-
-    net = sumolib.net.readNet(str(net_path), withInternal=False)
-    drops = [
-        lane
-        for lane in find_lane_drops(net)
-        if lane.getIndex() + 1 < len(lane.getEdge().getLanes())
-        and lane.getEdge().getLanes()[lane.getIndex() + 1].getOutgoing()
-    ]
-    if not drops:
-        raise ValueError(f"net {net_path}: no lane drop (ending lane beside a continuing one)")
-    if ending_lane is None:
-        end = max(drops, key=_heading_x)
+    if merge_id is not None and ending_lane is not None and merge_id != ending_lane:
+        raise ValueError(f"merge_id {merge_id!r} and ending_lane {ending_lane!r}: give one")
+    wanted = merge_id if merge_id is not None else ending_lane
+    net = read_net(net_path)
+    merges = find_merges(net)
+    if not merges:
+        raise ValueError(f"net {net_path}: no merge (no lane ends beside a continuing one, "
+                         "no two lanes join into one)")
+    if wanted is None:
+        m = max(merges, key=lambda m: _heading_x(net.getLane(m.ending_lanes[-1])))
     else:
-        match = [lane for lane in drops if lane.getID() == ending_lane]
+        match = [m for m in merges if m.id == wanted]
         if not match:
-            ids = ", ".join(lane.getID() for lane in drops)
-            raise ValueError(f"ending_lane: {ending_lane!r} is not a lane drop of {net_path} "
-                             f"(lane drops: {ids})")
-        end = match[0]
+            ids = ", ".join(m.id for m in merges)
+            raise ValueError(f"merge: {wanted!r} is not a merge of {net_path} (merges: {ids})")
+        m = match[0]
+    return zone_of(net, m)
 
-    # the ending lane upstream: follow unique predecessors that only lead into it
-    ending = [end]
-    while True:
-        inc = ending[0].getIncoming()
-        if len(inc) != 1 or len(inc[0].getOutgoing()) != 1:
-            break
-        ending.insert(0, inc[0])
-    # target lane: left neighbours, then straight continuation downstream
-    def left_of(lane: Any) -> Any:
-        return lane.getEdge().getLanes()[lane.getIndex() + 1]
 
-    target = [left_of(lane) for lane in ending]
-    while True:
-        outs = target[-1].getOutgoing()
-        if not outs:
-            break
-        nxt = min(outs, key=lambda c: 0 if c.getDirection() == "s" else 1).getToLane()
-        if nxt in target:
-            break
-        target.append(nxt)
-
+def zone_of(net: Any, m: Merge) -> MergeZone:
+    """The :class:`MergeZone` of merge ``m`` of the sumolib network ``net``."""
+    ending = [net.getLane(i) for i in m.ending_lanes]
+    target = [net.getLane(i) for i in m.target_lanes]
+    end = ending[-1]
     reference = smooth_reference(
         _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in target])
     )
@@ -335,7 +370,13 @@ def merge_zone(net_path: str | Path, *, ending_lane: str | None = None) -> Merge
     s_end, _, _ = _project(lane_end[None], reference)
     ending_pts = _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in ending])
     s_e, d_e, _ = _project(ending_pts, reference)
-    offset = float(np.median(-d_e))
+    target_edges = {lane.getEdge() for lane in target}
+    beside = [lane for lane in ending if lane.getEdge() in target_edges]
+    if beside:  # the spacing where the lanes run side by side
+        pts = _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in beside])
+        offset = float(np.median(-m.side * _project(pts, reference)[1]))
+    else:  # the lanes only meet at a junction
+        offset = 0.5 * (float(end.getWidth()) + float(target[0].getWidth()))
     total = float(np.hypot(*np.diff(reference, axis=0).T).sum())
     edges = []
     for lane in ending + target:
@@ -347,14 +388,27 @@ def merge_zone(net_path: str | Path, *, ending_lane: str | None = None) -> Merge
         for edge in edges
         for lane in edge.getLanes()
     )
+    rungs = None
+    start_s = float(s_e[0] - s_end[0])
+    if np.max(-m.side * d_e) > offset + RIBBON_TOL or np.min(-m.side * d_e) < 0.0:
+        ending_line = smooth_reference(ending_pts)
+        length = float(np.hypot(*np.diff(ending_line, axis=0).T).sum())
+        beside_from = -sum(lane.getLength() for lane in beside) if beside else None
+        rungs = ending_rungs(reference, float(s_end[0]), ending_line, offset, m.side,
+                             beside_from=beside_from)
+        start_s = -length
     return MergeZone(
-        ending_lanes=tuple(lane.getID() for lane in ending),
-        target_lanes=tuple(lane.getID() for lane in target),
+        ending_lanes=m.ending_lanes,
+        target_lanes=m.target_lanes,
         lane_end=(float(lane_end[0]), float(lane_end[1])),
         lane_offset=offset,
         reference=reference,
         s0=float(s_end[0]),
         lanes=lanes,
         s_range=(-float(s_end[0]), total - float(s_end[0])),
-        ending_start_s=float(s_e[0] - s_end[0]),
+        ending_start_s=start_s,
+        merge_id=m.id,
+        kind=m.kind,
+        side=m.side,
+        ending_reference=rungs,
     )

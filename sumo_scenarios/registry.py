@@ -11,13 +11,13 @@ from sumo_scenarios.merge_zone import MergeZone, merge_zone
 __all__ = ["SCENARIOS", "Scenario", "get"]
 
 _HERE = Path(__file__).resolve().parent
-SCENARIOS: tuple[str, ...] = ("dr_chn_merging_zs",)
+SCENARIOS: tuple[str, ...] = ("dr_chn_merging_zs", "plain_onramp")
 """Names of the shipped scenarios (sub-folders of this package)."""
 
 
 @functools.lru_cache(maxsize=8)
-def _merge_zone_cached(net: str, ending_lane: str | None) -> MergeZone:
-    return merge_zone(net, ending_lane=ending_lane)
+def _merge_zone_cached(net: str, merge_id: str | None) -> MergeZone:
+    return merge_zone(net, merge_id=merge_id)
 
 
 @dataclass(frozen=True)
@@ -41,9 +41,16 @@ class Scenario:
         if not self.name:
             raise ValueError("Scenario.name: must not be empty")
 
-    def merge_zone(self, *, ending_lane: str | None = None) -> MergeZone:
-        """The forced merge of this scenario's network (cached; see :func:`merge_zone`)."""
-        return _merge_zone_cached(str(self.net), ending_lane)
+    def merge_zone(
+        self, *, merge_id: str | None = None, ending_lane: str | None = None
+    ) -> MergeZone:
+        """A forced merge of this scenario's network (cached; see :func:`merge_zone`).
+
+        ``merge_id`` (or its alias ``ending_lane``) chooses it; default the network's default.
+        """
+        if merge_id is not None and ending_lane is not None and merge_id != ending_lane:
+            raise ValueError(f"merge_id {merge_id!r} and ending_lane {ending_lane!r}: give one")
+        return _merge_zone_cached(str(self.net), merge_id if merge_id is not None else ending_lane)
 
 
 def get(name: str = "dr_chn_merging_zs") -> Scenario:

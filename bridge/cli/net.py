@@ -1,4 +1,4 @@
-"""``qlk-sumo net build|check|run``: Lanelet2 -> SUMO conversion, its check, a headless run."""
+"""``qlk-sumo net build|check|merges|run``: conversion, check, merges of a network, a run."""
 
 from __future__ import annotations
 
@@ -20,6 +20,28 @@ def _build(args: argparse.Namespace) -> int:
     print(f"wrote {res.net} ({res.n_edges} edges, {res.n_lanes} lanes)")
     print(f"plain XML: {', '.join(str(p) for p in res.plain)}")
     print(f"ending lanes: {', '.join(res.ending_lanes) or 'none'}")
+    from sumo_scenarios.merge_zone import list_merges
+
+    merges = list_merges(res.net)
+    print(f"merges: {', '.join(f'{m.id} ({m.kind})' for m in merges) or 'none'}")
+    return 0
+
+
+def _merges(args: argparse.Namespace) -> int:
+    import json
+
+    from sumo_scenarios.merge_zone import list_merges, merge_zone
+
+    merges = list_merges(args.net)
+    if args.json:
+        print(json.dumps([m.to_dict() for m in merges], indent=2))
+        return 0
+    if not merges:
+        print(f"{args.net}: no merges")
+        return 0
+    default = merge_zone(args.net).merge_id
+    for m in merges:
+        print(m.line() + ("  (default)" if m.id == default else ""))
     return 0
 
 
@@ -76,7 +98,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``net`` command group (``net build``, ``net check``)."""
+    """Add the ``net`` command group (``net build``, ``net check``, ``net merges``, ``net run``)."""
     net = subparsers.add_parser("net", help="build and check SUMO networks from Lanelet2 maps")
     sub = net.add_subparsers(dest="net_command", metavar="NET_COMMAND", required=True)
 
@@ -94,6 +116,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--max-width-error", type=float, default=0.1,
                    help="tolerance of lane widths [m] (default 0.1)")
     c.set_defaults(func=_check)
+
+    m = sub.add_parser("merges", help="list the forced merges of a SUMO network")
+    m.add_argument("--net", required=True, help="SUMO .net.xml")
+    m.add_argument("--json", action="store_true", help="print a JSON list of objects")
+    m.set_defaults(func=_merges)
 
     r = sub.add_parser("run", help="headless run of a shipped scenario with background traffic")
     r.add_argument("--scenario", default="dr_chn_merging_zs", help="shipped scenario name")

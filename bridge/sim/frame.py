@@ -135,9 +135,11 @@ class FastFrame:
 def fast_frame(frame: Any) -> Any:
     """A :class:`FastFrame` for a ``MergeZone``; other frames are returned unchanged.
 
-    A zone is anything with ``reference``, ``s0`` and ``lane_offset``.
+    A zone is anything with ``reference``, ``s0`` and ``lane_offset``; a zone whose frame is
+    not the single-line one (``single_line`` false: a ribbon, or the target on the right) is
+    returned unchanged.
     """
-    if isinstance(frame, FastFrame):
+    if isinstance(frame, FastFrame) or not getattr(frame, "single_line", True):
         return frame
     if all(hasattr(frame, a) for a in ("reference", "s0", "lane_offset")):
         return FastFrame(frame.reference, frame.s0, frame.lane_offset, zone=frame)

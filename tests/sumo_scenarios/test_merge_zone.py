@@ -96,7 +96,7 @@ def test_synthetic_lane_drop(lane_drop_map: Path, tmp_path: Path) -> None:
     s, lat, lid = z.to_merge_frame(X0 + 50.0, y)
     assert s == pytest.approx(-50.0, abs=0.2) and lat == pytest.approx(0.0, abs=0.1)
     assert lid == "e100_101_0"
-    with pytest.raises(ValueError, match="not a lane drop"):
+    with pytest.raises(ValueError, match="not a merge of"):
         merge_zone(res.net, ending_lane="e102_0")
     with pytest.raises(ValueError, match="no such file"):
         merge_zone(tmp_path / "missing.net.xml")
