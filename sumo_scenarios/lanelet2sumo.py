@@ -7,7 +7,13 @@ Algorithm (generic, for any one-way Lanelet2 map such as the INTERACTION dataset
    right to left (SUMO index 0 = rightmost). Edge id: ``e<right id>_<...>_<left id>``.
 2. Lane shape = the lanelet's centre line as computed by lanelet2 (points inserted about 1 m
    apart); lane width = the mean distance between the left and right bound resampled at equal
-   arc-length fractions.
+   arc-length fractions. A SUMO lane has one width, so a lanelet that narrows or widens along
+   its length gets its mean width. Where the bounds are curved and unevenly sampled, equal
+   fractions pair points that do not face each other and that mean is too large; when it
+   differs from the arc-length mean of the true width (distance to the left bound plus
+   distance to the right bound along lanelet2's centre line,
+   :func:`~sumo_scenarios.lanelet_map.mean_width`, the width ``net check`` compares) by more
+   than :data:`WIDTH_AGREE`, the lane gets the latter (the build note lists these lanelets).
 3. Successors (both bounds continue) become connections; the end of an edge and the starts of
    the edges its lanes continue into form one SUMO node. A lane with no successor inside the map
    ends: it gets no outgoing connection (a lane drop when its neighbours continue).
@@ -32,6 +38,7 @@ from sumo_scenarios.lanelet_map import (
     is_left_neighbour,
     is_successor,
     load_lanelets,
+    mean_width,
     resample_bounds,
 )
 from sumo_scenarios.plainxml import (
@@ -46,6 +53,7 @@ from sumo_scenarios.plainxml import (
 
 __all__ = [
     "NETCONVERT_OPTIONS",
+    "WIDTH_AGREE",
     "BuildResult",
     "build_network",
     "build_plain_network",
@@ -70,6 +78,18 @@ A junction radius of 0 and no corner smoothing keep netconvert from cutting the 
 lanelet lanes back at every junction: with the defaults (radius 4 m) lanes lose up to 3 m
 at each end and the centre lines of tapering lanes move up to 0.3 m.
 """
+
+
+WIDTH_AGREE = 0.08  # [m] equal-fraction mean trusted within this of the true mean (check: 0.1)
+
+
+def lane_width(ll: LaneletGeom) -> tuple[float, bool]:
+    """SUMO width [m] of a lanelet's lane (module docstring) and whether it is the true mean."""
+    _, width = resample_bounds(ll.left, ll.right)
+    paired, true = float(np.mean(width)), mean_width(ll)
+    if abs(paired - true) > WIDTH_AGREE:
+        return true, True
+    return paired, False
 
 
 def netconvert_binary() -> str:
@@ -219,13 +239,13 @@ def build_plain_network(
     for gi, group in enumerate(groups):
         lanes = []
         for li, ll in enumerate(group):
-            _, width = resample_bounds(ll.left, ll.right)
+            width, _ = lane_width(ll)
             center = densify(ll.centerline_l2)
             lanes.append(
                 PlainLane(
                     index=li,
                     shape=tuple((float(x), float(y)) for x, y in center),
-                    width=float(np.mean(width)),
+                    width=width,
                     speed=ll.speed,
                     change_left=li == len(group) - 1 or ll.left_dashed,
                     change_right=li == 0 or ll.right_dashed,
@@ -327,6 +347,7 @@ def build_network(
         if (e.id, lane.index) not in has_out and any((e.id, k) in has_out
                                                       for k in range(len(e.lanes)))
     )
+    true_width = [str(ll.id) for ll in lanelets if lane_width(ll)[1]]
     note = out_dir / f"{name}.build.md"
     call = command or f"sumo_scenarios.build_network({map_path.name!r}, out, name={name!r})"
     warnings = [ln for ln in proc.stderr.splitlines() if ln.strip()]
@@ -346,6 +367,8 @@ def build_network(
                 f"- {len(plain.edges)} edges, {sum(len(e.lanes) for e in plain.edges)} lanes, "
                 f"{len(plain.nodes)} nodes, {len(plain.connections)} connections",
                 f"- ending lanes (lane drops): {', '.join(ending) or 'none'}",
+                "- lanelets whose lane width is the true mean width (equal-fraction pairing "
+                f"off by more than {WIDTH_AGREE} m): {', '.join(true_width) or 'none'}",
                 f"- netconvert warnings: {len(warnings)}",
                 *[f"  - `{w}`" for w in warnings[:20]],
                 "",

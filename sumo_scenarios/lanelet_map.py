@@ -26,7 +26,9 @@ __all__ = [
     "JOIN_TOL",
     "LaneletGeom",
     "load_lanelets",
+    "mean_width",
     "resample_bounds",
+    "width_profile",
 ]
 
 JOIN_TOL = 0.05  # [m] end points closer than this are the same point
@@ -100,6 +102,36 @@ def resample_bounds(
     frac = np.linspace(0.0, 1.0, n)
     lft, rgt = _resample(left, frac), _resample(right, frac)
     return 0.5 * (lft + rgt), np.hypot(*(lft - rgt).T)
+
+
+def _polyline_distance(p: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Distances [m] of points ``p[k] = (x, y)`` to polyline ``line`` (n, 2); shape (k,)."""
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    ap = p[:, None, :] - a[None]
+    t = np.clip(np.einsum("kmj,mj->km", ap, ab) / np.maximum((ab**2).sum(1), 1e-12), 0.0, 1.0)
+    foot = a[None] + t[..., None] * ab[None]
+    return np.asarray(np.min(np.hypot(*(p[:, None, :] - foot).transpose(2, 0, 1)), axis=1))
+
+
+def width_profile(g: LaneletGeom) -> tuple[np.ndarray, np.ndarray]:
+    """The lanelet's width along lanelet2's centre line.
+
+    Returns:
+        ``s[i]`` arc length of centre-line point ``i`` [m] and ``w[i]`` the distance from it
+        to the left bound plus the distance to the right bound [m], both shape (n,).
+    """
+    c = g.centerline_l2
+    w = _polyline_distance(c, g.left) + _polyline_distance(c, g.right)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(c, axis=0).T))])
+    return s, w
+
+
+def mean_width(g: LaneletGeom) -> float:
+    """Arc-length average [m] of :func:`width_profile` (the width ``net check`` compares)."""
+    s, w = width_profile(g)
+    ds = np.diff(s)
+    return float(np.sum(0.5 * (w[1:] + w[:-1]) * ds) / max(float(ds.sum()), 1e-12))
 
 
 def _speed_of(ll: object) -> float:

@@ -11,6 +11,10 @@ Checks (each lanelet is found through the ``lanelet`` param of its SUMO lane):
 - every lanelet without a successor in the map has a SUMO lane without outgoing connection,
   and every lanelet with one has a connection;
 - counts of (normal) edges and lanes, and the lane drops (ending lanes beside continuing ones).
+
+Every failure names the lanelet, its SUMO lane and the place: the worst centre-line point
+(x, y and its distance along the lanelet), the lanelet's extent and its width range for a
+width failure, the lanelet's end for a connection failure.
 """
 
 from __future__ import annotations
@@ -21,7 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from sumo_scenarios.lanelet_map import LaneletGeom, is_successor, load_lanelets
+from sumo_scenarios.lanelet_map import (
+    is_successor,
+    load_lanelets,
+    mean_width,
+    width_profile,
+)
 
 __all__ = ["LaneletCheck", "NetCheck", "check_net", "lateral_distance", "polyline_distance"]
 
@@ -50,13 +59,6 @@ def lateral_distance(p: np.ndarray, line: np.ndarray) -> float:
     return d
 
 
-def _mean_width(g: LaneletGeom) -> float:
-    c = g.centerline_l2
-    w = np.array([polyline_distance(p, g.left) + polyline_distance(p, g.right) for p in c])
-    ds = np.hypot(*np.diff(c, axis=0).T)
-    return float(np.sum(0.5 * (w[1:] + w[:-1]) * ds) / max(ds.sum(), 1e-12))
-
-
 @dataclass(frozen=True)
 class LaneletCheck:
     """Result for one lanelet."""
@@ -75,6 +77,17 @@ class LaneletCheck:
     """Whether the lanelet has no successor in the map."""
     has_outgoing: bool
     """Whether the SUMO lane has an outgoing connection."""
+    worst: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """``(x, y, s)`` of the centre-line point farthest from the SUMO lane: map x/y [m] and
+    its distance along the lanelet [m]."""
+    start: tuple[float, float] = (0.0, 0.0)
+    """First point ``(x, y)`` of the lanelet's centre line [m]."""
+    end: tuple[float, float] = (0.0, 0.0)
+    """Last point ``(x, y)`` of the lanelet's centre line [m]."""
+    width_range: tuple[float, float] = (0.0, 0.0)
+    """Smallest and largest width along the lanelet [m] (it narrows or widens in between)."""
+    length: float = 0.0
+    """Length of the lanelet's centre line [m]."""
 
 
 @dataclass(frozen=True)
@@ -99,18 +112,26 @@ class NetCheck:
         """Human-readable failures; empty when the network passes."""
         out = []
         for c in self.lanelets:
+            extent = (f"from ({c.start[0]:.2f}, {c.start[1]:.2f}) to ({c.end[0]:.2f}, "
+                      f"{c.end[1]:.2f})")
             if not c.lane:
-                out.append(f"lanelet {c.lanelet}: no SUMO lane carries it")
+                out.append(f"lanelet {c.lanelet}: no SUMO lane carries it ({extent})")
                 continue
             if c.max_lateral > self.max_lateral:
+                x, y, at = c.worst
                 out.append(f"lanelet {c.lanelet} ({c.lane}): centre line {c.max_lateral:.3f} m "
-                           f"off the SUMO lane (> {self.max_lateral} m)")
+                           f"off the SUMO lane (> {self.max_lateral} m) at ({x:.2f}, {y:.2f}), "
+                           f"{at:.1f} m along the lanelet")
             if abs(c.map_width - c.sumo_width) > self.max_width_error:
+                lo, hi = c.width_range
                 out.append(f"lanelet {c.lanelet} ({c.lane}): width {c.sumo_width:.2f} m in SUMO, "
-                           f"{c.map_width:.2f} m in the map")
+                           f"{c.map_width:.2f} m in the map (mean over its {c.length:.1f} m "
+                           f"{extent}; {lo:.2f} to {hi:.2f} m along it; tolerance "
+                           f"{self.max_width_error} m)")
             if c.ends_in_map == c.has_outgoing:
                 what = "ends in the map but has" if c.ends_in_map else "continues but has no"
-                out.append(f"lanelet {c.lanelet} ({c.lane}): {what} outgoing connection")
+                out.append(f"lanelet {c.lanelet} ({c.lane}): {what} outgoing connection (its end "
+                           f"({c.end[0]:.2f}, {c.end[1]:.2f}))")
         return tuple(out)
 
     @property
@@ -179,20 +200,29 @@ def check_net(
     for g in lanelets:
         ends = not any(is_successor(g, b) for b in lanelets if b.id != g.id)
         lane = by_lanelet.get(g.id)
+        c = g.centerline_l2
+        s_along, widths = width_profile(g)
+        place = dict(start=(float(c[0, 0]), float(c[0, 1])), end=(float(c[-1, 0]),
+                     float(c[-1, 1])), width_range=(float(widths.min()), float(widths.max())),
+                     length=float(s_along[-1]))  # fmt: skip
         if lane is None:
-            results.append(LaneletCheck(g.id, "", float("inf"), _mean_width(g), 0.0, ends, False))
+            results.append(LaneletCheck(g.id, "", float("inf"), mean_width(g), 0.0, ends, False,
+                                        **place))  # type: ignore[arg-type]
             continue
         shape = np.asarray(lane.getShape(), dtype=float)
-        lat = max(lateral_distance(p, shape) for p in g.centerline_l2)
+        lats = [lateral_distance(p, shape) for p in c]
+        k = int(np.argmax(lats))
         results.append(
             LaneletCheck(
                 lanelet=g.id,
                 lane=lane.getID(),
-                max_lateral=lat,
-                map_width=_mean_width(g),
+                max_lateral=float(lats[k]),
+                map_width=mean_width(g),
                 sumo_width=float(lane.getWidth()),
                 ends_in_map=ends,
                 has_outgoing=bool(lane.getOutgoing()),
+                worst=(float(c[k, 0]), float(c[k, 1]), float(s_along[k])),
+                **place,  # type: ignore[arg-type]
             )
         )
     return NetCheck(
