@@ -1,4 +1,8 @@
-"""Background demand, vehicle types, ``.sumocfg`` and SUMO command lines for DR_CHN_Merging_ZS.
+"""Background demand, vehicle types, ``.sumocfg`` and SUMO command lines of the shipped scenarios.
+
+DR_CHN_Merging_ZS (:func:`write_routes`) and ``plain_onramp`` (:data:`ONRAMP_ROUTES`,
+:func:`onramp_streams`); :func:`scenario_streams` and :func:`write_demand` serve any shipped
+scenario by name.
 
 Streams (edge ids come from the converter: ``e<lanelet ids right to left>``):
 
@@ -36,12 +40,16 @@ from sumo_scenarios.registry import Scenario
 __all__ = [
     "CONTROLLED_VTYPE",
     "HUMAN_VTYPE",
+    "ONRAMP_ROUTES",
     "ROUTES",
     "SUMO_OPTIONS",
     "Stream",
+    "onramp_streams",
+    "scenario_streams",
     "streams",
     "sumo_args",
     "sumo_binary",
+    "write_demand",
     "write_routes",
     "write_scenario_files",
     "write_sumocfg",
@@ -71,6 +79,12 @@ ROUTES: dict[str, tuple[str, ...]] = {
 }
 """Routes of the shipped network (edge ids), one per carriageway entry."""
 
+ONRAMP_ROUTES: dict[str, tuple[str, ...]] = {
+    "main": ("main", "accel", "down"),
+    "ramp": ("ramp", "accel", "down"),
+}
+"""Routes of the ``plain_onramp`` network (``sumo_scenarios.plain_onramp``)."""
+
 SUMO_OPTIONS: tuple[tuple[str, str], ...] = (
     ("step-length", f"{STEP}"),
     ("lateral-resolution", f"{LATERAL_RESOLUTION}"),
@@ -87,14 +101,14 @@ class Stream:
     name: str
     """Vehicle id prefix."""
     route: str
-    """Route id (key of :data:`ROUTES`)."""
+    """Route id (key of :data:`ROUTES` or :data:`ONRAMP_ROUTES`)."""
     lanes: tuple[int, ...]
     """Depart lane indices on the first edge; the rate is split equally among them."""
     rate: float
     """Flow [veh/h] of the whole stream."""
 
     def __post_init__(self) -> None:
-        if self.route not in ROUTES:
+        if self.route not in ROUTES and self.route not in ONRAMP_ROUTES:
             raise ValueError(f"Stream {self.name}.route: unknown route {self.route!r}")
         if not self.lanes:
             raise ValueError(f"Stream {self.name}.lanes: at least one lane")
@@ -136,6 +150,95 @@ def _departures(
     return out
 
 
+def onramp_streams(
+    *, rate_main_veh_per_h: float = 1400.0, rate_ramp_veh_per_h: float = 700.0
+) -> tuple[Stream, ...]:
+    """The two demand streams of ``plain_onramp``: the main road's two lanes, and the ramp."""
+    return (
+        Stream("main", "main", (0, 1), rate_main_veh_per_h),
+        Stream("ramp", "ramp", (0,), rate_ramp_veh_per_h),
+    )
+
+
+def scenario_streams(
+    name: str, rates: dict[str, float] | None = None
+) -> tuple[dict[str, tuple[str, ...]], tuple[Stream, ...]]:
+    """Routes and demand streams of a shipped scenario, stream rates overridden by ``rates``.
+
+    Args:
+        name: Scenario name (``dr_chn_merging_zs`` or ``plain_onramp``).
+        rates: ``{stream name: veh/h}``; unnamed streams keep their defaults.
+
+    Raises:
+        ValueError: Unknown scenario or stream name.
+    """
+    tables = {"dr_chn_merging_zs": (ROUTES, streams()), "plain_onramp": (ONRAMP_ROUTES,
+                                                                         onramp_streams())}
+    if name not in tables:
+        raise ValueError(f"scenario: no demand for {name!r}; known: {', '.join(tables)}")
+    routes, base = tables[name]
+    rates = dict(rates or {})
+    unknown = sorted(set(rates) - {st.name for st in base})
+    if unknown:
+        raise ValueError(f"rate: scenario {name} has no stream {unknown[0]!r} (streams: "
+                         f"{', '.join(st.name for st in base)})")
+    out = tuple(Stream(st.name, st.route, st.lanes, float(rates.get(st.name, st.rate)))
+                for st in base)
+    return routes, out
+
+
+def write_demand(
+    path: str | Path,
+    routes: dict[str, tuple[str, ...]],
+    stream_list: Sequence[Stream],
+    *,
+    end_s: float = 1800.0,
+    min_headway_s: float = 1.5,
+    seed: int | np.random.Generator = 0,
+) -> int:
+    """Write demand streams as a SUMO route file (Poisson departures, module docstring).
+
+    Args:
+        path: Output ``.rou.xml``.
+        routes: Route id -> edge ids.
+        stream_list: The streams (their routes must be keys of ``routes``).
+        end_s: Last departure before this time [s].
+        min_headway_s: Minimum headway between departures in one lane [s].
+        seed: Seed or generator of the departure times.
+
+    Returns:
+        Number of vehicles written.
+    """
+    if not end_s > 0:
+        raise ValueError(f"end_s: must be > 0 [s], got {end_s}")
+    if not min_headway_s > 0:
+        raise ValueError(f"min_headway_s: must be > 0 [s], got {min_headway_s}")
+    for st in stream_list:
+        if st.route not in routes:
+            raise ValueError(f"Stream {st.name}.route: unknown route {st.route!r}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    vehicles: list[tuple[float, str, str, int]] = []
+    for st in stream_list:
+        for lane in st.lanes:
+            for t in _departures(rng, st.rate / len(st.lanes), end_s, min_headway_s):
+                vehicles.append((t, st.name, st.route, lane))
+    vehicles.sort(key=lambda v: (v[0], v[1], v[3]))
+    counters: dict[str, int] = {}
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>"]
+    for rid, edges in routes.items():
+        lines.append(f'    <route id="{rid}" edges="{" ".join(edges)}"/>')
+    for t, name, route, lane in vehicles:
+        k = counters.get(name, 0)
+        counters[name] = k + 1
+        lines.append(
+            f'    <vehicle id="{name}.{k}" type="{HUMAN_VTYPE}" route="{route}" depart="{t:.1f}" '
+            f'departLane="{lane}" departSpeed="max" departPos="base"/>'
+        )
+    lines.append("</routes>")
+    write_atomic(Path(path), "\n".join(lines) + "\n")
+    return len(vehicles)
+
+
 def write_routes(
     path: str | Path,
     *,
@@ -162,36 +265,14 @@ def write_routes(
     Returns:
         Number of vehicles written.
     """
-    if not end_s > 0:
-        raise ValueError(f"end_s: must be > 0 [s], got {end_s}")
-    if not min_headway_s > 0:
-        raise ValueError(f"min_headway_s: must be > 0 [s], got {min_headway_s}")
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    vehicles: list[tuple[float, str, str, int]] = []
-    for st in streams(
-        rate_east_ending_veh_per_h=rate_east_ending_veh_per_h,
-        rate_east_main_veh_per_h=rate_east_main_veh_per_h,
-        rate_west_main_veh_per_h=rate_west_main_veh_per_h,
-        rate_west_ramp_veh_per_h=rate_west_ramp_veh_per_h,
-    ):
-        for lane in st.lanes:
-            for t in _departures(rng, st.rate / len(st.lanes), end_s, min_headway_s):
-                vehicles.append((t, st.name, st.route, lane))
-    vehicles.sort(key=lambda v: (v[0], v[1], v[3]))
-    counters: dict[str, int] = {}
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>"]
-    for rid, edges in ROUTES.items():
-        lines.append(f'    <route id="{rid}" edges="{" ".join(edges)}"/>')
-    for t, name, route, lane in vehicles:
-        k = counters.get(name, 0)
-        counters[name] = k + 1
-        lines.append(
-            f'    <vehicle id="{name}.{k}" type="{HUMAN_VTYPE}" route="{route}" depart="{t:.1f}" '
-            f'departLane="{lane}" departSpeed="max" departPos="base"/>'
-        )
-    lines.append("</routes>")
-    write_atomic(Path(path), "\n".join(lines) + "\n")
-    return len(vehicles)
+    return write_demand(
+        path, ROUTES,
+        streams(rate_east_ending_veh_per_h=rate_east_ending_veh_per_h,
+                rate_east_main_veh_per_h=rate_east_main_veh_per_h,
+                rate_west_main_veh_per_h=rate_west_main_veh_per_h,
+                rate_west_ramp_veh_per_h=rate_west_ramp_veh_per_h),
+        end_s=end_s, min_headway_s=min_headway_s, seed=seed,
+    )  # fmt: skip
 
 
 def write_vtypes(path: str | Path) -> None:

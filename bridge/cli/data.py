@@ -41,6 +41,8 @@ _RECORD_OPTIONS = (
     ("rate_main", "--rate-main"),
     ("rate_west", "--rate-west"),
     ("rate_ramp", "--rate-ramp"),
+    ("rate", "--rate"),
+    ("merge", "--merge"),
 )
 _EXTRACT_OPTIONS = (
     ("tracks", "--tracks"),
@@ -51,6 +53,7 @@ _EXTRACT_OPTIONS = (
     ("n_test", "--n-test"),
     ("merge_config", "--merge-config"),
     ("ending_lane", "--ending-lane"),
+    ("merge", "--merge"),
     ("max_gap", "--max-gap"),
     ("contact_gap", "--contact-gap"),
     ("window", "--window"),
@@ -70,11 +73,17 @@ def _command(name: str, args: argparse.Namespace, options: tuple[tuple[str, str]
             continue
         if attr.startswith("driver_") and getattr(args, "drivers", None) is None:
             continue
-        parts += (
-            [flag]
-            if value is True
-            else [flag, shlex.quote(f"{value:g}" if isinstance(value, float) else str(value))]
-        )
+        if isinstance(value, list):
+            for v in value:
+                parts += [flag, shlex.quote(str(v))]
+            continue
+        text = f"{value:g}" if isinstance(value, float) else str(value)
+        if value is True:
+            parts.append(flag)
+        elif text.startswith("-") and not isinstance(value, int | float):
+            parts.append(shlex.quote(f"{flag}={text}"))  # argparse would take it for an option
+        else:
+            parts += [flag, shlex.quote(text)]
     return " ".join(parts)
 
 
@@ -85,7 +94,7 @@ def _record(args: argparse.Namespace) -> int:
     from bridge.data.record import write_tracks as write
     from bridge.sim.connection import open_sumo
     from qlk.atomic import write_atomic
-    from sumo_scenarios.demand import HUMAN_VTYPE, STEP, sumo_args, write_routes
+    from sumo_scenarios.demand import HUMAN_VTYPE, STEP, scenario_streams, sumo_args, write_demand
     from sumo_scenarios.registry import get
 
     if args.seed < 0:
@@ -97,19 +106,17 @@ def _record(args: argparse.Namespace) -> int:
     if args.region not in (None, "all", "merge"):
         region = Region.parse(args.region)
     scenario = get(args.scenario)
+    zone = scenario.merge_zone(merge_id=args.merge)
+    rates = _rates(args)
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="qlk-record-") as tmp:
         routes = Path(tmp) / "routes.rou.xml"  # seeded demand, regenerated from --seed
-        n_routes = write_routes(
-            routes,
-            rate_east_ending_veh_per_h=args.rate_ending,
-            rate_east_main_veh_per_h=args.rate_main,
-            rate_west_main_veh_per_h=args.rate_west,
-            rate_west_ramp_veh_per_h=args.rate_ramp,
-            end_s=args.warmup + args.duration + 60.0,
+        route_table, stream_list = scenario_streams(scenario.name, rates)
+        n_routes = write_demand(
+            routes, route_table, stream_list, end_s=args.warmup + args.duration + 60.0,
             seed=np.random.default_rng(args.seed),
-        )
+        )  # fmt: skip
         extra = ["--route-files", str(routes.resolve()), "--no-warnings", "true"]
         if abs(step - STEP) > 1e-12:
             extra += ["--step-length", f"{step:g}"]
@@ -154,7 +161,7 @@ def _record(args: argparse.Namespace) -> int:
 
                 samples, pairs, step_rows = record_with_drivers(
                     conn,
-                    scenario.merge_zone(),
+                    zone,
                     driver_model,
                     levels=levels,
                     duration=args.duration,
@@ -164,7 +171,7 @@ def _record(args: argparse.Namespace) -> int:
                 )
     tracks = samples_to_tracks(samples, region=region)
     if args.region == "merge":
-        tracks = tracks[merge_region_mask(tracks, scenario.merge_zone())].reset_index(drop=True)
+        tracks = tracks[merge_region_mask(tracks, zone)].reset_index(drop=True)
     name = TRACK_FILE + (".gz" if args.gzip else "")
     path = write(tracks, out_dir / name)
     info = {
@@ -178,12 +185,8 @@ def _record(args: argparse.Namespace) -> int:
         "region": args.region or "all",
         "vtype_max_speed_m_per_s": args.vtype_max_speed or None,
         "lc_strategic": lc_strategic,
-        "rates_veh_per_h": {
-            "east_ending": args.rate_ending,
-            "east_main": args.rate_main,
-            "west_main": args.rate_west,
-            "west_ramp": args.rate_ramp,
-        },
+        "rates_veh_per_h": _rate_table(scenario.name, stream_list),
+        "merge": zone.merge_id,
         "vehicles_in_routes": n_routes,
         "rows": len(tracks),
         "tracks": int(tracks["track_id"].nunique()) if len(tracks) else 0,
@@ -223,6 +226,55 @@ def _record(args: argparse.Namespace) -> int:
         f"{info['sumo_collisions']} SUMO collision events) -> {path}"
     )
     return 0
+
+
+_DR_RATES = (  # DR_CHN_Merging_ZS's own flags: (attribute, stream, recording.json key)
+    ("rate_ending", "east_end", "east_ending"),
+    ("rate_main", "east_main", "east_main"),
+    ("rate_west", "west_main", "west_main"),
+    ("rate_ramp", "west_ramp", "west_ramp"),
+)
+_ONRAMP_RATES = (("rate_main", "main", "main"), ("rate_ramp", "ramp", "ramp"))
+
+
+def _rates(args: argparse.Namespace) -> dict[str, float]:
+    """Stream rates [veh/h] from the flags (``--rate NAME=V`` and the scenario's own flags)."""
+    own = {"dr_chn_merging_zs": _DR_RATES, "plain_onramp": _ONRAMP_RATES}.get(args.scenario, ())
+    out: dict[str, float] = {}
+    for attr, stream, _ in own:
+        if getattr(args, attr) is not None:
+            out[stream] = float(getattr(args, attr))
+    for attr, flag in (("rate_ending", "--rate-ending"), ("rate_main", "--rate-main"),
+                       ("rate_west", "--rate-west"), ("rate_ramp", "--rate-ramp")):
+        if getattr(args, attr) is not None and attr not in {a for a, _, _ in own}:
+            raise ValueError(f"{flag}: scenario {args.scenario} has no such stream "
+                             "(use --rate NAME=VEH_PER_H)")
+    for item in args.rate or ():
+        name, sep, value = item.partition("=")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name:
+            raise ValueError(f"--rate: expected NAME=VEH_PER_H, got {item!r}")
+    for name, v in out.items():
+        if not v >= 0:
+            raise ValueError(f"--rate: {name}: expected a rate >= 0 [veh/h], got {v:g}")
+    # spell the scenario's own rate flags out in the recorded command (as given or default)
+    from sumo_scenarios.demand import scenario_streams
+
+    defaults = {st.name: st.rate for st in scenario_streams(args.scenario)[1]}
+    for attr, stream, _ in own:
+        if getattr(args, attr) is None:
+            setattr(args, attr, out.get(stream, defaults[stream]))
+    return out
+
+
+def _rate_table(scenario: str, stream_list: Any) -> dict[str, float]:
+    """``recording.json``'s rates [veh/h] (DR_CHN_Merging_ZS keeps its historical keys)."""
+    keys = {stream: key for _, stream, key in _DR_RATES} if scenario == "dr_chn_merging_zs" \
+        else {}
+    return {keys.get(st.name, st.name): float(st.rate) for st in stream_list}
 
 
 def _levels(text: str) -> tuple[int, int]:
@@ -291,7 +343,7 @@ def _extract(args: argparse.Namespace) -> int:
     print(track_report.summary())
     if track_report.rows_used == 0:
         raise ValueError(f"--tracks: no usable track rows in {args.tracks}")
-    zone = merge_zone(args.net, ending_lane=args.ending_lane)
+    zone = merge_zone(args.net, merge_id=args.merge, ending_lane=args.ending_lane)
     pairing = pairing_for_grid(
         cfg,
         max_gap=args.max_gap,
@@ -329,6 +381,8 @@ def _extract(args: argparse.Namespace) -> int:
         "rows_used": track_report.rows_used,
         "net": str(args.net),
         "ending_lane": zone.ending_lanes[-1],
+        "merge": zone.merge_id,
+        "merge_kind": zone.kind,
         "seed": args.seed,
     }
     paths: tuple[Path, ...] = write_extraction(
@@ -411,23 +465,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument(
         "--rate-ending",
         type=float,
-        default=1000.0,
-        help="eastbound demand starting in the ending lane [veh/h] (default 1000)",
+        default=None,
+        help="dr_chn_merging_zs: eastbound demand starting in the ending lane [veh/h] "
+        "(default 1000)",
     )
     r.add_argument(
         "--rate-main",
         type=float,
-        default=1600.0,
-        help="eastbound through-lane demand [veh/h] (default 1600)",
+        default=None,
+        help="dr_chn_merging_zs: eastbound through-lane demand (default 1600); plain_onramp: "
+        "main road (default 1400) [veh/h]",
     )
     r.add_argument(
         "--rate-west",
         type=float,
-        default=1800.0,
-        help="westbound mainline demand [veh/h] (default 1800)",
+        default=None,
+        help="dr_chn_merging_zs: westbound mainline demand [veh/h] (default 1800)",
     )
     r.add_argument(
-        "--rate-ramp", type=float, default=600.0, help="westbound ramp demand [veh/h] (default 600)"
+        "--rate-ramp", type=float, default=None,
+        help="dr_chn_merging_zs: westbound ramp demand (default 600); plain_onramp: ramp "
+        "(default 700) [veh/h]",
+    )
+    r.add_argument(
+        "--rate", action="append", default=None, metavar="STREAM=VEH_PER_H",
+        help="rate of one demand stream of the scenario by name (repeatable)",
+    )
+    r.add_argument(
+        "--merge", default=None, metavar="ID",
+        help="merge of the network (qlk-sumo net merges) for --region merge and --drivers "
+        "(default: the network's default merge)",
     )
     r.set_defaults(func=owns("out_dir")(_record))
 
@@ -462,7 +529,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="JSON object of MergeConfig fields (default: the game's defaults)",
     )
-    e.add_argument("--ending-lane", default=None, help="SUMO id of the ending lane")
+    e.add_argument("--merge", default=None, metavar="ID",
+                   help="merge of the network (qlk-sumo net merges; default: its default merge)")
+    e.add_argument("--ending-lane", default=None, help="the same as --merge (older name)")
     e.add_argument(
         "--max-gap",
         type=float,

@@ -42,6 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--scenario", default="dr_chn_merging_zs")
     p.add_argument("--net", type=Path, help="SUMO network instead of the scenario's")
     p.add_argument("--routes", type=Path, help="SUMO routes (with --net)")
+    p.add_argument("--merge", default=None, metavar="ID",
+                   help="merge whose pairs are driven (qlk-sumo net merges; default: the "
+                   "network's default merge)")
     p.add_argument("--duration", type=float, default=600.0, help="live mode: time [s]")
     p.add_argument("--warmup", type=float, default=60.0, help="replay: time before pair 1 [s]")
     p.add_argument("--replay-clearance", type=float, default=1.0, metavar="SECONDS",
@@ -93,6 +96,7 @@ def _simulate(args: argparse.Namespace) -> int:
         net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
         run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,
         safety=args.safety == "on", drivers=args.drivers,
+        merge=args.merge,
     )  # fmt: skip
     _check_target(args.out, force=args.force)
     with own_output(args.out):

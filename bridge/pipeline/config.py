@@ -200,6 +200,9 @@ class ScenarioConfig(_Section):
     (``qlk-sumo record``, merge region)."""
     record_seed: int = _f("nonneg_int", 0)
     """Seed of that recording (SUMO and demand)."""
+    merge: str = _f("str", "")
+    """Id of the merge the demonstrations come from and the learned drivers take over
+    (``qlk-sumo net merges``); ``""`` = the network's default merge."""
 
 
 @dataclass(frozen=True)

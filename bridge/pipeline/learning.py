@@ -50,7 +50,7 @@ def extract_stage(ctx: Context, out: Path) -> None:
     if track_report.rows_used == 0:
         raise ValueError(f"{tracks_dir}: no usable track rows")
     scenario = get(cfg.scenario.names[0])
-    zone = scenario.merge_zone()
+    zone = scenario.merge_zone(merge_id=cfg.scenario.merge or None)
     mc = MergeConfig(**cfg.grid.merge_kwargs())
     mg = make_merge_game(mc)
     pairing = pairing_for_grid(mc)
@@ -72,7 +72,7 @@ def extract_stage(ctx: Context, out: Path) -> None:
     ctx.log(report.summary())
     write_extraction(interactions, report, out, grid=mg.grid, pairing=pairing, provenance={
         "stage": "extract", "tracks": [str(p) for p in track_report.files_used],
-        "rows_used": track_report.rows_used, "net": str(scenario.net),
+        "rows_used": track_report.rows_used, "net": str(scenario.net), "merge": zone.merge_id,
         "split_seed": cfg.data.split_seed,
     })
     if controlled is not None:

@@ -121,7 +121,10 @@ def _recording_inputs(ctx: Context) -> list[Path]:
 
 
 def _recording_settings(ctx: Context) -> dict[str, Any]:
-    out = {"scenario": ctx.config.section("scenario")}
+    scenario = ctx.config.section("scenario")
+    if not scenario.get("merge"):  # no merge chosen: older manifests stay valid
+        scenario.pop("merge", None)
+    out = {"scenario": scenario}
     if ctx.config.drivers.enabled:  # the known drivers' recordings depend on these too
         out.update(drivers=ctx.config.section("drivers"), grid=ctx.config.section("grid"))
     return out
@@ -147,7 +150,8 @@ def _recording_run(ctx: Context, out: Path) -> None:
         # libsumo's one simulation per process stays out of this one
         cmd = [sys.executable, "-m", "bridge.cli", "record", "--scenario", sc.names[0],
                "--duration", f"{sc.record_duration:g}", "--seed", str(sc.record_seed),
-               "--out", str(dst), "--region", "merge"]
+               "--out", str(dst), "--region", "merge",
+               *(["--merge", sc.merge] if sc.merge else [])]
         code = subprocess.run(cmd, check=False).returncode
         if code != 0:
             raise StageFailed(f"recording: qlk-sumo record failed with exit code {code} "
@@ -198,6 +202,11 @@ def _dirs(*names: str) -> Callable[[Context], list[Path]]:
     return lambda ctx: [ctx.stage_dir(n) for n in names]
 
 
+def _merge(ctx: Context) -> dict[str, Any]:
+    """The chosen merge, when one is chosen (older manifests stay valid without)."""
+    return {"merge": ctx.config.scenario.merge} if ctx.config.scenario.merge else {}
+
+
 def _sections(*names: str) -> Callable[[Context], dict[str, Any]]:
     return lambda ctx: {n: ctx.config.section(n) for n in names}
 
@@ -207,13 +216,15 @@ _ALL: dict[str, _Stage] = {
         _Stage("network", _network_inputs, lambda c: {"names": list(c.config.scenario.names)},
                _network_run),
         _Stage("recording", _recording_inputs, _recording_settings, _recording_run),
-        _Stage("extract", _dirs("recording", "network"), _sections("data", "grid"), _extract_run),
+        _Stage("extract", _dirs("recording", "network"),
+               lambda c: {**_sections("data", "grid")(c), **_merge(c)},
+               _extract_run),
         _Stage("learn", _dirs("extract"), _sections("grid", "learner"), _learn_run),
         _Stage("simulate", lambda c: _dirs("learn", "extract", "network")(c) + (
                    [c.stage_dir("recording")] if c.config.drivers.enabled else []),
                lambda c: {"simulation": c.config.section("simulation"),
                           "grid": c.config.section("grid"),
-                          "scenarios": list(c.config.scenario.names)},
+                          "scenarios": list(c.config.scenario.names), **_merge(c)},
                _simulate_run, atomic=False),
         _Stage("analyse", _dirs("simulate", "extract", "learn"),
                lambda c: _sections("report", "grid")(c) | (

@@ -181,6 +181,9 @@ class SimulationJob:
     drivers: str = "model"
     """``model``: the model drives the pairs; ``sumo`` (live mode only): the same pair
     detection on the model's grid, the pairs left to SUMO's drivers (the baseline)."""
+    merge: str | None = None
+    """Merge of the network whose pairs are driven (``qlk-sumo net merges``; default: the
+    network's default merge)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -228,9 +231,9 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     else:
         dm = load_driver_model(job.model, backend=job.backend)
     if job.net is not None:
-        frame: Any = sumo_scenarios.merge_zone(job.net)
+        frame: Any = sumo_scenarios.merge_zone(job.net, merge_id=job.merge)
     else:
-        frame = sumo_scenarios.get(job.scenario).merge_zone()
+        frame = sumo_scenarios.get(job.scenario).merge_zone(merge_id=job.merge)
     args = scenario_sumo_args(
         job.scenario, seed=job.seed, net=job.net, routes=job.routes, extra=job.sumo_extra
     )
