@@ -252,6 +252,15 @@ def _chain_lanes(shapes: list[np.ndarray]) -> np.ndarray:
     return np.array(keep)
 
 
+def _densify(line: np.ndarray, spacing: float = 1.0) -> np.ndarray:
+    """Insert points on segments longer than ``spacing`` [m] (existing points are kept)."""
+    out = [line[:1]]
+    for a, b in zip(line[:-1], line[1:]):
+        k = max(1, int(np.ceil(np.hypot(*(b - a)) / spacing - 1e-9)))
+        out.append(a + np.arange(1, k + 1)[:, None] / k * (b - a))
+    return np.concatenate(out)
+
+
 def _resample(line: np.ndarray, spacing: float) -> np.ndarray:
     seg = np.hypot(*np.diff(line, axis=0).T)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
@@ -373,7 +382,8 @@ def zone_of(net: Any, m: Merge) -> MergeZone:
     target_edges = {lane.getEdge() for lane in target}
     beside = [lane for lane in ending if lane.getEdge() in target_edges]
     if beside:  # the spacing where the lanes run side by side
-        pts = _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in beside])
+        pts = _densify(_chain_lanes([np.asarray(lane.getShape(), dtype=float)
+                                     for lane in beside]))
         offset = float(np.median(-m.side * _project(pts, reference)[1]))
     else:  # the lanes only meet at a junction
         offset = 0.5 * (float(end.getWidth()) + float(target[0].getWidth()))
@@ -391,7 +401,7 @@ def zone_of(net: Any, m: Merge) -> MergeZone:
     rungs = None
     start_s = float(s_e[0] - s_end[0])
     if np.max(-m.side * d_e) > offset + RIBBON_TOL or np.min(-m.side * d_e) < 0.0:
-        ending_line = smooth_reference(ending_pts)
+        ending_line = ending_pts  # not smoothed: the rungs end on SUMO's own centre line
         length = float(np.hypot(*np.diff(ending_line, axis=0).T).sum())
         beside_from = -sum(lane.getLength() for lane in beside) if beside else None
         rungs = ending_rungs(reference, float(s_end[0]), ending_line, offset, m.side,

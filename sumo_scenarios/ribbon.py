@@ -15,11 +15,14 @@ cosine of the angle. There the frame is a *ribbon*:
   between rungs (bilinear quads), ``W`` the lane spacing: ``lat = 0`` on the ending lane's
   centre line, ``lat = W`` on the target lane's, and ``s`` advances at the speed of a car on
   either line;
-- where the ending lane runs beside the target lane (on an acceleration lane) and downstream
-  of its end, ``E[k]`` is the parallel of the reference line at ``W`` (as on a lane drop);
-  upstream of where it runs beside, the real centre line takes over within ``BLEND`` of
-  ``s``, so the ribbon is continuous; upstream of its start the ending line is extended
-  along its first segment.
+- where the ending lane runs beside the target lane (on an acceleration lane), where the
+  two centre lines are closer than ``W`` (two lanes that converge into one, as lanelet maps
+  draw a zipper) and downstream of its end, ``E[k]`` is the parallel of the reference line at
+  ``W`` (as on a lane drop), so ``lat`` rises towards ``W`` as converging lanes close in;
+  elsewhere the real centre line takes over within ``BLEND`` of ``s`` and ``BLEND_GAP`` of
+  distance (it is used as it is from a distance of ``W`` on), so the ribbon is continuous
+  and no rung is shorter than ``W - BLEND_GAP``; upstream of its start the ending line is
+  extended along its first segment.
 
 :func:`ribbon_project` inverts ``p`` (the quadratic of a bilinear quad), :func:`ribbon_point`
 evaluates it.
@@ -34,6 +37,7 @@ __all__ = ["BLEND", "ending_rungs", "ribbon_point", "ribbon_project"]
 DECIMATE = 8  # coarse search on every 8th rung
 WINDOW = 24  # quads on either side of the coarse nearest rung that are solved
 BLEND = 10.0  # [m] length of s over which the real ending line takes over from the parallel
+BLEND_GAP = 1.0  # [m] and the distance below W over which it does (rungs >= W - BLEND_GAP)
 _EPS = 1e-9
 
 
@@ -72,11 +76,16 @@ def ending_rungs(
     u = r[-1] + s  # arc length along the ending line at the rung's s
     real = np.column_stack([np.interp(u, r, ending[:, 0]), np.interp(u, r, ending[:, 1])])
     d0 = (ending[1] - ending[0]) / max(float(r[1]), _EPS)
-    before = u < 0.0
+    d1 = (ending[-1] - ending[-2]) / max(float(r[-1] - r[-2]), _EPS)
+    before, after = u < 0.0, u > r[-1]
     real[before] = ending[0] + u[before, None] * d0
-    end = 0.0 if beside_from is None else beside_from
-    beta = np.clip((end - s) / BLEND, 0.0, 1.0) if beside_from is not None else \
-        (s <= 0.0).astype(float)
+    real[after] = ending[-1] + (u[after] - r[-1])[:, None] * d1
+    if beside_from is None:  # the lanes meet at the lane end: hand over within BLEND after it
+        beta = np.clip(1.0 - s / BLEND, 0.0, 1.0)
+    else:
+        beta = np.clip((beside_from - s) / BLEND, 0.0, 1.0)
+    gap = np.hypot(*(real - reference).T)
+    beta = np.minimum(beta, np.clip((gap - lane_offset) / BLEND_GAP + 1.0, 0.0, 1.0))
     out: np.ndarray = virtual + beta[:, None] * (real - virtual)
     return out
 
@@ -126,23 +135,27 @@ def _solve(
     qa = _cross(a, c)
     qb = _cross(c, d) + _cross(a, b)
     qc = _cross(b, d)
-    lin = np.abs(qa) < 1e-9 * np.maximum(np.abs(qb), 1e-12)
     disc = np.sqrt(np.maximum(qb**2 - 4 * qa * qc, 0.0))
+    # the two roots without cancellation: q / qa and qc / q (qa may vanish: a parallelogram)
+    qq = -0.5 * (qb + np.where(qb >= 0, disc, -disc))
     with np.errstate(divide="ignore", invalid="ignore"):
-        u1 = np.where(lin, -qc / np.where(qb == 0, 1e-300, qb), (-qb + disc) / (2 * qa))
-        u2 = np.where(lin, u1, (-qb - disc) / (2 * qa))
-    u1, u2 = np.nan_to_num(u1, nan=1e9), np.nan_to_num(u2, nan=1e9)
+        u1 = qc / qq
+        u2 = qq / qa
+    u1 = np.nan_to_num(u1, nan=1e9, posinf=1e9, neginf=-1e9)
+    u2 = np.nan_to_num(u2, nan=1e9, posinf=1e9, neginf=-1e9)
     u = np.where(np.abs(u1 - 0.5) <= np.abs(u2 - 0.5), u1, u2)
     g = b + u[..., None] * c
     v = np.einsum("kwj,kwj->kw", d - u[..., None] * a, g) / np.maximum(
         np.einsum("kwj,kwj->kw", g, g), _EPS)
     ds = s_grid[q + 1] - s_grid[q]
-    # distance [m] the solution lies outside its quad (along s, then across); the first
-    # quad extends upstream, the last downstream
+    # how far [m] the solution lies outside its quad, along s (first), then across; the
+    # first quad extends upstream, the last downstream
     ext_u = np.where(q > 0, np.maximum(-u, 0.0), 0.0)
     ext_u += np.where(q < n_quads - 1, np.maximum(u - 1.0, 0.0), 0.0)
     rung = np.hypot(*b.transpose(2, 0, 1))
-    excess = ext_u * ds + np.maximum(np.maximum(-v, v - 1.0), 0.0) * rung
+    along = ext_u * ds
+    excess = np.where(along > 1e-9, 1e6 + along, 0.0)  # a quad that holds the point's s first
+    excess = excess + np.maximum(np.maximum(-v, v - 1.0), 0.0) * rung
     j = np.argmin(excess, axis=1)
     k = np.arange(len(p))
     return np.column_stack([s_grid[q[k, j]] + u[k, j] * ds[k, j], v[k, j] * lane_offset])
