@@ -16,7 +16,10 @@ Algorithm (generic, for any one-way Lanelet2 map such as the INTERACTION dataset
    than :data:`WIDTH_AGREE`, the lane gets the latter (the build note lists these lanelets).
 3. Successors (both bounds continue) become connections; the end of an edge and the starts of
    the edges its lanes continue into form one SUMO node. A lane with no successor inside the map
-   ends: it gets no outgoing connection (a lane drop when its neighbours continue).
+   ends: it gets no outgoing connection (a lane drop when its neighbours continue). Where
+   lanelets of different edges continue into the same lanelet (two roads converge into one
+   lane), the node is a SUMO ``zipper`` junction (cars of both roads take turns); every other
+   node is ``priority``.
 4. Line types: a dashed shared bound allows lane changes, any other type forbids them (SUMO's
    ``changeLeft`` / ``changeRight``, only class ``emergency`` allowed).
 5. Each lane carries ``<param key="lanelet" value="<id>"/>``, so checks can map lanes back.
@@ -230,8 +233,16 @@ def build_plain_network(
     roots = sorted(node_pts, key=lambda k: (k[1], k[0]))
     node_id = {r: f"n{i}" for i, r in enumerate(roots)}
     centres = {r: np.mean(node_pts[r], axis=0) for r in roots}
+    # lanelets of different cross-sections that continue into the same lanelet: a zipper
+    into: dict[int, set[int]] = {}
+    for a in lanelets:
+        for b in succ[a.id]:
+            into.setdefault(b.id, set()).add(where[a.id][0])
+    zipper = {uf.find(("start", where[b][0])) for b, groups in into.items() if len(groups) > 1}
     nodes = tuple(
-        PlainNode(node_id[r], float(centres[r][0]), float(centres[r][1])) for r in roots
+        PlainNode(node_id[r], float(centres[r][0]), float(centres[r][1]),
+                  "zipper" if r in zipper else "priority")
+        for r in roots
     )
 
     edge_ids = ["e" + "_".join(str(ll.id) for ll in group) for group in groups]

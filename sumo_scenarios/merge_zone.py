@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from sumo_scenarios.merges import Merge, find_merges, read_net
+from sumo_scenarios.merges import Merge, find_merges, read_net, via_lanes
 from sumo_scenarios.ribbon import ending_rungs, ribbon_point, ribbon_project
 
 __all__ = [
@@ -351,7 +351,7 @@ def merge_zone(
     if merge_id is not None and ending_lane is not None and merge_id != ending_lane:
         raise ValueError(f"merge_id {merge_id!r} and ending_lane {ending_lane!r}: give one")
     wanted = merge_id if merge_id is not None else ending_lane
-    net = read_net(net_path)
+    net = read_net(net_path, internal=True)
     merges = find_merges(net)
     if not merges:
         raise ValueError(f"net {net_path}: no merge (no lane ends beside a continuing one, "
@@ -368,9 +368,21 @@ def merge_zone(
 
 
 def zone_of(net: Any, m: Merge) -> MergeZone:
-    """The :class:`MergeZone` of merge ``m`` of the sumolib network ``net``."""
+    """The :class:`MergeZone` of merge ``m`` of the sumolib network ``net``.
+
+    Where the ending lane is connected into the target lane (two lanes join at a junction:
+    a zipper, an on-ramp without acceleration lane), both lanes continue through their
+    junction-internal lanes (when ``net`` has them): the ending lane ends where it has joined
+    the target lane, at the start of the lane they share.
+    """
     ending = [net.getLane(i) for i in m.ending_lanes]
     target = [net.getLane(i) for i in m.target_lanes]
+    joined = [c.getToLane() for c in ending[-1].getOutgoing() if c.getToLane() in target]
+    if joined:
+        ending += via_lanes(net, ending[-1], joined[0])
+        k = target.index(joined[0])  # the target lane's own junction lanes into the shared one
+        if k > 0:
+            target[k:k] = via_lanes(net, target[k - 1], joined[0])
     end = ending[-1]
     reference = smooth_reference(
         _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in target])
@@ -400,7 +412,7 @@ def zone_of(net: Any, m: Merge) -> MergeZone:
     )
     rungs = None
     start_s = float(s_e[0] - s_end[0])
-    if np.max(-m.side * d_e) > offset + RIBBON_TOL or np.min(-m.side * d_e) < 0.0:
+    if np.max(-m.side * d_e) > offset + RIBBON_TOL or np.min(-m.side * d_e) < -RIBBON_TOL:
         ending_line = ending_pts  # not smoothed: the rungs end on SUMO's own centre line
         length = float(np.hypot(*np.diff(ending_line, axis=0).T).sum())
         beside_from = -sum(lane.getLength() for lane in beside) if beside else None
@@ -408,8 +420,8 @@ def zone_of(net: Any, m: Merge) -> MergeZone:
                              beside_from=beside_from)
         start_s = -length
     return MergeZone(
-        ending_lanes=m.ending_lanes,
-        target_lanes=m.target_lanes,
+        ending_lanes=tuple(lane.getID() for lane in ending),
+        target_lanes=tuple(lane.getID() for lane in target),
         lane_end=(float(lane_end[0]), float(lane_end[1])),
         lane_offset=offset,
         reference=reference,

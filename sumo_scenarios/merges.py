@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["KINDS", "Merge", "find_merges", "read_net"]
+__all__ = ["KINDS", "Merge", "find_merges", "read_net", "via_lanes"]
 
 KINDS: tuple[str, ...] = ("lane_end", "lane_drop", "on_ramp", "zipper")
 """The merge kinds (module docstring)."""
@@ -112,8 +112,8 @@ class Merge:
                 f"  length {self.length_m:.1f} m  target {self.target_lane}")
 
 
-def read_net(net_path: str | Path) -> Any:
-    """Read a SUMO network with sumolib (normal edges only).
+def read_net(net_path: str | Path, *, internal: bool = False) -> Any:
+    """Read a SUMO network with sumolib (with junction-internal lanes if ``internal``).
 
     Raises:
         ValueError: No such file, or sumolib cannot read it.
@@ -124,13 +124,13 @@ def read_net(net_path: str | Path) -> Any:
     import sumolib  # lazy
 
     try:
-        return sumolib.net.readNet(str(net_path), withInternal=False)
+        return sumolib.net.readNet(str(net_path), withInternal=internal)
     except Exception as exc:  # sumolib raises xml.sax / KeyError / ... on bad files
         raise ValueError(f"net {net_path}: sumolib cannot read it: {exc}") from exc
 
 
 def _car(lane: Any) -> bool:
-    return bool(lane.allows("passenger"))
+    return bool(lane.allows("passenger")) and not lane.getID().startswith(":")
 
 
 def _succ(lane: Any) -> list[Any]:
@@ -139,6 +139,25 @@ def _succ(lane: Any) -> list[Any]:
 
 def _pred(lane: Any) -> list[Any]:
     return [c for c in lane.getIncomingConnections() if _car(c.getFromLane())]
+
+
+def via_lanes(net: Any, lane: Any, to_lane: Any) -> list[Any]:
+    """The junction-internal lanes from ``lane`` to ``to_lane`` of a sumolib ``net``.
+
+    Returns ``[]`` when the net was read without internal lanes (or has none).
+    """
+    out: list[Any] = []
+    link = next((c for c in lane.getOutgoing() if c.getToLane() == to_lane), None)
+    while link is not None and link.getViaLaneID():
+        try:
+            via = net.getLane(link.getViaLaneID())
+        except KeyError:  # read without internal lanes
+            break
+        if via in out:
+            break
+        out.append(via)
+        link = next(iter(via.getOutgoing()), None)
+    return out
 
 
 def _length(lanes: list[Any]) -> float:
@@ -281,7 +300,7 @@ def find_merges(net: Any) -> tuple[Merge, ...]:
         The merges.
     """
     out: dict[str, Merge] = {}
-    for edge in net.getEdges():
+    for edge in net.getEdges(withInternal=False):
         lanes = [lane for lane in edge.getLanes()]
         for lane in lanes:
             if not _car(lane):

@@ -661,7 +661,8 @@ def _control_pair(
         ap.overridden += len({o.role for o in overrides})
         veh.setSpeed(m.vid, applied.speed1)
         veh.setSpeed(g.vid, applied.speed2)
-        veh.changeSublane(m.vid, applied.lat1 - lat1)
+        # lat grows towards the target lane: SUMO's left unless the target is on the right
+        veh.changeSublane(m.vid, getattr(_zone(frame), "side", 1) * (applied.lat1 - lat1))
         ap.expected = cmd.next_state
 
     post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank_levels
@@ -679,6 +680,11 @@ def _control_pair(
                      *blank_levels))  # fmt: skip
     ap.step += 1
     return reason
+
+
+def _zone(frame: Any) -> Any:
+    """The merge zone behind a frame (a :class:`~bridge.sim.frame.FastFrame` keeps it)."""
+    return getattr(frame, "zone", None) or frame
 
 
 def _acting_level(controller: Controller, obs: Observation, assigned: int | None) -> Any:

@@ -9,7 +9,8 @@ that merges fall inside the merge grid). All lanes are 3.5 m wide, speeds 12 m/s
 - ``lane_drop_left``: the same with an explicit connection of the right lane, so the left
   lane ends (target on the right);
 - ``squeeze``: 2 lanes -> 1 lane, both connected into it (converging connections of one edge);
-- ``on_ramp``: a one-lane ramp (priority 1) joins a two-lane main road (priority 3) at a node;
+- ``on_ramp``: a one-lane ramp (priority 1) joins a one-lane main road (priority 3) at a node
+  (netconvert's own connections);
 - ``on_ramp_accel``: the ramp continues as an 80 m acceleration lane beside the main road;
 - ``zipper``: two one-lane roads of equal priority into one at a ``zipper`` node;
 - ``netgenerate``: a straight two-lane ``netgenerate --grid`` road whose last edge is cut to
@@ -33,9 +34,8 @@ SPEED = 12.0  # [m/s]
 
 VTYPES = f"""  <vType id="car" length="4.5" width="1.8" maxSpeed="{SPEED}" lcAccelLat="2"
          maxSpeedLat="2" laneChangeModel="SL2015"/>
-  <vType id="late" length="4.5" width="1.8" maxSpeed="{SPEED}" lcAccelLat="2" maxSpeedLat="2"
-         laneChangeModel="SL2015" lcStrategic="0.05" lcSpeedGain="0" lcCooperative="0.5"
-         lcAssertive="1.5" lcImpatience="1" lcTimeToImpatience="5"/>
+  <vType id="late" length="4.5" width="1.8" maxSpeed="{SPEED}" lcAccelLat="2" maxSpeedLat="1"
+         laneChangeModel="SL2015" lcStrategic="0.02" lcSpeedGain="0" lcCooperative="0.5"/>
   <vType id="controlled" length="4.5" width="1.8" maxSpeed="{SPEED}" lcAccelLat="50"
          maxSpeedLat="5" laneChangeModel="SL2015"/>
 """
@@ -92,8 +92,9 @@ def _routes(d: Path, routes: dict[str, str], flows: list[tuple[str, str, str, fl
     lines = ["<routes>", VTYPES]
     lines += [f'  <route id="{r}" edges="{e}"/>' for r, e in routes.items()]
     for k, (route, vtype, lane, p) in enumerate(flows):
+        speed = "8" if vtype == "late" else "max"
         lines.append(f'  <flow id="f{k}_{route}" type="{vtype}" route="{route}" begin="0" '
-                     f'end="{end}" probability="{p}" departLane="{lane}" departSpeed="max"/>')
+                     f'end="{end}" probability="{p}" departLane="{lane}" departSpeed="{speed}"/>')
     lines.append("</routes>")
     path = d / "traffic.rou.xml"
     path.write_text("\n".join(lines) + "\n")
@@ -122,32 +123,28 @@ def build(name: str, directory: Path) -> ClassNet:
     if name == "lane_drop":
         net = _netconvert(d, name, STRAIGHT_NODES, _edge("up", "A", "B", 2) +
                           _edge("down", "B", "C", 1))
-        r = _routes(d, straight, [("main", "car", "1", 0.2), ("main", "late", "0", 0.12)])
+        r = _routes(d, straight, [("main", "car", "1", 0.3), ("main", "late", "0", 0.2)])
         return ClassNet(name, "lane_drop", net, r, "up_0", "up_1")
     if name == "lane_drop_left":
         net = _netconvert(d, name, STRAIGHT_NODES, _edge("up", "A", "B", 2) +
                           _edge("down", "B", "C", 1),
                           '  <connection from="up" to="down" fromLane="0" toLane="0"/>\n')
-        r = _routes(d, straight, [("main", "car", "0", 0.2), ("main", "late", "1", 0.12)])
+        r = _routes(d, straight, [("main", "car", "0", 0.3), ("main", "late", "1", 0.2)])
         return ClassNet(name, "lane_drop", net, r, "up_1", "up_0")
     if name == "squeeze":
         net = _netconvert(d, name, STRAIGHT_NODES, _edge("up", "A", "B", 2) +
                           _edge("down", "B", "C", 1),
                           '  <connection from="up" to="down" fromLane="0" toLane="0"/>\n'
                           '  <connection from="up" to="down" fromLane="1" toLane="0"/>\n')
-        r = _routes(d, straight, [("main", "car", "1", 0.2), ("main", "late", "0", 0.12)])
+        r = _routes(d, straight, [("main", "car", "1", 0.3), ("main", "late", "0", 0.2)])
         return ClassNet(name, "lane_drop", net, r, "up_0", "up_1")
     if name == "on_ramp":
         nodes = RAMP_NODES + _node("C", 300, 0)
-        edges = (_edge("main", "A", "B", 2, 3) + _edge("ramp", "R", "B", 1, 1) +
-                 _edge("down", "B", "C", 2, 3))
-        cons = ('  <connection from="main" to="down" fromLane="0" toLane="0"/>\n'
-                '  <connection from="main" to="down" fromLane="1" toLane="1"/>\n'
-                '  <connection from="ramp" to="down" fromLane="0" toLane="0"/>\n')
-        net = _netconvert(d, name, nodes, edges, cons)
+        edges = (_edge("main", "A", "B", 1, 3) + _edge("ramp", "R", "B", 1, 1) +
+                 _edge("down", "B", "C", 1, 3))
+        net = _netconvert(d, name, nodes, edges)
         r = _routes(d, {"main": "main down", "ramp": "ramp down"},
-                    [("main", "car", "0", 0.2), ("main", "car", "1", 0.1),
-                     ("ramp", "late", "0", 0.12)])
+                    [("main", "car", "0", 0.2), ("ramp", "late", "0", 0.2)])
         return ClassNet(name, "on_ramp", net, r, "ramp_0", "main_0")
     if name == "on_ramp_accel":
         nodes = RAMP_NODES + _node("C", 80, 0) + _node("D", 300, 0)
@@ -158,7 +155,7 @@ def build(name: str, directory: Path) -> ClassNet:
                 '  <connection from="acc" to="down" fromLane="1" toLane="0"/>\n')
         net = _netconvert(d, name, nodes, edges, cons)
         r = _routes(d, {"main": "main acc down", "ramp": "ramp acc down"},
-                    [("main", "car", "0", 0.2), ("ramp", "late", "0", 0.12)])
+                    [("main", "car", "0", 0.3), ("ramp", "late", "0", 0.2)])
         return ClassNet(name, "on_ramp", net, r, "acc_0", "acc_1")
     if name == "zipper":
         nodes = (_node("L", -300, 40) + _node("R", -300, -40) + _node("B", 0, 0, "zipper") +
@@ -167,7 +164,7 @@ def build(name: str, directory: Path) -> ClassNet:
                  _edge("down", "B", "C", 1))
         net = _netconvert(d, name, nodes, edges)
         r = _routes(d, {"l": "left down", "r": "right down"},
-                    [("l", "car", "0", 0.15), ("r", "late", "0", 0.15)])
+                    [("l", "car", "0", 0.25), ("r", "late", "0", 0.25)])
         return ClassNet(name, "zipper", net, r, "right_0", "left_0")
     if name == "netgenerate":
         return _netgenerate(d)
@@ -191,8 +188,8 @@ def _netgenerate(d: Path) -> ClassNet:
     subprocess.run([sumolib.checkBinary("netconvert"), "-s", str(grid), "-e", str(patch),
                     "--no-turnarounds", "true", "-o", str(net)],
                    check=True, capture_output=True)  # fmt: skip
-    r = _routes(d, {"east": "A0B0 B0C0"}, [("east", "car", "0", 0.2),
-                                             ("east", "late", "1", 0.12)])
+    r = _routes(d, {"east": "A0B0 B0C0"}, [("east", "car", "0", 0.3),
+                                             ("east", "late", "1", 0.2)])
     return ClassNet("netgenerate", "lane_drop", net, r, "A0B0_1", "A0B0_0")
 
 
@@ -225,7 +222,7 @@ def _lanelet(name: str, d: Path) -> ClassNet:
         mp = write_lanelet_map(d / "ll_taper.osm", ways, lanelets)
         res = build_network(mp, d, name=name)
         r = _routes(d, {"main": "e10_11 e12"},
-                    [("main", "car", "1", 0.2), ("main", "late", "0", 0.12)])
+                    [("main", "car", "1", 0.3), ("main", "late", "0", 0.2)])
         return ClassNet(name, "lane_end", res.net, r, "e10_11_0", "e10_11_1", mp)
     # zipper: two one-lane roads 6 deg either side of the axis converge onto one lane's width
     ang = math.radians(6.0)
@@ -252,7 +249,7 @@ def _lanelet(name: str, d: Path) -> ClassNet:
     mp = write_lanelet_map(d / "ll_zipper.osm", ways, lanelets)
     res = build_network(mp, d, name=name)
     r = _routes(d, {"l": "e21 e22", "r": "e20 e22"},
-                [("l", "car", "0", 0.15), ("r", "late", "0", 0.15)])
+                [("l", "car", "0", 0.25), ("r", "late", "0", 0.25)])
     return ClassNet(name, "zipper", res.net, r, "e20_0", "e21_0", mp)
 
 

@@ -60,17 +60,27 @@ def test_frame_matches_the_lanes(name: str, nets: dict[str, ClassNet]) -> None:
     z = merge_zone(c.net, merge_id=c.merge_id)
     assert (z.merge_id, z.kind) == (c.merge_id, c.kind)
     assert z.lane_offset == pytest.approx(LANE, abs=0.05)
-    net = sumolib.net.readNet(str(c.net))
-    end = np.asarray(net.getLane(c.merge_id).getShape()[-1])
+    net = sumolib.net.readNet(str(c.net), withInternal=True)
+    joined = [lane for lane in z.ending_lanes if lane.startswith(":")]
+    end = np.asarray(net.getLane(z.ending_lanes[-1]).getShape()[-1])
+    assert np.allclose(end, z.lane_end)
     s_end, lat_end = z.project(end[None])[0]
     assert abs(s_end) < 0.05
-    if c.kind == "lane_end":  # a taper: the lane's centre line bends towards the target lane
+    if joined:  # connected into the target lane: it ends where they have become one lane
+        assert c.kind in ("lane_drop", "on_ramp", "zipper") and z.ending_lanes[-2] == c.merge_id
+        assert abs(lat_end - z.lane_offset) < LAT_TOL
+        lat_via = z.project(np.concatenate([_dense(np.asarray(net.getLane(v).getShape()))
+                                            for v in joined]))[:, 1]
+        assert lat_via[0] < LAT_TOL and np.all(np.diff(lat_via) > -0.05)  # 0 -> W, onwards
+    elif c.kind == "lane_end":  # a taper: the lane's centre line bends towards the target lane
         assert 0.25 * LANE < lat_end < 0.75 * LANE
     else:  # where the remaining lane shifts sideways in the junction (netconvert centres a
         # one-lane edge), the smoothed reference line follows it within 3 sigma = 9 m
         assert abs(lat_end) < 0.2 * LANE
     for lanes, lat_true in ((z.ending_lanes, 0.0), (z.target_lanes, z.lane_offset)):
         for lid in lanes:
+            if lid.startswith(":"):
+                continue
             pts = _dense(np.asarray(net.getLane(lid).getShape(), dtype=float))
             sl = z.project(pts)
             full = sl[:, 0] < (-45.0 if c.kind == "lane_end" else -9.0)
