@@ -102,3 +102,64 @@ def test_rebuild_reproduces_shipped_plain_xml(tmp_path: Path) -> None:
     for p in res.plain:
         assert p.read_bytes() == (SHIPPED / p.name).read_bytes(), p.name
     assert res.ending_lanes == ("e30028_30023_30029_0", "e30036_30031_30015_30012_0")
+
+
+def _narrowing_map(path: Path) -> Path:
+    """Two lanelets side by side on a curved road, both narrowing by 0.5 m (3.75 -> 3.25 m)
+    over their 120 m; the bounds are sampled unevenly (13, 5 and 3 points), as in maps drawn
+    by hand."""
+    from tests.sumo_scenarios.conftest import Lanelet, Way, write_lanelet_map
+
+    x0, length, bend = 1000.0, 120.0, 0.15
+
+    def y(x: float, off: float) -> float:
+        return 950.0 + off + bend * (x - x0) ** 2 / 100.0
+
+    def xs(n: int) -> list[float]:
+        return [x0 + length * i / (n - 1) for i in range(n)]
+
+    ways = [Way(1, [(x, y(x, 0.0)) for x in xs(13)], "solid"),
+            Way(2, [(x, y(x, 3.75 - 0.5 * (x - x0) / length)) for x in xs(5)], "dashed"),
+            Way(3, [(x, y(x, 7.5 - 1.0 * (x - x0) / length)) for x in xs(3)], "solid")]
+    return write_lanelet_map(path, ways, [Lanelet(10, left=2, right=1),
+                                          Lanelet(11, left=3, right=2)])
+
+
+def test_narrowing_lanelets_pass(tmp_path: Path) -> None:
+    from sumo_scenarios.lanelet2sumo import WIDTH_AGREE, lane_width
+    from sumo_scenarios.lanelet_map import load_lanelets, resample_bounds, width_profile
+
+    mp = _narrowing_map(tmp_path / "narrow.osm")
+    lls = load_lanelets(mp)
+    off = []
+    for g in lls:
+        _, w = width_profile(g)
+        assert w[0] - w[-1] > 0.3  # they do narrow along their length
+        paired = float(np.mean(resample_bounds(g.left, g.right)[1]))
+        width, true = lane_width(g)
+        # equal-fraction pairing of the unevenly sampled bounds overestimates the width: the
+        # converter takes the true mean instead
+        assert true and paired - width > WIDTH_AGREE
+        off.append(paired - width)
+    assert max(off) > 0.1  # beyond the check's tolerance: the old conversion failed the check
+    res = build_network(mp, tmp_path / "out", name="narrow")
+    chk = check_net(res.net, mp)
+    assert chk.ok, chk.summary()
+    assert max(abs(c.map_width - c.sumo_width) for c in chk.lanelets) < 0.02
+    assert max(c.max_lateral for c in chk.lanelets) < 0.05
+    assert "10, 11" in res.note.read_text()  # the build note names them
+
+
+def test_failures_name_the_place(tmp_path: Path) -> None:
+    mp = _narrowing_map(tmp_path / "narrow.osm")
+    net = build_network(mp, tmp_path / "out", name="narrow").net
+    wide = _edit_net(net, tmp_path / "wide.net.xml",
+                     r'(<lane id="e10_11_1" [^>]*width=")[0-9.]+', r"\g<1>4.50")
+    (fail,) = check_net(wide, mp).failures
+    assert re.fullmatch(r"lanelet 11 \(e10_11_1\): width 4\.50 m in SUMO, 3\.\d\d m in the map "
+                        r"\(mean over its 1\d\d\.\d m from \(1000\.00, 95\d\.\d\d\) to "
+                        r"\(1120\.00, 9\d\d\.\d\d\); \d\.\d\d to \d\.\d\d m along it; "
+                        r"tolerance 0\.1 m\)", fail), fail
+    fails = check_net(net, mp, max_lateral=0.0).failures
+    assert fails and all(re.search(r"off the SUMO lane .* at \(\d+\.\d\d, \d+\.\d\d\), "
+                                   r"\d+\.\d m along the lanelet", f) for f in fails), fails
