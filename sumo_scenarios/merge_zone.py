@@ -52,10 +52,12 @@ from sumo_scenarios.ribbon import ending_rungs, ribbon_point, ribbon_project
 __all__ = [
     "LaneGeometry",
     "MergeZone",
+    "default_merge",
     "find_lane_drops",
     "list_merges",
     "merge_zone",
     "smooth_reference",
+    "zone_of",
 ]
 
 REF_SPACING = 0.5  # [m] point spacing of the reference line
@@ -321,6 +323,11 @@ def _heading_x(lane: Any) -> float:
     return float(d[0] / max(np.hypot(*d), 1e-12))
 
 
+def default_merge(net: Any, merges: tuple[Merge, ...]) -> Merge:
+    """The merge chosen when none is named: the one whose ending lane drives most towards +x."""
+    return max(merges, key=lambda m: _heading_x(net.getLane(m.ending_lanes[-1])))
+
+
 def list_merges(net_path: str | Path) -> tuple[Merge, ...]:
     """Every forced merge of a SUMO network (:func:`sumo_scenarios.merges.find_merges`).
 
@@ -357,7 +364,7 @@ def merge_zone(
         raise ValueError(f"net {net_path}: no merge (no lane ends beside a continuing one, "
                          "no two lanes join into one)")
     if wanted is None:
-        m = max(merges, key=lambda m: _heading_x(net.getLane(m.ending_lanes[-1])))
+        m = default_merge(net, merges)
     else:
         match = [m for m in merges if m.id == wanted]
         if not match:

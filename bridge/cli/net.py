@@ -30,18 +30,23 @@ def _build(args: argparse.Namespace) -> int:
 def _merges(args: argparse.Namespace) -> int:
     import json
 
-    from sumo_scenarios.merge_zone import list_merges, merge_zone
+    from sumo_scenarios.merge_zone import default_merge, zone_of
+    from sumo_scenarios.merges import find_merges, read_net
 
-    merges = list_merges(args.net)
+    net = read_net(args.net, internal=True)
+    merges = find_merges(net)
+    spacing = {m.id: zone_of(net, m).lane_offset for m in merges}
     if args.json:
-        print(json.dumps([m.to_dict() for m in merges], indent=2))
+        print(json.dumps([{**m.to_dict(), "lane_spacing_m": round(spacing[m.id], 3)}
+                          for m in merges], indent=2))
         return 0
     if not merges:
         print(f"{args.net}: no merges")
         return 0
-    default = merge_zone(args.net).merge_id
+    default = default_merge(net, merges)
     for m in merges:
-        print(m.line() + ("  (default)" if m.id == default else ""))
+        print(m.line() + f"  lane spacing {spacing[m.id]:.2f} m" +
+              ("  (default)" if m.id == default.id else ""))
     return 0
 
 
