@@ -59,10 +59,10 @@ def test_live_takeover_at_every_merge_class(name: str, tmp_path: Path, game: Any
     zone = merge_zone(c.net, merge_id=c.merge_id)
     # a zipper junction spaces the cars of its two roads about 19 m apart (12 m/s, 1 s
     # headway, 4.5 m cars) before they join, more than the default 15 m pairing gap
-    settings = CoSimSettings(mode="live", end_time=180.0, run_id=name, live_max_gap=25.0)
+    settings = CoSimSettings(mode="live", end_time=300.0, run_id=name, live_max_gap=25.0)
     res = simulate(c.sumo_args(seed=2), frame=zone, merge=game, factory=_factory(solved),
                    settings=settings, seed=2, out_dir=None, n_levels=3)
-    assert res.n_steps == 360
+    assert res.n_steps == 600
     assert len(res.interactions) >= 2, name
     rows = [dict(zip(step_columns(3), r)) for r in res.step_rows]
     for d in res.interactions:
