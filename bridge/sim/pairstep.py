@@ -1,0 +1,346 @@
+"""One controlled pair for one step: observe, check, decide, command, log.
+
+The per-pair half of the co-simulation (:mod:`bridge.sim.cosim` owns the loop over SUMO
+steps, insertion, live take-over and release). :func:`control_pair` does steps 1-5 of
+:mod:`bridge.sim.cosim`'s docstring for one pair; the car-control helpers put a car under
+external control and give it back to SUMO.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bridge.mapping import GridMap, heading_from_sumo_angle
+from bridge.sim.collision import Outline, colliding_pairs, time_to_collision
+from bridge.sim.connection import SumoConnection
+from bridge.sim.controller import Controller, Observation
+from bridge.sim.pairs import MergeFrame, PairSpec
+from bridge.sim.runinfo import CoSimSettings, PairControl
+from bridge.sim.safety import FrameCar, PairCommand, bound_pair, log_fields
+
+__all__ = [
+    "DEFAULT_LANE_CHANGE_MODE",
+    "DEFAULT_SPEED_MODE",
+    "ActivePair",
+    "Car",
+    "control_pair",
+    "frame_sl",
+    "read_car",
+    "release_car",
+    "restore_control",
+    "save_control",
+    "summary",
+    "take_control",
+]
+
+DEFAULT_SPEED_MODE = 31
+DEFAULT_LANE_CHANGE_MODE = 1621
+
+
+@dataclass
+class Car:
+    """A controlled car: SUMO id and size [m]."""
+
+    vid: str
+    length: float
+    width: float
+
+
+@dataclass
+class ActivePair:
+    """A pair under control and what its interaction summary accumulates."""
+
+    pid: str
+    merger: Car
+    target: Car
+    control: PairControl
+    spec: PairSpec | None
+    start_time: float
+    max_steps: int
+    dt: float
+    step: int = 0
+    merge_step: int | None = None
+    merge_order: str = "none"
+    merged_for: int = 0
+    min_gap: float = math.inf
+    ttc_min: float = math.inf
+    collision: bool = False
+    pair_collision: bool = False
+    collided_with: set[str] = field(default_factory=set)
+    cleared: tuple[str, ...] = ()
+    expected: int | None = None
+    """The game's successor state the last step's command aimed at."""
+    prev: tuple[float, float] | None = None
+    """``(s1, s2)`` [m] observed at the previous step (speed levels from displacements)."""
+    off_grid_steps: int = 0
+    commanded: int = 0  # car-steps with a command applied
+    overridden: int = 0  # of them, changed by the safety layer
+
+
+def frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``(s, lat)`` of network points (one vectorised ``project`` when the frame has one)."""
+    project = getattr(frame, "project", None)
+    if project is not None:
+        return [(float(s), float(la)) for s, la in project(np.array(xy, dtype=np.float64))]
+    return [frame.to_merge_frame(x, y)[:2] for x, y in xy]
+
+
+def read_car(conn: SumoConnection, vid: str) -> tuple[float, float, float, float, float, str]:
+    """``(x, y, speed, acceleration, angle, lane)`` of a car (front bumper, SUMO units)."""
+    v = conn.vehicle
+    x, y = v.getPosition(vid)
+    return (x, y, v.getSpeed(vid), v.getAcceleration(vid), v.getAngle(vid), v.getLaneID(vid))
+
+
+def take_control(conn: SumoConnection, car: Car) -> None:
+    """Put a car under external control (speedMode 32, lane-change mode 0, fast sublanes)."""
+    v = conn.vehicle
+    v.setSpeedMode(car.vid, 32)
+    v.setLaneChangeMode(car.vid, 0)
+    v.setMaxSpeedLat(car.vid, 5.0)
+    v.setParameter(car.vid, "laneChangeModel.lcAccelLat", "50")
+    # a slow or standing car may still move a lateral cell per step, as in the game
+    v.setParameter(car.vid, "laneChangeModel.lcMaxSpeedLatStanding", "5")
+
+
+def release_car(conn: SumoConnection, car: Car, present: set[str]) -> None:
+    """Give a car back to SUMO's models (if it is still in the network)."""
+    if car.vid not in present:
+        return
+    v = conn.vehicle
+    v.setSpeed(car.vid, -1)
+    v.setSpeedMode(car.vid, DEFAULT_SPEED_MODE)
+    v.setLaneChangeMode(car.vid, DEFAULT_LANE_CHANGE_MODE)
+
+
+_LC_PARAMS = ("laneChangeModel.lcAccelLat", "laneChangeModel.lcMaxSpeedLatStanding")
+
+
+def save_control(conn: SumoConnection, car: Car) -> tuple[Any, ...]:
+    """What :func:`take_control` changes on a car (``""``: a parameter not set)."""
+    v = conn.vehicle
+    params = []
+    for name in _LC_PARAMS:
+        try:
+            params.append(v.getParameter(car.vid, name))
+        except conn.exceptions:
+            params.append("")
+    return (v.getSpeedMode(car.vid), v.getLaneChangeMode(car.vid), v.getMaxSpeedLat(car.vid),
+            *params)  # fmt: skip
+
+
+def restore_control(conn: SumoConnection, car: Car, saved: tuple[Any, ...]) -> None:
+    """Undo :func:`take_control` with what :func:`save_control` read."""
+    v = conn.vehicle
+    speed_mode, lc_mode, max_lat, *params = saved
+    v.setSpeed(car.vid, -1)
+    v.setSpeedMode(car.vid, int(speed_mode))
+    v.setLaneChangeMode(car.vid, int(lc_mode))
+    v.setMaxSpeedLat(car.vid, float(max_lat))
+    for name, value in zip(_LC_PARAMS, params, strict=True):
+        if value != "":
+            v.setParameter(car.vid, name, str(value))
+
+
+def control_pair(
+    conn: SumoConnection,
+    ap: ActivePair,
+    frame: MergeFrame,
+    cfg: Any,
+    grid: GridMap,
+    terminal: np.ndarray,
+    present: set[str],
+    positions: dict[str, tuple[float, float]],
+    rows: list[tuple[Any, ...]],
+    rng: np.random.Generator,
+    settings: CoSimSettings,
+    blank_levels: tuple[str, ...],
+    t: float,
+) -> str | None:
+    """Observe, log, decide and act for one pair at time ``t``; return an end reason."""
+    m, g = ap.merger, ap.target
+    if m.vid not in present or g.vid not in present:
+        return "left_network"
+    x1, y1, v1, acc1, ang1, lane1 = read_car(conn, m.vid)
+    x2, y2, v2, acc2, ang2, lane2 = read_car(conn, g.vid)
+    r = settings.neighbour_radius
+    neighbours = [
+        vid for vid in sorted(positions)
+        if vid != m.vid and vid != g.vid
+        and min(math.hypot(positions[vid][0] - x1, positions[vid][1] - y1),
+                math.hypot(positions[vid][0] - x2, positions[vid][1] - y2)) <= r
+    ]  # fmt: skip
+    nb = [read_car(conn, vid) for vid in neighbours]
+    sl = frame_sl(frame, [(x1, y1), (x2, y2), *((n[0], n[1]) for n in nb)])
+    (s1, lat1), (s2, lat2) = sl[0], sl[1]
+    state, cells = grid.cells(s1, lat1, s2, v1, v2, prev=ap.prev)
+    ap.prev = (s1, s2)
+    merged = cells[1] == cfg.n_y1 - 1
+    on_grid: Any = ""
+    off_grid = ""
+    if ap.expected is not None:
+        off_grid = grid.check_transition(ap.expected, state)
+        on_grid = int(not off_grid)
+        ap.off_grid_steps += 1 - on_grid
+
+    # metrics (merge frame; car 2 on the target-lane centre)
+    gap_lon = max(abs(s1 - s2) - (g.length if s2 > s1 else m.length), 0.0)
+    dlat = abs(lat2 - lat1)
+    gap_lat = max(dlat - (m.width + g.width) / 2, 0.0)
+    ap.min_gap = min(ap.min_gap, math.hypot(gap_lon, gap_lat))
+    if gap_lat == 0.0:
+        if s2 >= s1:
+            ttc = time_to_collision(s2, v2, s1, v1, g.length)
+        else:
+            ttc = time_to_collision(s1, v1, s2, v2, m.length)
+        ap.ttc_min = min(ap.ttc_min, ttc)
+    if merged and ap.merge_step is None:
+        ap.merge_step = ap.step
+        ap.merge_order = "merger_first" if s1 > s2 else "target_first"
+    ap.merged_for = ap.merged_for + 1 if merged else 0
+
+    # collisions: pair cars against each other and against neighbours
+    outlines = {
+        m.vid: Outline(x1, y1, heading_from_sumo_angle(ang1), m.length, m.width),
+        g.vid: Outline(x2, y2, heading_from_sumo_angle(ang2), g.length, g.width),
+    }
+    nb_rows = []
+    veh = conn.vehicle
+    for vid, (nx, ny, nv, na, nang, nlane), (ns, nlat) in zip(neighbours, nb, sl[2:]):
+        outlines[vid] = Outline(
+            nx, ny, heading_from_sumo_angle(nang), veh.getLength(vid), veh.getWidth(vid)
+        )
+        nb_rows.append((vid, nx, ny, ns, nlat, nv, na, nlane))
+    hits = [p for p in colliding_pairs(outlines) if m.vid in p or g.vid in p]
+    hit_ids = {vid for p in hits for vid in p}
+    if hits:
+        ap.collision = True
+        ap.pair_collision = ap.pair_collision or tuple(sorted((m.vid, g.vid))) in hits
+        ap.collided_with.update(hit_ids - {m.vid, g.vid})
+
+    reason: str | None = None
+    if terminal[state]:
+        reason = "terminal"
+    elif merged and ap.merged_for > settings.release_after:
+        reason = "merged"
+    elif ap.step >= ap.max_steps:
+        reason = "max_steps"
+
+    a1 = a2 = -1
+    overrides: tuple[Any, ...] = ()
+    levels = ap.control.levels
+    act_levels: tuple[Any, Any] = ("", "")
+    beliefs = ap.control.beliefs
+    if reason is None and not ap.control.observe:
+        maps = (beliefs[0].map_level, beliefs[1].map_level) if beliefs else (0, 0)
+        obs = Observation(ap.step, state, (s1, lat1, s2, v1, v2), maps)
+        a1 = ap.control.merger.choose(obs, rng)
+        a2 = ap.control.target.choose(obs, rng)
+        act_levels = (
+            _acting_level(ap.control.merger, obs, levels[0]),
+            _acting_level(ap.control.target, obs, levels[1]),
+        )
+        if beliefs:
+            beliefs[0].update(state, a1)
+            beliefs[1].update(state, a2)
+        cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
+        applied = PairCommand(cmd.v1, cmd.v2, cmd.lat1, int(cells[1]) * cfg.dy1)
+        if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
+            near = [FrameCar(r[0], r[3], r[4], r[5], outlines[r[0]].length, outlines[r[0]].width)
+                    for r in nb_rows]  # fmt: skip
+            applied, overrides = bound_pair(
+                conn, FrameCar(m.vid, s1, lat1, v1, m.length, m.width),
+                FrameCar(g.vid, s2, lat2, v2, g.length, g.width), applied, near, dt=cfg.step,
+                target_lat=cfg.lane_width, brake=-min(cfg.accelerations),
+            )  # fmt: skip
+        ap.commanded += 2
+        ap.overridden += len({o.role for o in overrides})
+        veh.setSpeed(m.vid, applied.speed1)
+        veh.setSpeed(g.vid, applied.speed2)
+        # lat grows towards the target lane: SUMO's left unless the target is on the right
+        veh.changeSublane(m.vid, getattr(_zone(frame), "side", 1) * (applied.lat1 - lat1))
+        ap.expected = cmd.next_state
+
+    post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank_levels
+    post2 = tuple(float(p) for p in beliefs[1].probs) if beliefs else blank_levels
+    rid, pid = settings.run_id, ap.pid
+    rows.append((rid, pid, t, m.vid, "merger", 1, x1, y1, s1, lat1, v1, acc1, lane1, state, a1,
+                 act_levels[0], int(m.vid in hit_ids), on_grid, off_grid,
+                 *log_fields(overrides, "merger"), *post1))  # fmt: skip
+    rows.append((rid, pid, t, g.vid, "target", 1, x2, y2, s2, lat2, v2, acc2, lane2, state, a2,
+                 act_levels[1], int(g.vid in hit_ids), on_grid, off_grid,
+                 *log_fields(overrides, "target"), *post2))  # fmt: skip
+    for vid, nx, ny, ns, nlat, nv, na, nlane in nb_rows:
+        rows.append((rid, pid, t, vid, "background-neighbour", 0, nx, ny, ns, nlat, nv, na,
+                     nlane, "", "", "", int(vid in hit_ids), "", "", "", "", "",
+                     *blank_levels))  # fmt: skip
+    ap.step += 1
+    return reason
+
+
+def _zone(frame: Any) -> Any:
+    """The merge zone behind a frame (a :class:`~bridge.sim.frame.FastFrame` keeps it)."""
+    return getattr(frame, "zone", None) or frame
+
+
+def _acting_level(controller: Controller, obs: Observation, assigned: int | None) -> Any:
+    """The level a controller acts at this step (``""`` if it has none)."""
+    fn = getattr(controller, "acting_level", None)
+    if fn is not None:
+        return int(fn(obs))
+    return "" if assigned is None else assigned
+
+
+def summary(ap: ActivePair, settings: CoSimSettings, reason: str) -> dict[str, Any]:
+    """The ``interactions.csv`` row of a pair whose control ended for ``reason``."""
+    beliefs = ap.control.beliefs
+    maps: tuple[Any, Any] = (
+        (beliefs[0].map_level, beliefs[1].map_level) if beliefs else ("", "")
+    )
+    assigned = ap.control.levels
+    if ap.control.level_source == "online":
+        lv = maps
+    else:
+        lv = tuple("" if a is None else a for a in assigned)  # type: ignore[assignment]
+    labels = ap.spec.labels if ap.spec is not None else {}
+    order = ap.merge_order
+    return {
+        "run_id": settings.run_id,
+        "interaction_id": ap.pid,
+        "algorithm": settings.algorithm,
+        "mode": settings.mode,
+        "merger_id": ap.merger.vid,
+        "target_id": ap.target.vid,
+        "start_time": ap.start_time,
+        "n_steps": ap.step,
+        "end_reason": reason,
+        "level_merger": lv[0],
+        "level_target": lv[1],
+        "level_source": ap.control.level_source,
+        "map_level_merger": maps[0],
+        "map_level_target": maps[1],
+        "merge_order": order,
+        "merger_decision": {"merger_first": "merge_ahead", "target_first": "merge_behind"}.get(
+            order, "none"
+        ),
+        "target_decision": {"merger_first": "yield", "target_first": "not_yield"}.get(
+            order, "none"
+        ),
+        "merge_time": "" if ap.merge_step is None else ap.merge_step * ap.dt,
+        "min_gap": ap.min_gap,
+        "collision": int(ap.collision),
+        "pair_collision": int(ap.pair_collision),
+        "collided_with": ";".join(sorted(ap.collided_with)),
+        "ttc_min": ap.ttc_min,
+        "cleared_vehicles": ";".join(ap.cleared),
+        "off_grid_steps": ap.off_grid_steps,
+        "safety_overrides": ap.overridden,
+        "commanded_car_steps": ap.commanded,
+        "override_share": ap.overridden / ap.commanded if ap.commanded else 0.0,
+        "recorded_merger_decision": labels.get("merger_decision", ""),
+        "recorded_target_decision": labels.get("target_decision", ""),
+    }
