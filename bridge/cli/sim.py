@@ -42,9 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--scenario", default="dr_chn_merging_zs")
     p.add_argument("--net", type=Path, help="SUMO network instead of the scenario's")
     p.add_argument("--routes", type=Path, help="SUMO routes (with --net)")
-    p.add_argument("--merge", default=None, metavar="ID",
+    p.add_argument("--merge", default=None, metavar="ID[,ID...]",
                    help="merge whose pairs are driven (qlk-sumo net merges; default: the "
-                   "network's default merge)")
+                   "network's default merge); live mode: several, comma-separated, at once")
     p.add_argument("--duration", type=float, default=600.0, help="live mode: time [s]")
     p.add_argument("--warmup", type=float, default=60.0, help="replay: time before pair 1 [s]")
     p.add_argument("--replay-clearance", type=float, default=1.0, metavar="SECONDS",

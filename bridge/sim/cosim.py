@@ -154,6 +154,7 @@ class CoSimEngine:
             lateral speed and lateral acceleration it had at take-over (``False``:
             SUMO's defaults, as :func:`run_cosim` does).
         exclude: vehicles never taken over in live mode (a predicate on the id).
+        pid_prefix: prefix of live interaction ids (several merges in one run).
 
     Raises:
         ValueError: SUMO's step length differs from the game's, or ids are not unique.
@@ -172,8 +173,10 @@ class CoSimEngine:
         n_levels: int = 0,
         restore: bool = False,
         exclude: Callable[[str], bool] | None = None,
+        pid_prefix: str = "",
     ) -> None:
         cfg = merge.config
+        self.pid_prefix = pid_prefix
         self.conn, self.merge, self.cfg = conn, merge, cfg
         self.factory, self.settings, self.rng = factory, settings, rng
         self.n_levels = n_levels
@@ -328,7 +331,7 @@ class CoSimEngine:
                 max_gap=settings.live_max_gap, box=self.box,
             )  # fmt: skip
         for mid, tid in found[: settings.live_max_pairs - self.n_live]:
-            pid = f"live{self.n_live:05d}"
+            pid = f"{self.pid_prefix}live{self.n_live:05d}"
             self.n_live += 1
             m = Car(mid, conn.vehicle.getLength(mid), conn.vehicle.getWidth(mid))
             g = Car(tid, conn.vehicle.getLength(tid), conn.vehicle.getWidth(tid))
@@ -397,7 +400,7 @@ class CoSimEngine:
 
 def run_cosim(
     conn: SumoConnection,
-    frame: MergeFrame,
+    frame: MergeFrame | Sequence[MergeFrame],
     merge: Any,
     *,
     pairs: Sequence[PairSpec] = (),
@@ -411,7 +414,10 @@ def run_cosim(
 
     Args:
         conn: the open connection (:func:`bridge.sim.connection.open_sumo`).
-        frame: the scenario's merge frame.
+        frame: the scenario's merge frame, or (live mode) several: pairs are then taken
+            over at every one of them in the same run, one engine per merge stepped in
+            the given order; interaction ids are prefixed ``m<k>-`` (``k`` the merge's
+            index) and no car is taken over at two merges.
         merge: the merge game (:class:`qlk.games.merge.MergeGame`: ``.game``, ``.grid``,
             ``.config``).
         pairs: replay mode: the pairs to insert at their ``start_time``.
@@ -419,7 +425,7 @@ def run_cosim(
         settings: run settings.
         rng: the run's generator (the only randomness of the bridge).
         n_levels: number of level-posterior columns of ``steps.csv``.
-        on_step: called with the engine after each control step, before SUMO's step
+        on_step: called with each engine after each control step, before SUMO's step
             (e.g. :func:`bridge.sim.gui.paint`; it must not change the simulation).
 
     Returns:
@@ -427,28 +433,48 @@ def run_cosim(
 
     Raises:
         SumoError: SUMO failed during the run (nothing has been written).
-        ValueError: a pair cannot be inserted (message names it), or live mode without
-            ``end_time``.
+        ValueError: a pair cannot be inserted (message names it), live mode without
+            ``end_time``, or several merges in replay mode.
     """
     if settings.mode == "live" and settings.end_time is None:
         raise ValueError("end_time: required in live mode")
-    engine = CoSimEngine(
-        conn, frame, merge, pairs=pairs, factory=factory, settings=settings, rng=rng,
-        n_levels=n_levels,
-    )  # fmt: skip
+    frames: list[Any] = list(frame) if isinstance(frame, list | tuple) else [frame]
+    if not frames:
+        raise ValueError("frame: expected at least one merge frame")
+    if len(frames) > 1 and settings.mode != "live":
+        raise ValueError("merge: several merges at once need live mode")
+    engines: list[CoSimEngine] = []
+
+    def taken_elsewhere(me: int) -> Callable[[str], bool]:
+        return lambda vid: any(vid in e.taken for k, e in enumerate(engines) if k != me)
+
+    for k, fr in enumerate(frames):
+        engines.append(CoSimEngine(
+            conn, fr, merge, pairs=pairs, factory=factory, settings=settings, rng=rng,
+            n_levels=n_levels, exclude=taken_elsewhere(k) if len(frames) > 1 else None,
+            pid_prefix=f"m{k}-" if len(frames) > 1 else "",
+        ))  # fmt: skip
     n_steps = 0
     while True:
         t = conn.time()
         if settings.end_time is not None and t >= settings.end_time - 1e-9:
             break
-        if engine.idle:
+        if all(e.idle for e in engines):
             break
-        engine.step(t)
-        if on_step is not None:
-            on_step(engine)
-        if engine.idle:
+        for engine in engines:
+            engine.step(t)
+            if on_step is not None:
+                on_step(engine)
+        if all(e.idle for e in engines):
             break
         conn.step()
         n_steps += 1
-    engine.release_all()
-    return engine.result(n_steps)
+    for engine in engines:
+        engine.release_all()
+    if len(engines) == 1:
+        return engines[0].result(n_steps)
+    parts = [e.result(n_steps) for e in engines]
+    summaries = sorted((d for p in parts for d in p.interactions),
+                       key=lambda d: (d["start_time"], d["interaction_id"]))  # fmt: skip
+    return CoSimResult([r for p in parts for r in p.step_rows], summaries, n_levels, n_steps,
+                       parts[0].sumo_version)  # fmt: skip

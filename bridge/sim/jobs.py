@@ -183,7 +183,7 @@ class SimulationJob:
     detection on the model's grid, the pairs left to SUMO's drivers (the baseline)."""
     merge: str | None = None
     """Merge of the network whose pairs are driven (``qlk-sumo net merges``; default: the
-    network's default merge)."""
+    network's default merge); in live mode several, comma-separated, are driven at once."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -230,10 +230,15 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
                               None, tuple(model.levels))  # fmt: skip
     else:
         dm = load_driver_model(job.model, backend=job.backend)
+    ids: list[str | None] = [m.strip() for m in job.merge.split(",")] if job.merge else [None]
+    if len(ids) > 1 and job.mode != "live":
+        raise ValueError(f"--merge: several merges ({job.merge}) need --mode live")
     if job.net is not None:
-        frame: Any = sumo_scenarios.merge_zone(job.net, merge_id=job.merge)
+        frames: list[Any] = [sumo_scenarios.merge_zone(job.net, merge_id=m) for m in ids]
     else:
-        frame = sumo_scenarios.get(job.scenario).merge_zone(merge_id=job.merge)
+        sc = sumo_scenarios.get(job.scenario)
+        frames = [sc.merge_zone(merge_id=m) for m in ids]
+    frame: Any = frames[0] if len(frames) == 1 else frames
     args = scenario_sumo_args(
         job.scenario, seed=job.seed, net=job.net, routes=job.routes, extra=job.sumo_extra
     )
