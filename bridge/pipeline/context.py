@@ -13,7 +13,7 @@ from pathlib import Path
 
 from bridge.pipeline.config import ExperimentConfig
 
-__all__ = ["Context", "StageFailed", "StageUnavailable"]
+__all__ = ["Context", "StageFailed", "StageUnavailable", "run_record"]
 
 
 class StageUnavailable(RuntimeError):
@@ -46,3 +46,25 @@ class Context:
     def stage_dir(self, name: str) -> Path:
         """``RUN/stages/<name>``."""
         return self.run_dir / "stages" / name
+
+
+def run_record(args: list[str], what: str) -> str:
+    """Run ``qlk-sumo record ARGS`` in a child process; return its last line of output.
+
+    A separate process: the pipeline does not import the command line above it, and
+    libsumo's one simulation per process stays out of this one.
+
+    Raises:
+        StageFailed: the recording failed (names ``what``, its exit code and last message).
+    """
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "bridge.cli", "record", *args]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        msg = (res.stderr.strip().splitlines() or ["(no message)"])[-1]
+        raise StageFailed(f"{what}: qlk-sumo record failed with exit code {res.returncode}: "
+                          f"{msg}")
+    lines = res.stdout.strip().splitlines()
+    return lines[-1] if lines else ""

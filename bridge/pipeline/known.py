@@ -22,8 +22,6 @@ they were driven at, and ``level_accuracy_true``, the same at the true weights.
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +59,13 @@ def truth_model(grid: dict[str, Any], drivers: Any) -> Any:
 
 
 def record_known(
-    out: Path, *, scenario: str, grid: dict[str, Any], drivers: Any, log: Any = print
+    out: Path,
+    *,
+    scenario: str,
+    merge: str | None = None,
+    grid: dict[str, Any],
+    drivers: Any,
+    log: Any = print,
 ) -> Path:
     """Write the true model and one known-driver recording per level pair into ``out``.
 
@@ -69,8 +73,9 @@ def record_known(
         The ``tracks`` folder.
 
     Raises:
-        RuntimeError: a recording failed (names its level pair and seed, with its message).
+        StageFailed: a recording failed (names its level pair and seed, with its message).
     """
+    from bridge.pipeline.context import run_record
     from qlk.model import save_model
 
     model = save_model(out / TRUE_MODEL, truth_model(grid, drivers))
@@ -79,15 +84,11 @@ def record_known(
         dst = tracks / f"L{k1}-{k2}_s{seed}"
         log(f"recording: ql-k drivers at levels {k1},{k2} (seed {seed}, "
             f"{drivers.duration:g} s after {drivers.warmup:g} s warm-up)")  # fmt: skip
-        cmd = [sys.executable, "-m", "bridge.cli.main", "record", "--scenario", scenario,
-               "--drivers", str(model), "--driver-levels", f"{k1},{k2}", "--duration",
-               f"{drivers.duration:g}", "--warmup", f"{drivers.warmup:g}", "--seed", str(seed),
-               "--out", str(dst), "--region", "merge", "--gzip"]  # fmt: skip
-        res = subprocess.run(cmd, capture_output=True, text=True)
-        if res.returncode != 0:
-            msg = (res.stderr.strip().splitlines() or ["(no message)"])[-1]
-            raise RuntimeError(f"recording L{k1}-{k2} seed {seed}: {msg}")
-        log(res.stdout.strip().splitlines()[-1] if res.stdout.strip() else "")
+        args = ["--scenario", scenario, "--drivers", str(model), "--driver-levels", f"{k1},{k2}",
+                "--duration", f"{drivers.duration:g}", "--warmup", f"{drivers.warmup:g}",
+                "--seed", str(seed), "--out", str(dst), "--region", "merge", "--gzip",
+                *(["--merge", merge] if merge else [])]  # fmt: skip
+        log(run_record(args, f"recording L{k1}-{k2} seed {seed}"))
     return tracks
 
 

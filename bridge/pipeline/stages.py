@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.pipeline.config import ExperimentConfig, load_config
-from bridge.pipeline.context import Context, StageFailed, StageUnavailable
+from bridge.pipeline.context import Context, StageUnavailable, run_record
 from bridge.pipeline.manifest import is_fresh, read_manifest, write_manifest
 from bridge.pipeline.ownership import own_output, scratch_dir
 from qlk.atomic import write_atomic
@@ -135,27 +135,19 @@ def _recording_run(ctx: Context, out: Path) -> None:
         from bridge.pipeline.known import record_known
 
         record_known(out, scenario=ctx.config.scenario.names[0],
-                     grid=ctx.config.grid.merge_kwargs(), drivers=ctx.config.drivers,
-                     log=ctx.log)  # fmt: skip
+                     merge=ctx.config.scenario.merge, grid=ctx.config.grid.merge_kwargs(),
+                     drivers=ctx.config.drivers, log=ctx.log)  # fmt: skip
         return
     src = _recording_source(ctx)
     dst = out / "tracks"
     if not src.exists():  # the scenario ships no recording: record one (qlk-sumo record)
-        import subprocess
-
         sc = ctx.config.scenario
         ctx.log(f"recording: {src} not shipped; recording {sc.record_duration:g} s of SUMO "
                 f"traffic (seed {sc.record_seed})")
-        # a separate process: the pipeline does not import the command line above it, and
-        # libsumo's one simulation per process stays out of this one
-        cmd = [sys.executable, "-m", "bridge.cli", "record", "--scenario", sc.names[0],
-               "--duration", f"{sc.record_duration:g}", "--seed", str(sc.record_seed),
-               "--out", str(dst), "--region", "merge",
-               *(["--merge", sc.merge] if sc.merge else [])]
-        code = subprocess.run(cmd, check=False).returncode
-        if code != 0:
-            raise StageFailed(f"recording: qlk-sumo record failed with exit code {code} "
-                              f"({' '.join(cmd[1:])})")
+        ctx.log(run_record(["--scenario", sc.names[0], "--duration", f"{sc.record_duration:g}",
+                            "--seed", str(sc.record_seed), "--out", str(dst), "--region",
+                            "merge", *(["--merge", sc.merge] if sc.merge else [])],
+                           "recording"))  # fmt: skip
         return
     if src.is_dir():
         shutil.copytree(src, dst)
