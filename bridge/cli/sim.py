@@ -30,12 +30,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--action", choices=("sample", "argmax"), default="sample")
     p.add_argument(
         "--levels",
-        choices=("online", "fixed"),
+        choices=("prior", "online", "fixed"),
         default="online",
-        help="online (default, as the pipeline): each car acts one level above the other's "
-        "current MAP level, inferred from its actions so far (paper eq. 5); fixed: each pair's "
-        "levels are the MAP of its own recorded test trajectory, which uses the answer the "
-        "run is scored against (live mode: the most frequent training MAP level)",
+        help="prior: each pair's two levels are drawn at take-over from the model's "
+        "population of level pairs (its training posteriors) and kept; online (default, as "
+        "the pipeline): each car acts one level above the other's current MAP level, inferred "
+        "from its actions so far (paper eq. 5); two such cars escalate to level 2 each; "
+        "fixed: each pair's levels are the MAP of its own recorded test trajectory, which "
+        "uses the answer the run is scored against (live mode: the most frequent training "
+        "MAP level)",
     )
     p.add_argument("--split", choices=("train", "test", "spare", "all"), default="test",
                    help="split to replay (default test; 'all' for every one)")

@@ -331,9 +331,11 @@ class SimulationConfig(_Section):
     action: str = _f("choice:sample|argmax", "sample")
     """Controllers sample their ql-k policy with the run's generator (``sample``), or take the
     most likely action (``argmax``)."""
-    levels: str = _f("choice:online|fixed", "online")
-    """``online``: infer each car's level from its actions (Bayes posterior, paper eq. 5);
-    ``fixed``: the level learned for it."""
+    levels: str = _f("choice:prior|online|fixed", "online")
+    """``prior``: each pair's levels drawn from the model's population of level pairs;
+    ``online``: one above the other car's level inferred from its actions (Bayes
+    posterior, paper eq. 5); ``fixed``: the MAP of the recorded test trajectory (uses the
+    answer). See :func:`bridge.sim.drivers.make_factory`."""
     step_length: float = _f("pos_float", 0.5)
     """SUMO step length [s]; the game's sampling period is 0.5 s."""
     replay_clearance: float = _f("nonneg_float", 1.0)

@@ -76,7 +76,7 @@ class LiveConfig:
     action: str = "sample"
     """``sample`` or ``argmax``."""
     levels: str = "online"
-    """``online`` or ``fixed`` (ql-k levels)."""
+    """``prior``, ``online`` or ``fixed`` (ql-k levels, :func:`bridge.sim.drivers.make_factory`)."""
     workers: int = 2
     """Worker processes."""
 
@@ -91,7 +91,7 @@ class LiveConfig:
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"{sec}.duration: expected a time > 0 [s], got {self.duration}")
         for key, allowed in (("safety", ("on", "off")), ("action", ("sample", "argmax")),
-                             ("levels", ("online", "fixed"))):  # fmt: skip
+                             ("levels", ("prior", "online", "fixed"))):  # fmt: skip
             if getattr(self, key) not in allowed:
                 raise ValueError(f"{sec}.{key}: expected one of {allowed}, "
                                  f"got {getattr(self, key)!r}")  # fmt: skip

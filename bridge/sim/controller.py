@@ -7,9 +7,13 @@ see :mod:`qlk.games.merge`). Randomness comes only from the run's
 ``np.random.Generator``.
 
 * :class:`QlkController`: acts from the quantal policies of a solved ql-k hierarchy,
-  ``policies[k][s, a]`` = ``hierarchy.pi[i][k]`` (paper eq. 4), at a fixed level or, in
-  ``levels="online"`` mode, one level above the other car's current MAP level
-  (``min(MAP_other + 1, max level)``), the level-k best response to the inferred level.
+  ``policies[k][s, a]`` = ``hierarchy.pi[i][k]`` (paper eq. 4), at a fixed level (modes
+  ``"fixed"`` and ``"prior"``: the mode says where the level came from, see
+  :func:`bridge.sim.drivers.make_factory`) or, in ``levels="online"`` mode, one level above
+  the other car's current MAP level (``min(MAP_other + 1, max level)``), the level-k best
+  response to the inferred level. Two online drivers escalate: each reads the other as a
+  ql-k and acts at k + 1, so pairs end at (2, 2), each expecting the other to yield
+  (README, "Why learned pairs collide").
   PR2-MaxEnt models are a ql-1 policy (against ql-0), run as a fixed level 1.
 * :class:`TimePolicyController`: acts from a time-indexed policy ``pi[t][s, a]``
   (LF-MaxEnt; see :mod:`bridge.sim.lf` for what it best-responds to in closed loop).
@@ -43,7 +47,8 @@ __all__ = [
 ]
 
 ACTION_MODES = ("sample", "argmax")
-LEVEL_MODES = ("fixed", "online")
+LEVEL_MODES = ("prior", "online", "fixed")
+"""Where a ql-k driver's level comes from (:func:`bridge.sim.drivers.make_factory`)."""
 
 
 @dataclass(frozen=True)
@@ -104,7 +109,8 @@ class QlkController:
         policies: ``hierarchy.pi[i]``: per level ``k = 0..K`` the policy ``[S, A_i]``.
         car: 1 (merger) or 2 (target-lane car).
         level: the fixed level (``levels="fixed"``) or the fallback before any belief.
-        levels: ``"fixed"`` or ``"online"`` (one above the other car's MAP level).
+        levels: ``"fixed"`` or ``"prior"`` (act at ``level``) or ``"online"`` (one above
+            the other car's MAP level).
         action: ``"sample"`` (with the run's generator) or ``"argmax"``.
     """
 
@@ -131,7 +137,7 @@ class QlkController:
 
     def acting_level(self, obs: Observation) -> int:
         """The level it acts at for this observation."""
-        if self.levels == "fixed":
+        if self.levels != "online":
             return self.level
         other = obs.map_levels[1 if self.car == 1 else 0]
         assert self.allowed_levels is not None

@@ -5,12 +5,20 @@
 :func:`make_factory` turns it into the :data:`~bridge.sim.cosim.ControllerFactory` of
 :func:`~bridge.sim.cosim.run_cosim`:
 
-* ``qlk``: each car is a :class:`~bridge.sim.controller.QlkController`. Fixed levels are,
-  in order of preference: ``fixed_levels`` if given; in replay, the MAP level of each car
-  under the model's level posterior (eq. 5) along the *recorded* interaction (the paper
-  regenerates trajectories with inferred levels); otherwise the most frequent MAP level
-  of the model's training posteriors. ``levels="online"``: one above the other car's
-  current MAP level (see :mod:`bridge.sim.controller`).
+* ``qlk``: each car is a :class:`~bridge.sim.controller.QlkController`. Where its level
+  comes from (``levels``):
+
+  - ``"prior"`` (the default): the pair's two levels are drawn once, at take-over, from
+    the model's population of level pairs (:func:`level_population`: the training
+    pairs' level posteriors; for a true model its known level pairs), with a generator of
+    the run's seed and the pair's id, and kept for the interaction: a ql-k driver has one
+    level. It uses nothing of the interaction it drives.
+  - ``"fixed"``: ``fixed_levels`` if given; in replay, the MAP level of each car under the
+    model's level posterior (eq. 5) along the *recorded* interaction, which uses the
+    answer a replay is scored against; otherwise the most frequent MAP level of the
+    model's training posteriors.
+  - ``"online"``: one above the other car's current MAP level (see
+    :mod:`bridge.sim.controller`); two such drivers escalate to (2, 2).
 * ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
 * ``lf``: :class:`~bridge.sim.lf.LfController`, roles as in training (the car ahead at the
   first step leads): the leader acts from its stationary policy against the other's
@@ -26,6 +34,7 @@ detection, the pairs left to SUMO's own drivers (:attr:`PairControl.observe`).
 
 from __future__ import annotations
 
+import zlib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +56,7 @@ from bridge.sim.pairs import PairSpec
 __all__ = [
     "ALGORITHMS",
     "DriverModel",
+    "level_population",
     "load_driver_model",
     "make_factory",
     "normalise_algorithm",
@@ -166,6 +176,46 @@ def training_map_levels(dm: DriverModel) -> tuple[int, int]:
     return out[0], out[1]
 
 
+def level_population(dm: DriverModel) -> np.ndarray:
+    """The model's population of level pairs: ``P[j1, j2]`` over ``dm.levels`` (sums to 1).
+
+    * a model with known level pairs (a true model, ``extra["level_pairs"]``): uniform over
+      those pairs;
+    * a learned model: the mean over its training pairs ``d`` of
+      ``posterior[d, 0, j1] * posterior[d, 1, j2]`` (the final posteriors of eq. 5), so the
+      levels of the two cars keep the pairing the data showed;
+    * neither: uniform over all pairs of levels.
+    """
+    lv = tuple(dm.levels)
+    n = len(lv)
+    extra = getattr(dm.model, "extra", None) or {}
+    known = extra.get("level_pairs")
+    if known:
+        joint = np.zeros((n, n))
+        for k1, k2 in known:
+            if k1 not in lv or k2 not in lv:
+                raise ValueError(f"level_pairs: ({k1}, {k2}) not in the model's levels {lv}")
+            joint[lv.index(int(k1)), lv.index(int(k2))] += 1.0
+        return joint / joint.sum()
+    post = np.asarray(dm.model.posteriors, dtype=np.float64)
+    mlev = tuple(dm.model.levels)
+    if post.ndim != 3 or post.shape[0] == 0:
+        return np.full((n, n), 1.0 / (n * n))
+    idx = [lv.index(k) for k in mlev]
+    p = np.zeros((post.shape[0], 2, n))
+    p[:, :, idx] = post
+    joint = np.einsum("di,dj->ij", p[:, 0], p[:, 1]) / post.shape[0]
+    return joint / joint.sum()
+
+
+def pair_generator(seed: int, pid: str) -> np.random.Generator:
+    """The generator of one pair's level draw, from the run's seed and the pair's id.
+
+    A pair draws the same levels whatever other pairs the run had.
+    """
+    return np.random.default_rng([int(seed), zlib.crc32(pid.encode("utf-8"))])
+
+
 def _other_cells(dm: DriverModel, spec: PairSpec | None, car: int) -> np.ndarray | None:
     if spec is None or spec.record is None or spec.record.states is None:
         return None
@@ -176,12 +226,21 @@ def _other_cells(dm: DriverModel, spec: PairSpec | None, car: int) -> np.ndarray
 def make_factory(
     dm: DriverModel,
     *,
-    levels: str = "fixed",
+    levels: str = "prior",
     action: str = "sample",
     fixed_levels: tuple[int, int] | None = None,
     lf_horizon: int = 20,
+    seed: int = 0,
 ) -> ControllerFactory:
     """The controller factory of a driver model (rules in the module doc).
+
+    Args:
+        dm: the driver model.
+        levels: ``"prior"``, ``"fixed"`` or ``"online"`` (module doc).
+        action: ``"sample"`` or ``"argmax"``.
+        fixed_levels: levels of every pair (merger, target); implies fixed levels.
+        lf_horizon: LF-MaxEnt's look-ahead [steps].
+        seed: the run's seed (the ``"prior"`` level draws, :func:`pair_generator`).
 
     Raises:
         ValueError: bad ``levels``/``action`` mode, or a fixed level outside the solved ones.
@@ -214,16 +273,23 @@ def make_factory(
             if k not in allowed:
                 raise ValueError(f"fixed_levels[{i}]: {k} is not one of {allowed}")
 
+    population = level_population(dm) if levels == "prior" and dm.algorithm != "pr2" else None
+
     def factory(pid: str, spec: PairSpec | None) -> PairControl:
         if dm.algorithm == "pr2":
             lv: tuple[int, int] = (1, 1)
         elif fixed_levels is not None:
             lv = (int(fixed_levels[0]), int(fixed_levels[1]))
+        elif levels == "prior":
+            assert population is not None
+            flat = population.reshape(-1)
+            j = int(pair_generator(seed, pid).choice(flat.shape[0], p=flat))
+            lv = (dm.levels[j // len(dm.levels)], dm.levels[j % len(dm.levels)])
         else:
             lv = (recorded_map_levels(dm, spec) if spec is not None else None) or (
                 training_map_levels(dm)
             )
-        mode = "fixed" if dm.algorithm == "pr2" else levels
+        mode = "fixed" if dm.algorithm == "pr2" or fixed_levels is not None else levels
         ctrls = [
             QlkController(h.pi[car - 1], car=car, level=lv[car - 1], levels=mode, action=action,
                           allowed_levels=allowed)  # fmt: skip
@@ -233,8 +299,7 @@ def make_factory(
             LevelBelief([h.pi[0][k] for k in dm.levels], levels=dm.levels),
             LevelBelief([h.pi[1][k] for k in dm.levels], levels=dm.levels),
         )
-        source = "online" if mode == "online" else "fixed"
-        return PairControl(ctrls[0], ctrls[1], beliefs, lv, source)
+        return PairControl(ctrls[0], ctrls[1], beliefs, lv, mode)
 
     return factory
 

@@ -148,9 +148,10 @@ class SimulationJob:
     action: str = "sample"
     """``sample`` or ``argmax``."""
     levels: str = "online"
-    """``online`` (levels inferred from the actions so far) or ``fixed`` (see
-    :func:`bridge.sim.drivers.make_factory`: in replay the MAP of the recorded test
-    trajectory, which uses the answer the run is scored against)."""
+    """``prior`` (each pair's levels drawn from the model's population), ``online`` (one
+    above the other car's level inferred from the actions so far) or ``fixed`` (in replay
+    the MAP of the recorded test trajectory, which uses the answer the run is scored
+    against); see :func:`bridge.sim.drivers.make_factory`."""
     split: str | None = "test"
     """Replay only interactions of this split (``None``: all)."""
     scenario: str = "dr_chn_merging_zs"
@@ -257,7 +258,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     if observe:
         factory = sumo_factory()
     else:
-        factory = make_factory(dm, levels=job.levels, action=job.action)
+        factory = make_factory(dm, levels=job.levels, action=job.action, seed=job.seed)
     paths = ("model", "interactions", "net", "routes", "out")
     job_meta = {
         k: (str(Path(v).resolve()) if k in paths and v is not None else v)

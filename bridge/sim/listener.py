@@ -64,7 +64,8 @@ class LearnedDrivers(StepListener):  # type: ignore[misc]
         sumo: the running simulation: the ``traci`` module, a ``traci.Connection`` or the
             ``libsumo`` module (start SUMO first).
         seed: seed (or generator) of the drivers' random choices.
-        levels: ``"fixed"`` or ``"online"`` (:func:`bridge.sim.drivers.make_factory`).
+        levels: ``"prior"``, ``"fixed"`` or ``"online"``
+            (:func:`bridge.sim.drivers.make_factory`).
         action: ``"sample"`` or ``"argmax"``.
         fixed_levels: level of the merger and of the target car (default: the model's
             most frequent training level of each).
@@ -128,8 +129,10 @@ class LearnedDrivers(StepListener):  # type: ignore[misc]
         else:
             ids = frozenset(exclude)
             never = ids.__contains__ if ids else None
+        level_seed = seed if isinstance(seed, int) else int(self.rng.integers(2**31))
         factory = make_factory(
-            self.driver, levels=levels, action=action, fixed_levels=fixed_levels
+            self.driver, levels=levels, action=action, fixed_levels=fixed_levels,
+            seed=level_seed,
         )
         self.options = {"levels": levels, "action": action, "fixed_levels": fixed_levels}
         self.engine = CoSimEngine(

@@ -63,10 +63,11 @@ def test_explicit_steps_reproduce_the_cosim_loop(
     settings = CoSimSettings(mode="live", end_time=150.0, run_id="learned")
     ref = simulate(
         lane_drop.args(seed=8, both=True), frame=zone, merge=merge,
-        factory=make_factory(driver), settings=settings, seed=8, out_dir=None, n_levels=3,
+        factory=make_factory(driver, levels="prior", seed=8), settings=settings, seed=8,
+        out_dir=None, n_levels=3,
     )  # fmt: skip
     with user_sumo("libsumo", lane_drop.args(seed=8, both=True)) as api:
-        drivers = LearnedDrivers(driver, zone, api, seed=8)
+        drivers = LearnedDrivers(driver, zone, api, seed=8, levels="prior")
         while api.simulation.getTime() < 150.0:
             drivers.step()
             drivers.step()  # a second call at the same time does nothing

@@ -1,0 +1,84 @@
+"""Where a ql-k driver's level comes from: the ``prior``, ``fixed`` and ``online`` rules."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bridge.sim.controller import Observation, QlkController
+from bridge.sim.drivers import DriverModel, level_population, make_factory, pair_generator
+
+
+class _Model:
+    def __init__(self, posteriors: Any, levels: tuple[int, ...], extra: Any = None) -> None:
+        self.posteriors = np.asarray(posteriors, dtype=float)
+        self.levels = levels
+        self.extra = extra or {}
+
+
+POST = [[[0.1, 0.8, 0.1], [0.7, 0.2, 0.1]],
+        [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]]  # fmt: skip
+
+
+def test_population_keeps_the_pairing_of_the_training_pairs(merge: Any, hierarchy: Any) -> None:
+    dm = DriverModel(_Model(POST, (0, 1, 2)), "qlk", merge, hierarchy, (0, 1, 2))
+    joint = level_population(dm)
+    p0, p1 = np.asarray(POST[0]), np.asarray(POST[1])
+    expected = 0.5 * (np.outer(p0[0], p0[1]) + np.outer(p1[0], p1[1]))
+    np.testing.assert_allclose(joint, expected, atol=1e-15)
+    # the marginals alone would put mass on (2, 0); the pairing of pair 1 is (2, 1)
+    assert joint[2, 1] > joint[2, 0]
+
+
+def test_population_of_a_true_model_is_its_level_pairs(merge: Any, hierarchy: Any) -> None:
+    model = _Model(np.zeros((0, 2, 3)), (0, 1, 2), extra={"level_pairs": [[0, 1], [2, 1]]})
+    joint = level_population(DriverModel(model, "qlk", merge, hierarchy, (0, 1, 2)))
+    assert joint[0, 1] == joint[2, 1] == 0.5 and joint.sum() == 1.0
+    bad = _Model(np.zeros((0, 2, 3)), (0, 1, 2), extra={"level_pairs": [[0, 3]]})
+    with pytest.raises(ValueError, match="level_pairs"):
+        level_population(DriverModel(bad, "qlk", merge, hierarchy, (0, 1, 2)))
+    none = _Model(np.zeros((0, 2, 3)), (0, 1, 2))
+    np.testing.assert_allclose(
+        level_population(DriverModel(none, "qlk", merge, hierarchy, (0, 1, 2))), 1.0 / 9
+    )
+
+
+def test_prior_levels_are_drawn_per_pair_and_kept(merge: Any, hierarchy: Any) -> None:
+    dm = DriverModel(_Model(POST, (0, 1, 2)), "qlk", merge, hierarchy, (0, 1, 2))
+    factory = make_factory(dm, levels="prior", seed=3)
+    draws = [factory(f"p{i}", None).levels for i in range(400)]
+    # the same pair id and seed draw the same levels, whatever was drawn before
+    assert make_factory(dm, levels="prior", seed=3)("p7", None).levels == draws[7]
+    assert len({make_factory(dm, levels="prior", seed=s)("p7", None).levels
+                for s in range(20)}) > 1  # fmt: skip
+    joint = level_population(dm)
+    counts = np.zeros((3, 3))
+    for k1, k2 in draws:
+        counts[k1, k2] += 1
+    # every draw is a pair the population holds, at its frequency (4 sigma)
+    assert counts[joint == 0].sum() == 0
+    sd = np.sqrt(joint * (1 - joint) / len(draws))
+    assert np.all(np.abs(counts / len(draws) - joint) <= 4 * sd + 1e-12)
+    ctrl = factory("p0", None)
+    assert ctrl.level_source == "prior"
+    obs = Observation(step=5, state=0, continuous=(0.0,) * 5, map_levels=(2, 2))
+    merger = ctrl.merger
+    assert isinstance(merger, QlkController)
+    assert merger.acting_level(obs) == ctrl.levels[0]  # beliefs do not move it
+
+
+def test_online_drivers_escalate_where_prior_ones_do_not(hierarchy: Any) -> None:
+    """The online rule acts one above the other's MAP: two ql-1-looking cars act at 2, 2."""
+    online = [QlkController(hierarchy.pi[c - 1], car=c, level=0, levels="online") for c in (1, 2)]
+    obs = Observation(step=5, state=0, continuous=(0.0,) * 5, map_levels=(1, 1))
+    assert [c.acting_level(obs) for c in online] == [2, 2]
+    prior = [QlkController(hierarchy.pi[c - 1], car=c, level=1, levels="prior") for c in (1, 2)]
+    assert [c.acting_level(obs) for c in prior] == [1, 1]
+
+
+def test_pair_generator_depends_on_seed_and_id() -> None:
+    a = pair_generator(1, "x").random()
+    assert a == pair_generator(1, "x").random()
+    assert a != pair_generator(2, "x").random() and a != pair_generator(1, "y").random()
