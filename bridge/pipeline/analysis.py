@@ -131,7 +131,7 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     if k >= len(test_ids):
         raise ValueError(f"experiment.report.example_interaction: {k} is beyond the "
                          f"{len(test_ids)} test interactions")
-    steps = pd.read_csv(ctx.stage_dir("simulate") / "tables" / "steps.csv")
+    steps = pd.read_csv(ctx.stage_dir("simulate") / "tables" / "steps.csv", dtype={"model": str})
     sim = ctx.config.simulation
     ex = example_frame(pd.read_csv(extract / "trajectories.csv"), steps, test_ids[k],
                        seed=sim.seeds[0], demand=sim.demand[0])
