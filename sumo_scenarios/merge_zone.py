@@ -159,6 +159,19 @@ class MergeZone:
             raise ValueError("MergeZone.ending_reference: must have the shape of reference")
 
     @property
+    def exit_edge(self) -> str:
+        """SUMO edge of the first target lane downstream of the last edge with an ending lane.
+
+        A vehicle that leaves this edge has driven through the merge (the ``throughput`` of
+        a live experiment). The last target lane's edge if the ending lane's edge is last.
+        """
+        ending = {lane.rsplit("_", 1)[0] for lane in self.ending_lanes}
+        edges = [lane.rsplit("_", 1)[0] for lane in self.target_lanes]
+        beside = [i for i, e in enumerate(edges) if e in ending]
+        after = beside[-1] + 1 if beside else 0
+        return edges[min(after, len(edges) - 1)]
+
+    @property
     def single_line(self) -> bool:
         """Whether ``lat = lane_offset + d_left`` (the frame of DR_CHN_Merging_ZS's merge)."""
         return self.side == 1 and self.ending_reference is None

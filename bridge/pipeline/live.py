@@ -17,8 +17,9 @@ batch runner (:mod:`bridge.pipeline.batch`; finished runs are kept when rerun).
   changed (:mod:`bridge.sim.safety`; 0 for ``sumo``);
 * ``background_mean_speed`` [m/s]: mean trip speed (route length / duration, SUMO's
   tripinfo) of the vehicles that arrived and were never part of a pair;
-* ``throughput`` [veh/h]: vehicles that completed their trip through the merge, per hour
-  of simulated time;
+* ``throughput`` [veh/h]: vehicles that drove through the merge (left its exit edge,
+  :attr:`sumo_scenarios.merge_zone.MergeZone.exit_edge`, within the run; SUMO's vehroute
+  output with exit times), per hour of simulated time;
 * ``emergency_braking``: SUMO's own count of emergency braking events (statistic output).
 
 TOML keys of ``[experiment.live]`` (all optional): ``models``, ``algorithms``, ``seeds``,
@@ -141,17 +142,24 @@ def live_job(spec: RunSpec, out: Path) -> None:
 
     p = spec.params
     sumo = spec.model == "sumo"
+    import sumo_scenarios
+
     stats, trips = out / "sumo_statistics.xml", out / "sumo_tripinfo.xml"
+    routes = out / "sumo_vehroutes.xml"
     job = SimulationJob(
         model=p["model"], out=out / "run", mode="live", seed=spec.seed, action=p["action"],
         levels=p["levels"], scenario=spec.scenario, run_id=spec.run_id, duration=p["duration"],
         safety=p["safety"] == "on", drivers="sumo" if sumo else "model",
-        sumo_extra=("--statistic-output", str(stats), "--tripinfo-output", str(trips)),
+        sumo_extra=("--statistic-output", str(stats), "--tripinfo-output", str(trips),
+                    "--vehroute-output", str(routes), "--vehroute-output.exit-times", "true",
+                    "--vehroute-output.write-unfinished", "true"),  # fmt: skip
     )  # fmt: skip
     result = run_simulation(job)
     for name in ("interactions.csv", "steps.csv"):  # batch tables (steps.csv is not committed)
         shutil.copyfile(out / "run" / name, out / name)
-    row = live_row(spec.model, spec.seed, result.interactions, stats, trips, p["duration"])
+    exit_edge = sumo_scenarios.get(spec.scenario).merge_zone().exit_edge
+    row = live_row(spec.model, spec.seed, result.interactions, stats, trips, p["duration"],
+                   vehroutes=routes, exit_edge=exit_edge)  # fmt: skip
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(LIVE_COLUMNS), lineterminator="\n")
     w.writeheader()
@@ -167,12 +175,34 @@ def live_row(
     statistics: Path,
     tripinfo: Path,
     duration: float,
+    *,
+    vehroutes: Path,
+    exit_edge: str,
 ) -> dict[str, Any]:
-    """The ``live.csv`` row of one run from its summaries and SUMO's output files."""
+    """The ``live.csv`` row of one run from its summaries and SUMO's output files.
+
+    Args:
+        algorithm: the run's algorithm label.
+        seed: the run's seed.
+        interactions: the run's ``interactions.csv`` rows.
+        statistics: SUMO's ``--statistic-output``.
+        tripinfo: SUMO's ``--tripinfo-output``.
+        duration: simulated time [s].
+        vehroutes: SUMO's ``--vehroute-output`` with exit times (unfinished vehicles too).
+        exit_edge: the merge's exit edge (vehicles that left it drove through the merge).
+    """
     taken = {d[k] for d in interactions for k in ("merger_id", "target_id")}
-    speeds, arrived = [], 0
+    speeds = []
+    through = 0
+    for veh in ET.parse(vehroutes).getroot().iter("vehicle"):
+        route = veh.find("route")
+        if route is None:
+            continue
+        edges = route.get("edges", "").split()
+        exits = route.get("exitTimes", "").split()
+        if exit_edge in edges[: len(exits)]:
+            through += float(exits[edges.index(exit_edge)]) <= duration
     for trip in ET.parse(tripinfo).getroot().iter("tripinfo"):
-        arrived += 1
         dur = float(trip.get("duration", "0"))
         if trip.get("id") not in taken and dur > 0:
             speeds.append(float(trip.get("routeLength", "0")) / dur)
@@ -189,7 +219,7 @@ def live_row(
         ),
         "override_share": overrides / commanded if commanded else 0.0,
         "background_mean_speed": sum(speeds) / len(speeds) if speeds else float("nan"),
-        "throughput": arrived / duration * 3600.0,
+        "throughput": through / duration * 3600.0,
         "emergency_braking": int(safety.get("emergencyBraking", "0")) if safety is not None else 0,
     }
 

@@ -109,3 +109,15 @@ def test_westbound_ramp_lane_drop() -> None:
     assert 2.5 < z.lane_offset < 3.2  # ramp lanes 2.7-2.9 m wide
     _, _, heading = z.from_merge_frame(0.0, z.lane_offset)
     assert abs(abs(heading) - math.pi) < 0.3  # drives towards -x
+
+
+def test_exit_edge_is_the_first_target_edge_past_the_merge() -> None:
+    """Vehicles that leave it drove through the merge (a live run's ``throughput``)."""
+    import sumo_scenarios
+
+    z = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
+    ending = {lane.rsplit("_", 1)[0] for lane in z.ending_lanes}
+    assert z.exit_edge == "e30037_30042" and z.exit_edge not in ending
+    # the on-ramp: the main road upstream of the ramp has no ending lane beside it either,
+    # but it is upstream of the merge
+    assert sumo_scenarios.get("plain_onramp").merge_zone().exit_edge == "down"

@@ -48,13 +48,20 @@ def test_live_row_from_summaries_and_sumo_output(tmp_path: Path) -> None:
               "collided_with": "a;b", "safety_overrides": 3, "commanded_car_steps": 12},
              {"merger_id": "m2", "target_id": "t2", "pair_collision": 0,
               "collided_with": "", "safety_overrides": 0, "commanded_car_steps": 8}]
-    row = live_row("qlk", 4, inter, stats, trips, 60.0)
+    routes = tmp_path / "r.xml"
+    routes.write_text(
+        '<routes><vehicle id="a"><route edges="up x down" exitTimes="5 9 12"/></vehicle>'
+        '<vehicle id="b"><route edges="up x down" exitTimes="50 61"/></vehicle>'  # left x late
+        '<vehicle id="c"><route edges="up x" exitTimes="30"/></vehicle>'  # still on x
+        '<vehicle id="d"><route edges="w1 w2" exitTimes="1 2"/></vehicle>'  # other road
+        '<vehicle id="e"><route edges="up x down" exitTimes="20 40"/></vehicle></routes>')
+    row = live_row("qlk", 4, inter, stats, trips, 60.0, vehroutes=routes, exit_edge="x")
     assert list(row) == list(LIVE_COLUMNS)
     assert row["interactions"] == 2 and row["pair_collisions"] == 1
     assert row["background_collisions"] == 2
     assert row["override_share"] == pytest.approx(3 / 20)
     assert row["background_mean_speed"] == pytest.approx((10.0 + 5.0) / 2)  # m1 excluded
-    assert row["throughput"] == pytest.approx(3 / 60 * 3600)
+    assert row["throughput"] == pytest.approx(2 / 60 * 3600)  # a and e left x within 60 s
     assert row["emergency_braking"] == 3
 
 
