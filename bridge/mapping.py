@@ -26,6 +26,10 @@ Traffic -> grid (observation):
   interaction (take-over, or the first sample of an extracted one) there is no previous
   step, and the level nearest to the measured speed is used. The same rule serves the
   controller and extraction (:meth:`GridMap.encode_track` for whole trajectories).
+* **The target car's lateral position** is not a grid coordinate: the game keeps car 2 on
+  its lane's centre line, ``lat = lane_width``. :meth:`GridMap.target_offset` measures how
+  far a real target car is from it (in lateral cells); a target more than half a cell away
+  is off the grid (``lat2``), and the controller holds it on the centre line.
 * **Actions.** The joint action between two grid states is the game's
   (:meth:`qlk.games.merge.MergeGrid.infer_action`); a pair of states no action connects
   has none.
@@ -59,6 +63,7 @@ from qlk.games.merge import MergeConfig, MergeGrid
 __all__ = [
     "CENTRE_PULL",
     "COORDINATES",
+    "TARGET_LAT",
     "Command",
     "GridMap",
     "centre_from_front",
@@ -68,6 +73,8 @@ __all__ = [
 
 COORDINATES: tuple[str, ...] = ("x1", "lat1", "x2", "v1", "v2")
 """Names of the continuous coordinates, in the grid's cell order ``(c1, y1, c2, j1, j2)``."""
+TARGET_LAT = "lat2"
+"""Name of car 2's lateral coordinate, held at its lane centre (not a grid coordinate)."""
 
 CENTRE_PULL = 0.2  # [cells per step] largest correction of a car's offset from its cell centre
 
@@ -233,6 +240,14 @@ class GridMap:
         vals = list(np.broadcast_arrays(*vals))
         out = [(v - o) / d for v, o, d in zip(vals, self._origin, self._spacing)]
         return np.stack([q - np.rint(q) for q in out], axis=-1)
+
+    def target_offset(self, lat2: Any) -> Any:
+        """Signed distance of car 2's ``lat`` [m] from its lane centre, in lateral cells.
+
+        The game keeps car 2 at ``lat = lane_width``; ``|offset| > 0.5`` is off the grid.
+        """
+        cfg = self.config
+        return (np.asarray(lat2, dtype=np.float64) - cfg.lane_width) / cfg.dy1
 
     def action_between(self, state: int, next_state: int) -> tuple[int, int] | None:
         """The game's joint action from ``state`` to ``next_state`` (``None`` if none)."""

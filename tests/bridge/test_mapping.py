@@ -122,3 +122,12 @@ def test_encode_track_is_cells_with_the_previous_step(gm: GridMap) -> None:
     assert err.shape == (n, 5) and np.all(err >= 0)
     with pytest.raises(ValueError, match="lat1"):
         gm.encode_track(x1, lat1[:-1], x2, v1, v2)
+
+
+def test_target_offset_is_measured_from_the_target_lane_centre() -> None:
+    m = GridMap(make_merge_game(small_merge_config()).grid)
+    cfg = m.config
+    np.testing.assert_allclose(
+        m.target_offset([cfg.lane_width, cfg.lane_width - cfg.dy1, cfg.lane_width + 0.5 * cfg.dy1]),
+        [0.0, -1.0, 0.5],
+    )

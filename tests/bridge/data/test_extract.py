@@ -192,3 +192,32 @@ def test_case_layout_pairs_stay_within_their_case(tmp_path: Path, game) -> None:
         (2, "1", "2"),
     ]
     assert [i.pair.merger_decision for i in inters] == ["merge-ahead", "merge-behind"]
+
+
+def test_grid_fit_reports_what_the_grid_cannot_hold() -> None:
+    """Shares of samples near a grid value, car 2's lane centre included, and the warnings."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from bridge.data.extract import grid_fit, grid_fit_warnings
+    from qlk.games.merge import make_merge_game, small_merge_config
+
+    grid = make_merge_game(small_merge_config()).grid
+    cfg = grid.config  # dx 1.5 m, dy 4/3 m, dv 3 m/s, target lane centre at lat 4
+    tr = pd.DataFrame({
+        "s1": [-12.0, -10.5, -9.0 + 0.5, -7.5],      # 1 of 4 off by a third of a cell
+        "lat1": [0.0, 0.0, cfg.dy1, cfg.dy1],        # all on a lateral cell
+        "s2": [-12.0, -12.0, -12.0, -12.0],
+        "v1": [1.0, 1.4, 1.6, 0.5],                  # all far below the first level (3 m/s)
+        "v2": [0.0, 0.0, 0.0, 0.0],
+        "lat2": [4.0, 4.1, 3.2, 4.0],                # 3.2: 0.6 cells off the lane centre
+    })  # fmt: skip
+    fit = grid_fit([SimpleNamespace(trajectory=tr)], grid)  # type: ignore[list-item]
+    assert fit["near_x1"] == 0.75 and fit["near_lat1"] == 1.0 and fit["near_x2"] == 1.0
+    assert fit["near_v1"] == 0.25 and fit["near_v2"] == 1.0
+    assert fit["near_lat2"] == 0.75
+    assert fit["median_speed_steps"] < 1.0
+    warnings = " ".join(grid_fit_warnings(fit, cfg))
+    assert "median speed" in warnings and "v1 samples" in warnings
+    assert "v2 samples" not in warnings
