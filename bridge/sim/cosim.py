@@ -340,7 +340,7 @@ class CoSimEngine:
                 if control.observe:  # the sumo baseline: SUMO keeps driving the pair
                     self.taken.add(car.vid)
                     continue
-                if self.restore:
+                if self.restore or settings.safety:  # the layer gives SUMO's lateral speeds back
                     self.saved[car.vid] = save_control(conn, car)
                 take_control(conn, car)
                 self.taken.add(car.vid)

@@ -28,6 +28,7 @@ __all__ = [
     "ActivePair",
     "Car",
     "control_pair",
+    "frame_cars",
     "frame_sl",
     "read_car",
     "release_car",
@@ -250,11 +251,11 @@ def control_pair(
         cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
         applied = PairCommand(cmd.v1, cmd.v2, cmd.lat1, int(cells[1]) * cfg.dy1)
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
-            near = [FrameCar(r[0], r[3], r[4], r[5], outlines[r[0]].length, outlines[r[0]].width)
-                    for r in nb_rows]  # fmt: skip
+            cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
+                    *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
+            fc = frame_cars(frame, cars, outlines)
             applied, overrides = bound_pair(
-                conn, FrameCar(m.vid, s1, lat1, v1, m.length, m.width),
-                FrameCar(g.vid, s2, lat2, v2, g.length, g.width), applied, near, dt=cfg.step,
+                conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step,
                 target_lat=cfg.lane_width, brake=-min(cfg.accelerations),
             )  # fmt: skip
         ap.commanded += 2
@@ -280,6 +281,27 @@ def control_pair(
                      *blank_levels))  # fmt: skip
     ap.step += 1
     return reason
+
+
+def frame_cars(
+    frame: MergeFrame,
+    cars: list[tuple[str, float, float, float]],
+    outlines: dict[str, Outline],
+) -> list[FrameCar]:
+    """:class:`FrameCar` of ``(vid, s, lat, speed)`` with their outline's footprint.
+
+    The outline's four corners are projected into the merge frame (one call for all cars).
+    """
+    corners = [outlines[vid].corners() for vid, *_ in cars]
+    pts = [(float(x), float(y)) for c in corners for x, y in c]
+    sl = np.array(frame_sl(frame, pts), dtype=np.float64).reshape(len(cars), 4, 2)
+    out = []
+    for (vid, s, lat, v), c in zip(cars, sl, strict=True):
+        o = outlines[vid]
+        out.append(FrameCar(vid, s, lat, v, o.length, o.width,
+                            front=max(float(c[:, 0].max()), s), rear=float(c[:, 0].min()),
+                            lo=float(c[:, 1].min()), hi=float(c[:, 1].max())))  # fmt: skip
+    return out
 
 
 def _zone(frame: Any) -> Any:

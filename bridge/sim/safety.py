@@ -43,6 +43,20 @@ they would drive a controlled car into a car that is *not its partner*:
    acceleration); that cap is not a safety bound, so when it binds the speed is asked
    again with the commanded speed as the current one.
 
+3. **Rear bound** (both cars, :func:`_rear_bound`). A SUMO follower brakes at most at its
+   ``emergencyDecel`` (9 m/s^2 in the shipped scenario), the game at 12 m/s^2: the
+   commanded speed is at least the least speed from which every non-partner follower
+   behind the car can still stop (:func:`min_future_gap` with both braking at the
+   follower's ``emergencyDecel`` from the next step, the follower moving on in this step
+   as it planned). It never makes a car faster than it is, and the follow bound wins
+   over it (a car ahead is never driven into). Logged as ``rear`` (speed added).
+
+Gaps and lane bands use each car's *footprint* in the merge frame (the outline's corners
+projected), so that a car SUMO turned while moving sideways at low speed, or one standing
+at an angle, is seen in the bands it covers. The lateral gate judges the gap when the
+merger's footprint meets the other car's band (one or more steps ahead, the other car
+not yet reacting and free to accelerate).
+
 The partner is never an obstacle: how the two pair cars deal with each other is the
 model's. Each override is returned as an :class:`Override` (which bound, the obstacle,
 by how much); :mod:`bridge.sim.cosim` logs it in ``steps.csv`` (``safety_override``,
@@ -66,7 +80,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 __all__ = [
@@ -76,20 +90,30 @@ __all__ = [
     "PairCommand",
     "bound_pair",
     "log_fields",
+    "min_future_gap",
 ]
 
-BOUNDS = ("follow", "lane_gap")
+BOUNDS = ("follow", "rear", "lane_gap")
 """Names of the layer's bounds (:attr:`Override.bound`)."""
 LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clearance)
 LOOKAHEAD = 100.0  # [m] SUMO getLeader look-ahead
 STOP_SPEED = 0.05  # [m/s] a bounded speed below this is a stop (no creeping into minGap)
+REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's worst case
 CONTROLLED_SPEED_MODE = 32  # speedMode of a car under the bridge's speed control
 _EPS = 1e-9
+_HORIZON = 200  # steps of min_future_gap (100 s at 0.5 s: every stop at <= 50 m/s)
 
 
 @dataclass(frozen=True)
 class FrameCar:
-    """A car in the merge frame at the start of a step."""
+    """A car in the merge frame at the start of a step.
+
+    ``front``, ``rear``, ``lo`` and ``hi`` are the car's footprint in the merge frame (its
+    outline's corners projected); without them the footprint is the upright rectangle of
+    ``length`` x ``width`` behind ``(s, lat)``. A car that SUMO turned while it moved sideways
+    at low speed, or one standing at an angle, covers more of the neighbouring lane than
+    its width says: the footprint keeps it in the bands it really covers.
+    """
 
     vid: str
     """SUMO vehicle id."""
@@ -103,11 +127,30 @@ class FrameCar:
     """Length [m]."""
     width: float
     """Width [m]."""
+    front: float = math.nan
+    """Largest ``s`` of the footprint [m] (default ``s``)."""
+    rear: float = math.nan
+    """Smallest ``s`` of the footprint [m] (default ``s - length``)."""
+    lo: float = math.nan
+    """Smallest ``lat`` of the footprint [m] (default ``lat - width / 2``)."""
+    hi: float = math.nan
+    """Largest ``lat`` of the footprint [m] (default ``lat + width / 2``)."""
+    controlled: bool = field(default=False, compare=False)
+    """Unused by the layer (it asks SUMO's speed mode); kept for callers' bookkeeping."""
 
     def __post_init__(self) -> None:
         for name in ("s", "lat", "speed", "length", "width"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"FrameCar.{name}: expected a finite number ({self.vid})")
+        defaults = {"front": self.s, "rear": self.s - self.length,
+                    "lo": self.lat - self.width / 2, "hi": self.lat + self.width / 2}  # fmt: skip
+        for name, value in defaults.items():
+            if math.isnan(getattr(self, name)):
+                object.__setattr__(self, name, value)
+            elif not math.isfinite(getattr(self, name)):
+                raise ValueError(f"FrameCar.{name}: expected a finite number ({self.vid})")
+        if self.rear > self.front or self.lo > self.hi:
+            raise ValueError(f"FrameCar: footprint with rear > front or lo > hi ({self.vid})")
 
 
 @dataclass(frozen=True)
@@ -131,17 +174,45 @@ class Override:
     role: str
     """``merger`` or ``target``."""
     bound: str
-    """``follow`` (speed bound) or ``lane_gap`` (lateral move held)."""
+    """``follow`` (speed lowered), ``rear`` (speed raised) or ``lane_gap`` (lateral move
+    held)."""
     obstacle: str
     """Vehicle id of the car the bound protects."""
     amount: float
-    """``follow``: speed taken off the command [m/s]; ``lane_gap``: lateral move held [m]."""
+    """``follow``: speed taken off the command [m/s]; ``rear``: speed added [m/s];
+    ``lane_gap``: lateral move held [m]."""
 
 
-def _band_overlap(lat: float, width: float, lo: float, hi: float, own_width: float) -> bool:
-    """Whether a car at ``lat`` overlaps the band swept by a car between ``lo`` and ``hi``."""
-    half = (width + own_width) / 2 + LAT_MARGIN
-    return lat > lo - half and lat < hi + half
+def min_future_gap(
+    gap: float, v_lead: float, b_lead: float, v_fol: float, b_fol: float, dt: float
+) -> float:
+    """Smallest bumper gap [m] while a leader and its follower both brake to a stop.
+
+    Both cars start from the given speeds [m/s] and brake at ``b_lead`` and ``b_fol``
+    [m/s^2] from the next step on, SUMO's Euler update (``x' = x + v' * dt``). The gap is
+    smallest either at a step where the follower is still faster, or when it stands.
+    """
+    best = g = gap
+    vl, vf = v_lead, v_fol
+    for _ in range(_HORIZON):
+        if vf <= 0.0:
+            break
+        vl = max(vl - b_lead * dt, 0.0)
+        vf = max(vf - b_fol * dt, 0.0)
+        g += (vl - vf) * dt
+        best = min(best, g)
+    return best
+
+
+def _overlaps(n: FrameCar, lo: float, hi: float) -> bool:
+    """Whether ``n``'s footprint meets the lateral band ``[lo, hi]`` (with the margin)."""
+    return n.hi > lo - LAT_MARGIN and n.lo < hi + LAT_MARGIN
+
+
+def _band(car: FrameCar, lat_to: float) -> tuple[float, float]:
+    """Lateral band [m] a car's footprint sweeps moving from its ``lat`` to ``lat_to``."""
+    d = lat_to - car.lat
+    return car.lo + min(d, 0.0), car.hi + max(d, 0.0)
 
 
 class _Sumo:
@@ -151,28 +222,42 @@ class _Sumo:
         self.veh = conn.vehicle
         self.dt = dt
         self.brake = brake
-        self._cache: dict[tuple[str, str], float] = {}
+        self._cache: dict[tuple[str, str], Any] = {}
 
-    def _get(self, what: str, vid: str) -> float:
+    def _get(self, what: str, vid: str) -> Any:
         key = (what, vid)
         if key not in self._cache:
-            self._cache[key] = float(getattr(self.veh, what)(vid))
+            self._cache[key] = getattr(self.veh, what)(vid)
         return self._cache[key]
 
     def min_gap(self, vid: str) -> float:
-        return self._get("getMinGap", vid)
+        return float(self._get("getMinGap", vid))
 
     def emergency_decel(self, vid: str) -> float:
-        return self._get("getEmergencyDecel", vid)
+        return float(self._get("getEmergencyDecel", vid))
 
     def decel(self, vid: str) -> float:
-        return self._get("getDecel", vid)
+        return float(self._get("getDecel", vid))
+
+    def accel(self, vid: str) -> float:
+        return float(self._get("getAccel", vid))
+
+    def controlled(self, vid: str) -> bool:
+        return int(self._get("getSpeedMode", vid)) == CONTROLLED_SPEED_MODE
 
     def leader_decel(self, vid: str) -> float:
         """The braking a follower must expect of ``vid`` [m/s^2]."""
         d = self.decel(vid)
-        controlled = self._get("getSpeedMode", vid) == CONTROLLED_SPEED_MODE
-        return max(d, self.brake) if controlled else d
+        return max(d, self.brake) if self.controlled(vid) else d
+
+    def capacity(self, vid: str) -> float:
+        """The hardest braking of ``vid`` [m/s^2] (``emergencyDecel``, or the game's)."""
+        e = self.emergency_decel(vid)
+        return max(e, self.brake) if self.controlled(vid) else e
+
+    def next_speed(self, vid: str, v: float) -> float:
+        """Speed [m/s] of a car after this step if it does not react (at most ``accel``)."""
+        return v if self.controlled(vid) else v + self.accel(vid) * self.dt
 
     def follow_speed(
         self, vid: str, v: float, v_cmd: float, gap: float, leader: str, v_leader: float
@@ -183,28 +268,45 @@ class _Sumo:
         net = gap - self.min_gap(vid)
         bl = self.leader_decel(leader)
         fs = float(self.veh.getFollowSpeed(vid, v, net, v_leader, bl, leader))
-        free = v + self._get("getAccel", vid) * self.dt
+        free = v + self.accel(vid) * self.dt
         if fs >= free - 1e-6 and v_cmd > fs:
             fs = float(self.veh.getFollowSpeed(vid, v_cmd, net, v_leader, bl, leader))
         fs = min(fs, gap / self.dt)
         return fs if fs >= STOP_SPEED else 0.0
 
 
-def _lane_gap_conflict(sumo: _Sumo, m: FrameCar, v_cmd: float, n: FrameCar, dt: float) -> bool:
-    """Whether the merger entering ``n``'s lane band now leaves an unsafe gap (module doc)."""
-    ahead = n.s - n.length - m.s  # bumper gap, n ahead of the merger
-    behind = m.s - m.length - n.s  # bumper gap, n behind the merger
+def _lane_gap_conflict(
+    sumo: _Sumo, m: FrameCar, v_cmd: float, n: FrameCar, dt: float, *, steps: int
+) -> bool:
+    """Whether the merger entering ``n``'s lane band leaves an unsafe gap (module doc).
+
+    Judged when the merger's footprint meets ``n``'s band, ``steps`` steps from now: until
+    then ``n`` does not react (it may accelerate) and the merger keeps ``v_cmd``. A car
+    ahead must leave the merger room to stop behind it when both brake as hard as they
+    can; a car behind must be able to stop behind the merger with its comfortable
+    ``decel`` while the merger brakes as hard as that car's ``emergencyDecel``; no
+    overlap, and at least each rear car's ``minGap``.
+    """
+    v_n = n.speed
+    n_front, n_rear = n.front, n.rear
+    for _ in range(steps):
+        v_n = sumo.next_speed(n.vid, v_n)
+        n_front, n_rear = n_front + v_n * dt, n_rear + v_n * dt
+    m_front, m_rear = m.front + v_cmd * dt * steps, m.rear + v_cmd * dt * steps
+    ahead, behind = n_rear - m_front, m_rear - n_front
     if ahead < 0.0 and behind < 0.0:
         return True  # side by side
     if ahead >= 0.0:
         if ahead < sumo.min_gap(m.vid):
             return True
-        fs = sumo.follow_speed(m.vid, m.speed, max(v_cmd, m.speed), ahead, n.vid, n.speed)
-        return fs < m.speed - sumo.emergency_decel(m.vid) * dt - 1e-6
+        g = min_future_gap(ahead, v_n, sumo.capacity(n.vid), v_cmd,
+                           sumo.emergency_decel(m.vid), dt)  # fmt: skip
+        return g < REAR_MARGIN
     if behind < sumo.min_gap(n.vid):
         return True
-    fs = sumo.follow_speed(n.vid, n.speed, n.speed, behind, m.vid, v_cmd)
-    return fs < n.speed - sumo.emergency_decel(n.vid) * dt - 1e-6
+    b_n = sumo.decel(n.vid) if not sumo.controlled(n.vid) else sumo.capacity(n.vid)
+    g = min_future_gap(behind, v_cmd, sumo.emergency_decel(n.vid), v_n, b_n, dt)
+    return g < REAR_MARGIN
 
 
 def _sumo_leader(conn: Any, car: FrameCar, partner: str) -> tuple[str, float] | None:
@@ -231,8 +333,8 @@ def _speed_bound(
     for n in nearby:
         if n.vid == partner or n.vid == car.vid or n.s <= car.s:
             continue
-        if _band_overlap(n.lat, n.width, lo, hi, car.width):
-            gap = n.s - n.length - car.s
+        if _overlaps(n, lo, hi):
+            gap = n.rear - car.front
             if gap < leaders.get(n.vid, math.inf):
                 leaders[n.vid] = gap
     if leaders:  # the nearest one in the merge frame
@@ -252,6 +354,65 @@ def _speed_bound(
         best = max(best, car.speed - max(sumo.brake, sumo.emergency_decel(car.vid)) * sumo.dt)
         best = best if best >= STOP_SPEED else 0.0
     return best, who
+
+
+def _rear_bound(
+    conn: Any,
+    sumo: _Sumo,
+    car: FrameCar,
+    partner: str,
+    v_cmd: float,
+    lo: float,
+    hi: float,
+    nearby: Sequence[FrameCar],
+) -> tuple[float, str]:
+    """Least speed [m/s] at which every non-partner follower can still stop behind the car.
+
+    A follower is a car behind (its front bumper behind the car's rear) whose footprint
+    meets the band the car covers in this step. It moves on in this step as it planned
+    from the car's current speed (SUMO's ``getFollowSpeed`` when SUMO sees the car as its
+    leader, else its free acceleration); from the next step on both brake as hard as the
+    follower can (its ``emergencyDecel``): the car is never asked to brake harder than
+    that later, so the bound can always be kept. Returns ``(0, "")`` without followers;
+    never more than the car's current speed (the layer does not make a car accelerate).
+    """
+    dt = sumo.dt
+    floor, who = 0.0, ""
+    for f in nearby:
+        if f.vid == partner or f.vid == car.vid or f.s >= car.s:
+            continue
+        if not _overlaps(f, lo, hi):
+            continue
+        gap = car.rear - f.front
+        if gap < 0.0:
+            continue  # alongside: not behind
+        b_f = sumo.capacity(f.vid)
+        v_f = sumo.next_speed(f.vid, f.speed)
+        if not sumo.controlled(f.vid):
+            lead = conn.vehicle.getLeader(f.vid, LOOKAHEAD)
+            if lead and lead[0] == car.vid:
+                fs = float(conn.vehicle.getFollowSpeed(
+                    f.vid, f.speed, max(gap - sumo.min_gap(f.vid), 0.0), car.speed,
+                    float(conn.vehicle.getApparentDecel(car.vid)), car.vid))  # fmt: skip
+                v_f = max(min(v_f, fs), f.speed - b_f * dt, 0.0)
+
+        def safe(v: float, gap: float = gap, v_f: float = v_f, b_f: float = b_f) -> bool:
+            return min_future_gap(gap + (v - v_f) * dt, v, b_f, v_f, b_f, dt) >= REAR_MARGIN
+
+        hi_v = max(car.speed, 0.0)
+        if v_cmd >= hi_v or safe(v_cmd):
+            continue
+        if not safe(hi_v):
+            need = hi_v
+        else:
+            a, b = v_cmd, hi_v
+            for _ in range(40):
+                mid = 0.5 * (a + b)
+                a, b = (a, mid) if safe(mid) else (mid, b)
+            need = b
+        if need > floor:
+            floor, who = need, f.vid
+    return floor, who
 
 
 def bound_pair(
@@ -288,29 +449,35 @@ def bound_pair(
     out: list[Override] = []
     cmd = intended
     others = [n for n in nearby if n.vid not in (merger.vid, target.vid)]
+    step = cmd.lat1 - merger.lat
     starting = cmd.lat1_keep <= _EPS  # the move leaves the ending-lane cell
-    if starting and cmd.lat1 > cmd.lat1_keep + _EPS and cmd.lat1 > merger.lat + _EPS:
-        lo, hi = min(cmd.lat1, target_lat), max(cmd.lat1, target_lat)
-        beside = [
-            n for n in others
-            if n.lat > merger.lat + _EPS and _band_overlap(n.lat, n.width, lo, hi, merger.width)
-        ]  # fmt: skip
-        for n in sorted(beside, key=lambda c: (abs(c.s - merger.s), c.vid)):
-            if _lane_gap_conflict(sumo, merger, cmd.speed1, n, dt):
+    if starting and step > _EPS and cmd.lat1 > cmd.lat1_keep + _EPS:
+        lo = merger.lo + step
+        hi = merger.hi + max(target_lat - merger.lat, step)
+        checked = [n for n in others if n.lat > merger.lat + _EPS and _overlaps(n, lo, hi)]
+        for n in sorted(checked, key=lambda c: (abs(c.s - merger.s), c.vid)):
+            # steps until the footprint meets n's band, moving by `step` per step
+            k = 1
+            while k < 8 and merger.hi + k * step + LAT_MARGIN <= n.lo:
+                k += 1
+            if _lane_gap_conflict(sumo, merger, cmd.speed1, n, dt, steps=k):
                 out.append(Override("merger", "lane_gap", n.vid, cmd.lat1 - cmd.lat1_keep))
                 cmd = replace(cmd, lat1=cmd.lat1_keep)
                 break
-    lo1, hi1 = min(merger.lat, cmd.lat1), max(merger.lat, cmd.lat1)
-    v1, who1 = _speed_bound(conn, sumo, merger, target.vid, cmd.speed1, lo1, hi1, others)
-    if v1 < cmd.speed1 - _EPS:
-        out.append(Override("merger", "follow", who1, cmd.speed1 - v1))
-        cmd = replace(cmd, speed1=v1)
-    v2, who2 = _speed_bound(
-        conn, sumo, target, merger.vid, cmd.speed2, target.lat, target.lat, others
-    )
-    if v2 < cmd.speed2 - _EPS:
-        out.append(Override("target", "follow", who2, cmd.speed2 - v2))
-        cmd = replace(cmd, speed2=v2)
+    for role, car, partner, lat_to in (("merger", merger, target, cmd.lat1),
+                                       ("target", target, merger, target.lat)):  # fmt: skip
+        v_cmd = cmd.speed1 if role == "merger" else cmd.speed2
+        lo, hi = _band(car, lat_to)
+        v_min, rear_who = _rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
+        v_up = max(v_cmd, v_min)
+        v_max, lead_who = _speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
+        v = min(v_up, v_max)
+        if v > v_cmd + _EPS:
+            out.append(Override(role, "rear", rear_who, v - v_cmd))
+        elif v < v_cmd - _EPS:
+            out.append(Override(role, "follow", lead_who, v_cmd - v))
+        if v != v_cmd:
+            cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
     return cmd, tuple(out)
 
 
@@ -319,10 +486,12 @@ def log_fields(overrides: Sequence[Override], role: str) -> tuple[str, float, fl
 
     Returns ``(safety_override, safety_speed_cut [m/s], safety_lat_held [m])``:
     ``safety_override`` joins ``bound:obstacle`` of the car's overrides with ``;`` (empty:
-    the model's command was applied unchanged).
+    the model's command was applied unchanged); ``safety_speed_cut`` is the speed taken off
+    the command (negative when the ``rear`` bound raised it).
     """
     mine = [o for o in overrides if o.role == role]
     text = ";".join(f"{o.bound}:{o.obstacle}" for o in mine)
-    cut = sum(o.amount for o in mine if o.bound == "follow")
+    cut = sum(o.amount if o.bound == "follow" else -o.amount
+              for o in mine if o.bound in ("follow", "rear"))  # fmt: skip
     held = sum(o.amount for o in mine if o.bound == "lane_gap")
     return text, cut, held

@@ -114,3 +114,70 @@ def test_safety_off_reproduces_the_trajectories_from_before_the_layer(
     bg_off = sum(bool(d["collided_with"]) for d in off.interactions)
     bg_on = sum(bool(d["collided_with"]) for d in on.interactions)
     assert bg_on <= bg_off
+
+
+FOLLOWER = "follower"
+
+
+def _hard_merge() -> Any:
+    """The fixture's grid with the paper's speeds: braking at 12 m/s^2 (SUMO cars: 9)."""
+    from qlk.games import make_game
+    from tests.bridge.sim.conftest import game_config
+
+    return make_game("merge-small", **game_config(), accelerations=(-12.0, 0.0, 12.0),
+                     v_max=12.0)  # fmt: skip
+
+
+def _run_with_follower(lane_drop: LaneDrop, zone: Any, merge: Any, *, safety: bool) -> Any:
+    """The target-lane car brakes as hard as the game lets it, a SUMO car close behind."""
+    spec = _spec(zone, merge, s1=-30.0, v1=0.0, s2=-18.0, v2=12.0, steps=16)
+    brake = merge.config.accelerations.index(min(merge.config.accelerations))
+    with open_sumo(lane_drop.args(traffic=False)) as conn:
+        veh = conn.vehicle
+        veh.add(FOLLOWER, "main", typeID="car", departSpeed="14")
+        start_x = conn.lane.getShape("up_1")[0][0]
+        # its front 3 m behind the target car's rear bumper when the pair starts (t = 2 s)
+        veh.moveTo(FOLLOWER, "up_1", (-18.0 + X_END - 4.5 - 3.0) - 14.0 * 2.0 - start_x)
+        veh.setLaneChangeMode(FOLLOWER, 0)
+        conn.step()
+
+        def factory(pid: str, _: Any) -> PairControl:
+            return PairControl(ConstantController(0), ConstantController(brake))
+
+        res = run_cosim(conn, zone, merge, pairs=[spec], factory=factory,
+                        settings=CoSimSettings(replay_clearance=0.0, safety=safety),
+                        rng=np.random.default_rng(0))  # fmt: skip
+    cols = step_columns(res.n_levels)
+    return res, [dict(zip(cols, r)) for r in res.step_rows]
+
+
+def test_a_hard_braking_car_leaves_its_follower_room_to_stop(
+    lane_drop: LaneDrop, zone: Any
+) -> None:
+    """The target-lane car wants to stop at once; the SUMO car 3 m behind it cannot follow."""
+    merge = _hard_merge()
+    res_off, _ = _run_with_follower(lane_drop, zone, merge, safety=False)
+    assert FOLLOWER in res_off.interactions[0]["collided_with"]  # it rear-ends the pair car
+    res, rows = _run_with_follower(lane_drop, zone, merge, safety=True)
+    (summary,) = res.interactions
+    assert FOLLOWER not in summary["collided_with"]
+    target = [r for r in rows if r["role"] == "target"]
+    raised = [r for r in target if r["safety_override"] == f"rear:{FOLLOWER}"]
+    assert raised and all(r["safety_speed_cut"] < 0 for r in raised)  # speed added
+    speeds = [r["speed"] for r in target]
+    assert speeds[-1] < speeds[0]  # it still brakes, as hard as the follower can answer
+    brake = -min(merge.config.accelerations) * 0.5
+    assert any(a - b < brake - 1e-6 for a, b in zip(speeds, speeds[1:]) if a > 0)
+
+
+def test_min_future_gap_follows_the_euler_update() -> None:
+    from bridge.sim.safety import min_future_gap
+
+    # both stand: the gap stays
+    assert min_future_gap(3.0, 0.0, 9.0, 0.0, 9.0, 0.5) == 3.0
+    # follower at 9 m/s behind a standing car, braking 9 m/s^2: 4.5 + 0 = 2.25 m driven
+    assert min_future_gap(3.0, 0.0, 9.0, 9.0, 9.0, 0.5) == pytest.approx(3.0 - 2.25)
+    # equal speeds and braking: the gap never shrinks
+    assert min_future_gap(1.0, 10.0, 6.0, 10.0, 6.0, 0.5) == pytest.approx(1.0)
+    # the leader brakes harder than the follower can: the gap closes
+    assert min_future_gap(5.0, 10.0, 12.0, 10.0, 4.5, 0.5) < 0.0
