@@ -246,7 +246,8 @@ def run_live(path: str | Path, *, out: str | None = None, progress: bool = True)
 
     def params(scenario: str, model: str, demand: float, seed: int) -> dict[str, Any]:
         m = models / f"{'qlk' if model == 'sumo' else model}.json"
-        return {"model": str(m.resolve()), "duration": cfg.duration, "safety": cfg.safety,
+        # as given (relative to the working directory): batch.json is the same in any clone
+        return {"model": m.as_posix(), "duration": cfg.duration, "safety": cfg.safety,
                 "action": cfg.action, "levels": cfg.levels}  # fmt: skip
 
     specs = make_grid(seeds=cfg.seeds, scenarios=[cfg.scenario], models=cfg.algorithms,
