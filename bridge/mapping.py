@@ -29,7 +29,8 @@ Traffic -> grid (observation):
 * **The target car's lateral position** is not a grid coordinate: the game keeps car 2 on
   its lane's centre line, ``lat = lane_width``. :meth:`GridMap.target_offset` measures how
   far a real target car is from it (in lateral cells); a target more than half a cell away
-  is off the grid (``lat2``), and the controller holds it on the centre line.
+  is off the grid (``lat2``). ``extract`` reports the share of target samples near it; the
+  co-simulation leaves the target's lateral position to SUMO.
 * **Actions.** The joint action between two grid states is the game's
   (:meth:`qlk.games.merge.MergeGrid.infer_action`); a pair of states no action connects
   has none.

@@ -16,7 +16,8 @@ the run's generator is drawn in a fixed order), :func:`bridge.sim.pairstep.contr
    level (plus a bounded correction toward its next position cell) by ``setSpeed`` under
    speedMode 32 (SUMO's Euler update then moves the car by ``v' * STEP``, the merge game's
    ``x' = x + v' * STEP``), and the merger's lateral position by ``changeSublane`` to the
-   centre of its next lateral cell (sublane model); with
+   centre of its next lateral cell (sublane model); the target car's lateral position stays
+   SUMO's; with
    ``settings.safety`` the commands first pass the safety layer (:mod:`.safety`), which
    bounds them by the traffic other than the partner and reports its overrides;
 5. log one row per pair car and per background neighbour (in memory; written by

@@ -262,7 +262,9 @@ def control_pair(
         ap.overridden += len({o.role for o in overrides})
         veh.setSpeed(m.vid, applied.speed1)
         veh.setSpeed(g.vid, applied.speed2)
-        # lat grows towards the target lane: SUMO's left unless the target is on the right
+        # lat grows towards the target lane: SUMO's left unless the target is on the right.
+        # The target car's lateral position is SUMO's (holding it on its lane centre by
+        # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
         veh.changeSublane(m.vid, getattr(_zone(frame), "side", 1) * (applied.lat1 - lat1))
         ap.expected = cmd.next_state
 
