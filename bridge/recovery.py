@@ -5,7 +5,9 @@ demonstrations (``qlk-sumo model new`` writes one; ``qlk-sumo record --drivers``
 it in SUMO traffic, ``qlk-sumo extract`` turns the recording into demonstrations):
 
 * weights: :func:`qlk.metrics.weight_recovery` (PCC and SCC of the unit-normalised
-  weights, as in the synthetic experiment, and of the raw ones);
+  weights, as in the synthetic experiment, and of the raw ones), over the three original
+  features only (:func:`qlk.games.merge.recovery_weights`: a crash price, if either
+  model has one, is left out);
 * levels: for every demonstration whose true levels are known, the MAP level of each car
   under the learned model's level posterior at its learned weights (eq. 5) against the true
   level (``level_accuracy``; ql-k models only). True levels come from ``car1_level`` /
@@ -116,6 +118,7 @@ def recovery(
     from bridge.sim.analysis import interaction_loglik
     from bridge.sim.drivers import load_driver_model
     from qlk.demonstration import Demonstration
+    from qlk.games.merge import recovery_weights
     from qlk.inference import level_posterior
     from qlk.metrics import weight_recovery
 
@@ -132,7 +135,8 @@ def recovery(
     row: dict[str, Any] = {
         "model": str(model), "algorithm": dm.model.algorithm, "truth": str(truth),
         "n_demonstrations": len(loaded), "n_labelled": sum(lv is not None for lv in levels),
-        **weight_recovery(dm.model.weights, dt.model.weights),
+        **weight_recovery(*(recovery_weights(d.model.weights, d.model.feature_names or None)
+                            for d in (dm, dt))),
     }  # fmt: skip
     hits = [[], []]  # type: list[list[bool]]
     if dm.hierarchy is not None and dm.algorithm in ("qlk", "true"):

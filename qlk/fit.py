@@ -13,6 +13,9 @@ optimiser settings:
   :func:`qlk.learner.fit_qlk` with fixed levels.
 * ``"lf"``: ``J`` = the LF-MaxEnt log-likelihood (:func:`qlk.baselines.lf.lf_objective`),
   maximised here with the same gradient ascent / L-BFGS-B rules as the core learner.
+
+A merge game with a fixed crash weight (:attr:`qlk.games.merge.MergeConfig.crash_weight`)
+has those weights held at their value by all three (:func:`qlk.games.merge.fixed_weights`).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from qlk.baselines.lf import lf_objective, merge_leader, pacman_leader
 from qlk.baselines.pr2 import pr2_levels
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.game import Game
-from qlk.games.merge import MergeGame
+from qlk.games.merge import MergeGame, fixed_weights
 from qlk.games.pacman import PacmanGame
 from qlk.hierarchy import QLKSettings
 from qlk.learner import IterationRecord, fit_qlk, maximize
@@ -152,6 +155,7 @@ def fit(
     if not isinstance(settings, QLKSettings):
         raise TypeError(f"settings: expected QLKSettings, got {type(settings).__name__}")
     cfg = game_config(game)
+    held = fixed_weights(game.config) if isinstance(game, MergeGame) else {}
     meta = dict(extra or {})
     if algorithm in ("qlk", "pr2"):
         fixed = pr2_levels(core.n_agents) if algorithm == "pr2" else None
@@ -159,7 +163,7 @@ def fit(
         res = fit_qlk(
             core, demonstrations, used, rng=rng, learning_rate=learning_rate, l2=l2,
             max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method, init=init,
-            callback=callback, progress=progress, fixed_levels=fixed,
+            callback=callback, progress=progress, fixed_levels=fixed, fixed_weights=held,
         )  # fmt: skip
         meta.update(converged=bool(res.converged), reason=str(res.reason))
         return model_from_fit(
@@ -186,7 +190,7 @@ def fit(
     records, converged, reason = maximize(
         evaluate, theta0, n_transitions=n_trans, learning_rate=learning_rate, l2=l2,
         max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method,
-        callback=callback, progress=progress, desc="fit_lf",
+        callback=callback, progress=progress, desc="fit_lf", fixed=held,
     )  # fmt: skip
     final = records[-1].theta
     history = {

@@ -21,7 +21,8 @@ normal; pass ``init=`` for the p-norm, which needs positive rewards).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -148,6 +149,7 @@ def maximize(
     callback: Callable[[IterationRecord], None] | None = None,
     progress: bool = False,
     desc: str = "fit",
+    fixed: Mapping[int, float] | None = None,
 ) -> tuple[list[IterationRecord], bool, str]:
     """Maximise ``F = J / N - (l2/2) ||theta||^2`` for any objective ``J`` (module doc rules).
 
@@ -167,6 +169,9 @@ def maximize(
         callback: called with every :class:`IterationRecord`.
         progress: show a tqdm bar.
         desc: the bar's label.
+        fixed: flat weight index -> value of weights that are not learned (e.g. a merge
+            game's fixed crash weight): they are set to the value and held there; the
+            optimiser, ``||dF||`` and the L2 penalty see only the free weights.
 
     Returns:
         ``(records, converged, reason)``; ``records[0]`` is the initial point and
@@ -184,12 +189,21 @@ def maximize(
     if method not in ("gd", "lbfgs"):
         raise ValueError(f"method: expected 'gd' or 'lbfgs', got {method!r}")
     n = max(int(n_transitions), 1)
+    full = np.array(theta, dtype=np.float64)
+    free = np.ones(full.size, dtype=bool)
+    for j, v in (fixed or {}).items():
+        if not 0 <= int(j) < full.size or not math.isfinite(float(v)):
+            raise ValueError(f"fixed: bad entry {j}: {v} for {full.size} weights")
+        full[int(j)] = float(v)
+        free[int(j)] = False
 
-    def record(it: int, x: np.ndarray, lr: float) -> tuple[IterationRecord, float, np.ndarray]:
-        x = np.array(x, dtype=np.float64)
+    def record(it: int, xf: np.ndarray, lr: float) -> tuple[IterationRecord, float, np.ndarray]:
+        x = full.copy()
+        x[free] = np.asarray(xf, dtype=np.float64)
         j, dj, marg, post = evaluate(x)
-        f = float(j) / n - 0.5 * l2 * float(x @ x)
-        g = np.asarray(dj, dtype=np.float64) / n - l2 * x
+        xr = x[free]
+        f = float(j) / n - 0.5 * l2 * float(xr @ xr)
+        g = np.asarray(dj, dtype=np.float64)[free] / n - l2 * xr
         rec = IterationRecord(
             iteration=it,
             objective=float(j),
@@ -217,7 +231,7 @@ def maximize(
             bar.update(1)
             bar.set_postfix(F=f"{rec.regularised:.6g}", g=f"{rec.grad_norm:.3g}")
 
-    theta = np.array(theta, dtype=np.float64)
+    theta = full[free]
     try:
         if method == "gd":
             reason = _gd(record, emit, theta, learning_rate, max_iter, tol_grad, tol_obj)
@@ -332,6 +346,7 @@ def fit_qlk(
     progress: bool = False,
     prior: np.ndarray | Sequence[float] | None = None,
     fixed_levels: Sequence[int] | None = None,
+    fixed_weights: Mapping[int, float] | None = None,
 ) -> FitResult:
     """Learn the reward weights of all agents from demonstrations (see the module doc).
 
@@ -351,6 +366,8 @@ def fit_qlk(
         progress: show a tqdm progress bar.
         prior: level prior (see :func:`qlk.inference.resolve_prior`).
         fixed_levels: fixed level per agent (plain likelihood, eq. 1).
+        fixed_weights: flat weight index -> value of weights held fixed (see
+            :func:`maximize`).
 
     Returns:
         The :class:`FitResult`.
@@ -388,6 +405,7 @@ def fit_qlk(
         evaluate, theta, n_transitions=sum(d.n_steps for d in demos),
         learning_rate=learning_rate, l2=l2, max_iter=max_iter, tol_grad=tol_grad,
         tol_obj=tol_obj, method=method, callback=callback, progress=progress, desc="fit_qlk",
+        fixed=fixed_weights,
     )  # fmt: skip
     final = records[-1].theta
     res = results.get(final.tobytes())

@@ -30,7 +30,7 @@ import numpy as np
 from qlk.demonstration import Demonstration, sample_demonstration
 from qlk.fit import ALGORITHMS, fit
 from qlk.games import make_game
-from qlk.games.merge import MergeGame
+from qlk.games.merge import MergeGame, recovery_weights
 from qlk.games.pacman import PacmanGame
 from qlk.hierarchy import QLKSettings, solve_hierarchy
 from qlk.metrics import weight_recovery
@@ -97,7 +97,10 @@ class SynthConfig:
     game_config: Mapping[str, Any] = field(default_factory=dict)
     """Keywords of :func:`qlk.games.make_game` (empty: the game's synth default)."""
     true_weights: tuple[tuple[float, ...], ...] = ()
-    """Ground-truth weights per agent (empty: the game's default)."""
+    """Ground-truth weights per agent (empty: the game's default). Merge with
+    ``crash_feature`` in ``game_config``: three weights per car get the fixed
+    ``crash_weight``, or 0 if it is learned (the 3-feature game's agents); give four for a
+    price of their own."""
     n_interactions: int = 30
     """Number of demonstrated interactions (the paper: 30)."""
     n_trials: int = 3
@@ -159,8 +162,11 @@ class SynthConfig:
         object.__setattr__(self, "levels", tuple(sorted(levels)))
         d = _DEFAULTS[self.game]
         object.__setattr__(self, "game_config", dict(self.game_config or d["game_config"]))
-        tw = self.true_weights or d["true_weights"]
-        object.__setattr__(self, "true_weights", tuple(tuple(float(x) for x in w) for w in tw))
+        tw = tuple(tuple(float(x) for x in w) for w in (self.true_weights or d["true_weights"]))
+        if self.game == "merge" and self.game_config.get("crash_feature"):
+            pad = float(self.game_config.get("crash_weight") or 0.0)  # fixed, or learned: 0
+            tw = tuple(w + (pad,) if len(w) == 3 else w for w in tw)
+        object.__setattr__(self, "true_weights", tw)
         object.__setattr__(self, "rationality", float(self.rationality or d["rationality"]))
         object.__setattr__(self, "max_steps", int(self.max_steps or d["max_steps"]))
         for name in ("max_iter", "screen_iter"):
@@ -198,7 +204,8 @@ class SynthResult:
     """Rows: algorithm, trial, iteration, objective, loglik, one column per weight."""
     recovery: tuple[dict[str, Any], ...]
     """Rows: algorithm, trial, ``pcc``/``scc`` (over all agents' weights, each agent's
-    weights scaled to unit norm first, as the paper's figures normalise), ``pcc_raw``/
+    weights scaled to unit norm first, as the paper's figures normalise; merge: over the
+    three original features, a crash price left out), ``pcc_raw``/
     ``scc_raw`` (unscaled), per-agent ``pcc_agent<i>``/``scc_agent<i>``, final loglik, gt
     loglik, relative loglik gap, level accuracy (ql-k only), iterations, converged."""
     confusion: np.ndarray
@@ -373,6 +380,9 @@ def _recovery_row(
 ) -> dict[str, Any]:
     true_w = [np.array(w) for w in config.true_weights]
     learned = [np.array(w) for w in model.weights]
+    if config.game == "merge":  # recovery over the original features, no crash price
+        true_w = recovery_weights(true_w)
+        learned = recovery_weights(learned, model.feature_names or None)
     final = float(model.history["marginal_loglik"][-1])
     row: dict[str, Any] = {"algorithm": alg, "trial": trial, **weight_recovery(learned, true_w)}
     row.update(

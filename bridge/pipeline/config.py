@@ -262,6 +262,12 @@ class GridConfig(_Section):
     terminal_reward: str | None = _f("opt:choice:once|absorbing", None)
     """What a terminal state is worth (:attr:`qlk.games.MergeConfig.terminal_reward`):
     ``once`` (the paper's game, the default) or ``absorbing``; unset = game default."""
+    crash_feature: bool | None = _f("opt:bool", None)
+    """A fourth feature per car that is 1 in collision and ran-out states (a learned crash
+    price, :attr:`qlk.games.MergeConfig.crash_feature`); unset = game default (off)."""
+    crash_weight: float | None = _f("opt:float", None)
+    """With ``crash_feature``: the crash weight held fixed at this value (<= 0, reward units
+    per failure state; :attr:`qlk.games.MergeConfig.crash_weight`); unset = learned."""
 
     def merge_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`qlk.games.MergeConfig` (unset fields left out)."""
@@ -380,7 +386,8 @@ class DriversConfig(_Section):
 
     SECTION: ClassVar[str] = "experiment.drivers"
     weights: tuple[tuple[float, ...], ...] = _f("weights", ())
-    """True reward weights per car (progress, comfort, safety); empty = no known drivers."""
+    """True reward weights per car (progress, comfort, safety; with ``[experiment.grid]
+    crash_feature`` optionally a fourth, the crash price, else 0); empty = no known drivers."""
     rationality: float = _f("pos_float", 1.0)
     """True lambda of both cars."""
     levels: tuple[int, ...] = _f("list:nonneg_int", (0, 1, 2))
@@ -458,6 +465,13 @@ class ExperimentConfig(_Section):
         if self.data.pairs == "controlled" and not self.drivers.enabled:
             raise ValueError("experiment.data.pairs: \"controlled\" needs known drivers "
                              "(experiment.drivers.weights)")
+        n_f = 4 if self.grid.crash_feature else 3  # the merge game's features per car
+        for i, w in enumerate(self.drivers.weights):
+            if len(w) not in (3, n_f):
+                raise ValueError(
+                    f"experiment.drivers.weights[{i}]: expected 3 weights (progress, comfort, "
+                    f"safety){' or 4 (and crash)' if n_f == 4 else ''}, got {len(w)}"
+                )
         deps = self.departures
         if not isinstance(deps, tuple) or not all(isinstance(d, str) for d in deps):
             raise ValueError("experiment.departures: expected a list of strings")

@@ -34,9 +34,17 @@ TRUE_MODEL = "true.json"
 def truth_model(grid: dict[str, Any], drivers: Any) -> Any:
     """The true model (a :class:`qlk.model.LearnedModel` labelled ``true``).
 
+    With the crash feature on the grid (``crash_feature = true``) and three weights per car,
+    the true drivers get the grid's fixed ``crash_weight``, or 0 if it is learned (then they
+    are the same drivers as on the 3-feature grid: a crash weight of 0 is exactly that
+    game). Four weights per car give it explicitly (equal to a fixed ``crash_weight``).
+
     Args:
         grid: keyword arguments of :class:`qlk.games.merge.MergeConfig`.
         drivers: the :class:`~bridge.pipeline.config.DriversConfig`.
+
+    Raises:
+        ValueError: a car's weights do not match the grid's features.
     """
     import dataclasses
 
@@ -45,15 +53,28 @@ def truth_model(grid: dict[str, Any], drivers: Any) -> Any:
     from qlk.smoothmax import SmoothMax
 
     cfg = MergeConfig(**grid)
+    names = cfg.feature_names
+    weights = []
+    pad = 0.0 if cfg.crash_weight is None else cfg.crash_weight
+    for i, w in enumerate(drivers.weights):
+        w = tuple(w) + ((pad,) if len(w) == len(FEATURE_NAMES) < len(names) else ())
+        if len(w) != len(names):
+            raise ValueError(f"experiment.drivers.weights[{i}]: expected {len(names)} weights "
+                             f"({', '.join(names)}), got {len(drivers.weights[i])}")  # fmt: skip
+        if cfg.crash_weight is not None and w[-1] != cfg.crash_weight:
+            raise ValueError(f"experiment.drivers.weights[{i}]: the crash weight is fixed at "
+                             f"{cfg.crash_weight:g} by experiment.grid.crash_weight, got "
+                             f"{w[-1]:g}")  # fmt: skip
+        weights.append(w)
     game_config = {
         f.name: (list(v) if isinstance(v := getattr(cfg, f.name), tuple) else v)
         for f in dataclasses.fields(cfg)
     }
     return LearnedModel(
         algorithm="true", game_name="merge", game_config=game_config,
-        weights=drivers.weights, rationality=(drivers.rationality,) * 2,
+        weights=tuple(weights), rationality=(drivers.rationality,) * 2,
         levels=drivers.levels, smooth=SmoothMax("lse"), agent_names=("car1", "car2"),
-        feature_names=(FEATURE_NAMES, FEATURE_NAMES),
+        feature_names=(names, names),
         extra={"truth": True, "level_pairs": [list(p) for p in drivers.level_pairs]},
     )  # fmt: skip
 

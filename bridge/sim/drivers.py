@@ -132,6 +132,12 @@ def load_driver_model(model: Any, *, backend: str = "reference") -> DriverModel:
         raise ValueError(f"{source}: game_config: {exc}") from exc
     if not isinstance(merge, MergeGame):
         raise ValueError(f"model: game {model.game_name!r} is not a merge game")
+    names = merge.game.feature_names
+    for i, w in enumerate(model.weights):  # e.g. crash_feature set by hand on a 3-weight model
+        if len(w) != len(names[i]) or (model.feature_names and model.feature_names[i] != names[i]):
+            got = model.feature_names[i] if model.feature_names else f"{len(w)} weights"
+            raise ValueError(f"{source}: weights of {merge.game.agent_names[i]}: expected the "
+                             f"features {', '.join(names[i])} of its game_config, got {got}")
     if algorithm == "lf":
         from bridge.sim.lf import leader_policy
 

@@ -88,13 +88,44 @@ comfort is a cost (negative true weight).
   either car has exited) and, for car 1 while not merged, the lane end
   (``d = max(lane_end - x1, 0)``; ``d_safe`` once merged).
 
+* crash (only with :attr:`MergeConfig.crash_feature`, then the fourth feature of both
+  cars): 1 in a *failure* state, a collision or car 1 running out of its lane (both
+  terminal, see above), 0 everywhere else (live states and both cars exited). Its weight
+  is the price of a failure in reward units; it is paid
+  on top of the state's ordinary reward (progress, comfort and safety keep their values
+  there), so a crash weight of 0 is exactly the 3-feature game (tested). Both cars pay it for
+  either failure: car 2 did not leave the road when car 1 ran out of its lane, but the
+  interaction failed all the same, and a car 2 that paid nothing would be indifferent to
+  blocking the merger until it runs out. Its weight is learned, or fixed by
+  :attr:`MergeConfig.crash_weight` (below).
+
 In terminal states the stored features are these values times ``1 / (1 - gamma)`` when
 ``terminal_reward = "absorbing"`` (see above).
+
+Learned or fixed crash weight (:attr:`MergeConfig.crash_weight`). Demonstrations of
+drivers that never crash cannot tell the learner what a crash costs. For a ql-0 driver
+(one step of look-ahead) crash-free demonstrations push the weight down only; for level
+``k >= 1`` the weight also enters the value of every state from which a failure can
+still happen, and a positive weight then rewards the risky states the demonstrations do
+visit (SUMO's mergers drive on toward the lane end): on the paper run ours learned +2.2
+for car 1 and its ql-0 pairs entered crash states more often than without the feature
+(README, "Why learned pairs collide"). The weight is not identified, not even its sign.
+``crash_weight = c`` (``c <= 0``) therefore fixes it for both cars: the price of a
+failure is then a modelling assumption in reward units (at rationality ``lambda`` the
+odds of a ql-0 driver's action into a failure against any action into a live state are
+``exp(lambda c)`` times what they are without it), held by all three learners
+(:func:`fixed_weights`); the other weights are learned as before. The gradients stay
+exact (the fixed weight is left out of the optimised vector; the features, the Bellman
+equations and the backends are untouched).
+Weight recovery (PCC/SCC after per-car normalisation) is over the three original
+features only (:func:`recovery_weights`): the crash weight is either not identified or
+not learned, and its size would dominate the norm.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -107,13 +138,19 @@ __all__ = [
     "MergeConfig",
     "MergeGame",
     "MergeGrid",
+    "feature_names",
+    "fixed_weights",
     "make_merge_game",
+    "recovery_weights",
     "small_merge_config",
 ]
 
 STEP = 0.5  # [s] sampling period of the merge game (and of SUMO)
 
 FEATURE_NAMES: tuple[str, ...] = ("progress", "comfort", "safety")
+"""The three features of the paper (every configuration has them, in this order)."""
+CRASH_FEATURE = "crash"
+"""Name of the optional fourth feature (:attr:`MergeConfig.crash_feature`)."""
 AGENT_NAMES: tuple[str, ...] = ("car1", "car2")
 _LATERAL = ("keep", "merge")
 TERMINAL_REWARDS: tuple[str, ...] = ("absorbing", "once")
@@ -166,6 +203,16 @@ class MergeConfig:
     """What a terminal state is worth: ``"once"`` (its reward once, then 0: the paper's game
     and the default) or ``"absorbing"`` (it keeps paying its reward at every later step:
     its features are stored times ``1 / (1 - gamma)``). See the module doc."""
+    crash_feature: bool = False
+    """Add a fourth feature per car, ``crash``: 1 in collision and ran-out states, 0
+    elsewhere (dimensionless), so that a failure has a learned price of its own. ``False``
+    (the default, the paper's three features) is also what a model file or extraction
+    without this key means. See the module doc."""
+    crash_weight: float | None = None
+    """With ``crash_feature``: ``None`` (default) = the crash weight is learned like every
+    other weight; a number ``<= 0`` = both cars' crash weight is fixed at this value
+    [reward units per failure state, the units of the quantal policy ``exp(lambda Q)``] and
+    the learners keep it there (:func:`fixed_weights`). See the module doc."""
     name: str = "merge"
     """Name of this configuration (persisted with learned models)."""
 
@@ -206,6 +253,20 @@ class MergeConfig:
             )
         if not self.name:
             raise ValueError("name: expected a non-empty string")
+        if not isinstance(self.crash_feature, bool | np.bool_):
+            raise TypeError(
+                f"crash_feature: expected true or false, got {type(self.crash_feature).__name__}"
+            )
+        object.__setattr__(self, "crash_feature", bool(self.crash_feature))
+        if self.crash_weight is not None:
+            cw = self.crash_weight
+            if isinstance(cw, bool) or not isinstance(cw, int | float | np.floating):
+                raise TypeError(f"crash_weight: expected a number or None, got {cw!r}")
+            if not (math.isfinite(float(cw)) and float(cw) <= 0):
+                raise ValueError(f"crash_weight: expected a finite number <= 0, got {cw}")
+            if not self.crash_feature:
+                raise ValueError("crash_weight: needs crash_feature = true")
+            object.__setattr__(self, "crash_weight", float(cw))
         if self.terminal_reward not in TERMINAL_REWARDS:
             raise ValueError(
                 f"terminal_reward: expected one of {TERMINAL_REWARDS}, got {self.terminal_reward!r}"
@@ -257,10 +318,62 @@ class MergeConfig:
         """Number of grid states."""
         return int(np.prod(self.shape))
 
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """Feature names of each car: :data:`FEATURE_NAMES`, then ``"crash"`` if enabled."""
+        return feature_names(self)
+
     def level_changes(self, car: int) -> tuple[int, ...]:
         """Speed-level change per step of each acceleration for car 1 or 2."""
         unit = (self.dv1 if car == 1 else self.dv2) / self.step
         return tuple(int(round(a / unit)) for a in self.accelerations)
+
+
+def feature_names(config: MergeConfig) -> tuple[str, ...]:
+    """Feature names of each car of a merge game with ``config`` (same for both cars)."""
+    return FEATURE_NAMES + ((CRASH_FEATURE,) if config.crash_feature else ())
+
+
+def fixed_weights(config: MergeConfig) -> dict[int, float]:
+    """Flat weight index -> value of the weights the learners hold fixed.
+
+    Indices in ``Game.join_weights`` order (car 1's features, then car 2's): both crash
+    weights when :attr:`MergeConfig.crash_weight` is set, else none.
+    """
+    if not config.crash_feature or config.crash_weight is None:
+        return {}
+    n_f = len(config.feature_names)
+    crash = config.feature_names.index(CRASH_FEATURE)
+    return {car * n_f + crash: config.crash_weight for car in range(len(AGENT_NAMES))}
+
+
+def recovery_weights(
+    weights: Sequence[Sequence[float] | np.ndarray],
+    names: Sequence[Sequence[str]] | None = None,
+) -> list[np.ndarray]:
+    """Each car's weights over the original :data:`FEATURE_NAMES` only, for weight recovery.
+
+    The crash price is left out of PCC/SCC and of the per-car normalisation: crash-free
+    demonstrations do not identify it (module doc), and its size would dominate the norm.
+
+    Args:
+        weights: per-car weight vectors (3 weights, or 4 with the crash feature).
+        names: per-car feature names (default: :data:`FEATURE_NAMES`, then ``"crash"`` for
+            a fourth weight).
+
+    Raises:
+        ValueError: if a car lacks one of :data:`FEATURE_NAMES` or has an unknown feature.
+    """
+    known = (*FEATURE_NAMES, CRASH_FEATURE)
+    out = []
+    for i, w in enumerate(weights):
+        arr = np.asarray(w, dtype=np.float64).reshape(-1)
+        nm = tuple(names[i]) if names else known[: arr.size]
+        if len(nm) != arr.size or not set(nm) <= set(known) or not set(FEATURE_NAMES) <= set(nm):
+            raise ValueError(f"weights[{i}]: expected the features {FEATURE_NAMES} "
+                             f"(and optionally {CRASH_FEATURE!r}), got {nm}")  # fmt: skip
+        out.append(np.array([arr[nm.index(f)] for f in FEATURE_NAMES]))
+    return out
 
 
 def small_merge_config(**overrides: object) -> MergeConfig:
@@ -501,7 +614,10 @@ def _required_decel(v: np.ndarray, gap: np.ndarray, a_max: float) -> np.ndarray:
 
 
 def _terminal_and_features(cfg: MergeConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Terminal flags ``[S]`` and features ``phi_1[S, 3]``, ``phi_2[S, 3]`` (see module doc)."""
+    """Terminal flags ``[S]`` and features ``phi_1[S, F]``, ``phi_2[S, F]`` (see module doc).
+
+    ``F = 3``, or 4 with :attr:`MergeConfig.crash_feature`.
+    """
     g = _cell_values(cfg)
     shape = cfg.shape
     exited1 = g["c1"] == cfg.n_x1 - 1
@@ -543,7 +659,12 @@ def _terminal_and_features(cfg: MergeConfig) -> tuple[np.ndarray, np.ndarray, np
         )
 
     term = np.broadcast_to(terminal, shape).reshape(-1).copy()
-    phi1, phi2 = flat(progress1, comfort1, safety1), flat(progress2, comfort2, safety2)
+    cols1, cols2 = [progress1, comfort1, safety1], [progress2, comfort2, safety2]
+    if cfg.crash_feature:  # the same failure indicator for both cars
+        failure = (collision | ran_out).astype(np.float64)
+        cols1.append(failure)
+        cols2.append(failure)
+    phi1, phi2 = flat(*cols1), flat(*cols2)
     if cfg.terminal_reward == "absorbing":  # R(s) / (1 - gamma): the reward kept for ever
         for phi in (phi1, phi2):
             phi[term] /= 1.0 - cfg.gamma
@@ -602,7 +723,7 @@ def make_merge_game(config: MergeConfig | None = None) -> MergeGame:
         stationary_actions=(2 * stat_lon, stat_lon),
         name=cfg.name,
         agent_names=AGENT_NAMES,
-        feature_names=(FEATURE_NAMES, FEATURE_NAMES),
+        feature_names=(cfg.feature_names, cfg.feature_names),
         action_names=(names1, names2),
     )
     # Share the Game's read-only table with the grid (no second copy of a large array).

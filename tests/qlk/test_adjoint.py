@@ -62,11 +62,13 @@ def test_three_agents_and_fixed_levels():
     _compare(game, theta, demos, settings, fixed_levels=(1, 2, 0))
 
 
-def test_merge_grid_ordered_adjoint():
+@pytest.mark.parametrize("crash_feature", [False, True])
+def test_merge_grid_ordered_adjoint(crash_feature):
     rng = np.random.default_rng(8)
-    mg = make_merge_game(small_merge_config())
+    mg = make_merge_game(small_merge_config(crash_feature=crash_feature))
     game = mg.game
-    theta = np.array([1.0, -0.5, 1.0, 1.0, -0.5, 1.0])
+    w = [1.0, -0.5, 1.0, -2.0] if crash_feature else [1.0, -0.5, 1.0]
+    theta = np.array(w + w)
     settings = QLKSettings(levels=(0, 1, 2), tol=1e-12, backend="fast")
     free = np.flatnonzero(~game.terminal)
     demos = _demos(game, theta, settings, rng, n=5, starts=rng.choice(free, size=5))

@@ -95,3 +95,27 @@ def test_fit_bad_input(setup):
         fit("lf", pg, demos, rng=np.random.default_rng(0), method="adam")  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="game"):
         fit("lf", "pacman", demos, rng=np.random.default_rng(0))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("algorithm", "method"),
+                         [("qlk", "lbfgs"), ("qlk", "gd"), ("pr2", "lbfgs"), ("lf", "lbfgs")])
+def test_a_fixed_crash_weight_is_held_by_every_algorithm(algorithm, method):
+    """``MergeConfig.crash_weight``: both crash weights stay at their value, the rest learn."""
+    from qlk.games.merge import fixed_weights, make_merge_game, small_merge_config
+    from qlk.hierarchy import QLKSettings, solve_hierarchy
+
+    mg = make_merge_game(small_merge_config(crash_feature=True, crash_weight=-10.0))
+    assert fixed_weights(mg.config) == {3: -10.0, 7: -10.0}
+    assert fixed_weights(small_merge_config(crash_feature=True)) == {}  # learned
+    game = mg.game
+    theta = np.array([1.0, -0.5, 1.0, -10.0, 1.0, -0.5, 1.0, -10.0])
+    h = solve_hierarchy(game, theta, QLKSettings(), gradients=False)
+    rng = np.random.default_rng(0)
+    free = np.flatnonzero(~game.terminal)
+    demos = [sample_demonstration(game, h, (1, 1), start=int(rng.choice(free)), max_steps=8,
+                                  rng=rng) for _ in range(4)]  # fmt: skip
+    model = fit(algorithm, mg, demos, rng=rng, max_iter=4, init=np.zeros(8), method=method)
+    hist = np.array(model.history["weights"])
+    assert np.all(hist[:, [3, 7]] == -10.0)  # held from the first iteration on
+    assert np.max(np.abs(hist[-1, [0, 1, 2, 4, 5, 6]])) > 1e-3  # the others moved from 0
+    assert [w[3] for w in model.weights] == [-10.0, -10.0]

@@ -83,3 +83,57 @@ def test_model_validation():
         LearnedModel(**{**kw, "schema_version": SCHEMA_VERSION + 1})
     with pytest.raises(TypeError, match="algorithm"):
         LearnedModel(**{**kw, "algorithm": ""})
+
+
+def _merge_model_dict(crash_feature):
+    """A merge model file's dictionary as :func:`qlk.fit.fit` writes it."""
+    import dataclasses
+
+    from qlk.games.merge import small_merge_config
+
+    cfg = dataclasses.asdict(small_merge_config(crash_feature=crash_feature))
+    cfg["accelerations"] = list(cfg["accelerations"])
+    n_f = 4 if crash_feature else 3
+    names = ["progress", "comfort", "safety", "crash"][:n_f]
+    return {
+        "schema_version": SCHEMA_VERSION, "algorithm": "qlk", "game_name": "merge-small",
+        "game_config": cfg,
+        "weights": [[0.8, -0.5, -0.7, -9.0][:n_f], [0.6, 0.1, -0.2, -8.0][:n_f]],
+        "rationality": [1.0, 1.0], "levels": [0, 1, 2],
+        "smooth": {"kind": "lse", "temperature": None, "kappa": 100.0},
+        "agent_names": ["car1", "car2"], "feature_names": [names, names],
+    }  # fmt: skip
+
+
+def test_an_old_merge_model_file_without_the_crash_key_means_three_features(tmp_path):
+    """Files written before ``crash_feature`` existed have no such key: the 3-feature game."""
+    from qlk.games import make_game, make_merge_game
+    from qlk.games.merge import small_merge_config
+
+    data = _merge_model_dict(crash_feature=False)
+    del data["game_config"]["crash_feature"]  # as written before the option existed
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(data))
+    model = load_model(path)
+    game = make_game(model.game_name, **model.game_config).game
+    assert game.n_features == (3, 3)
+    old = make_merge_game(small_merge_config()).game
+    for a, b in zip(game.features, old.features):
+        np.testing.assert_array_equal(a, b)
+    h = solve_hierarchy(game, model.theta, model.settings(tol=1e-10), gradients=False)
+    assert h.pi[0][1].shape == (game.n_states, game.n_actions[0])
+
+
+def test_a_crash_model_file_round_trips_with_four_features(tmp_path):
+    from qlk.games import make_game
+
+    path = tmp_path / "crash.json"
+    path.write_text(json.dumps(_merge_model_dict(crash_feature=True)))
+    model = load_model(path)
+    assert model.game_config["crash_feature"] is True
+    game = make_game(model.game_name, **model.game_config).game
+    assert game.n_features == (4, 4)
+    assert game.feature_names == tuple(tuple(f) for f in model.feature_names)
+    assert save_model(tmp_path / "again.json", model).read_text() == (
+        save_model(tmp_path / "twice.json", load_model(tmp_path / "again.json")).read_text()
+    )

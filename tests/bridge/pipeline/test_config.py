@@ -105,9 +105,35 @@ def test_known_drivers_and_split_sizes():
         ({"experiment": {"data": {"pairs": "controlled"}}}, r"needs known drivers"),
         ({"experiment": {"drivers": {"weights": [[1.0], "x"]}}}, r"experiment\.drivers\.weights"),
         ({"experiment": {"drivers": {"seeds": [1]}}}, r"one seed per level pair"),
+        ({"experiment": {"drivers": {"weights": [[1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0]]}}},
+         r"experiment\.drivers\.weights\[0\]: expected 3 weights"),
+        ({"experiment": {"grid": {"crash_feature": "yes"}}},
+         r"experiment\.grid\.crash_feature: expected true or false"),
         ({"experiment": {"drivers": {"level_pairs": [[0, 5]], "seeds": [1]}}}, r"levels must"),
     ],
 )
 def test_bad_known_driver_settings_name_the_key(doc, match):
     with pytest.raises(ValueError, match=match):
         parse_config(doc)
+
+
+def test_the_crash_feature_is_one_grid_key_and_pads_the_known_drivers():
+    from bridge.pipeline.known import truth_model
+
+    assert parse_config({}).grid.crash_feature is None  # unset: the game default (off)
+    cfg = parse_config({"experiment": {"grid": {"crash_feature": True}, "drivers": {
+        "weights": [[10.0, -5.0, 30.0], [5.0, -10.0, 30.0, -20.0]]}}})  # fmt: skip
+    assert cfg.grid.merge_kwargs()["crash_feature"] is True
+    truth = truth_model(cfg.grid.merge_kwargs(), cfg.drivers)
+    assert truth.game_config["crash_feature"] is True
+    assert truth.weights == ((10.0, -5.0, 30.0, 0.0), (5.0, -10.0, 30.0, -20.0))
+    assert truth.feature_names == (("progress", "comfort", "safety", "crash"),) * 2
+    plain = truth_model(parse_config({}).grid.merge_kwargs(), parse_config(
+        {"experiment": {"drivers": {"weights": [[1.0, 2.0, 3.0]] * 2}}}).drivers)  # fmt: skip
+    assert plain.game_config["crash_feature"] is False and len(plain.weights[0]) == 3
+    fixed = parse_config({"experiment": {"grid": {"crash_feature": True, "crash_weight": -10.0},
+                                         "drivers": {"weights": [[1.0, 2.0, 3.0]] * 2}}})
+    assert truth_model(fixed.grid.merge_kwargs(), fixed.drivers).weights == (
+        (1.0, 2.0, 3.0, -10.0),) * 2  # the grid's fixed crash weight
+    with pytest.raises(ValueError, match=r"weights\[1\]: the crash weight is fixed at -10"):
+        truth_model(fixed.grid.merge_kwargs(), cfg.drivers)

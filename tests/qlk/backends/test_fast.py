@@ -186,6 +186,23 @@ def test_hierarchy_with_fast_backend_matches_reference(backend_kw):
             assert np.max(np.abs(ref.dpi[i][k] - fast.dpi[i][k])) <= 1e-9
 
 
+def test_merge_hierarchy_with_the_crash_feature_matches_reference():
+    """Reference/fast identity of the whole hierarchy, gradients included, 4 features per car."""
+    game = make_merge_game(small_merge_config(crash_feature=True)).game
+    theta = np.array([1.0, -0.5, -1.0, -3.0, 1.0, -1.0, 0.5, -2.0])
+    out = {}
+    for name in ("reference", "fast"):
+        settings = QLKSettings(levels=(0, 1, 2), tol=TOL, backend=name)
+        out[name] = solve_hierarchy(game, theta, settings, gradients=True)
+    ref, fast = out["reference"], out["fast"]
+    for i in range(game.n_agents):
+        for k in range(3):
+            assert np.max(np.abs(ref.pi[i][k] - fast.pi[i][k])) <= 1e-9
+            assert np.max(np.abs(ref.dq[i][k] - fast.dq[i][k])) <= 1e-9
+            assert np.max(np.abs(ref.dpi[i][k] - fast.dpi[i][k])) <= 1e-9
+    assert np.max(np.abs(ref.dq[0][1][..., 3])) > 1e-3  # the crash price moves car 1's values
+
+
 def test_bad_input():
     rng = np.random.default_rng(1)
     ns, cont, reward, pi, dr, dpi = _random_problem(rng)

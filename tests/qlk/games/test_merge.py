@@ -5,6 +5,7 @@ from qlk.games.merge import (
     STEP,
     MergeConfig,
     make_merge_game,
+    recovery_weights,
     small_merge_config,
 )
 
@@ -166,6 +167,12 @@ def test_infer_action(small):
         (dict(accelerations=(-3.0, 0.0)), "accelerations"),
         (dict(lane_end=100.0), "lane_end"),
         (dict(d_safe=float("inf")), "d_safe"),
+        (dict(crash_feature="yes"), "crash_feature"),
+        (dict(crash_feature=1), "crash_feature"),
+        (dict(crash_weight=-10.0), "crash_weight: needs crash_feature"),
+        (dict(crash_feature=True, crash_weight=1.0), "crash_weight"),
+        (dict(crash_feature=True, crash_weight=float("nan")), "crash_weight"),
+        (dict(crash_feature=True, crash_weight="high"), "crash_weight"),
     ],
 )
 def test_config_validation(kw, match):
@@ -251,3 +258,83 @@ def test_a_per_step_bias_changes_a_level_solve_only_with_terminal_rewards_once(t
         assert gap < 1e-9
     else:
         assert gap > 1e-2
+
+
+@pytest.fixture(scope="module")
+def crash():
+    return make_merge_game(small_merge_config(crash_feature=True))
+
+
+def test_crash_feature_is_one_in_collision_and_ran_out_states_only(small, crash):
+    g, game = crash.grid, crash.game
+    assert small.config.crash_feature is False  # default: the paper's three features
+    assert small.game.feature_names == (("progress", "comfort", "safety"),) * 2
+    assert game.feature_names == (("progress", "comfort", "safety", "crash"),) * 2
+    assert game.n_features == (4, 4)
+    phi1, phi2 = game.features
+    for s, want in [
+        (g.cell_index(3, 3, 3, 0, 0), 1.0),  # collision: merged, level with car 2
+        (g.cell_index(3, 2, 3, 0, 0), 1.0),  # collision: lateral cell 2 overlaps car 2
+        (g.cell_index(9, 2, 0, 1, 1), 1.0),  # car 1 ran out of its lane (x = 1.5 m > 0)
+        (g.cell_index(9, 0, 9, 0, 0), 1.0),  # ran out, car 2 exited: still a failure
+        (g.cell_index(9, 3, 9, 0, 0), 0.0),  # both exited: terminal, no failure
+        (g.cell_index(9, 3, 3, 0, 0), 0.0),  # car 1 exited merged: no collision with car 2
+        (g.cell_index(3, 0, 3, 0, 0), 0.0),  # side by side in their own lanes: live
+        (g.cell_index(8, 0, 0, 1, 1), 0.0),  # at the lane end (x = 0): live
+    ]:
+        assert phi1[int(s), 3] == want and phi2[int(s), 3] == want, s
+    # the failure states are exactly the terminal states that are not both-exited
+    c1, _, c2, _, _ = g.cells(np.arange(game.n_states))
+    both_exited = (c1 == crash.config.n_x1 - 1) & (c2 == crash.config.n_x2 - 1)
+    failure = game.terminal & ~(both_exited & (phi1[:, 3] == 0))
+    assert np.array_equal(phi1[:, 3] == 1.0, failure)
+    assert set(np.unique(phi1[:, 3])) == {0.0, 1.0}
+    assert np.array_equal(phi1[:, 3], phi2[:, 3])
+    # the other features, the terminal rule and the dynamics are the 3-feature game's
+    assert np.array_equal(game.terminal, small.game.terminal)
+    assert np.array_equal(game.next_state, small.game.next_state)
+    for a, b in zip(game.features, small.game.features):
+        assert np.array_equal(a[:, :3], b)
+
+
+def test_crash_feature_with_absorbing_terminal_states_is_scaled_like_the_others(small):
+    cfg = small_merge_config(crash_feature=True, terminal_reward="absorbing")
+    game = make_merge_game(cfg).game
+    term = game.terminal
+    once = make_merge_game(small_merge_config(crash_feature=True)).game
+    assert np.allclose(game.features[0][term, 3], once.features[0][term, 3] / (1 - cfg.gamma))
+    assert game.features[0][term, 3].max() == pytest.approx(1.0 / (1 - cfg.gamma))
+
+
+def test_a_zero_crash_price_is_the_three_feature_game(small, crash):
+    from qlk.hierarchy import QLKSettings, solve_hierarchy
+
+    w = [np.array([1.0, -0.5, -1.0]), np.array([1.0, -1.0, 0.5])]
+    settings = QLKSettings(levels=(0, 1, 2), tol=1e-12)
+    h3 = solve_hierarchy(small.game, small.game.join_weights(w), settings, gradients=False)
+    h4 = solve_hierarchy(crash.game, crash.game.join_weights([np.append(x, 0.0) for x in w]),
+                         settings, gradients=False)  # fmt: skip
+    hp = solve_hierarchy(crash.game, crash.game.join_weights([np.append(x, -10.0) for x in w]),
+                         settings, gradients=False)  # fmt: skip
+    for i in range(2):
+        for k in range(3):
+            assert np.max(np.abs(h3.pi[i][k] - h4.pi[i][k])) <= 1e-12
+    # a crash price moves ql-0 away from failure states one step ahead
+    g = crash.grid
+    s = int(g.cell_index(1, 1, 1, 1, 1))  # car 1 one lateral cell before overlapping car 2
+    keep, merge = 2 * 1, 2 * 1 + 1  # zero acceleration, keep / merge
+    assert crash.game.features[0][int(crash.game.next_state[s, merge, 1]), 3] == 1.0
+    assert crash.game.features[0][int(crash.game.next_state[s, keep, 1]), 3] == 0.0
+    assert hp.pi[0][0][s, merge] < 0.01 * h4.pi[0][0][s, merge]
+
+
+def test_recovery_weights_keep_the_three_original_features():
+    got = recovery_weights([[1.0, -2.0, 3.0, -40.0], [4.0, -5.0, 6.0]])
+    assert [list(w) for w in got] == [[1.0, -2.0, 3.0], [4.0, -5.0, 6.0]]
+    names = [("crash", "progress", "comfort", "safety")]
+    by_name = recovery_weights([[9.0, 1.0, -2.0, 3.0]], names)
+    assert list(by_name[0]) == [1.0, -2.0, 3.0]
+    with pytest.raises(ValueError, match="weights\\[0\\]"):
+        recovery_weights([[1.0, 2.0]])
+    with pytest.raises(ValueError, match="weights\\[0\\]"):
+        recovery_weights([[1.0, 2.0, 3.0]], [("progress", "comfort", "speed")])

@@ -1,0 +1,49 @@
+"""Driver models and the merge game's features: 3-feature files, the crash feature, mismatches."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from bridge.sim.drivers import load_driver_model
+from qlk.games.merge import small_merge_config
+
+
+def _write(path, *, crash_feature, weights, algorithm="qlk", drop_key=False):
+    cfg = dataclasses.asdict(small_merge_config(crash_feature=crash_feature))
+    cfg["accelerations"] = list(cfg["accelerations"])
+    if drop_key:  # a file written before the crash feature existed
+        del cfg["crash_feature"], cfg["crash_weight"]
+    path.write_text(json.dumps({
+        "schema_version": 1, "algorithm": algorithm, "game_name": "merge-small",
+        "game_config": cfg, "weights": weights, "rationality": [1.0, 1.0], "levels": [0, 1, 2],
+        "smooth": {"kind": "lse", "temperature": None, "kappa": 100.0},
+    }))  # fmt: skip
+    return path
+
+
+@pytest.mark.parametrize("algorithm", ["qlk", "lf-maxent"])
+def test_an_old_three_feature_model_drives_the_three_feature_game(tmp_path, algorithm):
+    w3 = [[0.8, -0.5, -0.7], [0.6, 0.1, -0.2]]
+    old = load_driver_model(_write(tmp_path / "old.json", crash_feature=False, weights=w3,
+                                   algorithm=algorithm, drop_key=True))  # fmt: skip
+    assert old.merge.game.n_features == (3, 3) and old.merge.config.crash_feature is False
+    # the same drivers on the crash grid with a zero crash weight
+    zero = load_driver_model(_write(tmp_path / "zero.json", crash_feature=True,
+                                    weights=[w + [0.0] for w in w3], algorithm=algorithm))
+    assert zero.merge.game.n_features == (4, 4)
+    if algorithm == "qlk":
+        for i in range(2):
+            for k in range(3):
+                np.testing.assert_allclose(old.hierarchy.pi[i][k], zero.hierarchy.pi[i][k],
+                                           atol=1e-9)  # fmt: skip
+
+
+def test_weights_that_do_not_match_the_games_features_are_refused(tmp_path):
+    path = _write(tmp_path / "bad.json", crash_feature=True, weights=[[0.8, -0.5, -0.7]] * 2)
+    with pytest.raises(ValueError, match=r"bad\.json: weights of car1: expected the features "
+                                         r"progress, comfort, safety, crash"):
+        load_driver_model(path)
