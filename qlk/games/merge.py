@@ -590,6 +590,10 @@ class MergeGame:
     """Continuous <-> grid mapping."""
     config: MergeConfig
     """The configuration it was built from."""
+    collision: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=bool))
+    """``[S]`` (bool, read-only): the collision states (outlines overlap, neither car exited)."""
+    ran_out: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=bool))
+    """``[S]`` (bool, read-only): car 1 past the lane end, not in the target lane."""
 
 
 def _cell_values(cfg: MergeConfig) -> dict[str, np.ndarray]:
@@ -613,10 +617,13 @@ def _required_decel(v: np.ndarray, gap: np.ndarray, a_max: float) -> np.ndarray:
     return np.minimum(np.nan_to_num(a, nan=0.0, posinf=a_max), a_max)
 
 
-def _terminal_and_features(cfg: MergeConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Terminal flags ``[S]`` and features ``phi_1[S, F]``, ``phi_2[S, F]`` (see module doc).
+def _terminal_and_features(
+    cfg: MergeConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Terminal flags, features, collision and ran-out flags of every state (module doc).
 
-    ``F = 3``, or 4 with :attr:`MergeConfig.crash_feature`.
+    Returns ``terminal[S]``, ``phi_1[S, F]``, ``phi_2[S, F]`` (``F = 3``, or 4 with
+    :attr:`MergeConfig.crash_feature`), ``collision[S]`` and ``ran_out[S]``.
     """
     g = _cell_values(cfg)
     shape = cfg.shape
@@ -668,7 +675,10 @@ def _terminal_and_features(cfg: MergeConfig) -> tuple[np.ndarray, np.ndarray, np
     if cfg.terminal_reward == "absorbing":  # R(s) / (1 - gamma): the reward kept for ever
         for phi in (phi1, phi2):
             phi[term] /= 1.0 - cfg.gamma
-    return term, phi1, phi2
+    masks = [np.broadcast_to(m, shape).reshape(-1).copy() for m in (collision, ran_out)]
+    for m in masks:
+        m.setflags(write=False)
+    return term, phi1, phi2, masks[0], masks[1]
 
 
 def _transitions(cfg: MergeConfig, terminal: np.ndarray) -> np.ndarray:
@@ -710,7 +720,7 @@ def make_merge_game(config: MergeConfig | None = None) -> MergeGame:
     cfg = MergeConfig() if config is None else config
     if not isinstance(cfg, MergeConfig):
         raise TypeError(f"config: expected MergeConfig, got {type(cfg).__name__}")
-    terminal, phi1, phi2 = _terminal_and_features(cfg)
+    terminal, phi1, phi2, collision, ran_out = _terminal_and_features(cfg)
     ns = _transitions(cfg, terminal)
     stat_lon = cfg.accelerations.index(0.0)
     grid = MergeGrid(cfg, ns)
@@ -728,4 +738,4 @@ def make_merge_game(config: MergeConfig | None = None) -> MergeGame:
     )
     # Share the Game's read-only table with the grid (no second copy of a large array).
     object.__setattr__(grid, "next_state", game.next_state)
-    return MergeGame(game=game, grid=grid, config=cfg)
+    return MergeGame(game=game, grid=grid, config=cfg, collision=collision, ran_out=ran_out)

@@ -289,6 +289,10 @@ def test_crash_feature_is_one_in_collision_and_ran_out_states_only(small, crash)
     failure = game.terminal & ~(both_exited & (phi1[:, 3] == 0))
     assert np.array_equal(phi1[:, 3] == 1.0, failure)
     assert set(np.unique(phi1[:, 3])) == {0.0, 1.0}
+    assert np.array_equal(phi1[:, 3] == 1.0, crash.collision | crash.ran_out)
+    assert crash.collision[int(g.cell_index(3, 3, 3, 0, 0))]
+    assert crash.ran_out[int(g.cell_index(9, 2, 0, 1, 1))]
+    assert not (crash.collision | crash.ran_out)[int(g.cell_index(9, 3, 9, 0, 0))]
     assert np.array_equal(phi1[:, 3], phi2[:, 3])
     # the other features, the terminal rule and the dynamics are the 3-feature game's
     assert np.array_equal(game.terminal, small.game.terminal)
