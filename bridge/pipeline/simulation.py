@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from bridge.pipeline.batch import RunSpec, make_grid, pending_runs, run_batch
 from bridge.pipeline.context import StageFailed
 from bridge.pipeline.manifest import hash_path
+from bridge.sim.logs import portable_path
 
 if TYPE_CHECKING:  # pragma: no cover
     from bridge.pipeline.context import Context
@@ -64,8 +65,8 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
             model_hash[model] = hash_path(path) if path.exists() else ""
         # the inputs' hashes are part of the spec: a resumed batch reruns runs whose model or
         # interactions changed, not only missing or failed ones
-        return {"model": str(path.resolve()), "model_sha256": model_hash[model],
-                "interactions": str(interactions.resolve()), "interactions_sha256": data_hash,
+        return {"model": portable_path(path), "model_sha256": model_hash[model],
+                "interactions": portable_path(interactions), "interactions_sha256": data_hash,
                 "mode": cfg.simulation.mode, "action": cfg.simulation.action,
                 "levels": cfg.simulation.levels, "backend": cfg.learner.backend,
                 "replay_clearance": cfg.simulation.replay_clearance,

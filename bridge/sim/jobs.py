@@ -17,7 +17,7 @@ import numpy as np
 
 from bridge.sim.connection import CONNECTIONS, open_sumo
 from bridge.sim.cosim import MODES, ControllerFactory, CoSimResult, CoSimSettings, run_cosim
-from bridge.sim.logs import write_run
+from bridge.sim.logs import portable_path, write_run
 from bridge.sim.pairs import MergeFrame, PairSpec
 
 __all__ = [
@@ -261,7 +261,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
         factory = make_factory(dm, levels=job.levels, action=job.action, seed=job.seed)
     paths = ("model", "interactions", "net", "routes", "out")
     job_meta = {
-        k: (str(Path(v).resolve()) if k in paths and v is not None else v)
+        k: (portable_path(v) if k in paths and v is not None else v)
         for k, v in asdict(job).items()
     }
     config = {"job": job_meta,

@@ -27,12 +27,27 @@ __all__ = [
     "INTERACTION_COLUMNS",
     "RUN_FILES",
     "csv_text",
+    "portable_path",
     "read_run_json",
     "write_atomic_files",
     "write_run",
 ]
 
 RUN_FILES = ("steps.csv", "interactions.csv", "run.json")
+
+
+def portable_path(path: str | Path) -> str:
+    """A path as run metadata records it: relative to the working folder when inside it.
+
+    So the ``run.json`` and batch specs of a run made in a clone name the same files in
+    every clone (the working folder of a project command is the clone); a path outside it
+    stays absolute.
+    """
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(p)
 
 INTERACTION_COLUMNS: tuple[str, ...] = (
     "run_id", "interaction_id", "algorithm", "mode", "merger_id", "target_id", "start_time",

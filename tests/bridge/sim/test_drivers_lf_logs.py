@@ -164,3 +164,16 @@ def test_logged_transitions_need_a_next_state() -> None:
     got = _logged(pd.DataFrame(rows))["7"]
     assert got["states"].tolist() == [10, 11, 12]
     assert got["actions"].tolist() == [[1, 0], [3, 2]]
+
+
+def test_portable_path_is_relative_inside_the_working_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from bridge.sim.logs import portable_path
+
+    (tmp_path / "clone" / "results").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path / "clone")
+    assert portable_path(tmp_path / "clone" / "results" / "m.json") == "results/m.json"
+    assert portable_path("results/../results/m.json") == "results/m.json"
+    outside = tmp_path / "elsewhere" / "m.json"
+    assert portable_path(outside) == str(outside.resolve())
