@@ -11,7 +11,18 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["write_atomic"]
+__all__ = ["file_mode", "write_atomic"]
+
+
+def file_mode() -> int:
+    """Permission bits of a new file under the process umask (``0o666 & ~umask``).
+
+    :func:`tempfile.mkstemp` creates ``0o600`` files; a file renamed into place from one
+    gets these bits, as if ``open()`` had created it.
+    """
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, fsync: bool = True) -> Path:
@@ -47,9 +58,7 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, fsync: bool
             if fsync:
                 fh.flush()
                 os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        os.chmod(tmp, file_mode())
         os.replace(tmp, p)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)

@@ -53,7 +53,7 @@ def run_demo(*, out: str | None = None, progress: bool = True) -> int:
     t0 = time.perf_counter()
     cfg = demo_config(out)
     print(f"qlk-sumo demo: experiment {cfg.name!r} -> {cfg.output}/")
-    print("Departures from the paper (to fit about 15 minutes on 2 cores):")
+    print("Departures from the paper (to run in about a minute on 2 cores):")
     for d in cfg.departures:
         print(f"  - {d}")
     missing = {}

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.sim.cosim import CoSimResult, step_columns
+from qlk.atomic import file_mode
 
 __all__ = [
     "INTERACTION_COLUMNS",
@@ -93,8 +94,10 @@ def write_atomic_files(directory: Path, files: dict[str, str]) -> list[Path]:
     directory.mkdir(parents=True, exist_ok=True)
     temps: list[tuple[str, Path]] = []
     try:
+        mode = file_mode()
         for name, text in files.items():
             fd, tmp_name = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
+            os.chmod(tmp_name, mode)
             temps.append((name, Path(tmp_name)))
             with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
                 fh.write(text)

@@ -177,3 +177,15 @@ def test_portable_path_is_relative_inside_the_working_folder(
     assert portable_path("results/../results/m.json") == "results/m.json"
     outside = tmp_path / "elsewhere" / "m.json"
     assert portable_path(outside) == str(outside.resolve())
+
+
+def test_atomic_files_get_the_umask_mode_not_mkstemp_s(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        (p,) = write_atomic_files(tmp_path, {"a.csv": "x\n"})
+        assert stat.S_IMODE(p.stat().st_mode) == 0o644
+    finally:
+        os.umask(old)
