@@ -8,14 +8,16 @@
 * ``qlk``: each car is a :class:`~bridge.sim.controller.QlkController`. Where its level
   comes from (``levels``):
 
-  - ``"prior"`` (the default): the pair's two levels are drawn once, at take-over, from
+  - ``"prior"``: the pair's two levels are drawn once, at take-over, from
     the model's population of level pairs (:func:`level_population`: the training
     pairs' level posteriors; for a true model its known level pairs), with a generator of
     the run's seed and the pair's id, and kept for the interaction: a ql-k driver has one
     level. It uses nothing of the interaction it drives.
-  - ``"fixed"``: ``fixed_levels`` if given; in replay, the MAP level of each car under the
-    model's level posterior (eq. 5) along the *recorded* interaction, which uses the
-    answer a replay is scored against; otherwise the most frequent MAP level of the
+  - ``"fixed"`` (the default of :func:`make_factory` and :class:`bridge.LearnedDrivers`;
+    ``simulate`` and the pipeline default to ``"online"``): ``fixed_levels`` if given; in
+    replay, the MAP level of each car under the model's level posterior (eq. 5) along the
+    *recorded* interaction, which uses the answer a replay is scored against; otherwise
+    the most frequent MAP level of the
     model's training posteriors.
   - ``"online"``: one above the other car's current MAP level (see
     :mod:`bridge.sim.controller`); two such drivers escalate to (2, 2).
@@ -232,7 +234,7 @@ def _other_cells(dm: DriverModel, spec: PairSpec | None, car: int) -> np.ndarray
 def make_factory(
     dm: DriverModel,
     *,
-    levels: str = "prior",
+    levels: str = "fixed",
     action: str = "sample",
     fixed_levels: tuple[int, int] | None = None,
     lf_horizon: int = 20,
