@@ -17,8 +17,7 @@
     ``simulate`` and the pipeline default to ``"online"``): ``fixed_levels`` if given; in
     replay, the MAP level of each car under the model's level posterior (eq. 5) along the
     *recorded* interaction, which uses the answer a replay is scored against; otherwise
-    the most frequent MAP level of the
-    model's training posteriors.
+    the most frequent MAP level of the model's training posteriors.
   - ``"online"``: one above the other car's current MAP level (see
     :mod:`bridge.sim.controller`); two such drivers escalate to (2, 2).
 * ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
