@@ -138,12 +138,11 @@ def has_live_section(path: str | Path) -> bool:
 
 def live_job(spec: RunSpec, out: Path) -> None:
     """One batch run: a live co-simulation, then its ``live.csv`` row (module doc)."""
+    import sumo_scenarios
     from bridge.sim.jobs import SimulationJob, run_simulation
 
     p = spec.params
     sumo = spec.model == "sumo"
-    import sumo_scenarios
-
     stats, trips = out / "sumo_statistics.xml", out / "sumo_tripinfo.xml"
     routes = out / "sumo_vehroutes.xml"
     job = SimulationJob(
