@@ -64,7 +64,6 @@ from qlk.games.merge import MergeConfig, MergeGrid
 __all__ = [
     "CENTRE_PULL",
     "COORDINATES",
-    "TARGET_LAT",
     "Command",
     "GridMap",
     "centre_from_front",
@@ -74,8 +73,6 @@ __all__ = [
 
 COORDINATES: tuple[str, ...] = ("x1", "lat1", "x2", "v1", "v2")
 """Names of the continuous coordinates, in the grid's cell order ``(c1, y1, c2, j1, j2)``."""
-TARGET_LAT = "lat2"
-"""Name of car 2's lateral coordinate, held at its lane centre (not a grid coordinate)."""
 
 CENTRE_PULL = 0.2  # [cells per step] largest correction of a car's offset from its cell centre
 

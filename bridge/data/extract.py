@@ -178,10 +178,11 @@ def grid_fit(interactions: list[Interaction], grid: MergeGrid) -> dict[str, floa
         return {}
     tr = pd.concat([i.trajectory for i in interactions], ignore_index=True)
     cols = [tr[c].to_numpy(dtype=float) for c in ("s1", "lat1", "s2", "v1", "v2")]
-    off = np.abs(GridMap(grid).offsets(*cols))  # [n, 5] in steps
+    gm = GridMap(grid)
+    off = np.abs(gm.offsets(*cols))  # [n, 5] in steps
     out = {f"near_{c}": float(np.mean(off[:, k] <= 0.25)) for k, c in enumerate(_COORDS)}
     # car 2 is on its lane's centre in the game: the share within a quarter lateral cell
-    lat2 = np.abs(GridMap(grid).target_offset(tr["lat2"].to_numpy(dtype=float)))
+    lat2 = np.abs(gm.target_offset(tr["lat2"].to_numpy(dtype=float)))
     out["near_lat2"] = float(np.mean(lat2 <= 0.25))
     cfg = grid.config
     speeds = np.concatenate([cols[3] / cfg.dv1, cols[4] / cfg.dv2])

@@ -169,14 +169,14 @@ def test_ordering_cache_follows_table_contents():
     assert np.max(np.abs(a.q - b.q)) > 1e-3
 
 
-@pytest.mark.parametrize("backend_kw", [{}, {"rationality": (1.0, 2.0)}])
-def test_hierarchy_with_fast_backend_matches_reference(backend_kw):
-    rng = np.random.default_rng(9)
-    game = random_game(rng, n_states=12, n_actions=(3, 2), n_terminal=2)
-    theta = rng.normal(size=game.n_weights)
+def _assert_backends_agree(game, theta, **settings_kw):
+    """Solve the hierarchy (levels 0-2, gradients) with both backends; assert they agree.
+
+    Returns the reference hierarchy.
+    """
     out = {}
     for name in ("reference", "fast"):
-        settings = QLKSettings(levels=(0, 1, 2), tol=TOL, backend=name, **backend_kw)
+        settings = QLKSettings(levels=(0, 1, 2), tol=TOL, backend=name, **settings_kw)
         out[name] = solve_hierarchy(game, theta, settings, gradients=True)
     ref, fast = out["reference"], out["fast"]
     for i in range(game.n_agents):
@@ -184,22 +184,22 @@ def test_hierarchy_with_fast_backend_matches_reference(backend_kw):
             assert np.max(np.abs(ref.pi[i][k] - fast.pi[i][k])) <= 1e-9
             assert np.max(np.abs(ref.dq[i][k] - fast.dq[i][k])) <= 1e-9
             assert np.max(np.abs(ref.dpi[i][k] - fast.dpi[i][k])) <= 1e-9
+    return ref
+
+
+@pytest.mark.parametrize("backend_kw", [{}, {"rationality": (1.0, 2.0)}])
+def test_hierarchy_with_fast_backend_matches_reference(backend_kw):
+    rng = np.random.default_rng(9)
+    game = random_game(rng, n_states=12, n_actions=(3, 2), n_terminal=2)
+    theta = rng.normal(size=game.n_weights)
+    _assert_backends_agree(game, theta, **backend_kw)
 
 
 def test_merge_hierarchy_with_the_crash_feature_matches_reference():
     """Reference/fast identity of the whole hierarchy, gradients included, 4 features per car."""
     game = make_merge_game(small_merge_config(crash_feature=True)).game
     theta = np.array([1.0, -0.5, -1.0, -3.0, 1.0, -1.0, 0.5, -2.0])
-    out = {}
-    for name in ("reference", "fast"):
-        settings = QLKSettings(levels=(0, 1, 2), tol=TOL, backend=name)
-        out[name] = solve_hierarchy(game, theta, settings, gradients=True)
-    ref, fast = out["reference"], out["fast"]
-    for i in range(game.n_agents):
-        for k in range(3):
-            assert np.max(np.abs(ref.pi[i][k] - fast.pi[i][k])) <= 1e-9
-            assert np.max(np.abs(ref.dq[i][k] - fast.dq[i][k])) <= 1e-9
-            assert np.max(np.abs(ref.dpi[i][k] - fast.dpi[i][k])) <= 1e-9
+    ref = _assert_backends_agree(game, theta)
     assert np.max(np.abs(ref.dq[0][1][..., 3])) > 1e-3  # the crash price moves car 1's values
 
 
