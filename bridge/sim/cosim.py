@@ -59,6 +59,7 @@ from bridge.sim.pairstep import (
     control_pair,
     frame_sl,
     read_car,
+    end_lateral_request,
     release_car,
     restore_control,
     save_control,
@@ -381,6 +382,7 @@ class CoSimEngine:
                 release_car(self.conn, car, present)
             elif car.vid in present:
                 restore_control(self.conn, car, saved)
+        end_lateral_request(self.conn, ap.merger, present)  # the only car moved sideways
 
     def release_all(self) -> None:
         """Give every controlled pair back to SUMO (end reason ``end_of_run``)."""

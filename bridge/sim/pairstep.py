@@ -28,6 +28,7 @@ __all__ = [
     "ActivePair",
     "Car",
     "control_pair",
+    "end_lateral_request",
     "frame_cars",
     "frame_sl",
     "read_car",
@@ -116,6 +117,19 @@ def release_car(conn: SumoConnection, car: Car, present: set[str]) -> None:
     v.setSpeed(car.vid, -1)
     v.setSpeedMode(car.vid, DEFAULT_SPEED_MODE)
     v.setLaneChangeMode(car.vid, DEFAULT_LANE_CHANGE_MODE)
+
+
+def end_lateral_request(conn: SumoConnection, car: Car, present: set[str]) -> None:
+    """Cancel the bridge's last ``changeSublane`` request on a car being given back.
+
+    SUMO keeps a TraCI lateral request until it is done; one it cannot finish (a move
+    toward the road edge, the lane drifting under the car on a taper) outlives the release
+    and overrides the car's own lane changing: a released merger then stood at the end of
+    its ending lane for good and jammed the merge (DEVELOPERS.md). A request of 0 m is done
+    at once.
+    """
+    if car.vid in present:
+        conn.vehicle.changeSublane(car.vid, 0.0)
 
 
 _LC_PARAMS = ("laneChangeModel.lcAccelLat", "laneChangeModel.lcMaxSpeedLatStanding")

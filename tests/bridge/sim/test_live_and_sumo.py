@@ -146,3 +146,41 @@ def test_sumo_baseline_detects_pairs_and_leaves_them_to_sumo(
                     seen += 1
             conn.step()
     assert seen == len(rows)
+
+
+@pytest.mark.parametrize("cancel", [False, True])
+def test_a_released_merger_is_not_held_by_the_bridges_last_lateral_request(
+    lane_drop: LaneDrop, cancel: bool
+) -> None:
+    """A lateral request SUMO cannot finish outlives the release unless it is cancelled.
+
+    The bridge asks a SUMO car on the ending lane to move toward the road edge (as a hold
+    against a tapering lane can), then gives it back. Left alone, SUMO keeps the request and
+    the car stands at the end of the ending lane for good; with the request cancelled
+    (:func:`~bridge.sim.pairstep.end_lateral_request`, as every release does) it merges.
+    """
+    from bridge.sim.pairstep import Car, end_lateral_request, restore_control, save_control
+    from bridge.sim.pairstep import take_control
+
+    with open_sumo(lane_drop.args(traffic=False)) as conn:
+        v = conn.vehicle
+        v.add("m", "main", typeID="late", departLane="0", departPos="200", departSpeed="6")
+        conn.step()
+        car = Car("m", 4.5, 1.8)
+        saved = save_control(conn, car)
+        take_control(conn, car)
+        for _ in range(4):
+            v.setSpeed("m", 6.0)
+            v.changeSublane("m", -1.0)
+            conn.step()
+        restore_control(conn, car, saved)
+        if cancel:
+            end_lateral_request(conn, car, {"m"})
+        lanes = []
+        for _ in range(60):
+            conn.step()
+            lanes.append(v.getLaneID("m") if "m" in v.getIDList() else "gone")
+        if cancel:
+            assert lanes[-1] in ("down_0", "gone")
+        else:
+            assert lanes[-1] == "up_0" and v.getSpeed("m") == 0.0  # stuck at the lane end
