@@ -16,7 +16,8 @@ def _run(args: argparse.Namespace) -> int:
     if has_live_section(args.experiment):  # [experiment.live]: bridge.pipeline.live
         if args.stage is not None:
             raise ValueError("--stage: a live experiment has no stages")
-        out = run_live(args.experiment, out=args.out, progress=not args.quiet)
+        out = run_live(args.experiment, out=args.out, progress=not args.quiet,
+                       force=args.force)
         print(f"live: {out / 'live.csv'}")
         return 0
 

@@ -223,8 +223,13 @@ def live_row(
     }
 
 
-def run_live(path: str | Path, *, out: str | None = None, progress: bool = True) -> Path:
+def run_live(
+    path: str | Path, *, out: str | None = None, progress: bool = True, force: bool = False
+) -> Path:
     """Run a live experiment TOML; return the output folder (``live.csv`` in it).
+
+    Finished runs whose spec is unchanged are kept (a rerun retries only missing or failed
+    ones); ``force`` reruns every run (``qlk-sumo run --force``: after a change of the code).
 
     Raises:
         ValueError: bad TOML (file and key named), or a missing model file.
@@ -252,7 +257,7 @@ def run_live(path: str | Path, *, out: str | None = None, progress: bool = True)
     specs = make_grid(seeds=cfg.seeds, scenarios=[cfg.scenario], models=cfg.algorithms,
                       demand=[1.0], params=params)  # fmt: skip
     summary = run_batch(specs, "bridge.pipeline.live:live_job", output, workers=cfg.workers,
-                        resume=True, progress=progress)  # fmt: skip
+                        resume=not force, progress=progress)  # fmt: skip
     if summary.failed:
         raise RuntimeError(f"live: {len(summary.failed)} run(s) failed, e.g. "
                            f"{summary.failed[0]} (see {output / 'runs' / summary.failed[0]})")

@@ -75,3 +75,10 @@ def test_a_short_live_run_of_the_sumo_baseline(tmp_path: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert [r["algorithm"] for r in rows] == ["sumo"]
     assert float(rows[0]["throughput"]) > 0 and float(rows[0]["override_share"]) == 0.0
+    (run,) = (out / "runs").iterdir()
+    marker = run / "interactions.csv"
+    marker.write_text("stale\n")  # a finished run is kept ...
+    run_live(toml, progress=False)
+    assert marker.read_text() == "stale\n"
+    run_live(toml, progress=False, force=True)  # ... unless forced (after a code change)
+    assert marker.read_text().startswith("run_id,")
