@@ -159,8 +159,13 @@ def test_a_released_merger_is_not_held_by_the_bridges_last_lateral_request(
     the car stands at the end of the ending lane for good; with the request cancelled
     (:func:`~bridge.sim.pairstep.end_lateral_request`, as every release does) it merges.
     """
-    from bridge.sim.pairstep import Car, end_lateral_request, restore_control, save_control
-    from bridge.sim.pairstep import take_control
+    from bridge.sim.pairstep import (
+        Car,
+        end_lateral_request,
+        restore_control,
+        save_control,
+        take_control,
+    )
 
     with open_sumo(lane_drop.args(traffic=False)) as conn:
         v = conn.vehicle
