@@ -9,7 +9,7 @@ external control and give it back to SUMO.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,7 @@ __all__ = [
     "end_lateral_request",
     "frame_cars",
     "frame_sl",
+    "lane_hold",
     "read_car",
     "release_car",
     "restore_control",
@@ -265,6 +266,7 @@ def control_pair(
         cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
         applied = PairCommand(cmd.v1, cmd.v2, cmd.lat1, int(cells[1]) * cfg.dy1)
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
+            applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1))
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
                     *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
             fc = frame_cars(frame, cars, outlines)
@@ -297,6 +299,31 @@ def control_pair(
                      *blank_levels))  # fmt: skip
     ap.step += 1
     return reason
+
+
+HOLD_MARGIN = 0.05  # [m] a held merger's centre stays this far inside its lane
+
+
+def lane_hold(conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat: float) -> float:
+    """Largest merge-frame lat [m] at which a merger on an ending lane stays on its lane.
+
+    SUMO moves a car onto the next lane when its centre leaves its lane, and places it
+    there by the lane widths; where those do not match the drawn lanes (a taper) the car
+    jumps sideways. The limit is the car's centre ``HOLD_MARGIN`` inside the narrower of its
+    lane and the next ending lane (the one it is about to enter), measured from SUMO's own
+    lateral position; ``inf`` when the car is on no ending lane (it has changed lanes, or
+    is inside a junction).
+    """
+    zone = _zone(frame)
+    chain = list(getattr(zone, "ending_lanes", ()))
+    if lane not in chain:
+        return math.inf
+    widths = [float(conn.lane.getWidth(lane))]
+    if chain.index(lane) + 1 < len(chain):
+        nxt = chain[chain.index(lane) + 1]
+        widths += [g.width for g in getattr(zone, "lanes", ()) if g.id == nxt]
+    pos_lat = getattr(zone, "side", 1) * conn.vehicle.getLateralLanePosition(vid)
+    return lat + min(widths) / 2 - HOLD_MARGIN - pos_lat
 
 
 def frame_cars(

@@ -11,10 +11,16 @@ they would drive a controlled car into a car that is *not its partner*:
    anywhere between the commanded offset and the target-lane centre leaves a safe gap:
    the merger checks the target-lane gap as if it were already there, so that it waits
    in its own lane, not straddling the lane line (where SUMO may move a straddling car on
-   its own at a lane taper, see README). A move under way is not held: a merger held
-   astride the lane line and then released to SUMO can stop there for good and block the
-   ending lane (``/work/shared/notes/sumo.md``; measured on the paper replays, README);
-   the follow bound still applies to it. A safe gap means:
+   its own at a lane taper, see README). A move under way is held too (**side guard**,
+   :func:`_side_guard`): every step toward the target lane that would bring the merger's
+   footprint into the band of a car whose gap is not safe one step ahead is cut short, and
+   a held merger waits on its own SUMO lane (``PairCommand.lat1_hold``): SUMO puts a car
+   whose centre leaves its lane onto the next lane, and on the shipped taper, where SUMO
+   spaces lanes by their widths and not by their drawn shapes, that moved mergers 1.1 m
+   sideways in one step (DEVELOPERS.md). (Moves under way used to be left alone because a
+   merger released astride stood at the lane end for good; that was the bridge's own
+   lateral request outliving the release, which every release now cancels.) A safe gap
+   means:
    no longitudinal overlap; at least the standstill gap ``minGap`` of the rear car;
    a car ahead must not force the merger to brake harder than its vType's
    ``emergencyDecel`` (SUMO's car-following answer ``vehicle.getFollowSpeed`` for the
@@ -93,7 +99,7 @@ __all__ = [
     "min_future_gap",
 ]
 
-BOUNDS = ("follow", "rear", "lane_gap")
+BOUNDS = ("follow", "rear", "lane_gap", "side")
 """Names of the layer's bounds (:attr:`Override.bound`)."""
 LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clearance)
 LOOKAHEAD = 100.0  # [m] SUMO getLeader look-ahead
@@ -165,6 +171,9 @@ class PairCommand:
     """Merger's lateral offset after the step [m] (the centre of the chosen cell)."""
     lat1_keep: float
     """Merger's lateral offset if its lateral move is held [m] (centre of its cell)."""
+    lat1_hold: float = math.inf
+    """Largest lateral offset [m] at which the merger is still on its SUMO lane (its centre
+    inside the lane; ``inf`` on the target lane): where a held merger waits."""
 
 
 @dataclass(frozen=True)
@@ -174,8 +183,8 @@ class Override:
     role: str
     """``merger`` or ``target``."""
     bound: str
-    """``follow`` (speed lowered), ``rear`` (speed raised) or ``lane_gap`` (lateral move
-    held)."""
+    """``follow`` (speed lowered), ``rear`` (speed raised), ``lane_gap`` (a lateral move's
+    start held) or ``side`` (a lateral step cut short)."""
     obstacle: str
     """Vehicle id of the car the bound protects."""
     amount: float
@@ -464,6 +473,7 @@ def bound_pair(
                 out.append(Override("merger", "lane_gap", n.vid, cmd.lat1 - cmd.lat1_keep))
                 cmd = replace(cmd, lat1=cmd.lat1_keep)
                 break
+    cmd = _side_guard(sumo, merger, cmd, others, dt, out)
     for role, car, partner, lat_to in (("merger", merger, target, cmd.lat1),
                                        ("target", target, merger, target.lat)):  # fmt: skip
         v_cmd = cmd.speed1 if role == "merger" else cmd.speed2
@@ -478,7 +488,44 @@ def bound_pair(
             out.append(Override(role, "follow", lead_who, v_cmd - v))
         if v != v_cmd:
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
+    if any(o.role == "merger" and o.bound in ("follow", "rear") for o in out):
+        cmd = _side_guard(sumo, merger, cmd, others, dt, out)  # again at the bounded speed
     return cmd, tuple(out)
+
+
+def _side_guard(
+    sumo: _Sumo,
+    m: FrameCar,
+    cmd: PairCommand,
+    others: Sequence[FrameCar],
+    dt: float,
+    out: list[Override],
+) -> PairCommand:
+    """Hold a lateral step of the merger that would bring it beside a car at an unsafe gap.
+
+    Every step toward the target lane (a move under way too) is checked against each
+    non-partner car on the target side whose band the merger's footprint meets during the
+    step: the gap to it must be safe one step ahead (:func:`_lane_gap_conflict` with
+    ``steps=1``). When it is not, the merger moves at most until its footprint's margin
+    touches that car's band, and never beyond ``lat1_hold``, where it would leave its SUMO
+    lane (module doc). Logged as ``side`` (lateral move held, m).
+    """
+    d = cmd.lat1 - m.lat
+    if d <= _EPS:
+        return cmd
+    room, who = d, ""
+    for n in sorted(others, key=lambda c: (abs(c.s - m.s), c.vid)):
+        if n.lat <= m.lat or not _overlaps(n, m.lo, m.hi + d):
+            continue
+        if _lane_gap_conflict(sumo, m, cmd.speed1, n, dt, steps=1):
+            clear = max(n.lo - LAT_MARGIN - m.hi - _EPS, 0.0)
+            if clear < room:
+                room, who = clear, n.vid
+    if not who:
+        return cmd
+    new = min(m.lat + room, cmd.lat1_hold)
+    out.append(Override("merger", "side", who, cmd.lat1 - new))
+    return replace(cmd, lat1=new)
 
 
 def log_fields(overrides: Sequence[Override], role: str) -> tuple[str, float, float]:
@@ -493,5 +540,5 @@ def log_fields(overrides: Sequence[Override], role: str) -> tuple[str, float, fl
     text = ";".join(f"{o.bound}:{o.obstacle}" for o in mine)
     cut = sum(o.amount if o.bound == "follow" else -o.amount
               for o in mine if o.bound in ("follow", "rear"))  # fmt: skip
-    held = sum(o.amount for o in mine if o.bound == "lane_gap")
+    held = sum(o.amount for o in mine if o.bound in ("lane_gap", "side"))
     return text, cut, held

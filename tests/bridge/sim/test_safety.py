@@ -17,9 +17,10 @@ from tests.bridge.sim.safety_fixture import golden_rows, read_golden, scripted_t
 BLOCKER = "blocker"
 
 
-def _spec(zone: Any, merge: Any, s1: float, v1: float, s2: float, v2: float, steps: int) -> Any:
+def _spec(zone: Any, merge: Any, s1: float, v1: float, s2: float, v2: float, steps: int,
+          lat1: float = 0.0) -> Any:
     one = np.ones(1)
-    spec = pair_spec("p0", zone, s1=s1 * one, lat1=0.0 * one, v1=v1 * one, s2=s2 * one,
+    spec = pair_spec("p0", zone, s1=s1 * one, lat1=lat1 * one, v1=v1 * one, s2=s2 * one,
                      lat2=merge.config.lane_width * one, v2=v2 * one, start_time=2.0)  # fmt: skip
     return type(spec)(spec.interaction_id, spec.start_time, spec.merger, spec.target, steps)
 
@@ -181,3 +182,52 @@ def test_min_future_gap_follows_the_euler_update() -> None:
     assert min_future_gap(1.0, 10.0, 6.0, 10.0, 6.0, 0.5) == pytest.approx(1.0)
     # the leader brakes harder than the follower can: the gap closes
     assert min_future_gap(5.0, 10.0, 12.0, 10.0, 4.5, 0.5) < 0.0
+
+
+def test_a_move_under_way_waits_beside_a_car_in_the_target_lane(
+    lane_drop: LaneDrop, zone: Any, merge: Any
+) -> None:
+    """The merger is half-way over (lateral cell 1) beside a car standing in the target lane.
+
+    It keeps asking to move on; the side guard holds it clear of the car's band until the
+    gap behind the car is safe, then lets it merge. Without the layer it moves into the car.
+    """
+    cfg = merge.config
+    spec = _spec(zone, merge, s1=-17.0, v1=3.0, s2=-40.0, v2=0.0, steps=30, lat1=cfg.dy1)
+    merge_keep_speed = 2 * cfg.accelerations.index(0.0) + 1
+    brake = cfg.accelerations.index(min(cfg.accelerations))
+    kw = dict(lane="up_1", s_block=-15.0, spec=spec, merger_action=merge_keep_speed,
+              target_action=brake)  # fmt: skip
+    res, rows = _run_with_blocker(lane_drop, zone, merge, safety=True, **kw)
+    (summary,) = res.interactions
+    merger = [r for r in rows if r["role"] == "merger"]
+    assert summary["collision"] == 0
+    held = [r for r in merger if r["safety_override"].startswith("side")]
+    assert held and all(r["safety_override"] == f"side:{BLOCKER}" for r in held)
+    assert all(r["safety_lat_held"] > 0 for r in held)
+    band_lo = cfg.lane_width - 1.8 / 2  # the standing car's band (fixture car: 1.8 m wide)
+    for r in merger:  # alongside the standing car the merger's footprint stays out of it
+        if r["s"] > -15.0 - 4.5 and r["s"] - cfg.car_length < -15.0:
+            assert r["lat"] + cfg.car_width / 2 < band_lo
+    assert summary["merge_order"] != "none"  # it merges once past the standing car
+    res_off, _ = _run_with_blocker(lane_drop, zone, merge, safety=False, **kw)
+    assert BLOCKER in res_off.interactions[0]["collided_with"]
+
+
+def test_lane_hold_keeps_a_held_merger_on_the_narrower_of_its_lane_and_the_next() -> None:
+    from types import SimpleNamespace
+
+    from bridge.sim.pairstep import HOLD_MARGIN, lane_hold
+    from sumo_scenarios.merge_zone import LaneGeometry
+
+    shape = np.array([[0.0, 0.0], [10.0, 0.0]])
+    zone = SimpleNamespace(ending_lanes=("a_0", "b_0"), side=1,
+                           lanes=(LaneGeometry("a_0", shape, 4.0), LaneGeometry("b_0", shape, 2.0),
+                                  LaneGeometry("b_1", shape, 3.5)))  # fmt: skip
+    widths = {"a_0": 4.0, "b_0": 2.0, "b_1": 3.5}
+    conn = SimpleNamespace(lane=SimpleNamespace(getWidth=widths.__getitem__),
+                           vehicle=SimpleNamespace(getLateralLanePosition=lambda vid: 0.5))
+    # on a_0 (4 m) before the 2 m wide b_0: the centre may go 1 m - margin from b_0's centre
+    assert lane_hold(conn, zone, "m", "a_0", 0.7) == pytest.approx(0.7 + 1.0 - HOLD_MARGIN - 0.5)
+    assert lane_hold(conn, zone, "m", "b_0", 0.7) == pytest.approx(0.7 + 1.0 - HOLD_MARGIN - 0.5)
+    assert lane_hold(conn, zone, "m", "b_1", 0.7) == np.inf  # changed lanes: no limit
