@@ -99,12 +99,13 @@ __all__ = [
     "min_future_gap",
 ]
 
-BOUNDS = ("follow", "rear", "lane_gap", "side")
+BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end")
 """Names of the layer's bounds (:attr:`Override.bound`)."""
 LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clearance)
 LOOKAHEAD = 100.0  # [m] SUMO getLeader look-ahead
 STOP_SPEED = 0.05  # [m/s] a bounded speed below this is a stop (no creeping into minGap)
 REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's worst case
+LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
 CONTROLLED_SPEED_MODE = 32  # speedMode of a car under the bridge's speed control
 _EPS = 1e-9
 _HORIZON = 200  # steps of min_future_gap (100 s at 0.5 s: every stop at <= 50 m/s)
@@ -184,7 +185,8 @@ class Override:
     """``merger`` or ``target``."""
     bound: str
     """``follow`` (speed lowered), ``rear`` (speed raised), ``lane_gap`` (a lateral move's
-    start held) or ``side`` (a lateral step cut short)."""
+    start held), ``side`` (a lateral step cut short) or ``lane_end`` (speed lowered to stop
+    before the end of the ending lane; no obstacle id)."""
     obstacle: str
     """Vehicle id of the car the bound protects."""
     amount: float
@@ -490,7 +492,31 @@ def bound_pair(
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
     if any(o.role == "merger" and o.bound in ("follow", "rear") for o in out):
         cmd = _side_guard(sumo, merger, cmd, others, dt, out)  # again at the bounded speed
+    if cmd.lat1 <= cmd.lat1_hold + _EPS:  # still on its ending lane after the step
+        v_end = _lane_end_speed(sumo, merger, cmd.speed1)
+        if v_end < cmd.speed1 - _EPS:
+            out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))
+            cmd = replace(cmd, speed1=v_end)
     return cmd, tuple(out)
+
+
+def _lane_end_speed(sumo: _Sumo, m: FrameCar, v_cmd: float) -> float:
+    """Safe speed [m/s] of a merger on the ending lane toward its end (``s = 0``).
+
+    The lane end is a standing obstacle ``LANE_END_MARGIN`` ahead of it (SUMO's drivers
+    stop there too): SUMO's ``getFollowSpeed`` for a standing leader, never more than the
+    speed that reaches it within the step, and never braking harder than the car can.
+    """
+    gap = -m.s - LANE_END_MARGIN
+    if gap <= 0.0:
+        return 0.0
+    fs = float(sumo.veh.getFollowSpeed(m.vid, m.speed, gap, 0.0, 0.0))
+    free = m.speed + sumo.accel(m.vid) * sumo.dt
+    if fs >= free - 1e-6 and v_cmd > fs:
+        fs = float(sumo.veh.getFollowSpeed(m.vid, v_cmd, gap, 0.0, 0.0))
+    fs = min(fs, gap / sumo.dt)
+    fs = max(fs, m.speed - max(sumo.brake, sumo.emergency_decel(m.vid)) * sumo.dt)
+    return fs if fs >= STOP_SPEED else 0.0
 
 
 def _side_guard(
@@ -538,7 +564,7 @@ def log_fields(overrides: Sequence[Override], role: str) -> tuple[str, float, fl
     """
     mine = [o for o in overrides if o.role == role]
     text = ";".join(f"{o.bound}:{o.obstacle}" for o in mine)
-    cut = sum(o.amount if o.bound == "follow" else -o.amount
-              for o in mine if o.bound in ("follow", "rear"))  # fmt: skip
+    cut = sum(-o.amount if o.bound == "rear" else o.amount
+              for o in mine if o.bound in ("follow", "rear", "lane_end"))  # fmt: skip
     held = sum(o.amount for o in mine if o.bound in ("lane_gap", "side"))
     return text, cut, held

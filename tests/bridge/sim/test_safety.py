@@ -231,3 +231,35 @@ def test_lane_hold_keeps_a_held_merger_on_the_narrower_of_its_lane_and_the_next(
     assert lane_hold(conn, zone, "m", "a_0", 0.7) == pytest.approx(0.7 + 1.0 - HOLD_MARGIN - 0.5)
     assert lane_hold(conn, zone, "m", "b_0", 0.7) == pytest.approx(0.7 + 1.0 - HOLD_MARGIN - 0.5)
     assert lane_hold(conn, zone, "m", "b_1", 0.7) == np.inf  # changed lanes: no limit
+
+
+def test_a_merger_that_stays_in_its_lane_stops_before_its_end(
+    lane_drop: LaneDrop, zone: Any, merge: Any
+) -> None:
+    """The model keeps the merger in the ending lane at 6 m/s: the layer stops it at the end.
+
+    (A merger the side guard holds is in the same place; SUMO's own drivers stop there too.)
+    Without the layer SUMO halts the car at the lane end from 6 m/s within one step (12 m/s^2,
+    more than a follower can answer).
+    """
+    cfg = merge.config
+    spec = _spec(zone, merge, s1=-30.0, v1=6.0, s2=-60.0, v2=0.0, steps=30)
+    keep_lane_and_speed = 2 * cfg.accelerations.index(0.0)
+    brake = cfg.accelerations.index(min(cfg.accelerations))
+    kw = dict(lane="up_1", s_block=-150.0, spec=spec, merger_action=keep_lane_and_speed,
+              target_action=brake)  # fmt: skip
+    res, rows = _run_with_blocker(lane_drop, zone, merge, safety=True, **kw)
+    merger = [r for r in rows if r["role"] == "merger"]
+    ended = [r for r in merger if r["safety_override"] == "lane_end:"]
+    assert ended and all(r["safety_speed_cut"] > 0 for r in ended)
+    assert max(r["s"] for r in merger) < 0.0  # never past the end of its lane
+    assert merger[-1]["speed"] == 0.0 and merger[-1]["lane"] == "up_0"
+    _, rows_off = _run_with_blocker(lane_drop, zone, merge, safety=False, **kw)
+    off = [r for r in rows_off if r["role"] == "merger"]
+
+    def hardest(rs: list[dict[str, Any]]) -> float:  # [m/s^2]
+        return max((a["speed"] - b["speed"]) / 0.5 for a, b in zip(rs, rs[1:]))
+
+    emergency = 9.0  # [m/s^2] SUMO's default emergencyDecel (the fixture's vTypes)
+    assert hardest(merger) <= emergency  # a stop the cars behind can follow
+    assert hardest(off) > emergency  # SUMO halts it at the lane end within one step
