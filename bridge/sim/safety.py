@@ -287,7 +287,14 @@ class _Sumo:
 
 
 def _lane_gap_conflict(
-    sumo: _Sumo, m: FrameCar, v_cmd: float, n: FrameCar, dt: float, *, steps: int
+    sumo: _Sumo,
+    m: FrameCar,
+    v_cmd: float,
+    n: FrameCar,
+    dt: float,
+    *,
+    steps: int,
+    under_way: bool = False,
 ) -> bool:
     """Whether the merger entering ``n``'s lane band leaves an unsafe gap (module doc).
 
@@ -295,8 +302,9 @@ def _lane_gap_conflict(
     then ``n`` does not react (it may accelerate) and the merger keeps ``v_cmd``. A car
     ahead must leave the merger room to stop behind it when both brake as hard as they
     can; a car behind must be able to stop behind the merger with its comfortable
-    ``decel`` while the merger brakes as hard as that car's ``emergencyDecel``; no
-    overlap, and at least each rear car's ``minGap``.
+    ``decel`` while the merger brakes as hard as that car's ``emergencyDecel`` (``under_way``,
+    a step of a move already started: with its ``emergencyDecel`` too, the rear bound's
+    worst case); no overlap, and at least each rear car's ``minGap``.
     """
     v_n = n.speed
     n_front, n_rear = n.front, n.rear
@@ -315,7 +323,7 @@ def _lane_gap_conflict(
         return g < REAR_MARGIN
     if behind < sumo.min_gap(n.vid):
         return True
-    b_n = sumo.decel(n.vid) if not sumo.controlled(n.vid) else sumo.capacity(n.vid)
+    b_n = sumo.decel(n.vid) if not (under_way or sumo.controlled(n.vid)) else sumo.capacity(n.vid)
     g = min_future_gap(behind, v_cmd, sumo.emergency_decel(n.vid), v_n, b_n, dt)
     return g < REAR_MARGIN
 
@@ -532,9 +540,12 @@ def _side_guard(
     Every step toward the target lane (a move under way too) is checked against each
     non-partner car on the target side whose band the merger's footprint meets during the
     step: the gap to it must be safe one step ahead (:func:`_lane_gap_conflict` with
-    ``steps=1``). When it is not, the merger moves at most until its footprint's margin
-    touches that car's band, and never beyond ``lat1_hold``, where it would leave its SUMO
-    lane (module doc). Logged as ``side`` (lateral move held, m).
+    ``steps=1``; a car behind may brake as hard as it can, as in the rear bound: judged with
+    its comfortable ``decel`` like a move's start, held mergers waited at the lane end in
+    29% of the paper replays, DEVELOPERS.md). When it is not, the merger moves at most
+    until its footprint's margin touches that car's band, and never beyond ``lat1_hold``,
+    where it would leave its SUMO lane (module doc). Logged as ``side`` (lateral move held,
+    m).
     """
     d = cmd.lat1 - m.lat
     if d <= _EPS:
@@ -543,7 +554,7 @@ def _side_guard(
     for n in sorted(others, key=lambda c: (abs(c.s - m.s), c.vid)):
         if n.lat <= m.lat or not _overlaps(n, m.lo, m.hi + d):
             continue
-        if _lane_gap_conflict(sumo, m, cmd.speed1, n, dt, steps=1):
+        if _lane_gap_conflict(sumo, m, cmd.speed1, n, dt, steps=1, under_way=True):
             clear = max(n.lo - LAT_MARGIN - m.hi - _EPS, 0.0)
             if clear < room:
                 room, who = clear, n.vid
