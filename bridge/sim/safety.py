@@ -277,13 +277,21 @@ class _Sumo:
         if gap <= 0.0:
             return 0.0
         net = gap - self.min_gap(vid)
-        bl = self.leader_decel(leader)
-        fs = float(self.veh.getFollowSpeed(vid, v, net, v_leader, bl, leader))
-        free = v + self.accel(vid) * self.dt
-        if fs >= free - 1e-6 and v_cmd > fs:
-            fs = float(self.veh.getFollowSpeed(vid, v_cmd, net, v_leader, bl, leader))
+        fs = self.krauss(vid, v, v_cmd, net, v_leader, self.leader_decel(leader), leader)
         fs = min(fs, gap / self.dt)
         return fs if fs >= STOP_SPEED else 0.0
+
+    def krauss(self, vid: str, v: float, v_cmd: float, net: float, v_leader: float,
+               b_leader: float, leader: str = "") -> float:  # fmt: skip
+        """SUMO's ``getFollowSpeed`` [m/s] at net gap ``net`` [m] (``leader`` ``""``: none).
+
+        ``getFollowSpeed`` also caps its answer at ``v + accel * dt``; when that cap binds
+        the speed is asked again with the commanded speed as the current one (module doc).
+        """
+        fs = float(self.veh.getFollowSpeed(vid, v, net, v_leader, b_leader, leader))
+        if fs >= v + self.accel(vid) * self.dt - 1e-6 and v_cmd > fs:
+            fs = float(self.veh.getFollowSpeed(vid, v_cmd, net, v_leader, b_leader, leader))
+        return fs
 
 
 def _lane_gap_conflict(
@@ -518,11 +526,7 @@ def _lane_end_speed(sumo: _Sumo, m: FrameCar, v_cmd: float) -> float:
     gap = -m.s - LANE_END_MARGIN
     if gap <= 0.0:
         return 0.0
-    fs = float(sumo.veh.getFollowSpeed(m.vid, m.speed, gap, 0.0, 0.0))
-    free = m.speed + sumo.accel(m.vid) * sumo.dt
-    if fs >= free - 1e-6 and v_cmd > fs:
-        fs = float(sumo.veh.getFollowSpeed(m.vid, v_cmd, gap, 0.0, 0.0))
-    fs = min(fs, gap / sumo.dt)
+    fs = min(sumo.krauss(m.vid, m.speed, v_cmd, gap, 0.0, 0.0), gap / sumo.dt)
     fs = max(fs, m.speed - max(sumo.brake, sumo.emergency_decel(m.vid)) * sumo.dt)
     return fs if fs >= STOP_SPEED else 0.0
 

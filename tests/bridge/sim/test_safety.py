@@ -25,6 +25,15 @@ def _spec(zone: Any, merge: Any, s1: float, v1: float, s2: float, v2: float, ste
     return type(spec)(spec.interaction_id, spec.start_time, spec.merger, spec.target, steps)
 
 
+def _always_merging(merge: Any, spec: Any, *, s_block: float) -> dict[str, Any]:
+    """``_run_with_blocker`` options: the merger keeps its speed and always moves over, the
+    target brakes, a car stands in the target lane at ``s_block``."""
+    acc = merge.config.accelerations
+    move_keep_speed, brake = 2 * acc.index(0.0) + 1, acc.index(min(acc))
+    return dict(lane="up_1", s_block=s_block, spec=spec, merger_action=move_keep_speed,
+                target_action=brake)  # fmt: skip
+
+
 def _run_with_blocker(lane_drop: LaneDrop, zone: Any, merge: Any, *, lane: str, s_block: float,
                       spec: Any, merger_action: int, target_action: int, safety: bool) -> Any:
     """One pair in an empty road next to a standing background car (front bumper ``s``)."""
@@ -81,10 +90,7 @@ def test_the_lateral_move_waits_for_a_safe_gap_on_the_target_lane(
     """The merger always wants to merge, next to a car standing in the target lane."""
     cfg = merge.config
     spec = _spec(zone, merge, s1=-20.0, v1=3.0, s2=-21.0, v2=0.0, steps=30)
-    merge_keep_speed = 2 * cfg.accelerations.index(0.0) + 1
-    brake = cfg.accelerations.index(min(cfg.accelerations))
-    kw = dict(lane="up_1", s_block=-15.0, spec=spec, merger_action=merge_keep_speed,
-              target_action=brake)  # fmt: skip
+    kw = _always_merging(merge, spec, s_block=-15.0)
     res, rows = _run_with_blocker(lane_drop, zone, merge, safety=True, **kw)
     (summary,) = res.interactions
     merger = [r for r in rows if r["role"] == "merger"]
@@ -194,10 +200,7 @@ def test_a_move_under_way_waits_beside_a_car_in_the_target_lane(
     """
     cfg = merge.config
     spec = _spec(zone, merge, s1=-17.0, v1=3.0, s2=-40.0, v2=0.0, steps=30, lat1=cfg.dy1)
-    merge_keep_speed = 2 * cfg.accelerations.index(0.0) + 1
-    brake = cfg.accelerations.index(min(cfg.accelerations))
-    kw = dict(lane="up_1", s_block=-15.0, spec=spec, merger_action=merge_keep_speed,
-              target_action=brake)  # fmt: skip
+    kw = _always_merging(merge, spec, s_block=-15.0)
     res, rows = _run_with_blocker(lane_drop, zone, merge, safety=True, **kw)
     (summary,) = res.interactions
     merger = [r for r in rows if r["role"] == "merger"]
