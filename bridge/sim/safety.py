@@ -508,7 +508,7 @@ def bound_pair(
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
     if any(o.role == "merger" and o.bound in ("follow", "rear") for o in out):
         cmd = _side_guard(sumo, merger, cmd, others, dt, out)  # again at the bounded speed
-    if cmd.lat1 <= cmd.lat1_hold + _EPS:  # still on its ending lane after the step
+    if cmd.lat1 <= cmd.lat1_hold + _EPS < math.inf:  # still on its ending lane after the step
         v_end = _lane_end_speed(sumo, merger, cmd.speed1)
         if v_end < cmd.speed1 - _EPS:
             out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -266,3 +267,25 @@ def test_a_merger_that_stays_in_its_lane_stops_before_its_end(
     emergency = 9.0  # [m/s^2] SUMO's default emergencyDecel (the fixture's vTypes)
     assert hardest(merger) <= emergency  # a stop the cars behind can follow
     assert hardest(off) > emergency  # SUMO halts it at the lane end within one step
+
+
+def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> None:
+    """``lat1_hold`` finite: on an ending lane (stop); ``inf``: changed lanes (no stop)."""
+    from types import SimpleNamespace
+
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
+
+    veh = SimpleNamespace(
+        getLeader=lambda vid, dist: None, getMinGap=lambda vid: 2.5,
+        getEmergencyDecel=lambda vid: 9.0, getDecel=lambda vid: 4.5,
+        getAccel=lambda vid: 2.6, getSpeedMode=lambda vid: 32,
+        getFollowSpeed=lambda vid, v, gap, vl, bl, lid="": min(v + 1.3, gap),  # toy Krauss
+    )  # fmt: skip
+    conn = SimpleNamespace(vehicle=veh)
+    m = FrameCar("m", s=-3.0, lat=1.0, speed=6.0, length=4.5, width=1.8)
+    g = FrameCar("g", s=-20.0, lat=4.0, speed=6.0, length=4.5, width=1.8)
+    for hold, stops in ((2.0, True), (math.inf, False)):
+        cmd = PairCommand(6.0, 6.0, 1.0, 1.0, lat1_hold=hold)
+        out, overrides = bound_pair(conn, m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0)
+        assert any(o.bound == "lane_end" for o in overrides) is stops
+        assert (out.speed1 < 6.0) is stops
