@@ -10,10 +10,11 @@ see :mod:`qlk.games.merge`). Randomness comes only from the run's
   ``policies[k][s, a]`` = ``hierarchy.pi[i][k]`` (paper eq. 4), at a fixed level (modes
   ``"fixed"`` and ``"prior"``: the mode says where the level came from, see
   :func:`bridge.sim.drivers.make_factory`) or, in ``levels="online"`` mode, one level above
-  the other car's current MAP level (``min(MAP_other + 1, max level)``), the level-k best
-  response to the inferred level. Two online drivers escalate: each reads the other as a
-  ql-k and acts at k + 1, so pairs end at (2, 2), each expecting the other to yield
-  (README, "Why learned pairs collide").
+  the other car's current MAP level (``min(MAP_other + 1, highest allowed level)``), the
+  level-k best response to the inferred level. The factory allows one level above the
+  beliefs' top level, so that a car read at the top level is answered by its best
+  response; with the cap at the top level, two online drivers escalated to (2, 2), each
+  expecting the other to yield (README, "Why learned pairs collide").
   PR2-MaxEnt models are a ql-1 policy (against ql-0), run as a fixed level 1.
 * :class:`TimePolicyController`: acts from a time-indexed policy ``pi[t][s, a]``
   (LF-MaxEnt; see :mod:`bridge.sim.lf` for what it best-responds to in closed loop).

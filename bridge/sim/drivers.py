@@ -19,7 +19,10 @@
     *recorded* interaction, which uses the answer a replay is scored against; otherwise
     the most frequent MAP level of the model's training posteriors.
   - ``"online"``: one above the other car's current MAP level (see
-    :mod:`bridge.sim.controller`); two such drivers escalate to (2, 2).
+    :mod:`bridge.sim.controller`), up to ``DriverModel.response_level`` = the model's top
+    level + 1, solved for it: a car read at the top level gets its best response, not a
+    second top-level driver (capped at the top, two online drivers escalated to (2, 2) and
+    each expected the other to yield; DEVELOPERS.md, "Where a driver's level comes from").
 * ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
 * ``lf``: :class:`~bridge.sim.lf.LfController`, roles as in training (the car ahead at the
   first step leads): the leader acts from its stationary policy against the other's
@@ -97,9 +100,12 @@ class DriverModel:
     hierarchy: Any
     """Solved :class:`qlk.hierarchy.Hierarchy` (``None`` for ``lf``)."""
     levels: tuple[int, ...]
-    """Level set K of the beliefs."""
+    """Level set K of the beliefs (the model's levels; PR2 adds 0 and 1)."""
     leader_pi: tuple[np.ndarray, ...] | None = None
     """``lf``: each car's stationary leader policy ``pi[s, a]``."""
+    response_level: int | None = None
+    """``qlk``: ``max(levels) + 1``, solved as well, the level an ``online`` driver acts at
+    against a car it reads at the top level of ``levels`` (``None`` for ``pr2`` and ``lf``)."""
 
     @property
     def label(self) -> str:
@@ -151,9 +157,11 @@ def load_driver_model(model: Any, *, backend: str = "reference") -> DriverModel:
     levels = tuple(model.levels)
     if algorithm == "pr2":
         levels = tuple(sorted(set(levels) | {0, 1}))
-    settings = model.settings(levels=levels, backend=backend)
+    response = None if algorithm == "pr2" else max(levels) + 1
+    solved = levels if response is None else (*levels, response)
+    settings = model.settings(levels=solved, backend=backend)
     hierarchy = solve_hierarchy(merge.game, model.theta, settings, gradients=False)
-    return DriverModel(model, algorithm, merge, hierarchy, settings.levels)
+    return DriverModel(model, algorithm, merge, hierarchy, levels, response_level=response)
 
 
 def recorded_map_levels(dm: DriverModel, spec: PairSpec) -> tuple[int, int] | None:
@@ -279,6 +287,8 @@ def make_factory(
         for i, k in enumerate(fixed_levels):
             if k not in allowed:
                 raise ValueError(f"fixed_levels[{i}]: {k} is not one of {allowed}")
+    elif levels == "online" and dm.response_level is not None:
+        allowed = (*dm.levels, dm.response_level)  # the best response to a top-level read
 
     population = level_population(dm) if levels == "prior" and dm.algorithm != "pr2" else None
 

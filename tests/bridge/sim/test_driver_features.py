@@ -2,27 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
-
 import numpy as np
 import pytest
 
 from bridge.sim.drivers import load_driver_model
-from qlk.games.merge import small_merge_config
-
-
-def _write(path, *, crash_feature, weights, algorithm="qlk", drop_key=False):
-    cfg = dataclasses.asdict(small_merge_config(crash_feature=crash_feature))
-    cfg["accelerations"] = list(cfg["accelerations"])
-    if drop_key:  # a file written before the crash feature existed
-        del cfg["crash_feature"], cfg["crash_weight"]
-    path.write_text(json.dumps({
-        "schema_version": 1, "algorithm": algorithm, "game_name": "merge-small",
-        "game_config": cfg, "weights": weights, "rationality": [1.0, 1.0], "levels": [0, 1, 2],
-        "smooth": {"kind": "lse", "temperature": None, "kappa": 100.0},
-    }))  # fmt: skip
-    return path
+from tests.bridge.sim.conftest import write_model as _write
 
 
 @pytest.mark.parametrize("algorithm", ["qlk", "lf-maxent"])

@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 import pytest
 
 from bridge.sim.controller import Observation, QlkController
-from bridge.sim.drivers import DriverModel, level_population, make_factory, pair_generator
+from bridge.sim.drivers import (
+    DriverModel,
+    level_population,
+    load_driver_model,
+    make_factory,
+    pair_generator,
+)
+from tests.bridge.sim.conftest import write_model
 
 
 class _Model:
@@ -76,6 +84,33 @@ def test_online_drivers_escalate_where_prior_ones_do_not(hierarchy: Any) -> None
     assert [c.acting_level(obs) for c in online] == [2, 2]
     prior = [QlkController(hierarchy.pi[c - 1], car=c, level=1, levels="prior") for c in (1, 2)]
     assert [c.acting_level(obs) for c in prior] == [1, 1]
+
+
+def test_an_online_driver_answers_a_top_level_read_with_the_level_above(tmp_path: Any) -> None:
+    """Read at the top level, the other car gets its best response, not a second top level."""
+    w = [[0.8, -0.5, -0.7], [0.6, 0.1, -0.2]]
+    dm = load_driver_model(write_model(tmp_path / "m.json", crash_feature=False, weights=w))
+    assert dm.levels == (0, 1, 2) and dm.response_level == 3 and len(dm.hierarchy.pi[0]) == 4
+    three = load_driver_model(dataclasses.replace(dm.model, levels=(0, 1)))
+    for i in range(2):  # solving one more level changes none below it
+        for k in (0, 1):
+            np.testing.assert_array_equal(three.hierarchy.pi[i][k], dm.hierarchy.pi[i][k])
+    ctrl = make_factory(dm, levels="online")("p", None)
+    cars = (ctrl.merger, ctrl.target)
+    assert ctrl.beliefs is not None and ctrl.beliefs[0].levels == (0, 1, 2)
+    for read, acting in [((2, 2), (3, 3)), ((0, 2), (3, 1)), ((1, 1), (2, 2))]:
+        obs = Observation(step=5, state=0, continuous=(0.0,) * 5, map_levels=read)
+        assert tuple(c.acting_level(obs) for c in cars) == acting
+    with pytest.raises(ValueError, match="fixed_levels"):  # fixed levels are the model's
+        make_factory(dm, levels="online", fixed_levels=(3, 1))
+    prior = make_factory(dm, levels="prior")("p", None).merger
+    assert isinstance(prior, QlkController) and prior.allowed_levels == (0, 1, 2)
+    pr2 = load_driver_model(write_model(tmp_path / "p.json", crash_feature=False, weights=w,
+                                        algorithm="pr2"))  # fmt: skip
+    assert pr2.response_level is None and len(pr2.hierarchy.pi[0]) == 3
+    obs = Observation(step=5, state=0, continuous=(0.0,) * 5, map_levels=(2, 2))
+    pr2_ctrl = make_factory(pr2, levels="online")("p", None)
+    assert [c.acting_level(obs) for c in (pr2_ctrl.merger, pr2_ctrl.target)] == [1, 1]
 
 
 def test_pair_generator_depends_on_seed_and_id() -> None:
