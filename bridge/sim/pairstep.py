@@ -32,6 +32,7 @@ __all__ = [
     "frame_cars",
     "frame_sl",
     "lane_hold",
+    "lane_jump",
     "read_car",
     "release_car",
     "restore_control",
@@ -266,7 +267,8 @@ def control_pair(
         cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
         applied = PairCommand(cmd.v1, cmd.v2, cmd.lat1, int(cells[1]) * cfg.dy1)
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
-            applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1))
+            applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1),
+                              lat1_jump=lane_jump(conn, frame, m.vid, lane1, s1, lat1))
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
                     *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
             fc = frame_cars(frame, cars, outlines)
@@ -324,6 +326,41 @@ def lane_hold(conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat:
         widths += [g.width for g in getattr(zone, "lanes", ()) if g.id == nxt]
     pos_lat = getattr(zone, "side", 1) * conn.vehicle.getLateralLanePosition(vid)
     return lat + min(widths) / 2 - HOLD_MARGIN - pos_lat
+
+
+def lane_jump(
+    conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, s: float, lat: float
+) -> float:
+    """Merge-frame lateral shift [m] SUMO adds when it moves a merger onto the next lane.
+
+    A car whose centre leaves its lane is put on the lane beside it at SUMO's lane spacing,
+    half the sum of the two widths, not at the drawn distance between the two centre lines;
+    on the shipped taper the drawn lanes lie up to 1.1 m further apart than their widths
+    say, and a merger commanded one lateral cell moved 2.3 m (DEVELOPERS.md). The shift is
+    the drawn spacing at ``s`` minus SUMO's, for the merger's lane and for the next ending
+    lane it is about to enter, the larger of the two; 0 off the ending lanes or where the
+    lane beside it is unknown.
+    """
+    zone = _zone(frame)
+    chain = list(getattr(zone, "ending_lanes", ()))
+    if lane not in chain:
+        return 0.0
+    side = getattr(zone, "side", 1)
+    geoms = {g.id: g for g in getattr(zone, "lanes", ())}
+    own_centre = lat - side * conn.vehicle.getLateralLanePosition(vid)  # drawn, in the frame
+    k = chain.index(lane)
+    jump = 0.0
+    for here in chain[k:k + 2]:
+        edge, _, idx = here.rpartition("_")
+        beside = geoms.get(f"{edge}_{int(idx) + side}")
+        if beside is None or here not in geoms:
+            continue
+        pts = frame_sl(frame, [(float(x), float(y)) for x, y in beside.shape])
+        ss, ll = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+        order = np.argsort(ss)
+        beside_centre = float(np.interp(s, ss[order], ll[order]))
+        jump = max(jump, beside_centre - own_centre - (geoms[here].width + beside.width) / 2)
+    return jump
 
 
 def frame_cars(
