@@ -22,7 +22,8 @@
     :mod:`bridge.sim.controller`), up to ``DriverModel.response_level`` = the model's top
     level + 1, solved for it: a car read at the top level gets its best response, not a
     second top-level driver (capped at the top, two online drivers escalated to (2, 2) and
-    each expected the other to yield; DEVELOPERS.md, "Where a driver's level comes from").
+    each expected the other to yield; DEVELOPERS.md, "Level response, SUMO's lane spacing and
+    machines").
 * ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
 * ``lf``: :class:`~bridge.sim.lf.LfController`, roles as in training (the car ahead at the
   first step leads): the leader acts from its stationary policy against the other's

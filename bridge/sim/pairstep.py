@@ -355,12 +355,29 @@ def lane_jump(
         beside = geoms.get(f"{edge}_{int(idx) + side}")
         if beside is None or here not in geoms:
             continue
-        pts = frame_sl(frame, [(float(x), float(y)) for x, y in beside.shape])
-        ss, ll = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
-        order = np.argsort(ss)
-        beside_centre = float(np.interp(s, ss[order], ll[order]))
+        ss, ll = _lane_profile(frame, beside)
+        beside_centre = float(np.interp(s, ss, ll))
         jump = max(jump, beside_centre - own_centre - (geoms[here].width + beside.width) / 2)
     return jump
+
+
+_PROFILES: dict[tuple[int, str], tuple[Any, np.ndarray, np.ndarray]] = {}
+
+
+def _lane_profile(frame: MergeFrame, lane: Any) -> tuple[np.ndarray, np.ndarray]:
+    """A lane's drawn centre line in the merge frame: ``(s, lat)`` sorted by ``s``.
+
+    Computed once per frame and lane (the frame is kept with it, so an id is never reused).
+    """
+    key = (id(frame), lane.id)
+    hit = _PROFILES.get(key)
+    if hit is None or hit[0] is not frame:
+        if len(_PROFILES) > 256:
+            _PROFILES.clear()
+        pts = np.array(frame_sl(frame, [(float(x), float(y)) for x, y in lane.shape]))
+        order = np.argsort(pts[:, 0])
+        hit = _PROFILES[key] = (frame, pts[order, 0], pts[order, 1])
+    return hit[1], hit[2]
 
 
 def frame_cars(
