@@ -48,11 +48,13 @@ class Context:
         return self.run_dir / "stages" / name
 
 
-def run_record(args: list[str], what: str) -> str:
+def run_record(args: list[str], what: str, *, cwd: Path | None = None) -> str:
     """Run ``qlk-sumo record ARGS`` in a child process; return its last line of output.
 
     A separate process: the pipeline does not import the command line above it, and
-    libsumo's one simulation per process stays out of this one.
+    libsumo's one simulation per process stays out of this one. ``cwd``: the folder it runs
+    in; a stage passes its own (scratch) folder and paths relative to it, so that the
+    recording's ``recording.json`` names no scratch path and a rerun writes the same file.
 
     Raises:
         StageFailed: the recording failed (names ``what``, its exit code and last message).
@@ -61,7 +63,7 @@ def run_record(args: list[str], what: str) -> str:
     import sys
 
     cmd = [sys.executable, "-m", "bridge.cli", "record", *args]
-    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=cwd)
     if res.returncode != 0:
         msg = (res.stderr.strip().splitlines() or ["(no message)"])[-1]
         raise StageFailed(f"{what}: qlk-sumo record failed with exit code {res.returncode}: "

@@ -105,11 +105,11 @@ def record_known(
         dst = tracks / f"L{k1}-{k2}_s{seed}"
         log(f"recording: ql-k drivers at levels {k1},{k2} (seed {seed}, "
             f"{drivers.duration:g} s after {drivers.warmup:g} s warm-up)")  # fmt: skip
-        args = ["--scenario", scenario, "--drivers", str(model), "--driver-levels", f"{k1},{k2}",
+        args = ["--scenario", scenario, "--drivers", model.name, "--driver-levels", f"{k1},{k2}",
                 "--duration", f"{drivers.duration:g}", "--warmup", f"{drivers.warmup:g}",
-                "--seed", str(seed), "--out", str(dst), "--region", "merge", "--gzip",
-                *(["--merge", merge] if merge else [])]  # fmt: skip
-        log(run_record(args, f"recording L{k1}-{k2} seed {seed}"))
+                "--seed", str(seed), "--out", str(dst.relative_to(out)), "--region", "merge",
+                "--gzip", *(["--merge", merge] if merge else [])]  # fmt: skip
+        log(run_record(args, f"recording L{k1}-{k2} seed {seed}", cwd=out))
     return tracks
 
 

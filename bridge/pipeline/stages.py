@@ -145,9 +145,9 @@ def _recording_run(ctx: Context, out: Path) -> None:
         ctx.log(f"recording: {src} not shipped; recording {sc.record_duration:g} s of SUMO "
                 f"traffic (seed {sc.record_seed})")
         ctx.log(run_record(["--scenario", sc.names[0], "--duration", f"{sc.record_duration:g}",
-                            "--seed", str(sc.record_seed), "--out", str(dst), "--region",
+                            "--seed", str(sc.record_seed), "--out", dst.name, "--region",
                             "merge", *(["--merge", sc.merge] if sc.merge else [])],
-                           "recording"))  # fmt: skip
+                           "recording", cwd=out))  # fmt: skip
         return
     if src.is_dir():
         shutil.copytree(src, dst)
