@@ -18,6 +18,14 @@ from bridge.mapping import GridMap, heading_from_sumo_angle
 from bridge.sim.collision import Outline, colliding_pairs, time_to_collision
 from bridge.sim.connection import SumoConnection
 from bridge.sim.controller import Controller, Observation
+from bridge.sim.lanes import (
+    frame_sl,
+    lane_crossing,
+    lane_hold,
+    reachable_lat,
+    sumo_lateral_move,
+    zone_of,
+)
 from bridge.sim.pairs import MergeFrame, PairSpec
 from bridge.sim.runinfo import CoSimSettings, PairControl
 from bridge.sim.safety import FrameCar, PairCommand, bound_pair, log_fields
@@ -31,8 +39,6 @@ __all__ = [
     "end_lateral_request",
     "frame_cars",
     "frame_sl",
-    "lane_hold",
-    "lane_jump",
     "read_car",
     "release_car",
     "restore_control",
@@ -83,14 +89,6 @@ class ActivePair:
     off_grid_steps: int = 0
     commanded: int = 0  # car-steps with a command applied
     overridden: int = 0  # of them, changed by the safety layer
-
-
-def frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """``(s, lat)`` of network points (one vectorised ``project`` when the frame has one)."""
-    project = getattr(frame, "project", None)
-    if project is not None:
-        return [(float(s), float(la)) for s, la in project(np.array(xy, dtype=np.float64))]
-    return [frame.to_merge_frame(x, y)[:2] for x, y in xy]
 
 
 def read_car(conn: SumoConnection, vid: str) -> tuple[float, float, float, float, float, str]:
@@ -265,10 +263,12 @@ def control_pair(
             beliefs[0].update(state, a1)
             beliefs[1].update(state, a2)
         cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
-        applied = PairCommand(cmd.v1, cmd.v2, cmd.lat1, int(cells[1]) * cfg.dy1)
+        # the chosen cell, or the nearest lat SUMO can put the merger at (its lane spacing)
+        edge, jump = lane_crossing(conn, frame, m.vid, lane1, lat1, s1 + cmd.v1 * cfg.step)
+        applied = PairCommand(cmd.v1, cmd.v2, reachable_lat(cmd.lat1, edge, jump),
+                              int(cells[1]) * cfg.dy1)  # fmt: skip
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
-            applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1),
-                              lat1_jump=lane_jump(conn, frame, m.vid, lane1, s1, lat1))
+            applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1))
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
                     *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
             fc = frame_cars(frame, cars, outlines)
@@ -283,7 +283,8 @@ def control_pair(
         # lat grows towards the target lane: SUMO's left unless the target is on the right.
         # The target car's lateral position is SUMO's (holding it on its lane centre by
         # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
-        veh.changeSublane(m.vid, getattr(_zone(frame), "side", 1) * (applied.lat1 - lat1))
+        move = sumo_lateral_move(applied.lat1, lat1, edge, jump)
+        veh.changeSublane(m.vid, getattr(zone_of(frame), "side", 1) * move)
         ap.expected = cmd.next_state
 
     post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank_levels
@@ -301,83 +302,6 @@ def control_pair(
                      *blank_levels))  # fmt: skip
     ap.step += 1
     return reason
-
-
-HOLD_MARGIN = 0.05  # [m] a held merger's centre stays this far inside its lane
-
-
-def lane_hold(conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat: float) -> float:
-    """Largest merge-frame lat [m] at which a merger on an ending lane stays on its lane.
-
-    SUMO moves a car onto the next lane when its centre leaves its lane, and places it
-    there by the lane widths; where those do not match the drawn lanes (a taper) the car
-    jumps sideways. The limit is the car's centre ``HOLD_MARGIN`` inside the narrower of its
-    lane and the next ending lane (the one it is about to enter), measured from SUMO's own
-    lateral position; ``inf`` when the car is on no ending lane (it has changed lanes, or
-    is inside a junction).
-    """
-    zone = _zone(frame)
-    chain = list(getattr(zone, "ending_lanes", ()))
-    if lane not in chain:
-        return math.inf
-    widths = [float(conn.lane.getWidth(lane))]
-    if chain.index(lane) + 1 < len(chain):
-        nxt = chain[chain.index(lane) + 1]
-        widths += [g.width for g in getattr(zone, "lanes", ()) if g.id == nxt]
-    pos_lat = getattr(zone, "side", 1) * conn.vehicle.getLateralLanePosition(vid)
-    return lat + min(widths) / 2 - HOLD_MARGIN - pos_lat
-
-
-def lane_jump(
-    conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, s: float, lat: float
-) -> float:
-    """Merge-frame lateral shift [m] SUMO adds when it moves a merger onto the next lane.
-
-    A car whose centre leaves its lane is put on the lane beside it at SUMO's lane spacing,
-    half the sum of the two widths, not at the drawn distance between the two centre lines;
-    on the shipped taper the drawn lanes lie up to 1.1 m further apart than their widths
-    say, and a merger commanded one lateral cell moved 2.3 m (DEVELOPERS.md). The shift is
-    the drawn spacing at ``s`` minus SUMO's, for the merger's lane and for the next ending
-    lane it is about to enter, the larger of the two; 0 off the ending lanes or where the
-    lane beside it is unknown.
-    """
-    zone = _zone(frame)
-    chain = list(getattr(zone, "ending_lanes", ()))
-    if lane not in chain:
-        return 0.0
-    side = getattr(zone, "side", 1)
-    geoms = {g.id: g for g in getattr(zone, "lanes", ())}
-    own_centre = lat - side * conn.vehicle.getLateralLanePosition(vid)  # drawn, in the frame
-    k = chain.index(lane)
-    jump = 0.0
-    for here in chain[k:k + 2]:
-        edge, _, idx = here.rpartition("_")
-        beside = geoms.get(f"{edge}_{int(idx) + side}")
-        if beside is None or here not in geoms:
-            continue
-        ss, ll = _lane_profile(frame, beside)
-        beside_centre = float(np.interp(s, ss, ll))
-        jump = max(jump, beside_centre - own_centre - (geoms[here].width + beside.width) / 2)
-    return jump
-
-
-_PROFILES: dict[tuple[int, str], tuple[Any, np.ndarray, np.ndarray]] = {}
-
-
-def _lane_profile(frame: MergeFrame, lane: Any) -> tuple[np.ndarray, np.ndarray]:
-    """A lane's drawn centre line in the merge frame: ``(s, lat)`` sorted by ``s``.
-
-    Computed once per frame and lane (the frame is kept with it, so an id is never reused).
-    """
-    key = (id(frame), lane.id)
-    hit = _PROFILES.get(key)
-    if hit is None or hit[0] is not frame:
-        if len(_PROFILES) > 256:
-            _PROFILES.clear()
-        pts = np.array(frame_sl(frame, [(float(x), float(y)) for x, y in lane.shape]))
-        order = np.argsort(pts[:, 0])
-        hit = _PROFILES[key] = (frame, pts[order, 0], pts[order, 1])
-    return hit[1], hit[2]
 
 
 def frame_cars(
@@ -399,11 +323,6 @@ def frame_cars(
                             front=max(float(c[:, 0].max()), s), rear=float(c[:, 0].min()),
                             lo=float(c[:, 1].min()), hi=float(c[:, 1].max())))  # fmt: skip
     return out
-
-
-def _zone(frame: Any) -> Any:
-    """The merge zone behind a frame (a :class:`~bridge.sim.frame.FastFrame` keeps it)."""
-    return getattr(frame, "zone", None) or frame
 
 
 def _acting_level(controller: Controller, obs: Observation, assigned: int | None) -> Any:

@@ -18,11 +18,9 @@ they would drive a controlled car into a car that is *not its partner*:
    whose centre leaves its lane onto the next lane, and on the shipped taper, where SUMO
    spaces lanes by their widths and not by their drawn shapes, that moved mergers 1.1 m
    sideways in one step (DEVELOPERS.md). A step that does take the merger's centre off
-   its lane is judged where SUMO will put it, ``PairCommand.lat1_reach`` (the commanded
-   offset plus ``lat1_jump``, :func:`bridge.sim.pairstep.lane_jump`), by the start gate,
-   the side guard and the bands of the speed bounds: judged at the commanded cell, a merger
-   braking in front of a faster car reached the car's band one step earlier than the gate
-   thought, beside it. (Moves under way used to be left alone because a
+   its lane lands where it is commanded: the bridge subtracts SUMO's lane-spacing error
+   (:func:`bridge.sim.pairstep.sumo_lateral_move`), so the layer judges the commanded
+   offset. (Moves under way used to be left alone because a
    merger released astride stood at the lane end for good; that was the bridge's own
    lateral request outliving the release, which every release now cancels.) A safe gap
    means:
@@ -180,14 +178,6 @@ class PairCommand:
     lat1_hold: float = math.inf
     """Largest lateral offset [m] at which the merger is still on its SUMO lane (its centre
     inside the lane; ``inf`` on the target lane): where a held merger waits."""
-    lat1_jump: float = 0.0
-    """Lateral shift [m] SUMO adds beyond ``lat1_hold``, where it moves the merger onto the
-    next lane at its own lane spacing (:func:`bridge.sim.pairstep.lane_jump`)."""
-
-    @property
-    def lat1_reach(self) -> float:
-        """Merge-frame lat [m] the merger's centre reaches in the step (``lat1`` + the jump)."""
-        return self.lat1 + (max(self.lat1_jump, 0.0) if self.lat1 > self.lat1_hold else 0.0)
 
 
 @dataclass(frozen=True)
@@ -490,23 +480,22 @@ def bound_pair(
     cmd = intended
     others = [n for n in nearby if n.vid not in (merger.vid, target.vid)]
     step = cmd.lat1 - merger.lat
-    jump = cmd.lat1_reach - cmd.lat1  # SUMO's lane spacing, if the step leaves the lane
     starting = cmd.lat1_keep <= _EPS  # the move leaves the ending-lane cell
     if starting and step > _EPS and cmd.lat1 > cmd.lat1_keep + _EPS:
         lo = merger.lo + step
-        hi = merger.hi + max(target_lat - merger.lat, step + jump)
+        hi = merger.hi + max(target_lat - merger.lat, step)
         checked = [n for n in others if n.lat > merger.lat + _EPS and _overlaps(n, lo, hi)]
         for n in sorted(checked, key=lambda c: (abs(c.s - merger.s), c.vid)):
             # steps until the footprint meets n's band, moving by `step` per step
             k = 1
-            while k < 8 and merger.hi + k * step + jump + LAT_MARGIN <= n.lo:
+            while k < 8 and merger.hi + k * step + LAT_MARGIN <= n.lo:
                 k += 1
             if _lane_gap_conflict(sumo, merger, cmd.speed1, n, dt, steps=k):
                 out.append(Override("merger", "lane_gap", n.vid, cmd.lat1 - cmd.lat1_keep))
                 cmd = replace(cmd, lat1=cmd.lat1_keep)
                 break
     cmd = _side_guard(sumo, merger, cmd, others, dt, out)
-    for role, car, partner, lat_to in (("merger", merger, target, cmd.lat1_reach),
+    for role, car, partner, lat_to in (("merger", merger, target, cmd.lat1),
                                        ("target", target, merger, target.lat)):  # fmt: skip
         v_cmd = cmd.speed1 if role == "merger" else cmd.speed2
         lo, hi = _band(car, lat_to)
@@ -568,10 +557,9 @@ def _side_guard(
     d = cmd.lat1 - m.lat
     if d <= _EPS:
         return cmd
-    reach = cmd.lat1_reach - m.lat  # with SUMO's jump onto the next lane
-    room, who = reach, ""
+    room, who = d, ""
     for n in sorted(others, key=lambda c: (abs(c.s - m.s), c.vid)):
-        if n.lat <= m.lat or not _overlaps(n, m.lo, m.hi + reach):
+        if n.lat <= m.lat or not _overlaps(n, m.lo, m.hi + d):
             continue
         if _lane_gap_conflict(sumo, m, cmd.speed1, n, dt, steps=1, under_way=True):
             clear = max(n.lo - LAT_MARGIN - m.hi - _EPS, 0.0)

@@ -23,6 +23,7 @@ def test_a_recording_names_no_folder_of_its_own(tmp_path):
         meta = tracks / "L1-1_s21" / "recording.json"
         texts.append(meta.read_text())
         info = json.loads(texts[-1])
-        assert "--out tracks/L1-1_s21" in info["command"] and info["drivers"]["model"] == "true.json"
+        assert "--out tracks/L1-1_s21" in info["command"]
+        assert info["drivers"]["model"] == "true.json"
         assert str(tmp_path) not in texts[-1]
     assert texts[0] == texts[1]

@@ -221,7 +221,7 @@ def test_a_move_under_way_waits_beside_a_car_in_the_target_lane(
 def test_lane_hold_keeps_a_held_merger_on_the_narrower_of_its_lane_and_the_next() -> None:
     from types import SimpleNamespace
 
-    from bridge.sim.pairstep import HOLD_MARGIN, lane_hold
+    from bridge.sim.lanes import HOLD_MARGIN, lane_hold
     from sumo_scenarios.merge_zone import LaneGeometry
 
     shape = np.array([[0.0, 0.0], [10.0, 0.0]])
@@ -289,53 +289,3 @@ def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> No
         out, overrides = bound_pair(conn, m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0)
         assert any(o.bound == "lane_end" for o in overrides) is stops
         assert (out.speed1 < 6.0) is stops
-
-
-def test_lane_jump_is_the_drawn_lane_spacing_minus_sumos() -> None:
-    """SUMO puts a car that leaves its lane at half the sum of the widths from it."""
-    from types import SimpleNamespace
-
-    from bridge.sim.pairstep import lane_jump
-    from sumo_scenarios.merge_zone import LaneGeometry
-
-    def lane(lid: str, lat: float, width: float) -> LaneGeometry:
-        return LaneGeometry(lid, np.array([[0.0, lat], [20.0, lat]]), width)
-
-    frame = SimpleNamespace(  # s = x, lat = y
-        project=lambda pts: pts, ending_lanes=("a_0", "b_0"), side=1,
-        lanes=(lane("a_0", 0.0, 2.36), lane("a_1", 4.0, 3.65),
-               lane("b_0", 0.0, 4.0), lane("b_1", 3.0, 2.0)),
-    )  # fmt: skip
-    conn = SimpleNamespace(vehicle=SimpleNamespace(getLateralLanePosition=lambda vid: 0.13))
-    # on a_0 its own centre is at 0.06 - 0.13; a_1 is drawn 4.07 m from it, SUMO: 3.005 m
-    assert lane_jump(conn, frame, "m", "a_0", 5.0, 0.06) == pytest.approx(4.07 - 3.005)
-    assert lane_jump(conn, frame, "m", "b_0", 5.0, 0.06) == pytest.approx(3.07 - 3.0)
-    assert lane_jump(conn, frame, "m", "a_1", 5.0, 0.06) == 0.0  # changed lanes
-
-
-def test_a_move_start_is_judged_where_sumo_puts_the_merger() -> None:
-    """A car coming fast from behind on the target lane, the merger braking onto it.
-
-    Judged at the commanded cell, the merger reaches the car's band two steps on, when the
-    car has passed it: the move may start. SUMO moves it a lane-spacing error further
-    (``lat1_jump``), into the band at once, beside the car: the start is held.
-    """
-    from types import SimpleNamespace
-
-    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
-
-    veh = SimpleNamespace(
-        getLeader=lambda vid, dist: None, getMinGap=lambda vid: 2.5,
-        getEmergencyDecel=lambda vid: 9.0, getDecel=lambda vid: 4.5,
-        getAccel=lambda vid: 2.6, getSpeedMode=lambda vid: 32 if vid in "mg" else 31,
-        getFollowSpeed=lambda vid, v, gap, vl, bl, lid="": min(v + 1.3, gap),  # toy Krauss
-    )  # fmt: skip
-    conn = SimpleNamespace(vehicle=veh)
-    m = FrameCar("m", s=-10.0, lat=0.0, speed=9.4, length=5.0, width=1.8)
-    g = FrameCar("g", s=10.0, lat=4.0, speed=12.0, length=5.0, width=1.8)
-    n = FrameCar("n", s=-15.2, lat=4.0, speed=14.0, length=5.0, width=1.8)
-    for jump, held in ((0.0, False), (1.07, True)):
-        cmd = PairCommand(3.1, 12.0, 4.0 / 3.0, 0.0, lat1_hold=1.0, lat1_jump=jump)
-        out, overrides = bound_pair(conn, m, g, cmd, [n], dt=0.5, target_lat=4.0, brake=12.0)
-        assert any(o.bound == "lane_gap" and o.obstacle == "n" for o in overrides) is held
-        assert out.lat1 == (0.0 if held else cmd.lat1)

@@ -1,0 +1,155 @@
+"""Where SUMO puts a merger sideways: the ending lanes' edges and SUMO's lane spacing.
+
+The merge frame (:mod:`sumo_scenarios.merge_zone`) measures a car's lateral offset ``lat``
+on the drawn lanes. SUMO's sublane model keeps a car's offset from the centre of the lane
+it is on, moves a car whose centre leaves its lane onto the lane beside it, and places it
+there at its own lane spacing, half the sum of the two lane widths. Where the drawn centre
+lines lie further apart (the shipped taper: up to 1.1 m), offsets just beyond the lane's
+edge cannot be reached, and a merger commanded one lateral cell moved 2.3 m. The bridge
+asks here where a commanded offset lands and how to command it
+(:func:`bridge.sim.pairstep.control_pair`); the safety layer asks where a held merger stays
+on its lane (:func:`lane_hold`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from bridge.sim.connection import SumoConnection
+from bridge.sim.pairs import MergeFrame
+
+__all__ = [
+    "HOLD_MARGIN",
+    "JUMP_MIN",
+    "frame_sl",
+    "lane_crossing",
+    "lane_hold",
+    "reachable_lat",
+    "sumo_lateral_move",
+    "zone_of",
+]
+
+
+def frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``(s, lat)`` of network points (one vectorised ``project`` when the frame has one)."""
+    project = getattr(frame, "project", None)
+    if project is not None:
+        return [(float(s), float(la)) for s, la in project(np.array(xy, dtype=np.float64))]
+    return [frame.to_merge_frame(x, y)[:2] for x, y in xy]
+
+
+HOLD_MARGIN = 0.05  # [m] a held merger's centre stays this far inside its lane
+
+
+def lane_hold(conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat: float) -> float:
+    """Largest merge-frame lat [m] at which a merger on an ending lane stays on its lane.
+
+    SUMO moves a car onto the next lane when its centre leaves its lane, and places it
+    there by the lane widths; where those do not match the drawn lanes (a taper) the car
+    jumps sideways. The limit is the car's centre ``HOLD_MARGIN`` inside the narrower of its
+    lane and the next ending lane (the one it is about to enter), measured from SUMO's own
+    lateral position; ``inf`` when the car is on no ending lane (it has changed lanes, or
+    is inside a junction).
+    """
+    zone = zone_of(frame)
+    chain = list(getattr(zone, "ending_lanes", ()))
+    if lane not in chain:
+        return math.inf
+    widths = [float(conn.lane.getWidth(lane))]
+    if chain.index(lane) + 1 < len(chain):
+        nxt = chain[chain.index(lane) + 1]
+        widths += [g.width for g in getattr(zone, "lanes", ()) if g.id == nxt]
+    pos_lat = getattr(zone, "side", 1) * conn.vehicle.getLateralLanePosition(vid)
+    return lat + min(widths) / 2 - HOLD_MARGIN - pos_lat
+
+
+def lane_crossing(
+    conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat: float, s_next: float
+) -> tuple[float, float]:
+    """``(edge, jump)`` [m] of the ending lane the merger is on at the end of the step.
+
+    ``edge`` is the merge-frame lat, in commanded terms (``lat`` plus the ``changeSublane``
+    distance), beyond which its centre leaves that lane: SUMO judges it on the car's offset
+    from its lane's centre, which it keeps when the car passes onto the next, narrower
+    ending lane. ``jump`` is what SUMO then adds: it puts the car on the lane beside at its
+    own lane spacing, half the sum of the two widths, not at the drawn distance between the
+    two centre lines, at the car's front ``s_next`` [m] after the step. On the shipped taper
+    the drawn lanes lie up to 1.1 m further apart than their widths say (DEVELOPERS.md).
+    The lane is the merger's own, or the next ending lane when ``s_next`` is past the end of
+    its own lane; ``(inf, 0)`` off the ending lanes or where the lane beside is unknown.
+    """
+    zone = zone_of(frame)
+    chain = list(getattr(zone, "ending_lanes", ()))
+    geoms = {g.id: g for g in getattr(zone, "lanes", ())}
+    if lane not in chain or lane not in geoms:
+        return (math.inf, 0.0)
+    here = lane
+    nxt = chain.index(lane) + 1
+    if nxt < len(chain) and chain[nxt] in geoms:
+        if s_next > _lane_profile(frame, geoms[lane])[0][-1]:  # past its lane's end
+            here = chain[nxt]
+    side = getattr(zone, "side", 1)
+    edge = lat - side * conn.vehicle.getLateralLanePosition(vid) + geoms[here].width / 2
+    edge_id, _, idx = here.rpartition("_")
+    beside = geoms.get(f"{edge_id}_{int(idx) + side}")
+    if beside is None:
+        return (math.inf, 0.0)
+    own_s, own_lat = _lane_profile(frame, geoms[here])
+    beside_s, beside_lat = _lane_profile(frame, beside)
+    drawn = float(np.interp(s_next, beside_s, beside_lat) - np.interp(s_next, own_s, own_lat))
+    return (edge, drawn - (geoms[here].width + beside.width) / 2)
+
+
+JUMP_MIN = 0.05  # [m] a lane-spacing error SUMO adds that the bridge leaves alone
+
+
+def reachable_lat(target: float, edge: float, jump: float) -> float:
+    """The merge-frame lat nearest ``target`` at which SUMO can place the merger [m].
+
+    Beyond its lane's ``edge`` SUMO puts the car ``jump`` further (:func:`lane_crossing`):
+    offsets between ``edge`` and ``edge + jump`` cannot be reached. A target there goes to
+    the nearer end: ``HOLD_MARGIN`` inside the lane, or just past the jump (ties: inside).
+    """
+    if jump <= JUMP_MIN or target <= edge or target >= edge + jump:
+        return target
+    inside, beyond = edge - HOLD_MARGIN, edge + jump + _PAST_EDGE
+    return inside if target - inside <= beyond - target else beyond
+
+
+def sumo_lateral_move(target: float, lat: float, edge: float, jump: float) -> float:
+    """The ``changeSublane`` distance [m, toward the target lane] to merge-frame ``target``.
+
+    ``target`` is a :func:`reachable_lat`; SUMO adds ``jump`` beyond ``edge``.
+    """
+    d = target - lat
+    return d - jump if jump > JUMP_MIN and target > edge else d
+
+
+_PAST_EDGE = 0.01  # [m] how far past its lane's edge a merger is put to make SUMO move it
+
+
+_PROFILES: dict[tuple[int, str], tuple[Any, np.ndarray, np.ndarray]] = {}
+
+
+def _lane_profile(frame: MergeFrame, lane: Any) -> tuple[np.ndarray, np.ndarray]:
+    """A lane's drawn centre line in the merge frame: ``(s, lat)`` sorted by ``s``.
+
+    Computed once per frame and lane (the frame is kept with it, so an id is never reused).
+    """
+    key = (id(frame), lane.id)
+    hit = _PROFILES.get(key)
+    if hit is None or hit[0] is not frame:
+        if len(_PROFILES) > 256:
+            _PROFILES.clear()
+        pts = np.array(frame_sl(frame, [(float(x), float(y)) for x, y in lane.shape]))
+        order = np.argsort(pts[:, 0])
+        hit = _PROFILES[key] = (frame, pts[order, 0], pts[order, 1])
+    return hit[1], hit[2]
+
+
+def zone_of(frame: Any) -> Any:
+    """The merge zone behind a frame (a :class:`~bridge.sim.frame.FastFrame` keeps it)."""
+    return getattr(frame, "zone", None) or frame

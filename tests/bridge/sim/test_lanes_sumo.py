@@ -1,0 +1,62 @@
+"""The lateral mapping against SUMO itself, on the shipped taper (``bridge.sim.lanes``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+CELL = 4.0 / 3.0  # [m] one lateral cell of the merge grid
+
+
+def _one_step(request: Any) -> tuple[float, float, float]:
+    """A merger on the taper lane at 6 m/s; ``request(lat, edge, jump)`` gives the
+    ``changeSublane`` distance. Returns ``(lat, edge, jump)`` before and ``lat`` after."""
+    import sumo_scenarios
+    from bridge.sim.connection import open_sumo
+    from bridge.sim.frame import fast_frame
+    from bridge.sim.jobs import scenario_sumo_args
+    from bridge.sim.lanes import frame_sl, lane_crossing
+
+    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
+    frame = fast_frame(zone)
+    with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
+        v = conn.vehicle
+        conn.route.add("taper", ["e30028_30023_30029", "e30037_30042", "e30018_30019"])
+        v.add("m", "taper", departLane="0", departPos="1", departSpeed="6")
+        conn.step()
+        v.setSpeedMode("m", 32)
+        v.setLaneChangeMode("m", 0)
+        v.setMaxSpeedLat("m", 5.0)
+        v.setParameter("m", "laneChangeModel.lcAccelLat", "50")
+        v.setParameter("m", "laneChangeModel.lcMaxSpeedLatStanding", "5")
+        ((s, lat),) = frame_sl(frame, [v.getPosition("m")])
+        assert v.getLaneID("m") == "e30028_30023_30029_0"
+        edge, jump = lane_crossing(conn, frame, "m", "e30028_30023_30029_0", lat, s + 3.0)
+        v.setSpeed("m", 6.0)
+        v.changeSublane("m", zone.side * request(lat, edge, jump))
+        conn.step()
+        ((_, landed),) = frame_sl(frame, [v.getPosition("m")])
+    return lat, jump, landed
+
+
+def test_sumo_moves_a_merger_leaving_its_taper_lane_by_the_spacing_error() -> None:
+    """Measured against SUMO: the lane's own drift along the taper (no move), SUMO's jump
+    when the merger leaves its lane (0.4 m here, 3 m into the taper; 1.07 m at its start),
+    and the command that takes it off.
+
+    What SUMO still adds is the drift: SUMO keeps a car's offset from its lane's centre,
+    and the taper lane's centre runs toward the target lane (DEVELOPERS.md).
+    """
+    from bridge.sim.lanes import reachable_lat, sumo_lateral_move
+
+    lat, jump, still = _one_step(lambda lat, edge, jump: 0.0)
+    drift = still - lat
+    assert drift > 0.3 and jump > 0.3  # the shipped taper: both are real
+    lat, _, landed = _one_step(lambda lat, edge, jump: CELL)  # one cell, as the game says
+    assert landed - (lat + drift + CELL) == pytest.approx(jump, abs=0.1)
+    for target in (lat + 2 * CELL, lat + 0.5):  # beyond the unreachable band, and inside
+        lat, _, landed = _one_step(
+            lambda lat, edge, jump, t=target: sumo_lateral_move(
+                reachable_lat(t, edge, jump), lat, edge, jump))  # fmt: skip
+        assert landed - drift == pytest.approx(target, abs=0.05)
