@@ -3,9 +3,9 @@
 Usage: ``python examples/crash_exposure.py MODEL.json [RUN_DIR ...]``
 
 * Model: over the live grid states from which some joint action leads into a collision
-  state (``MergeGame.collision``), the mean probability that two ql-k drivers of the same
-  level ``k`` (every level of the model; ql-k and PR2 models), or uniform random actions,
-  take such a joint action.
+  state (``MergeGame.collision``), the mean probability that a ql-k merger and a ql-k or
+  ql-(k+1) target (every level the model's drivers act at, ``response_level`` included;
+  ql-k and PR2 models), or uniform random actions, take such a joint action.
 * Runs (``qlk-sumo simulate`` output of this model): per pair collision, whether one of the
   pair's logged joint actions led from a collision-free grid state into a collision state
   of the grid (the model's own choice), or not (the crash came from elsewhere).
@@ -28,10 +28,11 @@ near = np.flatnonzero(~game.terminal & into.any(axis=(1, 2)))
 line = [f"{near.size} states one step from a collision; uniform actions enter one with "
         f"{into[near].mean():.4f}"]  # fmt: skip
 if dm.hierarchy is not None:
-    for k in dm.levels:
-        p1, p2 = dm.hierarchy.pi[0][k][near], dm.hierarchy.pi[1][k][near]
+    acting = (*dm.levels, dm.response_level) if dm.response_level is not None else dm.levels
+    for k1, k2 in [(k, k) for k in acting] + [(k, k + 1) for k in acting if k + 1 in acting]:
+        p1, p2 = dm.hierarchy.pi[0][k1][near], dm.hierarchy.pi[1][k2][near]
         prob = np.einsum("na,nb,nab->n", p1, p2, into[near].astype(float)).mean()
-        line.append(f"two ql-{k} drivers {prob:.4f}")
+        line.append(f"ql-{k1} merger and ql-{k2} target {prob:.4f}")
 print(f"{sys.argv[1]} ({dm.algorithm}): " + ", ".join(line))
 own = other = 0
 for run in map(Path, sys.argv[2:]):
