@@ -4,8 +4,9 @@ The merge frame (:mod:`sumo_scenarios.merge_zone`) measures a car's lateral offs
 on the drawn lanes. SUMO's sublane model keeps a car's offset from the centre of the lane
 it is on, moves a car whose centre leaves its lane onto the lane beside it, and places it
 there at its own lane spacing, half the sum of the two lane widths. Where the drawn centre
-lines lie further apart (the shipped taper: up to 1.1 m), offsets just beyond the lane's
-edge cannot be reached, and a merger commanded one lateral cell moved 2.3 m. The bridge
+lines lie further apart (the shipped taper's start: 1.07 m), offsets just beyond the lane's
+edge cannot be reached, and a merger commanded one lateral cell moved 2.3 m; where they lie
+closer (its end: 0.9 m), a car that leaves its lane lands short. The bridge
 asks here where a commanded offset lands and how to command it
 (:func:`bridge.sim.pairstep.control_pair`); the safety layer asks where a held merger stays
 on its lane (:func:`lane_hold`).
@@ -76,8 +77,9 @@ def lane_crossing(
     from its lane's centre, which it keeps when the car passes onto the next, narrower
     ending lane. ``jump`` is what SUMO then adds: it puts the car on the lane beside at its
     own lane spacing, half the sum of the two widths, not at the drawn distance between the
-    two centre lines, at the car's front ``s_next`` [m] after the step. On the shipped taper
-    the drawn lanes lie up to 1.1 m further apart than their widths say (DEVELOPERS.md).
+    two centre lines, at the car's front ``s_next`` [m] after the step. Along the shipped
+    taper the drawn lanes lie 1.07 m further apart than their widths say at its start and
+    0.9 m closer near its end (DEVELOPERS.md).
     The lane is the merger's own, or the next ending lane when ``s_next`` is past the end of
     its own lane; ``(inf, 0)`` off the ending lanes or where the lane beside is unknown.
     """
@@ -122,10 +124,11 @@ def reachable_lat(target: float, edge: float, jump: float) -> float:
 def sumo_lateral_move(target: float, lat: float, edge: float, jump: float) -> float:
     """The ``changeSublane`` distance [m, toward the target lane] to merge-frame ``target``.
 
-    ``target`` is a :func:`reachable_lat`; SUMO adds ``jump`` beyond ``edge``.
+    ``target`` is a :func:`reachable_lat`; SUMO adds ``jump`` beyond ``edge`` (a negative
+    one, where the drawn lanes lie closer than SUMO spaces them, puts the car short).
     """
     d = target - lat
-    return d - jump if jump > JUMP_MIN and target > edge else d
+    return d - jump if abs(jump) > JUMP_MIN and target > edge else d
 
 
 _PAST_EDGE = 0.01  # [m] how far past its lane's edge a merger is put to make SUMO move it

@@ -51,3 +51,9 @@ def test_the_command_takes_off_what_sumo_adds_when_the_merger_leaves_its_lane() 
         lands = lat + d + (jump if lat + d > edge else 0.0)
         assert lands == pytest.approx(target)
     assert sumo_lateral_move(2.67, lat, edge, 0.0) == pytest.approx(2.67 - lat)
+    jump = -0.9  # drawn lanes closer than SUMO's spacing (the taper's end): every lat reachable
+    for target in (0.9, 1.5, 2.67):
+        assert reachable_lat(target, edge, jump) == target
+        d = sumo_lateral_move(target, lat, edge, jump)
+        lands = lat + d + (jump if lat + d > edge else 0.0)
+        assert lands == pytest.approx(target)

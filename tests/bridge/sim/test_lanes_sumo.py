@@ -9,9 +9,9 @@ import pytest
 CELL = 4.0 / 3.0  # [m] one lateral cell of the merge grid
 
 
-def _one_step(request: Any) -> tuple[float, float, float]:
-    """A merger on the taper lane at 6 m/s; ``request(lat, edge, jump)`` gives the
-    ``changeSublane`` distance. Returns ``(lat, edge, jump)`` before and ``lat`` after."""
+def _one_step(request: Any, depart: float = 1.0) -> tuple[float, float, float]:
+    """A merger ``depart`` [m] into the taper lane at 6 m/s; ``request(lat, edge, jump)``
+    gives the ``changeSublane`` distance. Returns ``lat`` and ``jump`` before, ``lat`` after."""
     import sumo_scenarios
     from bridge.sim.connection import open_sumo
     from bridge.sim.frame import fast_frame
@@ -23,7 +23,7 @@ def _one_step(request: Any) -> tuple[float, float, float]:
     with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
         v = conn.vehicle
         conn.route.add("taper", ["e30028_30023_30029", "e30037_30042", "e30018_30019"])
-        v.add("m", "taper", departLane="0", departPos="1", departSpeed="6")
+        v.add("m", "taper", departLane="0", departPos=f"{depart:g}", departSpeed="6")
         conn.step()
         v.setSpeedMode("m", 32)
         v.setLaneChangeMode("m", 0)
@@ -60,3 +60,19 @@ def test_sumo_moves_a_merger_leaving_its_taper_lane_by_the_spacing_error() -> No
             lambda lat, edge, jump, t=target: sumo_lateral_move(
                 reachable_lat(t, edge, jump), lat, edge, jump))  # fmt: skip
         assert landed - drift == pytest.approx(target, abs=0.05)
+
+
+def test_near_the_taper_end_sumo_puts_a_merger_short_and_the_command_makes_up_for_it() -> None:
+    """There the drawn lanes lie closer than SUMO spaces them: a negative jump."""
+    from bridge.sim.lanes import reachable_lat, sumo_lateral_move
+
+    lat, jump, still = _one_step(lambda lat, edge, jump: 0.0, depart=15.0)
+    drift = still - lat
+    assert jump < -0.3
+    lat, _, landed = _one_step(lambda lat, edge, jump: 1.5, depart=15.0)
+    assert landed - (lat + drift + 1.5) == pytest.approx(jump, abs=0.1)
+    target = lat + 1.5
+    lat, _, landed = _one_step(
+        lambda lat, edge, jump: sumo_lateral_move(reachable_lat(target, edge, jump), lat,
+                                                  edge, jump), depart=15.0)  # fmt: skip
+    assert landed - drift == pytest.approx(target, abs=0.05)
