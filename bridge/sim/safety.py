@@ -19,7 +19,7 @@ they would drive a controlled car into a car that is *not its partner*:
    spaces lanes by their widths and not by their drawn shapes, that moved mergers 1.1 m
    sideways in one step (DEVELOPERS.md). A step that does take the merger's centre off
    its lane lands where it is commanded: the bridge subtracts SUMO's lane-spacing error
-   (:func:`bridge.sim.pairstep.sumo_lateral_move`), so the layer judges the commanded
+   (:func:`bridge.sim.lanes.sumo_lateral_move`), so the layer judges the commanded
    offset. (Moves under way used to be left alone because a
    merger released astride stood at the lane end for good; that was the bridge's own
    lateral request outliving the release, which every release now cancels.) A safe gap
