@@ -28,7 +28,7 @@ near = np.flatnonzero(~game.terminal & into.any(axis=(1, 2)))
 line = [f"{near.size} states one step from a collision; uniform actions enter one with "
         f"{into[near].mean():.4f}"]  # fmt: skip
 if dm.hierarchy is not None:
-    acting = (*dm.levels, dm.response_level) if dm.response_level is not None else dm.levels
+    acting = dm.acting_levels
     for k1, k2 in [(k, k) for k in acting] + [(k, k + 1) for k in acting if k + 1 in acting]:
         p1, p2 = dm.hierarchy.pi[0][k1][near], dm.hierarchy.pi[1][k2][near]
         prob = np.einsum("na,nb,nab->n", p1, p2, into[near].astype(float)).mean()

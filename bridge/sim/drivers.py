@@ -114,6 +114,11 @@ class DriverModel:
         return "true" if str(self.model.algorithm).lower() == "true" else self.algorithm
 
     @property
+    def acting_levels(self) -> tuple[int, ...]:
+        """Levels an ``online`` driver may act at: ``levels`` and the ``response_level``."""
+        return self.levels if self.response_level is None else (*self.levels, self.response_level)
+
+    @property
     def n_levels(self) -> int:
         """Number of level-posterior columns in the logs (0 for ``lf``)."""
         return 0 if self.hierarchy is None else len(self.levels)
@@ -289,7 +294,7 @@ def make_factory(
             if k not in allowed:
                 raise ValueError(f"fixed_levels[{i}]: {k} is not one of {allowed}")
     elif levels == "online" and dm.response_level is not None:
-        allowed = (*dm.levels, dm.response_level)  # the best response to a top-level read
+        allowed = dm.acting_levels  # with the best response to a top-level read
 
     population = level_population(dm) if levels == "prior" and dm.algorithm != "pr2" else None
 

@@ -263,8 +263,12 @@ def control_pair(
             beliefs[0].update(state, a1)
             beliefs[1].update(state, a2)
         cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
-        # the chosen cell, or the nearest lat SUMO can put the merger at (its lane spacing)
-        edge, jump = lane_crossing(conn, frame, m.vid, lane1, lat1, s1 + cmd.v1 * cfg.step)
+        # the chosen cell, or the nearest lat SUMO can put the merger at (its lane spacing);
+        # only a move toward the target lane can take it off its lane
+        edge, jump = (
+            lane_crossing(conn, frame, m.vid, lane1, lat1, s1 + cmd.v1 * cfg.step)
+            if cmd.lat1 > lat1 else (math.inf, 0.0)
+        )  # fmt: skip
         applied = PairCommand(cmd.v1, cmd.v2, reachable_lat(cmd.lat1, edge, jump),
                               int(cells[1]) * cfg.dy1)  # fmt: skip
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
