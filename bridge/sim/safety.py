@@ -60,14 +60,19 @@ they would drive a controlled car into a car that is *not its partner*:
    as it planned). It never makes a car faster than it is, and the follow bound wins
    over it (a car ahead is never driven into). Logged as ``rear`` (speed added).
 
+4. **Partner bound** (both cars, :func:`_partner_speed`). A pair car whose speed the layer
+   lowered in this step is not doing what its partner's model expects of it; the partner
+   behind it in its lane band follows it in that step like any other leader (logged as
+   ``partner``). The cars are bounded in the order of their position, the car ahead first.
+
 Gaps and lane bands use each car's *footprint* in the merge frame (the outline's corners
 projected), so that a car SUMO turned while moving sideways at low speed, or one standing
 at an angle, is seen in the bands it covers. The lateral gate judges the gap when the
 merger's footprint meets the other car's band (one or more steps ahead, the other car
 not yet reacting and free to accelerate).
 
-The partner is never an obstacle: how the two pair cars deal with each other is the
-model's. Each override is returned as an :class:`Override` (which bound, the obstacle,
+Apart from the partner bound the partner is never an obstacle: how the two pair cars
+deal with each other is the model's. Each override is returned as an :class:`Override` (which bound, the obstacle,
 by how much); :mod:`bridge.sim.cosim` logs it in ``steps.csv`` (``safety_override``,
 ``safety_speed_cut``, ``safety_lat_held``) and counts it in the interaction summary
 (``safety_overrides``).
@@ -102,7 +107,7 @@ __all__ = [
     "min_future_gap",
 ]
 
-BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end")
+BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end", "partner")
 """Names of the layer's bounds (:attr:`Override.bound`)."""
 LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clearance)
 LOOKAHEAD = 100.0  # [m] SUMO getLeader look-ahead
@@ -188,13 +193,14 @@ class Override:
     """``merger`` or ``target``."""
     bound: str
     """``follow`` (speed lowered), ``rear`` (speed raised), ``lane_gap`` (a lateral move's
-    start held), ``side`` (a lateral step cut short) or ``lane_end`` (speed lowered to stop
-    before the end of the ending lane; no obstacle id)."""
+    start held), ``side`` (a lateral step cut short), ``lane_end`` (speed lowered to stop
+    before the end of the ending lane; no obstacle id) or ``partner`` (speed lowered
+    behind the partner when the layer slowed the partner in the same step)."""
     obstacle: str
     """Vehicle id of the car the bound protects."""
     amount: float
-    """``follow``: speed taken off the command [m/s]; ``rear``: speed added [m/s];
-    ``lane_gap``: lateral move held [m]."""
+    """``follow``, ``lane_end``, ``partner``: speed taken off the command [m/s]; ``rear``:
+    speed added [m/s]; ``lane_gap``, ``side``: lateral move held [m]."""
 
 
 def min_future_gap(
@@ -495,28 +501,61 @@ def bound_pair(
                 cmd = replace(cmd, lat1=cmd.lat1_keep)
                 break
     cmd = _side_guard(sumo, merger, cmd, others, dt, out)
-    for role, car, partner, lat_to in (("merger", merger, target, cmd.lat1),
-                                       ("target", target, merger, target.lat)):  # fmt: skip
+    roles = [("merger", merger, target), ("target", target, merger)]
+    if target.s > merger.s:  # the car ahead first: its partner may have to follow it
+        roles.reverse()
+    for role, car, partner in roles:
         v_cmd = cmd.speed1 if role == "merger" else cmd.speed2
-        lo, hi = _band(car, lat_to)
+        lo, hi = _band(car, cmd.lat1 if role == "merger" else car.lat)
         v_min, rear_who = _rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
         v_up = max(v_cmd, v_min)
         v_max, lead_who = _speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
+        bound = "follow"
+        if any(o.role != role and o.bound in ("follow", "partner") for o in out):
+            v_p = _partner_speed(sumo, car, partner, v_up, lo, hi)
+            if v_p < v_max:
+                v_max, lead_who, bound = v_p, partner.vid, "partner"
         v = min(v_up, v_max)
         if v > v_cmd + _EPS:
             out.append(Override(role, "rear", rear_who, v - v_cmd))
         elif v < v_cmd - _EPS:
-            out.append(Override(role, "follow", lead_who, v_cmd - v))
+            out.append(Override(role, bound, lead_who, v_cmd - v))
         if v != v_cmd:
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
-    if any(o.role == "merger" and o.bound in ("follow", "rear") for o in out):
+    if any(o.role == "merger" and o.bound in ("follow", "rear", "partner") for o in out):
         cmd = _side_guard(sumo, merger, cmd, others, dt, out)  # again at the bounded speed
     if cmd.lat1 <= cmd.lat1_hold + _EPS < math.inf:  # still on its ending lane after the step
         v_end = _lane_end_speed(sumo, merger, cmd.speed1)
         if v_end < cmd.speed1 - _EPS:
             out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))
             cmd = replace(cmd, speed1=v_end)
-    return cmd, tuple(out)
+            v_p = _partner_speed(sumo, target, merger, cmd.speed2, *_band(target, target.lat))
+            if v_p < cmd.speed2 - _EPS:
+                out.append(Override("target", "partner", merger.vid, cmd.speed2 - v_p))
+                cmd = replace(cmd, speed2=v_p)
+    return cmd, tuple(sorted(out, key=lambda o: o.role != "merger"))  # merger first
+
+
+def _partner_speed(
+    sumo: _Sumo, car: FrameCar, partner: FrameCar, v_cmd: float, lo: float, hi: float
+) -> float:
+    """Safe speed [m/s] of a pair car behind its partner (``inf``: the partner is not ahead).
+
+    The **partner bound**. The model plans the pair's interaction on the grid, each car
+    expecting the other to do what the game's policy says; a partner whose speed the layer
+    lowered in this step (``follow``, ``lane_end``, ``partner``) does not, and a car
+    closing in behind it drives into it (ours' pair collisions in live traffic: 16 of the
+    22 that the model did not choose were such rear-ends, DEVELOPERS.md). In that step the
+    partner is a leader like any other (the game's hardest braking expected of it); in
+    every other step the pair's interaction is the model's. (What the layer did in earlier
+    steps is in the grid state the model reads.)
+    """
+    if partner.s <= car.s or not _overlaps(partner, lo, hi):
+        return math.inf
+    fs = sumo.follow_speed(car.vid, car.speed, v_cmd, partner.rear - car.front,
+                           partner.vid, partner.speed)  # fmt: skip
+    fs = max(fs, car.speed - max(sumo.brake, sumo.emergency_decel(car.vid)) * sumo.dt)
+    return fs if fs >= STOP_SPEED else 0.0
 
 
 def _lane_end_speed(sumo: _Sumo, m: FrameCar, v_cmd: float) -> float:
@@ -583,6 +622,6 @@ def log_fields(overrides: Sequence[Override], role: str) -> tuple[str, float, fl
     mine = [o for o in overrides if o.role == role]
     text = ";".join(f"{o.bound}:{o.obstacle}" for o in mine)
     cut = sum(-o.amount if o.bound == "rear" else o.amount
-              for o in mine if o.bound in ("follow", "rear", "lane_end"))  # fmt: skip
+              for o in mine if o.bound in ("follow", "rear", "lane_end", "partner"))  # fmt: skip
     held = sum(o.amount for o in mine if o.bound in ("lane_gap", "side"))
     return text, cut, held

@@ -289,3 +289,35 @@ def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> No
         out, overrides = bound_pair(conn, m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0)
         assert any(o.bound == "lane_end" for o in overrides) is stops
         assert (out.speed1 < 6.0) is stops
+
+
+def _toy_conn() -> Any:
+    """A connection with SUMO's vType numbers and a toy Krauss (``min(v + 1.3, gap)``)."""
+    from types import SimpleNamespace
+
+    veh = SimpleNamespace(
+        getLeader=lambda vid, dist: None, getMinGap=lambda vid: 2.5,
+        getEmergencyDecel=lambda vid: 9.0, getDecel=lambda vid: 4.5,
+        getAccel=lambda vid: 2.6, getSpeedMode=lambda vid: 32,
+        getFollowSpeed=lambda vid, v, gap, vl, bl, lid="": min(v + 1.3, gap),
+    )  # fmt: skip
+    return SimpleNamespace(vehicle=veh)
+
+
+def test_a_partner_slowed_by_the_layer_is_followed_and_otherwise_left_to_the_model() -> None:
+    """The partner bound: the target brakes for a standing car, the merger behind it too."""
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
+
+    m = FrameCar("m", s=-17.0, lat=4.0, speed=10.0, length=4.5, width=1.8)  # merged, behind
+    g = FrameCar("g", s=-10.0, lat=4.0, speed=10.0, length=4.5, width=1.8)
+    standing = FrameCar("b", s=-3.0, lat=4.0, speed=0.0, length=4.5, width=1.8)
+    cmd = PairCommand(10.0, 10.0, 4.0, 4.0)
+    out, overrides = bound_pair(_toy_conn(), m, g, cmd, [standing], dt=0.5, target_lat=4.0,
+                                brake=12.0)  # fmt: skip
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [
+        ("merger", "partner", "g"), ("target", "follow", "b")]
+    assert out.speed2 == pytest.approx(10.0 - 12.0 * 0.5)  # the hardest braking it has
+    assert out.speed1 == pytest.approx(10.0 - 12.0 * 0.5)  # 2.5 m behind it: the same
+    # nothing ahead of the target: the merger closing in on its partner is the model's
+    out, overrides = bound_pair(_toy_conn(), m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0)
+    assert overrides == () and out == cmd
