@@ -72,10 +72,10 @@ merger's footprint meets the other car's band (one or more steps ahead, the othe
 not yet reacting and free to accelerate).
 
 Apart from the partner bound the partner is never an obstacle: how the two pair cars
-deal with each other is the model's. Each override is returned as an :class:`Override` (which bound, the obstacle,
-by how much); :mod:`bridge.sim.cosim` logs it in ``steps.csv`` (``safety_override``,
-``safety_speed_cut``, ``safety_lat_held``) and counts it in the interaction summary
-(``safety_overrides``).
+deal with each other is the model's. Each override is returned as an :class:`Override`
+(which bound, the obstacle, by how much); :mod:`bridge.sim.cosim` logs it in
+``steps.csv`` (``safety_override``, ``safety_speed_cut``, ``safety_lat_held``) and counts
+it in the interaction summary (``safety_overrides``).
 
 **Overrides and the online level inference.** The observer's level posterior (paper
 eq. 5) is updated with the action the *model chose*, also at a step whose command the
@@ -280,13 +280,19 @@ class _Sumo:
         return v if self.controlled(vid) else v + self.accel(vid) * self.dt
 
     def follow_speed(
-        self, vid: str, v: float, v_cmd: float, gap: float, leader: str, v_leader: float
+        self, vid: str, v: float, v_cmd: float, gap: float, leader: str, v_leader: float,
+        b_leader: float | None = None,
     ) -> float:
-        """Safe speed of ``vid`` behind ``leader`` at bumper gap ``gap`` (see module doc)."""
+        """Safe speed of ``vid`` behind ``leader`` at bumper gap ``gap`` (see module doc).
+
+        ``b_leader`` [m/s^2]: the braking expected of the leader (default
+        :meth:`leader_decel`).
+        """
         if gap <= 0.0:
             return 0.0
         net = gap - self.min_gap(vid)
-        fs = self.krauss(vid, v, v_cmd, net, v_leader, self.leader_decel(leader), leader)
+        b = self.leader_decel(leader) if b_leader is None else b_leader
+        fs = self.krauss(vid, v, v_cmd, net, v_leader, b, leader)
         fs = min(fs, gap / self.dt)
         return fs if fs >= STOP_SPEED else 0.0
 
@@ -546,14 +552,17 @@ def _partner_speed(
     lowered in this step (``follow``, ``lane_end``, ``partner``) does not, and a car
     closing in behind it drives into it (ours' pair collisions in live traffic: 16 of the
     22 that the model did not choose were such rear-ends, DEVELOPERS.md). In that step the
-    partner is a leader like any other (the game's hardest braking expected of it); in
-    every other step the pair's interaction is the model's. (What the layer did in earlier
-    steps is in the grid state the model reads.)
+    partner is a leader like a SUMO car: the braking expected of it is its vType's
+    ``decel``, because a car slowed by the layer brakes as SUMO's car following does
+    (expecting the game's 12 m/s^2 made its partner brake so hard that the SUMO cars
+    behind it could not follow, DEVELOPERS.md). In every other step the pair's interaction
+    is the model's. (What the layer did in earlier steps is in the grid state the model
+    reads.)
     """
     if partner.s <= car.s or not _overlaps(partner, lo, hi):
         return math.inf
     fs = sumo.follow_speed(car.vid, car.speed, v_cmd, partner.rear - car.front,
-                           partner.vid, partner.speed)  # fmt: skip
+                           partner.vid, partner.speed, sumo.decel(partner.vid))  # fmt: skip
     fs = max(fs, car.speed - max(sumo.brake, sumo.emergency_decel(car.vid)) * sumo.dt)
     return fs if fs >= STOP_SPEED else 0.0
 
