@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--action", choices=("sample", "argmax"), default="sample")
     p.add_argument(
         "--levels",
-        choices=("prior", "online", "fixed"),
+        choices=("prior", "online", "fixed", "common"),
         default="online",
         help="prior: each pair's two levels are drawn at take-over from the model's "
         "population of level pairs (its training posteriors) and kept; online (default, as "
@@ -38,7 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "from its actions so far (paper eq. 5); two such cars escalate to level 2 each; "
         "fixed: each pair's levels are the MAP of its own recorded test trajectory, which "
         "uses the answer the run is scored against (live mode: the most frequent training "
-        "MAP level)",
+        "MAP level); common: every pair at each car's most frequent level of the model's "
+        "population (training MAP levels; a true model's known level pairs), as PR2 drives "
+        "every pair at level 1",
     )
     p.add_argument("--split", choices=("train", "test", "spare", "all"), default="test",
                    help="split to replay (default test; 'all' for every one)")

@@ -77,7 +77,8 @@ class LiveConfig:
     action: str = "sample"
     """``sample`` or ``argmax``."""
     levels: str = "online"
-    """``prior``, ``online`` or ``fixed`` (ql-k levels, :func:`bridge.sim.drivers.make_factory`)."""
+    """``prior``, ``online``, ``fixed`` or ``common`` (ql-k levels,
+    :func:`bridge.sim.drivers.make_factory`)."""
     workers: int = 2
     """Worker processes."""
 
@@ -92,7 +93,7 @@ class LiveConfig:
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"{sec}.duration: expected a time > 0 [s], got {self.duration}")
         for key, allowed in (("safety", ("on", "off")), ("action", ("sample", "argmax")),
-                             ("levels", ("prior", "online", "fixed"))):  # fmt: skip
+                             ("levels", ("prior", "online", "fixed", "common"))):  # fmt: skip
             if getattr(self, key) not in allowed:
                 raise ValueError(f"{sec}.{key}: expected one of {allowed}, "
                                  f"got {getattr(self, key)!r}")  # fmt: skip

@@ -48,7 +48,7 @@ __all__ = [
 ]
 
 ACTION_MODES = ("sample", "argmax")
-LEVEL_MODES = ("prior", "online", "fixed")
+LEVEL_MODES = ("prior", "online", "fixed", "common")
 """Where a ql-k driver's level comes from (:func:`bridge.sim.drivers.make_factory`)."""
 
 
@@ -110,8 +110,8 @@ class QlkController:
         policies: ``hierarchy.pi[i]``: per level ``k = 0..K`` the policy ``[S, A_i]``.
         car: 1 (merger) or 2 (target-lane car).
         level: the fixed level (``levels="fixed"``) or the fallback before any belief.
-        levels: ``"fixed"`` or ``"prior"`` (act at ``level``) or ``"online"`` (one above
-            the other car's MAP level).
+        levels: ``"fixed"``, ``"prior"`` or ``"common"`` (act at ``level``) or ``"online"``
+            (one above the other car's MAP level).
         action: ``"sample"`` (with the run's generator) or ``"argmax"``.
     """
 

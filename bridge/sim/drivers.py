@@ -18,6 +18,9 @@
     replay, the MAP level of each car under the model's level posterior (eq. 5) along the
     *recorded* interaction, which uses the answer a replay is scored against; otherwise
     the most frequent MAP level of the model's training posteriors.
+  - ``"common"``: every pair at each car's most frequent level of the model's population
+    (:func:`training_map_levels`), whatever the interaction: PR2 drives every pair at
+    level 1 in the same way. It uses nothing of the interaction it drives.
   - ``"online"``: one above the other car's current MAP level (see
     :mod:`bridge.sim.controller`), up to ``DriverModel.response_level`` = the model's top
     level + 1, solved for it: a car read at the top level gets its best response, not a
@@ -184,15 +187,23 @@ def recorded_map_levels(dm: DriverModel, spec: PairSpec) -> tuple[int, int] | No
 
 
 def training_map_levels(dm: DriverModel) -> tuple[int, int]:
-    """Most frequent MAP level of each car over the model's training posteriors."""
+    """Most frequent level of each car in the model's population (ties: the lower level).
+
+    A learned model: the MAP levels of its training posteriors; a model with known level
+    pairs (a true model, ``extra["level_pairs"]``): those pairs; neither: the top level.
+    """
     post = np.asarray(dm.model.posteriors)
     mlev = tuple(dm.model.levels)
+    known = (getattr(dm.model, "extra", None) or {}).get("level_pairs")
     out = []
     for i in range(2):
-        if post.shape[0] == 0:
+        if known:
+            counts = Counter(int(pair[i]) for pair in known)
+        elif post.shape[0] == 0:
             out.append(max(mlev))
             continue
-        counts = Counter(int(mlev[int(np.argmax(p))]) for p in post[:, i, :])
+        else:
+            counts = Counter(int(mlev[int(np.argmax(p))]) for p in post[:, i, :])
         out.append(min(counts, key=lambda k: (-counts[k], k)))
     return out[0], out[1]
 
@@ -257,7 +268,7 @@ def make_factory(
 
     Args:
         dm: the driver model.
-        levels: ``"prior"``, ``"fixed"`` or ``"online"`` (module doc).
+        levels: ``"prior"``, ``"fixed"``, ``"common"`` or ``"online"`` (module doc).
         action: ``"sample"`` or ``"argmax"``.
         fixed_levels: levels of every pair (merger, target); implies fixed levels.
         lf_horizon: LF-MaxEnt's look-ahead [steps].
@@ -297,6 +308,7 @@ def make_factory(
         allowed = dm.acting_levels  # with the best response to a top-level read
 
     population = level_population(dm) if levels == "prior" and dm.algorithm != "pr2" else None
+    common = training_map_levels(dm) if levels == "common" and dm.algorithm != "pr2" else (1, 1)
 
     def factory(pid: str, spec: PairSpec | None) -> PairControl:
         if dm.algorithm == "pr2":
@@ -308,6 +320,8 @@ def make_factory(
             flat = population.reshape(-1)
             j = int(pair_generator(seed, pid).choice(flat.shape[0], p=flat))
             lv = (dm.levels[j // len(dm.levels)], dm.levels[j % len(dm.levels)])
+        elif levels == "common":
+            lv = common
         else:
             lv = (recorded_map_levels(dm, spec) if spec is not None else None) or (
                 training_map_levels(dm)

@@ -92,8 +92,9 @@ class PairControl:
     levels: tuple[int | None, int | None] = (None, None)
     """Assigned levels (logged; ``None`` when not a fixed-level driver)."""
     level_source: str = "fixed"
-    """``"fixed"`` or ``"prior"`` (assigned levels: given or from the recorded trajectory, or
-    drawn from the model's population) or ``"online"`` (logged: MAP of the posterior)."""
+    """``"fixed"``, ``"prior"`` or ``"common"`` (assigned levels: given or from the recorded
+    trajectory, drawn from the model's population, or its most common levels) or
+    ``"online"`` (logged: MAP of the posterior)."""
     observe: bool = False
     """SUMO drives the pair (the ``sumo`` baseline of a live experiment): the pair is
     detected, checked for collisions and logged like a learned one, but never taken over

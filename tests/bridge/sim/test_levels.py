@@ -1,4 +1,4 @@
-"""Where a ql-k driver's level comes from: the ``prior``, ``fixed`` and ``online`` rules."""
+"""Where a ql-k driver's level comes from: the prior, fixed, common and online rules."""
 
 from __future__ import annotations
 
@@ -75,6 +75,24 @@ def test_prior_levels_are_drawn_per_pair_and_kept(merge: Any, hierarchy: Any) ->
     merger = ctrl.merger
     assert isinstance(merger, QlkController)
     assert merger.acting_level(obs) == ctrl.levels[0]  # beliefs do not move it
+
+
+def test_common_levels_are_each_cars_most_frequent_level_of_the_population(
+    merge: Any, hierarchy: Any
+) -> None:
+    # learned: the training MAP levels (merger 1 and 2 -> tie, the lower; target 0 and 1 -> 0)
+    dm = DriverModel(_Model(POST, (0, 1, 2)), "qlk", merge, hierarchy, (0, 1, 2))
+    ctrl = make_factory(dm, levels="common")("p0", None)
+    assert ctrl.levels == (1, 0) and ctrl.level_source == "common"
+    obs = Observation(step=5, state=0, continuous=(0.0,) * 5, map_levels=(2, 2))
+    assert isinstance(ctrl.merger, QlkController) and ctrl.merger.acting_level(obs) == 1
+    # a true model: its known level pairs (it has no training posteriors; the top level was
+    # taken before, acting at (2, 2) where the recordings hold (1, 1) most often)
+    pairs = [[0, 1], [1, 2], [2, 1], [1, 1]]
+    true = _Model(np.zeros((0, 2, 3)), (0, 1, 2), extra={"level_pairs": pairs})
+    ctrl = make_factory(DriverModel(true, "qlk", merge, hierarchy, (0, 1, 2)),
+                        levels="common")("p0", None)  # fmt: skip
+    assert ctrl.levels == (1, 1)
 
 
 def test_online_drivers_escalate_where_prior_ones_do_not(hierarchy: Any) -> None:
