@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
+from bridge.sim.controller import LEVEL_MODES
 from qlk.atomic import write_atomic
 
 __all__ = ["LIVE_COLUMNS", "LiveConfig", "has_live_section", "live_job", "run_live"]
@@ -93,7 +94,7 @@ class LiveConfig:
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"{sec}.duration: expected a time > 0 [s], got {self.duration}")
         for key, allowed in (("safety", ("on", "off")), ("action", ("sample", "argmax")),
-                             ("levels", ("prior", "online", "fixed", "common"))):  # fmt: skip
+                             ("levels", LEVEL_MODES)):  # fmt: skip
             if getattr(self, key) not in allowed:
                 raise ValueError(f"{sec}.{key}: expected one of {allowed}, "
                                  f"got {getattr(self, key)!r}")  # fmt: skip

@@ -308,7 +308,7 @@ def make_factory(
         allowed = dm.acting_levels  # with the best response to a top-level read
 
     population = level_population(dm) if levels == "prior" and dm.algorithm != "pr2" else None
-    common = training_map_levels(dm) if levels == "common" and dm.algorithm != "pr2" else (1, 1)
+    common = training_map_levels(dm) if levels == "common" else None
 
     def factory(pid: str, spec: PairSpec | None) -> PairControl:
         if dm.algorithm == "pr2":
@@ -320,7 +320,7 @@ def make_factory(
             flat = population.reshape(-1)
             j = int(pair_generator(seed, pid).choice(flat.shape[0], p=flat))
             lv = (dm.levels[j // len(dm.levels)], dm.levels[j % len(dm.levels)])
-        elif levels == "common":
+        elif common is not None:
             lv = common
         else:
             lv = (recorded_map_levels(dm, spec) if spec is not None else None) or (
