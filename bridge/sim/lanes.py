@@ -108,14 +108,23 @@ def lane_crossing(
 JUMP_MIN = 0.05  # [m] a lane-spacing error SUMO adds that the bridge leaves alone
 
 
-def reachable_lat(target: float, edge: float, jump: float) -> float:
+def reachable_lat(target: float, edge: float, jump: float, *, cross: bool = True) -> float:
     """The merge-frame lat nearest ``target`` at which SUMO can place the merger [m].
 
     Beyond its lane's ``edge`` SUMO puts the car ``jump`` further (:func:`lane_crossing`):
     offsets between ``edge`` and ``edge + jump`` cannot be reached. A target there goes to
     the nearer end: ``HOLD_MARGIN`` inside the lane, or just past the jump (ties: inside).
+    ``cross=False`` (the game keeps the car's lateral cell): a target beyond the edge goes
+    inside, wherever it is. Where the taper narrows under a car, the centre of the cell it
+    keeps can lie beyond its lane's edge; commanding it there moved the car onto the
+    target lane, beside its partner, in a step the game had it keep its lane
+    (DEVELOPERS.md, "The partner bound").
     """
-    if jump <= JUMP_MIN or target <= edge or target >= edge + jump:
+    if target <= edge:
+        return target
+    if not cross:
+        return edge - HOLD_MARGIN
+    if jump <= JUMP_MIN or target >= edge + jump:
         return target
     inside, beyond = edge - HOLD_MARGIN, edge + jump + _PAST_EDGE
     return inside if target - inside <= beyond - target else beyond

@@ -269,8 +269,10 @@ def control_pair(
             lane_crossing(conn, frame, m.vid, lane1, lat1, s1 + cmd.v1 * cfg.step)
             if cmd.lat1 > lat1 else (math.inf, 0.0)
         )  # fmt: skip
-        applied = PairCommand(cmd.v1, cmd.v2, reachable_lat(cmd.lat1, edge, jump),
-                              int(cells[1]) * cfg.dy1)  # fmt: skip
+        keep = int(cells[1]) * cfg.dy1  # the centre of the merger's lateral cell
+        cross = cmd.lat1 > keep + 1e-9  # the game moves it a cell toward the target lane
+        applied = PairCommand(cmd.v1, cmd.v2, reachable_lat(cmd.lat1, edge, jump, cross=cross),
+                              keep)  # fmt: skip
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
             applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1))
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),

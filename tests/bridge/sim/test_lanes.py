@@ -43,6 +43,16 @@ def test_a_target_sumo_cannot_reach_goes_to_the_nearer_reachable_offset() -> Non
     assert reachable_lat(1.33, edge, 0.0) == 1.33  # lanes drawn at SUMO's spacing
 
 
+def test_a_merger_that_keeps_its_cell_is_never_put_over_its_lane_line() -> None:
+    """Where the taper narrows under it, the kept cell's centre can lie past the lane edge."""
+    edge, jump = 1.20, 0.10  # the shipped taper 6 m before its end (a live trace)
+    assert reachable_lat(1.33, edge, jump) == 1.33  # a move there crosses the line
+    for j in (jump, 0.0, -0.9):  # keeping the cell: inside, whatever SUMO would add
+        assert reachable_lat(1.33, edge, j, cross=False) == pytest.approx(edge - HOLD_MARGIN)
+    assert reachable_lat(1.0, edge, jump, cross=False) == 1.0  # inside the edge: as asked
+    assert reachable_lat(4.0, np.inf, 0.0, cross=False) == 4.0  # off the ending lanes
+
+
 def test_the_command_takes_off_what_sumo_adds_when_the_merger_leaves_its_lane() -> None:
     """Commanded ``d``, SUMO lands it at ``lat + d + jump`` past the edge: the target."""
     edge, jump, lat = 1.11, 1.07, 0.06
