@@ -275,6 +275,15 @@ class _Sumo:
         e = self.emergency_decel(vid)
         return max(e, self.brake) if self.controlled(vid) else e
 
+    def within_braking(self, vid: str, v: float, v_safe: float) -> float:
+        """``v_safe`` [m/s], never below what ``vid`` at ``v`` can brake to in one step.
+
+        The car brakes at most at the larger of the game's hardest braking and its
+        ``emergencyDecel``; a speed below ``STOP_SPEED`` is a stop.
+        """
+        fs = max(v_safe, v - max(self.brake, self.emergency_decel(vid)) * self.dt)
+        return fs if fs >= STOP_SPEED else 0.0
+
     def next_speed(self, vid: str, v: float) -> float:
         """Speed [m/s] of a car after this step if it does not react (at most ``accel``)."""
         return v if self.controlled(vid) else v + self.accel(vid) * self.dt
@@ -393,8 +402,7 @@ def _speed_bound(
         if fs < best:
             best, who = fs, lid
     if who:  # never brake harder than the car can: the game's hardest braking
-        best = max(best, car.speed - max(sumo.brake, sumo.emergency_decel(car.vid)) * sumo.dt)
-        best = best if best >= STOP_SPEED else 0.0
+        best = sumo.within_braking(car.vid, car.speed, best)
     return best, who
 
 
@@ -563,8 +571,7 @@ def _partner_speed(
         return math.inf
     fs = sumo.follow_speed(car.vid, car.speed, v_cmd, partner.rear - car.front,
                            partner.vid, partner.speed, sumo.decel(partner.vid))  # fmt: skip
-    fs = max(fs, car.speed - max(sumo.brake, sumo.emergency_decel(car.vid)) * sumo.dt)
-    return fs if fs >= STOP_SPEED else 0.0
+    return sumo.within_braking(car.vid, car.speed, fs)
 
 
 def _lane_end_speed(sumo: _Sumo, m: FrameCar, v_cmd: float) -> float:
@@ -578,8 +585,7 @@ def _lane_end_speed(sumo: _Sumo, m: FrameCar, v_cmd: float) -> float:
     if gap <= 0.0:
         return 0.0
     fs = min(sumo.krauss(m.vid, m.speed, v_cmd, gap, 0.0, 0.0), gap / sumo.dt)
-    fs = max(fs, m.speed - max(sumo.brake, sumo.emergency_decel(m.vid)) * sumo.dt)
-    return fs if fs >= STOP_SPEED else 0.0
+    return sumo.within_braking(m.vid, m.speed, fs)
 
 
 def _side_guard(
