@@ -21,8 +21,9 @@ def test_values_are_read_and_normalised():
     cfg = parse_config({"experiment": {
         "name": "x", "output": "out/x",
         "learner": {"max_iter": 7, "algorithms": ["qlk"], "levels": [0, 1]},
-        "simulation": {"seeds": [3, 4], "demand": [0.5, 1]},
+        "simulation": {"seeds": [3, 4], "demand": [0.5, 1], "levels": "common"},
     }})
+    assert cfg.simulation.levels == "common"
     assert cfg.learner.max_iter == 7
     assert cfg.learner.algorithms == ("qlk",)
     assert cfg.simulation.demand == (0.5, 1.0)
@@ -48,6 +49,8 @@ def test_values_are_read_and_normalised():
         ({"experiment": {"simulation": {"demand": [1.0, -1]}}},
          r"experiment\.simulation\.demand\[1\]: expected a positive number"),
         ({"experiment": {"simulation": {"mode": "fly"}}}, r"experiment\.simulation\.mode"),
+        ({"experiment": {"simulation": {"levels": "map"}}},
+         r"experiment\.simulation\.levels: expected one of prior, online, fixed, common"),
         ({"experiment": {"simulation": {"step_length": 0.1}}},
          r"experiment\.simulation\.step_length"),
         ({"experiment": {"simulation": {"replay_clearance": -1}}},
