@@ -186,6 +186,22 @@ def recorded_map_levels(dm: DriverModel, spec: PairSpec) -> tuple[int, int] | No
     return (dm.levels[int(np.argmax(post[0]))], dm.levels[int(np.argmax(post[1]))])
 
 
+def _known_level_pairs(dm: DriverModel) -> list[tuple[int, int]] | None:
+    """A true model's known level pairs (``extra["level_pairs"]``), checked; else ``None``.
+
+    Raises:
+        ValueError: a pair with a level the model does not have.
+    """
+    known = (getattr(dm.model, "extra", None) or {}).get("level_pairs")
+    if not known:
+        return None
+    lv = tuple(dm.levels)
+    for k1, k2 in known:
+        if k1 not in lv or k2 not in lv:
+            raise ValueError(f"level_pairs: ({k1}, {k2}) not in the model's levels {lv}")
+    return [(int(k1), int(k2)) for k1, k2 in known]
+
+
 def training_map_levels(dm: DriverModel) -> tuple[int, int]:
     """Most frequent level of each car in the model's population (ties: the lower level).
 
@@ -194,11 +210,11 @@ def training_map_levels(dm: DriverModel) -> tuple[int, int]:
     """
     post = np.asarray(dm.model.posteriors)
     mlev = tuple(dm.model.levels)
-    known = (getattr(dm.model, "extra", None) or {}).get("level_pairs")
+    known = _known_level_pairs(dm)
     out = []
     for i in range(2):
         if known:
-            counts = Counter(int(pair[i]) for pair in known)
+            counts = Counter(pair[i] for pair in known)
         elif post.shape[0] == 0:
             out.append(max(mlev))
             continue
@@ -220,14 +236,11 @@ def level_population(dm: DriverModel) -> np.ndarray:
     """
     lv = tuple(dm.levels)
     n = len(lv)
-    extra = getattr(dm.model, "extra", None) or {}
-    known = extra.get("level_pairs")
+    known = _known_level_pairs(dm)
     if known:
         joint = np.zeros((n, n))
         for k1, k2 in known:
-            if k1 not in lv or k2 not in lv:
-                raise ValueError(f"level_pairs: ({k1}, {k2}) not in the model's levels {lv}")
-            joint[lv.index(int(k1)), lv.index(int(k2))] += 1.0
+            joint[lv.index(k1), lv.index(k2)] += 1.0
         return joint / joint.sum()
     post = np.asarray(dm.model.posteriors, dtype=np.float64)
     mlev = tuple(dm.model.levels)

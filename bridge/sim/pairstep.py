@@ -264,7 +264,8 @@ def control_pair(
             beliefs[1].update(state, a2)
         cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
         # the chosen cell, or the nearest lat SUMO can put the merger at (its lane spacing);
-        # only a move toward the target lane can take it off its lane
+        # only a command beyond its lat can take it off its lane, and one that keeps its
+        # cell never does (lanes.reachable_lat)
         edge, jump = (
             lane_crossing(conn, frame, m.vid, lane1, lat1, s1 + cmd.v1 * cfg.step)
             if cmd.lat1 > lat1 else (math.inf, 0.0)
