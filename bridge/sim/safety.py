@@ -58,7 +58,11 @@ they would drive a controlled car into a car that is *not its partner*:
    behind the car can still stop (:func:`min_future_gap` with both braking at the
    follower's ``emergencyDecel`` from the next step, the follower moving on in this step
    as it planned). It never makes a car faster than it is, and the follow bound wins
-   over it (a car ahead is never driven into). Logged as ``rear`` (speed added).
+   over it (a car ahead is never driven into). A follower that SUMO does not let see the
+   car (its ``getLeader`` names neither the car nor a car before it: a car turned while it
+   moved sideways reaches back into the lane beside, where SUMO's drivers do not have it as
+   a leader) will not brake for it at all: the car then keeps out of its reach, both at
+   their speeds, for ``BLIND_HORIZON``. Logged as ``rear`` (speed added).
 
 4. **Partner bound** (both cars, :func:`_partner_speed`). A pair car whose speed the layer
    lowered in this step is not doing what its partner's model expects of it; the partner
@@ -116,6 +120,7 @@ REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's w
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
 CONTROLLED_SPEED_MODE = 32  # speedMode of a car under the bridge's speed control
 _EPS = 1e-9
+BLIND_HORIZON = 3.0  # [s] how long a car keeps out of reach of a follower blind to it
 _HORIZON = 200  # steps of min_future_gap (100 s at 0.5 s: every stop at <= 50 m/s)
 
 
@@ -423,7 +428,11 @@ def _rear_bound(
     from the car's current speed (SUMO's ``getFollowSpeed`` when SUMO sees the car as its
     leader, else its free acceleration); from the next step on both brake as hard as the
     follower can (its ``emergencyDecel``): the car is never asked to brake harder than
-    that later, so the bound can always be kept. Returns ``(0, "")`` without followers;
+    that later, so the bound can always be kept. A SUMO follower whose ``getLeader`` is
+    neither the car nor a car before it is *blind* to the car and does not brake for it:
+    the car keeps out of its reach for ``BLIND_HORIZON`` (both at constant speed; in the
+    live runs such followers drove into mergers standing turned after a sideways step,
+    DEVELOPERS.md). Returns ``(0, "")`` without followers;
     never more than the car's current speed (the layer does not make a car accelerate).
     """
     dt = sumo.dt
@@ -438,6 +447,7 @@ def _rear_bound(
             continue  # alongside: not behind
         b_f = sumo.capacity(f.vid)
         v_f = sumo.next_speed(f.vid, f.speed)
+        blind = False
         if not sumo.controlled(f.vid):
             lead = conn.vehicle.getLeader(f.vid, LOOKAHEAD)
             if lead and lead[0] == car.vid:
@@ -445,8 +455,14 @@ def _rear_bound(
                     f.vid, f.speed, max(gap - sumo.min_gap(f.vid), 0.0), car.speed,
                     float(conn.vehicle.getApparentDecel(car.vid)), car.vid))  # fmt: skip
                 v_f = max(min(v_f, fs), f.speed - b_f * dt, 0.0)
+            else:  # SUMO's driver does not have the car as its leader, nor a car before it
+                blind = not lead or float(lead[1]) + sumo.min_gap(f.vid) > gap
 
-        def safe(v: float, gap: float = gap, v_f: float = v_f, b_f: float = b_f) -> bool:
+        def safe(
+            v: float, gap: float = gap, v_f: float = v_f, b_f: float = b_f, blind: bool = blind
+        ) -> bool:
+            if blind:  # it does not brake for the car: out of its reach for BLIND_HORIZON
+                return gap + (v - v_f) * (dt + BLIND_HORIZON) >= REAR_MARGIN
             return min_future_gap(gap + (v - v_f) * dt, v, b_f, v_f, b_f, dt) >= REAR_MARGIN
 
         hi_v = max(car.speed, 0.0)

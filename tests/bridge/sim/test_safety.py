@@ -291,14 +291,21 @@ def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> No
         assert (out.speed1 < 6.0) is stops
 
 
-def _toy_conn() -> Any:
-    """A connection with SUMO's vType numbers and a toy Krauss (``min(v + 1.3, gap)``)."""
+def _toy_conn(leaders: dict[str, tuple[str, float]] | None = None,
+              sumo_driven: tuple[str, ...] = ()) -> Any:  # fmt: skip
+    """A connection with SUMO's vType numbers and a toy Krauss (``min(v + 1.3, gap)``).
+
+    ``leaders``: what ``getLeader`` answers per car (default none); ``sumo_driven``: the
+    cars SUMO drives (speed mode 31; every other car is under the bridge's control).
+    """
     from types import SimpleNamespace
 
+    leaders = leaders or {}
     veh = SimpleNamespace(
-        getLeader=lambda vid, dist: None, getMinGap=lambda vid: 2.5,
+        getLeader=lambda vid, dist: leaders.get(vid), getMinGap=lambda vid: 2.5,
         getEmergencyDecel=lambda vid: 9.0, getDecel=lambda vid: 4.5,
-        getAccel=lambda vid: 2.6, getSpeedMode=lambda vid: 32,
+        getApparentDecel=lambda vid: 4.5, getAccel=lambda vid: 2.6,
+        getSpeedMode=lambda vid: 31 if vid in sumo_driven else 32,
         getFollowSpeed=lambda vid, v, gap, vl, bl, lid="": min(v + 1.3, gap),
     )  # fmt: skip
     return SimpleNamespace(vehicle=veh)
@@ -321,3 +328,34 @@ def test_a_partner_slowed_by_the_layer_is_followed_and_otherwise_left_to_the_mod
     # nothing ahead of the target: the merger closing in on its partner is the model's
     out, overrides = bound_pair(_toy_conn(), m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0)
     assert overrides == () and out == cmd
+
+
+def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() -> None:
+    """The rear bound with a blind follower: the car keeps its speed instead of stopping.
+
+    A merged merger SUMO turned while it moved sideways reaches back into the lane beside
+    (footprint ``lo`` 1.5 m), where a SUMO car comes up at 10.8 m/s without having it as
+    its leader (the traced live case, DEVELOPERS.md): it will not brake for the merger.
+    """
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
+
+    m = FrameCar("m", s=-27.0, lat=4.0, speed=6.6, length=4.5, width=1.8, lo=1.5)
+    g = FrameCar("g", s=-60.0, lat=4.0, speed=5.0, length=4.5, width=1.8)  # far behind
+    f = FrameCar("f", s=-47.8, lat=1.5, speed=10.8, length=4.5, width=1.8)
+    stop = PairCommand(0.0, 5.0, 4.0, 4.0)
+    kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
+    out, overrides = bound_pair(_toy_conn(sumo_driven=("f",)), m, g, stop, [f], **kw)
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "rear", "f")]
+    assert out.speed1 == pytest.approx(6.6)  # it would catch the car within 3.5 s anyway
+    # the same follower braking for the merger (SUMO's leader): the merger may stop
+    seen = _toy_conn({"f": ("m", 14.1)}, sumo_driven=("f",))
+    out, overrides = bound_pair(seen, m, g, stop, [f], **kw)
+    assert overrides == () and out == stop
+    # a follower with a leader of its own before the merger brakes for that one
+    shielded = _toy_conn({"f": ("x", 5.0)}, sumo_driven=("f",))
+    out, overrides = bound_pair(shielded, m, g, stop, [f], **kw)
+    assert overrides == () and out == stop
+    # far enough behind, a blind follower does not hold the merger
+    far = FrameCar("f", s=-80.0, lat=1.5, speed=10.8, length=4.5, width=1.8)
+    out, overrides = bound_pair(_toy_conn(sumo_driven=("f",)), m, g, stop, [far], **kw)
+    assert overrides == () and out == stop
