@@ -119,8 +119,8 @@ STOP_SPEED = 0.05  # [m/s] a bounded speed below this is a stop (no creeping int
 REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's worst case
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
 CONTROLLED_SPEED_MODE = 32  # speedMode of a car under the bridge's speed control
-_EPS = 1e-9
 BLIND_HORIZON = 3.0  # [s] how long a car keeps out of reach of a follower blind to it
+_EPS = 1e-9
 _HORIZON = 200  # steps of min_future_gap (100 s at 0.5 s: every stop at <= 50 m/s)
 
 
@@ -431,8 +431,8 @@ def _rear_bound(
     that later, so the bound can always be kept. A SUMO follower whose ``getLeader`` is
     neither the car nor a car before it is *blind* to the car and does not brake for it:
     the car keeps out of its reach for ``BLIND_HORIZON`` (both at constant speed; in the
-    live runs such followers drove into mergers standing turned after a sideways step,
-    DEVELOPERS.md). Returns ``(0, "")`` without followers;
+    live runs such followers drove into mergers that had braked to a stop, turned by a
+    sideways step, DEVELOPERS.md). Returns ``(0, "")`` without followers;
     never more than the car's current speed (the layer does not make a car accelerate).
     """
     dt = sumo.dt
