@@ -219,10 +219,14 @@ def test_learn_interrupted_leaves_no_stale_folder_and_the_rerun_matches(
         upstream: Path, tmp_path: Path, sig: int):
     x = copy_run(upstream, tmp_path / "X", drop=("learn",))
     cfg = toml(tmp_path / "e.toml", x)
-    proc = start("run", cfg, "--stage", "learn", "--quiet")
-    wait_for(lambda: any((x / "stages").glob(".learn@*")), what="the learn stage")
-    time.sleep(0.05)  # into the fit
-    rc, out, err = kill(proc, sig)
+    for _ in range(5):  # the signal must arrive while the stage runs
+        proc = start("run", cfg, "--stage", "learn", "--quiet")
+        wait_for(lambda: any((x / "stages").glob(".learn@*")), what="the learn stage")
+        time.sleep(0.05)  # into the fit
+        rc, out, err = kill(proc, sig)
+        if rc != 0:
+            break
+        shutil.rmtree(x / "stages/learn")  # the tiny fit finished first (a busy machine)
     stale = list((x / "stages").glob(".learn@*"))
     if sig == signal.SIGKILL:
         assert rc == -signal.SIGKILL and stale  # the campaign's probe: it stayed for good

@@ -14,7 +14,7 @@ from bridge.pipeline.batch import RunSpec
 
 
 def toy_job(spec: RunSpec, out: Path) -> None:
-    """Writes two tables from the run's seed; fails, dies or sleeps on request (params)."""
+    """Writes two tables from the run's seed; fails, dies, sleeps or waits on request (params)."""
     p = spec.params
     if "counter" in p:
         Path(p["counter"]).mkdir(parents=True, exist_ok=True)
@@ -22,6 +22,10 @@ def toy_job(spec: RunSpec, out: Path) -> None:
     print(f"running {spec.run_id}")
     if p.get("sleep"):
         time.sleep(float(p["sleep"]))
+    if p.get("hold"):  # wait for the file (a test's go-ahead), at most 60 s
+        t_end = time.monotonic() + 60.0
+        while not Path(p["hold"]).exists() and time.monotonic() < t_end:
+            time.sleep(0.05)
     if p.get("fail") or (p.get("fail_if") and Path(p["fail_if"]).exists()):
         raise RuntimeError(f"planned failure of {spec.run_id}")
     if p.get("kill_if") and Path(p["kill_if"]).exists():

@@ -110,8 +110,10 @@ _DRIVER = """
 import sys
 from bridge.pipeline.batch import make_grid, run_batch
 tmp = sys.argv[1]
+# seeds 4-7 wait for the test's go-ahead: at most 4 runs can finish before the interrupt
 specs = make_grid(seeds=range(8), scenarios=["toy"], models=["good"], demand=[1.0],
-                  params=lambda *a: {"sleep": 0.6, "counter": tmp + "/counter"})
+                  params=lambda sc, m, d, seed: {"sleep": 0.6, "counter": tmp + "/counter",
+                                                 **({"hold": tmp + "/go"} if seed >= 4 else {})})
 run_batch(specs, "tests.bridge.pipeline.jobs:toy_job", tmp + "/batch", workers=2,
           resume=len(sys.argv) > 2, progress=False)
 """
@@ -152,6 +154,7 @@ def test_interrupted_batch_loses_no_finished_run(tmp_path: Path, sig):
         if (d / DONE_MARKER).exists():
             assert len((d / "scores.csv").read_text().splitlines()) == 4
     before = _executions(tmp_path)
+    (tmp_path / "go").write_text("")
     subprocess.run([sys.executable, "-c", _DRIVER, str(tmp_path), "resume"], cwd=ROOT,
                    check=True, timeout=120)
     after = _executions(tmp_path)
