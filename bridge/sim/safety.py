@@ -62,7 +62,9 @@ they would drive a controlled car into a car that is *not its partner*:
    car (its ``getLeader`` names neither the car nor a car before it: a car turned while it
    moved sideways reaches back into the lane beside, where SUMO's drivers do not have it as
    a leader) will not brake for it at all: the car then keeps out of its reach, both at
-   their speeds, for ``BLIND_HORIZON``. Logged as ``rear`` (speed added).
+   their speeds, for ``BLIND_HORIZON``. A speed the rear bound adds never takes the car
+   closer to its partner ahead than following it allows (the partner bound's rule): the
+   layer does not drive a car into its partner. Logged as ``rear`` (speed added).
 
 4. **Partner bound** (both cars, :func:`_partner_speed`). A pair car whose speed the layer
    lowered in this step is not doing what its partner's model expects of it; the partner
@@ -539,6 +541,8 @@ def bound_pair(
         lo, hi = _band(car, cmd.lat1 if role == "merger" else car.lat)
         v_min, rear_who = _rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
         v_up = max(v_cmd, v_min)
+        if v_up > v_cmd + _EPS:  # a speed the layer adds never takes the car into its partner
+            v_up = max(v_cmd, min(v_up, _partner_speed(sumo, car, partner, v_up, lo, hi)))
         v_max, lead_who = _speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
         bound = "follow"
         if any(o.role != role and o.bound in ("follow", "partner") for o in out):

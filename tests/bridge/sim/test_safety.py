@@ -359,3 +359,22 @@ def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() ->
     far = FrameCar("f", s=-80.0, lat=1.5, speed=10.8, length=4.5, width=1.8)
     out, overrides = bound_pair(_toy_conn(sumo_driven=("f",)), m, g, stop, [far], **kw)
     assert overrides == () and out == stop
+
+
+def test_a_speed_the_rear_bound_adds_never_takes_the_car_into_its_partner() -> None:
+    """The blind follower of the previous test, with the target car standing 3 m ahead."""
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
+
+    m = FrameCar("m", s=-27.0, lat=4.0, speed=6.6, length=4.5, width=1.8, lo=1.5)
+    f = FrameCar("f", s=-47.8, lat=1.5, speed=10.8, length=4.5, width=1.8)
+    conn = _toy_conn(sumo_driven=("f",))
+    stop = PairCommand(0.0, 0.0, 4.0, 4.0)
+    kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
+    close = FrameCar("g", s=-19.5, lat=4.0, speed=0.0, length=4.5, width=1.8)
+    out, overrides = bound_pair(conn, m, close, stop, [f], **kw)
+    # following its partner 3 m ahead allows no more than braking as hard as it can
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "rear", "f")]
+    assert out.speed1 == pytest.approx(6.6 - 12.0 * 0.5)
+    far = FrameCar("g", s=20.0, lat=4.0, speed=0.0, length=4.5, width=1.8)
+    out_far, _ = bound_pair(conn, m, far, stop, [f], **kw)
+    assert out_far.speed1 == pytest.approx(6.6)  # nothing ahead: out of the follower's reach
