@@ -74,6 +74,7 @@ from bridge.sim.runinfo import (
     PairControl,
     step_columns,
 )
+from bridge.sim.sight import Assist, SightAssist
 
 __all__ = [
     "MODES",
@@ -223,6 +224,7 @@ class CoSimEngine:
         self.n_live = 0
         self.blank_levels = ("",) * n_levels
         self.sumo_version = conn.version()
+        self.sight = SightAssist()
 
     @property
     def idle(self) -> bool:
@@ -238,6 +240,8 @@ class CoSimEngine:
         """Insert, take over, control and release at SUMO time ``t`` (default: now)."""
         if t is None:
             t = self.conn.time()
+        if self.sight.saved:
+            self.sight.release(self.conn, set(self.conn.vehicle.getIDList()) - self.gone)
         self.insert_due(t)
         present, positions = self._take_live(t)
         if self.active:
@@ -362,16 +366,20 @@ class CoSimEngine:
             present = set(conn.vehicle.getIDList()) - self.gone
         if positions is None:
             positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
+        assists: list[Assist] | None = [] if self.settings.safety else None
         for pid in sorted(active):
             ap = active[pid]
             done = control_pair(
                 conn, ap, self.frame, self.cfg, self.grid, self.merge.game.terminal,
                 present, positions, self.rows, self.rng, self.settings, self.blank_levels, t,
+                assists,
             )  # fmt: skip
             if done is not None:
                 self._release_pair(ap, present)
                 self.summaries.append(summary(ap, self.settings, done))
                 del active[pid]
+        if assists:
+            self.sight.apply(conn, assists)
 
     def _release_pair(self, ap: ActivePair, present: set[str]) -> None:
         if ap.control.observe:  # never taken over
@@ -387,6 +395,7 @@ class CoSimEngine:
     def release_all(self) -> None:
         """Give every controlled pair back to SUMO (end reason ``end_of_run``)."""
         present = set(self.conn.vehicle.getIDList())
+        self.sight.release(self.conn, present)
         for pid in sorted(self.active):
             ap = self.active.pop(pid)
             self._release_pair(ap, present)

@@ -27,6 +27,7 @@ __all__ = [
     "JUMP_MIN",
     "frame_sl",
     "lane_crossing",
+    "lane_drift",
     "lane_hold",
     "reachable_lat",
     "sumo_lateral_move",
@@ -103,6 +104,27 @@ def lane_crossing(
     beside_s, beside_lat = _lane_profile(frame, beside)
     drawn = float(np.interp(s_next, beside_s, beside_lat) - np.interp(s_next, own_s, own_lat))
     return (edge, drawn - (geoms[here].width + beside.width) / 2)
+
+
+def lane_drift(frame: MergeFrame, lane: str, s: float, s_next: float) -> float:
+    """How far [m] an ending lane's centre moves toward the target lane from ``s`` to ``s_next``.
+
+    Merge frame; past the lane's end, along the next ending lane. SUMO keeps a car's
+    offset from its lane's centre: where the lane's centre line runs toward the target
+    lane (the shipped taper: frame lat 0 upstream, 2.3 m at its end), a car that keeps its
+    offset moves that much sideways with it. 0 off the ending lanes.
+    """
+    zone = zone_of(frame)
+    chain = list(getattr(zone, "ending_lanes", ()))
+    geoms = {g.id: g for g in getattr(zone, "lanes", ())}
+    if lane not in chain or lane not in geoms:
+        return 0.0
+    ss, ll = _lane_profile(frame, geoms[lane])
+    nxt = chain.index(lane) + 1
+    if nxt < len(chain) and chain[nxt] in geoms:
+        s2, l2 = _lane_profile(frame, geoms[chain[nxt]])
+        ss, ll = np.concatenate([ss, s2[s2 > ss[-1]]]), np.concatenate([ll, l2[s2 > ss[-1]]])
+    return float(np.interp(s_next, ss, ll) - np.interp(s, ss, ll))
 
 
 JUMP_MIN = 0.05  # [m] a lane-spacing error SUMO adds that the bridge leaves alone

@@ -21,6 +21,7 @@ from bridge.sim.controller import Controller, Observation
 from bridge.sim.lanes import (
     frame_sl,
     lane_crossing,
+    lane_drift,
     lane_hold,
     reachable_lat,
     sumo_lateral_move,
@@ -28,7 +29,8 @@ from bridge.sim.lanes import (
 )
 from bridge.sim.pairs import MergeFrame, PairSpec
 from bridge.sim.runinfo import CoSimSettings, PairControl
-from bridge.sim.safety import FrameCar, PairCommand, bound_pair, log_fields
+from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, band, bound_pair, log_fields
+from bridge.sim.sight import Assist, blind_assists
 
 __all__ = [
     "DEFAULT_LANE_CHANGE_MODE",
@@ -175,8 +177,15 @@ def control_pair(
     settings: CoSimSettings,
     blank_levels: tuple[str, ...],
     t: float,
+    assists: list[Assist] | None = None,
 ) -> str | None:
-    """Observe, log, decide and act for one pair at time ``t``; return an end reason."""
+    """Observe, log, decide and act for one pair at time ``t``; return an end reason.
+
+    With the safety layer on, ``assists`` collects the SUMO drivers blind to a car of the
+    pair (:func:`bridge.sim.sight.blind_assists`); the caller commands them once every
+    pair has been stepped. Their ``steps.csv`` rows carry ``safety_override`` =
+    ``sight:<pair car>`` and the speed taken off in ``safety_speed_cut``.
+    """
     m, g = ap.merger, ap.target
     if m.vid not in present or g.vid not in present:
         return "left_network"
@@ -247,6 +256,7 @@ def control_pair(
 
     a1 = a2 = -1
     overrides: tuple[Any, ...] = ()
+    sighted: dict[str, Assist] = {}
     levels = ap.control.levels
     act_levels: tuple[Any, Any] = ("", "")
     beliefs = ap.control.beliefs
@@ -282,7 +292,14 @@ def control_pair(
             applied, overrides = bound_pair(
                 conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step,
                 target_lat=cfg.lane_width, brake=-min(cfg.accelerations),
+                drift=lambda s_next: lane_drift(frame, lane1, s1, s_next),
             )  # fmt: skip
+            if assists is not None:  # bridge.sim.sight: SUMO drivers who lost a pair car
+                numbers = SumoNumbers(conn, -min(cfg.accelerations), cfg.step)
+                bands = [(fc[0], *band(fc[0], applied.lat1)), (fc[1], *band(fc[1], fc[1].lat))]
+                mine = blind_assists(conn, numbers, bands, fc[2:])
+                assists.extend(mine)
+                sighted = {a.vid: a for a in mine}
         ap.commanded += 2
         ap.overridden += len({o.role for o in overrides})
         veh.setSpeed(m.vid, applied.speed1)
@@ -304,8 +321,10 @@ def control_pair(
                  act_levels[1], int(g.vid in hit_ids), on_grid, off_grid,
                  *log_fields(overrides, "target"), *post2))  # fmt: skip
     for vid, nx, ny, ns, nlat, nv, na, nlane in nb_rows:
+        a = sighted.get(vid)
+        sight = (f"sight:{a.leader}", a.cut, "") if a else ("", "", "")
         rows.append((rid, pid, t, vid, "background-neighbour", 0, nx, ny, ns, nlat, nv, na,
-                     nlane, "", "", "", int(vid in hit_ids), "", "", "", "", "",
+                     nlane, "", "", "", int(vid in hit_ids), "", "", *sight,
                      *blank_levels))  # fmt: skip
     ap.step += 1
     return reason

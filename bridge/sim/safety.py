@@ -66,7 +66,15 @@ they would drive a controlled car into a car that is *not its partner*:
    closer to its partner ahead than following it allows (the partner bound's rule): the
    layer does not drive a car into its partner. Logged as ``rear`` (speed added).
 
-4. **Partner bound** (both cars, :func:`_partner_speed`). A pair car whose speed the layer
+4. **Drift bound** (the merger, :func:`_drift_speed`). A merger that stays on its ending
+   lane keeps its offset from the lane's centre, and on a taper that centre runs toward
+   the target lane (on the shipped one from frame lat 0 to 2.3 m): a held merger driving
+   on along it is carried sideways into the band of a target-lane car beside it, which the
+   side guard (judging the commanded offset only) let happen. The merger then goes only
+   as far along its lane as keeps it out of that band, when that car's gap is not safe
+   one step ahead (the side guard's rule). Logged as ``drift`` (speed lowered).
+
+5. **Partner bound** (both cars, :func:`_partner_speed`). A pair car whose speed the layer
    lowered in this step is not doing what its partner's model expects of it; the partner
    behind it in its lane band follows it in that step like any other leader (logged as
    ``partner``). The cars are bounded in the order of their position, the car ahead first.
@@ -99,7 +107,7 @@ of the bridge before the layer existed.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -108,12 +116,15 @@ __all__ = [
     "FrameCar",
     "Override",
     "PairCommand",
+    "SumoNumbers",
+    "band",
     "bound_pair",
     "log_fields",
     "min_future_gap",
+    "overlaps",
 ]
 
-BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end", "partner")
+BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end", "partner", "drift")
 """Names of the layer's bounds (:attr:`Override.bound`)."""
 LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clearance)
 LOOKAHEAD = 100.0  # [m] SUMO getLeader look-ahead
@@ -122,6 +133,7 @@ REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's w
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
 CONTROLLED_SPEED_MODE = 32  # speedMode of a car under the bridge's speed control
 BLIND_HORIZON = 3.0  # [s] how long a car keeps out of reach of a follower blind to it
+_SPEED_BOUNDS = ("follow", "rear", "lane_end", "partner", "drift")  # bounds of a speed
 _EPS = 1e-9
 _HORIZON = 200  # steps of min_future_gap (100 s at 0.5 s: every stop at <= 50 m/s)
 
@@ -231,18 +243,18 @@ def min_future_gap(
     return best
 
 
-def _overlaps(n: FrameCar, lo: float, hi: float) -> bool:
+def overlaps(n: FrameCar, lo: float, hi: float) -> bool:
     """Whether ``n``'s footprint meets the lateral band ``[lo, hi]`` (with the margin)."""
     return n.hi > lo - LAT_MARGIN and n.lo < hi + LAT_MARGIN
 
 
-def _band(car: FrameCar, lat_to: float) -> tuple[float, float]:
+def band(car: FrameCar, lat_to: float) -> tuple[float, float]:
     """Lateral band [m] a car's footprint sweeps moving from its ``lat`` to ``lat_to``."""
     d = lat_to - car.lat
     return car.lo + min(d, 0.0), car.hi + max(d, 0.0)
 
 
-class _Sumo:
+class SumoNumbers:
     """Cached vType numbers of the cars of one call (one libsumo call each)."""
 
     def __init__(self, conn: Any, brake: float, dt: float) -> None:
@@ -258,18 +270,23 @@ class _Sumo:
         return self._cache[key]
 
     def min_gap(self, vid: str) -> float:
+        """Standstill gap ``minGap`` of ``vid`` [m]."""
         return float(self._get("getMinGap", vid))
 
     def emergency_decel(self, vid: str) -> float:
+        """``emergencyDecel`` of ``vid`` [m/s^2]."""
         return float(self._get("getEmergencyDecel", vid))
 
     def decel(self, vid: str) -> float:
+        """Comfortable braking ``decel`` of ``vid`` [m/s^2]."""
         return float(self._get("getDecel", vid))
 
     def accel(self, vid: str) -> float:
+        """Acceleration ``accel`` of ``vid`` [m/s^2]."""
         return float(self._get("getAccel", vid))
 
     def controlled(self, vid: str) -> bool:
+        """Whether ``vid`` runs under the bridge's speed control (:data:`CONTROLLED_SPEED_MODE`)."""
         return int(self._get("getSpeedMode", vid)) == CONTROLLED_SPEED_MODE
 
     def leader_decel(self, vid: str) -> float:
@@ -326,7 +343,7 @@ class _Sumo:
 
 
 def _lane_gap_conflict(
-    sumo: _Sumo,
+    sumo: SumoNumbers,
     m: FrameCar,
     v_cmd: float,
     n: FrameCar,
@@ -377,7 +394,7 @@ def _sumo_leader(conn: Any, car: FrameCar, partner: str) -> tuple[str, float] | 
 
 def _speed_bound(
     conn: Any,
-    sumo: _Sumo,
+    sumo: SumoNumbers,
     car: FrameCar,
     partner: str,
     v_cmd: float,
@@ -391,7 +408,7 @@ def _speed_bound(
     for n in nearby:
         if n.vid == partner or n.vid == car.vid or n.s <= car.s:
             continue
-        if _overlaps(n, lo, hi):
+        if overlaps(n, lo, hi):
             gap = n.rear - car.front
             if gap < leaders.get(n.vid, math.inf):
                 leaders[n.vid] = gap
@@ -415,7 +432,7 @@ def _speed_bound(
 
 def _rear_bound(
     conn: Any,
-    sumo: _Sumo,
+    sumo: SumoNumbers,
     car: FrameCar,
     partner: str,
     v_cmd: float,
@@ -442,7 +459,7 @@ def _rear_bound(
     for f in nearby:
         if f.vid == partner or f.vid == car.vid or f.s >= car.s:
             continue
-        if not _overlaps(f, lo, hi):
+        if not overlaps(f, lo, hi):
             continue
         gap = car.rear - f.front
         if gap < 0.0:
@@ -493,6 +510,7 @@ def bound_pair(
     dt: float,
     target_lat: float,
     brake: float = 0.0,
+    drift: Callable[[float], float] | None = None,
 ) -> tuple[PairCommand, tuple[Override, ...]]:
     """Bound a pair's intended commands (rules in the module doc).
 
@@ -508,12 +526,16 @@ def bound_pair(
             ``lane_width``).
         brake: hardest braking of a controlled car [m/s^2] (the game's); a leader is
             controlled when it runs under :data:`CONTROLLED_SPEED_MODE`.
+        drift: ``drift(s_next)`` [m], how far the merger's ending lane carries it toward
+            the target lane when its front moves on to ``s_next`` (SUMO keeps a car's
+            offset from its lane's centre; :func:`bridge.sim.lanes.lane_drift`); ``None``:
+            not known (no drift bound).
 
     Returns:
         ``(command, overrides)``: the command to apply (``intended`` itself when nothing
         changed) and the overrides, merger first.
     """
-    sumo = _Sumo(conn, brake, dt)
+    sumo = SumoNumbers(conn, brake, dt)
     out: list[Override] = []
     cmd = intended
     others = [n for n in nearby if n.vid not in (merger.vid, target.vid)]
@@ -522,7 +544,7 @@ def bound_pair(
     if starting and step > _EPS and cmd.lat1 > cmd.lat1_keep + _EPS:
         lo = merger.lo + step
         hi = merger.hi + max(target_lat - merger.lat, step)
-        checked = [n for n in others if n.lat > merger.lat + _EPS and _overlaps(n, lo, hi)]
+        checked = [n for n in others if n.lat > merger.lat + _EPS and overlaps(n, lo, hi)]
         for n in sorted(checked, key=lambda c: (abs(c.s - merger.s), c.vid)):
             # steps until the footprint meets n's band, moving by `step` per step
             k = 1
@@ -538,14 +560,18 @@ def bound_pair(
         roles.reverse()
     for role, car, partner in roles:
         v_cmd = cmd.speed1 if role == "merger" else cmd.speed2
-        lo, hi = _band(car, cmd.lat1 if role == "merger" else car.lat)
+        lo, hi = band(car, cmd.lat1 if role == "merger" else car.lat)
         v_min, rear_who = _rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
         v_up = max(v_cmd, v_min)
         if v_up > v_cmd + _EPS:  # a speed the layer adds never takes the car into its partner
             v_up = max(v_cmd, min(v_up, _partner_speed(sumo, car, partner, v_up, lo, hi)))
         v_max, lead_who = _speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
         bound = "follow"
-        if any(o.role != role and o.bound in ("follow", "partner") for o in out):
+        if role == "merger" and drift is not None and cmd.lat1 <= cmd.lat1_hold + _EPS:
+            v_d, d_who = _drift_speed(sumo, car, cmd, v_up, others, drift)
+            if v_d < v_max:
+                v_max, lead_who, bound = v_d, d_who, "drift"
+        if any(o.role != role and o.bound in ("follow", "partner", "drift") for o in out):
             v_p = _partner_speed(sumo, car, partner, v_up, lo, hi)
             if v_p < v_max:
                 v_max, lead_who, bound = v_p, partner.vid, "partner"
@@ -556,14 +582,14 @@ def bound_pair(
             out.append(Override(role, bound, lead_who, v_cmd - v))
         if v != v_cmd:
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
-    if any(o.role == "merger" and o.bound in ("follow", "rear", "partner") for o in out):
+    if any(o.role == "merger" and o.bound in ("follow", "rear", "partner", "drift") for o in out):
         cmd = _side_guard(sumo, merger, cmd, others, dt, out)  # again at the bounded speed
     if cmd.lat1 <= cmd.lat1_hold + _EPS < math.inf:  # still on its ending lane after the step
         v_end = _lane_end_speed(sumo, merger, cmd.speed1)
         if v_end < cmd.speed1 - _EPS:
             out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))
             cmd = replace(cmd, speed1=v_end)
-            v_p = _partner_speed(sumo, target, merger, cmd.speed2, *_band(target, target.lat))
+            v_p = _partner_speed(sumo, target, merger, cmd.speed2, *band(target, target.lat))
             if v_p < cmd.speed2 - _EPS:
                 out.append(Override("target", "partner", merger.vid, cmd.speed2 - v_p))
                 cmd = replace(cmd, speed2=v_p)
@@ -571,14 +597,14 @@ def bound_pair(
 
 
 def _partner_speed(
-    sumo: _Sumo, car: FrameCar, partner: FrameCar, v_cmd: float, lo: float, hi: float
+    sumo: SumoNumbers, car: FrameCar, partner: FrameCar, v_cmd: float, lo: float, hi: float
 ) -> float:
     """Safe speed [m/s] of a pair car behind its partner (``inf``: the partner is not ahead).
 
     The **partner bound**. The model plans the pair's interaction on the grid, each car
     expecting the other to do what the game's policy says; a partner whose speed the layer
-    lowered in this step (``follow``, ``lane_end``, ``partner``) does not, and a car
-    closing in behind it drives into it (ours' pair collisions in live traffic: 16 of the
+    lowered in this step (``follow``, ``lane_end``, ``partner``, ``drift``) does not, and a
+    car closing in behind it drives into it (ours' pair collisions in live traffic: 16 of the
     22 that the model did not choose were such rear-ends, DEVELOPERS.md). In that step the
     partner is a leader like a SUMO car: the braking expected of it is its vType's
     ``decel``, because a car slowed by the layer brakes as SUMO's car following does
@@ -587,14 +613,63 @@ def _partner_speed(
     is the model's. (What the layer did in earlier steps is in the grid state the model
     reads.)
     """
-    if partner.s <= car.s or not _overlaps(partner, lo, hi):
+    if partner.s <= car.s or not overlaps(partner, lo, hi):
         return math.inf
     fs = sumo.follow_speed(car.vid, car.speed, v_cmd, partner.rear - car.front,
                            partner.vid, partner.speed, sumo.decel(partner.vid))  # fmt: skip
     return sumo.within_braking(car.vid, car.speed, fs)
 
 
-def _lane_end_speed(sumo: _Sumo, m: FrameCar, v_cmd: float) -> float:
+def _drift_speed(
+    sumo: SumoNumbers,
+    m: FrameCar,
+    cmd: PairCommand,
+    v_cmd: float,
+    others: Sequence[FrameCar],
+    drift: Callable[[float], float],
+) -> tuple[float, str]:
+    """Most speed [m/s] at which the lane's drift does not carry the merger into a car.
+
+    The **drift bound**. A merger that stays on its ending lane keeps its offset from the
+    lane's centre, and on a taper that centre runs toward the target lane: driving on
+    moves the merger sideways by ``drift(s_next)`` [m] on top of its command. Where that
+    brings its footprint into the band of a car on the target side whose gap is not safe
+    one step ahead (the side guard's rule), the merger goes only as far along its lane as
+    keeps it out (at least what braking as hard as it can leaves). ``(inf, "")``: no such
+    car.
+    """
+    dt = sumo.dt
+    v_lo = sumo.within_braking(m.vid, m.speed, 0.0)
+    step = cmd.lat1 - m.lat
+    best, who = math.inf, ""
+    for n in others:
+        if n.lat <= m.lat:
+            continue
+
+        def clear(v: float, n: FrameCar = n) -> bool:
+            carried = drift(m.s + v * dt)
+            if carried <= _EPS:  # nothing toward the car beyond the command (the side guard's)
+                return True
+            if not overlaps(n, m.lo + min(step, 0.0), m.hi + max(step, 0.0) + carried):
+                return True
+            return not _lane_gap_conflict(sumo, m, v, n, dt, steps=1, under_way=True)
+
+        if clear(v_cmd):
+            continue
+        if not clear(v_lo):
+            need = v_lo
+        else:
+            a, b = v_lo, v_cmd
+            for _ in range(40):
+                mid = 0.5 * (a + b)
+                a, b = (mid, b) if clear(mid) else (a, mid)
+            need = a
+        if need < best:
+            best, who = need, n.vid
+    return best, who
+
+
+def _lane_end_speed(sumo: SumoNumbers, m: FrameCar, v_cmd: float) -> float:
     """Safe speed [m/s] of a merger on the ending lane toward its end (``s = 0``).
 
     The lane end is a standing obstacle ``LANE_END_MARGIN`` ahead of it (SUMO's drivers
@@ -609,7 +684,7 @@ def _lane_end_speed(sumo: _Sumo, m: FrameCar, v_cmd: float) -> float:
 
 
 def _side_guard(
-    sumo: _Sumo,
+    sumo: SumoNumbers,
     m: FrameCar,
     cmd: PairCommand,
     others: Sequence[FrameCar],
@@ -633,7 +708,7 @@ def _side_guard(
         return cmd
     room, who = d, ""
     for n in sorted(others, key=lambda c: (abs(c.s - m.s), c.vid)):
-        if n.lat <= m.lat or not _overlaps(n, m.lo, m.hi + d):
+        if n.lat <= m.lat or not overlaps(n, m.lo, m.hi + d):
             continue
         if _lane_gap_conflict(sumo, m, cmd.speed1, n, dt, steps=1, under_way=True):
             clear = max(n.lo - LAT_MARGIN - m.hi - _EPS, 0.0)
@@ -657,6 +732,6 @@ def log_fields(overrides: Sequence[Override], role: str) -> tuple[str, float, fl
     mine = [o for o in overrides if o.role == role]
     text = ";".join(f"{o.bound}:{o.obstacle}" for o in mine)
     cut = sum(-o.amount if o.bound == "rear" else o.amount
-              for o in mine if o.bound in ("follow", "rear", "lane_end", "partner"))  # fmt: skip
+              for o in mine if o.bound in _SPEED_BOUNDS)  # fmt: skip
     held = sum(o.amount for o in mine if o.bound in ("lane_gap", "side"))
     return text, cut, held

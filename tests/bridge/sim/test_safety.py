@@ -378,3 +378,32 @@ def test_a_speed_the_rear_bound_adds_never_takes_the_car_into_its_partner() -> N
     far = FrameCar("g", s=20.0, lat=4.0, speed=0.0, length=4.5, width=1.8)
     out_far, _ = bound_pair(conn, m, far, stop, [f], **kw)
     assert out_far.speed1 == pytest.approx(6.6)  # nothing ahead: out of the follower's reach
+
+
+def test_a_merger_keeping_its_lane_is_not_carried_into_a_car_beside_by_the_taper() -> None:
+    """The drift bound: the ending lane's centre runs 0.3 m sideways per metre toward the
+    target lane, the merger keeps its lane beside a target-lane car; it may drive on only
+    as far as keeps its footprint out of that car's band (with the margin)."""
+    from bridge.sim.safety import LAT_MARGIN, FrameCar, PairCommand, bound_pair
+
+    m = FrameCar("m", s=-10.0, lat=1.0, speed=8.0, length=4.5, width=1.8)
+    g = FrameCar("g", s=-40.0, lat=4.0, speed=8.0, length=4.5, width=1.8)  # far behind
+    n = FrameCar("n", s=-8.0, lat=4.0, speed=8.0, length=4.5, width=1.8)  # beside it
+    keep = PairCommand(8.0, 8.0, 1.0, 1.0, lat1_hold=1.2)
+    conn = _toy_conn(sumo_driven=("n",))
+    kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
+
+    def taper(s_next: float) -> float:
+        return 0.3 * (s_next - m.s)
+
+    out, overrides = bound_pair(conn, m, g, keep, [n], drift=taper, **kw)
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "drift", "n")]
+    room = n.lo - LAT_MARGIN - m.hi  # 0.9 m of drift: 3 m along the lane
+    assert out.speed1 == pytest.approx(room / 0.3 / 0.5, abs=1e-6)
+    assert out.speed2 == keep.speed2 and out.lat1 == keep.lat1
+    # a straight lane, or no lane drift known: the model's command
+    assert bound_pair(conn, m, g, keep, [n], drift=lambda s: 0.0, **kw) == (keep, ())
+    assert bound_pair(conn, m, g, keep, [n], **kw) == (keep, ())
+    # a car far ahead of the merger leaves it room: no bound
+    ahead = FrameCar("n", s=40.0, lat=4.0, speed=8.0, length=4.5, width=1.8)
+    assert bound_pair(conn, m, g, keep, [ahead], drift=taper, **kw) == (keep, ())

@@ -1,0 +1,91 @@
+"""SUMO drivers who have lost a controlled car (bridge.sim.sight)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from bridge.sim.safety import FrameCar, SumoNumbers, band
+from bridge.sim.sight import ASSIST_SPEED_MODE, SightAssist, blind_assists
+
+DT = 0.5  # [s]
+
+
+def _toy_conn(leaders: dict[str, tuple[str, float]] | None = None,
+              sumo_driven: tuple[str, ...] = ("f",)) -> Any:  # fmt: skip
+    """SUMO's vType numbers and a toy Krauss (``min(v + 1.3, net gap)``)."""
+    leaders = leaders or {}
+    veh = SimpleNamespace(
+        getLeader=lambda vid, dist: leaders.get(vid), getMinGap=lambda vid: 2.5,
+        getEmergencyDecel=lambda vid: 9.0, getDecel=lambda vid: 4.5, getAccel=lambda vid: 2.6,
+        getSpeedMode=lambda vid: 31 if vid in sumo_driven else 32,
+        getFollowSpeed=lambda vid, v, gap, vl, bl, lid="": min(v + 1.3, gap),
+    )  # fmt: skip
+    return SimpleNamespace(vehicle=veh)
+
+
+# the traced case (DEVELOPERS.md): a merged merger standing turned, its rear reaching back to
+# lat 1.5 m, and a SUMO car coming up behind it in the lane beside at 10.8 m/s
+MERGER = FrameCar("m", s=-27.0, lat=4.0, speed=0.0, length=4.5, width=1.8, lo=1.5)
+TARGET = FrameCar("g", s=-60.0, lat=4.0, speed=5.0, length=4.5, width=1.8)
+
+
+def _assists(conn: Any, follower: FrameCar) -> list[Any]:
+    cars = [(MERGER, *band(MERGER, MERGER.lat)), (TARGET, *band(TARGET, TARGET.lat))]
+    return blind_assists(conn, SumoNumbers(conn, 12.0, DT), cars, [follower])
+
+
+def test_a_driver_sumo_does_not_let_see_a_standing_car_brakes_for_it() -> None:
+    """The blind driver gets SUMO's car-following speed behind the car, no harder than its
+    ``emergencyDecel``; one that sees the car, or a car before it, is SUMO's alone."""
+    f = FrameCar("f", s=-38.0, lat=1.5, speed=10.8, length=4.5, width=1.8)  # 6.5 m behind
+    (a,) = _assists(_toy_conn(), f)
+    assert (a.vid, a.leader) == ("f", "m")
+    # the toy Krauss asks for 4.0 m/s (the net gap), braking is capped at 9 m/s^2
+    assert a.speed == pytest.approx(10.8 - 9.0 * DT) and a.cut == pytest.approx(9.0 * DT)
+    near = FrameCar("f", s=-32.5, lat=1.5, speed=3.0, length=4.5, width=1.8)  # 1 m behind
+    (a,) = _assists(_toy_conn(), near)
+    assert a.speed == pytest.approx(0.0)  # the net gap is gone: stop
+    assert _assists(_toy_conn({"f": ("m", 6.5)}), f) == []  # SUMO names the car
+    assert _assists(_toy_conn({"f": ("x", 3.0)}), f) == []  # a car before it
+    assert _assists(_toy_conn({"f": ("x", 40.0)}), f) != []  # a car beyond it: still blind
+    assert _assists(_toy_conn(sumo_driven=()), f) == []  # under the bridge's control
+    far = FrameCar("f", s=-80.0, lat=1.5, speed=10.8, length=4.5, width=1.8)
+    assert _assists(_toy_conn(), far) == []  # SUMO's answer would not brake it in this step
+    aside = FrameCar("f", s=-38.0, lat=-1.0, speed=10.8, length=4.5, width=1.8)
+    assert _assists(_toy_conn(), aside) == []  # not in the car's band
+    alongside = FrameCar("f", s=-28.0, lat=1.5, speed=10.8, length=4.5, width=1.8)
+    assert _assists(_toy_conn(), alongside) == []  # beside it, not behind
+
+
+def test_an_assisted_sumo_driver_brakes_harder_than_decel_and_is_given_back() -> None:
+    """Against SUMO: the assist brakes a SUMO car at its ``emergencyDecel`` (the same
+    ``setSpeed`` under SUMO's default speed mode is capped at ``decel``: car ``c``), and the
+    next step's release gives the car its own speed mode and SUMO's driving back."""
+    from bridge.sim.connection import open_sumo
+    from bridge.sim.jobs import scenario_sumo_args
+    from bridge.sim.sight import Assist
+
+    with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
+        v = conn.vehicle
+        v.add("f", "west_main", departLane="0", departPos="5", departSpeed="12")
+        v.add("c", "west_ramp", departLane="0", departPos="5", departSpeed="12")
+        conn.step()
+        conn.step()
+        assert v.getSpeedMode("f") == 31
+        v_f, v_c = v.getSpeed("f"), v.getSpeed("c")
+        e, d = v.getEmergencyDecel("f"), v.getDecel("f")
+        assert v_f > e * DT and v_c > e * DT and d < e
+        sight = SightAssist()
+        sight.apply(conn, [Assist("f", "m", v_f - e * DT, e * DT)])
+        v.setSpeed("c", v_c - e * DT)
+        assert v.getSpeedMode("f") == ASSIST_SPEED_MODE
+        conn.step()
+        assert v.getSpeed("f") == pytest.approx(v_f - e * DT)
+        assert v.getSpeed("c") == pytest.approx(v_c - d * DT)
+        sight.release(conn, set(v.getIDList()))
+        assert v.getSpeedMode("f") == 31 and sight.saved == {}
+        conn.step()
+        assert v.getSpeed("f") > v_f - e * DT  # SUMO drives it again: it speeds up
