@@ -59,9 +59,10 @@ they would drive a controlled car into a car that is *not its partner*:
    follower's ``emergencyDecel`` from the next step, the follower moving on in this step
    as it planned). It never makes a car faster than it is, and the follow bound wins
    over it (a car ahead is never driven into). A follower that SUMO does not let see the
-   car (its ``getLeader`` names neither the car nor a car before it: a car turned while it
-   moved sideways reaches back into the lane beside, where SUMO's drivers do not have it as
-   a leader) will not brake for it at all: the car then keeps out of its reach, both at
+   car (:func:`sumo_blind`: its ``getLeader`` names neither the car nor a car before it, or
+   names the car but their upright extents do not meet; a car turned while it moved
+   sideways reaches back into the lane beside, where SUMO's drivers do not brake for it)
+   will not brake for it at all: the car then keeps out of its reach, both at
    their speeds, for ``BLIND_HORIZON``. A speed the rear bound adds never takes the car
    closer to its partner ahead than following it allows (the partner bound's rule): the
    layer does not drive a car into its partner. Logged as ``rear`` (speed added).
@@ -122,6 +123,7 @@ __all__ = [
     "log_fields",
     "min_future_gap",
     "overlaps",
+    "sumo_blind",
 ]
 
 BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end", "partner", "drift")
@@ -430,6 +432,24 @@ def _speed_bound(
     return best, who
 
 
+def sumo_blind(conn: Any, sumo: SumoNumbers, f: FrameCar, car: FrameCar, gap: float) -> bool:
+    """Whether SUMO's driver ``f``, ``gap`` [m] behind ``car``'s rear, will not brake for it.
+
+    SUMO's car following brakes for the leader its lane bookkeeping names
+    (``vehicle.getLeader``), and in the sublane model only where that leader's *upright*
+    extent (its lateral position +- half its width; SUMO ignores the car's angle) meets
+    the driver's own. A car turned while it moved sideways at low speed reaches into lanes
+    where it is neither (DEVELOPERS.md): ``f`` is blind to it when its leader is neither
+    the car nor a car before it, or is the car without upright overlap.
+    """
+    lead = conn.vehicle.getLeader(f.vid, LOOKAHEAD)
+    if not lead:
+        return True
+    if lead[0] == car.vid:
+        return abs(f.lat - car.lat) >= (f.width + car.width) / 2
+    return float(lead[1]) + sumo.min_gap(f.vid) > gap
+
+
 def _rear_bound(
     conn: Any,
     sumo: SumoNumbers,
@@ -468,14 +488,12 @@ def _rear_bound(
         v_f = sumo.next_speed(f.vid, f.speed)
         blind = False
         if not sumo.controlled(f.vid):
-            lead = conn.vehicle.getLeader(f.vid, LOOKAHEAD)
-            if lead and lead[0] == car.vid:
+            blind = sumo_blind(conn, sumo, f, car, gap)
+            if not blind and conn.vehicle.getLeader(f.vid, LOOKAHEAD)[0] == car.vid:
                 fs = float(conn.vehicle.getFollowSpeed(
                     f.vid, f.speed, max(gap - sumo.min_gap(f.vid), 0.0), car.speed,
                     float(conn.vehicle.getApparentDecel(car.vid)), car.vid))  # fmt: skip
                 v_f = max(min(v_f, fs), f.speed - b_f * dt, 0.0)
-            else:  # SUMO's driver does not have the car as its leader, nor a car before it
-                blind = not lead or float(lead[1]) + sumo.min_gap(f.vid) > gap
 
         def safe(
             v: float, gap: float = gap, v_f: float = v_f, b_f: float = b_f, blind: bool = blind

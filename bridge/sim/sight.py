@@ -1,12 +1,15 @@
 """SUMO drivers who have lost a controlled car: the leader SUMO does not give them.
 
 SUMO's car following brakes for the leader SUMO's lane bookkeeping names
-(``vehicle.getLeader``). A controlled car that moved sideways at low speed stands turned
-(SUMO turns a car by ``atan(v_lat / v)``), its rear reaching back into the lane beside it,
-and SUMO keeps the car's back on the lane before the one its front is on: the SUMO driver
-in the lane its rear reaches into has no leader there and drives into it (DEVELOPERS.md,
-"Followers that SUMO does not let see a car"). The safety layer's rear bound keeps a
-*moving* car out of such a driver's reach; a standing car it cannot help.
+(``vehicle.getLeader``), and in the sublane model only where that leader's upright extent
+(lateral position +- half its width; SUMO ignores the angle) meets the driver's own. A
+controlled car that moved sideways at low speed stands turned (SUMO turns a car by
+``atan(v_lat / v)``), its rear reaching back into the lane beside it: the SUMO driver
+there either has no leader (SUMO keeps the car's back on the lane before the one its
+front is on) or has the car as its leader without upright overlap, and drives into it
+(DEVELOPERS.md, "SUMO drivers who lose a pair car"; :func:`bridge.sim.safety.sumo_blind`).
+The safety layer's rear bound keeps a *moving* car out of such a driver's reach; a
+standing car it cannot help.
 
 This module gives such a driver, for one step, the speed SUMO's own car following
 (``vehicle.getFollowSpeed``, the driver's vType) gives it behind that car, had SUMO named
@@ -26,7 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from bridge.sim.safety import LOOKAHEAD, FrameCar, SumoNumbers, overlaps
+from bridge.sim.safety import FrameCar, SumoNumbers, overlaps, sumo_blind
 
 __all__ = ["ASSIST_SPEED_MODE", "Assist", "SightAssist", "blind_assists"]
 
@@ -63,8 +66,8 @@ def blind_assists(
         nearby: the other cars near them.
 
     A driver is behind a car (front bumper behind its rear) with its footprint in the
-    car's band, not under the bridge's control, and blind: its ``getLeader`` is neither
-    the car nor a car before it. It is assisted when SUMO's car following behind the car
+    car's band, not under the bridge's control, and blind to it
+    (:func:`bridge.sim.safety.sumo_blind`). It is assisted when SUMO's car following behind the car
     (gap and speeds now, the car braking as the layer expects of a controlled car) is
     below the most it could reach in the step. Several cars: the least speed.
     """
@@ -78,8 +81,7 @@ def blind_assists(
             gap = car.rear - f.front
             if gap < 0.0 or sumo.controlled(f.vid):
                 continue
-            lead = conn.vehicle.getLeader(f.vid, LOOKAHEAD)
-            if lead and (lead[0] == car.vid or float(lead[1]) + sumo.min_gap(f.vid) <= gap):
+            if not sumo_blind(conn, sumo, f, car, gap):
                 continue  # SUMO lets it see the car, or a car before it
             net = max(gap - sumo.min_gap(f.vid), 0.0)
             fs = float(conn.vehicle.getFollowSpeed(

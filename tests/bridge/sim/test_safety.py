@@ -347,9 +347,14 @@ def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() ->
     out, overrides = bound_pair(_toy_conn(sumo_driven=("f",)), m, g, stop, [f], **kw)
     assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "rear", "f")]
     assert out.speed1 == pytest.approx(6.6)  # it would catch the car within 3.5 s anyway
-    # the same follower braking for the merger (SUMO's leader): the merger may stop
-    seen = _toy_conn({"f": ("m", 14.1)}, sumo_driven=("f",))
-    out, overrides = bound_pair(seen, m, g, stop, [f], **kw)
+    # SUMO names the merger as its leader, but their upright extents do not meet (SUMO's
+    # sublane car following ignores the merger's angle): blind all the same
+    named = _toy_conn({"f": ("m", 14.1)}, sumo_driven=("f",))
+    out, overrides = bound_pair(named, m, g, stop, [f], **kw)
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "rear", "f")]
+    # a follower behind the merger's upright extent, braking for it: the merger may stop
+    behind = FrameCar("f", s=-47.8, lat=3.0, speed=10.8, length=4.5, width=1.8)
+    out, overrides = bound_pair(named, m, g, stop, [behind], **kw)
     assert overrides == () and out == stop
     # a follower with a leader of its own before the merger brakes for that one
     shielded = _toy_conn({"f": ("x", 5.0)}, sumo_driven=("f",))

@@ -48,7 +48,11 @@ def test_a_driver_sumo_does_not_let_see_a_standing_car_brakes_for_it() -> None:
     near = FrameCar("f", s=-32.5, lat=1.5, speed=3.0, length=4.5, width=1.8)  # 1 m behind
     (a,) = _assists(_toy_conn(), near)
     assert a.speed == pytest.approx(0.0)  # the net gap is gone: stop
-    assert _assists(_toy_conn({"f": ("m", 6.5)}), f) == []  # SUMO names the car
+    behind = FrameCar("f", s=-38.0, lat=3.0, speed=10.8, length=4.5, width=1.8)
+    assert _assists(_toy_conn({"f": ("m", 6.5)}), behind) == []  # SUMO names the car
+    # SUMO names the car, but their upright extents do not meet: its sublane car following
+    # ignores the car's angle, so it does not brake (traced, DEVELOPERS.md)
+    assert _assists(_toy_conn({"f": ("m", 6.5)}), f) != []
     assert _assists(_toy_conn({"f": ("x", 3.0)}), f) == []  # a car before it
     assert _assists(_toy_conn({"f": ("x", 40.0)}), f) != []  # a car beyond it: still blind
     assert _assists(_toy_conn(sumo_driven=()), f) == []  # under the bridge's control
