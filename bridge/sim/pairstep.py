@@ -27,9 +27,10 @@ from bridge.sim.lanes import (
     sumo_lateral_move,
     zone_of,
 )
+from bridge.sim.neighbours import FrameCar, SumoNumbers, band
 from bridge.sim.pairs import MergeFrame, PairSpec
 from bridge.sim.runinfo import CoSimSettings, PairControl
-from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, band, bound_pair, log_fields
+from bridge.sim.safety import PairCommand, bound_pair, log_fields
 from bridge.sim.sight import Assist, blind_assists
 
 __all__ = [

@@ -109,8 +109,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
+
+from bridge.sim.neighbours import (
+    LAT_MARGIN,
+    LOOKAHEAD,
+    FrameCar,
+    SumoNumbers,
+    band,
+    min_future_gap,
+    overlaps,
+    sumo_blind,
+)
 
 __all__ = [
     "BOUNDS",
@@ -128,65 +139,11 @@ __all__ = [
 
 BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end", "partner", "drift")
 """Names of the layer's bounds (:attr:`Override.bound`)."""
-LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clearance)
-LOOKAHEAD = 100.0  # [m] SUMO getLeader look-ahead
-STOP_SPEED = 0.05  # [m/s] a bounded speed below this is a stop (no creeping into minGap)
 REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's worst case
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
-CONTROLLED_SPEED_MODE = 32  # speedMode of a car under the bridge's speed control
 BLIND_HORIZON = 3.0  # [s] how long a car keeps out of reach of a follower blind to it
 _SPEED_BOUNDS = ("follow", "rear", "lane_end", "partner", "drift")  # bounds of a speed
 _EPS = 1e-9
-_HORIZON = 200  # steps of min_future_gap (100 s at 0.5 s: every stop at <= 50 m/s)
-
-
-@dataclass(frozen=True)
-class FrameCar:
-    """A car in the merge frame at the start of a step.
-
-    ``front``, ``rear``, ``lo`` and ``hi`` are the car's footprint in the merge frame (its
-    outline's corners projected); without them the footprint is the upright rectangle of
-    ``length`` x ``width`` behind ``(s, lat)``. A car that SUMO turned while it moved sideways
-    at low speed, or one standing at an angle, covers more of the neighbouring lane than
-    its width says: the footprint keeps it in the bands it really covers.
-    """
-
-    vid: str
-    """SUMO vehicle id."""
-    s: float
-    """Front-bumper position along the carriageway [m]."""
-    lat: float
-    """Lateral offset from the ending-lane centre toward the target lane [m]."""
-    speed: float
-    """Speed [m/s]."""
-    length: float
-    """Length [m]."""
-    width: float
-    """Width [m]."""
-    front: float = math.nan
-    """Largest ``s`` of the footprint [m] (default ``s``)."""
-    rear: float = math.nan
-    """Smallest ``s`` of the footprint [m] (default ``s - length``)."""
-    lo: float = math.nan
-    """Smallest ``lat`` of the footprint [m] (default ``lat - width / 2``)."""
-    hi: float = math.nan
-    """Largest ``lat`` of the footprint [m] (default ``lat + width / 2``)."""
-    controlled: bool = field(default=False, compare=False)
-    """Unused by the layer (it asks SUMO's speed mode); kept for callers' bookkeeping."""
-
-    def __post_init__(self) -> None:
-        for name in ("s", "lat", "speed", "length", "width"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"FrameCar.{name}: expected a finite number ({self.vid})")
-        defaults = {"front": self.s, "rear": self.s - self.length,
-                    "lo": self.lat - self.width / 2, "hi": self.lat + self.width / 2}  # fmt: skip
-        for name, value in defaults.items():
-            if math.isnan(getattr(self, name)):
-                object.__setattr__(self, name, value)
-            elif not math.isfinite(getattr(self, name)):
-                raise ValueError(f"FrameCar.{name}: expected a finite number ({self.vid})")
-        if self.rear > self.front or self.lo > self.hi:
-            raise ValueError(f"FrameCar: footprint with rear > front or lo > hi ({self.vid})")
 
 
 @dataclass(frozen=True)
@@ -222,126 +179,6 @@ class Override:
     amount: float
     """``follow``, ``lane_end``, ``partner``: speed taken off the command [m/s]; ``rear``:
     speed added [m/s]; ``lane_gap``, ``side``: lateral move held [m]."""
-
-
-def min_future_gap(
-    gap: float, v_lead: float, b_lead: float, v_fol: float, b_fol: float, dt: float
-) -> float:
-    """Smallest bumper gap [m] while a leader and its follower both brake to a stop.
-
-    Both cars start from the given speeds [m/s] and brake at ``b_lead`` and ``b_fol``
-    [m/s^2] from the next step on, SUMO's Euler update (``x' = x + v' * dt``). The gap is
-    smallest either at a step where the follower is still faster, or when it stands.
-    """
-    best = g = gap
-    vl, vf = v_lead, v_fol
-    for _ in range(_HORIZON):
-        if vf <= 0.0:
-            break
-        vl = max(vl - b_lead * dt, 0.0)
-        vf = max(vf - b_fol * dt, 0.0)
-        g += (vl - vf) * dt
-        best = min(best, g)
-    return best
-
-
-def overlaps(n: FrameCar, lo: float, hi: float) -> bool:
-    """Whether ``n``'s footprint meets the lateral band ``[lo, hi]`` (with the margin)."""
-    return n.hi > lo - LAT_MARGIN and n.lo < hi + LAT_MARGIN
-
-
-def band(car: FrameCar, lat_to: float) -> tuple[float, float]:
-    """Lateral band [m] a car's footprint sweeps moving from its ``lat`` to ``lat_to``."""
-    d = lat_to - car.lat
-    return car.lo + min(d, 0.0), car.hi + max(d, 0.0)
-
-
-class SumoNumbers:
-    """Cached vType numbers of the cars of one call (one libsumo call each)."""
-
-    def __init__(self, conn: Any, brake: float, dt: float) -> None:
-        self.veh = conn.vehicle
-        self.dt = dt
-        self.brake = brake
-        self._cache: dict[tuple[str, str], Any] = {}
-
-    def _get(self, what: str, vid: str) -> Any:
-        key = (what, vid)
-        if key not in self._cache:
-            self._cache[key] = getattr(self.veh, what)(vid)
-        return self._cache[key]
-
-    def min_gap(self, vid: str) -> float:
-        """Standstill gap ``minGap`` of ``vid`` [m]."""
-        return float(self._get("getMinGap", vid))
-
-    def emergency_decel(self, vid: str) -> float:
-        """``emergencyDecel`` of ``vid`` [m/s^2]."""
-        return float(self._get("getEmergencyDecel", vid))
-
-    def decel(self, vid: str) -> float:
-        """Comfortable braking ``decel`` of ``vid`` [m/s^2]."""
-        return float(self._get("getDecel", vid))
-
-    def accel(self, vid: str) -> float:
-        """Acceleration ``accel`` of ``vid`` [m/s^2]."""
-        return float(self._get("getAccel", vid))
-
-    def controlled(self, vid: str) -> bool:
-        """Whether ``vid`` runs under the bridge's speed control (:data:`CONTROLLED_SPEED_MODE`)."""
-        return int(self._get("getSpeedMode", vid)) == CONTROLLED_SPEED_MODE
-
-    def leader_decel(self, vid: str) -> float:
-        """The braking a follower must expect of ``vid`` [m/s^2]."""
-        d = self.decel(vid)
-        return max(d, self.brake) if self.controlled(vid) else d
-
-    def capacity(self, vid: str) -> float:
-        """The hardest braking of ``vid`` [m/s^2] (``emergencyDecel``, or the game's)."""
-        e = self.emergency_decel(vid)
-        return max(e, self.brake) if self.controlled(vid) else e
-
-    def within_braking(self, vid: str, v: float, v_safe: float) -> float:
-        """``v_safe`` [m/s], never below what ``vid`` at ``v`` can brake to in one step.
-
-        The car brakes at most at the larger of the game's hardest braking and its
-        ``emergencyDecel``; a speed below ``STOP_SPEED`` is a stop.
-        """
-        fs = max(v_safe, v - max(self.brake, self.emergency_decel(vid)) * self.dt)
-        return fs if fs >= STOP_SPEED else 0.0
-
-    def next_speed(self, vid: str, v: float) -> float:
-        """Speed [m/s] of a car after this step if it does not react (at most ``accel``)."""
-        return v if self.controlled(vid) else v + self.accel(vid) * self.dt
-
-    def follow_speed(
-        self, vid: str, v: float, v_cmd: float, gap: float, leader: str, v_leader: float,
-        b_leader: float | None = None,
-    ) -> float:
-        """Safe speed of ``vid`` behind ``leader`` at bumper gap ``gap`` (see module doc).
-
-        ``b_leader`` [m/s^2]: the braking expected of the leader (default
-        :meth:`leader_decel`).
-        """
-        if gap <= 0.0:
-            return 0.0
-        net = gap - self.min_gap(vid)
-        b = self.leader_decel(leader) if b_leader is None else b_leader
-        fs = self.krauss(vid, v, v_cmd, net, v_leader, b, leader)
-        fs = min(fs, gap / self.dt)
-        return fs if fs >= STOP_SPEED else 0.0
-
-    def krauss(self, vid: str, v: float, v_cmd: float, net: float, v_leader: float,
-               b_leader: float, leader: str = "") -> float:  # fmt: skip
-        """SUMO's ``getFollowSpeed`` [m/s] at net gap ``net`` [m] (``leader`` ``""``: none).
-
-        ``getFollowSpeed`` also caps its answer at ``v + accel * dt``; when that cap binds
-        the speed is asked again with the commanded speed as the current one (module doc).
-        """
-        fs = float(self.veh.getFollowSpeed(vid, v, net, v_leader, b_leader, leader))
-        if fs >= v + self.accel(vid) * self.dt - 1e-6 and v_cmd > fs:
-            fs = float(self.veh.getFollowSpeed(vid, v_cmd, net, v_leader, b_leader, leader))
-        return fs
 
 
 def _lane_gap_conflict(
@@ -430,24 +267,6 @@ def _speed_bound(
     if who:  # never brake harder than the car can: the game's hardest braking
         best = sumo.within_braking(car.vid, car.speed, best)
     return best, who
-
-
-def sumo_blind(conn: Any, sumo: SumoNumbers, f: FrameCar, car: FrameCar, gap: float) -> bool:
-    """Whether SUMO's driver ``f``, ``gap`` [m] behind ``car``'s rear, will not brake for it.
-
-    SUMO's car following brakes for the leader its lane bookkeeping names
-    (``vehicle.getLeader``), and in the sublane model only where that leader's *upright*
-    extent (its lateral position +- half its width; SUMO ignores the car's angle) meets
-    the driver's own. A car turned while it moved sideways at low speed reaches into lanes
-    where it is neither (DEVELOPERS.md): ``f`` is blind to it when its leader is neither
-    the car nor a car before it, or is the car without upright overlap.
-    """
-    lead = conn.vehicle.getLeader(f.vid, LOOKAHEAD)
-    if not lead:
-        return True
-    if lead[0] == car.vid:
-        return abs(f.lat - car.lat) >= (f.width + car.width) / 2
-    return float(lead[1]) + sumo.min_gap(f.vid) > gap
 
 
 def _rear_bound(

@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.safety import FrameCar, SumoNumbers, band
+from bridge.sim.neighbours import FrameCar, SumoNumbers, band
 from bridge.sim.sight import ASSIST_SPEED_MODE, SightAssist, blind_assists
 
 DT = 0.5  # [s]
