@@ -327,14 +327,24 @@ def _rear_bound(
         if not safe(hi_v):
             need = hi_v
         else:
-            a, b = v_cmd, hi_v
-            for _ in range(40):
-                mid = 0.5 * (a + b)
-                a, b = (a, mid) if safe(mid) else (mid, b)
-            need = b
+            need = _edge(safe, v_cmd, hi_v)
         if need > floor:
             floor, who = need, f.vid
     return floor, who
+
+
+def _edge(ok: Callable[[float], bool], bad: float, good: float) -> float:
+    """The speed nearest ``bad`` at which ``ok`` holds (40 halvings of ``[bad, good]``).
+
+    ``ok`` is monotone between ``bad`` (where it fails) and ``good`` (where it holds).
+    """
+    for _ in range(40):
+        mid = 0.5 * (bad + good)
+        if ok(mid):
+            good = mid
+        else:
+            bad = mid
+    return good
 
 
 def bound_pair(
@@ -496,11 +506,7 @@ def _drift_speed(
         if not clear(v_lo):
             need = v_lo
         else:
-            a, b = v_lo, v_cmd
-            for _ in range(40):
-                mid = 0.5 * (a + b)
-                a, b = (mid, b) if clear(mid) else (a, mid)
-            need = a
+            need = _edge(clear, v_cmd, v_lo)
         if need < best:
             best, who = need, n.vid
     return best, who
