@@ -27,6 +27,7 @@ __all__ = [
     "JUMP_MIN",
     "frame_sl",
     "lane_crossing",
+    "ending_lane",
     "lane_drift",
     "lane_hold",
     "reachable_lat",
@@ -46,6 +47,22 @@ def frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[flo
 HOLD_MARGIN = 0.05  # [m] a held merger's centre stays this far inside its lane
 
 
+def ending_lane(conn: SumoConnection, frame: MergeFrame, lane: str) -> str | None:
+    """The ending lane a car on ``lane`` is on or leads to (``None``: no ending lane).
+
+    ``lane`` itself when it is one of the zone's ending lanes; for an internal junction lane
+    (``:...``), the ending lane it links to.
+    """
+    chain = list(getattr(zone_of(frame), "ending_lanes", ()))
+    if lane in chain:
+        return lane
+    if lane.startswith(":"):
+        for link in conn.lane.getLinks(lane):
+            if link[0] in chain:
+                return str(link[0])
+    return None
+
+
 def lane_hold(conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat: float) -> float:
     """Largest merge-frame lat [m] at which a merger on an ending lane stays on its lane.
 
@@ -53,16 +70,22 @@ def lane_hold(conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat:
     there by the lane widths; where those do not match the drawn lanes (a taper) the car
     jumps sideways. The limit is the car's centre ``HOLD_MARGIN`` inside the narrower of its
     lane and the next ending lane (the one it is about to enter), measured from SUMO's own
-    lateral position; ``inf`` when the car is on no ending lane (it has changed lanes, or
-    is inside a junction).
+    lateral position; ``inf`` when the car is on no ending lane (it has changed lanes). A
+    car inside the junction between two ending lanes is held on the lane it leads to
+    (:func:`ending_lane`): there SUMO carries its offset onto the next lane, and on the
+    shipped taper, 2.36 m wide, an offset beyond 1.18 m puts it onto the target lane
+    (DEVELOPERS.md).
     """
     zone = zone_of(frame)
     chain = list(getattr(zone, "ending_lanes", ()))
-    if lane not in chain:
+    ending = ending_lane(conn, frame, lane)
+    if ending is None:
         return math.inf
-    widths = [float(conn.lane.getWidth(lane))]
-    if chain.index(lane) + 1 < len(chain):
-        nxt = chain[chain.index(lane) + 1]
+    widths = [float(conn.lane.getWidth(lane))]  # the junction lane's own, inside a junction
+    if ending != lane:
+        widths.append(float(conn.lane.getWidth(ending)))
+    if chain.index(ending) + 1 < len(chain):
+        nxt = chain[chain.index(ending) + 1]
         widths += [g.width for g in getattr(zone, "lanes", ()) if g.id == nxt]
     pos_lat = getattr(zone, "side", 1) * conn.vehicle.getLateralLanePosition(vid)
     return lat + min(widths) / 2 - HOLD_MARGIN - pos_lat

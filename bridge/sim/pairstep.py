@@ -19,6 +19,7 @@ from bridge.sim.collision import Outline, colliding_pairs, time_to_collision
 from bridge.sim.connection import SumoConnection
 from bridge.sim.controller import Controller, Observation
 from bridge.sim.lanes import (
+    ending_lane,
     frame_sl,
     lane_crossing,
     lane_drift,
@@ -286,6 +287,7 @@ def control_pair(
         applied = PairCommand(cmd.v1, cmd.v2, reachable_lat(cmd.lat1, edge, jump, cross=cross),
                               keep)  # fmt: skip
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
+            ending = ending_lane(conn, frame, lane1)
             applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1))
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
                     *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
@@ -293,7 +295,7 @@ def control_pair(
             applied, overrides = bound_pair(
                 conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step,
                 target_lat=cfg.lane_width, brake=-min(cfg.accelerations),
-                drift=lambda s_next: lane_drift(frame, lane1, s1, s_next),
+                drift=lambda s_next: lane_drift(frame, ending or lane1, s1, s_next),
             )  # fmt: skip
             if assists is not None:  # bridge.sim.sight: SUMO drivers who lost a pair car
                 numbers = SumoNumbers(conn, -min(cfg.accelerations), cfg.step)

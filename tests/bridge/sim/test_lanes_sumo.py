@@ -76,3 +76,55 @@ def test_near_the_taper_end_sumo_puts_a_merger_short_and_the_command_makes_up_fo
         lambda lat, edge, jump: sumo_lateral_move(reachable_lat(target, edge, jump), lat,
                                                   edge, jump), depart=15.0)  # fmt: skip
     assert landed - drift == pytest.approx(target, abs=0.05)
+
+
+def _merger_in_the_taper_junction(conn: Any, zone_side: int) -> None:
+    """A merger under the bridge's control, 1.1 m from its lane's centre toward the target
+    lane, put by one step at 2 m/s 0.1 m into the 0.27 m junction lane before the taper."""
+    v = conn.vehicle
+    up = "e30021_30022_30039"
+    conn.route.add("into_taper", [up, "e30028_30023_30029", "e30037_30042", "e30018_30019"])
+    length = conn.lane.getLength(f"{up}_0")
+    v.add("m", "into_taper", departLane="0", departPos=f"{length - 1.9:g}", departSpeed="2")
+    conn.step()
+    v.setSpeedMode("m", 32)
+    v.setLaneChangeMode("m", 0)
+    v.setMaxSpeedLat("m", 5.0)
+    v.setParameter("m", "laneChangeModel.lcAccelLat", "50")
+    v.setParameter("m", "laneChangeModel.lcMaxSpeedLatStanding", "5")
+    v.setSpeed("m", 2.0)
+    v.changeSublane("m", zone_side * 1.1)
+    conn.step()
+    assert v.getLaneID("m") == f"{up}_0" and abs(v.getLateralLanePosition("m") - 1.1) < 1e-6
+    conn.step()
+    assert v.getLaneID("m").startswith(":"), v.getLaneID("m")
+
+
+@pytest.mark.parametrize("past", [False, True])
+def test_a_merger_inside_the_taper_junction_is_held_on_the_lane_it_leads_to(past: bool) -> None:
+    """Against SUMO: inside the junction SUMO carries the merger's offset onto the 2.36 m
+    taper lane; ``lane_hold`` keeps it there (it used to be ``inf`` inside a junction, and a
+    held step put the merger onto the target lane). 0.3 m past the hold it is put there."""
+    import sumo_scenarios
+    from bridge.sim.connection import open_sumo
+    from bridge.sim.frame import fast_frame
+    from bridge.sim.jobs import scenario_sumo_args
+    from bridge.sim.lanes import ending_lane, frame_sl, lane_hold
+
+    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
+    frame = fast_frame(zone)
+    with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
+        _merger_in_the_taper_junction(conn, zone.side)
+        v = conn.vehicle
+        lane = v.getLaneID("m")
+        assert ending_lane(conn, frame, lane) == "e30028_30023_30029_0"
+        ((_, lat),) = frame_sl(frame, [v.getPosition("m")])
+        hold = lane_hold(conn, frame, "m", lane, lat)
+        assert hold < lat + 1.18  # finite, and within the taper lane's half width
+        v.changeSublane("m", zone.side * (hold - lat + (0.3 if past else 0.0)))
+        for _ in range(3):
+            conn.step()
+            if not v.getLaneID("m").startswith(":"):
+                break
+        landed = v.getLaneID("m")
+    assert landed == ("e30028_30023_30029_1" if past else "e30028_30023_30029_0")
