@@ -6,6 +6,8 @@ from typing import Any
 
 import pytest
 
+from bridge.sim.pairstep import Car, take_control
+
 CELL = 4.0 / 3.0  # [m] one lateral cell of the merge grid
 
 
@@ -25,11 +27,7 @@ def _one_step(request: Any, depart: float = 1.0) -> tuple[float, float, float]:
         conn.route.add("taper", ["e30028_30023_30029", "e30037_30042", "e30018_30019"])
         v.add("m", "taper", departLane="0", departPos=f"{depart:g}", departSpeed="6")
         conn.step()
-        v.setSpeedMode("m", 32)
-        v.setLaneChangeMode("m", 0)
-        v.setMaxSpeedLat("m", 5.0)
-        v.setParameter("m", "laneChangeModel.lcAccelLat", "50")
-        v.setParameter("m", "laneChangeModel.lcMaxSpeedLatStanding", "5")
+        take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
         ((s, lat),) = frame_sl(frame, [v.getPosition("m")])
         assert v.getLaneID("m") == "e30028_30023_30029_0"
         edge, jump = lane_crossing(conn, frame, "m", "e30028_30023_30029_0", lat, s + 3.0)
@@ -87,11 +85,7 @@ def _merger_in_the_taper_junction(conn: Any, zone_side: int) -> None:
     length = conn.lane.getLength(f"{up}_0")
     v.add("m", "into_taper", departLane="0", departPos=f"{length - 1.9:g}", departSpeed="2")
     conn.step()
-    v.setSpeedMode("m", 32)
-    v.setLaneChangeMode("m", 0)
-    v.setMaxSpeedLat("m", 5.0)
-    v.setParameter("m", "laneChangeModel.lcAccelLat", "50")
-    v.setParameter("m", "laneChangeModel.lcMaxSpeedLatStanding", "5")
+    take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
     v.setSpeed("m", 2.0)
     v.changeSublane("m", zone_side * 1.1)
     conn.step()
