@@ -292,13 +292,14 @@ def control_pair(
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
                     *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
             fc = frame_cars(frame, cars, outlines)
+            numbers = SumoNumbers(conn, -min(cfg.accelerations), cfg.step)
             applied, overrides = bound_pair(
                 conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step,
                 target_lat=cfg.lane_width, brake=-min(cfg.accelerations),
                 drift=lambda s_next: lane_drift(frame, ending or lane1, s1, s_next),
+                numbers=numbers,
             )  # fmt: skip
             if assists is not None:  # bridge.sim.sight: SUMO drivers who lost a pair car
-                numbers = SumoNumbers(conn, -min(cfg.accelerations), cfg.step)
                 bands = [(fc[0], *band(fc[0], applied.lat1)), (fc[1], *band(fc[1], fc[1].lat))]
                 mine = blind_assists(conn, numbers, bands, fc[2:])
                 assists.extend(mine)

@@ -358,6 +358,7 @@ def bound_pair(
     target_lat: float,
     brake: float = 0.0,
     drift: Callable[[float], float] | None = None,
+    numbers: SumoNumbers | None = None,
 ) -> tuple[PairCommand, tuple[Override, ...]]:
     """Bound a pair's intended commands (rules in the module doc).
 
@@ -377,12 +378,14 @@ def bound_pair(
             the target lane when its front moves on to ``s_next`` (SUMO keeps a car's
             offset from its lane's centre; :func:`bridge.sim.lanes.lane_drift`); ``None``:
             not known (no drift bound).
+        numbers: the step's cached vType numbers (made with ``brake`` and ``dt``; default:
+            new ones), to share with the sight assist.
 
     Returns:
         ``(command, overrides)``: the command to apply (``intended`` itself when nothing
         changed) and the overrides, merger first.
     """
-    sumo = SumoNumbers(conn, brake, dt)
+    sumo = numbers if numbers is not None else SumoNumbers(conn, brake, dt)
     out: list[Override] = []
     cmd = intended
     others = [n for n in nearby if n.vid not in (merger.vid, target.vid)]
