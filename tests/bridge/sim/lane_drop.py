@@ -18,6 +18,7 @@ X_END = -4.0  # [m] end of the ending lane up_0
 Y_ENDING = -5.25  # [m] centre of the ending lane
 Y_TARGET = -1.75  # [m] centre of the target lane
 LANE_WIDTH = 3.5  # [m]
+CAR_LENGTH = 4.5  # [m] length of every vType of the fixture's routes
 
 NODES = """<nodes>
   <node id="A" x="-300" y="0"/>
@@ -35,10 +36,10 @@ CONNECTIONS = """<connections>
 </connections>
 """
 ROUTES = """<routes>
-  <vType id="car" length="4.5" width="1.8" maxSpeed="15" lcAccelLat="2" maxSpeedLat="1"/>
-  <vType id="late" length="4.5" width="1.8" maxSpeed="15" lcAccelLat="2" maxSpeedLat="1"
+  <vType id="car" length="{length}" width="1.8" maxSpeed="15" lcAccelLat="2" maxSpeedLat="1"/>
+  <vType id="late" length="{length}" width="1.8" maxSpeed="15" lcAccelLat="2" maxSpeedLat="1"
          lcStrategic="0.02" lcSpeedGain="0" lcCooperative="0.5"/>
-  <vType id="qlk" length="4.5" width="1.8" maxSpeed="15" lcAccelLat="50" maxSpeedLat="5"/>
+  <vType id="qlk" length="{length}" width="1.8" maxSpeed="15" lcAccelLat="50" maxSpeedLat="5"/>
   <route id="main" edges="up down"/>
   {flows}
 </routes>
@@ -110,10 +111,11 @@ def build_lane_drop(directory: Path) -> LaneDrop:
         check=True, capture_output=True,
     )
     routes = directory / "traffic.rou.xml"
-    routes.write_text(ROUTES.format(flows=FLOW.format(end=3600, p=0.15)))
+    routes.write_text(ROUTES.format(length=CAR_LENGTH, flows=FLOW.format(end=3600, p=0.15)))
     empty = directory / "empty.rou.xml"
-    empty.write_text(ROUTES.format(flows=""))
+    empty.write_text(ROUTES.format(length=CAR_LENGTH, flows=""))
     both = directory / "both.rou.xml"
     both.write_text(ROUTES.format(
+        length=CAR_LENGTH,
         flows=FLOW.format(end=3600, p=0.2) + "\n  " + FLOW_ENDING.format(end=3600, p=0.1)))
     return LaneDrop(net, routes, empty, both)

@@ -20,7 +20,7 @@ from bridge.sim.jobs import simulate
 from bridge.sim.logs import RUN_FILES
 from bridge.sim.pairs import pair_spec
 from qlk.demonstration import sample_demonstration
-from tests.bridge.sim.lane_drop import LaneDrop
+from tests.bridge.sim.lane_drop import CAR_LENGTH, LaneDrop
 
 
 def start_state(merge: Any, s1: float, s2: float, v1: float, v2: float) -> int:
@@ -244,7 +244,9 @@ def _conflicts_at_insertion(result: Any, merge: Any) -> int:
                 if abs(nb["lat"] - car["lat"]) >= cfg.car_width + 0.3:
                     continue
                 behind = nb["s"] < car["s"]
-                gap = car["s"] - cfg.car_length - nb["s"] if behind else nb["s"] - 5.0 - car["s"]
+                front, rear = (car, nb) if behind else (nb, car)
+                length = cfg.car_length if behind else CAR_LENGTH  # the front car's
+                gap = front["s"] - length - rear["s"]
                 v_rear = nb["speed"] if behind else car["speed"]
                 n += gap < 2.5 + 1.0 * v_rear - 1e-6
     return n
