@@ -65,6 +65,7 @@ from bridge.sim.pairstep import (
     save_control,
     summary,
     take_control,
+    touching,
 )
 from bridge.sim.runinfo import (
     MODES,
@@ -336,6 +337,11 @@ class CoSimEngine:
                 merger_range=self.m_range, target_range=self.t_range,
                 max_gap=settings.live_max_gap, box=self.box,
             )  # fmt: skip
+        if found:  # a car already touching another car is not taken over (yet)
+            if positions is None:
+                present = set(conn.vehicle.getIDList())
+                positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
+            found = [pair for pair in found if not touching(conn, pair, positions)]
         for mid, tid in found[: settings.live_max_pairs - self.n_live]:
             pid = f"{self.pid_prefix}live{self.n_live:05d}"
             self.n_live += 1

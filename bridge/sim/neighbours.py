@@ -10,7 +10,7 @@ sight assist (:mod:`bridge.sim.sight`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 __all__ = [
@@ -24,6 +24,7 @@ __all__ = [
     "min_future_gap",
     "overlaps",
     "sumo_blind",
+    "swept",
 ]
 
 LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clearance)
@@ -110,7 +111,21 @@ def overlaps(n: FrameCar, lo: float, hi: float) -> bool:
 
 def band(car: FrameCar, lat_to: float) -> tuple[float, float]:
     """Lateral band [m] a car's footprint sweeps moving from its ``lat`` to ``lat_to``."""
-    d = lat_to - car.lat
+    return _widened(car, lat_to - car.lat)
+
+
+def swept(car: FrameCar, move: float) -> FrameCar:
+    """``car`` with its footprint covering a lateral move of ``move`` [m] (frame ``lat``).
+
+    A SUMO car changing lanes moves ``getLateralSpeed * dt`` sideways in the coming step,
+    and SUMO turns it while it does: judged at its footprint at the start of the step, a
+    car in the lane beyond reaches a pair car the layer had found clear (DEVELOPERS.md).
+    """
+    lo, hi = _widened(car, move)
+    return replace(car, lo=lo, hi=hi)
+
+
+def _widened(car: FrameCar, d: float) -> tuple[float, float]:
     return car.lo + min(d, 0.0), car.hi + max(d, 0.0)
 
 

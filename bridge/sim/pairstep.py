@@ -28,7 +28,7 @@ from bridge.sim.lanes import (
     sumo_lateral_move,
     zone_of,
 )
-from bridge.sim.neighbours import FrameCar, SumoNumbers, band
+from bridge.sim.neighbours import FrameCar, SumoNumbers, band, swept
 from bridge.sim.pairs import MergeFrame, PairSpec
 from bridge.sim.runinfo import CoSimSettings, PairControl
 from bridge.sim.safety import PairCommand, bound_pair, log_fields
@@ -49,6 +49,7 @@ __all__ = [
     "save_control",
     "summary",
     "take_control",
+    "touching",
 ]
 
 DEFAULT_SPEED_MODE = 31
@@ -100,6 +101,31 @@ def read_car(conn: SumoConnection, vid: str) -> tuple[float, float, float, float
     v = conn.vehicle
     x, y = v.getPosition(vid)
     return (x, y, v.getSpeed(vid), v.getAcceleration(vid), v.getAngle(vid), v.getLaneID(vid))
+
+
+def touching(
+    conn: SumoConnection, vids: tuple[str, ...], positions: dict[str, tuple[float, float]]
+) -> bool:
+    """Whether a car of ``vids`` overlaps another car now (the collision flags' outlines).
+
+    ``positions``: ``(x, y)`` of every car present. A pair whose car already touches
+    another car (SUMO's drivers turn slow lane changers by up to 90 degrees) is not taken
+    over: the contact is not the learned drivers' (DEVELOPERS.md).
+    """
+    veh = conn.vehicle
+    reach = 20.0  # [m] two cars' lengths: nothing farther can touch
+    near = [
+        vid for vid in sorted(positions)
+        if any(math.dist(positions[vid], positions[c]) <= reach for c in vids)
+    ]  # fmt: skip
+    outlines = {vid: sumo_outline(conn, vid, *positions[vid], veh.getAngle(vid)) for vid in near}
+    return any(a in vids or b in vids for a, b in colliding_pairs(outlines))
+
+
+def sumo_outline(conn: SumoConnection, vid: str, x: float, y: float, angle: float) -> Outline:
+    """The outline of SUMO car ``vid`` at front bumper ``(x, y)`` and SUMO ``angle`` [deg]."""
+    veh = conn.vehicle
+    return Outline(x, y, heading_from_sumo_angle(angle), veh.getLength(vid), veh.getWidth(vid))
 
 
 def take_control(conn: SumoConnection, car: Car) -> None:
@@ -237,9 +263,7 @@ def control_pair(
     nb_rows = []
     veh = conn.vehicle
     for vid, (nx, ny, nv, na, nang, nlane), (ns, nlat) in zip(neighbours, nb, sl[2:]):
-        outlines[vid] = Outline(
-            nx, ny, heading_from_sumo_angle(nang), veh.getLength(vid), veh.getWidth(vid)
-        )
+        outlines[vid] = sumo_outline(conn, vid, nx, ny, nang)
         nb_rows.append((vid, nx, ny, ns, nlat, nv, na, nlane))
     hits = [p for p in colliding_pairs(outlines) if m.vid in p or g.vid in p]
     hit_ids = {vid for p in hits for vid in p}
@@ -286,12 +310,14 @@ def control_pair(
         cross = cmd.lat1 > keep + 1e-9  # the game moves it a cell toward the target lane
         applied = PairCommand(cmd.v1, cmd.v2, reachable_lat(cmd.lat1, edge, jump, cross=cross),
                               keep)  # fmt: skip
+        side = getattr(zone_of(frame), "side", 1)  # +lat is SUMO's left unless -1
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
             ending = ending_lane(conn, frame, lane1)
             applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1))
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
                     *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
             fc = frame_cars(frame, cars, outlines)
+            fc[2:] = [swept(c, side * veh.getLateralSpeed(c.vid) * cfg.step) for c in fc[2:]]
             numbers = SumoNumbers(conn, -min(cfg.accelerations), cfg.step)
             applied, overrides = bound_pair(
                 conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step,
@@ -312,7 +338,7 @@ def control_pair(
         # The target car's lateral position is SUMO's (holding it on its lane centre by
         # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
         move = sumo_lateral_move(applied.lat1, lat1, edge, jump)
-        veh.changeSublane(m.vid, getattr(zone_of(frame), "side", 1) * move)
+        veh.changeSublane(m.vid, side * move)
         ap.expected = cmd.next_state
 
     post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank_levels

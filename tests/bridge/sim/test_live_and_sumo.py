@@ -189,3 +189,36 @@ def test_a_released_merger_is_not_held_by_the_bridges_last_lateral_request(
             assert lanes[-1] in ("down_0", "gone")
         else:
             assert lanes[-1] == "up_0" and v.getSpeed("m") == 0.0  # stuck at the lane end
+
+
+def test_a_pair_whose_car_touches_another_car_is_taken_over_only_once_apart(
+    lane_drop: LaneDrop, zone: Any, merge: Any
+) -> None:
+    """A contact that began under SUMO's drivers is not handed to the learned drivers."""
+    import numpy as np
+
+    from bridge.sim.controller import ConstantController
+    from bridge.sim.cosim import CoSimEngine
+    from bridge.sim.pairstep import touching
+    from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        return PairControl(ConstantController(4), ConstantController(2))
+
+    with open_sumo(lane_drop.args(traffic=False)) as conn:
+        cars = {"m": (X_END - 15.0, Y_ENDING), "t": (X_END - 14.0, Y_TARGET),
+                "x": (X_END - 16.0, Y_TARGET)}  # x's front 2 m behind t's: 2.5 m overlap
+        for vid, (x, y) in cars.items():
+            insert_car(conn, vid, CarState(x, y, 0.0), type_id="car", exact=True)
+        positions = {vid: conn.vehicle.getPosition(vid) for vid in cars}
+        assert touching(conn, ("m", "t"), positions)
+        assert not touching(conn, ("m",), positions)  # the contact is t's and x's only
+        settings = CoSimSettings(mode="live", end_time=60.0, run_id="touch")
+        engine = CoSimEngine(conn, zone, merge, factory=factory, settings=settings,
+                             rng=np.random.default_rng(0))  # fmt: skip
+        engine.step(conn.time())
+        assert engine.active == {}  # neither (m, t) nor (m, x)
+        conn.vehicle.remove("x")
+        conn.step()
+        engine.step(conn.time())
+        assert [(a.merger.vid, a.target.vid) for a in engine.active.values()] == [("m", "t")]

@@ -412,3 +412,30 @@ def test_a_merger_keeping_its_lane_is_not_carried_into_a_car_beside_by_the_taper
     # a car far ahead of the merger leaves it room: no bound
     ahead = FrameCar("n", s=40.0, lat=4.0, speed=8.0, length=4.5, width=1.8)
     assert bound_pair(conn, m, g, keep, [ahead], drift=taper, **kw) == (keep, ())
+
+
+def test_a_car_changing_lanes_toward_the_pair_is_judged_where_its_move_takes_it() -> None:
+    """A SUMO car in the lane beyond the target lane, 8 m ahead of the target car, moves
+    toward it at 1.5 m/s: at the start of the step its footprint is clear of the target
+    car's band, swept over the step (``neighbours.swept``) it is not, and the target car
+    brakes for it as for a leader."""
+    from bridge.sim.neighbours import swept
+    from bridge.sim.safety import LAT_MARGIN, FrameCar, PairCommand, bound_pair
+
+    m = FrameCar("m", s=-40.0, lat=0.0, speed=8.0, length=4.5, width=1.8)  # far behind
+    g = FrameCar("g", s=-10.0, lat=3.5, speed=8.0, length=4.5, width=1.8)
+    beyond = FrameCar("n", s=2.5, lat=6.2, speed=2.0, length=4.5, width=1.8)
+    assert beyond.lo > g.hi + LAT_MARGIN  # clear at the start of the step
+    moving = swept(beyond, -1.5 * 0.5)
+    assert (moving.lo, moving.hi) == (beyond.lo - 0.75, beyond.hi)  # only toward the pair
+    assert (moving.s, moving.lat, moving.front, moving.rear) == (
+        beyond.s, beyond.lat, beyond.front, beyond.rear)  # fmt: skip
+    assert swept(beyond, 0.6).hi == pytest.approx(beyond.hi + 0.6)  # the other way
+    cmd = PairCommand(8.0, 8.0, 0.0, 0.0)
+    kw: dict[str, Any] = dict(dt=0.5, target_lat=3.5, brake=12.0)
+    conn = _toy_conn(sumo_driven=("n",))
+    assert bound_pair(conn, m, g, cmd, [beyond], **kw) == (cmd, ())
+    out, overrides = bound_pair(conn, m, g, cmd, [moving], **kw)
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("target", "follow", "n")]
+    assert out.speed2 < cmd.speed2 and out.speed1 == cmd.speed1
+
