@@ -22,6 +22,10 @@ batch runner (:mod:`bridge.pipeline.batch`; finished runs are kept when rerun).
   output with exit times), per hour of simulated time;
 * ``emergency_braking``: SUMO's own count of emergency braking events (statistic output).
 
+``OUTPUT/summary.csv`` has one row per algorithm (:mod:`bridge.pipeline.live_summary`):
+the sums, the pair-collision rate with its 95% interval, and the one-sided exact test of
+that rate against the ``sumo`` baseline's.
+
 TOML keys of ``[experiment.live]`` (all optional): ``models``, ``algorithms``, ``seeds``,
 ``duration`` [s], ``scenario``, ``safety`` (``on``/``off``), ``action``, ``levels``,
 ``workers``; ``[experiment]`` gives ``name`` and ``output``.
@@ -41,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
+from bridge.pipeline.live_summary import format_summary, summarise_live
 from bridge.sim.controller import LEVEL_MODES
 from qlk.atomic import write_atomic
 
@@ -228,7 +233,7 @@ def live_row(
 def run_live(
     path: str | Path, *, out: str | None = None, progress: bool = True, force: bool = False
 ) -> Path:
-    """Run a live experiment TOML; return the output folder (``live.csv`` in it).
+    """Run a live experiment TOML; return the output folder (``live.csv``, ``summary.csv``).
 
     Finished runs whose spec is unchanged are kept (a rerun retries only missing or failed
     ones); ``force`` reruns every run (``qlk-sumo run --force``: after a change of the code).
@@ -272,4 +277,5 @@ def run_live(
     w.writeheader()
     w.writerows(rows)
     write_atomic(output / "live.csv", buf.getvalue())
+    write_atomic(output / "summary.csv", format_summary(summarise_live(rows)))
     return output

@@ -75,6 +75,10 @@ def test_a_short_live_run_of_the_sumo_baseline(tmp_path: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert [r["algorithm"] for r in rows] == ["sumo"]
     assert float(rows[0]["throughput"]) > 0 and float(rows[0]["override_share"]) == 0.0
+    with (out / "summary.csv").open() as fh:
+        (summary,) = list(csv.DictReader(fh))
+    assert summary["algorithm"] == "sumo" and summary["runs"] == "1"
+    assert summary["interactions"] == rows[0]["interactions"] and summary["pair_excess_p"] == ""
     (run,) = (out / "runs").iterdir()
     marker = run / "interactions.csv"
     marker.write_text("stale\n")  # a finished run is kept ...

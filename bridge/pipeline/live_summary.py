@@ -1,0 +1,120 @@
+"""Per-driver summary of a live experiment: issue 13's two targets, as figures and a test.
+
+:func:`summarise_live` folds the rows of one or more ``live.csv`` tables (one row per
+algorithm and seed, :data:`bridge.pipeline.live.LIVE_COLUMNS`) into one row per algorithm
+(:data:`SUMMARY_COLUMNS`), in the order the algorithms first appear:
+
+* ``runs``, ``interactions``, ``pair_collisions``, ``background_collisions``: sums;
+* ``runs_with_background_collision``: runs with at least one;
+* ``pair_collision_rate``: pair collisions per interaction, with its exact (Clopper-Pearson)
+  95% interval ``pair_rate_low`` .. ``pair_rate_high``;
+* ``pair_excess_p``: the one-sided Fisher exact p-value of "this driver's pairs collide more
+  often per interaction than the ``sumo`` baseline's" (empty for ``sumo`` itself and when
+  the tables hold no ``sumo`` rows). Small: more often than SUMO's own drivers; large: the
+  data do not tell them apart. It treats interactions as independent trials, which pairs
+  of one run are not quite (they share the traffic).
+
+``python examples/live_summary.py LIVE_CSV...`` prints it for tables of several
+experiments (e.g. three 20-seed copies of ``experiments/live.toml``);
+:func:`bridge.pipeline.live.run_live` writes it as ``OUTPUT/summary.csv``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from scipy import stats
+
+__all__ = ["SUMMARY_COLUMNS", "format_summary", "summarise_live"]
+
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "algorithm", "runs", "interactions", "pair_collisions", "pair_collision_rate",
+    "pair_rate_low", "pair_rate_high", "pair_excess_p", "background_collisions",
+    "runs_with_background_collision",
+)  # fmt: skip
+CONFIDENCE = 0.95
+"""Level of the pair-collision rate's interval."""
+BASELINE = "sumo"
+"""The algorithm whose pairs are SUMO's own drivers."""
+
+
+def _int(row: Mapping[str, Any], key: str, where: str) -> int:
+    try:
+        value = int(row[key])
+    except KeyError:
+        raise ValueError(f"{where}: no column {key!r}") from None
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: {key}: expected a count, got {row[key]!r}") from None
+    if value < 0:
+        raise ValueError(f"{where}: {key}: expected a count >= 0, got {value}")
+    return value
+
+
+def summarise_live(
+    rows: Iterable[Mapping[str, Any]], *, source: str = ""
+) -> list[dict[str, Any]]:
+    """One summary row per algorithm of ``live.csv`` rows (module doc).
+
+    Args:
+        rows: the tables' rows (``csv.DictReader``).
+        source: the file the rows are from, for errors (then they name its line: the
+            header is line 1).
+
+    Raises:
+        ValueError: a row without an algorithm or with a bad count (the row is named), or
+            more pair collisions than interactions.
+    """
+    sums: dict[str, dict[str, int]] = {}
+    for n, row in enumerate(rows, start=1):
+        where = f"{source}: line {n + 1}" if source else f"row {n}"
+        alg = str(row.get("algorithm") or "")
+        if not alg:
+            raise ValueError(f"{where}: no algorithm")
+        s = sums.setdefault(alg, {"runs": 0, "interactions": 0, "pair_collisions": 0,
+                                  "background_collisions": 0,
+                                  "runs_with_background_collision": 0})  # fmt: skip
+        inter = _int(row, "interactions", where)
+        pair = _int(row, "pair_collisions", where)
+        bg = _int(row, "background_collisions", where)
+        if pair > inter:
+            raise ValueError(f"{where}: pair_collisions {pair} > interactions {inter}")
+        s["runs"] += 1
+        s["interactions"] += inter
+        s["pair_collisions"] += pair
+        s["background_collisions"] += bg
+        s["runs_with_background_collision"] += bg > 0
+    base = sums.get(BASELINE)
+    out = []
+    for alg, s in sums.items():
+        n, k = s["interactions"], s["pair_collisions"]
+        if n:
+            ci = stats.binomtest(k, n).proportion_ci(confidence_level=CONFIDENCE,
+                                                     method="exact")  # fmt: skip
+            rate, low, high = k / n, float(ci.low), float(ci.high)
+        else:
+            rate = low = high = float("nan")
+        p: float | str = ""
+        if base is not None and alg != BASELINE and n and base["interactions"]:
+            bk, bn = base["pair_collisions"], base["interactions"]
+            table = [[k, n - k], [bk, bn - bk]]
+            p = float(stats.fisher_exact(table, alternative="greater").pvalue)
+        row_out: dict[str, Any] = {"algorithm": alg, "runs": s["runs"], "interactions": n,
+                                   "pair_collisions": k, "pair_collision_rate": rate,
+                                   "pair_rate_low": low, "pair_rate_high": high,
+                                   "pair_excess_p": p}  # fmt: skip
+        row_out.update((c, s[c]) for c in SUMMARY_COLUMNS[8:])
+        out.append(row_out)
+    return out
+
+
+def format_summary(summary: Iterable[Mapping[str, Any]]) -> str:
+    """The summary as CSV text (:data:`SUMMARY_COLUMNS`, floats rounded to 6 digits)."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(SUMMARY_COLUMNS), lineterminator="\n")
+    w.writeheader()
+    for row in summary:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+    return buf.getvalue()
