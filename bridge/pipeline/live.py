@@ -46,7 +46,7 @@ from typing import Any
 
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
 from bridge.pipeline.live_summary import format_summary, summarise_live
-from bridge.sim.controller import LEVEL_MODES
+from bridge.sim.controller import ACTION_MODES, LEVEL_MODES
 from qlk.atomic import write_atomic
 
 __all__ = ["LIVE_COLUMNS", "LiveConfig", "has_live_section", "live_job", "run_live"]
@@ -98,7 +98,7 @@ class LiveConfig:
             raise ValueError(f"{sec}.seeds: expected non-negative integers, got {self.seeds}")
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"{sec}.duration: expected a time > 0 [s], got {self.duration}")
-        for key, allowed in (("safety", ("on", "off")), ("action", ("sample", "argmax")),
+        for key, allowed in (("safety", ("on", "off")), ("action", ACTION_MODES),
                              ("levels", LEVEL_MODES)):  # fmt: skip
             if getattr(self, key) not in allowed:
                 raise ValueError(f"{sec}.{key}: expected one of {allowed}, "

@@ -140,3 +140,19 @@ def test_the_crash_feature_is_one_grid_key_and_pads_the_known_drivers():
         (1.0, 2.0, 3.0, -10.0),) * 2  # the grid's fixed crash weight
     with pytest.raises(ValueError, match=r"weights\[1\]: the crash weight is fixed at -10"):
         truth_model(fixed.grid.merge_kwargs(), cfg.drivers)
+
+
+def test_the_action_and_level_choices_are_the_controllers_own() -> None:
+    """The TOML keys, the CLI and the live experiment accept what the controllers own."""
+    import dataclasses
+
+    from bridge.cli.main import build_parser
+    from bridge.pipeline.config import SimulationConfig
+    from bridge.sim.controller import ACTION_MODES, LEVEL_MODES
+
+    kinds = {f.name: f.metadata["kind"] for f in dataclasses.fields(SimulationConfig)}
+    assert kinds["action"] == "choice:" + "|".join(ACTION_MODES)
+    assert kinds["levels"] == "choice:" + "|".join(LEVEL_MODES)
+    sim = build_parser()._subparsers._group_actions[0].choices["simulate"]  # type: ignore[union-attr]
+    opts = {a.dest: a.choices for a in sim._actions}
+    assert tuple(opts["action"]) == ACTION_MODES and tuple(opts["levels"]) == LEVEL_MODES
