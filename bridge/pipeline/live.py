@@ -20,7 +20,10 @@ batch runner (:mod:`bridge.pipeline.batch`; finished runs are kept when rerun).
 * ``throughput`` [veh/h]: vehicles that drove through the merge (left its exit edge,
   :attr:`sumo_scenarios.merge_zone.MergeZone.exit_edge`, within the run; SUMO's vehroute
   output with exit times), per hour of simulated time;
-* ``emergency_braking``: SUMO's own count of emergency braking events (statistic output).
+* ``emergency_braking``: SUMO's own count of emergency braking events (statistic output):
+  every vehicle's, the controlled cars' included (the game brakes at up to 12 m/s^2);
+* ``background_emergency_braking``: those of vehicles never part of a pair (SUMO's
+  warnings, :func:`emergency_braking_events`): what the pairs made SUMO's drivers do.
 
 ``OUTPUT/summary.csv`` has one row per algorithm (:mod:`bridge.pipeline.live_summary`):
 the sums, the pair-collision rate with its 95% interval, and the one-sided exact test of
@@ -36,6 +39,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 import shutil
 import tomllib
 import xml.etree.ElementTree as ET
@@ -49,11 +53,19 @@ from bridge.pipeline.live_summary import format_summary, summarise_live
 from bridge.sim.controller import ACTION_MODES, LEVEL_MODES
 from qlk.atomic import write_atomic
 
-__all__ = ["LIVE_COLUMNS", "LiveConfig", "has_live_section", "live_job", "run_live"]
+__all__ = [
+    "LIVE_COLUMNS",
+    "LiveConfig",
+    "emergency_braking_events",
+    "has_live_section",
+    "live_job",
+    "run_live",
+]
 
 LIVE_COLUMNS: tuple[str, ...] = (
     "algorithm", "seed", "interactions", "pair_collisions", "background_collisions",
     "override_share", "background_mean_speed", "throughput", "emergency_braking",
+    "background_emergency_braking",
 )  # fmt: skip
 ALGORITHMS = ("qlk", "pr2", "lf", "sumo")
 _KEYS = ("models", "algorithms", "seeds", "duration", "scenario", "safety", "action", "levels",
@@ -151,7 +163,7 @@ def live_job(spec: RunSpec, out: Path) -> None:
     p = spec.params
     sumo = spec.model == "sumo"
     stats, trips = out / "sumo_statistics.xml", out / "sumo_tripinfo.xml"
-    routes = out / "sumo_vehroutes.xml"
+    routes, warnings = out / "sumo_vehroutes.xml", out / "sumo_warnings.txt"
     job = SimulationJob(
         model=p["model"], out=out / "run", mode="live", seed=spec.seed, action=p["action"],
         levels=p["levels"], scenario=spec.scenario, run_id=spec.run_id, duration=p["duration"],
@@ -159,13 +171,14 @@ def live_job(spec: RunSpec, out: Path) -> None:
         sumo_extra=("--statistic-output", str(stats), "--tripinfo-output", str(trips),
                     "--vehroute-output", str(routes), "--vehroute-output.exit-times", "true",
                     "--vehroute-output.write-unfinished", "true"),  # fmt: skip
+        warnings_log=str(warnings),
     )  # fmt: skip
     result = run_simulation(job)
     for name in ("interactions.csv", "steps.csv"):  # batch tables (steps.csv is not committed)
         shutil.copyfile(out / "run" / name, out / name)
     exit_edge = sumo_scenarios.get(spec.scenario).merge_zone().exit_edge
     row = live_row(spec.model, spec.seed, result.interactions, stats, trips, p["duration"],
-                   vehroutes=routes, exit_edge=exit_edge)  # fmt: skip
+                   vehroutes=routes, exit_edge=exit_edge, warnings=warnings)  # fmt: skip
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(LIVE_COLUMNS), lineterminator="\n")
     w.writeheader()
@@ -184,6 +197,7 @@ def live_row(
     *,
     vehroutes: Path,
     exit_edge: str,
+    warnings: Path,
 ) -> dict[str, Any]:
     """The ``live.csv`` row of one run from its summaries and SUMO's output files.
 
@@ -196,6 +210,11 @@ def live_row(
         duration: simulated time [s].
         vehroutes: SUMO's ``--vehroute-output`` with exit times (unfinished vehicles too).
         exit_edge: the merge's exit edge (vehicles that left it drove through the merge).
+        warnings: SUMO's warnings (``--error-log``), for the emergency braking by vehicle.
+
+    Raises:
+        ValueError: the warnings hold another number of emergency braking events than
+            the statistics (both files named): SUMO's warning text is not the one parsed.
     """
     taken = {d[k] for d in interactions for k in ("merger_id", "target_id")}
     speeds = []
@@ -213,6 +232,11 @@ def live_row(
         if trip.get("id") not in taken and dur > 0:
             speeds.append(float(trip.get("routeLength", "0")) / dur)
     safety = ET.parse(statistics).getroot().find("safety")
+    braking = int(safety.get("emergencyBraking", "0")) if safety is not None else 0
+    events = emergency_braking_events(warnings)
+    if len(events) != braking:
+        raise ValueError(f"{warnings}: {len(events)} emergency braking warnings, but "
+                         f"{statistics} counts {braking}")  # fmt: skip
     commanded = sum(int(d["commanded_car_steps"]) for d in interactions)
     overrides = sum(int(d["safety_overrides"]) for d in interactions)
     return {
@@ -226,8 +250,27 @@ def live_row(
         "override_share": overrides / commanded if commanded else 0.0,
         "background_mean_speed": sum(speeds) / len(speeds) if speeds else float("nan"),
         "throughput": through / duration * 3600.0,
-        "emergency_braking": int(safety.get("emergencyBraking", "0")) if safety is not None else 0,
+        "emergency_braking": braking,
+        "background_emergency_braking": sum(vid not in taken for vid, _ in events),
     }
+
+
+_BRAKING = re.compile(r"^Warning: Vehicle '(?P<vid>.+)' performs emergency braking .*"
+                      r"time=(?P<t>[0-9.]+?)\.?$")  # fmt: skip
+
+
+def emergency_braking_events(warnings: Path) -> list[tuple[str, float]]:
+    """``(vehicle id, time [s])`` of each emergency braking in SUMO's warnings file.
+
+    SUMO (1.28) writes one line per event: ``Warning: Vehicle 'ID' performs emergency
+    braking on lane 'L' with decel=D, wished=W, severity=S, time=T.``
+    """
+    out = []
+    for line in warnings.read_text().splitlines():
+        m = _BRAKING.match(line)
+        if m:
+            out.append((m["vid"], float(m["t"])))
+    return out
 
 
 def run_live(

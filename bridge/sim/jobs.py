@@ -99,14 +99,18 @@ def scenario_sumo_args(
     net: str | Path | None = None,
     routes: str | Path | None = None,
     extra: Sequence[str] = (),
+    warnings_log: str | Path | None = None,
 ) -> list[str]:
     """SUMO command line of a shipped scenario, or of an explicit net and routes.
 
-    Uses ``sumo_scenarios.sumo_args`` when the scenario package provides it.
+    Uses ``sumo_scenarios.sumo_args`` when the scenario package provides it. SUMO's
+    warnings are off, unless ``warnings_log`` names a file for them (``--error-log``; they
+    then go to stderr as well).
     """
+    warn = ["--no-warnings", "true"] if warnings_log is None else ["--error-log", str(warnings_log)]
     base = [
         "--seed", str(seed), "--collision.action", "warn", "--no-step-log", "true",
-        "--duration-log.disable", "true", "--no-warnings", "true",
+        "--duration-log.disable", "true", *warn,
     ]  # fmt: skip
     if net is not None:
         if routes is None:
@@ -120,7 +124,7 @@ def scenario_sumo_args(
     sc = sumo_scenarios.get(scenario)
     maker = getattr(sumo_scenarios, "sumo_args", None)
     if maker is not None:
-        quiet = ["--no-warnings", "true", "--duration-log.disable", "true"]
+        quiet = [*warn, "--duration-log.disable", "true"]
         out = list(maker(sc, seed=seed, extra=[*quiet, *extra]))
         return out[1:] if out and not out[0].startswith("-") else out  # drop the binary
     if not Path(sc.sumocfg).is_file():
@@ -172,6 +176,8 @@ class SimulationJob:
     """Bellman backend for solving the model's hierarchy (``fast``: numba)."""
     sumo_extra: tuple[str, ...] = field(default=())
     """Extra SUMO options."""
+    warnings_log: str | Path | None = None
+    """File for SUMO's warnings (e.g. its emergency braking, by vehicle); ``None``: off."""
     replay_clearance: float = 1.0
     """Replay: time headway [s] cleared of background cars around an inserted pair
     (:attr:`bridge.sim.runinfo.CoSimSettings.replay_clearance`; 0 = keep them all)."""
@@ -241,7 +247,8 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
         frames = [sc.merge_zone(merge_id=m) for m in ids]
     frame: Any = frames[0] if len(frames) == 1 else frames
     args = scenario_sumo_args(
-        job.scenario, seed=job.seed, net=job.net, routes=job.routes, extra=job.sumo_extra
+        job.scenario, seed=job.seed, net=job.net, routes=job.routes, extra=job.sumo_extra,
+        warnings_log=job.warnings_log,
     )
     pairs: list[PairSpec] = []
     if job.mode == "replay":

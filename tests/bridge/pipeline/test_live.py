@@ -7,7 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from bridge.pipeline.live import LIVE_COLUMNS, LiveConfig, has_live_section, live_row, run_live
+from bridge.pipeline.live import (
+    LIVE_COLUMNS,
+    LiveConfig,
+    emergency_braking_events,
+    has_live_section,
+    live_row,
+    run_live,
+)
 
 REPO = Path(__file__).resolve().parents[3]
 MODELS = REPO / "results" / "paper" / "stages" / "learn" / "models"
@@ -40,6 +47,15 @@ def test_live_row_from_summaries_and_sumo_output(tmp_path: Path) -> None:
     stats = tmp_path / "s.xml"
     stats.write_text('<statistics><safety collisions="0" emergencyStops="0" '
                      'emergencyBraking="3"/></statistics>')
+    warnings = tmp_path / "w.txt"
+    warnings.write_text(  # SUMO 1.28's lines; the collision warning is not a braking
+        "Warning: Vehicle 'm1' performs emergency braking on lane 'e_0' with decel=12.22, "
+        "wished=4.50, severity=1.71, time=5.00.\n"
+        "Warning: Vehicle 'a' performs emergency braking on lane 'e_1' with decel=9.10, "
+        "wished=4.50, severity=1.02, time=7.50.\n"
+        "Warning: Vehicle 'a'; collision with vehicle 'b', lane='e_1', gap=-0.1, time=8.00.\n"
+        "Warning: Vehicle 'x.1' performs emergency braking on lane 'e_1' with decel=9.00, "
+        "wished=4.50, severity=1.00, time=9.50.\n")
     trips = tmp_path / "t.xml"
     trips.write_text('<tripinfos><tripinfo id="a" duration="10" routeLength="100"/>'
                      '<tripinfo id="m1" duration="10" routeLength="50"/>'
@@ -55,7 +71,8 @@ def test_live_row_from_summaries_and_sumo_output(tmp_path: Path) -> None:
         '<vehicle id="c"><route edges="up x" exitTimes="30"/></vehicle>'  # still on x
         '<vehicle id="d"><route edges="w1 w2" exitTimes="1 2"/></vehicle>'  # other road
         '<vehicle id="e"><route edges="up x down" exitTimes="20 40"/></vehicle></routes>')
-    row = live_row("qlk", 4, inter, stats, trips, 60.0, vehroutes=routes, exit_edge="x")
+    row = live_row("qlk", 4, inter, stats, trips, 60.0, vehroutes=routes, exit_edge="x",
+                   warnings=warnings)  # fmt: skip
     assert list(row) == list(LIVE_COLUMNS)
     assert row["interactions"] == 2 and row["pair_collisions"] == 1
     assert row["background_collisions"] == 2
@@ -63,18 +80,26 @@ def test_live_row_from_summaries_and_sumo_output(tmp_path: Path) -> None:
     assert row["background_mean_speed"] == pytest.approx((10.0 + 5.0) / 2)  # m1 excluded
     assert row["throughput"] == pytest.approx(2 / 60 * 3600)  # a and e left x within 60 s
     assert row["emergency_braking"] == 3
+    assert row["background_emergency_braking"] == 2  # a and x.1; m1 was a pair car
+    assert emergency_braking_events(warnings) == [("m1", 5.0), ("a", 7.5), ("x.1", 9.5)]
+    warnings.write_text(warnings.read_text().replace("performs emergency braking", "brakes"))
+    with pytest.raises(ValueError, match="0 emergency braking warnings, but .*s.xml counts 3"):
+        live_row("qlk", 4, inter, stats, trips, 60.0, vehroutes=routes, exit_edge="x",
+                 warnings=warnings)  # fmt: skip
 
 
 def test_a_short_live_run_of_the_sumo_baseline(tmp_path: Path) -> None:
     toml = tmp_path / "live.toml"
     toml.write_text(f'[experiment]\nname = "t"\noutput = "{tmp_path / "out"}"\n'
                     f'[experiment.live]\nmodels = "{MODELS}"\nalgorithms = ["sumo"]\n'
-                    f'seeds = [1]\nduration = 30.0\nworkers = 1\n')
+                    f'seeds = [0]\nduration = 30.0\nworkers = 1\n')
     out = run_live(toml, progress=False)
     with (out / "live.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert [r["algorithm"] for r in rows] == ["sumo"]
     assert float(rows[0]["throughput"]) > 0 and float(rows[0]["override_share"]) == 0.0
+    # SUMO's warnings and its statistics agree (live_row checks it); seed 0 brakes at 6.5 s
+    assert int(rows[0]["background_emergency_braking"]) == int(rows[0]["emergency_braking"]) >= 1
     with (out / "summary.csv").open() as fh:
         (summary,) = list(csv.DictReader(fh))
     assert summary["algorithm"] == "sumo" and summary["runs"] == "1"
