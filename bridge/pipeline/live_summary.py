@@ -6,6 +6,8 @@ algorithm and seed, :data:`bridge.pipeline.live.LIVE_COLUMNS`) into one row per 
 
 * ``runs``, ``interactions``, ``pair_collisions``, ``background_collisions``: sums;
 * ``runs_with_background_collision``: runs with at least one;
+* ``background_emergency_braking``: sum of the runs' emergency braking of cars never in a
+  pair (SUMO's drivers braking hard around the pairs);
 * ``pair_collision_rate``: pair collisions per interaction, with its exact (Clopper-Pearson)
   95% interval ``pair_rate_low`` .. ``pair_rate_high``;
 * ``pair_excess_p``: the one-sided Fisher exact p-value of "this driver's pairs collide more
@@ -33,7 +35,7 @@ __all__ = ["SUMMARY_COLUMNS", "format_summary", "summarise_live"]
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "algorithm", "runs", "interactions", "pair_collisions", "pair_collision_rate",
     "pair_rate_low", "pair_rate_high", "pair_excess_p", "background_collisions",
-    "runs_with_background_collision",
+    "runs_with_background_collision", "background_emergency_braking",
 )  # fmt: skip
 CONFIDENCE = 0.95
 """Level of the pair-collision rate's interval."""
@@ -75,7 +77,8 @@ def summarise_live(
             raise ValueError(f"{where}: no algorithm")
         s = sums.setdefault(alg, {"runs": 0, "interactions": 0, "pair_collisions": 0,
                                   "background_collisions": 0,
-                                  "runs_with_background_collision": 0})  # fmt: skip
+                                  "runs_with_background_collision": 0,
+                                  "background_emergency_braking": 0})  # fmt: skip
         inter = _int(row, "interactions", where)
         pair = _int(row, "pair_collisions", where)
         bg = _int(row, "background_collisions", where)
@@ -86,6 +89,7 @@ def summarise_live(
         s["pair_collisions"] += pair
         s["background_collisions"] += bg
         s["runs_with_background_collision"] += bg > 0
+        s["background_emergency_braking"] += _int(row, "background_emergency_braking", where)
     base = sums.get(BASELINE)
     out = []
     for alg, s in sums.items():

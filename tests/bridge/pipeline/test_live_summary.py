@@ -16,17 +16,19 @@ from bridge.pipeline.live_summary import SUMMARY_COLUMNS, format_summary, summar
 REPO = Path(__file__).resolve().parents[3]
 
 
-def _row(alg: str, inter: int, pair: int, bg: int) -> dict[str, str]:
+def _row(alg: str, inter: int, pair: int, bg: int, braking: int = 0) -> dict[str, str]:
     return {"algorithm": alg, "seed": "0", "interactions": str(inter),
-            "pair_collisions": str(pair), "background_collisions": str(bg)}  # fmt: skip
+            "pair_collisions": str(pair), "background_collisions": str(bg),
+            "background_emergency_braking": str(braking)}  # fmt: skip
 
 
 def test_sums_rates_and_the_test_against_sumo_s_own_drivers() -> None:
-    rows = [_row("qlk", 10, 1, 2), _row("sumo", 20, 0, 0), _row("qlk", 10, 0, 0)]
+    rows = [_row("qlk", 10, 1, 2, 5), _row("sumo", 20, 0, 0, 1), _row("qlk", 10, 0, 0, 3)]
     q, s = summarise_live(rows)
     assert (q["algorithm"], s["algorithm"]) == ("qlk", "sumo")  # first appearance
     assert (q["runs"], q["interactions"], q["pair_collisions"]) == (2, 20, 1)
     assert q["background_collisions"] == 2 and q["runs_with_background_collision"] == 1
+    assert (q["background_emergency_braking"], s["background_emergency_braking"]) == (8, 1)
     assert q["pair_collision_rate"] == pytest.approx(0.05)
     # Clopper-Pearson from the beta quantiles, k = 1 of n = 20
     assert q["pair_rate_low"] == pytest.approx(stats.beta.ppf(0.025, 1, 20))
@@ -49,7 +51,8 @@ def test_a_driver_that_collides_far_more_often_than_sumo_s_is_told_apart() -> No
 @pytest.mark.parametrize(("row", "match"), [
     ({"interactions": "3", "pair_collisions": "x", "background_collisions": "0"},
      "f.csv: line 2: pair_collisions: expected a count"),
-    ({"interactions": "3", "pair_collisions": "4", "background_collisions": "0"},
+    ({"interactions": "3", "pair_collisions": "4", "background_collisions": "0",
+      "background_emergency_braking": "0"},
      "line 2: pair_collisions 4 > interactions 3"),
     ({"interactions": "3", "pair_collisions": "1"}, "line 2: no column 'background_collisions'"),
     ({"interactions": "-3", "pair_collisions": "0", "background_collisions": "0"},
@@ -73,11 +76,11 @@ def test_the_csv_has_the_documented_columns_and_is_deterministic() -> None:
 
 def test_the_example_names_a_bad_file_and_line(tmp_path: Path) -> None:
     good = tmp_path / "a.csv"
-    good.write_text("algorithm,interactions,pair_collisions,background_collisions\n"
-                    "sumo,4,0,0\nqlk,4,1,0\n")  # fmt: skip
+    head = "algorithm,interactions,pair_collisions,background_collisions,"
+    head += "background_emergency_braking\n"
+    good.write_text(head + "sumo,4,0,0,0\nqlk,4,1,0,2\n")
     bad = tmp_path / "b.csv"
-    bad.write_text("algorithm,interactions,pair_collisions,background_collisions\n"
-                   "qlk,4,0,0\nqlk,2,3,0\n")  # fmt: skip
+    bad.write_text(head + "qlk,4,0,0,0\nqlk,2,3,0,0\n")
     script = str(REPO / "examples" / "live_summary.py")
     ok = subprocess.run([sys.executable, script, str(good)], capture_output=True, text=True)
     assert ok.returncode == 0 and ok.stdout.splitlines()[1].startswith("sumo,1,4,0,")
