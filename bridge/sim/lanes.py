@@ -105,11 +105,15 @@ def lane_crossing(
     taper the drawn lanes lie 1.07 m further apart than their widths say at its start and
     0.9 m closer near its end (DEVELOPERS.md).
     The lane is the merger's own, or the next ending lane when ``s_next`` is past the end of
-    its own lane; ``(inf, 0)`` off the ending lanes or where the lane beside is unknown.
+    its own lane; inside a junction, the ending lane it leads to (:func:`ending_lane`: SUMO
+    carries the car's offset onto it; judged on the narrow junction lane itself, a merger
+    there that kept its cell was put onto the target lane); ``(inf, 0)`` off the ending
+    lanes or where the lane beside is unknown.
     """
     zone = zone_of(frame)
     chain = list(getattr(zone, "ending_lanes", ()))
     geoms = {g.id: g for g in getattr(zone, "lanes", ())}
+    lane = ending_lane(conn, frame, lane) or lane
     if lane not in chain or lane not in geoms:
         return (math.inf, 0.0)
     here = lane

@@ -122,3 +122,35 @@ def test_a_merger_inside_the_taper_junction_is_held_on_the_lane_it_leads_to(past
                 break
         landed = v.getLaneID("m")
     assert landed == ("e30028_30023_30029_1" if past else "e30028_30023_30029_0")
+
+
+@pytest.mark.parametrize("cross", [False, True])
+def test_a_merger_inside_the_taper_junction_that_keeps_its_cell_stays_on_its_lane(
+    cross: bool,
+) -> None:
+    """Against SUMO: inside the junction, ``lane_crossing`` judges the taper lane the
+    junction lane leads to (it used to give ``inf`` there, and a merger whose kept cell's
+    centre lay 0.3 m further was put onto the target lane). A cell change still crosses."""
+    import sumo_scenarios
+    from bridge.sim.connection import open_sumo
+    from bridge.sim.frame import fast_frame
+    from bridge.sim.jobs import scenario_sumo_args
+    from bridge.sim.lanes import frame_sl, lane_crossing, reachable_lat, sumo_lateral_move
+
+    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
+    frame = fast_frame(zone)
+    with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
+        _merger_in_the_taper_junction(conn, zone.side)
+        v = conn.vehicle
+        ((s, lat),) = frame_sl(frame, [v.getPosition("m")])
+        edge, jump = lane_crossing(conn, frame, "m", v.getLaneID("m"), lat, s + 1.0)
+        assert lat < edge < lat + 1.18 - 1.1 + 1e-6  # the taper lane's half width, offset 1.1
+        target = lat + (CELL if cross else 0.3)
+        applied = reachable_lat(target, edge, jump, cross=cross)
+        v.changeSublane("m", zone.side * sumo_lateral_move(applied, lat, edge, jump))
+        for _ in range(3):
+            conn.step()
+            if not v.getLaneID("m").startswith(":"):
+                break
+        landed = v.getLaneID("m")
+    assert landed == ("e30028_30023_30029_1" if cross else "e30028_30023_30029_0")
