@@ -417,7 +417,7 @@ def bound_pair(
             v_up = max(v_cmd, min(v_up, _partner_speed(sumo, car, partner, v_up, lo, hi)))
         v_max, lead_who = _speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
         bound = "follow"
-        if role == "merger" and drift is not None and cmd.lat1 <= cmd.lat1_hold + _EPS:
+        if role == "merger" and drift is not None and _stays_on_its_lane(merger, cmd):
             v_d, d_who = _drift_speed(sumo, car, cmd, v_up, others, drift)
             if v_d < v_max:
                 v_max, lead_who, bound = v_d, d_who, "drift"
@@ -434,7 +434,7 @@ def bound_pair(
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
     if any(o.role == "merger" and o.bound in ("follow", "rear", "partner", "drift") for o in out):
         cmd = _side_guard(sumo, merger, cmd, others, dt, out)  # again at the bounded speed
-    if cmd.lat1 <= cmd.lat1_hold + _EPS < math.inf:  # still on its ending lane after the step
+    if _stays_on_its_lane(merger, cmd):
         v_end = _lane_end_speed(sumo, merger, cmd.speed1)
         if v_end < cmd.speed1 - _EPS:
             out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))
@@ -468,6 +468,19 @@ def _partner_speed(
     fs = sumo.follow_speed(car.vid, car.speed, v_cmd, partner.rear - car.front,
                            partner.vid, partner.speed, sumo.decel(partner.vid))  # fmt: skip
     return sumo.within_braking(car.vid, car.speed, fs)
+
+
+def _stays_on_its_lane(m: FrameCar, cmd: PairCommand) -> bool:
+    """Whether the merger is still on its ending lane after the step.
+
+    It is on one now (``lat1_hold`` finite) and is commanded no further toward the target
+    lane than its hold, or than it already is: SUMO puts a car onto the next lane only
+    when a lateral move takes its centre past its lane's edge; the lane's drift carries it
+    along on the same lane. (Judged by the hold alone, a merger the taper had already
+    carried past its hold and that kept its cell was left to the drift: traced, PR2 seed
+    22, carried 0.98 m into a car beside; DEVELOPERS.md.)
+    """
+    return cmd.lat1_hold < math.inf and cmd.lat1 <= max(cmd.lat1_hold, m.lat) + _EPS
 
 
 def _drift_speed(

@@ -414,6 +414,37 @@ def test_a_merger_keeping_its_lane_is_not_carried_into_a_car_beside_by_the_taper
     assert bound_pair(conn, m, g, keep, [ahead], drift=taper, **kw) == (keep, ())
 
 
+def test_a_merger_the_taper_carried_past_its_hold_is_still_bounded_by_the_drift() -> None:
+    """Traced (PR2, seed 22): the taper had carried the merger past its hold; the game kept
+    its cell, a small step back, so neither the side guard (no step toward the target lane)
+    nor the drift bound (judged by the hold alone) looked, and the lane's drift carried it
+    0.98 m into the car beside. It is still on its lane: the drift bound and the lane end
+    apply."""
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
+
+    m = FrameCar("m", s=-21.0, lat=1.4, speed=12.0, length=4.6, width=1.8)
+    g = FrameCar("g", s=-60.0, lat=4.0, speed=8.0, length=4.6, width=1.8)  # far behind
+    n = FrameCar("n", s=-17.5, lat=4.0, speed=9.5, length=4.6, width=1.8)  # ahead, beside
+    keep = PairCommand(12.0, 8.0, 4.0 / 3.0, 4.0 / 3.0, lat1_hold=1.06)
+    conn = _toy_conn(sumo_driven=("n",))
+    kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
+
+    def taper(s_next: float) -> float:
+        return 0.16 * (s_next - m.s)  # 0.96 m over the 6 m the step drives
+
+    out, overrides = bound_pair(conn, m, g, keep, [n], drift=taper, **kw)
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "drift", "n")]
+    assert out.speed1 < keep.speed1 and out.lat1 == keep.lat1
+    # a step on toward the target lane leaves its lane: the side guard's, not the drift's
+    over = PairCommand(12.0, 8.0, 8.0 / 3.0, 4.0 / 3.0, lat1_hold=1.06)
+    _, moved = bound_pair(conn, m, g, over, [n], drift=taper, **kw)
+    assert [o.bound for o in moved if o.role == "merger"][0] == "side"
+    # near the lane's end the merger that stays on its lane stops before it
+    end = FrameCar("m", s=-4.0, lat=1.4, speed=12.0, length=4.6, width=1.8)
+    out_end, at_end = bound_pair(conn, end, g, keep, [], drift=taper, **kw)
+    assert [o.bound for o in at_end] == ["lane_end"] and out_end.speed1 < keep.speed1
+
+
 def test_a_car_changing_lanes_toward_the_pair_is_judged_where_its_move_takes_it() -> None:
     """A SUMO car in the lane beyond the target lane, 8 m ahead of the target car, moves
     toward it at 1.5 m/s: at the start of the step its footprint is clear of the target
