@@ -94,6 +94,15 @@ def _merger_in_the_taper_junction(conn: Any, zone_side: int) -> None:
     assert v.getLaneID("m").startswith(":"), v.getLaneID("m")
 
 
+def _lane_after_the_junction(conn: Any) -> str:
+    """Step SUMO until the merger ``m`` has left the junction (at most 3 steps); its lane."""
+    for _ in range(3):
+        conn.step()
+        if not conn.vehicle.getLaneID("m").startswith(":"):
+            break
+    return str(conn.vehicle.getLaneID("m"))
+
+
 @pytest.mark.parametrize("past", [False, True])
 def test_a_merger_inside_the_taper_junction_is_held_on_the_lane_it_leads_to(past: bool) -> None:
     """Against SUMO: inside the junction SUMO carries the merger's offset onto the 2.36 m
@@ -116,11 +125,7 @@ def test_a_merger_inside_the_taper_junction_is_held_on_the_lane_it_leads_to(past
         hold = lane_hold(conn, frame, "m", lane, lat)
         assert hold < lat + 1.18  # finite, and within the taper lane's half width
         v.changeSublane("m", zone.side * (hold - lat + (0.3 if past else 0.0)))
-        for _ in range(3):
-            conn.step()
-            if not v.getLaneID("m").startswith(":"):
-                break
-        landed = v.getLaneID("m")
+        landed = _lane_after_the_junction(conn)
     assert landed == ("e30028_30023_30029_1" if past else "e30028_30023_30029_0")
 
 
@@ -148,9 +153,5 @@ def test_a_merger_inside_the_taper_junction_that_keeps_its_cell_stays_on_its_lan
         target = lat + (CELL if cross else 0.3)
         applied = reachable_lat(target, edge, jump, cross=cross)
         v.changeSublane("m", zone.side * sumo_lateral_move(applied, lat, edge, jump))
-        for _ in range(3):
-            conn.step()
-            if not v.getLaneID("m").startswith(":"):
-                break
-        landed = v.getLaneID("m")
+        landed = _lane_after_the_junction(conn)
     assert landed == ("e30028_30023_30029_1" if cross else "e30028_30023_30029_0")
