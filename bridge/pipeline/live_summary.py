@@ -105,12 +105,10 @@ def summarise_live(
             bk, bn = base["pair_collisions"], base["interactions"]
             table = [[k, n - k], [bk, bn - bk]]
             p = float(stats.fisher_exact(table, alternative="greater").pvalue)
-        row_out: dict[str, Any] = {"algorithm": alg, "runs": s["runs"], "interactions": n,
-                                   "pair_collisions": k, "pair_collision_rate": rate,
-                                   "pair_rate_low": low, "pair_rate_high": high,
-                                   "pair_excess_p": p}  # fmt: skip
-        row_out.update((c, s[c]) for c in SUMMARY_COLUMNS[8:])
-        out.append(row_out)
+        values: dict[str, Any] = {**s, "algorithm": alg, "pair_collision_rate": rate,
+                                  "pair_rate_low": low, "pair_rate_high": high,
+                                  "pair_excess_p": p}  # fmt: skip
+        out.append({c: values[c] for c in SUMMARY_COLUMNS})
     return out
 
 
