@@ -31,7 +31,7 @@
 * ``lf``: :class:`~bridge.sim.lf.LfController`, roles as in training (the car ahead at the
   first step leads): the leader acts from its stationary policy against the other's
   stationary action, the follower best-responds to the other car's recorded trajectory
-  (replay) or to a constant-speed prediction (live).
+  (replay) or to the leader's policy (live, ``DriverModel.follower_pi``).
 
 For ``qlk`` and ``pr2`` the observer's level posterior over the model's level set is
 updated every step and logged.
@@ -107,6 +107,9 @@ class DriverModel:
     """Level set K of the beliefs (the model's levels; PR2 adds 0 and 1)."""
     leader_pi: tuple[np.ndarray, ...] | None = None
     """``lf``: each car's stationary leader policy ``pi[s, a]``."""
+    follower_pi: tuple[np.ndarray, ...] | None = None
+    """``lf``: each car's stationary best response to the other car's leader policy (the
+    follower's policy in live traffic, :func:`bridge.sim.lf.follower_policy`)."""
     response_level: int | None = None
     """``qlk``: ``max(levels) + 1``, solved as well, the level an ``online`` driver acts at
     against a car it reads at the top level of ``levels`` (``None`` for ``pr2`` and ``lf``)."""
@@ -155,14 +158,20 @@ def load_driver_model(model: Any, *, backend: str = "reference") -> DriverModel:
             raise ValueError(f"{source}: weights of {merge.game.agent_names[i]}: expected the "
                              f"features {', '.join(names[i])} of its game_config, got {got}")
     if algorithm == "lf":
-        from bridge.sim.lf import leader_policy
+        from bridge.sim.lf import follower_policy, leader_policy
 
         leaders = tuple(
             leader_policy(merge, np.asarray(model.weights[i]), model.rationality[i], i + 1,
                           smooth=model.smooth, backend=backend)  # fmt: skip
             for i in range(2)
         )
-        return DriverModel(model, algorithm, merge, None, tuple(model.levels), leaders)
+        followers = tuple(
+            follower_policy(merge, np.asarray(model.weights[i]), model.rationality[i], i + 1,
+                            leaders[1 - i], smooth=model.smooth, backend=backend)  # fmt: skip
+            for i in range(2)
+        )
+        return DriverModel(model, algorithm, merge, None, tuple(model.levels), leaders,
+                           follower_pi=followers)
     levels = tuple(model.levels)
     if algorithm == "pr2":
         levels = tuple(sorted(set(levels) | {0, 1}))
@@ -304,6 +313,7 @@ def make_factory(
                     car, recorded_other=_other_cells(dm, spec, car), horizon=lf_horizon,
                     action=action, smooth=model.smooth,
                     leader_pi=None if dm.leader_pi is None else dm.leader_pi[car - 1],
+                    follower_pi=None if dm.follower_pi is None else dm.follower_pi[car - 1],
                 )  # fmt: skip
                 for car in (1, 2)
             ]

@@ -14,10 +14,18 @@ a priori: the car ahead at the first step leads (``qlk.baselines.lf.merge_leader
 * ``replay`` mode: the other car's **recorded** trajectory of the interaction (the MDP is
   solved once at take-over; after the record ends the other car is predicted at constant
   speed from its last recorded state);
-* ``live`` mode (no record): a **constant-speed prediction** of the other car from its
-  observed state, over ``horizon`` steps; the plan is kept while the other car stays on the
-  predicted cells and re-solved from the current state when it leaves them (or the
-  plan runs out).
+* ``live`` mode (no record): the **leader's own policy**. What the leader will do is
+  given by the model: its stationary policy (above). The follower best-responds to it
+  over the whole grid (:func:`follower_policy`, solved once per model; the same soft value
+  iteration as the leader's, with the leader's actions weighted by its policy), and acts
+  from that stationary policy. Without it (an :class:`LfController` built without
+  ``follower_pi``) the follower best-responds to a **constant-speed prediction** of the
+  other car from its observed state, over ``horizon`` steps (the plan is kept while the
+  other car stays on the predicted cells and re-solved when it leaves them). That
+  prediction keeps the merger in its lateral cell, so a target-car follower never expects
+  the merge it is in: over the paper run's 60 live seeds such followers had 60 pair
+  collisions in 2871 interactions, the leader's policy 8 in 2819 (DEVELOPERS.md, "The LF
+  follower in live traffic").
 
 The time-indexed soft Bellman recursion, over own cells ``o`` and own actions ``a`` with
 ``o' = f(o, a)`` the merge game's own dynamics (the cars' dynamics are decoupled):
@@ -38,6 +46,7 @@ from bridge.sim.controller import ACTION_MODES, Observation, choose_action
 __all__ = [
     "LfController",
     "LfPlan",
+    "follower_policy",
     "leader_policy",
     "lf_plan",
     "lf_policies",
@@ -77,6 +86,28 @@ def own_transitions(cfg: Any, car: int) -> tuple[np.ndarray, np.ndarray]:
     return cells, np.asarray(nxt, dtype=np.int64)
 
 
+def _stationary_response(
+    merge: Any, weights: np.ndarray, rationality: float, car: int, next_i: np.ndarray,
+    pi_other: np.ndarray, *, smooth: Any, backend: str,
+) -> np.ndarray:
+    """Quantal policy ``pi[s, a]`` of ``car`` against the other car's policy ``pi_other[s, b]``.
+
+    Discounted soft value iteration over ``next_i[s, a, b]`` (the core's ``solve_level``).
+    """
+    from qlk.backends import get_backend
+    from qlk.hierarchy import prepare_game, quantal_policy
+    from qlk.smoothmax import SmoothMax
+
+    game = merge.game
+    reward = game.features[car - 1] @ np.asarray(weights, dtype=np.float64)
+    sm = (smooth or SmoothMax()).resolve(rationality)
+    sol = get_backend(backend).solve_level(
+        np.ascontiguousarray(next_i), reward, prepare_game(game).cont,
+        np.ascontiguousarray(pi_other, dtype=np.float64), gamma=game.gamma, smooth=sm,
+    )  # fmt: skip
+    return np.asarray(quantal_policy(sol.q, rationality))
+
+
 def leader_policy(
     merge: Any, weights: np.ndarray, rationality: float, car: int, *, smooth: Any = None,
     backend: str = "reference",
@@ -87,20 +118,32 @@ def leader_policy(
     backend seam, ``solve_level`` with one certain joint action of the other), then the
     quantal policy ``softmax(lambda Q)``.
     """
-    from qlk.backends import get_backend
-    from qlk.hierarchy import prepare_game, quantal_policy
-    from qlk.smoothmax import SmoothMax
+    from qlk.hierarchy import prepare_game
 
     game = merge.game
-    prep = prepare_game(game)
-    i = car - 1
-    reward = game.features[i] @ np.asarray(weights, dtype=np.float64)
-    sm = (smooth or SmoothMax()).resolve(rationality)
-    sol = get_backend(backend).solve_level(
-        np.ascontiguousarray(prep.reflex_next[i][:, :, None]), reward, prep.cont,
-        np.ones((game.n_states, 1)), gamma=game.gamma, smooth=sm,
-    )  # fmt: skip
-    return np.asarray(quantal_policy(sol.q, rationality))
+    reflex = prepare_game(game).reflex_next[car - 1][:, :, None]
+    return _stationary_response(merge, weights, rationality, car, reflex,
+                                np.ones((game.n_states, 1)), smooth=smooth, backend=backend)
+
+
+def follower_policy(
+    merge: Any, weights: np.ndarray, rationality: float, car: int, leader_pi: np.ndarray, *,
+    smooth: Any = None, backend: str = "reference",
+) -> np.ndarray:
+    """The LF follower's stationary best response ``pi[s, a]`` to the leader's policy.
+
+    In closed loop there is no record of the leader; what it will do is given by its own
+    policy ``leader_pi[s, b]`` (the other car's :func:`leader_policy`). The follower
+    best-responds to it over the whole grid: ``Q[s, a] = sum_b leader_pi[s, b] (R(s') +
+    gamma (1 - terminal[s']) V[s'])``, ``s' = next_state[s, a, b]`` (the same soft value
+    iteration, with the leader's actions weighted by its policy instead of fixed).
+    """
+    from qlk.hierarchy import prepare_game
+
+    game = merge.game
+    nxt = prepare_game(game).next_state[car - 1]
+    return _stationary_response(merge, weights, rationality, car, nxt, leader_pi,
+                                smooth=smooth, backend=backend)
 
 
 @dataclass(frozen=True)
@@ -268,6 +311,10 @@ class LfController:
     leader_pi: np.ndarray | None = None
     """This car's stationary leader policy ``pi[s, a]`` (:func:`leader_policy`); ``None``:
     always a follower."""
+    follower_pi: np.ndarray | None = None
+    """Live mode (no ``recorded_other``): this car's stationary best response ``pi[s, a]``
+    to the other car's leader policy (:func:`follower_policy`), the policy it follows with;
+    ``None``: the constant-speed prediction."""
     role: str | None = None
     """``"leader"``, ``"follower"`` or ``None``: decided at the first step by
     ``qlk.baselines.lf.merge_leader`` (the car ahead leads; ties: car 2)."""
@@ -346,4 +393,6 @@ class LfController:
         if self.role == "leader":
             assert self.leader_pi is not None
             return choose_action(self.leader_pi[obs.state], rng, self.action)
+        if self.recorded_other is None and self.follower_pi is not None:
+            return choose_action(self.follower_pi[obs.state], rng, self.action)
         return choose_action(self._follower_policy(obs), rng, self.action)

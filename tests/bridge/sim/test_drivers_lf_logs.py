@@ -189,3 +189,41 @@ def test_atomic_files_get_the_umask_mode_not_mkstemp_s(tmp_path: Path) -> None:
         assert stat.S_IMODE(p.stat().st_mode) == 0o644
     finally:
         os.umask(old)
+
+
+def test_lf_follower_in_live_traffic_answers_the_leaders_policy(merge: Any) -> None:
+    """Live (no record), the follower best-responds to the leader's policy, not to a
+    constant-speed prediction that keeps the merger in its lane."""
+    from bridge.sim.lf import follower_policy
+
+    n_s, acc = merge.game.n_states, np.asarray(merge.config.accelerations)
+
+    def always(a1: int) -> np.ndarray:
+        p = np.zeros((n_s, merge.game.n_actions[0]))
+        p[:, a1] = 1.0
+        return p
+
+    w2 = np.array([1.0, -1.0, 2.0])
+    stat = 2 * merge.game.stationary_actions[1]  # car 1 keeps its speed ...
+    cut_in = follower_policy(merge, w2, 5.0, 2, always(stat + 1))  # ... and moves a cell over
+    stay = follower_policy(merge, w2, 5.0, 2, always(stat))  # ... in its lateral cell
+    np.testing.assert_allclose(cut_in.sum(axis=1), 1.0)
+    cont = (-12.0, 1.33, -18.0, 3.0, 6.0)  # the merger 6 m ahead, one cell from the line
+    start = int(merge.grid.encode(*cont)[0])
+    assert float(cut_in[start] @ acc) == pytest.approx(-6.0, abs=1e-3)  # brakes for it
+    assert float(stay[start] @ acc) > 0.0  # drives on behind a car that stays in its lane
+    obs = Observation(0, start, cont, (0, 0))
+    rng = np.random.default_rng(0)
+    live = LfController(merge, w2, 5.0, 2, action="argmax", follower_pi=cut_in, role="follower")
+    assert acc[live.choose(obs, rng)] == -6.0
+    # the constant-speed prediction keeps the merger's lateral cell: it does not brake
+    blind = LfController(merge, w2, 5.0, 2, action="argmax", role="follower")
+    assert acc[blind.choose(obs, rng)] > -6.0
+    # with a record (replay) the follower answers the recorded trajectory, as in training
+    c = merge.grid.cells(start)
+    rec = np.array([[c[0], c[1], c[3]]] * 4)
+    replay = LfController(merge, w2, 5.0, 2, recorded_other=rec, action="argmax",
+                          follower_pi=cut_in, role="follower")  # fmt: skip
+    own = int(np.ravel_multi_index((c[2], c[4]), (merge.config.n_x2, merge.config.n_v2)))
+    want = int(np.argmax(lf_policies(merge, w2, 5.0, 2, np.concatenate([rec, rec[-1:]]))[0][own]))
+    assert replay.choose(obs, rng) == want
