@@ -93,3 +93,33 @@ def test_an_assisted_sumo_driver_brakes_harder_than_decel_and_is_given_back() ->
         assert v.getSpeedMode("f") == 31 and sight.saved == {}
         conn.step()
         assert v.getSpeed("f") > v_f - e * DT  # SUMO drives it again: it speeds up
+
+
+def test_an_assist_keeps_sumos_safe_speed_for_a_leader_sumo_sees() -> None:
+    """Against SUMO: an assist never makes a driver faster than SUMO's car following lets
+    it drive behind a car it sees (``ASSIST_SPEED_MODE`` keeps SUMO's safe speed): asked
+    every step to keep its speed, it still stops behind the standing car."""
+    from bridge.sim.connection import open_sumo
+    from bridge.sim.jobs import scenario_sumo_args
+    from bridge.sim.sight import Assist
+
+    with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
+        v = conn.vehicle
+        v.add("l", "west_main", departLane="0", departPos="60", departSpeed="0")
+        v.add("f", "west_main", departLane="0", departPos="5", departSpeed="8")
+        conn.step()
+        assert {"l", "f"} <= set(v.getIDList())
+        v.setLaneChangeMode("f", 0)  # it stays behind the standing car
+        sight, speeds = SightAssist(), []
+        for _ in range(20):
+            for other in set(v.getIDList()) - {"l", "f"}:  # the scenario's own traffic
+                v.remove(other)
+            v.setSpeed("l", 0.0)
+            assert v.getLeader("f", 100.0)[0] == "l"
+            sight.release(conn, {"f"})
+            speeds.append(v.getSpeed("f"))
+            sight.apply(conn, [Assist("f", "l", speeds[-1], 0.0)])  # keep your speed
+            conn.step()
+        gap = v.getLanePosition("l") - v.getLength("l") - v.getLanePosition("f")
+        assert v.getSpeed("f") < 0.1 and 0.0 < gap < 5.0  # stopped behind it, no contact
+        assert speeds[0] > 7.0
