@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--action", choices=("sample", "argmax"), default="sample")
     p.add_argument(
         "--levels",
-        choices=("prior", "online", "fixed", "common"),
+        choices=("prior", "online", "fixed", "common", "belief"),
         default="online",
         help="prior: each pair's two levels are drawn at take-over from the model's "
         "population of level pairs (its training posteriors) and kept; online (default, as "
@@ -40,7 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "uses the answer the run is scored against (live mode: the most frequent training "
         "MAP level); common: every pair at each car's most frequent level of the model's "
         "population (training MAP levels; a true model's known level pairs), as PR2 drives "
-        "every pair at level 1",
+        "every pair at level 1; belief: each car weighs its actions by their values against "
+        "every level the other may be, with the posterior of its actions so far, and answers "
+        "that (the quantal best response to the posterior)",
     )
     p.add_argument("--split", choices=("train", "test", "spare", "all"), default="test",
                    help="split to replay (default test; 'all' for every one)")

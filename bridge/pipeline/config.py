@@ -337,12 +337,13 @@ class SimulationConfig(_Section):
     action: str = _f("choice:sample|argmax", "sample")
     """Controllers sample their ql-k policy with the run's generator (``sample``), or take the
     most likely action (``argmax``)."""
-    levels: str = _f("choice:prior|online|fixed|common", "online")
+    levels: str = _f("choice:prior|online|fixed|common|belief", "online")
     """``prior``: each pair's levels drawn from the model's population of level pairs;
     ``common``: every pair at each car's most common level of the model's population;
     ``online``: one above the other car's level inferred from its actions (Bayes
-    posterior, paper eq. 5); ``fixed``: the MAP of the recorded test trajectory (uses the
-    answer). See :func:`bridge.sim.drivers.make_factory`."""
+    posterior, paper eq. 5); ``belief``: the quantal best response to that posterior;
+    ``fixed``: the MAP of the recorded test trajectory (uses the answer). See
+    :func:`bridge.sim.drivers.make_factory`."""
     step_length: float = _f("pos_float", 0.5)
     """SUMO step length [s]; the game's sampling period is 0.5 s."""
     replay_clearance: float = _f("nonneg_float", 1.0)

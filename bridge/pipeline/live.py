@@ -95,7 +95,7 @@ class LiveConfig:
     action: str = "sample"
     """``sample`` or ``argmax``."""
     levels: str = "online"
-    """``prior``, ``online``, ``fixed`` or ``common`` (ql-k levels,
+    """``prior``, ``online``, ``fixed``, ``common`` or ``belief`` (ql-k levels,
     :func:`bridge.sim.drivers.make_factory`)."""
     workers: int = 2
     """Worker processes."""

@@ -15,6 +15,13 @@ see :mod:`qlk.games.merge`). Randomness comes only from the run's
   beliefs' top level, so that a car read at the top level is answered by its best
   response; with the cap at the top level, two online drivers escalated to (2, 2), each
   expecting the other to yield (README, "Why learned pairs collide").
+  In ``levels="belief"`` mode it quantal-best-responds to the whole posterior of the other
+  car's level: ``pi[s, :] = softmax(lambda sum_j P(other = k_j) Q_{r(k_j)}[s, :])`` with
+  ``Q_k = hierarchy.q[i][k]`` (eq. 3: the action values against a ql-(k-1) other) and
+  ``r(k)`` the level that answers a ql-k other (one above, capped as above). It weighs each
+  action by its value against every level the other car may be, the decision rule that
+  goes with the posterior of eq. 5, instead of the best response to its most probable
+  level; with a certain posterior it is the ``online`` rule's policy.
   PR2-MaxEnt models are a ql-1 policy (against ql-0), run as a fixed level 1.
 * :class:`TimePolicyController`: acts from a time-indexed policy ``pi[t][s, a]``
   (LF-MaxEnt; see :mod:`bridge.sim.lf` for what it best-responds to in closed loop).
@@ -28,6 +35,7 @@ see :mod:`qlk.games.merge`). Randomness comes only from the run's
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -48,7 +56,7 @@ __all__ = [
 ]
 
 ACTION_MODES = ("sample", "argmax")
-LEVEL_MODES = ("prior", "online", "fixed", "common")
+LEVEL_MODES = ("prior", "online", "fixed", "common", "belief")
 """Where a ql-k driver's level comes from (:func:`bridge.sim.drivers.make_factory`)."""
 
 
@@ -64,6 +72,9 @@ class Observation:
     """``(x1 [m], lat1 [m], x2 [m], v1 [m/s], v2 [m/s])`` before snapping."""
     map_levels: tuple[int, int]
     """The observer's current MAP level of car 1 and car 2."""
+    level_probs: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
+    """The observer's current posterior of car 1's and car 2's level (over the beliefs'
+    level set; empty without beliefs)."""
 
 
 class Controller(Protocol):
@@ -110,8 +121,9 @@ class QlkController:
         policies: ``hierarchy.pi[i]``: per level ``k = 0..K`` the policy ``[S, A_i]``.
         car: 1 (merger) or 2 (target-lane car).
         level: the fixed level (``levels="fixed"``) or the fallback before any belief.
-        levels: ``"fixed"``, ``"prior"`` or ``"common"`` (act at ``level``) or ``"online"``
-            (one above the other car's MAP level).
+        levels: ``"fixed"``, ``"prior"`` or ``"common"`` (act at ``level``), ``"online"``
+            (one above the other car's MAP level) or ``"belief"`` (the quantal best
+            response to the other car's level posterior; needs ``q_values``).
         action: ``"sample"`` (with the run's generator) or ``"argmax"``.
     """
 
@@ -122,9 +134,26 @@ class QlkController:
     action: str = "sample"
     allowed_levels: tuple[int, ...] | None = None
     """Levels it may act at (default: all solved levels)."""
+    q_values: Sequence[np.ndarray] | None = None
+    """``levels="belief"``: ``hierarchy.q[i]``, per level ``k`` the action values ``[S, A_i]``
+    whose quantal policy is ``policies[k]``."""
+    rationality: float = 1.0
+    """``levels="belief"``: lambda of the quantal response (the model's, of this car)."""
+    belief_levels: tuple[int, ...] | None = None
+    """``levels="belief"``: the level values of the posterior in ``Observation.level_probs``."""
 
     def __post_init__(self) -> None:
         self.policies = _check_policies(self.policies, "policies")
+        if self.levels == "belief":
+            if self.q_values is None or self.belief_levels is None:
+                raise ValueError("levels 'belief': needs q_values and belief_levels")
+            self.q_values = _check_policies(self.q_values, "q_values")
+            if len(self.q_values) != len(self.policies):
+                raise ValueError(f"q_values: expected {len(self.policies)} levels, "
+                                 f"got {len(self.q_values)}")  # fmt: skip
+            lam = self.rationality
+            if not (math.isfinite(lam) and lam > 0):
+                raise ValueError(f"rationality: expected a finite value > 0, got {lam}")
         if self.car not in (1, 2):
             raise ValueError(f"car: expected 1 or 2, got {self.car}")
         _check_mode(self.levels, LEVEL_MODES, "levels")
@@ -136,19 +165,36 @@ class QlkController:
         if self.level not in self.allowed_levels:
             raise ValueError(f"level: {self.level} is not one of {self.allowed_levels}")
 
-    def acting_level(self, obs: Observation) -> int:
-        """The level it acts at for this observation."""
-        if self.levels != "online":
-            return self.level
-        other = obs.map_levels[1 if self.car == 1 else 0]
+    def response_level(self, other: int) -> int:
+        """The allowed level that answers a ql-``other`` car (one above, capped)."""
         assert self.allowed_levels is not None
         fits = [k for k in self.allowed_levels if k <= other + 1]
         return fits[-1] if fits else self.allowed_levels[0]
 
+    def acting_level(self, obs: Observation) -> int:
+        """The level it acts at for this observation (``belief``: the answer to the MAP)."""
+        if self.levels not in ("online", "belief"):
+            return self.level
+        return self.response_level(obs.map_levels[1 if self.car == 1 else 0])
+
+    def distribution(self, obs: Observation) -> np.ndarray:
+        """``p[a]`` of its car's actions for this observation."""
+        if self.levels != "belief":
+            return np.asarray(self.policies[self.acting_level(obs)][obs.state])
+        assert self.q_values is not None and self.belief_levels is not None
+        post = obs.level_probs[1 if self.car == 1 else 0]
+        if len(post) != len(self.belief_levels):
+            raise ValueError(f"level_probs: expected {len(self.belief_levels)} probabilities "
+                             f"of the other car's level, got {len(post)}")  # fmt: skip
+        q = sum(float(p) * self.q_values[self.response_level(k)][obs.state]
+                for p, k in zip(post, self.belief_levels, strict=True))  # fmt: skip
+        z = self.rationality * (np.asarray(q) - np.max(q))
+        e = np.exp(z)
+        return np.asarray(e / e.sum())
+
     def choose(self, obs: Observation, rng: np.random.Generator) -> int:
-        """Action of its car from ``pi_k[s, :]`` at the acting level."""
-        p = self.policies[self.acting_level(obs)][obs.state]
-        return choose_action(p, rng, self.action)
+        """Action of its car from :meth:`distribution`."""
+        return choose_action(self.distribution(obs), rng, self.action)
 
 
 @dataclass

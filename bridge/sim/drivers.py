@@ -27,6 +27,10 @@
     second top-level driver (capped at the top, two online drivers escalated to (2, 2) and
     each expected the other to yield; DEVELOPERS.md, "Level response, SUMO's lane spacing and
     machines").
+  - ``"belief"``: the quantal best response to the observer's whole posterior of the
+    other car's level: each action valued by ``sum_k P(other = k) Q_{k+1}[s, a]`` (the
+    hierarchy's action values, ``response_level`` for a top-level read), then
+    ``softmax(lambda .)`` (see :mod:`bridge.sim.controller`).
 * ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
 * ``lf``: :class:`~bridge.sim.lf.LfController`, roles as in training (the car ahead at the
   first step leads): the leader acts from its stationary policy against the other's
@@ -290,7 +294,8 @@ def make_factory(
 
     Args:
         dm: the driver model.
-        levels: ``"prior"``, ``"fixed"``, ``"common"`` or ``"online"`` (module doc).
+        levels: ``"prior"``, ``"fixed"``, ``"common"``, ``"online"`` or ``"belief"``
+            (module doc).
         action: ``"sample"`` or ``"argmax"``.
         fixed_levels: levels of every pair (merger, target); implies fixed levels.
         lf_horizon: LF-MaxEnt's look-ahead [steps].
@@ -327,7 +332,7 @@ def make_factory(
         for i, k in enumerate(fixed_levels):
             if k not in allowed:
                 raise ValueError(f"fixed_levels[{i}]: {k} is not one of {allowed}")
-    elif levels == "online" and dm.response_level is not None:
+    elif levels in ("online", "belief") and dm.response_level is not None:
         allowed = dm.acting_levels  # with the best response to a top-level read
 
     population = level_population(dm) if levels == "prior" and dm.algorithm != "pr2" else None
@@ -350,9 +355,12 @@ def make_factory(
                 training_map_levels(dm)
             )
         mode = "fixed" if dm.algorithm == "pr2" or fixed_levels is not None else levels
+        belief = mode == "belief"
         ctrls = [
             QlkController(h.pi[car - 1], car=car, level=lv[car - 1], levels=mode, action=action,
-                          allowed_levels=allowed)  # fmt: skip
+                          allowed_levels=allowed, q_values=h.q[car - 1] if belief else None,
+                          rationality=float(model.rationality[car - 1]) if belief else 1.0,
+                          belief_levels=dm.levels if belief else None)  # fmt: skip
             for car in (1, 2)
         ]
         beliefs = (

@@ -64,7 +64,7 @@ class LearnedDrivers(StepListener):  # type: ignore[misc]
         sumo: the running simulation: the ``traci`` module, a ``traci.Connection`` or the
             ``libsumo`` module (start SUMO first).
         seed: seed (or generator) of the drivers' random choices.
-        levels: ``"prior"``, ``"fixed"``, ``"common"`` or ``"online"``
+        levels: ``"prior"``, ``"fixed"``, ``"common"``, ``"online"`` or ``"belief"``
             (:func:`bridge.sim.drivers.make_factory`).
         action: ``"sample"`` or ``"argmax"``.
         fixed_levels: level of the merger and of the target car (default: the model's

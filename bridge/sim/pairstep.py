@@ -288,7 +288,11 @@ def control_pair(
     beliefs = ap.control.beliefs
     if reason is None and not ap.control.observe:
         maps = (beliefs[0].map_level, beliefs[1].map_level) if beliefs else (0, 0)
-        obs = Observation(ap.step, state, (s1, lat1, s2, v1, v2), maps)
+        probs: tuple[tuple[float, ...], tuple[float, ...]] = (
+            (tuple(beliefs[0].probs.tolist()), tuple(beliefs[1].probs.tolist())) if beliefs
+            else ((), ())
+        )  # fmt: skip
+        obs = Observation(ap.step, state, (s1, lat1, s2, v1, v2), maps, probs)
         a1 = ap.control.merger.choose(obs, rng)
         a2 = ap.control.target.choose(obs, rng)
         act_levels = (
@@ -396,7 +400,7 @@ def summary(ap: ActivePair, settings: CoSimSettings, reason: str) -> dict[str, A
         (beliefs[0].map_level, beliefs[1].map_level) if beliefs else ("", "")
     )
     assigned = ap.control.levels
-    if ap.control.level_source == "online":
+    if ap.control.level_source in ("online", "belief"):
         lv = maps
     else:
         lv = tuple("" if a is None else a for a in assigned)  # type: ignore[assignment]

@@ -94,7 +94,7 @@ class PairControl:
     level_source: str = "fixed"
     """``"fixed"``, ``"prior"`` or ``"common"`` (assigned levels: given or from the recorded
     trajectory, drawn from the model's population, or its most common levels) or
-    ``"online"`` (logged: MAP of the posterior)."""
+    ``"online"`` or ``"belief"`` (logged: MAP of the posterior)."""
     observe: bool = False
     """SUMO drives the pair (the ``sumo`` baseline of a live experiment): the pair is
     detected, checked for collisions and logged like a learned one, but never taken over

@@ -151,6 +151,51 @@ def test_online_level_inference_concentrates_on_the_true_levels(
             assert t[-1]["p_level_0"] + t[-1]["p_level_2"] > 0.95
 
 
+def test_belief_drivers_see_the_observers_posterior_of_the_step(
+    lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any
+) -> None:
+    """In SUMO, a ``belief`` driver answers the posterior the run logs after the step before
+    (uniform at take-over), and the interaction reports the MAP levels as ``online`` does."""
+    seen: list[tuple[str, int, Any]] = []
+
+    class Recording(QlkController):
+        def choose(self, obs: Any, rng: np.random.Generator) -> int:
+            seen.append((self.pid, obs.step, obs.level_probs))
+            return super().choose(obs, rng)
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        beliefs = (LevelBelief(hierarchy.pi[0]), LevelBelief(hierarchy.pi[1]))
+        cars = []
+        for car in (1, 2):
+            c = Recording(hierarchy.pi[car - 1], car=car, level=1, levels="belief",
+                          q_values=hierarchy.q[car - 1], belief_levels=(0, 1, 2))  # fmt: skip
+            c.pid = pid  # type: ignore[attr-defined]
+            cars.append(c)
+        return PairControl(cars[0], cars[1], beliefs, (None, None), "belief")
+
+    specs = []
+    for j in range(2):
+        st = np.array([start_state(merge, -21.0 + 1.5 * j, -19.5, 3.0, 3.0)])
+        s = recorded_pair(merge, st, np.zeros((0, 2), int), f"b{j}", zone, 5.0 + 6 * j)
+        specs.append(type(s)(s.interaction_id, s.start_time, s.merger, s.target, 12))
+    res = simulate(lane_drop.args(seed=2), frame=zone, merge=merge, factory=factory,
+                   settings=CoSimSettings(), seed=2, out_dir=None, pairs=specs, n_levels=3)
+    assert len(res.interactions) == 2
+    for d in res.interactions:
+        pid = d["interaction_id"]
+        rows = [pair_rows(res, pid, r) for r in ("merger", "target")]
+        steps = [(k, probs) for p, k, probs in seen if p == pid][::2]  # the merger's calls
+        assert len(steps) >= 3 and steps[0][1] == ((1 / 3,) * 3, (1 / 3,) * 3)
+        for k, probs in steps[1:]:
+            for car in (0, 1):
+                logged = rows[car][k - 1]
+                np.testing.assert_allclose(probs[car], [logged[f"p_level_{j}"] for j in range(3)])
+        assert (d["map_level_merger"], d["map_level_target"]) == (
+            int(np.argmax([rows[0][-1][f"p_level_{j}"] for j in range(3)])),
+            int(np.argmax([rows[1][-1][f"p_level_{j}"] for j in range(3)])),
+        )
+
+
 def _brake_run(lane_drop: LaneDrop, zone: Any, merge: Any, hierarchy: Any, out: Path | None,
                seed: int, connection: str = "libsumo") -> Any:
     specs = []

@@ -135,3 +135,64 @@ def test_pair_generator_depends_on_seed_and_id() -> None:
     a = pair_generator(1, "x").random()
     assert a == pair_generator(1, "x").random()
     assert a != pair_generator(2, "x").random() and a != pair_generator(1, "y").random()
+
+
+def _belief_cars(tmp_path: Any) -> tuple[Any, Any, Any]:
+    w = [[0.8, -0.5, -0.7], [0.6, 0.1, -0.2]]
+    dm = load_driver_model(write_model(tmp_path / "m.json", crash_feature=False, weights=w))
+    belief = make_factory(dm, levels="belief")("p", None)
+    online = make_factory(dm, levels="online")("p", None)
+    return dm, belief, online
+
+
+def test_a_belief_driver_with_a_certain_posterior_is_the_online_driver(tmp_path: Any) -> None:
+    dm, belief, online = _belief_cars(tmp_path)
+    assert belief.level_source == "belief" and belief.beliefs is not None
+    rng = np.random.default_rng(0)
+    for s in rng.integers(0, dm.merge.game.n_states, 200):
+        for read in [(0, 0), (1, 2), (2, 2), (2, 0)]:
+            probs = tuple(tuple(float(k == r) for k in dm.levels) for r in read)
+            obs = Observation(5, int(s), (0.0,) * 5, read, probs)  # type: ignore[arg-type]
+            for b, o in ((belief.merger, online.merger), (belief.target, online.target)):
+                np.testing.assert_allclose(b.distribution(obs), o.distribution(obs), atol=1e-12)
+                assert b.acting_level(obs) == o.acting_level(obs)  # logged: the MAP's answer
+
+
+def test_a_belief_driver_answers_the_posterior_weighted_values(tmp_path: Any) -> None:
+    """``softmax(lambda sum_k P(k) Q_{k+1})``: of all action distributions it has the most
+    expected value under the posterior plus entropy / lambda, more than the answer to the
+    MAP level or the posterior mixture of the level answers."""
+    dm, belief, online = _belief_cars(tmp_path)
+    h, lam = dm.hierarchy, float(dm.model.rationality[0])
+    post = (0.5, 0.3, 0.2)  # the target car's posterior: MAP 0, answered at level 1
+    rng = np.random.default_rng(1)
+    gains = []
+    for s in rng.integers(0, dm.merge.game.n_states, 300):
+        if dm.merge.game.terminal[s]:
+            continue
+        obs = Observation(5, int(s), (0.0,) * 5, (0, 0), ((1.0, 0.0, 0.0), post))
+        q = sum(p * h.q[0][k + 1][s] for p, k in zip(post, dm.levels, strict=True))
+        p = belief.merger.distribution(obs)
+        e = np.exp(lam * (q - q.max()))
+        np.testing.assert_allclose(p, e / e.sum(), atol=1e-12)
+
+        def free(d: np.ndarray, q: np.ndarray = q) -> float:
+            return float(d @ q - (d * np.log(np.maximum(d, 1e-300))).sum() / lam)
+
+        mix = sum(w * h.pi[0][k + 1][s] for w, k in zip(post, dm.levels, strict=True))
+        for other in (online.merger.distribution(obs), mix):
+            assert free(p) >= free(other) - 1e-12
+            gains.append(free(p) - free(other))
+    assert max(gains) > 1e-3  # the rules differ where the levels' answers do
+
+
+def test_a_belief_driver_needs_its_values_and_the_posterior(hierarchy: Any) -> None:
+    with pytest.raises(ValueError, match="q_values"):
+        QlkController(hierarchy.pi[0], car=1, level=1, levels="belief")
+    ctrl = QlkController(hierarchy.pi[0], car=1, level=1, levels="belief",
+                         q_values=hierarchy.q[0], belief_levels=(0, 1, 2))  # fmt: skip
+    with pytest.raises(ValueError, match="level_probs"):
+        ctrl.distribution(Observation(0, 0, (0.0,) * 5, (0, 0)))
+    with pytest.raises(ValueError, match="rationality"):
+        QlkController(hierarchy.pi[0], car=1, level=1, levels="belief", rationality=0.0,
+                      q_values=hierarchy.q[0], belief_levels=(0, 1, 2))  # fmt: skip
