@@ -186,11 +186,11 @@ class QlkController:
         if len(post) != len(self.belief_levels):
             raise ValueError(f"level_probs: expected {len(self.belief_levels)} probabilities "
                              f"of the other car's level, got {len(post)}")  # fmt: skip
+        from qlk.hierarchy import quantal_policy
+
         q = sum(float(p) * self.q_values[self.response_level(k)][obs.state]
                 for p, k in zip(post, self.belief_levels, strict=True))  # fmt: skip
-        z = self.rationality * (np.asarray(q) - np.max(q))
-        e = np.exp(z)
-        return np.asarray(e / e.sum())
+        return np.asarray(quantal_policy(np.asarray(q)[None, :], self.rationality)[0])
 
     def choose(self, obs: Observation, rng: np.random.Generator) -> int:
         """Action of its car from :meth:`distribution`."""
