@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.procs import sigint_default
+
 ROOT = Path(__file__).resolve().parents[2]
 INJECT = Path(__file__).resolve().parent / "inject"
 
@@ -97,7 +99,8 @@ def qlk(*args: str | Path, env: dict[str, str] | None = None, timeout: float = 6
 def start(*args: str | Path, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
     """Start ``qlk-sumo ARGS`` in the background."""
     return subprocess.Popen(cmd(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=ROOT, env=env or qlk_env())
+                            text=True, cwd=ROOT, env=env or qlk_env(),
+                            preexec_fn=sigint_default)  # fmt: skip
 
 
 def error_line(res: subprocess.CompletedProcess[str] | tuple[int, str, str], command: str,

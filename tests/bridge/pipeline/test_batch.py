@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from bridge.pipeline.batch import DONE_MARKER, RunSpec, make_grid, run_batch, run_status
+from tests.procs import sigint_default
 
 JOB = "tests.bridge.pipeline.jobs:toy_job"
 ROOT = Path(__file__).resolve().parents[3]
@@ -132,7 +133,7 @@ def _committed(runs: Path) -> set[str]:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupted_batch_loses_no_finished_run(tmp_path: Path, sig):
     proc = subprocess.Popen([sys.executable, "-c", _DRIVER, str(tmp_path)], cwd=ROOT,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=sigint_default)
     runs = tmp_path / "batch" / "runs"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
