@@ -52,13 +52,11 @@ for rule in args.levels.split(","):
             for t in range(args.max_steps):
                 if game.terminal[s]:
                     break
-                b = pair.beliefs
-                obs = Observation(t, s, (0.0,) * 5, (b[0].map_level, b[1].map_level),
-                                  (tuple(b[0].probs), tuple(b[1].probs)))  # fmt: skip
+                obs = Observation.from_beliefs(t, s, (0.0,) * 5, pair.beliefs)
                 a1, a2 = pair.merger.choose(obs, rng), pair.target.choose(obs, rng)
                 levels = (pair.merger.acting_level(obs), pair.target.acting_level(obs))
-                b[0].update(s, a1)
-                b[1].update(s, a2)
+                pair.beliefs[0].update(s, a1)
+                pair.beliefs[1].update(s, a2)
                 s = int(game.next_state[s, a1, a2])
                 if collision[s]:
                     crashes[levels] += 1

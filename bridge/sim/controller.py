@@ -76,6 +76,20 @@ class Observation:
     """The observer's current posterior of car 1's and car 2's level (over the beliefs'
     level set; empty without beliefs)."""
 
+    @classmethod
+    def from_beliefs(
+        cls, step: int, state: int, continuous: tuple[float, float, float, float, float],
+        beliefs: Sequence[LevelBelief] | None,
+    ) -> Observation:  # fmt: skip
+        """What the controllers see, with the observer's beliefs of car 1 and car 2.
+
+        Without beliefs (``None``): MAP levels 0 and empty posteriors.
+        """
+        if not beliefs:
+            return cls(step, state, continuous, (0, 0))
+        probs = (tuple(beliefs[0].probs.tolist()), tuple(beliefs[1].probs.tolist()))
+        return cls(step, state, continuous, (beliefs[0].map_level, beliefs[1].map_level), probs)
+
 
 class Controller(Protocol):
     """Chooses an action of one car."""

@@ -287,12 +287,7 @@ def control_pair(
     act_levels: tuple[Any, Any] = ("", "")
     beliefs = ap.control.beliefs
     if reason is None and not ap.control.observe:
-        maps = (beliefs[0].map_level, beliefs[1].map_level) if beliefs else (0, 0)
-        probs: tuple[tuple[float, ...], tuple[float, ...]] = (
-            (tuple(beliefs[0].probs.tolist()), tuple(beliefs[1].probs.tolist())) if beliefs
-            else ((), ())
-        )  # fmt: skip
-        obs = Observation(ap.step, state, (s1, lat1, s2, v1, v2), maps, probs)
+        obs = Observation.from_beliefs(ap.step, state, (s1, lat1, s2, v1, v2), beliefs)
         a1 = ap.control.merger.choose(obs, rng)
         a2 = ap.control.target.choose(obs, rng)
         act_levels = (
