@@ -30,6 +30,7 @@ __all__ = [
     "ending_lane",
     "lane_drift",
     "lane_hold",
+    "moving_request",
     "reachable_lat",
     "sumo_lateral_move",
     "zone_of",
@@ -187,6 +188,23 @@ def sumo_lateral_move(target: float, lat: float, edge: float, jump: float) -> fl
     """
     d = target - lat
     return d - jump if abs(jump) > JUMP_MIN and target > edge else d
+
+
+def moving_request(target: float, lat: float, edge: float, jump: float, drift: float) -> float:
+    """The ``changeSublane`` distance [m] that puts a merger *moving over* at frame ``target``.
+
+    SUMO adds the lane's ``drift`` over the step (:func:`lane_drift`) to a car on an ending
+    lane, also in the step it moves sideways (``lat + distance + drift``, plus ``jump`` when
+    ``lat + distance`` passes ``edge``; measured on the shipped taper, where its edge
+    between the two ending lanes carried a merger commanded one cell 0.9 m further, into its
+    partner, DEVELOPERS.md). The request aims short by the drift, never away from the target
+    lane; a merger that keeps its cell is left to drift with its lane (compensating that
+    drove mergers against their lane's convergence, DEVELOPERS.md).
+    """
+    if drift <= JUMP_MIN:
+        return sumo_lateral_move(target, lat, edge, jump)
+    aim = reachable_lat(max(target - drift, lat), edge, jump)
+    return sumo_lateral_move(aim, lat, edge, jump)
 
 
 _PAST_EDGE = 0.01  # [m] how far past its lane's edge a merger is put to make SUMO move it

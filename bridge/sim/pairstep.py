@@ -24,6 +24,7 @@ from bridge.sim.lanes import (
     lane_crossing,
     lane_drift,
     lane_hold,
+    moving_request,
     reachable_lat,
     sumo_lateral_move,
     zone_of,
@@ -337,6 +338,10 @@ def control_pair(
         # The target car's lateral position is SUMO's (holding it on its lane centre by
         # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
         move = sumo_lateral_move(applied.lat1, lat1, edge, jump)
+        if cross and applied.lat1 > keep + 1e-9:  # moving over: SUMO adds its lane's drift
+            s_next = s1 + applied.speed1 * cfg.step
+            drift = lane_drift(frame, ending_lane(conn, frame, lane1) or lane1, s1, s_next)
+            move = moving_request(applied.lat1, lat1, edge, jump, drift)
         veh.changeSublane(m.vid, side * move)
         ap.expected = cmd.next_state
 

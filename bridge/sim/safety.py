@@ -75,10 +75,15 @@ they would drive a controlled car into a car that is *not its partner*:
    as far along its lane as keeps it out of that band, when that car's gap is not safe
    one step ahead (the side guard's rule). Logged as ``drift`` (speed lowered).
 
-5. **Partner bound** (both cars, :func:`_partner_speed`). A pair car whose speed the layer
-   lowered in this step is not doing what its partner's model expects of it; the partner
-   behind it in its lane band follows it in that step like any other leader (logged as
-   ``partner``). The cars are bounded in the order of their position, the car ahead first.
+5. **Partner bound** (both cars) and **partner hold** (the merger), in
+   :mod:`bridge.sim.partner`. A pair car whose speed the layer changed in this step is not
+   doing what its partner's model expects of it. The partner behind it in its lane band
+   (the band it sweeps in this step included) follows it in that step like any other
+   leader, taken at its commanded speed (logged as ``partner``); the cars are bounded in
+   the order of their position, the car ahead first. And a lateral step of the merger that
+   ends the step with the two outlines closer than ``minGap`` at the bounded speeds, and
+   closer than at the model's own speeds, is cut short at the partner's band (logged as
+   ``side`` with the partner as the obstacle).
 
 Gaps and lane bands use each car's *footprint* in the merge frame (the outline's corners
 projected), so that a car SUMO turned while moving sideways at low speed, or one standing
@@ -86,7 +91,7 @@ at an angle, is seen in the bands it covers. The lateral gate judges the gap whe
 merger's footprint meets the other car's band (one or more steps ahead, the other car
 not yet reacting and free to accelerate).
 
-Apart from the partner bound the partner is never an obstacle: how the two pair cars
+Apart from these two rules the partner is never an obstacle: how the two pair cars
 deal with each other is the model's. Each override is returned as an :class:`Override`
 (which bound, the obstacle, by how much); :mod:`bridge.sim.cosim` logs it in
 ``steps.csv`` (``safety_override``, ``safety_speed_cut``, ``safety_lat_held``) and counts
@@ -122,6 +127,7 @@ from bridge.sim.neighbours import (
     overlaps,
     sumo_blind,
 )
+from bridge.sim.partner import partner_hold, partner_speed
 
 __all__ = [
     "BOUNDS",
@@ -411,10 +417,13 @@ def bound_pair(
     for role, car, partner in roles:
         v_cmd = cmd.speed1 if role == "merger" else cmd.speed2
         lo, hi = band(car, cmd.lat1 if role == "merger" else car.lat)
+        # what the partner does in this step (the car ahead was bounded first)
+        at = {"v_partner": cmd.speed2 if role == "merger" else cmd.speed1,
+              "partner_move": 0.0 if role == "merger" else cmd.lat1 - merger.lat}  # fmt: skip
         v_min, rear_who = _rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
         v_up = max(v_cmd, v_min)
         if v_up > v_cmd + _EPS:  # a speed the layer adds never takes the car into its partner
-            v_up = max(v_cmd, min(v_up, _partner_speed(sumo, car, partner, v_up, lo, hi)))
+            v_up = max(v_cmd, min(v_up, partner_speed(sumo, car, partner, v_up, lo, hi, **at)))
         v_max, lead_who = _speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
         bound = "follow"
         if role == "merger" and drift is not None and _stays_on_its_lane(merger, cmd):
@@ -422,7 +431,7 @@ def bound_pair(
             if v_d < v_max:
                 v_max, lead_who, bound = v_d, d_who, "drift"
         if any(o.role != role and o.bound in ("follow", "partner", "drift") for o in out):
-            v_p = _partner_speed(sumo, car, partner, v_up, lo, hi)
+            v_p = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
             if v_p < v_max:
                 v_max, lead_who, bound = v_p, partner.vid, "partner"
         v = min(v_up, v_max)
@@ -434,40 +443,22 @@ def bound_pair(
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
     if any(o.role == "merger" and o.bound in ("follow", "rear", "partner", "drift") for o in out):
         cmd = _side_guard(sumo, merger, cmd, others, dt, out)  # again at the bounded speed
+    held = partner_hold(sumo, merger, target, (cmd.speed1, cmd.speed2),
+                        (intended.speed1, intended.speed2), cmd.lat1, cmd.lat1_hold)  # fmt: skip
+    if held is not None:
+        out.append(Override("merger", "side", target.vid, cmd.lat1 - held))
+        cmd = replace(cmd, lat1=held)
     if _stays_on_its_lane(merger, cmd):
         v_end = _lane_end_speed(sumo, merger, cmd.speed1)
         if v_end < cmd.speed1 - _EPS:
             out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))
             cmd = replace(cmd, speed1=v_end)
-            v_p = _partner_speed(sumo, target, merger, cmd.speed2, *band(target, target.lat))
+            v_p = partner_speed(sumo, target, merger, cmd.speed2, *band(target, target.lat),
+                                v_partner=cmd.speed1, partner_move=cmd.lat1 - merger.lat)
             if v_p < cmd.speed2 - _EPS:
                 out.append(Override("target", "partner", merger.vid, cmd.speed2 - v_p))
                 cmd = replace(cmd, speed2=v_p)
     return cmd, tuple(sorted(out, key=lambda o: o.role != "merger"))  # merger first
-
-
-def _partner_speed(
-    sumo: SumoNumbers, car: FrameCar, partner: FrameCar, v_cmd: float, lo: float, hi: float
-) -> float:
-    """Safe speed [m/s] of a pair car behind its partner (``inf``: the partner is not ahead).
-
-    The **partner bound**. The model plans the pair's interaction on the grid, each car
-    expecting the other to do what the game's policy says; a partner whose speed the layer
-    lowered in this step (``follow``, ``lane_end``, ``partner``, ``drift``) does not, and a
-    car closing in behind it drives into it (ours' pair collisions in live traffic: 16 of the
-    22 that the model did not choose were such rear-ends, DEVELOPERS.md). In that step the
-    partner is a leader like a SUMO car: the braking expected of it is its vType's
-    ``decel``, because a car slowed by the layer brakes as SUMO's car following does
-    (expecting the game's 12 m/s^2 made its partner brake so hard that the SUMO cars
-    behind it could not follow, DEVELOPERS.md). In every other step the pair's interaction
-    is the model's. (What the layer did in earlier steps is in the grid state the model
-    reads.)
-    """
-    if partner.s <= car.s or not overlaps(partner, lo, hi):
-        return math.inf
-    fs = sumo.follow_speed(car.vid, car.speed, v_cmd, partner.rear - car.front,
-                           partner.vid, partner.speed, sumo.decel(partner.vid))  # fmt: skip
-    return sumo.within_braking(car.vid, car.speed, fs)
 
 
 def _stays_on_its_lane(m: FrameCar, cmd: PairCommand) -> bool:

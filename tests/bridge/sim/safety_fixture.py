@@ -56,6 +56,45 @@ def scripted_traffic_run(lane_drop: Any, zone: Any, merge: Any, **settings: Any)
                     out_dir=None, pairs=specs)  # fmt: skip
 
 
+def toy_conn(
+    leaders: dict[str, tuple[str, float]] | None = None,
+    sumo_driven: tuple[str, ...] = (),
+    krauss: bool = False,
+) -> Any:
+    """A connection with SUMO's vType numbers and a toy car following, for layer unit tests.
+
+    ``leaders``: what ``getLeader`` answers per car (default none); ``sumo_driven``: the
+    cars SUMO drives (speed mode 31; every other car is under the bridge's control).
+    ``getFollowSpeed`` is ``min(v + 1.3, gap)``, or with ``krauss`` Krauss' safe speed
+    ``-b + sqrt(b**2 + v_leader**2 + 2 b gap)`` (``b`` = 4.5 m/s^2, reaction time 1 s),
+    which slows for a slower leader.
+    """
+    import math
+    from types import SimpleNamespace
+
+    leaders = leaders or {}
+
+    def min_gap(vid: str) -> float:
+        if not vid:
+            raise KeyError("Vehicle '' is not known.")  # as libsumo's TraCIException
+        return 2.5
+
+    def follow(vid: str, v: float, gap: float, vl: float, bl: float, lid: str = "") -> float:
+        if not krauss:
+            return min(v + 1.3, gap)
+        b = 4.5
+        return max(-b + math.sqrt(b * b + vl * vl + 2.0 * b * max(gap, 0.0)), 0.0)
+
+    veh = SimpleNamespace(
+        getLeader=lambda vid, dist: leaders.get(vid), getMinGap=min_gap,
+        getEmergencyDecel=lambda vid: 9.0, getDecel=lambda vid: 4.5,
+        getApparentDecel=lambda vid: 4.5, getAccel=lambda vid: 2.6,
+        getSpeedMode=lambda vid: 31 if vid in sumo_driven else 32,
+        getFollowSpeed=follow,
+    )  # fmt: skip
+    return SimpleNamespace(vehicle=veh)
+
+
 def golden_rows(result: Any) -> list[tuple[str, ...]]:
     """The run's steps as text rows of :data:`GOLDEN_COLUMNS` (floats in ``repr``)."""
     from bridge.sim.cosim import step_columns

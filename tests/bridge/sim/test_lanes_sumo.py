@@ -155,3 +155,51 @@ def test_a_merger_inside_the_taper_junction_that_keeps_its_cell_stays_on_its_lan
         v.changeSublane("m", zone.side * sumo_lateral_move(applied, lat, edge, jump))
         landed = _lane_after_the_junction(conn)
     assert landed == ("e30028_30023_30029_1" if cross else "e30028_30023_30029_0")
+
+
+def _across_the_edge(request: Any) -> tuple[float, float]:
+    """A merger 1 m before the end of the ending lane upstream of the taper, at 12 m/s, so
+    that its step takes it onto the taper; ``request(lat, edge, jump, drift)`` gives the
+    ``changeSublane`` distance toward one cell over. Returns the target and the landed lat."""
+    import sumo_scenarios
+    from bridge.sim.connection import open_sumo
+    from bridge.sim.frame import fast_frame
+    from bridge.sim.jobs import scenario_sumo_args
+    from bridge.sim.lanes import frame_sl, lane_crossing, lane_drift
+
+    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
+    frame = fast_frame(zone)
+    up = "e30021_30022_30039"
+    with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
+        v = conn.vehicle
+        conn.route.add("across", [up, "e30028_30023_30029", "e30037_30042", "e30018_30019"])
+        end = conn.lane.getLength(f"{up}_0")
+        v.add("m", "across", departLane="0", departPos=f"{end - 1.0:g}", departSpeed="12")
+        conn.step()
+        take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
+        ((s, lat),) = frame_sl(frame, [v.getPosition("m")])
+        s_next = s + 12.0 * 0.5
+        edge, jump = lane_crossing(conn, frame, "m", f"{up}_0", lat, s_next)
+        drift = lane_drift(frame, f"{up}_0", s, s_next)
+        v.setSpeed("m", 12.0)
+        v.changeSublane("m", zone.side * request(lat, edge, jump, drift))
+        conn.step()
+        assert v.getLaneID("m").startswith("e30028_30023_30029")  # it is on the taper now
+        ((_, landed),) = frame_sl(frame, [v.getPosition("m")])
+    return CELL, landed
+
+
+def test_a_merger_moving_over_onto_the_taper_lands_in_its_cell_despite_the_drift() -> None:
+    """The traced live case (DEVELOPERS.md): commanded one cell from its lane's centre while
+    its step takes it onto the taper, a merger was carried 0.9 m further by the taper's
+    drift, beside its partner; the moving request aims short by the drift."""
+    from bridge.sim.lanes import moving_request, reachable_lat, sumo_lateral_move
+
+    target, landed = _across_the_edge(
+        lambda lat, edge, jump, drift: sumo_lateral_move(reachable_lat(CELL, edge, jump), lat,
+                                                         edge, jump))  # fmt: skip
+    assert landed - target > 0.5  # without the drift: far beyond its cell
+    target, landed = _across_the_edge(
+        lambda lat, edge, jump, drift: moving_request(reachable_lat(CELL, edge, jump), lat,
+                                                      edge, jump, drift))  # fmt: skip
+    assert landed == pytest.approx(target, abs=0.1)

@@ -13,7 +13,12 @@ from bridge.sim.connection import open_sumo
 from bridge.sim.cosim import run_cosim, step_columns
 from bridge.sim.pairs import pair_spec
 from tests.bridge.sim.lane_drop import X_END, LaneDrop
-from tests.bridge.sim.safety_fixture import golden_rows, read_golden, scripted_traffic_run
+from tests.bridge.sim.safety_fixture import (
+    golden_rows,
+    read_golden,
+    scripted_traffic_run,
+    toy_conn,
+)
 
 BLOCKER = "blocker"
 
@@ -291,26 +296,6 @@ def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> No
         assert (out.speed1 < 6.0) is stops
 
 
-def _toy_conn(leaders: dict[str, tuple[str, float]] | None = None,
-              sumo_driven: tuple[str, ...] = ()) -> Any:  # fmt: skip
-    """A connection with SUMO's vType numbers and a toy Krauss (``min(v + 1.3, gap)``).
-
-    ``leaders``: what ``getLeader`` answers per car (default none); ``sumo_driven``: the
-    cars SUMO drives (speed mode 31; every other car is under the bridge's control).
-    """
-    from types import SimpleNamespace
-
-    leaders = leaders or {}
-    veh = SimpleNamespace(
-        getLeader=lambda vid, dist: leaders.get(vid), getMinGap=lambda vid: 2.5,
-        getEmergencyDecel=lambda vid: 9.0, getDecel=lambda vid: 4.5,
-        getApparentDecel=lambda vid: 4.5, getAccel=lambda vid: 2.6,
-        getSpeedMode=lambda vid: 31 if vid in sumo_driven else 32,
-        getFollowSpeed=lambda vid, v, gap, vl, bl, lid="": min(v + 1.3, gap),
-    )  # fmt: skip
-    return SimpleNamespace(vehicle=veh)
-
-
 def test_a_partner_slowed_by_the_layer_is_followed_and_otherwise_left_to_the_model() -> None:
     """The partner bound: the target brakes for a standing car, the merger behind it too."""
     from bridge.sim.safety import FrameCar, PairCommand, bound_pair
@@ -319,14 +304,14 @@ def test_a_partner_slowed_by_the_layer_is_followed_and_otherwise_left_to_the_mod
     g = FrameCar("g", s=-10.0, lat=4.0, speed=10.0, length=4.5, width=1.8)
     standing = FrameCar("b", s=-3.0, lat=4.0, speed=0.0, length=4.5, width=1.8)
     cmd = PairCommand(10.0, 10.0, 4.0, 4.0)
-    out, overrides = bound_pair(_toy_conn(), m, g, cmd, [standing], dt=0.5, target_lat=4.0,
+    out, overrides = bound_pair(toy_conn(), m, g, cmd, [standing], dt=0.5, target_lat=4.0,
                                 brake=12.0)  # fmt: skip
     assert [(o.role, o.bound, o.obstacle) for o in overrides] == [
         ("merger", "partner", "g"), ("target", "follow", "b")]
     assert out.speed2 == pytest.approx(10.0 - 12.0 * 0.5)  # the hardest braking it has
     assert out.speed1 == pytest.approx(10.0 - 12.0 * 0.5)  # 2.5 m behind it: the same
     # nothing ahead of the target: the merger closing in on its partner is the model's
-    out, overrides = bound_pair(_toy_conn(), m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0)
+    out, overrides = bound_pair(toy_conn(), m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0)
     assert overrides == () and out == cmd
 
 
@@ -344,12 +329,12 @@ def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() ->
     f = FrameCar("f", s=-47.8, lat=1.5, speed=10.8, length=4.5, width=1.8)
     stop = PairCommand(0.0, 5.0, 4.0, 4.0)
     kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
-    out, overrides = bound_pair(_toy_conn(sumo_driven=("f",)), m, g, stop, [f], **kw)
+    out, overrides = bound_pair(toy_conn(sumo_driven=("f",)), m, g, stop, [f], **kw)
     assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "rear", "f")]
     assert out.speed1 == pytest.approx(6.6)  # it would catch the car within 3.5 s anyway
     # SUMO names the merger as its leader, but their upright extents do not meet (SUMO's
     # sublane car following ignores the merger's angle): blind all the same
-    named = _toy_conn({"f": ("m", 14.1)}, sumo_driven=("f",))
+    named = toy_conn({"f": ("m", 14.1)}, sumo_driven=("f",))
     out, overrides = bound_pair(named, m, g, stop, [f], **kw)
     assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "rear", "f")]
     # a follower behind the merger's upright extent, braking for it: the merger may stop
@@ -357,12 +342,12 @@ def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() ->
     out, overrides = bound_pair(named, m, g, stop, [behind], **kw)
     assert overrides == () and out == stop
     # a follower with a leader of its own before the merger brakes for that one
-    shielded = _toy_conn({"f": ("x", 5.0)}, sumo_driven=("f",))
+    shielded = toy_conn({"f": ("x", 5.0)}, sumo_driven=("f",))
     out, overrides = bound_pair(shielded, m, g, stop, [f], **kw)
     assert overrides == () and out == stop
     # far enough behind, a blind follower does not hold the merger
     far = FrameCar("f", s=-80.0, lat=1.5, speed=10.8, length=4.5, width=1.8)
-    out, overrides = bound_pair(_toy_conn(sumo_driven=("f",)), m, g, stop, [far], **kw)
+    out, overrides = bound_pair(toy_conn(sumo_driven=("f",)), m, g, stop, [far], **kw)
     assert overrides == () and out == stop
 
 
@@ -372,7 +357,7 @@ def test_a_speed_the_rear_bound_adds_never_takes_the_car_into_its_partner() -> N
 
     m = FrameCar("m", s=-27.0, lat=4.0, speed=6.6, length=4.5, width=1.8, lo=1.5)
     f = FrameCar("f", s=-47.8, lat=1.5, speed=10.8, length=4.5, width=1.8)
-    conn = _toy_conn(sumo_driven=("f",))
+    conn = toy_conn(sumo_driven=("f",))
     stop = PairCommand(0.0, 0.0, 4.0, 4.0)
     kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
     close = FrameCar("g", s=-19.5, lat=4.0, speed=0.0, length=4.5, width=1.8)
@@ -395,7 +380,7 @@ def test_a_merger_keeping_its_lane_is_not_carried_into_a_car_beside_by_the_taper
     g = FrameCar("g", s=-40.0, lat=4.0, speed=8.0, length=4.5, width=1.8)  # far behind
     n = FrameCar("n", s=-8.0, lat=4.0, speed=8.0, length=4.5, width=1.8)  # beside it
     keep = PairCommand(8.0, 8.0, 1.0, 1.0, lat1_hold=1.2)
-    conn = _toy_conn(sumo_driven=("n",))
+    conn = toy_conn(sumo_driven=("n",))
     kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
 
     def taper(s_next: float) -> float:
@@ -426,7 +411,7 @@ def test_a_merger_the_taper_carried_past_its_hold_is_still_bounded_by_the_drift(
     g = FrameCar("g", s=-60.0, lat=4.0, speed=8.0, length=4.6, width=1.8)  # far behind
     n = FrameCar("n", s=-17.5, lat=4.0, speed=9.5, length=4.6, width=1.8)  # ahead, beside
     keep = PairCommand(12.0, 8.0, 4.0 / 3.0, 4.0 / 3.0, lat1_hold=1.06)
-    conn = _toy_conn(sumo_driven=("n",))
+    conn = toy_conn(sumo_driven=("n",))
     kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
 
     def taper(s_next: float) -> float:
@@ -464,7 +449,7 @@ def test_a_car_changing_lanes_toward_the_pair_is_judged_where_its_move_takes_it(
     assert swept(beyond, 0.6).hi == pytest.approx(beyond.hi + 0.6)  # the other way
     cmd = PairCommand(8.0, 8.0, 0.0, 0.0)
     kw: dict[str, Any] = dict(dt=0.5, target_lat=3.5, brake=12.0)
-    conn = _toy_conn(sumo_driven=("n",))
+    conn = toy_conn(sumo_driven=("n",))
     assert bound_pair(conn, m, g, cmd, [beyond], **kw) == (cmd, ())
     out, overrides = bound_pair(conn, m, g, cmd, [moving], **kw)
     assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("target", "follow", "n")]

@@ -1,0 +1,140 @@
+"""The safety layer's rules for a pair car's *partner*, in a step whose commands it changed.
+
+How the two cars of a learned pair deal with each other is the model's: it plans their
+interaction on the grid, each car expecting the other to do what the game's policy says,
+and the layer (:mod:`bridge.sim.safety`) never treats the partner as an obstacle for that.
+When the layer changes a car's speed (a SUMO car ahead, a follower behind, the lane end),
+that car no longer does what its partner's model expects, and the pair's plan can bring the
+two into each other where the model's own commands would not have. In such a step the
+partner is an obstacle like any other car, judged with what it will actually do in this
+step (its commanded speed and lateral move, both known to the layer):
+
+* :func:`partner_speed` (the **partner bound**, logged ``partner``): a car behind its
+  partner in the partner's lane band, the band the partner sweeps in this step included,
+  follows it with SUMO's car following, the partner taken at the lower of its speed and
+  its commanded speed;
+* :func:`partner_hold` (logged ``side`` with the partner as the obstacle): the merger's
+  lateral step toward the target lane is cut short at the partner's band when, at the
+  bounded speeds, the two outlines end the step closer than the rear car's ``minGap`` and
+  closer than at the model's own speeds: the layer never brings the pair closer together
+  than the model planned, where that is within ``minGap``.
+
+Positions after a step follow SUMO's Euler update (``front' = front + v' dt``). Measured
+against the code before (live, 60 seeds, DEVELOPERS.md): most pair collisions that the
+model's own joint action did not lead into came right after the layer had changed a speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+from bridge.sim.neighbours import LAT_MARGIN, FrameCar, SumoNumbers, overlaps, swept
+
+__all__ = ["partner_hold", "partner_speed", "step_gap"]
+
+_EPS = 1e-9
+
+
+def partner_speed(
+    sumo: SumoNumbers,
+    car: FrameCar,
+    partner: FrameCar,
+    v_cmd: float,
+    lo: float,
+    hi: float,
+    *,
+    v_partner: float = math.inf,
+    partner_move: float = 0.0,
+) -> float:
+    """Safe speed [m/s] of a pair car behind its partner (``inf``: the partner is not ahead).
+
+    Args:
+        sumo: the step's vType numbers.
+        car: the car to bound, at the start of the step.
+        partner: its partner, at the start of the step.
+        v_cmd: the car's commanded speed [m/s].
+        lo: lower edge of the band the car sweeps in this step [m] (frame ``lat``).
+        hi: upper edge of that band [m].
+        v_partner: the partner's commanded speed for this step [m/s] (``inf``: unknown).
+        partner_move: the partner's commanded lateral move in this step [m].
+
+    The partner is the leader when it is ahead and its footprint, swept over its lateral
+    move, meets the car's band; it is taken at the lower of its speed and its commanded
+    speed, braking further at its vType's ``decel`` (a car the layer slowed brakes as
+    SUMO's car following does; expecting the game's 12 m/s^2 made the partner brake so
+    hard that the SUMO cars behind it could not follow, DEVELOPERS.md).
+    """
+    p = swept(partner, partner_move) if abs(partner_move) > _EPS else partner
+    if partner.s <= car.s or not overlaps(p, lo, hi):
+        return math.inf
+    v_lead = min(partner.speed, max(v_partner, 0.0))
+    fs = sumo.follow_speed(car.vid, car.speed, v_cmd, partner.rear - car.front,
+                           partner.vid, v_lead, sumo.decel(partner.vid))  # fmt: skip
+    return sumo.within_braking(car.vid, car.speed, fs)
+
+
+def step_gap(
+    sumo: SumoNumbers, merger: FrameCar, target: FrameCar, v1: float, v2: float, lat1: float
+) -> tuple[float, str]:
+    """The pair's bumper gap [m] at the end of this step, and the rear car's id.
+
+    Args:
+        sumo: the step's vType numbers (``dt``).
+        merger: the merger at the start of the step.
+        target: the target-lane car at the start of the step.
+        v1: the merger's commanded speed [m/s].
+        v2: the target-lane car's commanded speed [m/s].
+        lat1: the merger's commanded lateral offset [m].
+
+    Laterally the merger's footprint is swept over its move (with the lane band's margin):
+    ``(inf, "")`` when it does not meet the target car's. Longitudinally both cars are
+    taken at the end of the step; a negative gap is the overlap (side by side: the rear
+    car is the one whose front is behind).
+    """
+    m = swept(merger, lat1 - merger.lat)
+    if not overlaps(target, m.lo, m.hi):
+        return math.inf, ""
+    dt = sumo.dt
+    m_front, m_rear = merger.front + v1 * dt, merger.rear + v1 * dt
+    t_front, t_rear = target.front + v2 * dt, target.rear + v2 * dt
+    if m_front <= t_front:
+        return t_rear - m_front, merger.vid
+    return m_rear - t_front, target.vid
+
+
+def partner_hold(
+    sumo: SumoNumbers,
+    merger: FrameCar,
+    target: FrameCar,
+    speeds: tuple[float, float],
+    model_speeds: tuple[float, float],
+    lat1: float,
+    lat1_hold: float,
+) -> float | None:
+    """The merger's lateral offset [m] held short of its partner, or ``None`` (no hold).
+
+    Args:
+        sumo: the step's vType numbers.
+        merger: the merger at the start of the step.
+        target: the target-lane car (its partner) at the start of the step.
+        speeds: ``(v1, v2)``, the commanded speeds after the layer's bounds [m/s].
+        model_speeds: ``(v1, v2)``, the model's own commanded speeds [m/s].
+        lat1: the merger's commanded lateral offset [m].
+        lat1_hold: the largest offset at which the merger is still on its SUMO lane [m].
+
+    A step toward the target lane is held when, at ``speeds``, the pair ends the step
+    closer than the rear car's ``minGap`` and closer than at ``model_speeds``
+    (:func:`step_gap`): the layer's speeds, not the model's plan, bring the two together.
+    The merger then moves at most until its footprint's margin touches the partner's band,
+    and never beyond ``lat1_hold`` (the side guard's rule, :mod:`bridge.sim.safety`).
+    """
+    if lat1 <= merger.lat + _EPS or target.lat <= merger.lat:
+        return None
+    gap, rear = step_gap(sumo, merger, target, *speeds, lat1)
+    if not rear or not gap < sumo.min_gap(rear):
+        return None
+    if not gap < step_gap(sumo, merger, target, *model_speeds, lat1)[0] - _EPS:
+        return None
+    room = max(target.lo - LAT_MARGIN - merger.hi - _EPS, 0.0)
+    new = min(merger.lat + room, lat1_hold, lat1)
+    return new if new < lat1 - _EPS else None
