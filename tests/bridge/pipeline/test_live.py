@@ -28,6 +28,7 @@ def test_the_shipped_live_toml_parses_to_the_issue_s_experiment() -> None:
     cfg = LiveConfig.from_toml(tomllib.loads(path.read_text()), str(path))
     assert cfg.algorithms == ("qlk", "pr2", "lf", "sumo")
     assert cfg.seeds == (0, 1, 2, 3, 4) and cfg.duration == 600.0 and cfg.safety == "on"
+    assert cfg.levels == "belief"  # ours in traffic: the answer to the whole posterior
     assert not has_live_section(REPO / "experiments" / "paper.toml")
 
 
