@@ -84,6 +84,28 @@ at each end and the centre lines of tapering lanes move up to 0.3 m.
 
 
 WIDTH_AGREE = 0.08  # [m] equal-fraction mean trusted within this of the true mean (check: 0.1)
+JUNCTION_GAP = 0.2  # [m] a lane that continues ends this far before its successor starts
+
+
+def pull_back(line: np.ndarray, gap: float) -> np.ndarray:
+    """``line`` ``[n, 2]`` with its last point moved ``gap`` [m] back along its last segment.
+
+    Lanelets that continue share their boundary, so a lane's centre line ends exactly where
+    its successor's starts. From such lanes (and the junction radius 0 of
+    :data:`NETCONVERT_OPTIONS`) netconvert made internal junction lanes of its minimal length
+    0.1 m that point backwards, from the incoming lane's end back to the outgoing lane's
+    cut start (13 of the shipped network's 42): SUMO placed a car ending a step on one at its
+    lateral offset mirrored, up to 5.7 m sideways in one step (DEVELOPERS.md). Ending every
+    lane of an edge that continues ``gap`` before the junction (a lane that drops there too:
+    the junction's shape reaches to its end) gives every internal lane a forward direction
+    (checked by :func:`sumo_scenarios.netcheck.reversed_internal_lanes`). The segment keeps
+    at least 5 cm.
+    """
+    out = np.array(line, dtype=np.float64, copy=True)
+    seg = out[-1] - out[-2]
+    length = float(np.hypot(*seg))
+    out[-1] = out[-2] + seg * (max(length - gap, 0.05) / length)
+    return out
 
 
 def lane_width(ll: LaneletGeom) -> tuple[float, bool]:
@@ -249,9 +271,12 @@ def build_plain_network(
     edges = []
     for gi, group in enumerate(groups):
         lanes = []
+        continues = any(succ[ll.id] for ll in group)  # its lanes end at a junction
         for li, ll in enumerate(group):
             width, _ = lane_width(ll)
             center = densify(ll.centerline_l2)
+            if continues:
+                center = pull_back(center, JUNCTION_GAP)
             lanes.append(
                 PlainLane(
                     index=li,
@@ -264,6 +289,8 @@ def build_plain_network(
                 )
             )
         outer, _ = resample_bounds(group[-1].left, group[0].right)
+        if continues:
+            outer = pull_back(outer, JUNCTION_GAP)
         edges.append(
             PlainEdge(
                 id=edge_ids[gi],

@@ -10,7 +10,9 @@ Checks (each lanelet is found through the ``lanelet`` param of its SUMO lane):
   plus the distance to the right bound;
 - every lanelet without a successor in the map has a SUMO lane without outgoing connection,
   and every lanelet with one has a connection;
-- counts of (normal) edges and lanes, and the lane drops (ending lanes beside continuing ones).
+- counts of (normal) edges and lanes, and the lane drops (ending lanes beside continuing ones);
+- no internal junction lane points against the lane it leads into
+  (:func:`reversed_internal_lanes`; SUMO mirrors a car's lateral offset on such a lane).
 
 Every failure names the lanelet, its SUMO lane and the place: the worst centre-line point
 (x, y and its distance along the lanelet), the lanelet's extent and its width range for a
@@ -32,7 +34,14 @@ from sumo_scenarios.lanelet_map import (
     width_profile,
 )
 
-__all__ = ["LaneletCheck", "NetCheck", "check_net", "lateral_distance", "polyline_distance"]
+__all__ = [
+    "LaneletCheck",
+    "NetCheck",
+    "check_net",
+    "lateral_distance",
+    "polyline_distance",
+    "reversed_internal_lanes",
+]
 
 
 def polyline_distance(p: np.ndarray, line: np.ndarray) -> float:
@@ -106,11 +115,14 @@ class NetCheck:
     """Tolerance used for the lateral distance [m]."""
     max_width_error: float
     """Tolerance used for widths [m]."""
+    reversed_internal: tuple[str, ...] = ()
+    """Internal junction lanes pointing against the lane they lead into."""
 
     @property
     def failures(self) -> tuple[str, ...]:
         """Human-readable failures; empty when the network passes."""
-        out = []
+        out = [f"internal lane {lane}: points against the lane it leads into (SUMO mirrors a "
+               f"car's lateral offset on it)" for lane in self.reversed_internal]  # fmt: skip
         for c in self.lanelets:
             extent = (f"from ({c.start[0]:.2f}, {c.start[1]:.2f}) to ({c.end[0]:.2f}, "
                       f"{c.end[1]:.2f})")
@@ -232,4 +244,34 @@ def check_net(
         ending_lanes=tuple(sorted(ending)),
         max_lateral=max_lateral,
         max_width_error=max_width_error,
+        reversed_internal=reversed_internal_lanes(net_path),
     )
+
+
+def reversed_internal_lanes(net_path: str | Path) -> tuple[str, ...]:
+    """Internal junction lanes of a network whose direction is against their outgoing lane's.
+
+    Such a lane (netconvert makes them, 0.1 m long, where an incoming lane ends past the
+    outgoing lane's cut start) runs backwards: a car whose step ends on it is placed at its
+    lateral offset from a centre line pointing the other way, mirrored sideways (traced on
+    the shipped network before :data:`sumo_scenarios.lanelet2sumo.JUNCTION_GAP`: up to 5.7 m
+    in one step, DEVELOPERS.md). Judged by the sign of the dot product of the internal lane's
+    end-to-end vector and the first segment of the lane it leads into.
+    """
+    import sumolib  # lazy
+
+    net = sumolib.net.readNet(str(net_path), withInternal=True)
+    out = []
+    for edge in net.getEdges(withInternal=True):
+        if not edge.getID().startswith(":"):
+            continue
+        for lane in edge.getLanes():
+            sh = lane.getShape()
+            for conn in lane.getOutgoing():
+                o = conn.getToLane().getShape()
+                d = (sh[-1][0] - sh[0][0]) * (o[1][0] - o[0][0]) + (sh[-1][1] - sh[0][1]) * (
+                    o[1][1] - o[0][1])  # fmt: skip
+                if d < 0.0:
+                    out.append(lane.getID())
+                    break
+    return tuple(sorted(out))

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sumo_scenarios.lanelet2sumo import build_network, build_plain_network, densify
+from sumo_scenarios.lanelet2sumo import JUNCTION_GAP, build_network, build_plain_network, densify
 from sumo_scenarios.lanelet_map import load_lanelets, resample_bounds
 from tests.sumo_scenarios.conftest import (
     W_LEFT,
@@ -68,7 +68,9 @@ def test_build_network_keeps_dataset_frame(lane_drop_map: Path, tmp_path: Path) 
     assert [c.getToLane().getID() for c in net.getLane("e100_101_1").getOutgoing()] == ["e102_0"]
     shape = np.array(right.getShape())
     # offset normalisation disabled: SUMO x/y are the map's x/y
-    assert shape[0, 0] == pytest.approx(X0, abs=0.1) and shape[-1, 0] == pytest.approx(X1, abs=0.1)
+    assert shape[0, 0] == pytest.approx(X0, abs=0.1)
+    # it ends short of the junction by JUNCTION_GAP, as every lane of an edge that continues
+    assert shape[-1, 0] == pytest.approx(X1 - JUNCTION_GAP, abs=0.05)
     assert np.array(net.getLane("e102_0").getShape())[-1, 0] == pytest.approx(X2, abs=0.1)
     assert right.getWidth() == pytest.approx(W_RIGHT, abs=0.01)
     assert "netconvert" in res.note.read_text()

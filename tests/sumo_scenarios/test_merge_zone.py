@@ -8,7 +8,7 @@ import pytest
 
 import sumo_scenarios
 from sumo_scenarios import MergeZone, merge_zone
-from sumo_scenarios.lanelet2sumo import build_network
+from sumo_scenarios.lanelet2sumo import JUNCTION_GAP, build_network
 from tests.sumo_scenarios.conftest import W_LEFT, W_RIGHT, X0, X1, Y0
 
 
@@ -32,7 +32,7 @@ def test_shipped_merge_zone_is_the_eastbound_lane_drop(zone: MergeZone) -> None:
     end = net.getLane(zone.ending_lanes[-1])
     assert end.getOutgoing() == [] and end.getIndex() == 0
     assert all(net.getLane(lane).getOutgoing() for lane in zone.ending_lanes[:-1])
-    assert zone.lane_end == pytest.approx((1110.5, 942.55), abs=0.05)  # README: (1110.5, 942.5)
+    assert zone.lane_end == pytest.approx((1110.4, 942.51), abs=0.05)  # README: (1110.40, 942.51)
     assert -120 < zone.ending_start_s < -112  # about 118 m inside the map
     assert 3.8 < zone.lane_offset < 4.3  # (4.6 + 3.47) / 2 = 4.03
     # eastbound: every ending lane drives towards +x
@@ -94,7 +94,8 @@ def test_synthetic_lane_drop(lane_drop_map: Path, tmp_path: Path) -> None:
     # a point in the middle of the right lane at x = X0 + 50 (gentle curve: y shifted)
     y = Y0 - W_RIGHT / 2 + 0.002 * 50.0**2 / 100.0
     s, lat, lid = z.to_merge_frame(X0 + 50.0, y)
-    assert s == pytest.approx(-50.0, abs=0.2) and lat == pytest.approx(0.0, abs=0.1)
+    # the ending lane ends JUNCTION_GAP before the map's lanelet does (lanelet2sumo.pull_back)
+    assert s == pytest.approx(-50.0 + JUNCTION_GAP, abs=0.1) and lat == pytest.approx(0.0, abs=0.1)
     assert lid == "e100_101_0"
     with pytest.raises(ValueError, match="not a merge of"):
         merge_zone(res.net, ending_lane="e102_0")

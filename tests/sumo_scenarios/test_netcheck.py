@@ -163,3 +163,27 @@ def test_failures_name_the_place(tmp_path: Path) -> None:
     fails = check_net(net, mp, max_lateral=0.0).failures
     assert fails and all(re.search(r"off the SUMO lane .* at \(\d+\.\d\d, \d+\.\d\d\), "
                                    r"\d+\.\d m along the lanelet", f) for f in fails), fails
+
+
+def test_no_internal_lane_points_backwards(lane_drop_map: Path, tmp_path: Path) -> None:
+    """Lanes that met end to start gave netconvert internal lanes pointing backwards, on which
+    SUMO mirrored a car's lateral offset; the converter ends continuing lanes short of the
+    junction. The fixture is the shipped network as the converter made it before (gzip)."""
+    from sumo_scenarios.netcheck import reversed_internal_lanes
+
+    before = Path(__file__).parent / "data" / "junction_lanes_backwards.net.xml.gz"
+    found = reversed_internal_lanes(before)
+    assert len(found) == 13 and ":n0_0_1" in found  # the merge zone's upstream junction
+    for scenario in ("dr_chn_merging_zs", "plain_onramp"):
+        assert reversed_internal_lanes(sumo_scenarios.get(scenario).net) == ()
+    assert reversed_internal_lanes(build_network(lane_drop_map, tmp_path).net) == ()
+
+
+def test_pull_back_shortens_the_last_segment_only() -> None:
+    from sumo_scenarios.lanelet2sumo import pull_back
+
+    line = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    out = pull_back(line, 0.2)
+    assert out[-1] == pytest.approx([1.8, 0.0]) and (out[:-1] == line[:-1]).all()
+    assert pull_back(line, 5.0)[-1] == pytest.approx([1.05, 0.0])  # keeps 5 cm
+    assert (line[-1] == [2.0, 0.0]).all()  # not changed in place
