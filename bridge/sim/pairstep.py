@@ -311,8 +311,8 @@ def control_pair(
         applied = PairCommand(cmd.v1, cmd.v2, reachable_lat(cmd.lat1, edge, jump, cross=cross),
                               keep)  # fmt: skip
         side = getattr(zone_of(frame), "side", 1)  # +lat is SUMO's left unless -1
+        ending = ending_lane(conn, frame, lane1)
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
-            ending = ending_lane(conn, frame, lane1)
             applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1))
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
                     *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
@@ -340,7 +340,7 @@ def control_pair(
         move = sumo_lateral_move(applied.lat1, lat1, edge, jump)
         if cross and applied.lat1 > keep + 1e-9:  # moving over: SUMO adds its lane's drift
             s_next = s1 + applied.speed1 * cfg.step
-            drift = lane_drift(frame, ending_lane(conn, frame, lane1) or lane1, s1, s_next)
+            drift = lane_drift(frame, ending or lane1, s1, s_next)
             move = moving_request(applied.lat1, lat1, edge, jump, drift)
         veh.changeSublane(m.vid, side * move)
         ap.expected = cmd.next_state
