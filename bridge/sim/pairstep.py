@@ -337,11 +337,12 @@ def control_pair(
         # lat grows towards the target lane: SUMO's left unless the target is on the right.
         # The target car's lateral position is SUMO's (holding it on its lane centre by
         # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
-        move = sumo_lateral_move(applied.lat1, lat1, edge, jump)
         if cross and applied.lat1 > keep + 1e-9:  # moving over: SUMO adds its lane's drift
             s_next = s1 + applied.speed1 * cfg.step
             drift = lane_drift(frame, ending or lane1, s1, s_next)
             move = moving_request(applied.lat1, lat1, edge, jump, drift)
+        else:
+            move = sumo_lateral_move(applied.lat1, lat1, edge, jump)
         veh.changeSublane(m.vid, side * move)
         ap.expected = cmd.next_state
 
