@@ -373,12 +373,13 @@ class CoSimEngine:
         if positions is None:
             positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
         assists: list[Assist] | None = [] if self.settings.safety else None
-        for pid in sorted(active):
+        committed: dict[str, tuple[float | None, float]] = {}  # this step's commands so far
+        for pid in sorted(active):  # oldest first: mostly the pair further along the road
             ap = active[pid]
             done = control_pair(
                 conn, ap, self.frame, self.cfg, self.grid, self.merge.game.terminal,
                 present, positions, self.rows, self.rng, self.settings, self.blank_levels, t,
-                assists,
+                assists, committed,
             )  # fmt: skip
             if done is not None:
                 self._release_pair(ap, present)

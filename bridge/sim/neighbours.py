@@ -67,6 +67,9 @@ class FrameCar:
     """Largest ``lat`` of the footprint [m] (default ``lat + width / 2``)."""
     controlled: bool = field(default=False, compare=False)
     """Unused by the layer (it asks SUMO's speed mode); kept for callers' bookkeeping."""
+    commanded: float = math.nan
+    """Speed [m/s] the bridge has already commanded this car for the coming step (a car of
+    another controlled pair, bounded earlier in the same step); ``nan``: not known."""
 
     def __post_init__(self) -> None:
         for name in ("s", "lat", "speed", "length", "width"):
@@ -79,6 +82,9 @@ class FrameCar:
                 object.__setattr__(self, name, value)
             elif not math.isfinite(getattr(self, name)):
                 raise ValueError(f"FrameCar.{name}: expected a finite number ({self.vid})")
+        if not (math.isnan(self.commanded) or (math.isfinite(self.commanded)
+                                                and self.commanded >= 0.0)):  # fmt: skip
+            raise ValueError(f"FrameCar.commanded: expected nan or a speed >= 0 ({self.vid})")
         if self.rear > self.front or self.lo > self.hi:
             raise ValueError(f"FrameCar: footprint with rear > front or lo > hi ({self.vid})")
 
@@ -186,6 +192,14 @@ class SumoNumbers:
     def next_speed(self, vid: str, v: float) -> float:
         """Speed [m/s] of a car after this step if it does not react (at most ``accel``)."""
         return v if self.controlled(vid) else v + self.accel(vid) * self.dt
+
+    def step_speed(self, car: FrameCar) -> float:
+        """Speed [m/s] of ``car`` after this step: its command when known, else
+        :meth:`next_speed` (a car of another pair bounded earlier in the step moves as it was
+        commanded, :attr:`FrameCar.commanded`)."""
+        if not math.isnan(car.commanded):
+            return car.commanded
+        return self.next_speed(car.vid, car.speed)
 
     def follow_speed(
         self, vid: str, v: float, v_cmd: float, gap: float, leader: str, v_leader: float,

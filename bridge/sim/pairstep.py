@@ -207,8 +207,14 @@ def control_pair(
     blank_levels: tuple[str, ...],
     t: float,
     assists: list[Assist] | None = None,
+    committed: dict[str, tuple[float | None, float]] | None = None,
 ) -> str | None:
     """Observe, log, decide and act for one pair at time ``t``; return an end reason.
+
+    ``committed`` holds the commands of the cars of the pairs stepped before this one in
+    the same step (vehicle id -> ``(lateral move [m] in frame lat or None: SUMO's, speed
+    [m/s])``); the safety layer sees those cars at their commanded move and speed
+    (:attr:`bridge.sim.neighbours.FrameCar.commanded`), and this pair's commands are added.
 
     With the safety layer on, ``assists`` collects the SUMO drivers blind to a car of the
     pair (:func:`bridge.sim.sight.blind_assists`); the caller commands them once every
@@ -317,7 +323,8 @@ def control_pair(
             cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
                     *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
             fc = frame_cars(frame, cars, outlines)
-            fc[2:] = [swept(c, side * veh.getLateralSpeed(c.vid) * cfg.step) for c in fc[2:]]
+            fc[2:] = [_as_seen(c, side * veh.getLateralSpeed(c.vid) * cfg.step, committed)
+                      for c in fc[2:]]  # fmt: skip
             numbers = SumoNumbers(conn, -min(cfg.accelerations), cfg.step)
             applied, overrides = bound_pair(
                 conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step,
@@ -334,6 +341,9 @@ def control_pair(
         ap.overridden += len({o.role for o in overrides})
         veh.setSpeed(m.vid, applied.speed1)
         veh.setSpeed(g.vid, applied.speed2)
+        if committed is not None:  # what the pairs stepped after this one see of it
+            committed[m.vid] = (applied.lat1 - lat1, applied.speed1)
+            committed[g.vid] = (None, applied.speed2)
         # lat grows towards the target lane: SUMO's left unless the target is on the right.
         # The target car's lateral position is SUMO's (holding it on its lane centre by
         # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
@@ -363,6 +373,24 @@ def control_pair(
                      *blank_levels))  # fmt: skip
     ap.step += 1
     return reason
+
+
+def _as_seen(
+    car: FrameCar, lateral: float, committed: dict[str, tuple[float | None, float]] | None
+) -> FrameCar:
+    """A neighbour as the layer sees it in this step: swept over its lateral move.
+
+    The move is ``lateral`` [m] (SUMO's lateral speed over the step), or, for a car of a
+    pair stepped earlier in this step, its commanded move, with its commanded speed
+    (:attr:`FrameCar.commanded`). Traced (LF, seed 15, DEVELOPERS.md): a standing merger
+    stepped into the target lane in front of another pair's target car, which the same step
+    accelerated from 3 to 9 m/s into it; each pair's layer had judged the other car where it
+    was.
+    """
+    if committed is None or car.vid not in committed:
+        return swept(car, lateral)
+    move, speed = committed[car.vid]
+    return replace(swept(car, lateral if move is None else move), commanded=max(speed, 0.0))
 
 
 def frame_cars(

@@ -85,6 +85,15 @@ they would drive a controlled car into a car that is *not its partner*:
    closer than at the model's own speeds, is cut short at the partner's band (logged as
    ``side`` with the partner as the obstacle).
 
+**Cars of other controlled pairs.** The pairs of a step are bounded one after the other
+(:mod:`bridge.sim.cosim`, oldest first). A car of a pair bounded earlier in the step is
+seen at what it was commanded (:attr:`FrameCar.commanded`, its footprint swept over its
+commanded lateral move): a follower moves on at its command, a leader is taken at the lower
+of its speed and its command. A car of a pair bounded later is taken as it is; that pair's
+layer then sees this pair's commands. (Before, each pair's layer judged the other pair's
+cars where they were: a merger stepped into the target lane in front of another pair's
+target car, which the same step accelerated into it; DEVELOPERS.md.)
+
 Gaps and lane bands use each car's *footprint* in the merge frame (the outline's corners
 projected), so that a car SUMO turned while moving sideways at low speed, or one standing
 at an angle, is seen in the bands it covers. The lateral gate judges the gap when the
@@ -200,7 +209,8 @@ def _lane_gap_conflict(
     """Whether the merger entering ``n``'s lane band leaves an unsafe gap (module doc).
 
     Judged when the merger's footprint meets ``n``'s band, ``steps`` steps from now: until
-    then ``n`` does not react (it may accelerate) and the merger keeps ``v_cmd``. A car
+    then ``n`` does not react (it may accelerate; a car already commanded in this step moves
+    at its command in it) and the merger keeps ``v_cmd``. A car
     ahead must leave the merger room to stop behind it when both brake as hard as they
     can; a car behind must be able to stop behind the merger with its comfortable
     ``decel`` while the merger brakes as hard as that car's ``emergencyDecel`` (``under_way``,
@@ -209,8 +219,8 @@ def _lane_gap_conflict(
     """
     v_n = n.speed
     n_front, n_rear = n.front, n.rear
-    for _ in range(steps):
-        v_n = sumo.next_speed(n.vid, v_n)
+    for k in range(steps):  # a car already commanded in this step moves as commanded
+        v_n = sumo.step_speed(n) if k == 0 else sumo.next_speed(n.vid, v_n)
         n_front, n_rear = n_front + v_n * dt, n_rear + v_n * dt
     m_front, m_rear = m.front + v_cmd * dt * steps, m.rear + v_cmd * dt * steps
     ahead, behind = n_rear - m_front, m_rear - n_front
@@ -248,7 +258,9 @@ def _speed_bound(
     nearby: Sequence[FrameCar],
 ) -> tuple[float, str]:
     """Lowest safe speed over the car's leaders and the leader that sets it."""
-    speeds = {n.vid: n.speed for n in nearby}
+    # a leader already commanded in this step: the lower of its speed and its command
+    speeds = {n.vid: n.speed if math.isnan(n.commanded) else min(n.speed, n.commanded)
+              for n in nearby}  # fmt: skip
     leaders: dict[str, float] = {}
     for n in nearby:
         if n.vid == partner or n.vid == car.vid or n.s <= car.s:
@@ -310,7 +322,7 @@ def _rear_bound(
         if gap < 0.0:
             continue  # alongside: not behind
         b_f = sumo.capacity(f.vid)
-        v_f = sumo.next_speed(f.vid, f.speed)
+        v_f = sumo.step_speed(f)
         blind = False
         if not sumo.controlled(f.vid):
             blind = sumo_blind(conn, sumo, f, car, gap)
