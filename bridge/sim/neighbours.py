@@ -194,9 +194,11 @@ class SumoNumbers:
         return v if self.controlled(vid) else v + self.accel(vid) * self.dt
 
     def step_speed(self, car: FrameCar) -> float:
-        """Speed [m/s] of ``car`` after this step: its command when known, else
-        :meth:`next_speed` (a car of another pair bounded earlier in the step moves as it was
-        commanded, :attr:`FrameCar.commanded`)."""
+        """Speed [m/s] of ``car`` after this step: its command when known.
+
+        A car of another pair bounded earlier in the step moves as it was commanded
+        (:attr:`FrameCar.commanded`); any other car as :meth:`next_speed` says.
+        """
         if not math.isnan(car.commanded):
             return car.commanded
         return self.next_speed(car.vid, car.speed)
