@@ -13,6 +13,13 @@ that names its SUMO lanes (``ending_lanes``, ``target_lanes``) the lanes are SUM
 ``s`` is estimated from the lane position (``bridge.sim.cosim``); otherwise
 :func:`find_live_pairs` decides from the merge frame (ending lane: ``lat < lane_width /
 2``; target lane: ``|lat - lane_width| < lane_width / 2``).
+
+The game puts car 2 on the target-lane centre. A target-lane car more than
+``TARGET_CENTRE_TOLERANCE`` from it toward the ending lane (SUMO's sublane model: a car
+still finishing its lane change from the ending lane, or one standing astride the lane
+line) is not taken over until it is back within it (:func:`target_on_centre`): the bridge
+leaves a target car's lateral position to SUMO, so such a car stays where it was taken,
+where the game does not see it, and a merger one cell over touches it (traced, DEVELOPERS.md).
 """
 
 from __future__ import annotations
@@ -35,7 +42,10 @@ __all__ = [
     "find_live_pairs",
     "insert_car",
     "pair_spec",
+    "target_on_centre",
 ]
+
+TARGET_CENTRE_TOLERANCE = 0.5  # [m] a target car this far off its lane's centre toward the merger
 
 
 class MergeFrame(Protocol):
@@ -265,6 +275,15 @@ def find_live_pairs(
             taken.add(best[1])
             pairs.append((mid, best[1]))
     return pairs
+
+
+def target_on_centre(lat: float, lane_width: float) -> bool:
+    """Whether a target-lane car at merge-frame ``lat`` [m] is where the game puts car 2.
+
+    That is, at most ``TARGET_CENTRE_TOLERANCE`` off the target-lane centre (``lat =
+    lane_width``) toward the ending lane (module doc); beyond the centre is never a conflict.
+    """
+    return lat >= lane_width - TARGET_CENTRE_TOLERANCE
 
 
 def lane_end_s(conn: Any, frame: Any, lanes: Sequence[str]) -> dict[str, tuple[float, float]]:

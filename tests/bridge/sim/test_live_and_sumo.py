@@ -222,3 +222,44 @@ def test_a_pair_whose_car_touches_another_car_is_taken_over_only_once_apart(
         conn.step()
         engine.step(conn.time())
         assert [(a.merger.vid, a.target.vid) for a in engine.active.values()] == [("m", "t")]
+
+
+def test_a_target_car_off_its_lane_centre_toward_the_merger_is_taken_over_once_on_it(
+    lane_drop: LaneDrop, zone: Any, merge: Any
+) -> None:
+    """The game puts car 2 on the target-lane centre: a target-lane car 1 m off it toward
+    the ending lane (SUMO's lane change not finished) is not taken over; back on it, it is."""
+    import numpy as np
+
+    from bridge.sim.controller import ConstantController
+    from bridge.sim.cosim import CoSimEngine
+    from bridge.sim.lanes import frame_sl
+    from bridge.sim.pairs import TARGET_CENTRE_TOLERANCE, target_on_centre
+    from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET
+
+    def factory(pid: str, spec: Any) -> PairControl:
+        return PairControl(ConstantController(4), ConstantController(2))
+
+    width = merge.config.lane_width
+    assert target_on_centre(width, width) and target_on_centre(width + 1.0, width)
+    assert not target_on_centre(width - TARGET_CENTRE_TOLERANCE - 0.01, width)
+    toward = 1.0 if Y_ENDING > Y_TARGET else -1.0  # network y toward the ending lane
+    with open_sumo(lane_drop.args(traffic=False)) as conn:
+        insert_car(conn, "m", CarState(X_END - 15.0, Y_ENDING, 0.0), type_id="car", exact=True)
+        insert_car(conn, "t", CarState(X_END - 14.0, Y_TARGET + toward, 0.0), type_id="car",
+                   exact=True)  # fmt: skip
+        conn.step()  # moveToXY takes effect in the next step
+        (_, lat), = frame_sl(zone, [conn.vehicle.getPosition("t")])
+        assert lat == pytest.approx(width - 1.0, abs=0.05)
+        settings = CoSimSettings(mode="live", end_time=60.0, run_id="centre")
+        engine = CoSimEngine(conn, zone, merge, factory=factory, settings=settings,
+                             rng=np.random.default_rng(0))  # fmt: skip
+        engine.step(conn.time())
+        assert engine.active == {}
+        edge, lane = conn.vehicle.getRoadID("t"), conn.vehicle.getLaneIndex("t")
+        conn.vehicle.moveToXY("t", edge, lane, X_END - 14.0, Y_TARGET, keepRoute=1)
+        conn.step()
+        (_, lat), = frame_sl(zone, [conn.vehicle.getPosition("t")])
+        assert lat == pytest.approx(width, abs=0.05)
+        engine.step(conn.time())
+        assert [(a.merger.vid, a.target.vid) for a in engine.active.values()] == [("m", "t")]
