@@ -379,7 +379,7 @@ class CoSimEngine:
         if positions is None:
             positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
         assists: list[Assist] | None = [] if self.settings.safety else None
-        committed: dict[str, tuple[float | None, float]] = {}  # this step's commands so far
+        committed: dict[str, tuple[tuple[float, ...], float]] = {}  # this step's commands so far
         for pid in sorted(active):  # oldest first: mostly the pair further along the road
             ap = active[pid]
             done = control_pair(

@@ -207,14 +207,15 @@ def control_pair(
     blank_levels: tuple[str, ...],
     t: float,
     assists: list[Assist] | None = None,
-    committed: dict[str, tuple[float | None, float]] | None = None,
+    committed: dict[str, tuple[tuple[float, ...], float]] | None = None,
 ) -> str | None:
     """Observe, log, decide and act for one pair at time ``t``; return an end reason.
 
     ``committed`` holds the commands of the cars of the pairs stepped before this one in
-    the same step (vehicle id -> ``(lateral move [m] in frame lat or None: SUMO's, speed
-    [m/s])``); the safety layer sees those cars at their commanded move and speed
-    (:attr:`bridge.sim.neighbours.FrameCar.commanded`), and this pair's commands are added.
+    the same step (vehicle id -> ``(lateral moves [m] in frame lat, speed [m/s])``; no
+    moves: SUMO's); the safety layer sees those cars over their moves at their commanded
+    speed (:func:`_as_seen`), and this pair's commands are added: the merger's commanded
+    move and its lane's drift, the target car's speed.
 
     With the safety layer on, ``assists`` collects the SUMO drivers blind to a car of the
     pair (:func:`bridge.sim.sight.blind_assists`); the caller commands them once every
@@ -342,8 +343,10 @@ def control_pair(
         veh.setSpeed(m.vid, applied.speed1)
         veh.setSpeed(g.vid, applied.speed2)
         if committed is not None:  # what the pairs stepped after this one see of it
-            committed[m.vid] = (applied.lat1 - lat1, applied.speed1)
-            committed[g.vid] = (None, applied.speed2)
+            # the merger goes to its commanded offset, or its lane carries it (the drift)
+            carried = lane_drift(frame, ending or lane1, s1, s1 + applied.speed1 * cfg.step)
+            committed[m.vid] = ((applied.lat1 - lat1, carried), applied.speed1)
+            committed[g.vid] = ((), applied.speed2)
         # lat grows towards the target lane: SUMO's left unless the target is on the right.
         # The target car's lateral position is SUMO's (holding it on its lane centre by
         # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
@@ -376,21 +379,25 @@ def control_pair(
 
 
 def _as_seen(
-    car: FrameCar, lateral: float, committed: dict[str, tuple[float | None, float]] | None
+    car: FrameCar,
+    lateral: float,
+    committed: dict[str, tuple[tuple[float, ...], float]] | None,
 ) -> FrameCar:
     """A neighbour as the layer sees it in this step: swept over its lateral move.
 
     The move is ``lateral`` [m] (SUMO's lateral speed over the step), or, for a car of a
-    pair stepped earlier in this step, its commanded move, with its commanded speed
-    (:attr:`FrameCar.commanded`). Traced (LF, seed 15, DEVELOPERS.md): a standing merger
-    stepped into the target lane in front of another pair's target car, which the same step
-    accelerated from 3 to 9 m/s into it; each pair's layer had judged the other car where it
-    was.
+    pair stepped earlier in this step, every move it was given (its footprint swept over
+    all of them), with its commanded speed (:attr:`FrameCar.commanded`). Traced (LF, seed
+    15, DEVELOPERS.md): a standing merger stepped into the target lane in front of another
+    pair's target car, which the same step accelerated from 3 to 9 m/s into it; each pair's
+    layer had judged the other car where it was.
     """
     if committed is None or car.vid not in committed:
         return swept(car, lateral)
-    move, speed = committed[car.vid]
-    return replace(swept(car, lateral if move is None else move), commanded=max(speed, 0.0))
+    moves, speed = committed[car.vid]
+    moves = moves or (lateral,)
+    out = swept(swept(car, min(*moves, 0.0)), max(*moves, 0.0))
+    return replace(out, commanded=max(speed, 0.0))
 
 
 def frame_cars(

@@ -88,8 +88,8 @@ they would drive a controlled car into a car that is *not its partner*:
 **Cars of other controlled pairs.** The pairs of a step are bounded one after the other
 (:mod:`bridge.sim.cosim`, oldest first). A car of a pair bounded earlier in the step is
 seen at what it was commanded (:attr:`FrameCar.commanded`, its footprint swept over its
-commanded lateral move): a follower moves on at its command, a leader is taken at the lower
-of its speed and its command. A car of a pair bounded later is taken as it is; that pair's
+commanded lateral move and, for a merger, over its lane's drift): a follower moves on at
+its command, a leader is taken at the lower of its speed and its command. A car of a pair bounded later is taken as it is; that pair's
 layer then sees this pair's commands. (Before, each pair's layer judged the other pair's
 cars where they were: a merger stepped into the target lane in front of another pair's
 target car, which the same step accelerated into it; DEVELOPERS.md.)

@@ -31,12 +31,16 @@ def test_a_car_seen_at_its_command_is_swept_over_its_move_and_carries_its_speed(
     m1 = _car("m1", -16.4, 1.33, 0.0)
     assert _as_seen(m1, 0.0, None) == m1
     assert _as_seen(m1, 0.0, {}) == m1
-    seen = _as_seen(m1, 0.0, {"m1": (1.33, 0.0)})
+    seen = _as_seen(m1, 0.0, {"m1": ((1.33, 0.0), 0.0)})
     assert (seen.lo, seen.hi) == pytest.approx((m1.lo, m1.hi + 1.33))
     assert seen.commanded == 0.0
+    # commanded back to its cell's centre while its lane carries it 0.5 m the other way:
+    # swept over both
+    seen = _as_seen(m1, 0.0, {"m1": ((-0.3, 0.5), 4.0)})
+    assert (seen.lo, seen.hi, seen.commanded) == pytest.approx((m1.lo - 0.3, m1.hi + 0.5, 4.0))
     # a target car's lateral move stays SUMO's; its speed is the command
     g1 = _car("g1", -8.0, 4.0, 6.0)
-    seen = _as_seen(g1, -0.2, {"g1": (None, 9.0)})
+    seen = _as_seen(g1, -0.2, {"g1": ((), 9.0)})
     assert (seen.lo, seen.hi, seen.commanded) == pytest.approx((g1.lo - 0.2, g1.hi, 9.0))
     with pytest.raises(ValueError, match="commanded"):
         replace(g1, commanded=-1.0)
@@ -52,7 +56,8 @@ def test_a_target_car_behind_another_pairs_merger_moving_over_follows_it() -> No
     cmd = PairCommand(6.0, 9.0, 0.0, 0.0, lat1_hold=2.2)
     unseen, ov = bound_pair(conn, m2, g2, cmd, [m1], **KW)
     assert unseen.speed2 == 9.0 and not [o for o in ov if o.role == "target"]  # the old view
-    seen, ov = bound_pair(conn, m2, g2, cmd, [_as_seen(m1, 0.0, {"m1": (1.33, 0.0)})], **KW)
+    seen, ov = bound_pair(conn, m2, g2, cmd, [_as_seen(m1, 0.0, {"m1": ((1.33, 0.0), 0.0)})],
+                         **KW)  # fmt: skip
     follow = [o for o in ov if o.role == "target"]
     assert [(o.bound, o.obstacle) for o in follow] == [("follow", "m1")]
     gap = (m1.rear - g2.front) - seen.speed2 * DT  # bumper gap after the step
