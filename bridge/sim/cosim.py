@@ -52,7 +52,6 @@ from bridge.sim.pairs import (
     insert_car,
     lane_end_s,
     live_pairs_by_lane,
-    target_on_centre,
 )
 from bridge.sim.pairstep import (
     ActivePair,
@@ -66,6 +65,7 @@ from bridge.sim.pairstep import (
     save_control,
     summary,
     take_control,
+    target_settled,
     touching,
 )
 from bridge.sim.runinfo import (
@@ -345,9 +345,7 @@ class CoSimEngine:
             found = [pair for pair in found if not touching(conn, pair, positions)]
         if found:  # a target car off its lane's centre is not where the game puts it (yet)
             assert positions is not None
-            lat2 = [lat for _, lat in frame_sl(self.frame, [positions[t] for _, t in found])]
-            found = [p for p, lat in zip(found, lat2, strict=True)
-                     if target_on_centre(lat, cfg.lane_width)]  # fmt: skip
+            found = [p for p in found if target_settled(conn, self.frame, p[1], positions)]
         for mid, tid in found[: settings.live_max_pairs - self.n_live]:
             pid = f"{self.pid_prefix}live{self.n_live:05d}"
             self.n_live += 1

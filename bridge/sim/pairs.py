@@ -14,12 +14,17 @@ that names its SUMO lanes (``ending_lanes``, ``target_lanes``) the lanes are SUM
 :func:`find_live_pairs` decides from the merge frame (ending lane: ``lat < lane_width /
 2``; target lane: ``|lat - lane_width| < lane_width / 2``).
 
-The game puts car 2 on the target-lane centre. A target-lane car more than
-``TARGET_CENTRE_TOLERANCE`` from it toward the ending lane (SUMO's sublane model: a car
-still finishing its lane change from the ending lane, or one standing astride the lane
-line) is not taken over until it is back within it (:func:`target_on_centre`): the bridge
-leaves a target car's lateral position to SUMO, so such a car stays where it was taken,
-where the game does not see it, and a merger one cell over touches it (traced, DEVELOPERS.md).
+The game puts car 2 upright on the target-lane centre. A target-lane car whose footprint
+(its outline's corners in the merge frame) reaches more than ``TARGET_CENTRE_TOLERANCE``
+beyond the upright car on its lane's centre toward the ending lane (SUMO's sublane model:
+a car still finishing its lane change from the ending lane, or one standing astride the
+lane line), or that is turned (its footprint wider than the car by more than the
+tolerance: a car SUMO turned in a lane change at low speed, its rear still in the lane it
+came from) is not taken over until it is where the game puts it
+(:func:`target_on_centre`). The bridge leaves a target car's lateral position to SUMO, so
+such a car stays as it was taken, where the game does not see it: a merger one cell over
+touched it, a car in the lane it came from drove into its rear
+(traced, DEVELOPERS.md).
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ __all__ = [
     "target_on_centre",
 ]
 
-TARGET_CENTRE_TOLERANCE = 0.5  # [m] a target car this far off its lane's centre toward the merger
+TARGET_CENTRE_TOLERANCE = 0.5  # [m] how far a target car's footprint may be off the game's
 
 
 class MergeFrame(Protocol):
@@ -277,13 +282,21 @@ def find_live_pairs(
     return pairs
 
 
-def target_on_centre(lat: float, lane_width: float) -> bool:
-    """Whether a target-lane car at merge-frame ``lat`` [m] is where the game puts car 2.
+def target_on_centre(lo: float, hi: float, width: float, lane_width: float) -> bool:
+    """Whether a target-lane car is where the game puts car 2 (module doc).
 
-    That is, at most ``TARGET_CENTRE_TOLERANCE`` off the target-lane centre (``lat =
-    lane_width``) toward the ending lane (module doc); beyond the centre is never a conflict.
+    Args:
+        lo: smallest merge-frame ``lat`` of the car's footprint [m].
+        hi: largest ``lat`` of its footprint [m].
+        width: the car's width [m].
+        lane_width: the ``lat`` of the target-lane centre beside the car [m].
+
+    Its footprint reaches at most ``TARGET_CENTRE_TOLERANCE`` beyond the upright car on the
+    target-lane centre toward the ending lane, and is at most that much wider than the car
+    (not turned). Off the centre away from the ending lane is no conflict with the merger.
     """
-    return lat >= lane_width - TARGET_CENTRE_TOLERANCE
+    tol = TARGET_CENTRE_TOLERANCE
+    return lo >= lane_width - width / 2 - tol and hi - lo <= width + tol
 
 
 def lane_end_s(conn: Any, frame: Any, lanes: Sequence[str]) -> dict[str, tuple[float, float]]:

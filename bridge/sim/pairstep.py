@@ -30,7 +30,7 @@ from bridge.sim.lanes import (
     zone_of,
 )
 from bridge.sim.neighbours import FrameCar, SumoNumbers, band, swept
-from bridge.sim.pairs import MergeFrame, PairSpec
+from bridge.sim.pairs import MergeFrame, PairSpec, target_on_centre
 from bridge.sim.runinfo import CoSimSettings, PairControl
 from bridge.sim.safety import PairCommand, bound_pair, log_fields
 from bridge.sim.sight import Assist, blind_assists
@@ -121,6 +121,29 @@ def touching(
     ]  # fmt: skip
     outlines = {vid: sumo_outline(conn, vid, *positions[vid], veh.getAngle(vid)) for vid in near}
     return any(a in vids or b in vids for a, b in colliding_pairs(outlines))
+
+
+def target_settled(
+    conn: SumoConnection,
+    frame: MergeFrame,
+    vid: str,
+    positions: dict[str, tuple[float, float]],
+) -> bool:
+    """Whether target-lane car ``vid`` is upright on its lane's centre (:func:`target_on_centre`).
+
+    Its footprint is its SUMO outline (SUMO's angle) in the merge frame, its lane's centre
+    where SUMO's lateral lane position says (the game's ``lane_width`` is the centre only
+    where the road's lanes are that far apart: at the shipped road's westbound merge they
+    are 2.8 m apart); ``positions``: ``(x, y)`` of the cars present.
+    """
+    x, y = positions[vid]
+    veh = conn.vehicle
+    outline = sumo_outline(conn, vid, x, y, veh.getAngle(vid))
+    ((s, lat),) = frame_sl(frame, [(x, y)])
+    (car,) = frame_cars(frame, [(vid, s, lat, 0.0)], {vid: outline})
+    side = getattr(zone_of(frame), "side", 1)  # +lat is SUMO's left unless -1
+    centre = lat - side * float(veh.getLateralLanePosition(vid))
+    return target_on_centre(car.lo, car.hi, outline.width, centre)
 
 
 def sumo_outline(conn: SumoConnection, vid: str, x: float, y: float, angle: float) -> Outline:

@@ -89,10 +89,11 @@ they would drive a controlled car into a car that is *not its partner*:
 (:mod:`bridge.sim.cosim`, oldest first). A car of a pair bounded earlier in the step is
 seen at what it was commanded (:attr:`FrameCar.commanded`, its footprint swept over its
 commanded lateral move and, for a merger, over its lane's drift): a follower moves on at
-its command, a leader is taken at the lower of its speed and its command. A car of a pair bounded later is taken as it is; that pair's
-layer then sees this pair's commands. (Before, each pair's layer judged the other pair's
-cars where they were: a merger stepped into the target lane in front of another pair's
-target car, which the same step accelerated into it; DEVELOPERS.md.)
+its command, a leader is taken at the lower of its speed and its command. A car of a pair
+bounded later is taken as it is; that pair's layer then sees this pair's commands.
+(Before, each pair's layer judged the other pair's cars where they were: a merger stepped
+into the target lane in front of another pair's target car, which the same step
+accelerated into it; DEVELOPERS.md.)
 
 Gaps and lane bands use each car's *footprint* in the merge frame (the outline's corners
 projected), so that a car SUMO turned while moving sideways at low speed, or one standing

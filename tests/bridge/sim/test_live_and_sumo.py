@@ -240,9 +240,11 @@ def test_a_target_car_off_its_lane_centre_toward_the_merger_is_taken_over_once_o
     def factory(pid: str, spec: Any) -> PairControl:
         return PairControl(ConstantController(4), ConstantController(2))
 
-    width = merge.config.lane_width
-    assert target_on_centre(width, width) and target_on_centre(width + 1.0, width)
-    assert not target_on_centre(width - TARGET_CENTRE_TOLERANCE - 0.01, width)
+    width, tol = merge.config.lane_width, TARGET_CENTRE_TOLERANCE
+    assert target_on_centre(width - 0.9, width + 0.9, 1.8, width)  # upright on the centre
+    assert target_on_centre(width + 0.1, width + 1.9, 1.8, width)  # off it, away from the merger
+    assert not target_on_centre(width - 0.9 - tol - 0.01, width + 0.9 - tol, 1.8, width)
+    assert not target_on_centre(width - 0.9, width + 0.9 + tol + 0.01, 1.8, width)  # turned
     toward = 1.0 if Y_ENDING > Y_TARGET else -1.0  # network y toward the ending lane
     with open_sumo(lane_drop.args(traffic=False)) as conn:
         insert_car(conn, "m", CarState(X_END - 15.0, Y_ENDING, 0.0), type_id="car", exact=True)
