@@ -50,7 +50,7 @@ __all__ = [
     "target_on_centre",
 ]
 
-TARGET_CENTRE_TOLERANCE = 0.5  # [m] how far a target car's footprint may be off the game's
+TARGET_CENTRE_TOLERANCE = 0.5  # [m] how far a target car's outline may be off the game's car 2
 
 
 class MergeFrame(Protocol):
