@@ -377,7 +377,10 @@ class CoSimEngine:
         if positions is None:
             positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
         assists: list[Assist] | None = [] if self.settings.safety else None
-        committed: dict[str, tuple[tuple[float, ...], float]] = {}  # this step's commands so far
+        # this step's commands so far, for the layer (bridge.sim.safety, other pairs' cars)
+        committed: dict[str, tuple[tuple[float, ...], float]] | None = (
+            {} if self.settings.safety else None
+        )
         for pid in sorted(active):  # oldest first: mostly the pair further along the road
             ap = active[pid]
             done = control_pair(
