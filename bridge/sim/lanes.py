@@ -26,6 +26,7 @@ __all__ = [
     "HOLD_MARGIN",
     "JUMP_MIN",
     "frame_sl",
+    "lane_centre_lat",
     "lane_crossing",
     "ending_lane",
     "lane_drift",
@@ -43,6 +44,17 @@ def frame_sl(frame: MergeFrame, xy: list[tuple[float, float]]) -> list[tuple[flo
     if project is not None:
         return [(float(s), float(la)) for s, la in project(np.array(xy, dtype=np.float64))]
     return [frame.to_merge_frame(x, y)[:2] for x, y in xy]
+
+
+def lane_centre_lat(conn: SumoConnection, frame: MergeFrame, vid: str, lat: float) -> float:
+    """Merge-frame lat [m] of the centre of the lane SUMO has car ``vid`` on, beside it.
+
+    ``lat`` is the car's own merge-frame lat; SUMO's lateral lane position is its offset
+    from that lane's centre (positive to SUMO's left, which is ``+lat`` unless the zone's
+    ``side`` is -1).
+    """
+    side = getattr(zone_of(frame), "side", 1)
+    return float(lat - side * conn.vehicle.getLateralLanePosition(vid))
 
 
 HOLD_MARGIN = 0.05  # [m] a held merger's centre stays this far inside its lane
@@ -89,7 +101,7 @@ def lane_hold(conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat:
         nxt = chain[chain.index(ending) + 1]
         widths += [g.width for g in getattr(zone, "lanes", ()) if g.id == nxt]
     pos_lat = getattr(zone, "side", 1) * conn.vehicle.getLateralLanePosition(vid)
-    return lat + min(widths) / 2 - HOLD_MARGIN - pos_lat
+    return lat + min(widths) / 2 - HOLD_MARGIN - pos_lat  # its lane's centre + half width
 
 
 def lane_crossing(
@@ -123,7 +135,7 @@ def lane_crossing(
         if s_next > _lane_profile(frame, geoms[lane])[0][-1]:  # past its lane's end
             here = chain[nxt]
     side = getattr(zone, "side", 1)
-    edge = lat - side * conn.vehicle.getLateralLanePosition(vid) + geoms[here].width / 2
+    edge = lane_centre_lat(conn, frame, vid, lat) + geoms[here].width / 2
     edge_id, _, idx = here.rpartition("_")
     beside = geoms.get(f"{edge_id}_{int(idx) + side}")
     if beside is None:

@@ -21,6 +21,7 @@ from bridge.sim.controller import Controller, Observation
 from bridge.sim.lanes import (
     ending_lane,
     frame_sl,
+    lane_centre_lat,
     lane_crossing,
     lane_drift,
     lane_hold,
@@ -141,8 +142,7 @@ def target_settled(
     outline = sumo_outline(conn, vid, x, y, veh.getAngle(vid))
     ((s, lat),) = frame_sl(frame, [(x, y)])
     (car,) = frame_cars(frame, [(vid, s, lat, 0.0)], {vid: outline})
-    side = getattr(zone_of(frame), "side", 1)  # +lat is SUMO's left unless -1
-    centre = lat - side * float(veh.getLateralLanePosition(vid))
+    centre = lane_centre_lat(conn, frame, vid, lat)
     return target_on_centre(car.lo, car.hi, outline.width, centre)
 
 
