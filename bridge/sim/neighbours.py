@@ -18,6 +18,7 @@ __all__ = [
     "LAT_MARGIN",
     "LOOKAHEAD",
     "STOP_SPEED",
+    "TURN_SPREAD",
     "FrameCar",
     "SumoNumbers",
     "band",
@@ -25,10 +26,12 @@ __all__ = [
     "overlaps",
     "sumo_blind",
     "swept",
+    "turned",
 ]
 
 LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clearance)
 LOOKAHEAD = 100.0  # [m] SUMO getLeader look-ahead
+TURN_SPREAD = 0.5  # [m] footprint wider than the car by more than this: turned (about 6 deg)
 STOP_SPEED = 0.05  # [m/s] a bounded speed below this is a stop (no creeping into minGap)
 CONTROLLED_SPEED_MODE = 32  # speedMode of a car under the bridge's speed control
 _HORIZON = 200  # steps of min_future_gap (100 s at 0.5 s: every stop at <= 50 m/s)
@@ -108,6 +111,16 @@ def min_future_gap(
         g += (vl - vf) * dt
         best = min(best, g)
     return best
+
+
+def turned(lo: float, hi: float, width: float) -> bool:
+    """Whether a car whose footprint spans ``[lo, hi]`` [m] across the lanes is turned.
+
+    Its footprint is wider than the car (``width`` [m]) by more than ``TURN_SPREAD``: a car
+    SUMO turned while it moved sideways at low speed, its rear still reaching into the lane
+    it came from (SUMO keeps a car's back on the path its front took).
+    """
+    return hi - lo > width + TURN_SPREAD
 
 
 def overlaps(n: FrameCar, lo: float, hi: float) -> bool:

@@ -16,15 +16,14 @@ that names its SUMO lanes (``ending_lanes``, ``target_lanes``) the lanes are SUM
 
 The game puts car 2 upright on the target-lane centre. A target-lane car whose footprint
 (its outline's corners in the merge frame) reaches more than ``TARGET_CENTRE_TOLERANCE``
-beyond the upright car on its lane's centre toward the ending lane (SUMO's sublane model:
-a car still finishing its lane change from the ending lane, or one standing astride the
-lane line), or that is turned (its footprint wider than the car by more than the
-tolerance: a car SUMO turned in a lane change at low speed, its rear still in the lane it
-came from) is not taken over until it is where the game puts it
-(:func:`target_on_centre`). The bridge leaves a target car's lateral position to SUMO, so
-such a car stays as it was taken, where the game does not see it: a merger one cell over
-touched it, a car in the lane it came from drove into its rear
-(traced, DEVELOPERS.md).
+beyond the upright car on its lane's centre toward the ending lane (SUMO's sublane model: a
+car still finishing its lane change from the ending lane, or one standing astride the lane
+line), or that is turned (``bridge.sim.neighbours.turned``: a car SUMO turned in a lane
+change at low speed, its rear still in the lane it came from) is not taken over until it is
+where the game puts it (:func:`target_on_centre`). The bridge leaves a target car's lateral
+position to SUMO, so such a car stays as it was taken, where the game does not see it: a
+merger one cell over touched it, a car in the lane it came from drove into its rear (traced,
+DEVELOPERS.md).
 """
 
 from __future__ import annotations
@@ -35,6 +34,8 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+
+from bridge.sim.neighbours import turned
 
 __all__ = [
     "CarState",
@@ -292,11 +293,12 @@ def target_on_centre(lo: float, hi: float, width: float, lane_width: float) -> b
         lane_width: the ``lat`` of the target-lane centre beside the car [m].
 
     Its footprint reaches at most ``TARGET_CENTRE_TOLERANCE`` beyond the upright car on the
-    target-lane centre toward the ending lane, and is at most that much wider than the car
-    (not turned). Off the centre away from the ending lane is no conflict with the merger.
+    target-lane centre toward the ending lane, and it is not turned
+    (:func:`bridge.sim.neighbours.turned`). Off the centre away from the ending lane is no
+    conflict with the merger.
     """
     tol = TARGET_CENTRE_TOLERANCE
-    return lo >= lane_width - width / 2 - tol and hi - lo <= width + tol
+    return lo >= lane_width - width / 2 - tol and not turned(lo, hi, width)
 
 
 def lane_end_s(conn: Any, frame: Any, lanes: Sequence[str]) -> dict[str, tuple[float, float]]:

@@ -9,7 +9,9 @@ there either has no leader (SUMO keeps the car's back on the lane before the one
 front is on) or has the car as its leader without upright overlap, and drives into it
 (DEVELOPERS.md, "SUMO drivers who lose a pair car"; :func:`bridge.sim.neighbours.sumo_blind`).
 The safety layer's rear bound keeps a *moving* car out of such a driver's reach; a
-standing car it cannot help.
+standing car it cannot help. Behind a turned car even a driver whose ``getLeader`` names
+the car with upright overlap was seen to drive on into it without braking (traced,
+DEVELOPERS.md): behind a turned car no driver is taken to see it.
 
 This module gives such a driver, for one step, the speed SUMO's own car following
 (``vehicle.getFollowSpeed``, the driver's vType) gives it behind that car, had SUMO named
@@ -29,7 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from bridge.sim.neighbours import FrameCar, SumoNumbers, overlaps, sumo_blind
+from bridge.sim.neighbours import FrameCar, SumoNumbers, overlaps, sumo_blind, turned
 
 __all__ = ["ASSIST_SPEED_MODE", "Assist", "SightAssist", "blind_assists"]
 
@@ -65,12 +67,14 @@ def blind_assists(
             the lateral band [m] it covers in the step.
         nearby: the other cars near them.
 
-    A driver is behind a car (front bumper behind its rear) with its footprint in the
-    car's band, not under the bridge's control, and blind to it
-    (:func:`bridge.sim.neighbours.sumo_blind`). It is assisted when SUMO's car following
-    behind the car (gap and speeds now, the car braking as the layer expects of a
-    controlled car) is below the most it could reach in the step. Several cars: the least
-    speed.
+    A driver is behind a car (front bumper behind its rear) with its footprint in the car's
+    band, not under the bridge's control, and blind to it
+    (:func:`bridge.sim.neighbours.sumo_blind`), or the car is turned
+    (:func:`bridge.sim.neighbours.turned`): behind a turned car SUMO's driver was seen to
+    drive on although ``getLeader`` named the car with upright overlap (module doc). It is
+    assisted when SUMO's car following behind the car (gap and speeds now, the car braking
+    as the layer expects of a controlled car) is below the most it could reach in the step.
+    Several cars: the least speed.
     """
     dt = sumo.dt
     best: dict[str, Assist] = {}
@@ -82,7 +86,7 @@ def blind_assists(
             gap = car.rear - f.front
             if gap < 0.0 or sumo.controlled(f.vid):
                 continue
-            if not sumo_blind(conn, sumo, f, car, gap):
+            if not (turned(car.lo, car.hi, car.width) or sumo_blind(conn, sumo, f, car, gap)):
                 continue  # SUMO lets it see the car, or a car before it
             net = max(gap - sumo.min_gap(f.vid), 0.0)
             fs = float(conn.vehicle.getFollowSpeed(

@@ -32,14 +32,19 @@ MERGER = FrameCar("m", s=-27.0, lat=4.0, speed=0.0, length=4.5, width=1.8, lo=1.
 TARGET = FrameCar("g", s=-60.0, lat=4.0, speed=5.0, length=4.5, width=1.8)
 
 
-def _assists(conn: Any, follower: FrameCar) -> list[Any]:
-    cars = [(MERGER, *band(MERGER, MERGER.lat)), (TARGET, *band(TARGET, TARGET.lat))]
+# the same merger upright, astride the lane line at lat 2.65 m (SUMO's getLeader decides)
+UPRIGHT = FrameCar("m", s=-27.0, lat=2.65, speed=0.0, length=4.5, width=1.8)
+
+
+def _assists(conn: Any, follower: FrameCar, merger: FrameCar = MERGER) -> list[Any]:
+    cars = [(merger, *band(merger, merger.lat)), (TARGET, *band(TARGET, TARGET.lat))]
     return blind_assists(conn, SumoNumbers(conn, 12.0, DT), cars, [follower])
 
 
 def test_a_driver_sumo_does_not_let_see_a_standing_car_brakes_for_it() -> None:
     """The blind driver gets SUMO's car-following speed behind the car, no harder than its
-    ``emergencyDecel``; one that sees the car, or a car before it, is SUMO's alone."""
+    ``emergencyDecel``; one that sees an upright car, or a car before it, is SUMO's alone,
+    and behind a turned car none is taken to see it."""
     f = FrameCar("f", s=-38.0, lat=1.5, speed=10.8, length=4.5, width=1.8)  # 6.5 m behind
     (a,) = _assists(_toy_conn(), f)
     assert (a.vid, a.leader) == ("f", "m")
@@ -48,13 +53,19 @@ def test_a_driver_sumo_does_not_let_see_a_standing_car_brakes_for_it() -> None:
     near = FrameCar("f", s=-32.5, lat=1.5, speed=3.0, length=4.5, width=1.8)  # 1 m behind
     (a,) = _assists(_toy_conn(), near)
     assert a.speed == pytest.approx(0.0)  # the net gap is gone: stop
+    # behind an upright car, SUMO's getLeader decides
+    assert _assists(_toy_conn({"f": ("m", 6.5)}), f, UPRIGHT) == []  # SUMO names the car
+    assert _assists(_toy_conn(), f, UPRIGHT) != []  # SUMO names no leader
+    assert _assists(_toy_conn({"f": ("x", 3.0)}), f, UPRIGHT) == []  # a car before it
+    assert _assists(_toy_conn({"f": ("x", 40.0)}), f, UPRIGHT) != []  # a car beyond it: blind
+    # behind a turned car, a driver SUMO lets see it with upright overlap drove on into it
+    # (traced, DEVELOPERS.md): it is assisted whatever SUMO names
     behind = FrameCar("f", s=-38.0, lat=3.0, speed=10.8, length=4.5, width=1.8)
-    assert _assists(_toy_conn({"f": ("m", 6.5)}), behind) == []  # SUMO names the car
-    # SUMO names the car, but their upright extents do not meet: its sublane car following
-    # ignores the car's angle, so it does not brake (traced, DEVELOPERS.md)
+    assert _assists(_toy_conn({"f": ("m", 6.5)}), behind) != []
+    assert _assists(_toy_conn({"f": ("m", 6.5)}), behind, UPRIGHT) == []  # upright: it sees
+    # SUMO names it without upright overlap (the car's rear reaches f, its upright extent
+    # does not): SUMO's sublane car following ignores the angle (traced, DEVELOPERS.md)
     assert _assists(_toy_conn({"f": ("m", 6.5)}), f) != []
-    assert _assists(_toy_conn({"f": ("x", 3.0)}), f) == []  # a car before it
-    assert _assists(_toy_conn({"f": ("x", 40.0)}), f) != []  # a car beyond it: still blind
     assert _assists(_toy_conn(sumo_driven=()), f) == []  # under the bridge's control
     far = FrameCar("f", s=-80.0, lat=1.5, speed=10.8, length=4.5, width=1.8)
     assert _assists(_toy_conn(), far) == []  # SUMO's answer would not brake it in this step
