@@ -80,13 +80,14 @@ def blind_assists(
     best: dict[str, Assist] = {}
     ids = {c.vid for c, *_ in cars}
     for car, lo, hi in cars:
+        unseen = turned(car.lo, car.hi, car.width)  # behind it no driver is taken to see it
         for f in nearby:
             if f.vid in ids or f.s >= car.s or not overlaps(f, lo, hi):
                 continue
             gap = car.rear - f.front
             if gap < 0.0 or sumo.controlled(f.vid):
                 continue
-            if not (turned(car.lo, car.hi, car.width) or sumo_blind(conn, sumo, f, car, gap)):
+            if not (unseen or sumo_blind(conn, sumo, f, car, gap)):
                 continue  # SUMO lets it see the car, or a car before it
             net = max(gap - sumo.min_gap(f.vid), 0.0)
             fs = float(conn.vehicle.getFollowSpeed(
