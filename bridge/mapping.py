@@ -255,6 +255,16 @@ class GridMap:
         """The game's successor of ``state`` under the joint action ``(a1, a2)``."""
         return int(self.grid.next_state[int(state), int(a1), int(a2)])
 
+    def exited(self, state: int) -> tuple[bool, bool]:
+        """Whether car 1 / car 2 is in its exit cell in ``state``.
+
+        The game's rule (:mod:`qlk.games.merge`): a car in the last position cell of its
+        axis has left the modelled road section and is no obstacle for the other car there.
+        """
+        cfg = self.config
+        c1, _, c2, _, _ = (int(v) for v in self.grid.cells(int(state)))
+        return c1 == cfg.n_x1 - 1, c2 == cfg.n_x2 - 1
+
     def check_transition(self, expected: int, observed: int) -> str:
         """``""`` if the observed state is the expected one, else the coordinates that differ.
 

@@ -354,7 +354,7 @@ def control_pair(
                 conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step,
                 target_lat=cfg.lane_width, brake=-min(cfg.accelerations),
                 drift=lambda s_next: lane_drift(frame, ending or lane1, s1, s_next),
-                numbers=numbers,
+                numbers=numbers, exited=grid.exited(cmd.next_state),
             )  # fmt: skip
             if assists is not None:  # bridge.sim.sight: SUMO drivers who lost a pair car
                 bands = [(fc[0], *band(fc[0], applied.lat1)), (fc[1], *band(fc[1], fc[1].lat))]

@@ -85,6 +85,15 @@ they would drive a controlled car into a car that is *not its partner*:
    closer than at the model's own speeds, is cut short at the partner's band (logged as
    ``side`` with the partner as the obstacle).
 
+6. **Exited partner** (both cars). The game's last position cell of each car is its exit
+   cell: a car there has left the modelled road section and is no obstacle for the other
+   car, so the game's plan no longer keeps the two apart, while on the road the exited car
+   is still ahead and, driven by its model where nothing depends on its actions any more,
+   may brake to a stop (traced: ours' target cars stood at 0 m/s 3 m past their exit cell,
+   their mergers driving into them, DEVELOPERS.md). A car whose partner is in its exit cell
+   in the state the game moves to (``exited``) follows it like any leader (the partner
+   bound's rule, logged ``exited``).
+
 **Cars of other controlled pairs.** The pairs of a step are bounded one after the other
 (:mod:`bridge.sim.cosim`, oldest first). A car of a pair bounded earlier in the step is
 seen at what it was commanded (:attr:`FrameCar.commanded`, its footprint swept over its
@@ -101,7 +110,7 @@ at an angle, is seen in the bands it covers. The lateral gate judges the gap whe
 merger's footprint meets the other car's band (one or more steps ahead, the other car
 not yet reacting and free to accelerate).
 
-Apart from these two rules the partner is never an obstacle: how the two pair cars
+Apart from rules 5 and 6 the partner is never an obstacle: how the two pair cars
 deal with each other is the model's. Each override is returned as an :class:`Override`
 (which bound, the obstacle, by how much); :mod:`bridge.sim.cosim` logs it in
 ``steps.csv`` (``safety_override``, ``safety_speed_cut``, ``safety_lat_held``) and counts
@@ -153,12 +162,12 @@ __all__ = [
     "sumo_blind",
 ]
 
-BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end", "partner", "drift")
+BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end", "partner", "drift", "exited")
 """Names of the layer's bounds (:attr:`Override.bound`)."""
 REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's worst case
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
 BLIND_HORIZON = 3.0  # [s] how long a car keeps out of reach of a follower blind to it
-_SPEED_BOUNDS = ("follow", "rear", "lane_end", "partner", "drift")  # bounds of a speed
+_SPEED_BOUNDS = ("follow", "rear", "lane_end", "partner", "drift", "exited")  # bounds of a speed
 _EPS = 1e-9
 
 
@@ -188,13 +197,14 @@ class Override:
     bound: str
     """``follow`` (speed lowered), ``rear`` (speed raised), ``lane_gap`` (a lateral move's
     start held), ``side`` (a lateral step cut short), ``lane_end`` (speed lowered to stop
-    before the end of the ending lane; no obstacle id) or ``partner`` (speed lowered
-    behind the partner when the layer slowed the partner in the same step)."""
+    before the end of the ending lane; no obstacle id), ``partner`` (speed lowered
+    behind the partner when the layer slowed the partner in the same step) or ``exited``
+    (speed lowered behind a partner that has left the game's road)."""
     obstacle: str
     """Vehicle id of the car the bound protects."""
     amount: float
-    """``follow``, ``lane_end``, ``partner``: speed taken off the command [m/s]; ``rear``:
-    speed added [m/s]; ``lane_gap``, ``side``: lateral move held [m]."""
+    """``follow``, ``lane_end``, ``partner``, ``exited``: speed taken off the command
+    [m/s]; ``rear``: speed added [m/s]; ``lane_gap``, ``side``: lateral move held [m]."""
 
 
 def _lane_gap_conflict(
@@ -378,6 +388,7 @@ def bound_pair(
     brake: float = 0.0,
     drift: Callable[[float], float] | None = None,
     numbers: SumoNumbers | None = None,
+    exited: tuple[bool, bool] = (False, False),
 ) -> tuple[PairCommand, tuple[Override, ...]]:
     """Bound a pair's intended commands (rules in the module doc).
 
@@ -399,6 +410,9 @@ def bound_pair(
             not known (no drift bound).
         numbers: the step's cached vType numbers (made with ``brake`` and ``dt``; default:
             new ones), to share with the sight assist.
+        exited: whether the merger / the target is in its exit cell in the game's
+            successor state (:meth:`bridge.mapping.GridMap.exited`): its partner then
+            follows it like any leader (rule 6).
 
     Returns:
         ``(command, overrides)``: the command to apply (``intended`` itself when nothing
@@ -443,7 +457,12 @@ def bound_pair(
             v_d, d_who = _drift_speed(sumo, car, cmd, v_up, others, drift)
             if v_d < v_max:
                 v_max, lead_who, bound = v_d, d_who, "drift"
-        if any(o.role != role and o.bound in ("follow", "partner", "drift") for o in out):
+        if exited[1 if role == "merger" else 0]:  # the partner has left the game's road
+            v_x = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
+            if v_x < v_max:
+                v_max, lead_who, bound = v_x, partner.vid, "exited"
+        if any(o.role != role and o.bound in ("follow", "partner", "drift", "exited")
+               for o in out):  # fmt: skip
             v_p = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
             if v_p < v_max:
                 v_max, lead_who, bound = v_p, partner.vid, "partner"
@@ -454,7 +473,8 @@ def bound_pair(
             out.append(Override(role, bound, lead_who, v_cmd - v))
         if v != v_cmd:
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
-    if any(o.role == "merger" and o.bound in ("follow", "rear", "partner", "drift") for o in out):
+    moved = ("follow", "rear", "partner", "drift", "exited")  # a speed bound other than the end
+    if any(o.role == "merger" and o.bound in moved for o in out):
         cmd = _side_guard(sumo, merger, cmd, others, dt, out)  # again at the bounded speed
     held = partner_hold(sumo, merger, target, (cmd.speed1, cmd.speed2),
                         (intended.speed1, intended.speed2), cmd.lat1, cmd.lat1_hold)  # fmt: skip

@@ -131,3 +131,17 @@ def test_target_offset_is_measured_from_the_target_lane_centre() -> None:
         m.target_offset([cfg.lane_width, cfg.lane_width - cfg.dy1, cfg.lane_width + 0.5 * cfg.dy1]),
         [0.0, -1.0, 0.5],
     )
+
+
+def test_exited_is_the_games_exit_cell_where_the_other_car_is_no_obstacle() -> None:
+    mg = make_merge_game(small_merge_config())
+    gm = GridMap(mg.grid)
+    cfg = gm.config
+    flags = np.array([gm.exited(s) for s in range(mg.game.n_states)])
+    c1, _, c2, _, _ = mg.grid.cells(np.arange(mg.game.n_states))
+    assert np.array_equal(flags[:, 0], c1 == cfg.n_x1 - 1)
+    assert np.array_equal(flags[:, 1], c2 == cfg.n_x2 - 1)
+    # the game: a car in its exit cell collides with nothing, even on the other car's cell
+    assert not mg.collision[flags.any(axis=1)].any()
+    both = gm.grid.cell_index(cfg.n_x1 - 1, cfg.n_y1 - 1, cfg.n_x2 - 1, 0, 0)
+    assert gm.exited(int(both)) == (True, True) and mg.game.terminal[int(both)]

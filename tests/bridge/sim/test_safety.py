@@ -455,3 +455,69 @@ def test_a_car_changing_lanes_toward_the_pair_is_judged_where_its_move_takes_it(
     assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("target", "follow", "n")]
     assert out.speed2 < cmd.speed2 and out.speed1 == cmd.speed1
 
+
+
+def _run_pair(lane_drop: LaneDrop, zone: Any, merge: Any, spec: Any, merger: Any, target: Any,
+              *, safety: bool) -> tuple[Any, list[dict[str, Any]]]:
+    """One pair on the empty fixture road, driven by the given controllers."""
+    with open_sumo(lane_drop.args(traffic=False)) as conn:
+        res = run_cosim(conn, zone, merge, pairs=[spec],
+                        factory=lambda pid, _: PairControl(merger, target),
+                        settings=CoSimSettings(replay_clearance=0.0, safety=safety),
+                        rng=np.random.default_rng(0))  # fmt: skip
+    cols = step_columns(res.n_levels)
+    return res, [dict(zip(cols, r)) for r in res.step_rows]
+
+
+def test_a_merger_follows_a_partner_that_has_left_the_game_and_stops_there(
+    lane_drop: LaneDrop, zone: Any, merge: Any
+) -> None:
+    """The target car drives into its exit cell and brakes to a stop there; the merged
+    merger behind it keeps its speed. The game no longer sees the target (an exited car is
+    no obstacle), so only the layer's exited-partner rule keeps the merger off it."""
+    from bridge.sim import ScriptedController
+
+    cfg = merge.config
+    acc = cfg.accelerations
+    keep, brake = acc.index(0.0), acc.index(min(acc))
+    exit_s = cfg.x2_min + (cfg.n_x2 - 1) * cfg.dx2
+    spec = _spec(zone, merge, s1=exit_s - 9.0, v1=6.0, s2=exit_s - 1.5, v2=3.0, steps=12,
+                 lat1=cfg.lane_width)  # fmt: skip
+    kw = dict(merger=ConstantController(2 * keep), target=ScriptedController((keep,), brake))
+    res_off, rows_off = _run_pair(lane_drop, zone, merge, spec, safety=False, **kw)
+    assert res_off.interactions[0]["pair_collision"] == 1  # the case is real without the layer
+    # ... and the game saw none: the target was in its exit cell from the first step on
+    grid = merge.grid
+    states = [int(r["state"]) for r in rows_off if r["role"] == "target"]
+    assert all(grid.cells(s)[2] == cfg.n_x2 - 1 for s in states[1:])
+    res, rows = _run_pair(lane_drop, zone, merge, spec, safety=True, **kw)
+    (summary,) = res.interactions
+    assert summary["collision"] == 0 and summary["pair_collision"] == 0
+    merger = [r for r in rows if r["role"] == "merger"]
+    flagged = [r for r in merger if r["safety_override"]]
+    assert flagged and all(r["safety_override"] == f"exited:{spec.interaction_id}.target"
+                           for r in flagged)  # fmt: skip
+    assert all(r["safety_speed_cut"] > 0 for r in flagged)
+    assert all(r["safety_override"] == "" for r in rows if r["role"] == "target")
+
+
+def test_an_exited_partner_is_followed_and_a_partner_in_the_game_is_not() -> None:
+    """Rule 6 of the layer on the toy connection: the same standing target car ahead of the
+    merger is the model's business while the game sees it, an obstacle once it has left."""
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
+
+    m = FrameCar("m", s=4.0, lat=4.0, speed=6.0, length=4.5, width=1.8)  # merged, behind
+    g = FrameCar("g", s=13.5, lat=4.0, speed=0.0, length=4.5, width=1.8)
+    cmd = PairCommand(6.0, 0.0, 4.0, 4.0)
+    out, overrides = bound_pair(toy_conn(), m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0)
+    assert overrides == () and out == cmd
+    out, overrides = bound_pair(toy_conn(), m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0,
+                                exited=(False, True))  # fmt: skip
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "exited", "g")]
+    # the toy follow speed at the net gap: 5 m bumper to bumper less the minGap of 2.5 m
+    assert out.speed1 == pytest.approx(13.5 - 4.5 - 4.0 - 2.5)
+    assert out.speed2 == 0.0
+    # the exited car itself has nothing of its partner ahead of it: its command stands
+    out, overrides = bound_pair(toy_conn(), m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0,
+                                exited=(True, False))  # fmt: skip
+    assert overrides == () and out == cmd
