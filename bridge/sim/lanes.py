@@ -32,6 +32,7 @@ __all__ = [
     "lane_drift",
     "lane_hold",
     "moving_request",
+    "reachable_command",
     "reachable_lat",
     "sumo_lateral_move",
     "zone_of",
@@ -190,6 +191,28 @@ def reachable_lat(target: float, edge: float, jump: float, *, cross: bool = True
         return target
     inside, beyond = edge - HOLD_MARGIN, edge + jump + _PAST_EDGE
     return inside if target - inside <= beyond - target else beyond
+
+
+def reachable_command(
+    conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, lat: float, s_next: float,
+    target: float, *, cross: bool,
+) -> tuple[float, float, float]:  # fmt: skip
+    """``(lat, edge, jump)``: where SUMO can put a merger commanded toward ``target`` [m].
+
+    The :func:`reachable_lat` nearest ``target`` for a merger at ``lat`` on ``lane`` whose
+    front is at ``s_next`` [m] after the step, with the :func:`lane_crossing` it was judged
+    on (``(inf, 0)`` for a target not beyond ``lat``).
+
+    Judge it at the speed the car is *commanded*: the lane the car ends the step on is the
+    next, narrower ending lane when the step takes it past its own lane's end. Judged at the
+    model's speed 0 while the safety layer then drove the merger 2.9 m on into the taper
+    junction, a merger that kept its cell at 0.34 m beyond the taper lane's half width was
+    put onto the target lane into its partner (traced, DEVELOPERS.md).
+    """
+    edge, jump = (
+        lane_crossing(conn, frame, vid, lane, lat, s_next) if target > lat else (math.inf, 0.0)
+    )
+    return reachable_lat(target, edge, jump, cross=cross), edge, jump
 
 
 def sumo_lateral_move(target: float, lat: float, edge: float, jump: float) -> float:

@@ -22,11 +22,10 @@ from bridge.sim.lanes import (
     ending_lane,
     frame_sl,
     lane_centre_lat,
-    lane_crossing,
     lane_drift,
     lane_hold,
     moving_request,
-    reachable_lat,
+    reachable_command,
     sumo_lateral_move,
     zone_of,
 )
@@ -332,14 +331,11 @@ def control_pair(
         # the chosen cell, or the nearest lat SUMO can put the merger at (its lane spacing);
         # only a command beyond its lat can take it off its lane, and one that keeps its
         # cell never does (lanes.reachable_lat)
-        edge, jump = (
-            lane_crossing(conn, frame, m.vid, lane1, lat1, s1 + cmd.v1 * cfg.step)
-            if cmd.lat1 > lat1 else (math.inf, 0.0)
-        )  # fmt: skip
         keep = int(cells[1]) * cfg.dy1  # the centre of the merger's lateral cell
         cross = cmd.lat1 > keep + 1e-9  # the game moves it a cell toward the target lane
-        applied = PairCommand(cmd.v1, cmd.v2, reachable_lat(cmd.lat1, edge, jump, cross=cross),
-                              keep)  # fmt: skip
+        lat_cmd, edge, jump = reachable_command(conn, frame, m.vid, lane1, lat1,
+                                                s1 + cmd.v1 * cfg.step, cmd.lat1, cross=cross)
+        applied = PairCommand(cmd.v1, cmd.v2, lat_cmd, keep)
         side = getattr(zone_of(frame), "side", 1)  # +lat is SUMO's left unless -1
         ending = ending_lane(conn, frame, lane1)
         if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
@@ -356,6 +352,12 @@ def control_pair(
                 drift=lambda s_next: lane_drift(frame, ending or lane1, s1, s_next),
                 numbers=numbers, exited=grid.exited(cmd.next_state),
             )  # fmt: skip
+            if applied.speed1 != cmd.v1 and applied.lat1 > lat1:  # the lane at the new speed
+                lat_b, edge_b, jump_b = reachable_command(
+                    conn, frame, m.vid, lane1, lat1, s1 + applied.speed1 * cfg.step,
+                    applied.lat1, cross=applied.lat1 > keep + 1e-9)  # fmt: skip
+                if lat_b <= applied.lat1:  # only ever back toward the merger's own lane
+                    applied, edge, jump = replace(applied, lat1=lat_b), edge_b, jump_b
             if assists is not None:  # bridge.sim.sight: SUMO drivers who lost a pair car
                 bands = [(fc[0], *band(fc[0], applied.lat1)), (fc[1], *band(fc[1], fc[1].lat))]
                 mine = blind_assists(conn, numbers, bands, fc[2:])

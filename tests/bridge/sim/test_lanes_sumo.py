@@ -203,3 +203,45 @@ def test_a_merger_moving_over_onto_the_taper_lands_in_its_cell_despite_the_drift
         lambda lat, edge, jump, drift: moving_request(reachable_lat(CELL, edge, jump), lat,
                                                       edge, jump, drift))  # fmt: skip
     assert landed == pytest.approx(target, abs=0.1)
+
+
+@pytest.mark.parametrize("judged_at", ["model", "commanded"])
+def test_a_merger_kept_in_its_cell_is_judged_on_the_lane_its_commanded_speed_reaches(
+    judged_at: str,
+) -> None:
+    """Against SUMO, the traced live case (DEVELOPERS.md): a merger standing 2.7 m before
+    the end of the lane upstream of the taper, 1.47 m from its centre (the 2.36 m taper lane
+    holds 1.18 m), keeping its cell. The model stands; the safety layer drives it on at
+    5.8 m/s. Judged at the model's speed, the step stays on its own, wider lane and the kept
+    cell's centre passes; SUMO carries the offset into the junction and onto the target
+    lane. Judged at the commanded speed, the merger is brought back and stays on the taper."""
+    import sumo_scenarios
+    from bridge.sim.connection import open_sumo
+    from bridge.sim.frame import fast_frame
+    from bridge.sim.jobs import scenario_sumo_args
+    from bridge.sim.lanes import frame_sl, reachable_command, sumo_lateral_move
+
+    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
+    frame = fast_frame(zone)
+    up = "e30021_30022_30039"
+    with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
+        v = conn.vehicle
+        conn.route.add("into_taper", [up, "e30028_30023_30029", "e30037_30042", "e30018_30019"])
+        length = conn.lane.getLength(f"{up}_0")
+        v.add("m", "into_taper", departLane="0", departPos=f"{length - 2.7:g}", departSpeed="0")
+        conn.step()
+        take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
+        v.setSpeed("m", 0.0)
+        v.changeSublane("m", zone.side * 1.47)
+        conn.step()
+        assert v.getLaneID("m") == f"{up}_0" and abs(v.getLateralLanePosition("m") - 1.47) < 0.01
+        ((s, lat),) = frame_sl(frame, [v.getPosition("m")])
+        keep = lat + 0.01  # the centre of its lateral cell, just beyond where it is
+        speed = 0.0 if judged_at == "model" else 5.8
+        lat_cmd, edge, jump = reachable_command(conn, frame, "m", f"{up}_0", lat,
+                                                s + speed * 0.5, keep, cross=False)  # fmt: skip
+        assert (lat_cmd == keep) == (judged_at == "model")
+        v.setSpeed("m", 5.8)
+        v.changeSublane("m", zone.side * sumo_lateral_move(lat_cmd, lat, edge, jump))
+        landed = _lane_after_the_junction(conn)
+    assert landed == ("e30028_30023_30029_1" if judged_at == "model" else "e30028_30023_30029_0")
