@@ -10,6 +10,7 @@ sight assist (:mod:`bridge.sim.sight`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -22,6 +23,7 @@ __all__ = [
     "FrameCar",
     "SumoNumbers",
     "band",
+    "edge_speed",
     "min_future_gap",
     "overlaps",
     "sumo_blind",
@@ -262,3 +264,17 @@ def sumo_blind(conn: Any, sumo: SumoNumbers, f: FrameCar, car: FrameCar, gap: fl
     if lead[0] == car.vid:
         return abs(f.lat - car.lat) >= (f.width + car.width) / 2
     return float(lead[1]) + sumo.min_gap(f.vid) > gap
+
+
+def edge_speed(ok: Callable[[float], bool], bad: float, good: float) -> float:
+    """The speed nearest ``bad`` at which ``ok`` holds (40 halvings of ``[bad, good]``).
+
+    ``ok`` is monotone between ``bad`` (where it fails) and ``good`` (where it holds).
+    """
+    for _ in range(40):
+        mid = 0.5 * (bad + good)
+        if ok(mid):
+            good = mid
+        else:
+            bad = mid
+    return good

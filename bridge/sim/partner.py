@@ -13,6 +13,12 @@ step (its commanded speed and lateral move, both known to the layer):
   partner in the partner's lane band, the band the partner sweeps in this step included,
   follows it with SUMO's car following, the partner taken at the lower of its speed and
   its commanded speed;
+* :func:`partner_drift_speed` (the drift bound against the partner, logged ``drift``):
+  a merger that keeps its lateral cell is where the game plans it, at the cell's centre;
+  on a taper SUMO carries it on with its lane's centre toward the target lane, which the
+  game does not know. A merger behind its partner goes only as fast as keeps that drift
+  from bringing the two within ``minGap`` where the game's plan would not have (traced
+  twice, PR2 and LF: mergers carried 0.73 m sideways into their partner's rear);
 * :func:`partner_hold` (logged ``side`` with the partner as the obstacle): the merger's
   lateral step toward the target lane is cut short at the partner's band when, at the
   bounded speeds, the two outlines end the step closer than the rear car's ``minGap`` and
@@ -27,10 +33,11 @@ model's own joint action did not lead into came right after the layer had change
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
-from bridge.sim.neighbours import LAT_MARGIN, FrameCar, SumoNumbers, overlaps, swept
+from bridge.sim.neighbours import LAT_MARGIN, FrameCar, SumoNumbers, edge_speed, overlaps, swept
 
-__all__ = ["partner_hold", "partner_speed", "step_gap"]
+__all__ = ["partner_drift_speed", "partner_hold", "partner_speed", "step_gap"]
 
 _EPS = 1e-9
 
@@ -138,3 +145,50 @@ def partner_hold(
     room = max(target.lo - LAT_MARGIN - merger.hi - _EPS, 0.0)
     new = min(merger.lat + room, lat1_hold, lat1)
     return new if new < lat1 - _EPS else None
+
+
+def partner_drift_speed(
+    sumo: SumoNumbers,
+    merger: FrameCar,
+    target: FrameCar,
+    v_cmd: float,
+    v_target: float,
+    lat1: float,
+    drift: Callable[[float], float],
+) -> float:
+    """Most speed [m/s] at which its lane's drift does not carry the merger into its partner.
+
+    Args:
+        sumo: the step's vType numbers.
+        merger: the merger at the start of the step (behind its partner, or no bound).
+        target: its partner at the start of the step.
+        v_cmd: the merger's commanded speed [m/s].
+        v_target: the partner's commanded speed [m/s].
+        lat1: the merger's commanded lateral offset [m].
+        drift: ``drift(s_next)`` [m], how far its lane carries the merger toward the target
+            lane when its front moves on to ``s_next`` (:func:`bridge.sim.lanes.lane_drift`).
+
+    At speed ``v`` the step is *clear* unless, at its end (:func:`step_gap`), the merger
+    carried by the drift is closer to its partner than its ``minGap`` and closer than at
+    ``lat1`` itself (the game's plan). ``inf`` when ``v_cmd`` is clear; else the speed
+    nearest ``v_cmd`` that is (at least what the merger's hardest braking leaves).
+    """
+    if target.lat <= merger.lat or target.s <= merger.s:
+        return math.inf
+    dt = sumo.dt
+
+    def clear(v: float) -> bool:
+        carried = max(drift(merger.s + v * dt), 0.0)
+        if carried <= _EPS:
+            return True
+        gap, rear = step_gap(sumo, merger, target, v, v_target, lat1 + carried)
+        if rear != merger.vid or not gap < sumo.min_gap(rear):
+            return True
+        return not gap < step_gap(sumo, merger, target, v, v_target, lat1)[0] - _EPS
+
+    if clear(v_cmd):
+        return math.inf
+    v_lo = sumo.within_braking(merger.vid, merger.speed, 0.0)
+    if v_lo >= v_cmd or not clear(v_lo):
+        return min(v_lo, v_cmd)
+    return edge_speed(clear, v_cmd, v_lo)

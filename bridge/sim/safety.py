@@ -73,7 +73,12 @@ they would drive a controlled car into a car that is *not its partner*:
    on along it is carried sideways into the band of a target-lane car beside it, which the
    side guard (judging the commanded offset only) let happen. The merger then goes only
    as far along its lane as keeps it out of that band, when that car's gap is not safe
-   one step ahead (the side guard's rule). Logged as ``drift`` (speed lowered).
+   one step ahead (the side guard's rule). Logged as ``drift`` (speed lowered). The same
+   drift carried mergers that kept their cell into their partner, which the game plans at
+   the cell's centre: a merger behind its partner also goes only as fast as keeps the
+   drift from bringing the two within ``minGap`` where the game's plan would not have
+   (:func:`bridge.sim.partner.partner_drift_speed`; logged ``drift`` with the partner as
+   the obstacle).
 
 5. **Partner bound** (both cars) and **partner hold** (the merger), in
    :mod:`bridge.sim.partner`. A pair car whose speed the layer changed in this step is not
@@ -142,11 +147,12 @@ from bridge.sim.neighbours import (
     FrameCar,
     SumoNumbers,
     band,
+    edge_speed,
     min_future_gap,
     overlaps,
     sumo_blind,
 )
-from bridge.sim.partner import partner_hold, partner_speed
+from bridge.sim.partner import partner_drift_speed, partner_hold, partner_speed
 
 __all__ = [
     "BOUNDS",
@@ -356,24 +362,10 @@ def _rear_bound(
         if not safe(hi_v):
             need = hi_v
         else:
-            need = _edge(safe, v_cmd, hi_v)
+            need = edge_speed(safe, v_cmd, hi_v)
         if need > floor:
             floor, who = need, f.vid
     return floor, who
-
-
-def _edge(ok: Callable[[float], bool], bad: float, good: float) -> float:
-    """The speed nearest ``bad`` at which ``ok`` holds (40 halvings of ``[bad, good]``).
-
-    ``ok`` is monotone between ``bad`` (where it fails) and ``good`` (where it holds).
-    """
-    for _ in range(40):
-        mid = 0.5 * (bad + good)
-        if ok(mid):
-            good = mid
-        else:
-            bad = mid
-    return good
 
 
 def bound_pair(
@@ -457,6 +449,9 @@ def bound_pair(
             v_d, d_who = _drift_speed(sumo, car, cmd, v_up, others, drift)
             if v_d < v_max:
                 v_max, lead_who, bound = v_d, d_who, "drift"
+            v_d = partner_drift_speed(sumo, car, partner, v_up, cmd.speed2, cmd.lat1, drift)
+            if v_d < v_max:  # the partner too: the game does not know the drift
+                v_max, lead_who, bound = v_d, partner.vid, "drift"
         if exited[1 if role == "merger" else 0]:  # the partner has left the game's road
             v_x = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
             if v_x < v_max:
@@ -546,7 +541,7 @@ def _drift_speed(
         if not clear(v_lo):
             need = v_lo
         else:
-            need = _edge(clear, v_cmd, v_lo)
+            need = edge_speed(clear, v_cmd, v_lo)
         if need < best:
             best, who = need, n.vid
     return best, who

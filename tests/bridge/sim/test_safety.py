@@ -521,3 +521,34 @@ def test_an_exited_partner_is_followed_and_a_partner_in_the_game_is_not() -> Non
     out, overrides = bound_pair(toy_conn(), m, g, cmd, [], dt=0.5, target_lat=4.0, brake=12.0,
                                 exited=(True, False))  # fmt: skip
     assert overrides == () and out == cmd
+
+
+def test_the_lanes_drift_does_not_carry_a_merger_keeping_its_cell_into_its_partner() -> None:
+    """The traced kind (PR2 seed 97, LF seed 117): a merger keeping its cell behind its
+    partner's rear, carried sideways by its taper lane, which the game does not know."""
+    from bridge.sim.partner import step_gap
+    from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, bound_pair
+
+    m = FrameCar("m", s=-19.9, lat=1.49, speed=12.0, length=4.5, width=1.8)
+    g = FrameCar("g", s=-13.5, lat=4.0, speed=12.0, length=4.5, width=1.8)
+    cmd = PairCommand(9.6, 6.0, 4.0 / 3.0, 4.0 / 3.0, lat1_hold=1.6)  # keeps its cell
+
+    def drift(s_next: float) -> float:
+        return 0.15 * (s_next - m.s)  # the taper: 0.15 m toward the target lane per m
+
+    kw: dict[str, Any] = dict(dt=0.5, target_lat=4.0, brake=12.0)
+    out, overrides = bound_pair(toy_conn(), m, g, cmd, [], drift=lambda s: 0.0, **kw)
+    assert overrides == () and out == cmd  # no drift: the pair is the model's
+    out, overrides = bound_pair(toy_conn(), m, g, cmd, [], drift=drift, **kw)
+    assert [(o.role, o.bound, o.obstacle) for o in overrides] == [("merger", "drift", "g")]
+    assert 12.0 - 12.0 * 0.5 < out.speed1 < cmd.speed1 and out.speed2 == cmd.speed2
+    sumo = SumoNumbers(toy_conn(), 12.0, 0.5)
+    for v, ok in ((cmd.speed1, False), (out.speed1, True)):  # the gap at the step's end (inf:
+        # the drift no longer brings it into the partner's band)
+        gap, _ = step_gap(sumo, m, g, v, cmd.speed2, cmd.lat1 + drift(m.s + v * 0.5))
+        assert (gap >= 2.5) == ok
+    # ahead of its partner the merger is not slowed (that would close the gap behind it)
+    ahead = FrameCar("m", s=-10.0, lat=1.49, speed=12.0, length=4.5, width=1.8)
+    behind = FrameCar("g", s=-13.5, lat=4.0, speed=12.0, length=4.5, width=1.8)
+    out, overrides = bound_pair(toy_conn(), ahead, behind, cmd, [], drift=drift, **kw)
+    assert all(o.bound != "drift" for o in overrides)
