@@ -11,7 +11,9 @@ front is on) or has the car as its leader without upright overlap, and drives in
 The safety layer's rear bound keeps a *moving* car out of such a driver's reach; a
 standing car it cannot help. Behind a turned car even a driver whose ``getLeader`` names
 the car with upright overlap was seen to drive on into it without braking (traced,
-DEVELOPERS.md): behind a turned car no driver is taken to see it.
+DEVELOPERS.md): behind a turned car no driver is taken to see it. Nor is a driver behind a
+car that SUMO has on another lane: one whose ``getLeader`` named an upright merger astride
+the lane line, on the lane beside, drove into it braking at its comfortable ``decel`` only.
 
 This module gives such a driver, for one step, the speed SUMO's own car following
 (``vehicle.getFollowSpeed``, the driver's vType) gives it behind that car, had SUMO named
@@ -33,7 +35,7 @@ from typing import Any
 
 from bridge.sim.neighbours import FrameCar, SumoNumbers, overlaps, sumo_blind, turned
 
-__all__ = ["ASSIST_SPEED_MODE", "Assist", "SightAssist", "blind_assists"]
+__all__ = ["ASSIST_SPEED_MODE", "Assist", "SightAssist", "beside_lane", "blind_assists"]
 
 ASSIST_SPEED_MODE = 27  # SUMO's default 31 without bit 2: commanded braking not capped at decel
 
@@ -50,6 +52,22 @@ class Assist:
     """Its commanded speed for the step [m/s]."""
     cut: float
     """How much below its current speed [m/s] (negative: it may still speed up)."""
+
+
+def beside_lane(conn: Any, driver: str, car: str) -> bool:
+    """Whether SUMO has ``car`` on another lane index than ``driver``.
+
+    The car then reaches into the driver's lane from beside it, seen only through SUMO's
+    sublane bookkeeping.
+
+    Traced (PR2, seed 8, DEVELOPERS.md): a merger standing upright astride the lane line on
+    the target lane, reaching 0.7 m into the ending lane; the SUMO driver behind it on the
+    ending lane, ``getLeader`` naming the merger at 24, 15, 8 and 1 m with their upright
+    extents meeting, braked at its comfortable ``decel`` only (20.5 -> 11.5 m/s in 2 s)
+    and drove into it: SUMO's car following did not brake for the car ``getLeader`` named.
+    """
+    veh = conn.vehicle
+    return int(veh.getLaneIndex(driver)) != int(veh.getLaneIndex(car))
 
 
 def blind_assists(
@@ -71,7 +89,8 @@ def blind_assists(
     band, not under the bridge's control, and blind to it
     (:func:`bridge.sim.neighbours.sumo_blind`), or the car is turned
     (:func:`bridge.sim.neighbours.turned`): behind a turned car SUMO's driver was seen to
-    drive on although ``getLeader`` named the car with upright overlap (module doc). It is
+    drive on although ``getLeader`` named the car with upright overlap (module doc), or the
+    car is on another lane than the driver (:func:`beside_lane`). It is
     assisted when SUMO's car following behind the car (gap and speeds now, the car braking
     as the layer expects of a controlled car) is below the most it could reach in the step.
     Several cars: the least speed.
@@ -87,7 +106,8 @@ def blind_assists(
             gap = car.rear - f.front
             if gap < 0.0 or sumo.controlled(f.vid):
                 continue
-            if not (unseen or sumo_blind(conn, sumo, f, car, gap)):
+            if not (unseen or beside_lane(conn, f.vid, car.vid)
+                    or sumo_blind(conn, sumo, f, car, gap)):
                 continue  # SUMO lets it see the car, or a car before it
             net = max(gap - sumo.min_gap(f.vid), 0.0)
             fs = float(conn.vehicle.getFollowSpeed(

@@ -14,14 +14,18 @@ DT = 0.5  # [s]
 
 
 def _toy_conn(leaders: dict[str, tuple[str, float]] | None = None,
-              sumo_driven: tuple[str, ...] = ("f",)) -> Any:  # fmt: skip
-    """SUMO's vType numbers and a toy Krauss (``min(v + 1.3, net gap)``)."""
+              sumo_driven: tuple[str, ...] = ("f",),
+              lanes: dict[str, int] | None = None) -> Any:  # fmt: skip
+    """SUMO's vType numbers and a toy Krauss (``min(v + 1.3, net gap)``); ``lanes``: the
+    lane index SUMO has each car on (default 0)."""
     leaders = leaders or {}
+    lanes = lanes or {}
     veh = SimpleNamespace(
         getLeader=lambda vid, dist: leaders.get(vid), getMinGap=lambda vid: 2.5,
         getEmergencyDecel=lambda vid: 9.0, getDecel=lambda vid: 4.5, getAccel=lambda vid: 2.6,
         getSpeedMode=lambda vid: 31 if vid in sumo_driven else 32,
         getFollowSpeed=lambda vid, v, gap, vl, bl, lid="": min(v + 1.3, gap),
+        getLaneIndex=lambda vid: lanes.get(vid, 0),
     )  # fmt: skip
     return SimpleNamespace(vehicle=veh)
 
@@ -55,6 +59,9 @@ def test_a_driver_sumo_does_not_let_see_a_standing_car_brakes_for_it() -> None:
     assert a.speed == pytest.approx(0.0)  # the net gap is gone: stop
     # behind an upright car, SUMO's getLeader decides
     assert _assists(_toy_conn({"f": ("m", 6.5)}), f, UPRIGHT) == []  # SUMO names the car
+    # ... but not when SUMO has the car on the lane beside the driver's (traced, PR2 seed 8:
+    # the driver behind an upright merger astride, SUMO naming it, drove into it)
+    assert _assists(_toy_conn({"f": ("m", 6.5)}, lanes={"m": 1}), f, UPRIGHT) != []
     assert _assists(_toy_conn(), f, UPRIGHT) != []  # SUMO names no leader
     assert _assists(_toy_conn({"f": ("x", 3.0)}), f, UPRIGHT) == []  # a car before it
     assert _assists(_toy_conn({"f": ("x", 40.0)}), f, UPRIGHT) != []  # a car beyond it: blind
