@@ -31,6 +31,7 @@ __all__ = [
     "ending_lane",
     "lane_drift",
     "lane_hold",
+    "lane_end_crossing",
     "moving_request",
     "reachable_command",
     "reachable_lat",
@@ -213,6 +214,36 @@ def reachable_command(
         lane_crossing(conn, frame, vid, lane, lat, s_next) if target > lat else (math.inf, 0.0)
     )
     return reachable_lat(target, edge, jump, cross=cross), edge, jump
+
+
+def lane_end_crossing(
+    conn: SumoConnection, frame: MergeFrame, vid: str, lane: str, travel: float
+) -> tuple[str, float] | None:
+    """``(lane, pos)`` to put a merger moving onto the target lane at, or ``None``.
+
+    SUMO moves a car along its lane before it moves it sideways, so a merger on the last
+    ending lane whose step of ``travel`` [m] passes that lane's end is halted at the end in
+    that step, whatever lateral move it was given (in the lane-drop fixture from 12 to
+    0 m/s, left turned 41 degrees on the target lane; live, the target car behind drove
+    into it, DEVELOPERS.md). Such a merger is put on the lane beside (the target lane)
+    at the same share of its length before the step (``vehicle.moveTo``; SUMO puts it on
+    that lane's centre, the game's target-lane cell) and drives its step there. ``None``:
+    not on the last ending lane, the step ends on it, or no lane beside.
+    """
+    zone = zone_of(frame)
+    chain = list(getattr(zone, "ending_lanes", ()))
+    if not chain or lane != chain[-1]:
+        return None
+    pos = float(conn.vehicle.getLanePosition(vid))
+    length = float(conn.lane.getLength(lane))
+    if pos + travel <= length:
+        return None
+    edge_id, _, idx = lane.rpartition("_")
+    beside = f"{edge_id}_{int(idx) + getattr(zone, 'side', 1)}"
+    if beside not in {g.id for g in getattr(zone, "lanes", ())}:
+        return None
+    length_b = float(conn.lane.getLength(beside))
+    return beside, min(pos * length_b / length, length_b)
 
 
 def sumo_lateral_move(target: float, lat: float, edge: float, jump: float) -> float:

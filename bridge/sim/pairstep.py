@@ -23,6 +23,7 @@ from bridge.sim.lanes import (
     frame_sl,
     lane_centre_lat,
     lane_drift,
+    lane_end_crossing,
     lane_hold,
     moving_request,
     reachable_command,
@@ -375,7 +376,13 @@ def control_pair(
         # lat grows towards the target lane: SUMO's left unless the target is on the right.
         # The target car's lateral position is SUMO's (holding it on its lane centre by
         # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
-        if cross and applied.lat1 > keep + 1e-9:  # moving over: SUMO adds its lane's drift
+        onto = None  # with the layer: a move onto the target lane SUMO would halt at the lane end
+        if settings.safety and cross and applied.lat1 >= (cfg.n_y1 - 1) * cfg.dy1 - 1e-9:
+            onto = lane_end_crossing(conn, frame, m.vid, lane1, applied.speed1 * cfg.step)
+        if onto is not None:
+            veh.moveTo(m.vid, *onto)
+            move = 0.0
+        elif cross and applied.lat1 > keep + 1e-9:  # moving over: SUMO adds its lane's drift
             s_next = s1 + applied.speed1 * cfg.step
             drift = lane_drift(frame, ending or lane1, s1, s_next)
             move = moving_request(applied.lat1, lat1, edge, jump, drift)

@@ -245,3 +245,49 @@ def test_a_merger_kept_in_its_cell_is_judged_on_the_lane_its_commanded_speed_rea
         v.changeSublane("m", zone.side * sumo_lateral_move(lat_cmd, lat, edge, jump))
         landed = _lane_after_the_junction(conn)
     assert landed == ("e30028_30023_30029_1" if judged_at == "model" else "e30028_30023_30029_0")
+
+
+@pytest.mark.parametrize("put", [False, True])
+def test_a_merger_moving_over_past_the_end_of_its_lane_is_put_on_the_target_lane(
+    put: bool,
+) -> None:
+    """Against SUMO: a merger 1.5 m before the end of the taper lane at 12 m/s, 0.9 m from
+    its centre toward the target lane, moving over. SUMO moves it along its lane first and
+    halts it at the lane's end; put on the target lane by ``lane_end_crossing`` it drives
+    its 6 m there. A step that ends on its lane is left alone."""
+    import sumo_scenarios
+    from bridge.sim.connection import open_sumo
+    from bridge.sim.frame import fast_frame
+    from bridge.sim.jobs import scenario_sumo_args
+    from bridge.sim.lanes import frame_sl, lane_end_crossing
+
+    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
+    frame = fast_frame(zone)
+    taper = "e30028_30023_30029"
+    with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
+        v = conn.vehicle
+        conn.route.add("taper", [taper, "e30037_30042", "e30018_30019"])
+        length = conn.lane.getLength(f"{taper}_0")
+        v.add("m", "taper", departLane="0", departPos=f"{length - 7.5:g}", departSpeed="0")
+        conn.step()
+        take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
+        v.setSpeed("m", 12.0)  # speed mode 32: 12 m/s in one step, 6 m on
+        v.changeSublane("m", zone.side * 0.9)
+        conn.step()
+        assert v.getLaneID("m") == f"{taper}_0"
+        assert length - v.getLanePosition("m") == pytest.approx(1.5, abs=0.01)
+        assert lane_end_crossing(conn, frame, "m", f"{taper}_0", 1.0) is None  # ends on it
+        onto = lane_end_crossing(conn, frame, "m", f"{taper}_0", 6.0)
+        assert onto is not None and onto[0] == f"{taper}_1"
+        ((s, _),) = frame_sl(frame, [v.getPosition("m")])
+        if put:
+            v.moveTo("m", *onto)
+        else:
+            v.changeSublane("m", zone.side * 2.0)
+        conn.step()
+        ((s_after, _),) = frame_sl(frame, [v.getPosition("m")])
+        speed = v.getSpeed("m")
+    if put:
+        assert speed == pytest.approx(12.0) and s_after - s == pytest.approx(6.0, abs=0.3)
+    else:  # halted at the end of its lane
+        assert speed < 1.0 and s_after - s < 2.0

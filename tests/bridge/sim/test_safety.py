@@ -552,3 +552,4 @@ def test_the_lanes_drift_does_not_carry_a_merger_keeping_its_cell_into_its_partn
     behind = FrameCar("g", s=-13.5, lat=4.0, speed=12.0, length=4.5, width=1.8)
     out, overrides = bound_pair(toy_conn(), ahead, behind, cmd, [], drift=drift, **kw)
     assert all(o.bound != "drift" for o in overrides)
+
