@@ -157,6 +157,28 @@ def test_a_merger_inside_the_taper_junction_that_keeps_its_cell_stays_on_its_lan
     assert landed == ("e30028_30023_30029_1" if cross else "e30028_30023_30029_0")
 
 
+def _shipped() -> tuple[Any, Any]:
+    """The shipped scenario's merge zone and its fast frame."""
+    import sumo_scenarios
+    from bridge.sim.frame import fast_frame
+
+    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
+    return zone, fast_frame(zone)
+
+
+def _add_merger(conn: Any, edges: list[str], *, back: float, speed: float) -> float:
+    """Merger ``m`` on lane 0 of ``edges[0]``, ``back`` [m] before its end at ``speed``
+    [m/s], under the bridge's control; returns that lane's length."""
+    v = conn.vehicle
+    conn.route.add("m_route", edges)
+    length = float(conn.lane.getLength(f"{edges[0]}_0"))
+    v.add("m", "m_route", departLane="0", departPos=f"{length - back:g}",
+          departSpeed=f"{speed:g}")  # fmt: skip
+    conn.step()
+    take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
+    return length
+
+
 def _across_the_edge(request: Any) -> tuple[float, float]:
     """A merger 1 m before the end of the ending lane upstream of the taper, at 12 m/s, so
     that its step takes it onto the taper; ``request(lat, edge, jump, drift)`` gives the
@@ -172,11 +194,8 @@ def _across_the_edge(request: Any) -> tuple[float, float]:
     up = "e30021_30022_30039"
     with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
         v = conn.vehicle
-        conn.route.add("across", [up, "e30028_30023_30029", "e30037_30042", "e30018_30019"])
-        end = conn.lane.getLength(f"{up}_0")
-        v.add("m", "across", departLane="0", departPos=f"{end - 1.0:g}", departSpeed="12")
-        conn.step()
-        take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
+        _add_merger(conn, [up, "e30028_30023_30029", "e30037_30042", "e30018_30019"],
+                    back=1.0, speed=12.0)  # fmt: skip
         ((s, lat),) = frame_sl(frame, [v.getPosition("m")])
         s_next = s + 12.0 * 0.5
         edge, jump = lane_crossing(conn, frame, "m", f"{up}_0", lat, s_next)
@@ -215,22 +234,16 @@ def test_a_merger_kept_in_its_cell_is_judged_on_the_lane_its_commanded_speed_rea
     5.8 m/s. Judged at the model's speed, the step stays on its own, wider lane and the kept
     cell's centre passes; SUMO carries the offset into the junction and onto the target
     lane. Judged at the commanded speed, the merger is brought back and stays on the taper."""
-    import sumo_scenarios
     from bridge.sim.connection import open_sumo
-    from bridge.sim.frame import fast_frame
     from bridge.sim.jobs import scenario_sumo_args
     from bridge.sim.lanes import frame_sl, reachable_command, sumo_lateral_move
 
-    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
-    frame = fast_frame(zone)
+    zone, frame = _shipped()
     up = "e30021_30022_30039"
     with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
         v = conn.vehicle
-        conn.route.add("into_taper", [up, "e30028_30023_30029", "e30037_30042", "e30018_30019"])
-        length = conn.lane.getLength(f"{up}_0")
-        v.add("m", "into_taper", departLane="0", departPos=f"{length - 2.7:g}", departSpeed="0")
-        conn.step()
-        take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
+        _add_merger(conn, [up, "e30028_30023_30029", "e30037_30042", "e30018_30019"],
+                    back=2.7, speed=0.0)  # fmt: skip
         v.setSpeed("m", 0.0)
         v.changeSublane("m", zone.side * 1.47)
         conn.step()
@@ -255,22 +268,15 @@ def test_a_merger_moving_over_past_the_end_of_its_lane_is_put_on_the_target_lane
     its centre toward the target lane, moving over. SUMO moves it along its lane first and
     halts it at the lane's end; put on the target lane by ``lane_end_crossing`` it drives
     its 6 m there. A step that ends on its lane is left alone."""
-    import sumo_scenarios
     from bridge.sim.connection import open_sumo
-    from bridge.sim.frame import fast_frame
     from bridge.sim.jobs import scenario_sumo_args
     from bridge.sim.lanes import frame_sl, lane_end_crossing
 
-    zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
-    frame = fast_frame(zone)
+    zone, frame = _shipped()
     taper = "e30028_30023_30029"
     with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
         v = conn.vehicle
-        conn.route.add("taper", [taper, "e30037_30042", "e30018_30019"])
-        length = conn.lane.getLength(f"{taper}_0")
-        v.add("m", "taper", departLane="0", departPos=f"{length - 7.5:g}", departSpeed="0")
-        conn.step()
-        take_control(conn, Car("m", v.getLength("m"), v.getWidth("m")))
+        length = _add_merger(conn, [taper, "e30037_30042", "e30018_30019"], back=7.5, speed=0.0)
         v.setSpeed("m", 12.0)  # speed mode 32: 12 m/s in one step, 6 m on
         v.changeSublane("m", zone.side * 0.9)
         conn.step()

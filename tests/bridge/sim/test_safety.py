@@ -51,13 +51,17 @@ def _run_with_blocker(lane_drop: LaneDrop, zone: Any, merge: Any, *, lane: str, 
         veh.setSpeed(BLOCKER, 0.0)
         veh.setLaneChangeMode(BLOCKER, 0)
         conn.step()
+        return _cosim(conn, zone, merge, spec, ConstantController(merger_action),
+                      ConstantController(target_action), safety=safety)  # fmt: skip
 
-        def factory(pid: str, _: Any) -> PairControl:
-            return PairControl(ConstantController(merger_action), ConstantController(target_action))
 
-        res = run_cosim(conn, zone, merge, pairs=[spec], factory=factory,
-                        settings=CoSimSettings(replay_clearance=0.0, safety=safety),
-                        rng=np.random.default_rng(0))  # fmt: skip
+def _cosim(conn: Any, zone: Any, merge: Any, spec: Any, merger: Any, target: Any, *,
+           safety: bool) -> tuple[Any, list[dict[str, Any]]]:  # fmt: skip
+    """Run one pair with the given controllers; the result and its step rows as dicts."""
+    res = run_cosim(conn, zone, merge, pairs=[spec],
+                    factory=lambda pid, _: PairControl(merger, target),
+                    settings=CoSimSettings(replay_clearance=0.0, safety=safety),
+                    rng=np.random.default_rng(0))  # fmt: skip
     cols = step_columns(res.n_levels)
     return res, [dict(zip(cols, r)) for r in res.step_rows]
 
@@ -456,17 +460,11 @@ def test_a_car_changing_lanes_toward_the_pair_is_judged_where_its_move_takes_it(
     assert out.speed2 < cmd.speed2 and out.speed1 == cmd.speed1
 
 
-
 def _run_pair(lane_drop: LaneDrop, zone: Any, merge: Any, spec: Any, merger: Any, target: Any,
               *, safety: bool) -> tuple[Any, list[dict[str, Any]]]:
     """One pair on the empty fixture road, driven by the given controllers."""
     with open_sumo(lane_drop.args(traffic=False)) as conn:
-        res = run_cosim(conn, zone, merge, pairs=[spec],
-                        factory=lambda pid, _: PairControl(merger, target),
-                        settings=CoSimSettings(replay_clearance=0.0, safety=safety),
-                        rng=np.random.default_rng(0))  # fmt: skip
-    cols = step_columns(res.n_levels)
-    return res, [dict(zip(cols, r)) for r in res.step_rows]
+        return _cosim(conn, zone, merge, spec, merger, target, safety=safety)
 
 
 def test_a_merger_follows_a_partner_that_has_left_the_game_and_stops_there(
