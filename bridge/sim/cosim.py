@@ -19,7 +19,11 @@ the run's generator is drawn in a fixed order), :func:`bridge.sim.pairstep.contr
    centre of its next lateral cell (sublane model); the target car's lateral position stays
    SUMO's; with
    ``settings.safety`` the commands first pass the safety layer (:mod:`.safety`), which
-   bounds them by the traffic other than the partner and reports its overrides;
+   bounds them by the traffic other than the partner and reports its overrides; a lateral
+   command whose speed the layer changed is then judged again on the lane that speed
+   reaches (:func:`bridge.sim.lanes.reachable_command`), and a merger moving onto the target
+   lane in the step that passes the end of its ending lane is put on the target lane by
+   ``moveTo`` (:func:`bridge.sim.lanes.lane_end_crossing`; SUMO would halt it at the end);
 5. log one row per pair car and per background neighbour (in memory; written by
    :mod:`.logs` at the end of the run). ``on_grid`` says whether the state observed at
    this step is the game's successor of the previous step's state and actions;
