@@ -136,10 +136,8 @@ def lane_crossing(
     if nxt < len(chain) and chain[nxt] in geoms:
         if s_next > _lane_profile(frame, geoms[lane])[0][-1]:  # past its lane's end
             here = chain[nxt]
-    side = getattr(zone, "side", 1)
     edge = lane_centre_lat(conn, frame, vid, lat) + geoms[here].width / 2
-    edge_id, _, idx = here.rpartition("_")
-    beside = geoms.get(f"{edge_id}_{int(idx) + side}")
+    beside = _lane_beside(zone, geoms, here)
     if beside is None:
         return (math.inf, 0.0)
     own_s, own_lat = _lane_profile(frame, geoms[here])
@@ -238,12 +236,11 @@ def lane_end_crossing(
     length = float(conn.lane.getLength(lane))
     if pos + travel <= length:
         return None
-    edge_id, _, idx = lane.rpartition("_")
-    beside = f"{edge_id}_{int(idx) + getattr(zone, 'side', 1)}"
-    if beside not in {g.id for g in getattr(zone, "lanes", ())}:
+    beside = _lane_beside(zone, {g.id: g for g in getattr(zone, "lanes", ())}, lane)
+    if beside is None:
         return None
-    length_b = float(conn.lane.getLength(beside))
-    return beside, min(pos * length_b / length, length_b)
+    length_b = float(conn.lane.getLength(beside.id))
+    return beside.id, min(pos * length_b / length, length_b)
 
 
 def sumo_lateral_move(target: float, lat: float, edge: float, jump: float) -> float:
@@ -274,6 +271,12 @@ def moving_request(target: float, lat: float, edge: float, jump: float, drift: f
 
 
 _PAST_EDGE = 0.01  # [m] how far past its lane's edge a merger is put to make SUMO move it
+
+
+def _lane_beside(zone: Any, geoms: dict[str, Any], lane: str) -> Any:
+    """The zone's lane next to ``lane`` on the target side (same edge), or ``None``."""
+    edge_id, _, idx = lane.rpartition("_")
+    return geoms.get(f"{edge_id}_{int(idx) + getattr(zone, 'side', 1)}")
 
 
 _PROFILES: dict[tuple[int, str], tuple[Any, np.ndarray, np.ndarray]] = {}
