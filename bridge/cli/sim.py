@@ -44,6 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "every level the other may be, with the posterior of its actions so far, and answers "
         "that (the quantal best response to the posterior)",
     )
+    p.add_argument("--level-switch", type=float, default=0.0, metavar="P",
+                   help="online and belief levels: the probability that the other car's level "
+                   "changes between steps, in each car's belief (0, default: the paper's fixed "
+                   "level)")
     p.add_argument("--split", choices=("train", "test", "spare", "all"), default="test",
                    help="split to replay (default test; 'all' for every one)")
     p.add_argument("--scenario", default="dr_chn_merging_zs")
@@ -98,7 +102,7 @@ def _simulate(args: argparse.Namespace) -> int:
     job = SimulationJob(
         model=args.model, out=args.out, interactions=args.interactions, mode=args.mode,
         seed=args.seed, connection="traci" if args.gui else args.connection,
-        action=args.action, levels=args.levels, gui=args.gui,
+        action=args.action, levels=args.levels, level_switch=args.level_switch, gui=args.gui,
         split=None if args.split == "all" else args.split, scenario=args.scenario,
         net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
         run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,

@@ -31,7 +31,8 @@ that rate against the ``sumo`` baseline's.
 
 TOML keys of ``[experiment.live]`` (all optional): ``models``, ``algorithms``, ``seeds``,
 ``duration`` [s], ``scenario``, ``safety`` (``on``/``off``), ``action``, ``levels``,
-``workers``; ``[experiment]`` gives ``name`` and ``output``.
+``level_switch`` (the probability that the other car's level changes between steps, in the
+ql-k drivers' beliefs), ``workers``; ``[experiment]`` gives ``name`` and ``output``.
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ LIVE_COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 ALGORITHMS = ("qlk", "pr2", "lf", "sumo")
 _KEYS = ("models", "algorithms", "seeds", "duration", "scenario", "safety", "action", "levels",
-         "workers")  # fmt: skip
+         "level_switch", "workers")  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -97,6 +98,9 @@ class LiveConfig:
     levels: str = "online"
     """``prior``, ``online``, ``fixed``, ``common`` or ``belief`` (ql-k levels,
     :func:`bridge.sim.drivers.make_factory`)."""
+    level_switch: float = 0.0
+    """Probability that the other car's level changes between steps, in the ql-k drivers'
+    level beliefs (``online``/``belief``; 0: the paper's fixed level)."""
     workers: int = 2
     """Worker processes."""
 
@@ -115,6 +119,9 @@ class LiveConfig:
             if getattr(self, key) not in allowed:
                 raise ValueError(f"{sec}.{key}: expected one of {allowed}, "
                                  f"got {getattr(self, key)!r}")  # fmt: skip
+        ls = self.level_switch
+        if isinstance(ls, bool) or not (isinstance(ls, (int, float)) and 0 <= ls < 1):
+            raise ValueError(f"{sec}.level_switch: expected a probability in [0, 1), got {ls!r}")
         if not isinstance(self.workers, int) or self.workers < 1:
             raise ValueError(f"{sec}.workers: expected an integer >= 1, got {self.workers!r}")
 
@@ -166,7 +173,8 @@ def live_job(spec: RunSpec, out: Path) -> None:
     routes, warnings = out / "sumo_vehroutes.xml", out / "sumo_warnings.txt"
     job = SimulationJob(
         model=p["model"], out=out / "run", mode="live", seed=spec.seed, action=p["action"],
-        levels=p["levels"], scenario=spec.scenario, run_id=spec.run_id, duration=p["duration"],
+        levels=p["levels"], level_switch=float(p.get("level_switch", 0.0)),
+        scenario=spec.scenario, run_id=spec.run_id, duration=p["duration"],
         safety=p["safety"] == "on", drivers="sumo" if sumo else "model",
         sumo_extra=("--statistic-output", str(stats), "--tripinfo-output", str(trips),
                     "--vehroute-output", str(routes), "--vehroute-output.exit-times", "true",
@@ -302,7 +310,8 @@ def run_live(
         m = models / f"{'qlk' if model == 'sumo' else model}.json"
         # as given (relative to the working directory): batch.json is the same in any clone
         return {"model": m.as_posix(), "duration": cfg.duration, "safety": cfg.safety,
-                "action": cfg.action, "levels": cfg.levels}  # fmt: skip
+                "action": cfg.action, "levels": cfg.levels,
+                "level_switch": float(cfg.level_switch)}  # fmt: skip
 
     specs = make_grid(seeds=cfg.seeds, scenarios=[cfg.scenario], models=cfg.algorithms,
                       demand=[1.0], params=params)  # fmt: skip

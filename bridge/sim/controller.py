@@ -30,7 +30,8 @@ see :mod:`qlk.games.merge`). Randomness comes only from the run's
 * :class:`ConstantController`: always the same action (e.g. always brake).
 
 :class:`LevelBelief` is the observer's recursive Bayesian level posterior (paper eq. 5),
-``log P(k | a_0..t) = log P(k) + sum_t log pi_k[s_t, a_t] + const``.
+``log P(k | a_0..t) = log P(k) + sum_t log pi_k[s_t, a_t] + const``, optionally with a
+level that may switch between steps (``switch``, a hidden Markov level).
 """
 
 from __future__ import annotations
@@ -269,12 +270,23 @@ class LevelBelief:
         prior: prior ``P(K[j])`` (default uniform).
         floor: probability floor for a policy entry (avoids ``log 0`` for actions a
             level deems impossible).
+        switch: probability that the observed car's level changes between two steps, to
+            each other level alike (a hidden Markov level; 0, the default, is the paper's
+            fixed level of eq. 5). In ``[0, 1)``.
+
+    With ``switch = eps > 0`` :meth:`update` is the forward filter of that hidden Markov
+    model: after the Bayes step the posterior is carried one step on,
+    ``P(k_{t+1}) = (1 - eps) P(k_t) + eps (1 - P(k_t)) / (n - 1)``, so that :attr:`probs`
+    is always the belief about the level the car acts at next. A switching level keeps
+    the posterior from growing certain of one level; without it, the posterior of a car
+    that has acted like one level for a few steps stays there after it changes.
     """
 
     policies: Sequence[np.ndarray]
     levels: tuple[int, ...] | None = None
     prior: np.ndarray | None = None
     floor: float = 1e-300
+    switch: float = 0.0
     log_post: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
@@ -286,14 +298,22 @@ class LevelBelief:
         prior = np.full(n, 1.0 / n) if self.prior is None else np.asarray(self.prior, float)
         if prior.shape != (n,) or np.any(prior < 0) or prior.sum() <= 0:
             raise ValueError(f"prior: expected {n} non-negative values with a positive sum")
+        if not (isinstance(self.switch, (int, float)) and 0.0 <= self.switch < 1.0):
+            raise ValueError(f"switch: expected a probability in [0, 1), got {self.switch!r}")
         with np.errstate(divide="ignore"):
             self.log_post = np.log(prior / prior.sum())
 
     def update(self, state: int, action: int) -> None:
-        """Multiply in ``pi_k[state, action]`` for every level and renormalise."""
+        """Multiply in ``pi_k[state, action]`` for every level and renormalise; then,
+        with ``switch > 0``, carry the posterior one step on (class doc)."""
         lik = np.array([max(float(p[state, action]), self.floor) for p in self.policies])
         lp = self.log_post + np.log(lik)
         self.log_post = lp - np.logaddexp.reduce(lp)
+        n = len(self.policies)
+        if self.switch > 0.0 and n > 1:
+            p = np.exp(self.log_post)
+            p = (1.0 - self.switch) * p + self.switch * (1.0 - p) / (n - 1)
+            self.log_post = np.log(p / p.sum())
 
     @property
     def probs(self) -> np.ndarray:

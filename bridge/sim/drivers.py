@@ -289,6 +289,7 @@ def make_factory(
     fixed_levels: tuple[int, int] | None = None,
     lf_horizon: int = 20,
     seed: int = 0,
+    level_switch: float = 0.0,
 ) -> ControllerFactory:
     """The controller factory of a driver model (rules in the module doc).
 
@@ -300,10 +301,17 @@ def make_factory(
         fixed_levels: levels of every pair (merger, target); implies fixed levels.
         lf_horizon: LF-MaxEnt's look-ahead [steps].
         seed: the run's seed (the ``"prior"`` level draws, :func:`pair_generator`).
+        level_switch: the observers' probability that the other car's level changes
+            between steps (:class:`~bridge.sim.controller.LevelBelief` ``switch``; 0, the
+            default, is the paper's fixed level). It changes what ``"online"`` and
+            ``"belief"`` drivers act on, and the logged posteriors.
 
     Raises:
-        ValueError: bad ``levels``/``action`` mode, or a fixed level outside the solved ones.
+        ValueError: bad ``levels``/``action`` mode, a fixed level outside the solved ones,
+            or ``level_switch`` outside ``[0, 1)``.
     """
+    if not (isinstance(level_switch, (int, float)) and 0.0 <= level_switch < 1.0):
+        raise ValueError(f"level_switch: expected a probability in [0, 1), got {level_switch!r}")
     if levels not in LEVEL_MODES:
         raise ValueError(f"levels: expected one of {LEVEL_MODES}, got {levels!r}")
     if action not in ACTION_MODES:
@@ -364,8 +372,8 @@ def make_factory(
             for car in (1, 2)
         ]
         beliefs = (
-            LevelBelief([h.pi[0][k] for k in dm.levels], levels=dm.levels),
-            LevelBelief([h.pi[1][k] for k in dm.levels], levels=dm.levels),
+            LevelBelief([h.pi[0][k] for k in dm.levels], levels=dm.levels, switch=level_switch),
+            LevelBelief([h.pi[1][k] for k in dm.levels], levels=dm.levels, switch=level_switch),
         )
         return PairControl(ctrls[0], ctrls[1], beliefs, lv, mode)
 

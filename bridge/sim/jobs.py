@@ -156,6 +156,9 @@ class SimulationJob:
     above the other car's level inferred from the actions so far) or ``fixed`` (in replay
     the MAP of the recorded test trajectory, which uses the answer the run is scored
     against); see :func:`bridge.sim.drivers.make_factory`."""
+    level_switch: float = 0.0
+    """Probability that the other car's level changes between steps, in the observers'
+    level beliefs (:func:`bridge.sim.drivers.make_factory`; 0: the paper's fixed level)."""
     split: str | None = "test"
     """Replay only interactions of this split (``None``: all)."""
     scenario: str = "dr_chn_merging_zs"
@@ -205,6 +208,9 @@ class SimulationJob:
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"{name}: expected a finite value >= 0, got {v}")
+        if not (isinstance(self.level_switch, (int, float)) and 0 <= self.level_switch < 1):
+            raise ValueError(f"level_switch: expected a probability in [0, 1), "
+                             f"got {self.level_switch!r}")  # fmt: skip
         if int(self.seed) < 0:
             raise ValueError(f"seed: expected >= 0, got {self.seed}")
         if not isinstance(self.safety, bool):
@@ -265,7 +271,8 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     if observe:
         factory = sumo_factory()
     else:
-        factory = make_factory(dm, levels=job.levels, action=job.action, seed=job.seed)
+        factory = make_factory(dm, levels=job.levels, action=job.action, seed=job.seed,
+                               level_switch=job.level_switch)  # fmt: skip
     paths = ("model", "interactions", "net", "routes", "out")
     job_meta = {
         k: (portable_path(v) if k in paths and v is not None else v)

@@ -69,6 +69,8 @@ class LearnedDrivers(StepListener):  # type: ignore[misc]
         action: ``"sample"`` or ``"argmax"``.
         fixed_levels: level of the merger and of the target car (default: the model's
             most frequent training level of each).
+        level_switch: probability that the other car's level changes between steps, in
+            the ``online``/``belief`` drivers' beliefs (0: the paper's fixed level).
         exclude: ids never taken over, or a predicate on the id (e.g. the user's own cars).
         max_pairs: most pairs taken over.
         max_gap: largest front-bumper distance [m] of a new pair.
@@ -94,6 +96,7 @@ class LearnedDrivers(StepListener):  # type: ignore[misc]
         levels: str = "fixed",
         action: str = "sample",
         fixed_levels: tuple[int, int] | None = None,
+        level_switch: float = 0.0,
         exclude: Collection[str] | Callable[[str], bool] = (),
         max_pairs: int = 1_000_000,
         max_gap: float = 15.0,
@@ -132,9 +135,10 @@ class LearnedDrivers(StepListener):  # type: ignore[misc]
         level_seed = seed if isinstance(seed, int) else int(self.rng.integers(2**31))
         factory = make_factory(
             self.driver, levels=levels, action=action, fixed_levels=fixed_levels,
-            seed=level_seed,
+            seed=level_seed, level_switch=level_switch,
         )
-        self.options = {"levels": levels, "action": action, "fixed_levels": fixed_levels}
+        self.options = {"levels": levels, "action": action, "fixed_levels": fixed_levels,
+                        "level_switch": level_switch}  # fmt: skip
         self.engine = CoSimEngine(
             self.conn, merge_frame_of(frame), self.driver.merge, factory=factory,
             settings=self.settings, rng=self.rng, n_levels=self.driver.n_levels,

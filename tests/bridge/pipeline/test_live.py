@@ -38,6 +38,8 @@ def test_the_shipped_live_toml_parses_to_the_issue_s_experiment() -> None:
     ({"safety": "maybe"}, "experiment.live.safety"),
     ({"seeds": [-1]}, "experiment.live.seeds"),
     ({"speed": 3}, "unknown key 'speed'"),
+    ({"level_switch": 1.0}, "experiment.live.level_switch"),
+    ({"level_switch": "high"}, "experiment.live.level_switch"),
 ])
 def test_bad_live_keys_are_named(live: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):

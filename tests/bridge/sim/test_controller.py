@@ -48,6 +48,29 @@ def test_level_belief_equals_the_core_posterior(merge: Any, hierarchy: Any) -> N
     assert sub.map_level in (1, 2)
 
 
+def test_a_switching_level_belief_is_the_forward_filter_of_a_hidden_markov_level(
+    merge: Any, hierarchy: Any
+) -> None:
+    rng = np.random.default_rng(4)
+    start, _ = merge.grid.encode(-21.0, 0.0, -19.5, 3.0, 3.0)
+    demo = sample_demonstration(merge.game, hierarchy, (2, 1), start=int(start), max_steps=15,
+                                rng=rng)
+    eps, n = 0.3, 3
+    trans = np.full((n, n), eps / (n - 1)) + (1.0 - eps - eps / (n - 1)) * np.eye(n)
+    belief = LevelBelief(hierarchy.pi[1], switch=eps)
+    plain = LevelBelief(hierarchy.pi[1])
+    p = np.full(n, 1.0 / n)
+    for t in range(demo.n_steps):
+        s, a = int(demo.states[t]), int(demo.actions[t, 1])
+        filtered = p * np.array([hierarchy.pi[1][k][s, a] for k in range(n)])
+        p = (filtered / filtered.sum()) @ trans  # P(k_{t+1} | a_0..t)
+        belief.update(s, a)
+        plain.update(s, a)
+        np.testing.assert_allclose(belief.probs, p, atol=1e-12)
+        assert belief.probs.min() >= eps / (n - 1) - 1e-12  # never certain of one level
+    assert plain.probs.max() > belief.probs.max()  # the fixed level grows more certain
+
+
 def test_qlk_controller_levels(hierarchy: Any) -> None:
     c = QlkController(hierarchy.pi[0], car=1, level=2, levels="online", action="argmax")
     assert c.acting_level(_obs(maps=(0, 0))) == 1  # one above the target's MAP level 0
@@ -73,6 +96,9 @@ def test_controller_validation(hierarchy: Any) -> None:
         QlkController(hierarchy.pi[0], car=1, level=5)
     with pytest.raises(ValueError, match="prior"):
         LevelBelief(hierarchy.pi[0], prior=np.array([1.0, -1.0, 1.0]))
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="switch"):
+            LevelBelief(hierarchy.pi[0], switch=bad)
 
 
 def test_scripted_and_constant() -> None:

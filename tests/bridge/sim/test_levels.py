@@ -145,6 +145,22 @@ def _belief_cars(tmp_path: Any) -> tuple[Any, Any, Any]:
     return dm, belief, online
 
 
+def test_the_factory_gives_its_level_switch_to_both_observers(tmp_path: Any) -> None:
+    dm, belief, _ = _belief_cars(tmp_path)
+    switching = make_factory(dm, levels="belief", level_switch=0.24)("p", None)
+    assert belief.beliefs is not None and switching.beliefs is not None
+    assert [b.switch for b in belief.beliefs] == [0.0, 0.0]  # the paper's fixed level
+    assert [b.switch for b in switching.beliefs] == [0.24, 0.24]
+    s = int(np.flatnonzero(~dm.merge.game.terminal)[0])
+    for a in (0, 2, 2, 2):
+        belief.beliefs[1].update(s, a)
+        switching.beliefs[1].update(s, a)
+    assert np.max(switching.beliefs[1].probs) < np.max(belief.beliefs[1].probs)
+    for bad in (1.0, -0.5):
+        with pytest.raises(ValueError, match="level_switch"):
+            make_factory(dm, levels="belief", level_switch=bad)
+
+
 def test_a_belief_driver_with_a_certain_posterior_is_the_online_driver(tmp_path: Any) -> None:
     dm, belief, online = _belief_cars(tmp_path)
     assert belief.level_source == "belief" and belief.beliefs is not None
