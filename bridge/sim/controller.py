@@ -304,8 +304,10 @@ class LevelBelief:
             self.log_post = np.log(prior / prior.sum())
 
     def update(self, state: int, action: int) -> None:
-        """Multiply in ``pi_k[state, action]`` for every level and renormalise; then,
-        with ``switch > 0``, carry the posterior one step on (class doc)."""
+        """Multiply in ``pi_k[state, action]`` for every level and renormalise.
+
+        With ``switch > 0``, then carry the posterior one step on (class doc).
+        """
         lik = np.array([max(float(p[state, action]), self.floor) for p in self.policies])
         lp = self.log_post + np.log(lik)
         self.log_post = lp - np.logaddexp.reduce(lp)
