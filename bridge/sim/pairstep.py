@@ -31,9 +31,10 @@ from bridge.sim.lanes import (
     zone_of,
 )
 from bridge.sim.neighbours import FrameCar, SumoNumbers, band, swept
+from bridge.sim.overrides import PairCommand, log_fields
 from bridge.sim.pairs import MergeFrame, PairSpec, target_on_centre
 from bridge.sim.runinfo import CoSimSettings, PairControl
-from bridge.sim.safety import PairCommand, bound_pair, log_fields
+from bridge.sim.safety import bound_pair
 from bridge.sim.sight import Assist, blind_assists
 
 __all__ = [

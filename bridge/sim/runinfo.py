@@ -133,7 +133,7 @@ def step_columns(n_levels: int) -> tuple[str, ...]:
     previous step's state and joint action, 0 if not, empty at take-over and for
     neighbours), ``off_grid`` (the coordinates ``x1;lat1;x2;v1;v2`` that differ from it),
     the safety layer's changes to the car's command at this step
-    (:func:`bridge.sim.safety.log_fields`: ``safety_override`` = ``bound:obstacle`` or empty,
+    (:func:`bridge.sim.overrides.log_fields`: ``safety_override`` = ``bound:obstacle`` or empty,
     ``safety_speed_cut`` [m/s], ``safety_lat_held`` [m]; empty for neighbours), and the
     observer's posterior ``p_level_k`` over the level set after this step's action (eq. 5;
     empty for neighbours and for LF drivers). The ``action`` is the model's choice, also

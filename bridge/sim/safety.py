@@ -116,10 +116,11 @@ merger's footprint meets the other car's band (one or more steps ahead, the othe
 not yet reacting and free to accelerate).
 
 Apart from rules 5 and 6 the partner is never an obstacle: how the two pair cars
-deal with each other is the model's. Each override is returned as an :class:`Override`
-(which bound, the obstacle, by how much); :mod:`bridge.sim.cosim` logs it in
-``steps.csv`` (``safety_override``, ``safety_speed_cut``, ``safety_lat_held``) and counts
-it in the interaction summary (``safety_overrides``).
+deal with each other is the model's. Each override is returned as an
+:class:`~bridge.sim.overrides.Override` (which bound, the obstacle, by how much);
+:mod:`bridge.sim.cosim` logs it in ``steps.csv`` (``safety_override``,
+``safety_speed_cut``, ``safety_lat_held``) and counts it in the interaction summary
+(``safety_overrides``).
 
 **Overrides and the online level inference.** The observer's level posterior (paper
 eq. 5) is updated with the action the *model chose*, also at a step whose command the
@@ -138,7 +139,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 from bridge.sim.neighbours import (
@@ -152,65 +153,23 @@ from bridge.sim.neighbours import (
     overlaps,
     sumo_blind,
 )
+from bridge.sim.overrides import Override, PairCommand
 from bridge.sim.partner import partner_drift_speed, partner_hold, partner_speed
 
 __all__ = [
-    "BOUNDS",
     "FrameCar",
-    "Override",
-    "PairCommand",
     "SumoNumbers",
     "band",
     "bound_pair",
-    "log_fields",
     "min_future_gap",
     "overlaps",
     "sumo_blind",
 ]
 
-BOUNDS = ("follow", "rear", "lane_gap", "side", "lane_end", "partner", "drift", "exited")
-"""Names of the layer's bounds (:attr:`Override.bound`)."""
 REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's worst case
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
 BLIND_HORIZON = 3.0  # [s] how long a car keeps out of reach of a follower blind to it
-_SPEED_BOUNDS = ("follow", "rear", "lane_end", "partner", "drift", "exited")  # bounds of a speed
 _EPS = 1e-9
-
-
-@dataclass(frozen=True)
-class PairCommand:
-    """The commands of one pair for the next step."""
-
-    speed1: float
-    """Merger's speed after the step [m/s]."""
-    speed2: float
-    """Target-lane car's speed after the step [m/s]."""
-    lat1: float
-    """Merger's lateral offset after the step [m] (the centre of the chosen cell)."""
-    lat1_keep: float
-    """Merger's lateral offset if its lateral move is held [m] (centre of its cell)."""
-    lat1_hold: float = math.inf
-    """Largest lateral offset [m] at which the merger is still on its SUMO lane (its centre
-    inside the lane; ``inf`` on the target lane): where a held merger waits."""
-
-
-@dataclass(frozen=True)
-class Override:
-    """One change the layer made to a pair's commands."""
-
-    role: str
-    """``merger`` or ``target``."""
-    bound: str
-    """``follow`` (speed lowered), ``rear`` (speed raised), ``lane_gap`` (a lateral move's
-    start held), ``side`` (a lateral step cut short), ``lane_end`` (speed lowered to stop
-    before the end of the ending lane; no obstacle id), ``partner`` (speed lowered
-    behind the partner when the layer slowed the partner in the same step) or ``exited``
-    (speed lowered behind a partner that has left the game's road)."""
-    obstacle: str
-    """Vehicle id of the car the bound protects."""
-    amount: float
-    """``follow``, ``lane_end``, ``partner``, ``exited``: speed taken off the command
-    [m/s]; ``rear``: speed added [m/s]; ``lane_gap``, ``side``: lateral move held [m]."""
 
 
 def _lane_gap_conflict(
@@ -597,19 +556,3 @@ def _side_guard(
     new = min(m.lat + room, cmd.lat1_hold)
     out.append(Override("merger", "side", who, cmd.lat1 - new))
     return replace(cmd, lat1=new)
-
-
-def log_fields(overrides: Sequence[Override], role: str) -> tuple[str, float, float]:
-    """``steps.csv`` fields of one car's overrides.
-
-    Returns ``(safety_override, safety_speed_cut [m/s], safety_lat_held [m])``:
-    ``safety_override`` joins ``bound:obstacle`` of the car's overrides with ``;`` (empty:
-    the model's command was applied unchanged); ``safety_speed_cut`` is the speed taken off
-    the command (negative when the ``rear`` bound raised it).
-    """
-    mine = [o for o in overrides if o.role == role]
-    text = ";".join(f"{o.bound}:{o.obstacle}" for o in mine)
-    cut = sum(-o.amount if o.bound == "rear" else o.amount
-              for o in mine if o.bound in _SPEED_BOUNDS)  # fmt: skip
-    held = sum(o.amount for o in mine if o.bound in ("lane_gap", "side"))
-    return text, cut, held

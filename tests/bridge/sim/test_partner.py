@@ -8,8 +8,9 @@ from typing import Any
 import pytest
 
 from bridge.sim.neighbours import FrameCar, SumoNumbers
+from bridge.sim.overrides import PairCommand
 from bridge.sim.partner import partner_hold, partner_speed, step_gap
-from bridge.sim.safety import PairCommand, bound_pair
+from bridge.sim.safety import bound_pair
 from tests.bridge.sim.safety_fixture import toy_conn
 
 DT = 0.5  # [s]
