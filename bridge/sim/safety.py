@@ -33,9 +33,10 @@ they would drive a controlled car into a car that is *not its partner*:
    comfortable ``decel`` instead, mergers waited for gaps that dense traffic at the merge
    does not offer and stood at the lane end: README.)
    A held move keeps the merger on the centre of its current lateral cell.
-2. **Follow bound** (both cars). The commanded speed ``v'`` of each controlled car is at
-   most the safe following speed to its nearest non-partner leader: the car whose front
-   bumper is ahead and whose lane band overlaps the band the car sweeps in this step.
+2. **Follow bound** (both cars, :func:`bridge.sim.follow.speed_bound`). The commanded
+   speed ``v'`` of each controlled car is at most the safe following speed to its nearest
+   non-partner leader: the car whose front bumper is ahead and whose lane band overlaps
+   the band the car sweeps in this step.
    Leaders come from two sources, and the smaller bound wins: SUMO's own
    ``vehicle.getLeader`` (it sees the road ahead beyond the logged neighbours), and the
    merge-frame positions of the pair's neighbours, because SUMO does not see a car that
@@ -52,9 +53,9 @@ they would drive a controlled car into a car that is *not its partner*:
    acceleration); that cap is not a safety bound, so when it binds the speed is asked
    again with the commanded speed as the current one.
 
-3. **Rear bound** (both cars, :func:`_rear_bound`). A SUMO follower brakes at most at its
-   ``emergencyDecel`` (9 m/s^2 in the shipped scenario), the game at 12 m/s^2: the
-   commanded speed is at least the least speed from which every non-partner follower
+3. **Rear bound** (both cars, :func:`bridge.sim.follow.rear_bound`). A SUMO follower
+   brakes at most at its ``emergencyDecel`` (9 m/s^2 in the shipped scenario), the game at
+   12 m/s^2: the commanded speed is at least the least speed from which every non-partner follower
    behind the car can still stop (:func:`min_future_gap` with both braking at the
    follower's ``emergencyDecel`` from the next step, the follower moving on in this step
    as it planned). It never makes a car faster than it is, and the follow bound wins
@@ -142,9 +143,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
 
+from bridge.sim.follow import REAR_MARGIN, rear_bound, speed_bound
 from bridge.sim.neighbours import (
     LAT_MARGIN,
-    LOOKAHEAD,
     FrameCar,
     SumoNumbers,
     band,
@@ -166,9 +167,7 @@ __all__ = [
     "sumo_blind",
 ]
 
-REAR_MARGIN = 0.5  # [m] least bumper gap a follower keeps in the rear bound's worst case
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
-BLIND_HORIZON = 3.0  # [s] how long a car keeps out of reach of a follower blind to it
 _EPS = 1e-9
 
 
@@ -213,118 +212,6 @@ def _lane_gap_conflict(
     b_n = sumo.decel(n.vid) if not (under_way or sumo.controlled(n.vid)) else sumo.capacity(n.vid)
     g = min_future_gap(behind, v_cmd, sumo.emergency_decel(n.vid), v_n, b_n, dt)
     return g < REAR_MARGIN
-
-
-def _sumo_leader(conn: Any, car: FrameCar, partner: str) -> tuple[str, float] | None:
-    """SUMO's leader of ``car`` and the bumper-to-bumper gap [m] (None: none, or the partner)."""
-    res = conn.vehicle.getLeader(car.vid, LOOKAHEAD)
-    if not res or not res[0] or res[0] == partner:
-        return None
-    return str(res[0]), float(res[1]) + float(conn.vehicle.getMinGap(car.vid))
-
-
-def _speed_bound(
-    conn: Any,
-    sumo: SumoNumbers,
-    car: FrameCar,
-    partner: str,
-    v_cmd: float,
-    lo: float,
-    hi: float,
-    nearby: Sequence[FrameCar],
-) -> tuple[float, str]:
-    """Lowest safe speed over the car's leaders and the leader that sets it."""
-    # a leader already commanded in this step: the lower of its speed and its command
-    speeds = {n.vid: n.speed if math.isnan(n.commanded) else min(n.speed, n.commanded)
-              for n in nearby}  # fmt: skip
-    leaders: dict[str, float] = {}
-    for n in nearby:
-        if n.vid == partner or n.vid == car.vid or n.s <= car.s:
-            continue
-        if overlaps(n, lo, hi):
-            gap = n.rear - car.front
-            if gap < leaders.get(n.vid, math.inf):
-                leaders[n.vid] = gap
-    if leaders:  # the nearest one in the merge frame
-        vid = min(leaders, key=lambda k: (leaders[k], k))
-        leaders = {vid: leaders[vid]}
-    sumo_lead = _sumo_leader(conn, car, partner)
-    if sumo_lead is not None:
-        lid, gap = sumo_lead
-        leaders[lid] = min(gap, leaders.get(lid, math.inf))
-    best, who = math.inf, ""
-    for lid in sorted(leaders):
-        v_lead = speeds[lid] if lid in speeds else float(conn.vehicle.getSpeed(lid))
-        fs = sumo.follow_speed(car.vid, car.speed, v_cmd, leaders[lid], lid, v_lead)
-        if fs < best:
-            best, who = fs, lid
-    if who:  # never brake harder than the car can: the game's hardest braking
-        best = sumo.within_braking(car.vid, car.speed, best)
-    return best, who
-
-
-def _rear_bound(
-    conn: Any,
-    sumo: SumoNumbers,
-    car: FrameCar,
-    partner: str,
-    v_cmd: float,
-    lo: float,
-    hi: float,
-    nearby: Sequence[FrameCar],
-) -> tuple[float, str]:
-    """Least speed [m/s] at which every non-partner follower can still stop behind the car.
-
-    A follower is a car behind (its front bumper behind the car's rear) whose footprint
-    meets the band the car covers in this step. It moves on in this step as it planned
-    from the car's current speed (SUMO's ``getFollowSpeed`` when SUMO sees the car as its
-    leader, else its free acceleration); from the next step on both brake as hard as the
-    follower can (its ``emergencyDecel``): the car is never asked to brake harder than
-    that later, so the bound can always be kept. A SUMO follower whose ``getLeader`` is
-    neither the car nor a car before it is *blind* to the car and does not brake for it:
-    the car keeps out of its reach for ``BLIND_HORIZON`` (both at constant speed; in the
-    live runs such followers drove into mergers that had braked to a stop, turned by a
-    sideways step, DEVELOPERS.md). Returns ``(0, "")`` without followers;
-    never more than the car's current speed (the layer does not make a car accelerate).
-    """
-    dt = sumo.dt
-    floor, who = 0.0, ""
-    for f in nearby:
-        if f.vid == partner or f.vid == car.vid or f.s >= car.s:
-            continue
-        if not overlaps(f, lo, hi):
-            continue
-        gap = car.rear - f.front
-        if gap < 0.0:
-            continue  # alongside: not behind
-        b_f = sumo.capacity(f.vid)
-        v_f = sumo.step_speed(f)
-        blind = False
-        if not sumo.controlled(f.vid):
-            blind = sumo_blind(conn, sumo, f, car, gap)
-            if not blind and conn.vehicle.getLeader(f.vid, LOOKAHEAD)[0] == car.vid:
-                fs = float(conn.vehicle.getFollowSpeed(
-                    f.vid, f.speed, max(gap - sumo.min_gap(f.vid), 0.0), car.speed,
-                    float(conn.vehicle.getApparentDecel(car.vid)), car.vid))  # fmt: skip
-                v_f = max(min(v_f, fs), f.speed - b_f * dt, 0.0)
-
-        def safe(
-            v: float, gap: float = gap, v_f: float = v_f, b_f: float = b_f, blind: bool = blind
-        ) -> bool:
-            if blind:  # it does not brake for the car: out of its reach for BLIND_HORIZON
-                return gap + (v - v_f) * (dt + BLIND_HORIZON) >= REAR_MARGIN
-            return min_future_gap(gap + (v - v_f) * dt, v, b_f, v_f, b_f, dt) >= REAR_MARGIN
-
-        hi_v = max(car.speed, 0.0)
-        if v_cmd >= hi_v or safe(v_cmd):
-            continue
-        if not safe(hi_v):
-            need = hi_v
-        else:
-            need = edge_speed(safe, v_cmd, hi_v)
-        if need > floor:
-            floor, who = need, f.vid
-    return floor, who
 
 
 def bound_pair(
@@ -398,11 +285,11 @@ def bound_pair(
         # what the partner does in this step (the car ahead was bounded first)
         at = {"v_partner": cmd.speed2 if role == "merger" else cmd.speed1,
               "partner_move": 0.0 if role == "merger" else cmd.lat1 - merger.lat}  # fmt: skip
-        v_min, rear_who = _rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
+        v_min, rear_who = rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
         v_up = max(v_cmd, v_min)
         if v_up > v_cmd + _EPS:  # a speed the layer adds never takes the car into its partner
             v_up = max(v_cmd, min(v_up, partner_speed(sumo, car, partner, v_up, lo, hi, **at)))
-        v_max, lead_who = _speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
+        v_max, lead_who = speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
         bound = "follow"
         if role == "merger" and drift is not None and _stays_on_its_lane(merger, cmd):
             v_d, d_who = _drift_speed(sumo, car, cmd, v_up, others, drift)
