@@ -45,6 +45,14 @@ from typing import Any
 import numpy as np
 
 from bridge.mapping import GridMap
+from bridge.sim.car_control import (
+    Car,
+    end_lateral_request,
+    release_car,
+    restore_control,
+    save_control,
+    take_control,
+)
 from bridge.sim.connection import SumoConnection
 from bridge.sim.frame import fast_frame
 from bridge.sim.pairs import (
@@ -59,16 +67,10 @@ from bridge.sim.pairs import (
 )
 from bridge.sim.pairstep import (
     ActivePair,
-    Car,
     control_pair,
-    end_lateral_request,
     frame_sl,
     read_car,
-    release_car,
-    restore_control,
-    save_control,
     summary,
-    take_control,
     target_settled,
     touching,
 )

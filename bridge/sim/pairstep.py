@@ -2,8 +2,8 @@
 
 The per-pair half of the co-simulation (:mod:`bridge.sim.cosim` owns the loop over SUMO
 steps, insertion, live take-over and release). :func:`control_pair` does steps 1-5 of
-:mod:`bridge.sim.cosim`'s docstring for one pair; the car-control helpers put a car under
-external control and give it back to SUMO.
+:mod:`bridge.sim.cosim`'s docstring for one pair; :mod:`bridge.sim.car_control` puts a
+car under external control and gives it back to SUMO.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from bridge.mapping import GridMap, heading_from_sumo_angle
+from bridge.sim.car_control import Car
 from bridge.sim.collision import Outline, colliding_pairs, time_to_collision
 from bridge.sim.connection import SumoConnection
 from bridge.sim.controller import Controller, Observation
@@ -38,34 +39,14 @@ from bridge.sim.safety import bound_pair
 from bridge.sim.sight import Assist, blind_assists
 
 __all__ = [
-    "DEFAULT_LANE_CHANGE_MODE",
-    "DEFAULT_SPEED_MODE",
     "ActivePair",
-    "Car",
     "control_pair",
-    "end_lateral_request",
     "frame_cars",
     "frame_sl",
     "read_car",
-    "release_car",
-    "restore_control",
-    "save_control",
     "summary",
-    "take_control",
     "touching",
 ]
-
-DEFAULT_SPEED_MODE = 31
-DEFAULT_LANE_CHANGE_MODE = 1621
-
-
-@dataclass
-class Car:
-    """A controlled car: SUMO id and size [m]."""
-
-    vid: str
-    length: float
-    width: float
 
 
 @dataclass
@@ -151,69 +132,6 @@ def sumo_outline(conn: SumoConnection, vid: str, x: float, y: float, angle: floa
     """The outline of SUMO car ``vid`` at front bumper ``(x, y)`` and SUMO ``angle`` [deg]."""
     veh = conn.vehicle
     return Outline(x, y, heading_from_sumo_angle(angle), veh.getLength(vid), veh.getWidth(vid))
-
-
-def take_control(conn: SumoConnection, car: Car) -> None:
-    """Put a car under external control (speedMode 32, lane-change mode 0, fast sublanes)."""
-    v = conn.vehicle
-    v.setSpeedMode(car.vid, 32)
-    v.setLaneChangeMode(car.vid, 0)
-    v.setMaxSpeedLat(car.vid, 5.0)
-    v.setParameter(car.vid, "laneChangeModel.lcAccelLat", "50")
-    # a slow or standing car may still move a lateral cell per step, as in the game
-    v.setParameter(car.vid, "laneChangeModel.lcMaxSpeedLatStanding", "5")
-
-
-def release_car(conn: SumoConnection, car: Car, present: set[str]) -> None:
-    """Give a car back to SUMO's models (if it is still in the network)."""
-    if car.vid not in present:
-        return
-    v = conn.vehicle
-    v.setSpeed(car.vid, -1)
-    v.setSpeedMode(car.vid, DEFAULT_SPEED_MODE)
-    v.setLaneChangeMode(car.vid, DEFAULT_LANE_CHANGE_MODE)
-
-
-def end_lateral_request(conn: SumoConnection, car: Car, present: set[str]) -> None:
-    """Cancel the bridge's last ``changeSublane`` request on a car being given back.
-
-    SUMO keeps a TraCI lateral request until it is done; one it cannot finish (a move
-    toward the road edge, the lane drifting under the car on a taper) outlives the release
-    and overrides the car's own lane changing: a released merger then stood at the end of
-    its ending lane for good and jammed the merge (DEVELOPERS.md). A request of 0 m is done
-    at once.
-    """
-    if car.vid in present:
-        conn.vehicle.changeSublane(car.vid, 0.0)
-
-
-_LC_PARAMS = ("laneChangeModel.lcAccelLat", "laneChangeModel.lcMaxSpeedLatStanding")
-
-
-def save_control(conn: SumoConnection, car: Car) -> tuple[Any, ...]:
-    """What :func:`take_control` changes on a car (``""``: a parameter not set)."""
-    v = conn.vehicle
-    params = []
-    for name in _LC_PARAMS:
-        try:
-            params.append(v.getParameter(car.vid, name))
-        except conn.exceptions:
-            params.append("")
-    return (v.getSpeedMode(car.vid), v.getLaneChangeMode(car.vid), v.getMaxSpeedLat(car.vid),
-            *params)  # fmt: skip
-
-
-def restore_control(conn: SumoConnection, car: Car, saved: tuple[Any, ...]) -> None:
-    """Undo :func:`take_control` with what :func:`save_control` read."""
-    v = conn.vehicle
-    speed_mode, lc_mode, max_lat, *params = saved
-    v.setSpeed(car.vid, -1)
-    v.setSpeedMode(car.vid, int(speed_mode))
-    v.setLaneChangeMode(car.vid, int(lc_mode))
-    v.setMaxSpeedLat(car.vid, float(max_lat))
-    for name, value in zip(_LC_PARAMS, params, strict=True):
-        if value != "":
-            v.setParameter(car.vid, name, str(value))
 
 
 def control_pair(

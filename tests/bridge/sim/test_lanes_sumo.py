@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.pairstep import Car, take_control
+from bridge.sim.car_control import Car, take_control
 
 CELL = 4.0 / 3.0  # [m] one lateral cell of the merge grid
 

@@ -157,9 +157,9 @@ def test_a_released_merger_is_not_held_by_the_bridges_last_lateral_request(
     The bridge asks a SUMO car on the ending lane to move toward the road edge (as a hold
     against a tapering lane can), then gives it back. Left alone, SUMO keeps the request and
     the car stands at the end of the ending lane for good; with the request cancelled
-    (:func:`~bridge.sim.pairstep.end_lateral_request`, as every release does) it merges.
+    (:func:`~bridge.sim.car_control.end_lateral_request`, as every release does) it merges.
     """
-    from bridge.sim.pairstep import (
+    from bridge.sim.car_control import (
         Car,
         end_lateral_request,
         restore_control,
