@@ -344,6 +344,9 @@ class SimulationConfig(_Section):
     posterior, paper eq. 5); ``belief``: the quantal best response to that posterior;
     ``fixed``: the MAP of the recorded test trajectory (uses the answer). See
     :func:`bridge.sim.drivers.make_factory`."""
+    level_switch: float = _f("unit_open", 0.0)
+    """``online``/``belief``: the probability that the other car's level changes between
+    steps, in each car's level belief (a hidden Markov level; 0: the paper's fixed level)."""
     step_length: float = _f("pos_float", 0.5)
     """SUMO step length [s]; the game's sampling period is 0.5 s."""
     replay_clearance: float = _f("nonneg_float", 1.0)

@@ -311,7 +311,7 @@ def run_live(
         # as given (relative to the working directory): batch.json is the same in any clone
         return {"model": m.as_posix(), "duration": cfg.duration, "safety": cfg.safety,
                 "action": cfg.action, "levels": cfg.levels,
-                "level_switch": float(cfg.level_switch)}  # fmt: skip
+                **({"level_switch": float(ls)} if (ls := cfg.level_switch) else {})}  # fmt: skip
 
     specs = make_grid(seeds=cfg.seeds, scenarios=[cfg.scenario], models=cfg.algorithms,
                       demand=[1.0], params=params)  # fmt: skip

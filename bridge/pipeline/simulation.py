@@ -38,6 +38,7 @@ def simulation_job(spec: RunSpec, out: Path) -> None:
         scenario=spec.scenario, run_id=spec.run_id, backend=p["backend"], sumo_extra=extra,
         replay_clearance=float(p.get("replay_clearance", 1.0)),
         safety=p.get("safety", "on") == "on", merge=p.get("merge") or None,
+        level_switch=float(p.get("level_switch", 0.0)),
     )
     result = run_simulation(job)
     print(f"{spec.run_id}: {len(result.interactions)} interactions, {result.n_steps} SUMO steps")
@@ -71,7 +72,8 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
                 "levels": cfg.simulation.levels, "backend": cfg.learner.backend,
                 "replay_clearance": cfg.simulation.replay_clearance,
                 "safety": cfg.simulation.safety,
-                **({"merge": cfg.scenario.merge} if cfg.scenario.merge else {})}
+                **({"merge": cfg.scenario.merge} if cfg.scenario.merge else {}),
+                **({"level_switch": ls} if (ls := cfg.simulation.level_switch) else {})}
 
     names = tuple(cfg.learner.algorithms) + (("true",) if cfg.drivers.enabled else ())
     return make_grid(seeds=cfg.simulation.seeds, scenarios=cfg.scenario.names,

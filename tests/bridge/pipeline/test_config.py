@@ -55,6 +55,8 @@ def test_values_are_read_and_normalised():
          r"experiment\.simulation\.step_length"),
         ({"experiment": {"simulation": {"replay_clearance": -1}}},
          r"experiment\.simulation\.replay_clearance: expected a non-negative number"),
+        ({"experiment": {"simulation": {"level_switch": 1.0}}},
+         r"experiment\.simulation\.level_switch: expected a number in \[0, 1\)"),
         ({"experiment": {"batch": {"backend": "dask"}}}, r"experiment\.batch\.backend"),
         ({"experiment": {"batch": "x"}}, r"experiment\.batch: expected a table"),
         ({"experiment": {"name": "a b"}}, r"experiment\.name"),
