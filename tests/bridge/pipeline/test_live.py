@@ -29,6 +29,7 @@ def test_the_shipped_live_toml_parses_to_the_issue_s_experiment() -> None:
     assert cfg.algorithms == ("qlk", "pr2", "lf", "sumo")
     assert cfg.seeds == (0, 1, 2, 3, 4) and cfg.duration == 600.0 and cfg.safety == "on"
     assert cfg.levels == "belief"  # ours in traffic: the answer to the whole posterior
+    assert cfg.level_switch == 0.24  # of a level that may change between steps
     assert not has_live_section(REPO / "experiments" / "paper.toml")
 
 
