@@ -1,7 +1,7 @@
 """How often a model's pairs collide on the grid alone, by level rule (no SUMO, no safety layer).
 
 Usage: ``python examples/grid_rollouts.py MODEL.json RUN_DIR [RUN_DIR ...] [--levels RULES]
-[--reps N] [--seed S]``
+[--reps N] [--seed S] [--level-switch P]``
 
 Every interaction of the runs (``qlk-sumo simulate --mode live`` output, any driver) gives
 its start state: the merger's grid state at take-over. From each start the model's own
@@ -10,7 +10,8 @@ beliefs, updated as in a live run) drives on the grid, ``next_state[s, a1, a2]``
 terminal state or ``--max-steps``. Per level rule (``--levels``, comma-separated, default
 ``online,belief,common,prior``) it prints the share of rollouts that end in a collision
 state (``MergeGame.collision``) and the acting levels of the step into it. The same start
-states and generator seed for every rule.
+states and generator seed for every rule. ``--level-switch`` is the observers' probability
+that the other car's level changes between steps (``make_factory(level_switch=)``).
 """
 
 import argparse
@@ -30,6 +31,7 @@ ap.add_argument("--levels", default="online,belief,common,prior")
 ap.add_argument("--reps", type=int, default=2, help="rollouts per start state")
 ap.add_argument("--seed", type=int, default=1)
 ap.add_argument("--max-steps", type=int, default=120)
+ap.add_argument("--level-switch", type=float, default=0.0)
 args = ap.parse_args()
 dm = load_driver_model(args.model, backend="fast")
 if dm.hierarchy is None:
@@ -42,7 +44,7 @@ for run in args.runs:
     starts += [int(s) for s in first.state if s >= 0 and not game.terminal[int(s)]]
 print(f"{args.model} ({dm.algorithm}): {len(starts)} start states x {args.reps}")
 for rule in args.levels.split(","):
-    factory = make_factory(dm, levels=rule, seed=args.seed)
+    factory = make_factory(dm, levels=rule, seed=args.seed, level_switch=args.level_switch)
     rng = np.random.default_rng(args.seed)
     crashes: Counter[tuple[int, int]] = Counter()
     n = 0

@@ -40,6 +40,10 @@ def test_grid_rollouts_count_the_collisions_of_each_level_rule(tmp_path: Path) -
     assert set(got) == {"online", "belief", "common"}
     assert _run(str(path), str(run), "--levels", "online,belief,common",
                 "--reps", "20").stdout == proc.stdout  # fmt: skip  # same seed, same figures
+    switching = _run(str(path), str(run), "--levels", "belief", "--reps", "20",
+                     "--level-switch", "0.5")  # fmt: skip
+    assert switching.returncode == 0, switching.stderr
+    assert re.search(r"^belief: \d+ of 60 rollouts collide", switching.stdout, re.M)
     # common: both cars at fixed levels, so the count is that of fixed-level drivers
     fixed, rng = 0, np.random.default_rng(1)
     factory = make_factory(dm, levels="common", seed=1)
