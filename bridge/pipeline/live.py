@@ -51,7 +51,7 @@ from typing import Any
 
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
 from bridge.pipeline.live_summary import format_summary, summarise_live
-from bridge.sim.controller import ACTION_MODES, LEVEL_MODES
+from bridge.sim.controller import ACTION_MODES, LEVEL_MODES, check_level_switch
 from qlk.atomic import write_atomic
 
 __all__ = [
@@ -119,9 +119,7 @@ class LiveConfig:
             if getattr(self, key) not in allowed:
                 raise ValueError(f"{sec}.{key}: expected one of {allowed}, "
                                  f"got {getattr(self, key)!r}")  # fmt: skip
-        ls = self.level_switch
-        if isinstance(ls, bool) or not (isinstance(ls, (int, float)) and 0 <= ls < 1):
-            raise ValueError(f"{sec}.level_switch: expected a probability in [0, 1), got {ls!r}")
+        check_level_switch(self.level_switch, f"{sec}.level_switch")
         if not isinstance(self.workers, int) or self.workers < 1:
             raise ValueError(f"{sec}.workers: expected an integer >= 1, got {self.workers!r}")
 

@@ -53,6 +53,7 @@ __all__ = [
     "QlkController",
     "ScriptedController",
     "TimePolicyController",
+    "check_level_switch",
     "choose_action",
 ]
 
@@ -260,6 +261,17 @@ class ConstantController:
         return int(self.action)
 
 
+def check_level_switch(value: object, name: str = "level_switch") -> float:
+    """A level-switch probability (:class:`LevelBelief` ``switch``) as a float.
+
+    Raises:
+        ValueError: not a number in ``[0, 1)`` (the message names ``name``).
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 1:
+        raise ValueError(f"{name}: expected a probability in [0, 1), got {value!r}")
+    return float(value)
+
+
 @dataclass
 class LevelBelief:
     """Recursive Bayesian posterior over one car's level (paper eq. 5).
@@ -298,8 +310,7 @@ class LevelBelief:
         prior = np.full(n, 1.0 / n) if self.prior is None else np.asarray(self.prior, float)
         if prior.shape != (n,) or np.any(prior < 0) or prior.sum() <= 0:
             raise ValueError(f"prior: expected {n} non-negative values with a positive sum")
-        if not (isinstance(self.switch, (int, float)) and 0.0 <= self.switch < 1.0):
-            raise ValueError(f"switch: expected a probability in [0, 1), got {self.switch!r}")
+        check_level_switch(self.switch, "switch")
         with np.errstate(divide="ignore"):
             self.log_post = np.log(prior / prior.sum())
 

@@ -60,6 +60,7 @@ from bridge.sim.controller import (
     ConstantController,
     LevelBelief,
     QlkController,
+    check_level_switch,
 )
 from bridge.sim.cosim import ControllerFactory, PairControl
 from bridge.sim.lf import LfController
@@ -310,8 +311,7 @@ def make_factory(
         ValueError: bad ``levels``/``action`` mode, a fixed level outside the solved ones,
             or ``level_switch`` outside ``[0, 1)``.
     """
-    if not (isinstance(level_switch, (int, float)) and 0.0 <= level_switch < 1.0):
-        raise ValueError(f"level_switch: expected a probability in [0, 1), got {level_switch!r}")
+    check_level_switch(level_switch)
     if levels not in LEVEL_MODES:
         raise ValueError(f"levels: expected one of {LEVEL_MODES}, got {levels!r}")
     if action not in ACTION_MODES:

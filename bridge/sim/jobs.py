@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from bridge.sim.connection import CONNECTIONS, open_sumo
+from bridge.sim.controller import check_level_switch
 from bridge.sim.cosim import MODES, ControllerFactory, CoSimResult, CoSimSettings, run_cosim
 from bridge.sim.logs import portable_path, write_run
 from bridge.sim.pairs import MergeFrame, PairSpec
@@ -208,9 +209,7 @@ class SimulationJob:
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"{name}: expected a finite value >= 0, got {v}")
-        if not (isinstance(self.level_switch, (int, float)) and 0 <= self.level_switch < 1):
-            raise ValueError(f"level_switch: expected a probability in [0, 1), "
-                             f"got {self.level_switch!r}")  # fmt: skip
+        check_level_switch(self.level_switch)
         if int(self.seed) < 0:
             raise ValueError(f"seed: expected >= 0, got {self.seed}")
         if not isinstance(self.safety, bool):
