@@ -37,7 +37,6 @@ models and react to the controlled cars.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -53,10 +52,10 @@ from bridge.sim.car_control import (
     save_control,
     take_control,
 )
+from bridge.sim.clearance import clear_around
 from bridge.sim.connection import SumoConnection
 from bridge.sim.frame import fast_frame
 from bridge.sim.pairs import (
-    CarState,
     MergeFrame,
     PairSpec,
     find_live_pairs,
@@ -94,52 +93,6 @@ __all__ = [
     "run_cosim",
     "step_columns",
 ]
-
-CLEAR_MIN_GAP = 2.5  # [m] SUMO's default minGap: the standstill part of the clearance
-CLEAR_LAT_MARGIN = 0.3  # [m] lateral margin of a pair car's lane band
-
-
-def _clear_around(
-    conn: SumoConnection,
-    frame: MergeFrame,
-    cars: Sequence[tuple[Car, CarState]],
-    exclude: set[str],
-    headway: float,
-) -> tuple[str, ...]:
-    """Remove the background cars too close to just-inserted pair cars; return their ids.
-
-    A background car ``B`` conflicts with a pair car ``C`` when their lateral distance in
-    the merge frame is below half their widths plus :data:`CLEAR_LAT_MARGIN` and the
-    bumper-to-bumper gap is below ``CLEAR_MIN_GAP + headway * v_rear`` (``v_rear`` the speed
-    of the car behind).
-    """
-    if headway <= 0.0:
-        return ()
-    veh = conn.vehicle
-    others = [vid for vid in sorted(veh.getIDList()) if vid not in exclude]
-    if not others:
-        return ()
-    pos = {vid: veh.getPosition(vid) for vid in others}
-    reach = 100.0  # [m] nothing farther can conflict at the grid's speeds
-    near = [
-        vid for vid in others
-        if min(math.hypot(pos[vid][0] - st.x, pos[vid][1] - st.y) for _, st in cars) <= reach
-    ]  # fmt: skip
-    sl = frame_sl(frame, [(st.x, st.y) for _, st in cars] + [pos[v] for v in near])
-    removed = []
-    for vid, (sb, lb) in zip(near, sl[len(cars):], strict=True):
-        length, width, vb = veh.getLength(vid), veh.getWidth(vid), veh.getSpeed(vid)
-        for (car, st), (sc, lc) in zip(cars, sl, strict=False):
-            if abs(lb - lc) >= (width + car.width) / 2 + CLEAR_LAT_MARGIN:
-                continue
-            gap, v_rear = (sb - length - sc, st.speed) if sb >= sc else (sc - car.length - sb, vb)
-            if gap < CLEAR_MIN_GAP + headway * v_rear:
-                removed.append(vid)
-                break
-    for vid in removed:
-        veh.remove(vid)
-    return tuple(removed)
-
 
 class CoSimEngine:
     """The co-simulation as a stateful engine: one :meth:`step` per SUMO step.
@@ -312,7 +265,7 @@ class CoSimEngine:
         controlled = {ap.merger.vid, ap.target.vid}.union(
             *({a.merger.vid, a.target.vid} for a in pairs)
         )  # released pair cars are background again
-        cleared = _clear_around(
+        cleared = clear_around(
             self.conn, self.frame, ((ap.merger, ap.spec.merger), (ap.target, ap.spec.target)),
             controlled, self.settings.replay_clearance,
         )  # fmt: skip
