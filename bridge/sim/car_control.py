@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from bridge.sim.connection import SumoConnection
+from bridge.sim.neighbours import CONTROLLED_SPEED_MODE
 
 __all__ = [
     "DEFAULT_LANE_CHANGE_MODE",
@@ -44,7 +45,7 @@ class Car:
 def take_control(conn: SumoConnection, car: Car) -> None:
     """Put a car under external control (speedMode 32, lane-change mode 0, fast sublanes)."""
     v = conn.vehicle
-    v.setSpeedMode(car.vid, 32)
+    v.setSpeedMode(car.vid, CONTROLLED_SPEED_MODE)
     v.setLaneChangeMode(car.vid, 0)
     v.setMaxSpeedLat(car.vid, 5.0)
     v.setParameter(car.vid, "laneChangeModel.lcAccelLat", "50")

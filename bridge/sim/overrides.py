@@ -48,8 +48,10 @@ class Override:
     """``follow`` (speed lowered), ``rear`` (speed raised), ``lane_gap`` (a lateral move's
     start held), ``side`` (a lateral step cut short), ``lane_end`` (speed lowered to stop
     before the end of the ending lane; no obstacle id), ``partner`` (speed lowered
-    behind the partner when the layer slowed the partner in the same step) or ``exited``
-    (speed lowered behind a partner that has left the game's road)."""
+    behind the partner when the layer slowed the partner in the same step), ``drift``
+    (speed lowered so that the taper's drift does not carry the merger into a car beside
+    it or into its partner) or ``exited`` (speed lowered behind a partner that has left the
+    game's road)."""
     obstacle: str
     """Vehicle id of the car the bound protects."""
     amount: float

@@ -2,7 +2,7 @@
 
 A learned pair is a model of two drivers who see each other and nothing else. The layer
 sits between the model's intended commands and SUMO (:func:`bound_pair` is called by
-:mod:`bridge.sim.cosim` where a pair's commands are applied) and changes them only where
+:mod:`bridge.sim.pairstep` where a pair's commands are applied) and changes them only where
 they would drive a controlled car into a car that is *not its partner*:
 
 1. **Lateral gate** (the merger only). A lateral move toward the target lane *starts*
@@ -119,7 +119,7 @@ not yet reacting and free to accelerate).
 Apart from rules 5 and 6 the partner is never an obstacle: how the two pair cars
 deal with each other is the model's. Each override is returned as an
 :class:`~bridge.sim.overrides.Override` (which bound, the obstacle, by how much);
-:mod:`bridge.sim.cosim` logs it in ``steps.csv`` (``safety_override``,
+:mod:`bridge.sim.pairstep` logs it in ``steps.csv`` (``safety_override``,
 ``safety_speed_cut``, ``safety_lat_held``) and counts it in the interaction summary
 (``safety_overrides``).
 
