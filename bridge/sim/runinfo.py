@@ -135,7 +135,8 @@ def step_columns(n_levels: int) -> tuple[str, ...]:
     the safety layer's changes to the car's command at this step
     (:func:`bridge.sim.overrides.log_fields`: ``safety_override`` = ``bound:obstacle`` or empty,
     ``safety_speed_cut`` [m/s], ``safety_lat_held`` [m]; empty for neighbours), and the
-    observer's posterior ``p_level_k`` over the level set after this step's action (eq. 5;
+    observer's posterior ``p_level_k`` over the level set after this step's action (eq. 5,
+    carried one step on with a level switch, :class:`bridge.sim.controller.LevelBelief`;
     empty for neighbours and for LF drivers). The ``action`` is the model's choice, also
     when the safety layer changed the command, and the posterior is updated with it
     (:mod:`bridge.sim.safety`).
