@@ -176,10 +176,10 @@ def run_command(command: str, func: Callable[[], int]) -> int:
     try:
         return int(func() or 0)
     except KeyboardInterrupt:
-        print(f"qlk-sumo {command}: interrupted; finished work is kept, rerun to continue",
-              file=sys.stderr)
-        return ExitCode.INTERRUPTED
+        return _interrupted(command)
     except Exception as exc:  # noqa: BLE001 - this is the one top-level handler
+        if _wraps_interrupt(exc):
+            return _interrupted(command)
         known = classify(exc)
         if debug:
             traceback.print_exc()
@@ -193,3 +193,35 @@ def run_command(command: str, func: Callable[[], int]) -> int:
         print(f"qlk-sumo {command}: internal error: {type(exc).__name__}: {first} ({where}; "
               f"QLK_SUMO_DEBUG=1 prints it)", file=sys.stderr)
         return ExitCode.INTERNAL
+
+
+def _interrupted(command: str) -> int:
+    """Report Ctrl-C in one line; return :attr:`ExitCode.INTERRUPTED`.
+
+    CPython (3.11) marks a ``KeyboardInterrupt`` that ends a string ``exec`` as unhandled even
+    when a caller catches it, and ``python -m`` then kills itself with SIGINT at exit (exit -2,
+    not 130). ``dataclasses`` runs such an ``exec`` for every class it makes, so a Ctrl-C while
+    a module is imported hit it. A string ``exec`` clears the mark when it starts, hence the
+    one below (measured: DEVELOPERS.md, "Ctrl-C under python -m").
+    """
+    print(f"qlk-sumo {command}: interrupted; finished work is kept, rerun to continue",
+          file=sys.stderr)
+    exec("pass", {})  # noqa: S102 - clears CPython's unhandled-interrupt mark, see above
+    return ExitCode.INTERRUPTED
+
+
+def _wraps_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was caused by a ``KeyboardInterrupt``.
+
+    A Ctrl-C that arrives while numba's dispatcher runs comes out as a ``SystemError``
+    ("returned a result with an exception set") whose cause is the interrupt.
+    """
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+

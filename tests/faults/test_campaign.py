@@ -224,9 +224,11 @@ def test_learn_interrupted_leaves_no_stale_folder_and_the_rerun_matches(
         wait_for(lambda: any((x / "stages").glob(".learn@*")), what="the learn stage")
         time.sleep(0.05)  # into the fit
         rc, out, err = kill(proc, sig)
-        if rc != 0:
+        if not (x / "stages/learn").exists():
             break
-        shutil.rmtree(x / "stages/learn")  # the tiny fit finished first (a busy machine)
+        # The tiny fit finished first (a busy machine); a SIGINT that then arrives while
+        # Python shuts down ends it with -2 (the default handler is back by then).
+        shutil.rmtree(x / "stages/learn")
     stale = list((x / "stages").glob(".learn@*"))
     if sig == signal.SIGKILL:
         assert rc == -signal.SIGKILL and stale  # the campaign's probe: it stayed for good
