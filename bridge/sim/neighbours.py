@@ -19,6 +19,7 @@ __all__ = [
     "LAT_MARGIN",
     "LOOKAHEAD",
     "STOP_SPEED",
+    "TOL",
     "TURN_SPREAD",
     "FrameCar",
     "SumoNumbers",
@@ -35,6 +36,7 @@ LAT_MARGIN = 0.3  # [m] lateral margin of a car's lane band (as the replay clear
 LOOKAHEAD = 100.0  # [m] SUMO getLeader look-ahead
 TURN_SPREAD = 0.5  # [m] footprint wider than the car by more than this: turned (about 6 deg)
 STOP_SPEED = 0.05  # [m/s] a bounded speed below this is a stop (no creeping into minGap)
+TOL = 1e-9  # [m], [m/s] tolerance of the layer's position and speed comparisons
 CONTROLLED_SPEED_MODE = 32  # speedMode of a car under the bridge's speed control
 _HORIZON = 200  # steps of min_future_gap (100 s at 0.5 s: every stop at <= 50 m/s)
 

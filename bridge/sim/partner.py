@@ -35,11 +35,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from bridge.sim.neighbours import LAT_MARGIN, FrameCar, SumoNumbers, edge_speed, overlaps, swept
+from bridge.sim.neighbours import (
+    LAT_MARGIN,
+    TOL,
+    FrameCar,
+    SumoNumbers,
+    edge_speed,
+    overlaps,
+    swept,
+)
 
 __all__ = ["partner_drift_speed", "partner_hold", "partner_speed", "step_gap"]
-
-_EPS = 1e-9
 
 
 def partner_speed(
@@ -71,7 +77,7 @@ def partner_speed(
     SUMO's car following does; expecting the game's 12 m/s^2 made the partner brake so
     hard that the SUMO cars behind it could not follow, DEVELOPERS.md).
     """
-    p = swept(partner, partner_move) if abs(partner_move) > _EPS else partner
+    p = swept(partner, partner_move) if abs(partner_move) > TOL else partner
     if partner.s <= car.s or not overlaps(p, lo, hi):
         return math.inf
     v_lead = min(partner.speed, max(v_partner, 0.0))
@@ -135,16 +141,16 @@ def partner_hold(
     The merger then moves at most until its footprint's margin touches the partner's band,
     and never beyond ``lat1_hold`` (the side guard's rule, :mod:`bridge.sim.safety`).
     """
-    if lat1 <= merger.lat + _EPS or target.lat <= merger.lat:
+    if lat1 <= merger.lat + TOL or target.lat <= merger.lat:
         return None
     gap, rear = step_gap(sumo, merger, target, *speeds, lat1)
     if not rear or not gap < sumo.min_gap(rear):
         return None
-    if not gap < step_gap(sumo, merger, target, *model_speeds, lat1)[0] - _EPS:
+    if not gap < step_gap(sumo, merger, target, *model_speeds, lat1)[0] - TOL:
         return None
-    room = max(target.lo - LAT_MARGIN - merger.hi - _EPS, 0.0)
+    room = max(target.lo - LAT_MARGIN - merger.hi - TOL, 0.0)
     new = min(merger.lat + room, lat1_hold, lat1)
-    return new if new < lat1 - _EPS else None
+    return new if new < lat1 - TOL else None
 
 
 def partner_drift_speed(
@@ -179,12 +185,12 @@ def partner_drift_speed(
 
     def clear(v: float) -> bool:
         carried = max(drift(merger.s + v * dt), 0.0)
-        if carried <= _EPS:
+        if carried <= TOL:
             return True
         gap, rear = step_gap(sumo, merger, target, v, v_target, lat1 + carried)
         if rear != merger.vid or not gap < sumo.min_gap(rear):
             return True
-        return not gap < step_gap(sumo, merger, target, v, v_target, lat1)[0] - _EPS
+        return not gap < step_gap(sumo, merger, target, v, v_target, lat1)[0] - TOL
 
     if clear(v_cmd):
         return math.inf

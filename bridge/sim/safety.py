@@ -146,29 +146,20 @@ from typing import Any
 from bridge.sim.follow import REAR_MARGIN, rear_bound, speed_bound
 from bridge.sim.neighbours import (
     LAT_MARGIN,
+    TOL,
     FrameCar,
     SumoNumbers,
     band,
     edge_speed,
     min_future_gap,
     overlaps,
-    sumo_blind,
 )
 from bridge.sim.overrides import Override, PairCommand
 from bridge.sim.partner import partner_drift_speed, partner_hold, partner_speed
 
-__all__ = [
-    "FrameCar",
-    "SumoNumbers",
-    "band",
-    "bound_pair",
-    "min_future_gap",
-    "overlaps",
-    "sumo_blind",
-]
+__all__ = ["bound_pair"]
 
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
-_EPS = 1e-9
 
 
 def _lane_gap_conflict(
@@ -261,11 +252,11 @@ def bound_pair(
     cmd = intended
     others = [n for n in nearby if n.vid not in (merger.vid, target.vid)]
     step = cmd.lat1 - merger.lat
-    starting = cmd.lat1_keep <= _EPS  # the move leaves the ending-lane cell
-    if starting and step > _EPS and cmd.lat1 > cmd.lat1_keep + _EPS:
+    starting = cmd.lat1_keep <= TOL  # the move leaves the ending-lane cell
+    if starting and step > TOL and cmd.lat1 > cmd.lat1_keep + TOL:
         lo = merger.lo + step
         hi = merger.hi + max(target_lat - merger.lat, step)
-        checked = [n for n in others if n.lat > merger.lat + _EPS and overlaps(n, lo, hi)]
+        checked = [n for n in others if n.lat > merger.lat + TOL and overlaps(n, lo, hi)]
         for n in sorted(checked, key=lambda c: (abs(c.s - merger.s), c.vid)):
             # steps until the footprint meets n's band, moving by `step` per step
             k = 1
@@ -287,7 +278,7 @@ def bound_pair(
               "partner_move": 0.0 if role == "merger" else cmd.lat1 - merger.lat}  # fmt: skip
         v_min, rear_who = rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
         v_up = max(v_cmd, v_min)
-        if v_up > v_cmd + _EPS:  # a speed the layer adds never takes the car into its partner
+        if v_up > v_cmd + TOL:  # a speed the layer adds never takes the car into its partner
             v_up = max(v_cmd, min(v_up, partner_speed(sumo, car, partner, v_up, lo, hi, **at)))
         v_max, lead_who = speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
         bound = "follow"
@@ -308,9 +299,9 @@ def bound_pair(
             if v_p < v_max:
                 v_max, lead_who, bound = v_p, partner.vid, "partner"
         v = min(v_up, v_max)
-        if v > v_cmd + _EPS:
+        if v > v_cmd + TOL:
             out.append(Override(role, "rear", rear_who, v - v_cmd))
-        elif v < v_cmd - _EPS:
+        elif v < v_cmd - TOL:
             out.append(Override(role, bound, lead_who, v_cmd - v))
         if v != v_cmd:
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
@@ -324,12 +315,12 @@ def bound_pair(
         cmd = replace(cmd, lat1=held)
     if _stays_on_its_lane(merger, cmd):
         v_end = _lane_end_speed(sumo, merger, cmd.speed1)
-        if v_end < cmd.speed1 - _EPS:
+        if v_end < cmd.speed1 - TOL:
             out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))
             cmd = replace(cmd, speed1=v_end)
             v_p = partner_speed(sumo, target, merger, cmd.speed2, *band(target, target.lat),
                                 v_partner=cmd.speed1, partner_move=cmd.lat1 - merger.lat)
-            if v_p < cmd.speed2 - _EPS:
+            if v_p < cmd.speed2 - TOL:
                 out.append(Override("target", "partner", merger.vid, cmd.speed2 - v_p))
                 cmd = replace(cmd, speed2=v_p)
     return cmd, tuple(sorted(out, key=lambda o: o.role != "merger"))  # merger first
@@ -345,7 +336,7 @@ def _stays_on_its_lane(m: FrameCar, cmd: PairCommand) -> bool:
     carried past its hold and that kept its cell was left to the drift: traced, PR2 seed
     22, carried 0.98 m into a car beside; DEVELOPERS.md.)
     """
-    return cmd.lat1_hold < math.inf and cmd.lat1 <= max(cmd.lat1_hold, m.lat) + _EPS
+    return cmd.lat1_hold < math.inf and cmd.lat1 <= max(cmd.lat1_hold, m.lat) + TOL
 
 
 def _drift_speed(
@@ -376,7 +367,7 @@ def _drift_speed(
 
         def clear(v: float, n: FrameCar = n) -> bool:
             carried = drift(m.s + v * dt)
-            if carried <= _EPS:  # nothing toward the car beyond the command (the side guard's)
+            if carried <= TOL:  # nothing toward the car beyond the command (the side guard's)
                 return True
             if not overlaps(n, m.lo + min(step, 0.0), m.hi + max(step, 0.0) + carried):
                 return True
@@ -428,14 +419,14 @@ def _side_guard(
     m).
     """
     d = cmd.lat1 - m.lat
-    if d <= _EPS:
+    if d <= TOL:
         return cmd
     room, who = d, ""
     for n in sorted(others, key=lambda c: (abs(c.s - m.s), c.vid)):
         if n.lat <= m.lat or not overlaps(n, m.lo, m.hi + d):
             continue
         if _lane_gap_conflict(sumo, m, cmd.speed1, n, dt, steps=1, under_way=True):
-            clear = max(n.lo - LAT_MARGIN - m.hi - _EPS, 0.0)
+            clear = max(n.lo - LAT_MARGIN - m.hi - TOL, 0.0)
             if clear < room:
                 room, who = clear, n.vid
     if not who:

@@ -188,7 +188,7 @@ def test_a_hard_braking_car_leaves_its_follower_room_to_stop(
 
 
 def test_min_future_gap_follows_the_euler_update() -> None:
-    from bridge.sim.safety import min_future_gap
+    from bridge.sim.neighbours import min_future_gap
 
     # both stand: the gap stays
     assert min_future_gap(3.0, 0.0, 9.0, 0.0, 9.0, 0.5) == 3.0
@@ -282,8 +282,9 @@ def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> No
     """``lat1_hold`` finite: on an ending lane (stop); ``inf``: changed lanes (no stop)."""
     from types import SimpleNamespace
 
+    from bridge.sim.neighbours import FrameCar
     from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import FrameCar, bound_pair
+    from bridge.sim.safety import bound_pair
 
     veh = SimpleNamespace(
         getLeader=lambda vid, dist: None, getMinGap=lambda vid: 2.5,
@@ -303,8 +304,9 @@ def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> No
 
 def test_a_partner_slowed_by_the_layer_is_followed_and_otherwise_left_to_the_model() -> None:
     """The partner bound: the target brakes for a standing car, the merger behind it too."""
+    from bridge.sim.neighbours import FrameCar
     from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import FrameCar, bound_pair
+    from bridge.sim.safety import bound_pair
 
     m = FrameCar("m", s=-17.0, lat=4.0, speed=10.0, length=4.5, width=1.8)  # merged, behind
     g = FrameCar("g", s=-10.0, lat=4.0, speed=10.0, length=4.5, width=1.8)
@@ -328,8 +330,9 @@ def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() ->
     (footprint ``lo`` 1.5 m), where a SUMO car comes up at 10.8 m/s without having it as
     its leader (the traced live case, DEVELOPERS.md): it will not brake for the merger.
     """
+    from bridge.sim.neighbours import FrameCar
     from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import FrameCar, bound_pair
+    from bridge.sim.safety import bound_pair
 
     m = FrameCar("m", s=-27.0, lat=4.0, speed=6.6, length=4.5, width=1.8, lo=1.5)
     g = FrameCar("g", s=-60.0, lat=4.0, speed=5.0, length=4.5, width=1.8)  # far behind
@@ -360,8 +363,9 @@ def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() ->
 
 def test_a_speed_the_rear_bound_adds_never_takes_the_car_into_its_partner() -> None:
     """The blind follower of the previous test, with the target car standing 3 m ahead."""
+    from bridge.sim.neighbours import FrameCar
     from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import FrameCar, bound_pair
+    from bridge.sim.safety import bound_pair
 
     m = FrameCar("m", s=-27.0, lat=4.0, speed=6.6, length=4.5, width=1.8, lo=1.5)
     f = FrameCar("f", s=-47.8, lat=1.5, speed=10.8, length=4.5, width=1.8)
@@ -382,8 +386,9 @@ def test_a_merger_keeping_its_lane_is_not_carried_into_a_car_beside_by_the_taper
     """The drift bound: the ending lane's centre runs 0.3 m sideways per metre toward the
     target lane, the merger keeps its lane beside a target-lane car; it may drive on only
     as far as keeps its footprint out of that car's band (with the margin)."""
+    from bridge.sim.neighbours import LAT_MARGIN, FrameCar
     from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import LAT_MARGIN, FrameCar, bound_pair
+    from bridge.sim.safety import bound_pair
 
     m = FrameCar("m", s=-10.0, lat=1.0, speed=8.0, length=4.5, width=1.8)
     g = FrameCar("g", s=-40.0, lat=4.0, speed=8.0, length=4.5, width=1.8)  # far behind
@@ -414,8 +419,9 @@ def test_a_merger_the_taper_carried_past_its_hold_is_still_bounded_by_the_drift(
     nor the drift bound (judged by the hold alone) looked, and the lane's drift carried it
     0.98 m into the car beside. It is still on its lane: the drift bound and the lane end
     apply."""
+    from bridge.sim.neighbours import FrameCar
     from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import FrameCar, bound_pair
+    from bridge.sim.safety import bound_pair
 
     m = FrameCar("m", s=-21.0, lat=1.4, speed=12.0, length=4.6, width=1.8)
     g = FrameCar("g", s=-60.0, lat=4.0, speed=8.0, length=4.6, width=1.8)  # far behind
@@ -445,9 +451,9 @@ def test_a_car_changing_lanes_toward_the_pair_is_judged_where_its_move_takes_it(
     toward it at 1.5 m/s: at the start of the step its footprint is clear of the target
     car's band, swept over the step (``neighbours.swept``) it is not, and the target car
     brakes for it as for a leader."""
-    from bridge.sim.neighbours import swept
+    from bridge.sim.neighbours import LAT_MARGIN, FrameCar, swept
     from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import LAT_MARGIN, FrameCar, bound_pair
+    from bridge.sim.safety import bound_pair
 
     m = FrameCar("m", s=-40.0, lat=0.0, speed=8.0, length=4.5, width=1.8)  # far behind
     g = FrameCar("g", s=-10.0, lat=3.5, speed=8.0, length=4.5, width=1.8)
@@ -509,8 +515,9 @@ def test_a_merger_follows_a_partner_that_has_left_the_game_and_stops_there(
 def test_an_exited_partner_is_followed_and_a_partner_in_the_game_is_not() -> None:
     """Rule 6 of the layer on the toy connection: the same standing target car ahead of the
     merger is the model's business while the game sees it, an obstacle once it has left."""
+    from bridge.sim.neighbours import FrameCar
     from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import FrameCar, bound_pair
+    from bridge.sim.safety import bound_pair
 
     m = FrameCar("m", s=4.0, lat=4.0, speed=6.0, length=4.5, width=1.8)  # merged, behind
     g = FrameCar("g", s=13.5, lat=4.0, speed=0.0, length=4.5, width=1.8)
@@ -532,9 +539,10 @@ def test_an_exited_partner_is_followed_and_a_partner_in_the_game_is_not() -> Non
 def test_the_lanes_drift_does_not_carry_a_merger_keeping_its_cell_into_its_partner() -> None:
     """The traced kind (PR2 seed 97, LF seed 117): a merger keeping its cell behind its
     partner's rear, carried sideways by its taper lane, which the game does not know."""
+    from bridge.sim.neighbours import FrameCar, SumoNumbers
     from bridge.sim.overrides import PairCommand
     from bridge.sim.partner import step_gap
-    from bridge.sim.safety import FrameCar, SumoNumbers, bound_pair
+    from bridge.sim.safety import bound_pair
 
     m = FrameCar("m", s=-19.9, lat=1.49, speed=12.0, length=4.5, width=1.8)
     g = FrameCar("g", s=-13.5, lat=4.0, speed=12.0, length=4.5, width=1.8)
