@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -95,6 +96,7 @@ def _with_merge_config(wrapper: Any, path: str | None, directory: Path) -> Any:
 
 
 def _learn(args: argparse.Namespace) -> int:
+    from bridge.pipeline.interrupts import interrupt_at_safe_points
     from bridge.pipeline.ownership import own_output
 
     if args.seed < 0:
@@ -107,11 +109,11 @@ def _learn(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise ValueError(f"--out: {out} is a folder; expected the model file (MODEL.json)")
     # hold the output (and so check that it can be written) before the fit, not after it
-    with own_output(out, file=True):
-        return _learn_owned(args, out)
+    with own_output(out, file=True), interrupt_at_safe_points() as poll:
+        return _learn_owned(args, out, poll)
 
 
-def _learn_owned(args: argparse.Namespace, out: Path) -> int:
+def _learn_owned(args: argparse.Namespace, out: Path, poll: Callable[[], None]) -> int:
     import numpy as np
 
     from qlk.fit import fit
@@ -135,6 +137,7 @@ def _learn_owned(args: argparse.Namespace, out: Path) -> int:
             extra={"seed": args.seed, "demonstrations": str(args.demonstrations),
                    "split": args.split, "n_demonstrations": len(demos),
                    **({"restart": r} if args.restarts > 1 else {})},
+            callback=lambda _rec: poll(),  # Ctrl-C between two evaluations
         ))  # fmt: skip
         if args.restarts > 1:
             ll = models[-1].history["marginal_loglik"][-1]

@@ -25,9 +25,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from bridge.pipeline.interrupts import interrupt_at_safe_points
 from qlk.atomic import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
     from pathlib import Path
 
     from bridge.pipeline.context import Context
@@ -98,7 +100,16 @@ def history_rows(model: Any, algorithm: str, restart: int) -> list[dict[str, Any
 
 
 def learn_stage(ctx: Context, out: Path) -> None:
-    """Learn every algorithm x restart on the training split (``qlk.fit.fit``)."""
+    """Learn every algorithm x restart on the training split (``qlk.fit.fit``).
+
+    A Ctrl-C stops the stage between two evaluations of a fit
+    (:func:`~bridge.pipeline.interrupts.interrupt_at_safe_points`).
+    """
+    with interrupt_at_safe_points() as poll:
+        _learn(ctx, out, poll)
+
+
+def _learn(ctx: Context, out: Path, poll: Callable[[], None]) -> None:
     import pandas as pd
 
     from bridge.data.demos import load_demonstrations, load_merge_config
@@ -127,6 +138,7 @@ def learn_stage(ctx: Context, out: Path) -> None:
                 learning_rate=cfg.learning_rate, l2=cfg.l2, max_iter=cfg.max_iter,
                 tol_grad=cfg.tol_grad, method=cfg.method,  # type: ignore[arg-type]
                 progress=ctx.progress, extra={"restart": r, "experiment": ctx.config.name},
+                callback=lambda _rec: poll(),
             )
             save_model(models / f"{alg}_r{r}.json", model)
             rows = history_rows(model, alg, r)
