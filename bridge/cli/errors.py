@@ -202,7 +202,7 @@ def _interrupted(command: str) -> int:
     when a caller catches it, and ``python -m`` then kills itself with SIGINT at exit (exit -2,
     not 130). ``dataclasses`` runs such an ``exec`` for every class it makes, so a Ctrl-C while
     a module is imported hit it. A string ``exec`` clears the mark when it starts, hence the
-    one below (measured: DEVELOPERS.md, "Ctrl-C under python -m").
+    one below (DEVELOPERS.md, "Ctrl-C under python -m and during a fit").
     """
     print(f"qlk-sumo {command}: interrupted; finished work is kept, rerun to continue",
           file=sys.stderr)
@@ -224,4 +224,3 @@ def _wraps_interrupt(exc: BaseException) -> bool:
         seen.add(id(cur))
         cur = cur.__cause__ or cur.__context__
     return False
-

@@ -5,6 +5,7 @@
 - :mod:`bridge.pipeline.ownership`: one owner per output folder (lock), pid-owned scratch
   folders and the sweep of stale ones.
 - :mod:`bridge.pipeline.context`: what every stage gets, and the stage errors.
+- :mod:`bridge.pipeline.interrupts`: Ctrl-C held until a safe point of long native work.
 - :mod:`bridge.pipeline.stages`: network, recording, extract, learn, simulate, analyse, report.
 - :mod:`bridge.pipeline.runs`: one run of a batch: spec, execution, atomic commit.
 - :mod:`bridge.pipeline.batch`: seeds x scenarios x models x demand levels in worker processes.

@@ -2,9 +2,10 @@
 
 A ``KeyboardInterrupt`` is raised wherever Python code runs when SIGINT arrives, and that may be
 inside numba's dispatcher (the Python calls it makes while it matches a call to a compiled
-version). There it does not come out as a ``KeyboardInterrupt``: measured in this project, Ctrl-C
-at a random moment of a fit gave a ``SystemError`` ("returned a result with an exception set")
-in 3 of 160 trials and a segmentation fault in 1 of 150 (DEVELOPERS.md, "Ctrl-C during a fit").
+version). There it does not always come out as a ``KeyboardInterrupt``: measured in this
+project, Ctrl-C at a random moment of a small fit gave a ``SystemError`` ("returned a result
+with an exception set") in 3 of 160 trials and a segmentation fault in 2 of 410
+(DEVELOPERS.md, "Ctrl-C under python -m and during a fit").
 
 :func:`interrupt_at_safe_points` holds the first SIGINT and raises the ``KeyboardInterrupt`` at
 the next call of the ``poll`` function it yields (e.g. from a fit's per-evaluation callback) or
