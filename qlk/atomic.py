@@ -1,4 +1,4 @@
-"""Atomic file writes: the one implementation used by qlk and bridge.
+"""Atomic file writes: the one implementation used by qlk, sumo_scenarios and bridge.
 
 A file is written to a temporary file in its own directory and renamed over the target with
 ``os.replace``, so that readers see either the old file or the complete new one, never a

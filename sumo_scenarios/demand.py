@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sumo_scenarios.plainxml import write_atomic
+from qlk.atomic import write_atomic
 from sumo_scenarios.registry import Scenario
 
 __all__ = [

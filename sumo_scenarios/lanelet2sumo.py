@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qlk.atomic import write_atomic
 from sumo_scenarios.lanelet_map import (
     SAMPLE_SPACING,
     LaneletGeom,
@@ -50,7 +51,6 @@ from sumo_scenarios.plainxml import (
     PlainLane,
     PlainNetwork,
     PlainNode,
-    write_atomic,
     write_plain_xml,
 )
 

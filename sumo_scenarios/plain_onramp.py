@@ -22,7 +22,7 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
-from sumo_scenarios.plainxml import write_atomic
+from qlk.atomic import write_atomic
 
 __all__ = [
     "CONNECTIONS",

@@ -2,16 +2,17 @@
 
 The dataclasses mirror the subset of SUMO's plain-XML format (``*.nod.xml``, ``*.edg.xml``,
 ``*.con.xml``) that the Lanelet2 converter needs. Coordinates are metres in the network's own
-frame (for INTERACTION maps: the dataset frame). Files are written atomically.
+frame (for INTERACTION maps: the dataset frame). Files are written atomically
+(:func:`qlk.atomic.write_atomic`).
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
+
+from qlk.atomic import write_atomic
 
 __all__ = [
     "PlainConnection",
@@ -20,7 +21,6 @@ __all__ = [
     "PlainNetwork",
     "PlainNode",
     "format_shape",
-    "write_atomic",
     "write_plain_xml",
 ]
 
@@ -161,22 +161,6 @@ class PlainNetwork:
                 raise ValueError(
                     f"PlainNetwork.connections: {c.from_edge} -> {c.to_edge} do not share a node"
                 )
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temp file in the same directory, then replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _header(root: str, meta: dict[str, str]) -> list[str]:
