@@ -35,7 +35,7 @@ import numpy as np
 
 from qlk.backends import _adjoint as KA
 from qlk.backends import _kernels as K
-from qlk.backends._order import get_ordering, get_reverse
+from qlk.backends._dependency_order import get_ordering, get_reverse
 from qlk.backends._workspace import scratch
 from qlk.backends.fast import readonly
 from qlk.demonstration import Demonstration
@@ -237,7 +237,7 @@ def _level_adjoint(
     y = scratch("adjoint.y", (n_s,))
     gpo = scratch("adjoint.gpo", pi_others.shape)
     order = get_ordering(ns_key, active)
-    if order.suitable(n_s):  # in the ordering's solve order (see qlk.backends._order)
+    if order.suitable(n_s):  # in the ordering's solve order (see qlk.backends._dependency_order)
         perm = order.perm
         rev = get_reverse(order.table, active[perm])
         pi_p = scratch("adjoint.pi_p", pi.shape)

@@ -178,7 +178,7 @@ def wave_adjoint(
 ) -> int:  # pragma: no cover
     """Solve the adjoint component by component, deepest first; returns failures.
 
-    Works in the solve order of :class:`qlk.backends._order.Ordering` (position ``n`` is
+    Works in the solve order of :class:`qlk.backends._dependency_order.Ordering` (position ``n`` is
     state ``perm[n]``): the reverse CSR is that of ``Ordering.table``, ``pi_p[n, b]`` and
     the result ``mu_p[n, a]`` are in solve order; ``g``, ``cont``, ``wts`` and the
     occupancy ``y[s]`` (every state, on exit) in state order. Inactive states (depth 0, like

@@ -6,11 +6,11 @@ of two methods:
 
 * ``"ordered"``: the states' dependency graph (``s -> next_state[s, a, b]``, active states
   only) is split into strongly connected components, solved in dependency order, each
-  component of the same depth in parallel (:mod:`qlk.backends._order`). Acyclic states
-  are exact in one evaluation; cyclic components are iterated in place to a change
-  ``<= tol * (1 - gamma)``. On the merge grid (cars never move backwards) a level then
-  costs about one sweep. The ordering depends only on the table and the terminal set and
-  is cached.
+  component of the same depth in parallel (:mod:`qlk.backends._dependency_order`,
+  :mod:`qlk.backends._wavefront`). Acyclic states are exact in one evaluation; cyclic
+  components are iterated in place to a change ``<= tol * (1 - gamma)``. On the merge
+  grid (cars never move backwards) a level then costs about one sweep. The ordering
+  depends only on the table and the terminal set and is cached.
 * ``"jacobi"``: fused parallel Jacobi sweeps (:mod:`qlk.backends._kernels`), the same
   iteration and stopping rule as the reference (same sweep counts), for tables with a
   large strongly connected component (e.g. random games).
@@ -38,7 +38,8 @@ import numba
 import numpy as np
 
 from qlk.backends import _kernels as K
-from qlk.backends._order import get_ordering, wave_grad, wave_value
+from qlk.backends._dependency_order import get_ordering
+from qlk.backends._wavefront import wave_grad, wave_value
 from qlk.backends.base import LevelSolution
 from qlk.smoothmax import SmoothMax
 

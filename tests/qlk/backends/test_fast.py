@@ -5,7 +5,8 @@ import pytest
 
 from qlk.backends import LevelSolution, get_backend
 from qlk.backends import _kernels as K
-from qlk.backends._order import get_ordering, wave_grad, wave_value
+from qlk.backends._dependency_order import get_ordering
+from qlk.backends._wavefront import wave_grad, wave_value
 from qlk.backends.fast import readonly
 from qlk.games.merge import make_merge_game, small_merge_config
 from qlk.hierarchy import QLKSettings, solve_hierarchy
