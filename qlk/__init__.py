@@ -3,10 +3,16 @@
 Tian, Tomizuka and Sun, "Learning Human Rewards by Inferring Their Latent
 Intelligence Levels in Multi-Agent Games", IROS 2021. This package is pure
 numpy/scipy/numba and never imports SUMO.
+
+:func:`fit` (``fit(algorithm, game, demonstrations, *, rng, ...)``, from :mod:`qlk.fit`)
+is the one fitting entry point: ql-k IRL, PR2-MaxEnt and LF-MaxEnt, each returning a
+:class:`LearnedModel`. Importing it here makes ``qlk.fit`` the function; its module is
+imported by name (``from qlk.fit import game_config``).
 """
 
 from qlk.backends import Backend, LevelSolution, get_backend
 from qlk.demonstration import Demonstration, sample_demonstration, validate_demonstration
+from qlk.fit import ALGORITHMS, fit
 from qlk.game import Game
 from qlk.hierarchy import (
     Hierarchy,
@@ -19,8 +25,6 @@ from qlk.learner import (
     FitResult,
     History,
     IterationRecord,
-    Learner,
-    fit_qlk,
     maximize,
     normalize_weights,
 )
@@ -30,6 +34,7 @@ from qlk.objective import ObjectiveResult, objective
 from qlk.smoothmax import SmoothMax, smooth_max, smooth_max_weights
 
 __all__ = [
+    "ALGORITHMS",
     "Backend",
     "Demonstration",
     "FitResult",
@@ -38,14 +43,13 @@ __all__ = [
     "History",
     "IterationRecord",
     "LearnedModel",
-    "Learner",
     "LevelPosterior",
     "LevelSolution",
     "ObjectiveResult",
     "QLKSettings",
     "SmoothMax",
     "WeightCorrelation",
-    "fit_qlk",
+    "fit",
     "get_backend",
     "level_posterior",
     "load_model",

@@ -1,6 +1,7 @@
 """One interface for the three learning algorithms: ql-k IRL, PR2-MaxEnt and LF-MaxEnt.
 
-``fit(algorithm, game, demonstrations, *, rng, ...)`` returns a
+``fit(algorithm, game, demonstrations, *, rng, ...)``, the one fitting entry point (also
+exported as :func:`qlk.fit`), returns a
 :class:`~qlk.model.LearnedModel` with the same history records for every algorithm
 (per iteration: ``objective``, ``regularised``, ``marginal_loglik``, ``grad_norm``,
 ``weights``). All three share the features, the maximised function

@@ -1,7 +1,10 @@
 """Learning reward weights by maximising the cognition-aware IRL objective.
 
-A thin layer over :func:`qlk.objective.objective` (Tian, Tomizuka and Sun, IROS 2021,
-eq. 2). The maximised function is the per-transition objective with an L2 penalty,
+The optimiser (:func:`maximize`) and the ql-k core (:func:`fit_qlk`) under the one fitting
+entry point :func:`qlk.fit.fit`, which runs ql-k and PR2 through :func:`fit_qlk` and
+LF-MaxEnt through :func:`maximize`. A thin layer over :func:`qlk.objective.objective`
+(Tian, Tomizuka and Sun, IROS 2021, eq. 2). The maximised function is the per-transition
+objective with an L2 penalty,
 
     ``F(theta) = J(theta) / N - (l2 / 2) ||theta||^2``,
 
@@ -38,7 +41,6 @@ __all__ = [
     "FitResult",
     "History",
     "IterationRecord",
-    "Learner",
     "fit_qlk",
     "maximize",
     "normalize_weights",
@@ -424,63 +426,3 @@ def fit_qlk(
         result=res,
     )
 
-
-class Learner:
-    """Holds the game, settings and hyperparameters; :meth:`fit` runs :func:`fit_qlk`."""
-
-    def __init__(
-        self,
-        game: Game,
-        settings: QLKSettings,
-        *,
-        learning_rate: float = 0.5,
-        l2: float = 0.0,
-        max_iter: int = 200,
-        tol_grad: float = 1e-6,
-        tol_obj: float = 1e-10,
-        method: Literal["gd", "lbfgs"] = "gd",
-        prior: np.ndarray | Sequence[float] | None = None,
-        fixed_levels: Sequence[int] | None = None,
-    ) -> None:
-        self.game = game
-        self.settings = settings
-        self.options = {
-            "learning_rate": learning_rate,
-            "l2": l2,
-            "max_iter": max_iter,
-            "tol_grad": tol_grad,
-            "tol_obj": tol_obj,
-            "method": method,
-            "prior": prior,
-            "fixed_levels": fixed_levels,
-        }
-
-    def fit(
-        self,
-        demos: Sequence[Demonstration],
-        *,
-        rng: np.random.Generator,
-        init: np.ndarray | Sequence[float] | None = None,
-        callback: Callable[[IterationRecord], None] | None = None,
-        progress: bool = False,
-    ) -> FitResult:
-        """One fit from ``init`` (or a random start drawn from ``rng``)."""
-        return fit_qlk(
-            self.game, demos, self.settings, rng=rng, init=init, callback=callback,
-            progress=progress, **self.options,  # type: ignore[arg-type]
-        )  # fmt: skip
-
-    def fit_trials(
-        self,
-        demos: Sequence[Demonstration],
-        *,
-        rng: np.random.Generator,
-        n_trials: int,
-        callback: Callable[[IterationRecord], None] | None = None,
-    ) -> tuple[FitResult, list[FitResult]]:
-        """``n_trials`` random restarts; returns the best (highest ``F``) and all."""
-        if n_trials < 1:
-            raise ValueError(f"n_trials: expected >= 1, got {n_trials}")
-        fits = [self.fit(demos, rng=rng, callback=callback) for _ in range(n_trials)]
-        best = max(fits, key=lambda r: r.history.records[-1].regularised)
-        return best, fits

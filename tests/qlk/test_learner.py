@@ -3,7 +3,7 @@ import pytest
 
 from qlk.demonstration import sample_demonstration
 from qlk.hierarchy import QLKSettings, solve_hierarchy
-from qlk.learner import Learner, fit_qlk, normalize_weights
+from qlk.learner import fit_qlk, normalize_weights
 from qlk.metrics import log_likelihood, mean_step_loglik, weight_correlation
 from qlk.objective import objective
 from tests.qlk.helpers import random_game
@@ -70,7 +70,7 @@ def test_same_seed_identical_history_and_callback():
     assert other.history.records[0].theta.tobytes() != a.records[0].theta.tobytes()
 
 
-def test_l2_and_stopping_and_learner_class():
+def test_l2_and_stopping_and_fixed_levels():
     game, _, settings, demos = _setup(n_demos=6, steps=15)
     init = np.ones(game.n_weights)
     strong = fit_qlk(game, demos, settings, rng=np.random.default_rng(0), init=init,
@@ -82,12 +82,8 @@ def test_l2_and_stopping_and_learner_class():
     assert capped.reason == "max_iter" and not capped.converged and len(capped.history) == 4
     loose = fit_qlk(game, demos, settings, rng=np.random.default_rng(0), tol_grad=1e9)
     assert loose.reason == "grad" and len(loose.history) == 1
-    learner = Learner(game, settings, max_iter=5, method="lbfgs")
-    best, fits = learner.fit_trials(demos, rng=np.random.default_rng(0), n_trials=2)
-    assert len(fits) == 2 and any(best is f for f in fits)
-    fixed = Learner(game, settings, max_iter=3, fixed_levels=(1, 1)).fit(
-        demos, rng=np.random.default_rng(0)
-    )
+    fixed = fit_qlk(game, demos, settings, rng=np.random.default_rng(0), max_iter=3,
+                    fixed_levels=(1, 1))  # fmt: skip
     assert fixed.levels == (1,)
 
 
