@@ -24,7 +24,13 @@ import numpy as np
 from qlk.demonstration import Demonstration
 from qlk.hierarchy import Hierarchy
 
-__all__ = ["LevelPosterior", "level_posterior", "resolve_prior", "step_logliks"]
+__all__ = [
+    "LevelPosterior",
+    "level_posterior",
+    "pair_level_posterior",
+    "resolve_prior",
+    "step_logliks",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,3 +159,35 @@ def level_posterior(
     return LevelPosterior(
         levels=levels, posterior=post, dposterior=dpost, loglik=cum[-1], dloglik=dloglik
     )
+
+
+def pair_level_posterior(loglik: np.ndarray, prior: np.ndarray) -> np.ndarray:
+    """Joint posterior of a pair's two levels from their likelihoods and a joint prior.
+
+    Eq. 5 with a prior over level *pairs*: the agents act independently given the state,
+    so ``P(k_1, k_2 | xi) ∝ P(k_1, k_2) exp(L(k_1) + L(k_2))``. A joint prior keeps the
+    pairing of levels a population shows (for example, no pair of two ql-0 drivers).
+
+    Args:
+        loglik: ``loglik[i, k] = sum_t log pi_i^{K[k]}(a_t^i | s_t)`` of the two agents
+            (:attr:`LevelPosterior.loglik`; zeros for a trajectory without actions).
+        prior: ``prior[k_1, k_2]`` over ``K x K``, non-negative with a positive sum.
+
+    Returns:
+        ``post[k_1, k_2]`` (sums to 1; zero where the prior is zero).
+
+    Raises:
+        ValueError: shapes that do not match, or a prior without mass.
+    """
+    ll = np.asarray(loglik, dtype=np.float64)
+    p = np.asarray(prior, dtype=np.float64)
+    if ll.ndim != 2 or ll.shape[0] != 2 or p.shape != (ll.shape[1], ll.shape[1]):
+        raise ValueError(f"pair_level_posterior: loglik [2, K] and prior [K, K] expected, got "
+                         f"{ll.shape} and {p.shape}")
+    if not np.all(np.isfinite(p)) or np.any(p < 0) or p.sum() <= 0:
+        raise ValueError("pair_level_posterior: prior must be non-negative with a positive sum")
+    with np.errstate(divide="ignore"):
+        logp = np.log(p) + ll[0][:, None] + ll[1][None, :]
+    logp -= logp.max()
+    post = np.exp(logp)
+    return post / post.sum()

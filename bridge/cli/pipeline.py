@@ -69,6 +69,29 @@ def _batch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _curve(args: argparse.Namespace) -> int:
+    from bridge.pipeline.config import load_config
+    from bridge.pipeline.curve import information_curve
+    from bridge.pipeline.ownership import own_output
+
+    cfg = load_config(args.experiment)
+    if args.out:
+        from dataclasses import replace
+
+        cfg = replace(cfg, output=args.out)
+    histories = _floats(args.history, "--history")
+    with own_output(cfg.output):
+        information_curve(cfg, histories=histories, progress=not args.quiet)
+    return 0
+
+
+def _floats(text: str, flag: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+
+
 def _report(args: argparse.Namespace) -> int:
     from bridge.pipeline.stages import regenerate_report
 
@@ -83,7 +106,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Any) -> None:
-    """Add the ``run``, ``batch``, ``report`` and ``demo`` sub-commands."""
+    """Add the ``run``, ``batch``, ``curve``, ``report`` and ``demo`` sub-commands."""
     p = subparsers.add_parser("run", help="run an experiment (all stages, or one with --stage)")
     p.add_argument("experiment", help="experiment TOML file (see experiments/)")
     p.add_argument("--stage", default=None,
@@ -107,6 +130,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", default=None, help="override [experiment] output")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_batch)
+
+    p = subparsers.add_parser(
+        "curve", help="Table I against the history given to the replays (a finished run)",
+        description="Replay the test split of a finished experiment run at several history "
+        "lengths with all its models (and the true model, with known drivers), plus the "
+        "sampled-level, LF-recorded and oracle variants; writes RUN/history_curve.csv and "
+        "RUN/figures/history_curve.png (runs in RUN/stages/curve, kept on a rerun).")
+    p.add_argument("experiment", help="experiment TOML file of the finished run")
+    p.add_argument("--history", default="0,0.5,1,2", metavar="S[,S...]",
+                   help="history lengths [s], multiples of 0.5 (default 0,0.5,1,2)")
+    p.add_argument("--out", default=None, help="override [experiment] output")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_curve)
 
     p = subparsers.add_parser("report", help="regenerate the report (CSV, PNG) of a finished run")
     p.add_argument("run_dir", help="run folder (the experiment's output)")

@@ -30,9 +30,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--action", choices=("sample", "argmax"), default="sample")
     p.add_argument(
         "--levels",
-        choices=("prior", "online", "fixed", "common", "belief"),
-        default="online",
-        help="prior: each pair's two levels are drawn at take-over from the model's "
+        choices=("auto", "history", "prior", "online", "fixed", "common", "belief"),
+        default="auto",
+        help="auto (default): history in replay, online in live mode; history: each pair's "
+        "levels are the MAP (or a draw, --history-levels sample) of the level posterior of its "
+        "recorded history (--history), with the model's population of level pairs as prior, "
+        "held fixed; prior: each pair's two levels are drawn at take-over from the model's "
         "population of level pairs (its training posteriors) and kept; online (default, as "
         "the pipeline): each car acts one level above the other's current MAP level, inferred "
         "from its actions so far (paper eq. 5); two such cars escalate to level 2 each; "
@@ -44,6 +47,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "every level the other may be, with the posterior of its actions so far, and answers "
         "that (the quantal best response to the posterior)",
     )
+    p.add_argument("--history", type=float, default=1.0, metavar="SECONDS",
+                   help="replay: the first SECONDS of each interaction are given to the models "
+                   "and not scored; the pair is inserted at its recorded state at their end "
+                   "(a multiple of 0.5; default 1.0, 0 = from the start)")
+    p.add_argument("--history-levels", choices=("map", "sample"), default="map",
+                   help="--levels history: drive at the MAP level pair of the history's "
+                   "posterior (default) or at one drawn from it")
+    p.add_argument("--lf-follower", choices=("policy", "recorded"), default="policy",
+                   help="LF models: the follower answers the leader's policy (default) or the "
+                   "other car's recorded trajectory (the paper's variant; it reads the future "
+                   "the replay is scored on)")
     p.add_argument("--level-switch", type=float, default=0.0, metavar="P",
                    help="online and belief levels: the probability that the other car's level "
                    "changes between steps, in each car's belief (0, default: the paper's fixed "
@@ -103,6 +117,8 @@ def _simulate(args: argparse.Namespace) -> int:
         model=args.model, out=args.out, interactions=args.interactions, mode=args.mode,
         seed=args.seed, connection="traci" if args.gui else args.connection,
         action=args.action, levels=args.levels, level_switch=args.level_switch, gui=args.gui,
+        history=args.history, history_levels=args.history_levels,
+        lf_follower=args.lf_follower,
         split=None if args.split == "all" else args.split, scenario=args.scenario,
         net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
         run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,

@@ -82,7 +82,7 @@ def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
 
     from bridge.pipeline.batch import run_status
     from bridge.pipeline.simulation import simulate_specs
-    from bridge.sim.analysis import analyse_run, majority_row, table_one
+    from bridge.sim.analysis import SE_COLUMNS, analyse_run, majority_row, table_one
     from bridge.sim.drivers import load_driver_model
 
     runs_dir = ctx.stage_dir("simulate") / "runs"
@@ -101,8 +101,8 @@ def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
                         model=models[path], write=False)
         analyses.append(a)
         row = dict(table_one([a], majority=False)[0])
-        row.pop("algorithm", None)
-        row.pop("runs", None)
+        for k in ("algorithm", "runs", *SE_COLUMNS):  # errors across pairs: table1_pooled.csv
+            row.pop(k, None)
         key = {"run_id": spec.run_id, "algorithm": spec.model, "seed": spec.seed,
                "scenario": spec.scenario, "demand": spec.demand}
         per_run.append({**key, **row})
@@ -110,7 +110,9 @@ def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
                                for r in a["rows"])
     if per_interaction:  # the trivial rule on the same test interactions, as its own "run"
         row = majority_row(per_interaction)
-        row.pop("runs", None)
+        row["history_s"] = analyses[0]["protocol"]["history_s"]  # the same test futures
+        for k in ("runs", *SE_COLUMNS):
+            row.pop(k, None)
         per_run.append({"run_id": "majority", "scenario": "", **row})
     pooled = pd.DataFrame(table_one(analyses)) if analyses else pd.DataFrame()
     return pd.DataFrame(per_run), pd.DataFrame(per_interaction), pooled

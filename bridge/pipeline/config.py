@@ -337,13 +337,26 @@ class SimulationConfig(_Section):
     action: str = _f("choice:sample|argmax", "sample")
     """Controllers sample their ql-k policy with the run's generator (``sample``), or take the
     most likely action (``argmax``)."""
-    levels: str = _f("choice:prior|online|fixed|common|belief", "online")
-    """``prior``: each pair's levels drawn from the model's population of level pairs;
-    ``common``: every pair at each car's most common level of the model's population;
-    ``online``: one above the other car's level inferred from its actions (Bayes
-    posterior, paper eq. 5); ``belief``: the quantal best response to that posterior;
-    ``fixed``: the MAP of the recorded test trajectory (uses the answer). See
+    levels: str = _f("choice:auto|history|prior|online|fixed|common|belief", "auto")
+    """``auto``: ``history`` in replay, ``online`` live. ``history``: each pair's levels
+    from the level posterior of its recorded history (paper eq. 5, the model's population
+    as the prior), held fixed; ``prior``: drawn from the model's population of level
+    pairs; ``common``: every pair at each car's most common level of the population;
+    ``online``: one above the other car's level inferred from its actions so far;
+    ``belief``: the quantal best response to that posterior; ``fixed``: the MAP of the
+    whole recorded test trajectory (reads the future it is scored on). See
     :func:`bridge.sim.drivers.make_factory`."""
+    history: float = _f("nonneg_float", 1.0)
+    """Replay: the first ``history`` seconds of each test interaction are given to the models
+    and not scored; each pair is inserted at its recorded state at their end [s] (a multiple
+    of 0.5 s, shorter than every test interaction)."""
+    history_levels: str = _f("choice:map|sample", "map")
+    """``levels = "history"``: drive at the MAP level pair of the history's posterior, or at
+    one drawn from it."""
+    lf_follower: str = _f("choice:policy|recorded", "policy")
+    """LF: the follower answers the leader's policy (``policy``), or the other car's recorded
+    trajectory (``recorded``, the paper's variant, which reads the future it is scored on;
+    its rows have ``uses_future = 1``)."""
     level_switch: float = _f("unit_open", 0.0)
     """``online``/``belief``: the probability that the other car's level changes between
     steps, in each car's level belief (a hidden Markov level; 0: the paper's fixed level)."""
@@ -362,6 +375,16 @@ class SimulationConfig(_Section):
                 f"{self.SECTION}.step_length: the merge game's sampling period is 0.5 s, "
                 f"got {self.step_length}"
             )
+        from bridge.sim.jobs import check_history
+
+        try:
+            check_history(self.history, self.step_length)
+        except ValueError as exc:
+            raise ValueError(f"{self.SECTION}.{exc}") from None
+        if self.mode == "live" and self.levels == "history":
+            raise ValueError(f"{self.SECTION}.levels: 'history' needs mode = \"replay\"")
+        if self.mode == "live" and self.lf_follower == "recorded":
+            raise ValueError(f"{self.SECTION}.lf_follower: 'recorded' needs mode = \"replay\"")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ It writes ``RUN/table1.csv`` (means over runs per algorithm), ``RUN/history.csv`
 from __future__ import annotations
 
 import io
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -93,28 +94,37 @@ def _order(algs: Sequence[str]) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- tables
-def aggregate_table1(runs: pd.DataFrame) -> pd.DataFrame:
+def aggregate_table1(runs: pd.DataFrame, pooled: pd.DataFrame | None = None) -> pd.DataFrame:
     """Table I: per algorithm the mean (and standard deviation over runs) of every numeric column.
 
     Args:
         runs: One row per simulation run: ``algorithm`` and numeric score columns, at least
-            ``traj_score`` and ``deci_score``.
+            ``traj_score`` and ``deci_score``; the protocol columns (``history_s``,
+            ``uses_future``) are one value per algorithm and carried as they are.
+        pooled: ``table1_pooled.csv`` (the runs of each algorithm pooled), whose standard
+            errors across the test pairs (``traj_score_se``, ``deci_balanced_se``) are
+            carried into the table; ``None``: no such columns.
 
     Returns:
         One row per algorithm (paper order): ``algorithm, n_runs``, each numeric column's mean
-        and ``<column>_sd`` (0 for a single run).
+        and ``<column>_sd`` (0 for a single run), then the standard errors and the protocol.
 
     Raises:
         ValueError: if a required column is missing.
     """
     import pandas as pd
 
+    from bridge.sim.analysis import PROTOCOL_COLUMNS, SE_COLUMNS
+
     missing = [c for c in ("algorithm", *TABLE1_MAIN) if c not in runs.columns]
     if missing:
         raise ValueError(f"table1_runs.csv: missing column(s) {', '.join(missing)}")
-    skip = {"seed", "demand", "run_id", "scenario"}
+    skip = {"seed", "demand", "run_id", "scenario", *PROTOCOL_COLUMNS, *SE_COLUMNS}
     numeric = [c for c in runs.columns
                if c not in skip and c != "algorithm" and pd.api.types.is_numeric_dtype(runs[c])]
+    errors = {} if pooled is None else {
+        str(r["algorithm"]): r for r in pooled.to_dict("records")
+    }  # fmt: skip
     rows = []
     for alg in _order(list(runs["algorithm"].unique())):
         g = runs[runs["algorithm"] == alg]
@@ -123,22 +133,37 @@ def aggregate_table1(runs: pd.DataFrame) -> pd.DataFrame:
             row[c] = float(g[c].mean())
         for c in numeric:
             row[f"{c}_sd"] = float(g[c].std(ddof=1)) if len(g) > 1 else 0.0
+        if pooled is not None:
+            row.update({c: float(errors.get(alg, {}).get(c, math.nan)) for c in SE_COLUMNS})
+        row.update({c: g[c].iloc[0] for c in PROTOCOL_COLUMNS if c in g.columns})
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def format_table1(table: pd.DataFrame) -> str:
-    """The Table-I-style summary as aligned text (algorithm, Traj. Score [m], Deci. Score)."""
-    lines = [f"{'algorithm':<18} {'Traj. Score [m]':>16} {'Deci. Score':>12} "
-             f"{'balanced':>9} {'runs':>5}"]
+    """The Table-I-style summary as aligned text (algorithm, Traj. Score [m], Deci. Score).
+
+    A first line states the replay protocol (the ``history_s`` column); rows whose model
+    reads the recorded future (``uses_future``) are marked ``*``.
+    """
+    lines = []
+    if "history_s" in table.columns and len(table):
+        h = float(table["history_s"].iloc[0])
+        lines.append(f"replays given the first {h:g} s of each test interaction, scored on the "
+                     f"rest (+- the standard deviation over runs)")
+    lines.append(f"{'algorithm':<18} {'Traj. Score [m]':>16} {'Deci. Score':>12} "
+                 f"{'balanced':>9} {'runs':>5}")
     for _, r in table.iterrows():
         traj = (f"{r['traj_score']:.2f} +- {r['traj_score_sd']:.2f}"
                 if r['traj_score'] == r['traj_score'] else "-")
         bal = r.get("deci_balanced", float("nan"))
-        lines.append(f"{_label(str(r['algorithm'])):<18} {traj:>16} "
+        mark = "*" if int(r.get("uses_future", 0) or 0) else ""
+        lines.append(f"{_label(str(r['algorithm'])) + mark:<18} {traj:>16} "
                      f"{r['deci_score']:>12.3f} {bal:>9.3f} {int(r['n_runs']):>5}")
     if "base_rate" in table.columns and len(table):
         lines.append(f"test split: base rate (recorded yield) {table['base_rate'].iloc[0]:.3f}")
+    if "uses_future" in table.columns and (table["uses_future"].fillna(0) > 0).any():
+        lines.append("* reads the recorded future it is scored on")
     return "\n".join(lines)
 
 
@@ -356,7 +381,10 @@ def write_report(run_dir: str | os.PathLike[str], *, figures: bool = True,
     t1_path = stages / "analyse" / "table1_runs.csv"
     if t1_path.exists():
         runs = pd.read_csv(t1_path)
-        table1 = aggregate_table1(runs)
+        pooled_path = stages / "analyse" / "table1_pooled.csv"
+        table1 = aggregate_table1(
+            runs, pd.read_csv(pooled_path) if pooled_path.exists() else None
+        )
         files.append(_write_csv(runs, run / "table1_runs.csv"))
         files.append(_write_csv(table1, run / "table1.csv"))
         if figures:

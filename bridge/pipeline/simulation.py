@@ -35,6 +35,8 @@ def simulation_job(spec: RunSpec, out: Path) -> None:
     job = SimulationJob(
         model=p["model"], out=out, interactions=p["interactions"], mode=p["mode"],
         seed=spec.seed, action=p["action"], levels=p["levels"], split="test",
+        history=float(p.get("history", 0.0)), history_levels=p.get("history_levels", "map"),
+        lf_follower=p.get("lf_follower", "recorded"),
         scenario=spec.scenario, run_id=spec.run_id, backend=p["backend"], sumo_extra=extra,
         replay_clearance=float(p.get("replay_clearance", 1.0)),
         safety=p.get("safety", "on") == "on", merge=p.get("merge") or None,
@@ -73,11 +75,18 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
                 "replay_clearance": cfg.simulation.replay_clearance,
                 "safety": cfg.simulation.safety,
                 **({"merge": cfg.scenario.merge} if cfg.scenario.merge else {}),
+                **(_protocol_params(cfg.simulation) if cfg.simulation.mode == "replay" else {}),
                 **({"level_switch": ls} if (ls := cfg.simulation.level_switch) else {})}
 
     names = tuple(cfg.learner.algorithms) + (("true",) if cfg.drivers.enabled else ())
     return make_grid(seeds=cfg.simulation.seeds, scenarios=cfg.scenario.names,
                      models=names, demand=cfg.simulation.demand, params=params)
+
+
+def _protocol_params(sim: Any) -> dict[str, Any]:
+    """The replay protocol's settings of a run (``bridge.sim.jobs.SimulationJob``)."""
+    return {"history": sim.history, "history_levels": sim.history_levels,
+            "lf_follower": sim.lf_follower}
 
 
 def check_workers_import(module: str = "libsumo") -> None:

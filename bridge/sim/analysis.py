@@ -39,12 +39,16 @@ from bridge.sim.logs import csv_text, read_run_json, write_atomic_files
 
 __all__ = [
     "ANALYSIS_COLUMNS",
+    "PROTOCOL_COLUMNS",
+    "SE_COLUMNS",
     "TABLE_COLUMNS",
     "ALGORITHM_ORDER",
     "analyse_run",
     "decision_scores",
+    "history_steps",
     "interaction_loglik",
     "majority_row",
+    "standard_errors",
     "table_one",
     "write_table_one",
 ]
@@ -57,8 +61,13 @@ ANALYSIS_COLUMNS: tuple[str, ...] = (
 TABLE_COLUMNS: tuple[str, ...] = (
     "algorithm", "runs", "interactions", "traj_score", "ade", "fde", "deci_score",
     "deci_balanced", "base_rate", "undecided", "loglik_recorded_per_step",
-    "loglik_logged_per_step", "collisions",
+    "loglik_logged_per_step", "collisions", "traj_score_se", "deci_balanced_se", "history_s",
+    "uses_future",
 )  # fmt: skip
+SE_COLUMNS: tuple[str, ...] = ("traj_score_se", "deci_balanced_se")
+"""Standard errors across the test pairs (:func:`standard_errors`)."""
+PROTOCOL_COLUMNS: tuple[str, ...] = ("history_s", "uses_future")
+"""What a row's scores are conditioned on (``bridge.sim.jobs.replay_protocol``)."""
 ALGORITHM_ORDER: tuple[str, ...] = ("qlk", "pr2", "lf", "true", "majority")
 """Row order of Table I (others follow in order of appearance)."""
 DECISIONS = ("yield", "not_yield", "none")
@@ -69,19 +78,28 @@ def _logsumexp(x: np.ndarray) -> float:
     return m + math.log(float(np.sum(np.exp(x - m))))
 
 
-def interaction_loglik(dm: Any, states: np.ndarray, actions: np.ndarray) -> float:
-    """Log-likelihood of one grid trajectory under a driver model (module doc).
+def interaction_loglik(
+    dm: Any, states: np.ndarray, actions: np.ndarray, *, start: int = 0
+) -> float:
+    """Log-likelihood of one grid trajectory's steps ``t >= start`` under a driver model.
+
+    The steps before ``start`` are the history the replay was given: a ql-k model's level
+    posterior after them (eq. 5, uniform prior) weighs the levels of the rest, so the value
+    is ``log P(a_start.. | history)``; PR2 and LF have no levels and score the steps from
+    ``start`` on (module doc).
 
     Args:
         dm: a :class:`bridge.sim.drivers.DriverModel`.
         states: ``states[t]``, ``t = 0..T`` (the last has no action).
         actions: ``actions[t, i]``, ``t = 0..T-1``.
+        start: the first scored step.
     """
     states = np.asarray(states, dtype=np.int64)
     actions = np.asarray(actions, dtype=np.int64).reshape(-1, 2)
-    if actions.shape[0] == 0:
+    if actions.shape[0] <= start:
         return 0.0
     s = states[: actions.shape[0]]
+    scored = np.arange(actions.shape[0]) >= start
     if dm.algorithm == "lf":
         from bridge.sim.lf import _OTHER_AXES, lf_policies
         from qlk.baselines.lf import merge_leader
@@ -92,7 +110,7 @@ def interaction_loglik(dm: Any, states: np.ndarray, actions: np.ndarray) -> floa
         total = 0.0
         for car in (1, 2):
             if car == lead and dm.leader_pi is not None:
-                p = dm.leader_pi[car - 1][s, actions[:, car - 1]]
+                p = dm.leader_pi[car - 1][s, actions[:, car - 1]][scored]
                 total += float(np.log(np.maximum(p, 1e-300)).sum())
                 continue
             other = np.stack([cells[ax] for ax in _OTHER_AXES[car]], axis=1)
@@ -103,21 +121,23 @@ def interaction_loglik(dm: Any, states: np.ndarray, actions: np.ndarray) -> floa
             own_axes = (0, 1, 3) if car == 1 else (2, 4)
             own_shape = tuple(dm.merge.config.shape[ax] for ax in own_axes)
             own = np.ravel_multi_index(tuple(cells[ax] for ax in own_axes), own_shape)
-            for t in range(actions.shape[0]):
+            for t in range(start, actions.shape[0]):
                 total += math.log(max(float(pis[t][own[t], actions[t, car - 1]]), 1e-300))
         return total
     h = dm.hierarchy
     if dm.algorithm == "pr2":
-        return float(
-            sum(np.log(np.maximum(h.pi[i][1][s, actions[:, i]], 1e-300)).sum() for i in (0, 1))
-        )
+        return float(sum(
+            np.log(np.maximum(h.pi[i][1][s, actions[:, i]], 1e-300))[scored].sum() for i in (0, 1)
+        ))  # fmt: skip
     total = 0.0
     log_prior = -math.log(len(dm.levels))
     for i in (0, 1):
-        per_level = np.array(
-            [np.log(np.maximum(h.pi[i][k][s, actions[:, i]], 1e-300)).sum() for k in dm.levels]
-        )
-        total += _logsumexp(per_level + log_prior)
+        per_step = np.array(
+            [np.log(np.maximum(h.pi[i][k][s, actions[:, i]], 1e-300)) for k in dm.levels]
+        )  # [k, t]
+        past = per_step[:, ~scored].sum(axis=1) + log_prior
+        log_post = past - _logsumexp(past)  # the history's posterior (the prior if none)
+        total += _logsumexp(per_step[:, scored].sum(axis=1) + log_post)
     return total
 
 
@@ -173,6 +193,7 @@ def analyse_run(
         raise FileNotFoundError(f"{run_dir}: no recorded interactions (give --recorded DIR)")
     split = job.get("split", "test")
     recs = recorded_tracks(rec_dir, split=None if split in (None, "None") else split)
+    h = history_steps(meta)
     steps = pd.read_csv(run_dir / "steps.csv", dtype={"interaction_id": str})
     inter = pd.read_csv(run_dir / "interactions.csv", dtype={"interaction_id": str})
     logged = _logged(steps)
@@ -189,9 +210,10 @@ def analyse_run(
         if iid not in recs or iid not in logged:
             continue
         rec, lg = recs[iid], logged[iid]
-        n = min(len(rec["s1"]), len(lg["s1"]))
-        d1 = np.hypot(lg["s1"][:n] - rec["s1"][:n], lg["lat1"][:n] - rec["lat1"][:n])
-        d2 = np.hypot(lg["s2"][:n] - rec["s2"][:n], lg["lat2"][:n] - rec["lat2"][:n])
+        fut = {k: rec[k][h:] for k in ("s1", "lat1", "s2", "lat2")}  # the scored future
+        n = min(len(fut["s1"]), len(lg["s1"]))
+        d1 = np.hypot(lg["s1"][:n] - fut["s1"][:n], lg["lat1"][:n] - fut["lat1"][:n])
+        d2 = np.hypot(lg["s2"][:n] - fut["s2"][:n], lg["lat2"][:n] - fut["lat2"][:n])
         dt = (d1 + d2) / 2
         all_d.extend(d1.tolist())
         all_d.extend(d2.tolist())
@@ -200,16 +222,20 @@ def analyse_run(
         rec_dec = str(rec["target_decision"] or "none")
         reg_dec = str(d["target_decision"]) if str(d["target_decision"]) in DECISIONS else "none"
         ll_logged = ll_rec = math.nan
-        if model is not None:
-            ll_logged = interaction_loglik(model, lg["states"], lg["actions"])
-            ll_rec = interaction_loglik(model, rec["states"], rec["actions"])
+        if model is not None:  # both conditioned on the recorded history
+            ll_logged = interaction_loglik(
+                model, np.concatenate([rec["states"][:h], lg["states"]]),
+                np.concatenate([rec["actions"][:h], lg["actions"]]), start=h,
+            )  # fmt: skip
+            ll_rec = interaction_loglik(model, rec["states"], rec["actions"], start=h)
         rows.append({
             "run_id": d["run_id"], "interaction_id": iid, "algorithm": algorithm,
             "n_compared": n, "traj_score": float(dt.mean()),
             "fde": float((d1[n - 1] + d2[n - 1]) / 2), "recorded_target_decision": rec_dec,
             "target_decision": reg_dec, "decision_correct": int(rec_dec == reg_dec),
             "loglik_logged": ll_logged, "loglik_recorded": ll_rec,
-            "logged_steps": int(lg["actions"].shape[0]), "recorded_steps": int(len(rec["actions"])),
+            "logged_steps": int(lg["actions"].shape[0]),
+            "recorded_steps": int(len(rec["actions"])) - h,
         })  # fmt: skip
     conf = pd.DataFrame(0, index=list(DECISIONS), columns=list(DECISIONS))
     for r in rows:
@@ -219,9 +245,12 @@ def analyse_run(
                            "dist_mean"],
     )  # fmt: skip
     collisions = int(inter["pair_collision"].sum()) if "pair_collision" in inter else 0
+    protocol = meta.get("protocol", {})
     out = {
         "algorithm": algorithm, "rows": rows, "per_step": per_step_df, "confusion": conf,
         "ade": float(np.mean(all_d)) if all_d else math.nan, "collisions": collisions,
+        "protocol": {"history_s": float(protocol.get("history_s", 0.0)),
+                     "uses_future": int(protocol.get("uses_future", 0))},
     }  # fmt: skip
     if write:
         conf_rows = [(k, *(int(conf.loc[k, c]) for c in DECISIONS)) for k in DECISIONS]
@@ -232,6 +261,11 @@ def analyse_run(
             "confusion.csv": csv_text(("recorded", *DECISIONS), conf_rows),
         })  # fmt: skip
     return out
+
+
+def history_steps(meta: dict[str, Any], step: float = 0.5) -> int:
+    """Steps of each interaction a run was given as history (``run.json`` ``protocol``)."""
+    return round(float(meta.get("protocol", {}).get("history_s", 0.0)) / step)
 
 
 def decision_scores(recorded: Sequence[str], regenerated: Sequence[str]) -> dict[str, float]:
@@ -258,6 +292,36 @@ def decision_scores(recorded: Sequence[str], regenerated: Sequence[str]) -> dict
     }
 
 
+def standard_errors(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Standard errors of Traj. Score and balanced Deci. Score across the test pairs.
+
+    Runs repeat the same pairs, so a pair is one sample: ``traj_score_se`` is the standard
+    deviation over pairs of each pair's Traj. Score (mean over its runs) over ``sqrt(n)``;
+    ``deci_balanced_se`` the binomial error of the balanced accuracy,
+    ``sqrt(sum_c r_c (1 - r_c) / n_c) / C`` over the recorded classes ``c`` present
+    (``r_c`` the pooled share decided right, ``n_c`` its pairs). NaN when undefined.
+    """
+    traj: dict[str, list[float]] = {}
+    right: dict[str, list[int]] = {}
+    klass: dict[str, str] = {}
+    for r in rows:
+        iid = str(r["interaction_id"])
+        traj.setdefault(iid, []).append(float(r["traj_score"]))
+        right.setdefault(iid, []).append(int(r["recorded_target_decision"] == r["target_decision"]))
+        klass[iid] = str(r["recorded_target_decision"])
+    per_pair = np.array([np.mean(v) for v in traj.values()])
+    n_pairs = per_pair.size
+    se_traj = float(per_pair.std(ddof=1) / math.sqrt(n_pairs)) if n_pairs > 1 else math.nan
+    terms = []
+    for c in ("yield", "not_yield"):
+        ids = [i for i, k in klass.items() if k == c]
+        if ids:
+            rate = float(np.mean([x for i in ids for x in right[i]]))
+            terms.append(rate * (1.0 - rate) / len(ids))
+    se_deci = math.sqrt(sum(terms)) / len(terms) if terms else math.nan
+    return {"traj_score_se": se_traj, "deci_balanced_se": se_deci}
+
+
 def majority_row(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Table-I row of the trivial rule "always the more frequent recorded decision"."""
     seen: dict[str, str] = {}
@@ -269,6 +333,11 @@ def majority_row(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     row: dict[str, Any] = {c: math.nan for c in TABLE_COLUMNS}
     row.update(algorithm="majority", runs=0, interactions=len(rec), collisions=0)
     row.update(decision_scores(rec, [guess] * len(rec)))
+    row.update(standard_errors([
+        {"interaction_id": i, "traj_score": math.nan, "recorded_target_decision": d,
+         "target_decision": guess} for i, d in seen.items()
+    ]))  # fmt: skip
+    row.update(traj_score_se=math.nan, uses_future=0)
     return row
 
 
@@ -301,11 +370,22 @@ def table_one(analyses: Sequence[dict[str, Any]], *, majority: bool = True) -> l
             "loglik_recorded_per_step": float(np.sum(ll_rec)) / n_rec if n_rec else math.nan,
             "loglik_logged_per_step": float(np.sum(ll_log)) / n_log if n_log else math.nan,
             "collisions": sum(a["collisions"] for a in runs),
+            **standard_errors(rows), **_protocol(runs),
         })  # fmt: skip
     all_rows = [r for a in analyses for r in a["rows"]]
     if majority and all_rows:
-        out.append(majority_row(all_rows))
+        out.append({**majority_row(all_rows), "history_s": out[0]["history_s"]})
     return out
+
+
+def _protocol(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The protocol shared by an algorithm's runs (one Table-I row is one protocol)."""
+    seen = {tuple(sorted(a.get("protocol", {}).items())) for a in runs}
+    if len(seen) != 1:
+        raise ValueError(f"runs of {runs[0]['algorithm']}: replayed under different protocols "
+                         f"{sorted(seen)}; analyse them apart")
+    proto = dict(seen.pop())
+    return {c: proto.get(c, 0) for c in PROTOCOL_COLUMNS}
 
 
 def write_table_one(out_dir: str | Path, table: Sequence[dict[str, Any]]) -> Path:

@@ -45,7 +45,9 @@ import numpy as np
 
 __all__ = [
     "ACTION_MODES",
+    "HISTORY_LEVELS",
     "LEVEL_MODES",
+    "LF_FOLLOWERS",
     "ConstantController",
     "Controller",
     "LevelBelief",
@@ -58,8 +60,13 @@ __all__ = [
 ]
 
 ACTION_MODES = ("sample", "argmax")
-LEVEL_MODES = ("prior", "online", "fixed", "common", "belief")
+LEVEL_MODES = ("history", "prior", "online", "fixed", "common", "belief")
 """Where a ql-k driver's level comes from (:func:`bridge.sim.drivers.make_factory`)."""
+HISTORY_LEVELS = ("map", "sample")
+"""``levels="history"``: the MAP level pair of the history's posterior, or one drawn from it."""
+LF_FOLLOWERS = ("policy", "recorded")
+"""What an LF follower answers: the leader's policy, or the other car's recorded trajectory
+(the paper's variant, which reads the future a replay is scored on)."""
 
 
 @dataclass(frozen=True)
@@ -137,7 +144,8 @@ class QlkController:
         policies: ``hierarchy.pi[i]``: per level ``k = 0..K`` the policy ``[S, A_i]``.
         car: 1 (merger) or 2 (target-lane car).
         level: the fixed level (``levels="fixed"``) or the fallback before any belief.
-        levels: ``"fixed"``, ``"prior"`` or ``"common"`` (act at ``level``), ``"online"``
+        levels: ``"history"``, ``"fixed"``, ``"prior"`` or ``"common"`` (act at ``level``),
+            ``"online"``
             (one above the other car's MAP level) or ``"belief"`` (the quantal best
             response to the other car's level posterior; needs ``q_values``).
         action: ``"sample"`` (with the run's generator) or ``"argmax"``.

@@ -250,7 +250,7 @@ class CoSimEngine:
                 self.taken.add(car.vid)
             ap = ActivePair(
                 spec.interaction_id, m, g, self.factory(spec.interaction_id, spec), spec,
-                max(spec.start_time, t), spec.max_steps, self.dt,
+                max(spec.start_time, t), spec.max_steps, self.dt, prev=spec.prev_s,
             )  # fmt: skip
             if ahead:
                 self.arriving[spec.interaction_id] = ap

@@ -8,6 +8,12 @@
 * ``qlk``: each car is a :class:`~bridge.sim.controller.QlkController`. Where its level
   comes from (``levels``):
 
+  - ``"history"`` (the replays' default): the pair's level posterior from the recorded
+    history it is given (:attr:`PairSpec.record`, the steps before insertion), eq. 5 with
+    the model's population of level pairs as the prior (:func:`history_posterior`); the
+    pair drives at the MAP level pair, or at one drawn from the posterior
+    (``history_levels="sample"``, :func:`pair_generator`), held fixed. The observers'
+    beliefs start from the history's posterior. With no history it is the prior's mode.
   - ``"prior"``: the pair's two levels are drawn once, at take-over, from
     the model's population of level pairs (:func:`level_population`: the training
     pairs' level posteriors; for a true model its known level pairs), with a generator of
@@ -34,8 +40,10 @@
 * ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
 * ``lf``: :class:`~bridge.sim.lf.LfController`, roles as in training (the car ahead at the
   first step leads): the leader acts from its stationary policy against the other's
-  stationary action, the follower best-responds to the other car's recorded trajectory
-  (replay) or to the leader's policy (live, ``DriverModel.follower_pi``).
+  stationary action, the follower best-responds to the leader's policy
+  (``lf_follower="policy"``, ``DriverModel.follower_pi``), or, in the paper's variant
+  (``lf_follower="recorded"``, replay only), to the other car's recorded trajectory, which
+  reads the future the replay is scored on.
 
 For ``qlk`` and ``pr2`` the observer's level posterior over the model's level set is
 updated every step and logged.
@@ -56,7 +64,9 @@ import numpy as np
 
 from bridge.sim.controller import (
     ACTION_MODES,
+    HISTORY_LEVELS,
     LEVEL_MODES,
+    LF_FOLLOWERS,
     ConstantController,
     LevelBelief,
     QlkController,
@@ -69,6 +79,7 @@ from bridge.sim.pairs import PairSpec
 __all__ = [
     "ALGORITHMS",
     "DriverModel",
+    "history_posterior",
     "level_population",
     "load_driver_model",
     "make_factory",
@@ -200,6 +211,30 @@ def recorded_map_levels(dm: DriverModel, spec: PairSpec) -> tuple[int, int] | No
     return (dm.levels[int(np.argmax(post[0]))], dm.levels[int(np.argmax(post[1]))])
 
 
+def history_posterior(
+    dm: DriverModel, spec: PairSpec | None, prior: np.ndarray | None = None
+) -> np.ndarray:
+    """Joint posterior ``P[j1, j2]`` over ``dm.levels`` of a pair's levels, from its record.
+
+    Eq. 5 along the record the pair carries (under the history protocol, the steps before
+    its insertion), with :func:`level_population` as the prior over level pairs
+    (:func:`qlk.inference.pair_level_posterior`). A pair without grid data or without
+    recorded actions gets the prior. ``prior``: :func:`level_population` computed before.
+    """
+    from qlk.demonstration import Demonstration
+    from qlk.inference import level_posterior, pair_level_posterior
+
+    prior = level_population(dm) if prior is None else prior
+    rec = None if spec is None else spec.record
+    if spec is None or rec is None or rec.states is None or rec.actions is None or (
+        rec.n_steps == 0
+    ):
+        return prior
+    demo = Demonstration(states=rec.states, actions=rec.actions, name=spec.interaction_id)
+    ll = level_posterior(dm.hierarchy, demo, levels=dm.levels, gradients=False).loglik
+    return pair_level_posterior(ll, prior)
+
+
 def _known_level_pairs(dm: DriverModel) -> list[tuple[int, int]] | None:
     """A true model's known level pairs (``extra["level_pairs"]``), checked; else ``None``.
 
@@ -291,13 +326,15 @@ def make_factory(
     lf_horizon: int = 20,
     seed: int = 0,
     level_switch: float = 0.0,
+    history_levels: str = "map",
+    lf_follower: str = "policy",
 ) -> ControllerFactory:
     """The controller factory of a driver model (rules in the module doc).
 
     Args:
         dm: the driver model.
-        levels: ``"prior"``, ``"fixed"``, ``"common"``, ``"online"`` or ``"belief"``
-            (module doc).
+        levels: ``"history"``, ``"prior"``, ``"fixed"``, ``"common"``, ``"online"`` or
+            ``"belief"`` (module doc).
         action: ``"sample"`` or ``"argmax"``.
         fixed_levels: levels of every pair (merger, target); implies fixed levels.
         lf_horizon: LF-MaxEnt's look-ahead [steps].
@@ -306,24 +343,31 @@ def make_factory(
             between steps (:class:`~bridge.sim.controller.LevelBelief` ``switch``; 0, the
             default, is the paper's fixed level). It changes what ``"online"`` and
             ``"belief"`` drivers act on, and the logged posteriors.
+        history_levels: ``levels="history"``: ``"map"`` or ``"sample"`` (module doc).
+        lf_follower: ``lf``: ``"policy"`` or ``"recorded"`` (module doc).
 
     Raises:
-        ValueError: bad ``levels``/``action`` mode, a fixed level outside the solved ones,
-            or ``level_switch`` outside ``[0, 1)``.
+        ValueError: bad ``levels``/``action``/``history_levels``/``lf_follower`` mode, a
+            fixed level outside the solved ones, or ``level_switch`` outside ``[0, 1)``.
     """
     check_level_switch(level_switch)
-    if levels not in LEVEL_MODES:
-        raise ValueError(f"levels: expected one of {LEVEL_MODES}, got {levels!r}")
-    if action not in ACTION_MODES:
-        raise ValueError(f"action: expected one of {ACTION_MODES}, got {action!r}")
+    for name, value, allowed_values in (
+        ("levels", levels, LEVEL_MODES), ("action", action, ACTION_MODES),
+        ("history_levels", history_levels, HISTORY_LEVELS),
+        ("lf_follower", lf_follower, LF_FOLLOWERS),
+    ):  # fmt: skip
+        if value not in allowed_values:
+            raise ValueError(f"{name}: expected one of {allowed_values}, got {value!r}")
     model = dm.model
     if dm.algorithm == "lf":
+        recorded = lf_follower == "recorded"
 
         def lf_factory(pid: str, spec: PairSpec | None) -> PairControl:
             ctrls = [
                 LfController(
                     dm.merge, np.asarray(model.weights[car - 1]), model.rationality[car - 1],
-                    car, recorded_other=_other_cells(dm, spec, car), horizon=lf_horizon,
+                    car, horizon=lf_horizon,
+                    recorded_other=_other_cells(dm, spec, car) if recorded else None,
                     action=action, smooth=model.smooth,
                     leader_pi=None if dm.leader_pi is None else dm.leader_pi[car - 1],
                     follower_pi=None if dm.follower_pi is None else dm.follower_pi[car - 1],
@@ -345,8 +389,10 @@ def make_factory(
 
     population = level_population(dm) if levels == "prior" and dm.algorithm != "pr2" else None
     common = training_map_levels(dm) if levels == "common" else None
+    history_prior = level_population(dm) if levels == "history" else None
 
     def factory(pid: str, spec: PairSpec | None) -> PairControl:
+        start: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         if dm.algorithm == "pr2":
             lv: tuple[int, int] = (1, 1)
         elif fixed_levels is not None:
@@ -358,11 +404,20 @@ def make_factory(
             lv = (dm.levels[j // len(dm.levels)], dm.levels[j % len(dm.levels)])
         elif common is not None:
             lv = common
+        elif levels == "history":
+            post = history_posterior(dm, spec, history_prior)
+            lv = _history_pair(dm, post, history_levels, seed, pid)
+            start = (post.sum(axis=1), post.sum(axis=0))
         else:
             lv = (recorded_map_levels(dm, spec) if spec is not None else None) or (
                 training_map_levels(dm)
             )
-        mode = "fixed" if dm.algorithm == "pr2" or fixed_levels is not None else levels
+        mode = "fixed" if fixed_levels is not None else levels
+        if dm.algorithm == "pr2":  # level 1 always; the beliefs still start from the history
+            mode = "fixed"
+            if levels == "history":
+                post = history_posterior(dm, spec, history_prior)
+                start = (post.sum(axis=1), post.sum(axis=0))
         belief = mode == "belief"
         ctrls = [
             QlkController(h.pi[car - 1], car=car, level=lv[car - 1], levels=mode, action=action,
@@ -371,13 +426,34 @@ def make_factory(
                           belief_levels=dm.levels if belief else None)  # fmt: skip
             for car in (1, 2)
         ]
-        beliefs = (
-            LevelBelief([h.pi[0][k] for k in dm.levels], levels=dm.levels, switch=level_switch),
-            LevelBelief([h.pi[1][k] for k in dm.levels], levels=dm.levels, switch=level_switch),
-        )
+        b1, b2 = (
+            LevelBelief([h.pi[i][k] for k in dm.levels], levels=dm.levels, switch=level_switch,
+                        prior=None if (p := start[i]) is None else _positive(p))
+            for i in (0, 1)
+        )  # fmt: skip
+        beliefs = (b1, b2)
         return PairControl(ctrls[0], ctrls[1], beliefs, lv, mode)
 
     return factory
+
+
+def _history_pair(
+    dm: DriverModel, post: np.ndarray, how: str, seed: int, pid: str
+) -> tuple[int, int]:
+    """The level pair a ``history`` pair drives at: the MAP of ``post`` or a draw from it."""
+    n = len(dm.levels)
+    flat = post.reshape(-1)
+    if how == "sample":
+        j = int(pair_generator(seed, pid).choice(flat.shape[0], p=flat))
+    else:
+        j = int(np.argmax(flat))  # ties: the lower merger level, then the lower target level
+    return dm.levels[j // n], dm.levels[j % n]
+
+
+def _positive(p: np.ndarray) -> np.ndarray:
+    """A belief's prior from a marginal posterior: no level ruled out for good."""
+    q = np.maximum(np.asarray(p, dtype=np.float64), 1e-12)
+    return q / q.sum()
 
 
 def sumo_factory() -> ControllerFactory:

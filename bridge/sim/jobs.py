@@ -16,7 +16,12 @@ from typing import Any
 import numpy as np
 
 from bridge.sim.connection import CONNECTIONS, open_sumo
-from bridge.sim.controller import check_level_switch
+from bridge.sim.controller import (
+    HISTORY_LEVELS,
+    LEVEL_MODES,
+    LF_FOLLOWERS,
+    check_level_switch,
+)
 from bridge.sim.cosim import MODES, ControllerFactory, CoSimResult, CoSimSettings, run_cosim
 from bridge.sim.logs import portable_path, write_run
 from bridge.sim.pairs import MergeFrame, PairSpec
@@ -24,6 +29,8 @@ from bridge.sim.pairs import MergeFrame, PairSpec
 __all__ = [
     "DRIVERS",
     "SimulationJob",
+    "check_history",
+    "replay_protocol",
     "run_simulation",
     "scenario_sumo_args",
     "simulate",
@@ -152,11 +159,22 @@ class SimulationJob:
     """``libsumo`` or ``traci``."""
     action: str = "sample"
     """``sample`` or ``argmax``."""
-    levels: str = "online"
-    """``prior`` (each pair's levels drawn from the model's population), ``online`` (one
-    above the other car's level inferred from the actions so far) or ``fixed`` (in replay
-    the MAP of the recorded test trajectory, which uses the answer the run is scored
-    against); see :func:`bridge.sim.drivers.make_factory`."""
+    levels: str = "auto"
+    """Where a ql-k driver's level comes from (:func:`bridge.sim.drivers.make_factory`):
+    ``auto`` is ``history`` in replay (the level posterior of the pair's recorded history)
+    and ``online`` in live traffic (one above the other car's level inferred from its
+    actions so far); ``fixed`` in replay is the MAP of the whole recorded trajectory,
+    which reads the future the run is scored on."""
+    history: float = 1.0
+    """Replay: the first ``history`` seconds of each interaction are given to the models
+    and not scored; the pair is inserted at its recorded state at their end [s] (a
+    multiple of the 0.5 s step; 0: from the interaction's start)."""
+    history_levels: str = "map"
+    """``levels="history"``: drive at the MAP level pair (``map``) or at one drawn from the
+    history's posterior (``sample``)."""
+    lf_follower: str = "policy"
+    """LF: the follower answers the leader's policy (``policy``), or the other car's
+    recorded trajectory (``recorded``, the paper's variant: it reads the future)."""
     level_switch: float = 0.0
     """Probability that the other car's level changes between steps, in the observers'
     level beliefs (:func:`bridge.sim.drivers.make_factory`; 0: the paper's fixed level)."""
@@ -210,6 +228,16 @@ class SimulationJob:
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"{name}: expected a finite value >= 0, got {v}")
         check_level_switch(self.level_switch)
+        check_history(self.history, self.step)
+        for name, allowed in (("levels", ("auto", *LEVEL_MODES)),
+                              ("history_levels", HISTORY_LEVELS), ("lf_follower", LF_FOLLOWERS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        if self.mode == "live" and self.resolved_levels == "history":
+            raise ValueError("levels: 'history' needs replay mode (live traffic has no record)")
+        if self.mode == "live" and self.lf_follower == "recorded":
+            raise ValueError("lf_follower: 'recorded' needs replay mode (live traffic has no "
+                             "record)")
         if int(self.seed) < 0:
             raise ValueError(f"seed: expected >= 0, got {self.seed}")
         if not isinstance(self.safety, bool):
@@ -218,6 +246,47 @@ class SimulationJob:
             raise ValueError(f"drivers: expected one of {DRIVERS}, got {self.drivers!r}")
         if self.drivers == "sumo" and self.mode != "live":
             raise ValueError("drivers: 'sumo' (pairs left to SUMO) needs mode 'live'")
+
+
+    step: float = 0.5
+    """The merge game's sampling period [s] (the history is a whole number of steps)."""
+
+    @property
+    def resolved_levels(self) -> str:
+        """The level rule with ``auto`` resolved: ``history`` in replay, ``online`` live."""
+        if self.levels != "auto":
+            return self.levels
+        return "history" if self.mode == "replay" else "online"
+
+    @property
+    def history_steps(self) -> int:
+        """The history in steps (replay; 0 in live mode)."""
+        return round(self.history / self.step) if self.mode == "replay" else 0
+
+    def uses_future(self, algorithm: str) -> bool:
+        """Whether a model of ``algorithm`` (``qlk``, ``pr2``, ``lf``) reads the future.
+
+        The rules that read the recorded future a replay is scored on: ``fixed`` levels of a
+        ql-k model, the LF follower of the recorded trajectory (labelled in Table I).
+        """
+        if self.mode != "replay":
+            return False
+        if algorithm == "lf":
+            return self.lf_follower == "recorded"
+        return algorithm == "qlk" and self.resolved_levels == "fixed"
+
+
+def check_history(history: float, step: float = 0.5) -> float:
+    """``history`` [s] if it is a finite, non-negative multiple of ``step``.
+
+    Raises:
+        ValueError: naming the value.
+    """
+    h = float(history)
+    if not math.isfinite(h) or h < 0 or abs(h / step - round(h / step)) > 1e-9:
+        raise ValueError(f"history: expected a non-negative multiple of the {step:g} s step, "
+                         f"got {history!r}")
+    return h
 
 
 def run_simulation(job: SimulationJob) -> CoSimResult:
@@ -260,7 +329,8 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
         assert job.interactions is not None
         pairs = load_recorded_pairs(
             job.interactions, frame, dm.merge, split=job.split, extra_steps=job.extra_steps,
-            warmup=job.warmup,
+            warmup=job.warmup, history_steps=job.history_steps,
+            future_visible=job.uses_future(dm.algorithm),
         )
     settings = CoSimSettings(
         run_id=job.run_id, algorithm="sumo" if observe else dm.label, mode=job.mode,
@@ -270,17 +340,33 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     if observe:
         factory = sumo_factory()
     else:
-        factory = make_factory(dm, levels=job.levels, action=job.action, seed=job.seed,
-                               level_switch=job.level_switch)  # fmt: skip
+        factory = make_factory(dm, levels=job.resolved_levels, action=job.action,
+                               seed=job.seed, level_switch=job.level_switch,
+                               history_levels=job.history_levels,
+                               lf_follower=job.lf_follower)  # fmt: skip
     paths = ("model", "interactions", "net", "routes", "out")
     job_meta = {
         k: (portable_path(v) if k in paths and v is not None else v)
         for k, v in asdict(job).items()
     }
-    config = {"job": job_meta,
-              "model_algorithm": dm.model.algorithm, "levels": list(dm.levels)}  # fmt: skip
+    config = {
+        "job": job_meta, "model_algorithm": dm.model.algorithm, "levels": list(dm.levels),
+        "protocol": replay_protocol(job, dm.algorithm),
+    }  # fmt: skip
     return simulate(
         args, frame=frame, merge=dm.merge, factory=factory, settings=settings, seed=job.seed,
         out_dir=job.out, pairs=pairs, connection=job.connection,
         n_levels=0 if observe else dm.n_levels, config=config, gui=job.gui,
     )  # fmt: skip
+
+
+def replay_protocol(job: SimulationJob, algorithm: str) -> dict[str, Any]:
+    """What a run's scores are conditioned on (``run.json`` ``protocol``, Table I columns).
+
+    ``history_s`` [s] given and not scored; ``levels`` the resolved level rule;
+    ``uses_future`` 1 when a rule reads the recorded future (``fixed`` levels, the LF
+    follower of the recorded trajectory).
+    """
+    return {"history_s": job.history if job.mode == "replay" else 0.0,
+            "levels": job.resolved_levels, "history_levels": job.history_levels,
+            "lf_follower": job.lf_follower, "uses_future": int(job.uses_future(algorithm))}

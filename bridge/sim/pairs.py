@@ -156,6 +156,11 @@ class PairSpec:
     """The recorded trajectory (for scripted replay, LF and analysis)."""
     labels: dict[str, str] = field(default_factory=dict, compare=False)
     """Recorded decision labels (``target_decision``, ``merger_decision``)."""
+    start_step: int = 0
+    """Recorded step at which the pair is inserted: the end of the replay's history."""
+    prev_s: tuple[float, float] | None = None
+    """``(s1, s2)`` [m] recorded one step before ``start_step`` (``None`` at step 0): the
+    speed levels of the first observed state come from the displacement, as in the record."""
 
     def __post_init__(self) -> None:
         if not self.interaction_id or any(c in self.interaction_id for c in " ,\n"):
@@ -394,25 +399,38 @@ def pair_spec(
     actions: np.ndarray | None = None,
     labels: dict[str, str] | None = None,
     max_steps: int | None = None,
+    start: int = 0,
+    visible: int | None = None,
 ) -> PairSpec:
     """A replay pair from a recorded merge-frame trajectory (front bumpers, ``[T + 1]``).
 
-    The network positions come from ``frame.from_merge_frame``.
+    The network positions come from ``frame.from_merge_frame``. The pair is inserted at its
+    recorded state at step ``start`` (the end of a replay's history); its
+    :attr:`PairSpec.record` holds steps ``0..visible`` only (``None``: all), so the models
+    that drive it can read nothing after them.
     """
-    xy1 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s1, lat1)]
-    xy2 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s2, lat2)]
+    end = len(s1) if visible is None else int(visible) + 1
+    if not 0 <= start < len(s1) or not start < end <= len(s1):
+        raise ValueError(f"{interaction_id}: start step {start} and visible steps {visible} do "
+                         f"not fit a record of {len(s1) - 1} steps")
+    xy1 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s1[:end], lat1[:end])]
+    xy2 = [frame.from_merge_frame(float(s), float(la))[:2] for s, la in zip(s2[:end], lat2[:end])]
     rec = RecordedTrack(
-        x1=np.array([p[0] for p in xy1]), y1=np.array([p[1] for p in xy1]), v1=np.asarray(v1),
-        x2=np.array([p[0] for p in xy2]), y2=np.array([p[1] for p in xy2]), v2=np.asarray(v2),
-        states=states, actions=actions,
+        x1=np.array([p[0] for p in xy1]), y1=np.array([p[1] for p in xy1]),
+        v1=np.asarray(v1[:end]), x2=np.array([p[0] for p in xy2]),
+        y2=np.array([p[1] for p in xy2]), v2=np.asarray(v2[:end]),
+        states=None if states is None else states[:end],
+        actions=None if actions is None else actions[: end - 1],
     )  # fmt: skip
     n = rec.n_steps
     return PairSpec(
         interaction_id=interaction_id,
         start_time=start_time,
-        merger=CarState(float(rec.x1[0]), float(rec.y1[0]), float(rec.v1[0])),
-        target=CarState(float(rec.x2[0]), float(rec.y2[0]), float(rec.v2[0])),
-        max_steps=max_steps if max_steps is not None else max(n, 1),
+        merger=CarState(float(rec.x1[start]), float(rec.y1[start]), float(rec.v1[start])),
+        target=CarState(float(rec.x2[start]), float(rec.y2[start]), float(rec.v2[start])),
+        max_steps=max_steps if max_steps is not None else max(n - start, 1),
         record=rec,
         labels=dict(labels or {}),
+        start_step=start,
+        prev_s=None if start == 0 else (float(s1[start - 1]), float(s2[start - 1])),
     )

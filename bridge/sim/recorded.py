@@ -12,10 +12,17 @@ replay levels then come from the model's training posteriors).
 
 Insertion times keep the recorded timing but never overlap: pair ``j`` is inserted at
 ``max(warmup + t0_j - min t0, end of pair j-1 + gap)`` (:func:`schedule`).
+
+History and future: with ``history_steps = h`` a pair is inserted at its recorded state at
+step ``h`` and its :attr:`~bridge.sim.pairs.PairSpec.record` holds steps ``0..h`` only (the
+history), so no model can read the future it is scored on; ``future_visible`` keeps the
+whole record in it, for the rules that are defined by the future (the ``fixed`` levels, the
+LF follower of the recorded trajectory).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -94,6 +101,8 @@ def load_recorded_pairs(
     split: str | None = "test",
     extra_steps: int = 10,
     warmup: float = 60.0,
+    history_steps: int = 0,
+    future_visible: bool = False,
 ) -> list[PairSpec]:
     """Replay pairs of an extraction directory, scheduled for insertion.
 
@@ -104,10 +113,12 @@ def load_recorded_pairs(
         split: which split to replay (``None``: all).
         extra_steps: control steps beyond the recorded length.
         warmup: background-traffic time before the first pair [s].
+        history_steps: steps of each interaction given as history (module doc).
+        future_visible: keep the recorded future in the pairs' records (module doc).
 
     Raises:
-        FileNotFoundError, ValueError: from reading the directory (file and line named), or
-            no interaction in the split.
+        FileNotFoundError, ValueError: from reading the directory (file and line named), no
+            interaction in the split, or an interaction not longer than the history.
     """
     from bridge.data.demos import load_merge_config
 
@@ -117,7 +128,14 @@ def load_recorded_pairs(
     same_grid = load_merge_config(directory) == merge.config
     items = sorted(recs.items(), key=lambda kv: (float(kv[1]["time"][0]), int(kv[0])))
     specs: list[PairSpec] = []
+    h = int(history_steps)
     for iid, r in items:
+        n_rec = len(r["s1"]) - 1
+        if h >= n_rec:
+            raise ValueError(
+                f"history: {h * merge.config.step:g} s is not shorter than interaction {iid} of "
+                f"{directory} ({n_rec * merge.config.step:g} s)"
+            )
         states: np.ndarray | None = r["states"]
         actions: np.ndarray | None = r["actions"]
         if not same_grid:
@@ -128,14 +146,12 @@ def load_recorded_pairs(
             pair_spec(
                 iid, frame, s1=r["s1"], lat1=r["lat1"], v1=r["v1"], s2=r["s2"], lat2=r["lat2"],
                 v2=r["v2"], start_time=0.0, states=states, actions=actions, labels=labels,
-                max_steps=len(r["s1"]) - 1 + extra_steps,
+                max_steps=n_rec - h + extra_steps, start=h,
+                visible=None if future_visible else h,
             )  # fmt: skip
         )
     times = schedule(
-        [float(r["time"][0]) for _, r in items], [s.max_steps for s in specs],
+        [float(r["time"][h]) for _, r in items], [s.max_steps for s in specs],
         warmup=warmup, step=merge.config.step,
     )  # fmt: skip
-    return [
-        PairSpec(s.interaction_id, t, s.merger, s.target, s.max_steps, s.record, s.labels)
-        for s, t in zip(specs, times)
-    ]
+    return [dataclasses.replace(s, start_time=t) for s, t in zip(specs, times)]

@@ -50,7 +50,7 @@ def test_values_are_read_and_normalised():
          r"experiment\.simulation\.demand\[1\]: expected a positive number"),
         ({"experiment": {"simulation": {"mode": "fly"}}}, r"experiment\.simulation\.mode"),
         ({"experiment": {"simulation": {"levels": "map"}}},
-         r"experiment\.simulation\.levels: expected one of prior, online, fixed, common"),
+         r"experiment\.simulation\.levels: expected one of auto, history, prior, online"),
         ({"experiment": {"simulation": {"step_length": 0.1}}},
          r"experiment\.simulation\.step_length"),
         ({"experiment": {"simulation": {"replay_clearance": -1}}},
@@ -150,11 +150,27 @@ def test_the_action_and_level_choices_are_the_controllers_own() -> None:
 
     from bridge.cli.main import build_parser
     from bridge.pipeline.config import SimulationConfig
-    from bridge.sim.controller import ACTION_MODES, LEVEL_MODES
+    from bridge.sim.controller import ACTION_MODES, HISTORY_LEVELS, LEVEL_MODES, LF_FOLLOWERS
 
+    rules = ("auto", *LEVEL_MODES)  # auto: history in replay, online live
     kinds = {f.name: f.metadata["kind"] for f in dataclasses.fields(SimulationConfig)}
     assert kinds["action"] == "choice:" + "|".join(ACTION_MODES)
-    assert kinds["levels"] == "choice:" + "|".join(LEVEL_MODES)
+    assert kinds["levels"] == "choice:" + "|".join(rules)
+    assert kinds["history_levels"] == "choice:" + "|".join(HISTORY_LEVELS)
+    assert kinds["lf_follower"] == "choice:" + "|".join(LF_FOLLOWERS)
     sim = build_parser()._subparsers._group_actions[0].choices["simulate"]  # type: ignore[union-attr]
     opts = {a.dest: a.choices for a in sim._actions}
-    assert tuple(opts["action"]) == ACTION_MODES and tuple(opts["levels"]) == LEVEL_MODES
+    assert tuple(opts["action"]) == ACTION_MODES and tuple(opts["levels"]) == rules
+    assert tuple(opts["history_levels"]) == HISTORY_LEVELS
+    assert tuple(opts["lf_follower"]) == LF_FOLLOWERS
+
+
+@pytest.mark.parametrize("value, match", [
+    (0.25, "experiment.simulation.history: expected a non-negative multiple of the 0.5 s step"),
+    (-1.0, "experiment.simulation.history: expected a non-negative number"),
+])
+def test_a_bad_history_names_the_key(value, match):
+    with pytest.raises(ValueError, match=match):
+        parse_config({"experiment": {"simulation": {"history": value}}})
+    with pytest.raises(ValueError, match="levels: 'history' needs mode"):
+        parse_config({"experiment": {"simulation": {"mode": "live", "levels": "history"}}})

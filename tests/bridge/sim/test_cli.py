@@ -51,8 +51,9 @@ def test_simulate_and_analyse_three_algorithms(
         assert [r["interaction_id"] for r in inter] == ["0", "1", "2", "3"]
         runs.append(out)
     qlk_inter = _read(runs[0] / "interactions.csv")
-    # levels are inferred online by default (fixed levels would use the recorded answer)
-    assert all(r["level_source"] == "online" and r["level_merger"] != "" for r in qlk_inter)
+    # levels come from each pair's recorded history by default (fixed levels would use the
+    # recorded answer)
+    assert all(r["level_source"] == "history" and r["level_merger"] != "" for r in qlk_inter)
     steps = _read(runs[0] / "steps.csv")
     assert {"p_level_0", "p_level_1", "p_level_2"} <= set(steps[0])
 
