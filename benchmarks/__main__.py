@@ -1,4 +1,4 @@
-"""``make bench``: the fast backend on the merge grid (issue 4).
+"""``make bench``: the fast backend on the merge grid.
 
 Runs every measurement in its own process (:mod:`benchmarks.tasks`, so peak memory is per
 task), writes ``benchmarks/results/*.csv``, prints a table and ends with the four

@@ -1,4 +1,4 @@
-"""Per-driver summary of a live experiment: issue 13's two targets, as figures and a test.
+"""Per-driver summary of a live experiment: its collisions, and a test against SUMO's drivers.
 
 :func:`summarise_live` folds the rows of one or more ``live.csv`` tables (one row per
 algorithm and seed, :data:`bridge.pipeline.live.LIVE_COLUMNS`) into one row per algorithm

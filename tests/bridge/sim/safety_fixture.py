@@ -7,7 +7,7 @@ layer has something to override. The actions do not depend on the observed state
 trajectories depend only on the bridge's command path and on SUMO.
 
 ``safety_off_golden.csv`` holds the trajectories this run produced *before* the safety layer
-existed (main at 670f7db, after the round-trip issue 12). Regenerate it (from a checkout of
+existed (commit 670f7db, the pure-model command path). Regenerate it (from a checkout of
 the code without the layer) only when the pure-model command path changes on
 purpose::
 
