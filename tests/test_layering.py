@@ -141,4 +141,4 @@ def test_layers_import_one_way() -> None:
 def test_the_graph_sees_lazy_imports() -> None:
     # the checker itself: a known lazy import inside a function is an edge
     graph = import_graph()
-    assert "bridge.data.demos" in graph["bridge.cli.data"]  # imported inside a handler
+    assert "bridge.data.demos" in graph["bridge.cli.extract_demos"]  # imported inside a handler
