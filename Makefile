@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: venv demo test lint typecheck unit bench paper clean
+.PHONY: venv demo test lint typecheck unit bench paper docs clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,9 @@ bench: $(STAMP)
 
 paper: $(STAMP)
 	$(BIN)/qlk-sumo run experiments/paper.toml
+
+docs: $(STAMP)
+	$(BIN)/python -m bridge.pipeline.markdown README.md results/README.md docs/*.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
