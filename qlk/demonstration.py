@@ -17,7 +17,12 @@ from qlk.game import Game
 if TYPE_CHECKING:
     from qlk.hierarchy import Hierarchy
 
-__all__ = ["Demonstration", "sample_demonstration", "validate_demonstration"]
+__all__ = [
+    "Demonstration",
+    "sample_demonstration",
+    "validate_demonstration",
+    "validate_demonstrations",
+]
 
 
 def _int_array(value: object, what: str, ndim: int) -> np.ndarray:
@@ -130,6 +135,27 @@ def validate_demonstration(game: Game, demo: Demonstration) -> None:
             f"{label}: step {t}: next_state[{int(s[t])}, {demo.actions[t].tolist()}] = "
             f"{int(expected[t])} but states[{t + 1}] = {int(demo.states[t + 1])}"
         )
+
+
+def validate_demonstrations(game: Game, demos: Sequence[Demonstration], what: str) -> None:
+    """Check that there is a demonstration and that each one fits ``game``.
+
+    Args:
+        game: the game.
+        demos: the demonstrations.
+        what: their name in error messages (``demos[3]: ...``).
+
+    Raises:
+        ValueError: no demonstration, or one that does not fit the game.
+    """
+    if len(demos) == 0:
+        raise ValueError(f"{what}: expected at least one demonstration")
+    for d, demo in enumerate(demos):
+        try:
+            validate_demonstration(game, demo)
+        except ValueError as exc:
+            raise ValueError(f"{what}[{d}]: {exc}") from exc
+
 
 
 def sample_demonstration(

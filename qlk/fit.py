@@ -29,7 +29,7 @@ import numpy as np
 
 from qlk.baselines.lf import lf_objective, merge_leader, pacman_leader
 from qlk.baselines.pr2 import pr2_levels
-from qlk.demonstration import Demonstration, validate_demonstration
+from qlk.demonstration import Demonstration, validate_demonstrations
 from qlk.game import Game
 from qlk.games.merge import MergeGame, fixed_weights
 from qlk.games.pacman import PacmanGame
@@ -149,12 +149,7 @@ def fit(
     Raises:
         ValueError: unknown algorithm, bad demonstrations or hyperparameters.
     """
-    if algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm: expected one of {ALGORITHMS}, got {algorithm!r}")
-    core = _core(game)
-    settings = QLKSettings() if settings is None else settings
-    if not isinstance(settings, QLKSettings):
-        raise TypeError(f"settings: expected QLKSettings, got {type(settings).__name__}")
+    core, settings = _checked(algorithm, game, settings)
     cfg = game_config(game)
     held = fixed_weights(game.config) if isinstance(game, MergeGame) else {}
     meta = dict(extra or {})
@@ -171,28 +166,60 @@ def fit(
             res, core, used, algorithm=ALGORITHM_LABELS[algorithm], game_config=cfg, extra=meta
         )
     roles = list(default_leaders(game, demonstrations) if leaders is None else leaders)
-    if len(demonstrations) == 0:
-        raise ValueError("demonstrations: expected at least one demonstration")
-    for d, demo in enumerate(demonstrations):
-        try:
-            validate_demonstration(core, demo)
-        except ValueError as exc:
-            raise ValueError(f"demonstrations[{d}]: {exc}") from exc
-    n_trans = int(sum(d.n_steps for d in demonstrations))
-    n = core.n_agents
-
-    def evaluate(theta: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
-        r = lf_objective(core, theta, demonstrations, roles, settings, validate=False)
-        assert r.grad is not None
-        return r.value, r.grad, r.value, np.ones((len(demonstrations), n, 1))
-
+    validate_demonstrations(core, demonstrations, "demonstrations")
     theta0 = core.join_weights(core.split_weights(init)) if init is not None else (
         rng.standard_normal(core.n_weights))  # fmt: skip
     records, converged, reason = maximize(
-        evaluate, theta0, n_transitions=n_trans, learning_rate=learning_rate, l2=l2,
-        max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method,
+        _lf_evaluate(core, demonstrations, roles, settings), theta0,
+        n_transitions=int(sum(d.n_steps for d in demonstrations)), learning_rate=learning_rate,
+        l2=l2, max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method,
         callback=callback, progress=progress, desc="fit_lf", fixed=held,
     )  # fmt: skip
+    meta.update(converged=converged, reason=reason, leaders=[int(x) for x in roles],
+                policy="lf")  # fmt: skip
+    return _lf_model(core, cfg, settings, records, meta)
+
+
+def _checked(
+    algorithm: str, game: GameLike, settings: QLKSettings | None
+) -> tuple[Game, QLKSettings]:
+    """The core game and the settings (``QLKSettings()`` for ``None``) of a fit.
+
+    Raises:
+        ValueError: an unknown algorithm.
+        TypeError: not a game, or ``settings`` not a :class:`~qlk.hierarchy.QLKSettings`.
+    """
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm: expected one of {ALGORITHMS}, got {algorithm!r}")
+    core = _core(game)
+    settings = QLKSettings() if settings is None else settings
+    if not isinstance(settings, QLKSettings):
+        raise TypeError(f"settings: expected QLKSettings, got {type(settings).__name__}")
+    return core, settings
+
+
+def _lf_evaluate(
+    core: Game, demos: Sequence[Demonstration], roles: list[int], settings: QLKSettings
+) -> Callable[[np.ndarray], tuple[float, np.ndarray, float, np.ndarray]]:
+    """The LF-MaxEnt log-likelihood as the optimiser's ``evaluate`` (no level posterior)."""
+    n = core.n_agents
+
+    def evaluate(theta: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
+        r = lf_objective(core, theta, demos, roles, settings, validate=False)
+        assert r.grad is not None
+        return r.value, r.grad, r.value, np.ones((len(demos), n, 1))
+
+    return evaluate
+
+
+def _lf_model(
+    core: Game,
+    cfg: dict[str, Any],
+    settings: QLKSettings,
+    records: list[IterationRecord],
+    meta: dict[str, Any],
+) -> LearnedModel:
+    """The :class:`~qlk.model.LearnedModel` of an LF-MaxEnt fit from its records."""
     final = records[-1].theta
     history = {
         "objective": [r.objective for r in records],
@@ -201,8 +228,7 @@ def fit(
         "grad_norm": [r.grad_norm for r in records],
         "weights": [r.theta.tolist() for r in records],
     }
-    meta.update(converged=converged, reason=reason, leaders=[int(x) for x in roles],
-                policy="lf")  # fmt: skip
+    n = core.n_agents
     return LearnedModel(
         algorithm=ALGORITHM_LABELS["lf"],
         game_name=core.name,

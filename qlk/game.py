@@ -64,100 +64,35 @@ class Game:
     """Optional per-agent action names; defaults to ``a0``, ``a1``, ..."""
 
     def __post_init__(self) -> None:
-        ns = np.asarray(self.next_state)
-        if not np.issubdtype(ns.dtype, np.integer):
-            raise TypeError(f"next_state: expected an integer array, got dtype {ns.dtype}")
-        if ns.ndim < 3:
-            raise ValueError(
-                f"next_state: expected shape [S, A_1, ..., A_n] with n >= 2 agents, got {ns.shape}"
-            )
-        n_states = ns.shape[0]
-        if n_states == 0 or any(a == 0 for a in ns.shape[1:]):
-            raise ValueError(f"next_state: empty dimension in shape {ns.shape}")
-        bad = (ns < 0) | (ns >= n_states)
-        if bad.any():
-            idx = tuple(int(j) for j in np.argwhere(bad)[0])
-            raise ValueError(
-                f"next_state{list(idx)} = {int(ns[idx])} is out of range [0, {n_states})"
-            )
-        dtype = np.int32 if n_states < 2**31 - 1 else np.int64
-        ns = np.ascontiguousarray(ns, dtype=dtype)
-        ns.setflags(write=False)
+        ns = _checked_next_state(self.next_state)
         object.__setattr__(self, "next_state", ns)
-
-        term = np.asarray(self.terminal)
-        if term.shape != (n_states,):
-            raise ValueError(f"terminal: expected shape ({n_states},), got {term.shape}")
-        if term.dtype != np.bool_:
-            if not np.all((term == 0) | (term == 1)):
-                raise ValueError("terminal: expected booleans (or 0/1)")
-            term = term.astype(bool)
-        term = np.array(term, dtype=bool)
-        term.setflags(write=False)
-        object.__setattr__(self, "terminal", term)
-
+        n_states = ns.shape[0]
+        object.__setattr__(self, "terminal", _checked_terminal(self.terminal, n_states))
         n_agents = ns.ndim - 1
-        feats = tuple(self.features)
-        if len(feats) != n_agents:
-            raise ValueError(
-                f"features: expected {n_agents} arrays (one per agent), got {len(feats)}"
-            )
-        checked = []
-        for i, phi in enumerate(feats):
-            phi = np.array(phi, dtype=np.float64)
-            if phi.ndim != 2 or phi.shape[0] != n_states or phi.shape[1] == 0:
-                raise ValueError(
-                    f"features[{i}]: expected shape ({n_states}, F_{i}) with F_{i} >= 1, "
-                    f"got {phi.shape}"
-                )
-            if not np.all(np.isfinite(phi)):
-                s = int(np.argwhere(~np.isfinite(phi))[0][0])
-                raise ValueError(f"features[{i}]: non-finite value at state {s}")
-            phi.setflags(write=False)
-            checked.append(phi)
-        object.__setattr__(self, "features", tuple(checked))
-
+        checked = _checked_features(self.features, n_agents, n_states)
+        object.__setattr__(self, "features", checked)
         gamma = float(self.gamma)
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma: expected 0 <= gamma < 1, got {gamma}")
         object.__setattr__(self, "gamma", gamma)
-
-        stat = tuple(int(a) for a in self.stationary_actions)
-        if len(stat) != n_agents:
-            raise ValueError(f"stationary_actions: expected {n_agents} entries, got {len(stat)}")
-        for i, a in enumerate(stat):
-            if not 0 <= a < ns.shape[1 + i]:
-                raise ValueError(
-                    f"stationary_actions[{i}] = {a} is out of range [0, {ns.shape[1 + i]})"
-                )
+        stat = _checked_stationary(self.stationary_actions, ns.shape[1:])
         object.__setattr__(self, "stationary_actions", stat)
-
         object.__setattr__(
             self,
             "agent_names",
             _as_tuple_of_str(self.agent_names or None, n_agents, "agent_names", "agent"),
         )
-        fn = self.feature_names or (None,) * n_agents
-        if len(fn) != n_agents:
-            raise ValueError(f"feature_names: expected {n_agents} tuples, got {len(fn)}")
         object.__setattr__(
             self,
             "feature_names",
-            tuple(
-                _as_tuple_of_str(fn[i], checked[i].shape[1], f"feature_names[{i}]", "f")
-                for i in range(n_agents)
+            _per_agent_names(
+                self.feature_names, [phi.shape[1] for phi in checked], "feature_names", "f"
             ),
         )
-        an = self.action_names or (None,) * n_agents
-        if len(an) != n_agents:
-            raise ValueError(f"action_names: expected {n_agents} tuples, got {len(an)}")
         object.__setattr__(
             self,
             "action_names",
-            tuple(
-                _as_tuple_of_str(an[i], ns.shape[1 + i], f"action_names[{i}]", "a")
-                for i in range(n_agents)
-            ),
+            _per_agent_names(self.action_names, list(ns.shape[1:]), "action_names", "a"),
         )
 
     # ------------------------------------------------------------------ shapes
@@ -226,3 +161,114 @@ class Game:
     def rewards(self, theta: np.ndarray | Sequence[float]) -> tuple[np.ndarray, ...]:
         """Per-agent state rewards ``R_i[S] = phi_i @ w_i``."""
         return tuple(phi @ w for phi, w in zip(self.features, self.split_weights(theta)))
+
+
+def _checked_next_state(next_state: np.ndarray) -> np.ndarray:
+    """``next_state`` validated, as a read-only contiguous int32 (int64 if needed) array.
+
+    Raises:
+        TypeError: not an integer array.
+        ValueError: fewer than two agents, an empty dimension or a successor out of range.
+    """
+    ns = np.asarray(next_state)
+    if not np.issubdtype(ns.dtype, np.integer):
+        raise TypeError(f"next_state: expected an integer array, got dtype {ns.dtype}")
+    if ns.ndim < 3:
+        raise ValueError(
+            f"next_state: expected shape [S, A_1, ..., A_n] with n >= 2 agents, got {ns.shape}"
+        )
+    n_states = ns.shape[0]
+    if n_states == 0 or any(a == 0 for a in ns.shape[1:]):
+        raise ValueError(f"next_state: empty dimension in shape {ns.shape}")
+    bad = (ns < 0) | (ns >= n_states)
+    if bad.any():
+        idx = tuple(int(j) for j in np.argwhere(bad)[0])
+        raise ValueError(
+            f"next_state{list(idx)} = {int(ns[idx])} is out of range [0, {n_states})"
+        )
+    dtype = np.int32 if n_states < 2**31 - 1 else np.int64
+    ns = np.ascontiguousarray(ns, dtype=dtype)
+    ns.setflags(write=False)
+    return ns
+
+
+def _checked_terminal(terminal: np.ndarray, n_states: int) -> np.ndarray:
+    """``terminal`` validated, as a read-only bool array ``[S]``.
+
+    Raises:
+        ValueError: a wrong shape or values other than booleans or 0/1.
+    """
+    term = np.asarray(terminal)
+    if term.shape != (n_states,):
+        raise ValueError(f"terminal: expected shape ({n_states},), got {term.shape}")
+    if term.dtype != np.bool_:
+        if not np.all((term == 0) | (term == 1)):
+            raise ValueError("terminal: expected booleans (or 0/1)")
+        term = term.astype(bool)
+    term = np.array(term, dtype=bool)
+    term.setflags(write=False)
+    return term
+
+
+def _checked_features(
+    features: tuple[np.ndarray, ...], n_agents: int, n_states: int
+) -> tuple[np.ndarray, ...]:
+    """Each agent's features validated, as read-only float64 copies ``[S, F_i]``.
+
+    Raises:
+        ValueError: not one array per agent, a wrong shape or a non-finite value.
+    """
+    feats = tuple(features)
+    if len(feats) != n_agents:
+        raise ValueError(
+            f"features: expected {n_agents} arrays (one per agent), got {len(feats)}"
+        )
+    checked = []
+    for i, phi in enumerate(feats):
+        phi = np.array(phi, dtype=np.float64)
+        if phi.ndim != 2 or phi.shape[0] != n_states or phi.shape[1] == 0:
+            raise ValueError(
+                f"features[{i}]: expected shape ({n_states}, F_{i}) with F_{i} >= 1, "
+                f"got {phi.shape}"
+            )
+        if not np.all(np.isfinite(phi)):
+            s = int(np.argwhere(~np.isfinite(phi))[0][0])
+            raise ValueError(f"features[{i}]: non-finite value at state {s}")
+        phi.setflags(write=False)
+        checked.append(phi)
+    return tuple(checked)
+
+
+def _checked_stationary(
+    stationary_actions: tuple[int, ...], n_actions: tuple[int, ...]
+) -> tuple[int, ...]:
+    """The stationary action of each agent, validated against its ``n_actions[i]``.
+
+    Raises:
+        ValueError: not one action per agent, or an action out of range.
+    """
+    stat = tuple(int(a) for a in stationary_actions)
+    if len(stat) != len(n_actions):
+        raise ValueError(
+            f"stationary_actions: expected {len(n_actions)} entries, got {len(stat)}"
+        )
+    for i, a in enumerate(stat):
+        if not 0 <= a < n_actions[i]:
+            raise ValueError(f"stationary_actions[{i}] = {a} is out of range [0, {n_actions[i]})")
+    return stat
+
+
+def _per_agent_names(
+    names: tuple[tuple[str, ...], ...], sizes: list[int], what: str, prefix: str
+) -> tuple[tuple[str, ...], ...]:
+    """Per-agent name tuples of ``sizes[i]`` names each (defaults ``PREFIX0``, ...).
+
+    Raises:
+        ValueError: not one tuple per agent, or a tuple of the wrong length.
+    """
+    given = names or (None,) * len(sizes)
+    if len(given) != len(sizes):
+        raise ValueError(f"{what}: expected {len(sizes)} tuples, got {len(given)}")
+    return tuple(
+        _as_tuple_of_str(given[i], sizes[i], f"{what}[{i}]", prefix) for i in range(len(sizes))
+    )

@@ -27,11 +27,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
-from qlk.demonstration import Demonstration, validate_demonstration
+from qlk.demonstration import Demonstration, validate_demonstrations
 from qlk.game import Game
 from qlk.hierarchy import Hierarchy, QLKSettings
 from qlk.objective import ObjectiveResult, objective
@@ -136,6 +136,9 @@ class FitResult:
 Evaluate = Callable[[np.ndarray], tuple[float, np.ndarray, float, np.ndarray]]
 """``theta -> (J, dJ/dtheta, marginal log-likelihood, posterior[d, i, k])``."""
 
+_Record = Callable[[int, np.ndarray, float], tuple[IterationRecord, float, np.ndarray]]
+"""``(iteration, free weights, learning rate) -> (record, F, dF)``."""
+
 
 def maximize(
     evaluate: Evaluate,
@@ -182,6 +185,30 @@ def maximize(
     Raises:
         ValueError: bad hyperparameters.
     """
+    _check_options(learning_rate, l2, max_iter, method)
+    full, free = _held_weights(theta, fixed)
+    record = _recorder(evaluate, full, free, max(int(n_transitions), 1), l2)
+    records: list[IterationRecord] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(max_iter), desc=desc, leave=False, disable=None)  # off if no TTY
+    emit = _emitter(records, callback, bar)
+    theta = full[free]
+    try:
+        if method == "gd":
+            reason = _gd(record, emit, theta, learning_rate, max_iter, tol_grad, tol_obj)
+        else:
+            reason = _lbfgs(record, emit, theta, max_iter, tol_grad, tol_obj)
+    finally:
+        if bar is not None:
+            bar.close()
+    return records, reason in ("grad", "obj"), reason
+
+
+def _check_options(learning_rate: float, l2: float, max_iter: int, method: str) -> None:
+    """Refuse bad hyperparameters of :func:`maximize` (``ValueError`` naming the option)."""
     if not learning_rate > 0:
         raise ValueError(f"learning_rate: expected > 0, got {learning_rate}")
     if not l2 >= 0:
@@ -190,7 +217,16 @@ def maximize(
         raise ValueError(f"max_iter: expected >= 0, got {max_iter}")
     if method not in ("gd", "lbfgs"):
         raise ValueError(f"method: expected 'gd' or 'lbfgs', got {method!r}")
-    n = max(int(n_transitions), 1)
+
+
+def _held_weights(
+    theta: np.ndarray, fixed: Mapping[int, float] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The full weights with the fixed ones set, and the mask of the free ones.
+
+    Raises:
+        ValueError: a fixed index out of range or a non-finite fixed value.
+    """
     full = np.array(theta, dtype=np.float64)
     free = np.ones(full.size, dtype=bool)
     for j, v in (fixed or {}).items():
@@ -198,6 +234,13 @@ def maximize(
             raise ValueError(f"fixed: bad entry {j}: {v} for {full.size} weights")
         full[int(j)] = float(v)
         free[int(j)] = False
+    return full, free
+
+
+def _recorder(
+    evaluate: Evaluate, full: np.ndarray, free: np.ndarray, n: int, l2: float
+) -> _Record:
+    """``(iteration, free weights, learning rate) -> (record, F, dF)`` over the free weights."""
 
     def record(it: int, xf: np.ndarray, lr: float) -> tuple[IterationRecord, float, np.ndarray]:
         x = full.copy()
@@ -218,12 +261,15 @@ def maximize(
         )
         return rec, f, g
 
-    records: list[IterationRecord] = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    return record
 
-        bar = tqdm(total=int(max_iter), desc=desc, leave=False, disable=None)  # off if no TTY
+
+def _emitter(
+    records: list[IterationRecord],
+    callback: Callable[[IterationRecord], None] | None,
+    bar: Any,
+) -> Callable[[IterationRecord], None]:
+    """Keep each record, pass it to ``callback`` and advance the progress ``bar`` (if any)."""
 
     def emit(rec: IterationRecord) -> None:
         records.append(rec)
@@ -233,19 +279,8 @@ def maximize(
             bar.update(1)
             bar.set_postfix(F=f"{rec.regularised:.6g}", g=f"{rec.grad_norm:.3g}")
 
-    theta = full[free]
-    try:
-        if method == "gd":
-            reason = _gd(record, emit, theta, learning_rate, max_iter, tol_grad, tol_obj)
-        else:
-            reason = _lbfgs(record, emit, theta, max_iter, tol_grad, tol_obj)
-    finally:
-        if bar is not None:
-            bar.close()
-    return records, reason in ("grad", "obj"), reason
+    return emit
 
-
-_Record = Callable[[int, np.ndarray, float], tuple[IterationRecord, float, np.ndarray]]
 
 
 def _gd(
@@ -381,39 +416,16 @@ def fit_qlk(
         theta = rng.standard_normal(game.n_weights)
     else:
         theta = game.join_weights(game.split_weights(init))
-    if len(demos) == 0:
-        raise ValueError("demos: expected at least one demonstration")
-    for d, demo in enumerate(demos):
-        try:
-            validate_demonstration(game, demo)
-        except ValueError as exc:
-            raise ValueError(f"demos[{d}]: {exc}") from exc
-    results: dict[bytes, ObjectiveResult] = {}
-    last: list[Hierarchy | None] = [None]
-
-    def evaluate(x: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
-        res = objective(
-            game, x, demos, settings, prior=prior, fixed_levels=fixed_levels,
-            warm=last[0], validate=False,
-        )  # fmt: skip
-        last[0] = res.hierarchy
-        if len(results) >= 4:
-            results.pop(next(iter(results)))
-        results[x.tobytes()] = res
-        assert res.grad is not None
-        return res.value, res.grad, res.marginal_loglik, res.posterior
-
+    validate_demonstrations(game, demos, "demos")
+    qlk = _QLKObjective(game, demos, settings, prior, fixed_levels)
     records, converged, reason = maximize(
-        evaluate, theta, n_transitions=sum(d.n_steps for d in demos),
+        qlk.evaluate, theta, n_transitions=sum(d.n_steps for d in demos),
         learning_rate=learning_rate, l2=l2, max_iter=max_iter, tol_grad=tol_grad,
         tol_obj=tol_obj, method=method, callback=callback, progress=progress, desc="fit_qlk",
         fixed=fixed_weights,
     )  # fmt: skip
     final = records[-1].theta
-    res = results.get(final.tobytes())
-    if res is None:
-        res = objective(game, final, demos, settings, prior=prior, fixed_levels=fixed_levels,
-                        warm=last[0], validate=False)  # fmt: skip
+    res = qlk.at(final)
     return FitResult(
         theta=final,
         weights=game.split_weights(final),
@@ -426,3 +438,45 @@ def fit_qlk(
         result=res,
     )
 
+
+class _QLKObjective:
+    """Eq. 2 (or eq. 1) as :data:`Evaluate`, warm-starting each solve from the previous one.
+
+    The last few results are kept by weights, so that the final one is not solved twice.
+    """
+
+    def __init__(
+        self,
+        game: Game,
+        demos: Sequence[Demonstration],
+        settings: QLKSettings,
+        prior: np.ndarray | Sequence[float] | None,
+        fixed_levels: Sequence[int] | None,
+    ) -> None:
+        self.game, self.demos, self.settings = game, demos, settings
+        self.prior, self.fixed_levels = prior, fixed_levels
+        self.results: dict[bytes, ObjectiveResult] = {}
+        self.last: Hierarchy | None = None
+
+    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
+        """``(J, dJ, marginal log-likelihood, posterior)`` at flat weights ``x``."""
+        res = objective(
+            self.game, x, self.demos, self.settings, prior=self.prior,
+            fixed_levels=self.fixed_levels, warm=self.last, validate=False,
+        )  # fmt: skip
+        self.last = res.hierarchy
+        if len(self.results) >= 4:
+            self.results.pop(next(iter(self.results)))
+        self.results[x.tobytes()] = res
+        assert res.grad is not None
+        return res.value, res.grad, res.marginal_loglik, res.posterior
+
+    def at(self, x: np.ndarray) -> ObjectiveResult:
+        """The result at ``x``: a kept one, or solved once more (warm-started)."""
+        res = self.results.get(x.tobytes())
+        if res is None:
+            res = objective(
+                self.game, x, self.demos, self.settings, prior=self.prior,
+                fixed_levels=self.fixed_levels, warm=self.last, validate=False,
+            )  # fmt: skip
+        return res

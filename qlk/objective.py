@@ -108,42 +108,77 @@ def objective(
             validate=validate,
         )  # fmt: skip
     _check_demos(game, demos, validate)
+    if fixed_levels is not None:
+        return _fixed_level_objective(game, theta, demos, settings, fixed_levels, gradients, warm)
+    return _posterior_objective(game, theta, demos, settings, prior, gradients, warm)
+
+
+def _fixed_level_objective(
+    game: Game,
+    theta: np.ndarray | Sequence[float],
+    demos: Sequence[Demonstration],
+    settings: QLKSettings,
+    fixed_levels: Sequence[int],
+    gradients: bool,
+    warm: Hierarchy | None,
+) -> ObjectiveResult:
+    """Eq. 1: the plain log-likelihood with agent ``i`` at level ``fixed_levels[i]``.
+
+    Raises:
+        ValueError: not one non-negative level per agent.
+    """
     n = game.n_agents
     n_trans = int(sum(d.n_steps for d in demos))
-    if fixed_levels is not None:
-        fixed = tuple(int(k) for k in fixed_levels)
-        if len(fixed) != n or any(k < 0 for k in fixed):
-            raise ValueError(
-                f"fixed_levels: expected {n} non-negative levels (one per agent), got {fixed}"
-            )
-        levels = tuple(sorted(set(fixed)))
-        hier = solve_hierarchy(
-            game, theta, replace(settings, levels=levels), gradients=gradients, warm=warm
+    fixed = tuple(int(k) for k in fixed_levels)
+    if len(fixed) != n or any(k < 0 for k in fixed):
+        raise ValueError(
+            f"fixed_levels: expected {n} non-negative levels (one per agent), got {fixed}"
         )
-        idx = [levels.index(k) for k in fixed]
-        lls, posts = [], []
-        grad = np.zeros(game.n_weights) if gradients else None
-        for demo in demos:
-            ll, dll = step_logliks(hier, demo, levels, gradients=gradients)
-            lls.append(ll.sum(axis=0))
-            onehot = np.zeros((n, len(levels)))
-            onehot[np.arange(n), idx] = 1.0
-            posts.append(onehot)
-            if grad is not None and dll is not None:
-                grad += sum(dll[:, i, idx[i], :].sum(axis=0) for i in range(n))
-        loglik = np.array(lls).reshape(len(demos), n, len(levels))
-        value = float(sum(loglik[:, i, idx[i]].sum() for i in range(n)))
-        return ObjectiveResult(
-            value=value,
-            grad=grad,
-            marginal_loglik=value,
-            posterior=np.array(posts),
-            loglik=loglik,
-            levels=levels,
-            hierarchy=hier,
-            n_transitions=n_trans,
-        )
+    levels = tuple(sorted(set(fixed)))
+    hier = solve_hierarchy(
+        game, theta, replace(settings, levels=levels), gradients=gradients, warm=warm
+    )
+    idx = [levels.index(k) for k in fixed]
+    lls, posts = [], []
+    grad = np.zeros(game.n_weights) if gradients else None
+    for demo in demos:
+        ll, dll = step_logliks(hier, demo, levels, gradients=gradients)
+        lls.append(ll.sum(axis=0))
+        onehot = np.zeros((n, len(levels)))
+        onehot[np.arange(n), idx] = 1.0
+        posts.append(onehot)
+        if grad is not None and dll is not None:
+            grad += sum(dll[:, i, idx[i], :].sum(axis=0) for i in range(n))
+    loglik = np.array(lls).reshape(len(demos), n, len(levels))
+    value = float(sum(loglik[:, i, idx[i]].sum() for i in range(n)))
+    return ObjectiveResult(
+        value=value,
+        grad=grad,
+        marginal_loglik=value,
+        posterior=np.array(posts),
+        loglik=loglik,
+        levels=levels,
+        hierarchy=hier,
+        n_transitions=n_trans,
+    )
 
+
+def _posterior_objective(
+    game: Game,
+    theta: np.ndarray | Sequence[float],
+    demos: Sequence[Demonstration],
+    settings: QLKSettings,
+    prior: np.ndarray | Sequence[float] | None,
+    gradients: bool,
+    warm: Hierarchy | None,
+) -> ObjectiveResult:
+    """Eq. 2: the expected log-likelihood over each demonstration's level posterior.
+
+    Raises:
+        ValueError: a bad prior.
+    """
+    n = game.n_agents
+    n_trans = int(sum(d.n_steps for d in demos))
     levels = settings.levels
     p = resolve_prior(prior, n, len(levels))
     hier = solve_hierarchy(game, theta, settings, gradients=gradients, warm=warm)
