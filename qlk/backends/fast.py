@@ -32,13 +32,14 @@ for the cyclic components of ``"ordered"`` (acyclic states need none).
 from __future__ import annotations
 
 import weakref
+from dataclasses import dataclass
 from typing import Literal
 
 import numba
 import numpy as np
 
 from qlk.backends import _kernels as K
-from qlk.backends._dependency_order import get_ordering
+from qlk.backends._dependency_order import Ordering, get_ordering
 from qlk.backends._wavefront import wave_grad, wave_value
 from qlk.backends.base import LevelSolution
 from qlk.smoothmax import SmoothMax
@@ -175,11 +176,66 @@ def solve_level(
             non-positive Q.
         RuntimeError: no convergence within ``max_sweeps``.
     """
+    lv = _level(next_state, reward, cont, pi_others, gamma, smooth, tol, max_sweeps, method)
+    q_start, dr, dpi, dq_start = _warm_starts(lv, q_init, dreward, dpi_others, dq_init)
+    _choose_order(lv, method)
+    q, bk, residual, sweeps = _solve_values(lv, q_start)
+    if dr is None:
+        return LevelSolution(q=q, dq=None, sweeps=sweeps, residual=residual)
+    dq, d_residual, g_sweeps = _solve_gradient(lv, q, bk, dr, dpi, dq_start)
+    return LevelSolution(
+        q=q, dq=dq, sweeps=sweeps + g_sweeps, residual=max(residual, d_residual)
+    )
+
+
+@dataclass(eq=False)
+class _Level:
+    """One level solve's validated, read-only inputs and how it is solved."""
+
+    ns: np.ndarray
+    """``next_state[s, a, b]`` (read-only view)."""
+    ns_key: np.ndarray
+    """The table as given to the ordering cache (its identity keys the cache)."""
+    reward: np.ndarray
+    cont: np.ndarray
+    pi: np.ndarray
+    gamma: float
+    kind: int
+    """Smooth-max kind (:func:`_smooth_params`)."""
+    param: float
+    """Smooth-max parameter (:func:`_smooth_params`)."""
+    active: np.ndarray
+    """``cont > 0``: the non-terminal states."""
+    tol: float
+    max_sweeps: int
+    order: Ordering | None = None
+    """The dependency ordering (``None`` with ``method="jacobi"``)."""
+    use_ordered: bool = False
+    """Solve in dependency order (else Jacobi sweeps only)."""
+
+
+def _level(
+    next_state: np.ndarray,
+    reward: np.ndarray,
+    cont: np.ndarray,
+    pi_others: np.ndarray,
+    gamma: float,
+    smooth: SmoothMax,
+    tol: float,
+    max_sweeps: int,
+    method: str,
+) -> _Level:
+    """Validate the inputs of :func:`solve_level` and set the kernels' thread count.
+
+    Raises:
+        ValueError: shape mismatches, a bad ``gamma``, ``max_sweeps`` or method, or a
+            p-norm without contraction.
+    """
     ns = _as_int_table(np.asarray(next_state))
     reward = np.ascontiguousarray(reward, dtype=np.float64)
     cont = np.ascontiguousarray(cont, dtype=np.float64)
     pi = np.ascontiguousarray(pi_others, dtype=np.float64)
-    n_s, n_a, n_b = _validate(ns, reward, cont, pi)
+    n_a = _validate(ns, reward, cont, pi)[1]
     ns_key = ns
     ns, reward, cont, pi = readonly(ns), readonly(reward), readonly(cont), readonly(pi)
     gamma = float(gamma)
@@ -193,16 +249,31 @@ def solve_level(
     kind, param = _smooth_params(smooth)
     active = cont > 0
     numba.set_num_threads(min(THREADS, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+    return _Level(ns, ns_key, reward, cont, pi, gamma, kind, param, active, tol, max_sweeps)
 
+
+def _warm_starts(
+    lv: _Level,
+    q_init: np.ndarray | None,
+    dreward: np.ndarray | None,
+    dpi_others: np.ndarray | None,
+    dq_init: np.ndarray | None,
+) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """``(q_start, dreward, dpi_others, dq_start)`` checked, contiguous, terminal rows 0.
+
+    Raises:
+        ValueError: an array of the wrong shape.
+    """
+    n_s, n_a, n_b = lv.ns.shape
+    active = lv.active
     q_start = None
     if q_init is not None:
         q_start = np.asarray(q_init, dtype=np.float64)
         if q_start.shape != (n_s, n_a):
             raise ValueError(f"q_init: expected shape ({n_s}, {n_a}), got {q_start.shape}")
         q_start = np.ascontiguousarray(q_start * active[:, None])
-    grad = dreward is not None
     dr = dpi = dq_start = None
-    if grad:
+    if dreward is not None:
         dr = np.ascontiguousarray(dreward, dtype=np.float64)
         if dr.ndim != 2 or dr.shape[0] != n_s:
             raise ValueError(f"dreward: expected shape ({n_s}, W), got {dr.shape}")
@@ -220,22 +291,41 @@ def solve_level(
                     f"dq_init: expected shape ({n_s}, {n_a}, {n_w}), got {dq_start.shape}"
                 )
             dq_start = np.ascontiguousarray(dq_start * active[:, None, None])
+    return q_start, dr, dpi, dq_start
 
-    use_ordered = False
-    order = None
+
+def _choose_order(lv: _Level, method: str) -> None:
+    """Set ``lv.order`` and ``lv.use_ordered`` for ``method`` (module docstring)."""
     if method != "jacobi":
-        order = get_ordering(ns_key, active)
-        use_ordered = method == "ordered" or order.suitable(n_s)
+        lv.order = get_ordering(lv.ns_key, lv.active)
+        lv.use_ordered = method == "ordered" or lv.order.suitable(lv.ns.shape[0])
 
-    # ------------------------------------------------------------------ values
+
+def _solve_values(
+    lv: _Level, q_start: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """The value fixed point: an ordered pass if chosen, then Jacobi sweeps if still needed.
+
+    Returns:
+        ``(q, bk, residual, sweeps)``; ``bk[s] = reward[s] + gamma cont[s] V[s]``.
+
+    Raises:
+        ValueError: a p-norm with non-positive Q.
+        RuntimeError: no convergence within ``max_sweeps``.
+    """
+    ns, pi, reward, cont, gamma, kind, param = (
+        lv.ns, lv.pi, lv.reward, lv.cont, lv.gamma, lv.kind, lv.param
+    )
+    n_s, n_a, _ = lv.ns.shape
+    active, tol, max_sweeps = lv.active, lv.tol, lv.max_sweeps
     sweeps = 0
     residual = np.inf
     bk = np.empty(n_s)
-    if use_ordered:
-        assert order is not None
+    if lv.use_ordered:
+        assert lv.order is not None
         q = q_start if q_start is not None else np.empty((n_s, n_a))
         fails = wave_value(
-            order, pi, reward, cont, gamma, kind, param, q_start is not None,
+            lv.order, pi, reward, cont, gamma, kind, param, q_start is not None,
             tol * (1.0 - gamma), max_sweeps, q, bk,
         )  # fmt: skip
         sweeps += 1
@@ -244,7 +334,7 @@ def solve_level(
                 f"solve_level: value iteration not converged in {fails} cyclic components "
                 f"after {max_sweeps} inner sweeps (tol {tol:.3g})"
             )
-        residual = K.value_residual_at(ns, pi, bk, cont, q, order.cyclic_states)
+        residual = K.value_residual_at(ns, pi, bk, cont, q, lv.order.cyclic_states)
         if kind == 1 and not np.all(q[active] > 0):
             _raise_pnorm(q, active)
     elif q_start is not None:
@@ -259,31 +349,51 @@ def solve_level(
         )  # fmt: skip
         if bad:
             _raise_pnorm(q, active)
-    if not (use_ordered and residual <= tol):
+    if not (lv.use_ordered and residual <= tol):
         q, bk, residual, n = _jacobi_values(
             ns, pi, reward, cont, gamma, kind, param, q, bk, tol, max_sweeps, active
         )
         sweeps += n
-    if not grad:
-        return LevelSolution(q=q, dq=None, sweeps=sweeps, residual=residual)
+    return q, bk, residual, sweeps
 
-    # --------------------------------------------------------------- gradient
-    assert dr is not None
+
+def _solve_gradient(
+    lv: _Level,
+    q: np.ndarray,
+    bk: np.ndarray,
+    dr: np.ndarray,
+    dpi: np.ndarray | None,
+    dq_start: np.ndarray | None,
+) -> tuple[np.ndarray, float, int]:
+    """The linear gradient recursion at the converged ``q``, solved like the values.
+
+    Returns:
+        ``(dq, residual, sweeps)``.
+
+    Raises:
+        ValueError: a p-norm with non-positive Q.
+        RuntimeError: no convergence within ``max_sweeps``.
+    """
+    ns, pi, reward, cont, gamma, kind, param = (
+        lv.ns, lv.pi, lv.reward, lv.cont, lv.gamma, lv.kind, lv.param
+    )
+    n_s, n_a, _ = lv.ns.shape
+    tol, max_sweeps = lv.tol, lv.max_sweeps
     n_w = dr.shape[1]
     wts = np.empty((n_s, n_a))
     if K.backup(q, reward, cont, gamma, kind, param, bk, wts, True, _NCHUNK):
-        _raise_pnorm(q, active)
+        _raise_pnorm(q, lv.active)
     has_dpi = dpi is not None
     dpi_arr = readonly(dpi if dpi is not None else np.zeros((1, 1, 1)))
     dr = readonly(dr)
     ext = np.empty((n_s, n_w))
     g_sweeps = 0
     d_residual = np.inf
-    if use_ordered:
-        assert order is not None
+    if lv.use_ordered:
+        assert lv.order is not None
         dq = dq_start if dq_start is not None else np.empty((n_s, n_a, n_w))
         fails = wave_grad(
-            order, pi, dpi_arr, has_dpi, bk, cont, wts, gamma, dr, dq_start is not None,
+            lv.order, pi, dpi_arr, has_dpi, bk, cont, wts, gamma, dr, dq_start is not None,
             tol * (1.0 - gamma), max_sweeps, dq, ext,
         )  # fmt: skip
         g_sweeps += 1
@@ -293,7 +403,7 @@ def solve_level(
                 f"after {max_sweeps} inner sweeps (tol {tol:.3g})"
             )
         d_residual = K.grad_residual_at(
-            ns, pi, dpi_arr, has_dpi, bk, ext, cont, dq, order.cyclic_states
+            ns, pi, dpi_arr, has_dpi, bk, ext, cont, dq, lv.order.cyclic_states
         )
     elif dq_start is not None:
         dq = dq_start
@@ -304,15 +414,12 @@ def solve_level(
             ns, pi, dpi_arr, has_dpi, bk, np.array(dr), cont, wts, gamma, dr,
             np.zeros((n_s, n_a, n_w)), dq, ext, _NCHUNK,
         )  # fmt: skip
-    if not (use_ordered and d_residual <= tol):
+    if not (lv.use_ordered and d_residual <= tol):
         dq, d_residual, n = _jacobi_grad(
             ns, pi, dpi_arr, has_dpi, bk, cont, wts, gamma, dr, dq, ext, tol, max_sweeps
         )
         g_sweeps += n
-    return LevelSolution(
-        q=q, dq=dq, sweeps=sweeps + g_sweeps, residual=max(residual, d_residual)
-    )
-
+    return dq, d_residual, g_sweeps
 
 def _jacobi_values(
     ns: np.ndarray,

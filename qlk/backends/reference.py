@@ -99,20 +99,49 @@ def solve_level(
     reward = np.asarray(reward, dtype=np.float64)
     cont = np.asarray(cont, dtype=np.float64)
     pi_others = np.asarray(pi_others, dtype=np.float64)
-    n_s, n_a, n_b = _validate(ns, reward, cont, pi_others)
+    n_a = _validate(ns, reward, cont, pi_others)[1]
     gamma = float(gamma)
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma: expected 0 <= gamma < 1, got {gamma}")
     smooth.check_contraction(gamma, n_a)
     if max_sweeps < 1:
         raise ValueError(f"max_sweeps: expected >= 1, got {max_sweeps}")
-
     active = cont > 0
     pw = pi_others[:, None, :] * active[:, None, None]  # [S, 1, B]; terminal rows 0
     g_next = gamma * cont[ns]  # [S, A, B]
-    imm = np.einsum("sxb,sab->sa", pw, reward[ns])
     coef = pw * g_next  # [S, A, B]
+    q, sweeps, residual = _values(ns, reward, pw, coef, active, smooth, q_init, tol, max_sweeps)
+    if dreward is None:
+        return LevelSolution(q=q, dq=None, sweeps=sweeps, residual=residual)
+    dq, g_sweeps, d_residual = _gradient(
+        ns, reward, pw, g_next, coef, active, q, smooth, dreward, dpi_others, dq_init, tol,
+        max_sweeps,
+    )  # fmt: skip
+    return LevelSolution(q=q, dq=dq, sweeps=sweeps + g_sweeps, residual=max(residual, d_residual))
 
+
+def _values(
+    ns: np.ndarray,
+    reward: np.ndarray,
+    pw: np.ndarray,
+    coef: np.ndarray,
+    active: np.ndarray,
+    smooth: SmoothMax,
+    q_init: np.ndarray | None,
+    tol: float,
+    max_sweeps: int,
+) -> tuple[np.ndarray, int, float]:
+    """Jacobi sweeps of the value fixed point from ``q_init`` (default: the immediate term).
+
+    Returns:
+        ``(q, sweeps, residual)``.
+
+    Raises:
+        ValueError: ``q_init`` of the wrong shape.
+        RuntimeError: no convergence within ``max_sweeps``.
+    """
+    n_s, n_a = ns.shape[:2]
+    imm = np.einsum("sxb,sab->sa", pw, reward[ns])
     if q_init is None:
         q = imm.copy()
     else:
@@ -135,9 +164,34 @@ def solve_level(
                 f"solve_level: value iteration not converged after {sweeps} sweeps "
                 f"(residual {residual:.3g} > tol {tol:.3g})"
             )
-    if dreward is None:
-        return LevelSolution(q=q, dq=None, sweeps=sweeps, residual=residual)
+    return q, sweeps, residual
 
+
+def _gradient(
+    ns: np.ndarray,
+    reward: np.ndarray,
+    pw: np.ndarray,
+    g_next: np.ndarray,
+    coef: np.ndarray,
+    active: np.ndarray,
+    q: np.ndarray,
+    smooth: SmoothMax,
+    dreward: np.ndarray,
+    dpi_others: np.ndarray | None,
+    dq_init: np.ndarray | None,
+    tol: float,
+    max_sweeps: int,
+) -> tuple[np.ndarray, int, float]:
+    """Jacobi sweeps of the linear gradient recursion at the converged ``q``.
+
+    Returns:
+        ``(dq, sweeps, residual)``.
+
+    Raises:
+        ValueError: ``dreward``, ``dpi_others`` or ``dq_init`` of the wrong shape.
+        RuntimeError: no convergence within ``max_sweeps``.
+    """
+    n_s, n_a, n_b = ns.shape
     dreward = np.asarray(dreward, dtype=np.float64)
     if dreward.ndim != 2 or dreward.shape[0] != n_s:
         raise ValueError(f"dreward: expected shape ({n_s}, W), got {dreward.shape}")
@@ -173,4 +227,4 @@ def solve_level(
                 f"solve_level: gradient iteration not converged after {g_sweeps} sweeps "
                 f"(residual {d_residual:.3g} > tol {tol:.3g})"
             )
-    return LevelSolution(q=q, dq=dq, sweeps=sweeps + g_sweeps, residual=max(residual, d_residual))
+    return dq, g_sweeps, d_residual
