@@ -264,7 +264,7 @@ class SimulationJob:
         return round(self.history / self.step) if self.mode == "replay" else 0
 
     def uses_future(self, algorithm: str) -> bool:
-        """Whether a model of ``algorithm`` (``qlk``, ``pr2``, ``lf``) reads the future.
+        """Whether a model of ``algorithm`` (``qlk``, ``true``, ``pr2``, ``lf``) reads the future.
 
         The rules that read the recorded future a replay is scored on: ``fixed`` levels of a
         ql-k model, the LF follower of the recorded trajectory (labelled in Table I).
@@ -273,7 +273,7 @@ class SimulationJob:
             return False
         if algorithm == "lf":
             return self.lf_follower == "recorded"
-        return algorithm == "qlk" and self.resolved_levels == "fixed"
+        return algorithm in ("qlk", "true") and self.resolved_levels == "fixed"
 
 
 def check_history(history: float, step: float = 0.5) -> float:

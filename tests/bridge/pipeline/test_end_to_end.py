@@ -93,3 +93,29 @@ def test_forced_simulate_reruns_every_run(tiny_run):
     log.clear()
     run_experiment(_cfg(out), stage="simulate", progress=False, log=log.append)
     assert log[-1] == "stage simulate: up to date, skipped"
+
+
+def test_the_information_curve_replays_every_variant(tiny_run):
+    from bridge.pipeline.curve import curve_variants, information_curve
+
+    out, _ = tiny_run
+    run_experiment(_cfg(out), progress=False, log=lambda m: None)
+    path = information_curve(_cfg(out), histories=(0.0, 1.0), progress=False,
+                             log=lambda m: None)
+    curve = pd.read_csv(path)
+    # ours under each protocol variant (no LF model, no true model here), the majority rule
+    assert list(zip(curve["variant"], curve["algorithm"], curve["history_s"])) == [
+        ("history", "qlk", 0.0), ("history", "majority", 0.0), ("history_sample", "qlk", 0.0),
+        ("history", "qlk", 1.0), ("history", "majority", 1.0), ("history_sample", "qlk", 1.0),
+        ("oracle", "qlk", 0.0),
+    ]
+    assert list(curve["uses_future"]) == [0, 0, 0, 0, 0, 0, 1]
+    assert (out / "figures" / "history_curve.png").exists()
+    # the default protocol's row is the run's own Table I
+    t1 = pd.read_csv(out / "table1.csv")
+    row = curve[(curve["variant"] == "history") & (curve["history_s"] == 1.0)].iloc[0]
+    assert row["traj_score"] == pytest.approx(t1["traj_score"].iloc[0], rel=1e-12)
+    assert [v.name for v in curve_variants((1.0,))] == [
+        "history", "history_sample", "lf_recorded", "oracle"]
+    with pytest.raises(ValueError, match="history: 60 s is not shorter than test interaction"):
+        information_curve(_cfg(out), histories=(60.0,), progress=False, log=lambda m: None)

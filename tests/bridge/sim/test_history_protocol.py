@@ -234,3 +234,19 @@ def test_the_loglik_of_the_future_is_conditioned_on_the_history(
     # chain rule: log p(all) = log p(history) + log p(future | history)
     hist = interaction_loglik(dm, states[: H + 1], actions[:H])
     assert whole == pytest.approx(hist + fut, rel=1e-12)
+
+
+def test_the_rules_that_read_the_future_are_labelled(tmp_path: Path) -> None:
+    from bridge.sim.jobs import SimulationJob
+
+    job = SimulationJob(model="m.json", out=tmp_path, interactions=tmp_path)
+    assert job.resolved_levels == "history" and job.history_steps == 2
+    assert not any(job.uses_future(a) for a in ("qlk", "true", "pr2", "lf"))
+    fixed = SimulationJob(model="m.json", out=tmp_path, interactions=tmp_path, levels="fixed")
+    assert fixed.uses_future("qlk") and fixed.uses_future("true")
+    assert not fixed.uses_future("pr2") and not fixed.uses_future("lf")
+    lf = SimulationJob(model="m.json", out=tmp_path, interactions=tmp_path,
+                       lf_follower="recorded")
+    assert lf.uses_future("lf") and not lf.uses_future("qlk")
+    live = SimulationJob(model="m.json", out=tmp_path, mode="live")
+    assert live.resolved_levels == "online" and live.history_steps == 0
