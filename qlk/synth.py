@@ -282,71 +282,22 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
         tol=config.tol,
     )  # fmt: skip
     truth = solve_hierarchy(game, true_theta, settings, gradients=False)
-    levels = np.array(config.levels)
-    true_levels = levels[rng.integers(len(levels), size=(config.n_interactions, game.n_agents))]
-    demos = []
-    for d in range(config.n_interactions):
-        start = random_initial_state(wrapper, rng, max_gap=config.start_gap)
-        demos.append(sample_demonstration(
-            game, truth, true_levels[d], start=start, max_steps=config.max_steps, rng=rng,
-            name=f"synth-{d}",
-        ))  # fmt: skip
+    true_levels, demos = _demonstrations(config, wrapper, truth, rng)
     gt = objective(game, true_theta, demos, settings, gradients=False, warm=truth)
-    gt_confusion = np.zeros((len(levels), len(levels)), dtype=np.int64)
-    gt_map = gt.posterior.argmax(axis=2)  # [d, i] index into K
-    for t_k, m_k in zip(true_levels.ravel(), gt_map.ravel()):
-        gt_confusion[list(config.levels).index(int(t_k)), int(m_k)] += 1
-    gt_true = 0.0
-    for d, demo in enumerate(demos):
-        for i in range(game.n_agents):
-            s, a = demo.states[:-1], demo.actions[:, i]
-            gt_true += float(np.log(truth.pi[i][int(true_levels[d, i])][s, a]).sum())
-
+    gt_confusion, gt_true = _ground_truth_scores(config, game, truth, true_levels, demos, gt)
     names = _weight_names(game)
     history: list[dict[str, Any]] = []
     recovery: list[dict[str, Any]] = []
+    levels = config.levels
     confusion = np.zeros((config.n_trials, len(levels), len(levels)), dtype=np.int64)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        per_fit = config.max_iter + (config.restarts * config.screen_iter
-                                     if config.restarts > 1 else 0)  # fmt: skip
-        total = config.n_trials * len(config.algorithms) * per_fit
-        bar = tqdm(total=total, desc=f"synth {config.game}", unit="it", disable=None)  # no TTY: off
+    bar = _progress_bar(config) if progress else None
     try:
         for trial in range(config.n_trials):
             inits = [rng.standard_normal(game.n_weights) for _ in range(config.restarts)]
             for alg in config.algorithms:
-                rows: list[dict[str, Any]] = []
-                init = inits[0]
-                if config.restarts > 1:  # screening: keep the start the learner itself prefers
-                    screened = [
-                        fit(alg, wrapper, demos, rng=rng, settings=settings, init=x,
-                            max_iter=config.screen_iter, method=config.method,  # type: ignore[arg-type]
-                            learning_rate=config.learning_rate).history["regularised"][-1]
-                        for x in inits
-                    ]  # fmt: skip
-                    init = inits[int(np.argmax(screened))]
-                    if bar is not None:
-                        bar.update(config.restarts * config.screen_iter)
-
-                def on_record(rec: Any, alg: str = alg, trial: int = trial,
-                              rows: list[dict[str, Any]] = rows) -> None:  # fmt: skip
-                    row = {"algorithm": alg, "trial": trial, "iteration": rec.iteration,
-                           "objective": rec.objective, "loglik": rec.marginal_loglik}  # fmt: skip
-                    row.update({n: float(x) for n, x in zip(names, rec.theta)})
-                    rows.append(row)
-                    if bar is not None and rec.iteration > 0:
-                        bar.update(1)
-
-                model = fit(
-                    alg, wrapper, demos, rng=rng, settings=settings, init=init,
-                    max_iter=config.max_iter, method=config.method,  # type: ignore[arg-type]
-                    learning_rate=config.learning_rate, callback=on_record,
-                )  # fmt: skip
-                if bar is not None:
-                    bar.update(max(config.max_iter - (len(rows) - 1), 0))
+                rows, model = _fit_trial(
+                    alg, trial, inits, wrapper, demos, rng, settings, config, names, bar
+                )
                 history.extend(rows)
                 recovery.append(_recovery_row(alg, trial, model, config, true_theta,
                                               true_levels, gt.marginal_loglik, confusion))
@@ -367,6 +318,102 @@ def run_synth(config: SynthConfig, *, progress: bool = False) -> SynthResult:
         gt_confusion=gt_confusion,
     )
 
+
+def _demonstrations(
+    config: SynthConfig, wrapper: Any, truth: Any, rng: np.random.Generator
+) -> tuple[np.ndarray, list[Demonstration]]:
+    """The true levels ``[d, i]`` and one demonstration per interaction, drawn from ``rng``."""
+    game = wrapper.game
+    levels = np.array(config.levels)
+    true_levels = levels[rng.integers(len(levels), size=(config.n_interactions, game.n_agents))]
+    demos = []
+    for d in range(config.n_interactions):
+        start = random_initial_state(wrapper, rng, max_gap=config.start_gap)
+        demos.append(sample_demonstration(
+            game, truth, true_levels[d], start=start, max_steps=config.max_steps, rng=rng,
+            name=f"synth-{d}",
+        ))  # fmt: skip
+    return true_levels, demos
+
+
+def _ground_truth_scores(
+    config: SynthConfig,
+    game: Any,
+    truth: Any,
+    true_levels: np.ndarray,
+    demos: list[Demonstration],
+    gt: Any,
+) -> tuple[np.ndarray, float]:
+    """The true weights' level confusion and log-likelihood at the true levels."""
+    levels = config.levels
+    gt_confusion = np.zeros((len(levels), len(levels)), dtype=np.int64)
+    gt_map = gt.posterior.argmax(axis=2)  # [d, i] index into K
+    for t_k, m_k in zip(true_levels.ravel(), gt_map.ravel()):
+        gt_confusion[list(config.levels).index(int(t_k)), int(m_k)] += 1
+    gt_true = 0.0
+    for d, demo in enumerate(demos):
+        for i in range(game.n_agents):
+            s, a = demo.states[:-1], demo.actions[:, i]
+            gt_true += float(np.log(truth.pi[i][int(true_levels[d, i])][s, a]).sum())
+    return gt_confusion, gt_true
+
+
+def _progress_bar(config: SynthConfig) -> Any:
+    """A tqdm bar over every optimiser iteration of the experiment (off without a TTY)."""
+    from tqdm import tqdm
+
+    per_fit = config.max_iter + (config.restarts * config.screen_iter
+                                 if config.restarts > 1 else 0)  # fmt: skip
+    total = config.n_trials * len(config.algorithms) * per_fit
+    return tqdm(total=total, desc=f"synth {config.game}", unit="it", disable=None)
+
+
+def _fit_trial(
+    alg: str,
+    trial: int,
+    inits: list[np.ndarray],
+    wrapper: Any,
+    demos: list[Demonstration],
+    rng: np.random.Generator,
+    settings: QLKSettings,
+    config: SynthConfig,
+    names: tuple[str, ...],
+    bar: Any,
+) -> tuple[list[dict[str, Any]], Any]:
+    """One algorithm's fit of one trial, from the start that screening prefers.
+
+    Returns:
+        ``(history rows, learned model)``.
+    """
+    rows: list[dict[str, Any]] = []
+    init = inits[0]
+    if config.restarts > 1:  # screening: keep the start the learner itself prefers
+        screened = [
+            fit(alg, wrapper, demos, rng=rng, settings=settings, init=x,
+                max_iter=config.screen_iter, method=config.method,  # type: ignore[arg-type]
+                learning_rate=config.learning_rate).history["regularised"][-1]
+            for x in inits
+        ]  # fmt: skip
+        init = inits[int(np.argmax(screened))]
+        if bar is not None:
+            bar.update(config.restarts * config.screen_iter)
+
+    def on_record(rec: Any) -> None:
+        row = {"algorithm": alg, "trial": trial, "iteration": rec.iteration,
+               "objective": rec.objective, "loglik": rec.marginal_loglik}  # fmt: skip
+        row.update({n: float(x) for n, x in zip(names, rec.theta)})
+        rows.append(row)
+        if bar is not None and rec.iteration > 0:
+            bar.update(1)
+
+    model = fit(
+        alg, wrapper, demos, rng=rng, settings=settings, init=init,
+        max_iter=config.max_iter, method=config.method,  # type: ignore[arg-type]
+        learning_rate=config.learning_rate, callback=on_record,
+    )  # fmt: skip
+    if bar is not None:
+        bar.update(max(config.max_iter - (len(rows) - 1), 0))
+    return rows, model
 
 def _recovery_row(
     alg: str,

@@ -175,22 +175,8 @@ def lf_objective(
     Raises:
         ValueError: bad demonstrations, leaders or weights.
     """
-    if len(demos) == 0:
-        raise ValueError("demos: expected at least one demonstration")
-    if len(leaders) != len(demos):
-        raise ValueError(
-            f"leaders: expected {len(demos)} entries (one per demo), got {len(leaders)}"
-        )
+    _check_inputs(game, demos, leaders, validate)
     n = game.n_agents
-    for d, lead in enumerate(leaders):
-        if not 0 <= int(lead) < n:
-            raise ValueError(f"leaders[{d}] = {lead}: expected an agent index in [0, {n})")
-    if validate:
-        for d, demo in enumerate(demos):
-            try:
-                validate_demonstration(game, demo)
-            except ValueError as exc:
-                raise ValueError(f"demos[{d}]: {exc}") from exc
     weights = game.split_weights(theta)
     slices = game.weight_slices()
     lams = settings.rationalities(n)
@@ -215,28 +201,82 @@ def lf_objective(
                     lead_q = _leader_values(
                         prep.reflex_next[i], reward, dreward, cont, game.gamma, smooth, settings
                     )
-                q, dq = lead_q
-                rows = np.arange(s.size)
-                loglik[d, i] = float(_log_softmax(q[s], lams[i])[rows, a].sum())
-                if grad is not None and dq is not None:
-                    pi = quantal_policy(q[s], lams[i])
-                    dqs = dq[s]  # [t, a, f]
-                    mean = np.einsum("ta,taf->tf", pi, dqs)
-                    grad[slices[i]] += lams[i] * (dqs[rows, a] - mean).sum(axis=0)
+                ll, dll = _leader_loglik(lead_q, s, a, lams[i], grad is not None)
             else:
-                b = np.zeros(demo.n_steps, dtype=np.int64)
-                for j in others:
-                    b = b * game.n_actions[j] + demo.actions[:, j]
+                b = _others_joint_action(demo, others, game.n_actions)
                 ll, dll = _follower_loglik(
                     prep.next_state[i], b, demo.states, a, reward, dreward, cont, game.gamma,
                     smooth, lams[i],
                 )  # fmt: skip
-                loglik[d, i] = ll
-                if grad is not None and dll is not None:
-                    grad[slices[i]] += dll
+            loglik[d, i] = ll
+            if grad is not None and dll is not None:
+                grad[slices[i]] += dll
     return LFResult(
         value=float(loglik.sum()),
         grad=grad,
         loglik=loglik,
         n_transitions=int(sum(d.n_steps for d in demos)),
     )
+
+
+def _check_inputs(
+    game: Game, demos: Sequence[Demonstration], leaders: Sequence[int], validate: bool
+) -> None:
+    """Refuse an empty demonstration set, bad leaders or (with ``validate``) bad demos.
+
+    Raises:
+        ValueError: naming the offending argument.
+    """
+    if len(demos) == 0:
+        raise ValueError("demos: expected at least one demonstration")
+    if len(leaders) != len(demos):
+        raise ValueError(
+            f"leaders: expected {len(demos)} entries (one per demo), got {len(leaders)}"
+        )
+    n = game.n_agents
+    for d, lead in enumerate(leaders):
+        if not 0 <= int(lead) < n:
+            raise ValueError(f"leaders[{d}] = {lead}: expected an agent index in [0, {n})")
+    if validate:
+        for d, demo in enumerate(demos):
+            try:
+                validate_demonstration(game, demo)
+            except ValueError as exc:
+                raise ValueError(f"demos[{d}]: {exc}") from exc
+
+
+def _leader_loglik(
+    lead_q: tuple[np.ndarray, np.ndarray | None],
+    s: np.ndarray,
+    a: np.ndarray,
+    lam: float,
+    gradients: bool,
+) -> tuple[float, np.ndarray | None]:
+    """The leader's log-likelihood of its actions ``a`` in states ``s``, and its gradient.
+
+    Args:
+        lead_q: the leader's ``(q[S, A], dq[S, A, F] or None)`` (:func:`_leader_values`).
+        s: the visited states ``[T]``.
+        a: the leader's actions ``[T]``.
+        lam: its rationality.
+        gradients: also return the gradient over its own weights.
+    """
+    q, dq = lead_q
+    rows = np.arange(s.size)
+    ll = float(_log_softmax(q[s], lam)[rows, a].sum())
+    if not gradients or dq is None:
+        return ll, None
+    pi = quantal_policy(q[s], lam)
+    dqs = dq[s]  # [t, a, f]
+    mean = np.einsum("ta,taf->tf", pi, dqs)
+    return ll, lam * (dqs[rows, a] - mean).sum(axis=0)
+
+
+def _others_joint_action(
+    demo: Demonstration, others: Sequence[int], n_actions: Sequence[int]
+) -> np.ndarray:
+    """The others' joint action index per step (C order over the agents in ``others``)."""
+    b = np.zeros(demo.n_steps, dtype=np.int64)
+    for j in others:
+        b = b * n_actions[j] + demo.actions[:, j]
+    return b

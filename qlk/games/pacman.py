@@ -265,6 +265,34 @@ def make_pacman_game(layout: str | Layout | None = None, *, gamma: float = 0.9,
             f"layout: {f} free cells and {n_d} dots give {n_states} states (> {MAX_STATES})"
         )
     index = {c: i for i, c in enumerate(free)}
+    terminal, ns = _pacman_transitions(lay, index, n_m)
+    phi_p, phi_g = _pacman_features(lay, index, n_m)
+    game = Game(
+        next_state=ns,
+        terminal=terminal,
+        features=(phi_p, phi_g),
+        gamma=gamma,
+        stationary_actions=(STAY, STAY),
+        name=name,
+        agent_names=("pacman", "ghost"),
+        feature_names=(PACMAN_FEATURES, GHOST_FEATURES),
+        action_names=(ACTION_NAMES, ACTION_NAMES),
+    )
+    init = (index[lay.pacman] * f + index[lay.ghost]) * n_m + (n_m - 1)
+    return PacmanGame(game=game, layout=lay, initial_state=int(init))
+
+
+def _pacman_transitions(
+    lay: Layout, index: dict[tuple[int, int], int], n_m: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Terminal flags ``[S]`` and the joint transition table ``[S, 5, 5]`` (int32).
+
+    A state is ``(pac-man cell, ghost cell, mask of uneaten dots)``; terminal when the
+    ghost catches pac-man (same cell, or the two swap cells) or no dot is left.
+    """
+    free = lay.free_cells
+    f = len(free)
+    n_states = f * f * n_m
     move = np.empty((f, len(_MOVES)), dtype=np.int64)  # move[f, a]
     for i, (r, c) in enumerate(free):
         for a, (dr, dc) in enumerate(_MOVES):
@@ -291,8 +319,16 @@ def make_pacman_game(layout: str | Layout | None = None, *, gamma: float = 0.9,
     ns = np.broadcast_to(ns, (f, f, n_m, 5, 5)).reshape(n_states, 5, 5).copy()
     t = np.flatnonzero(terminal)
     ns[t] = t.astype(np.int32)[:, None, None]
+    return terminal, ns
 
-    # features
+
+def _pacman_features(
+    lay: Layout, index: dict[tuple[int, int], int], n_m: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pac-man's and the ghost's features ``[S, 3]`` (module doc)."""
+    free = lay.free_cells
+    f = len(free)
+    n_d = len(lay.dots)
     rc = np.array(free, dtype=np.float64)
     l1 = np.abs(rc[:, None, :] - rc[None, :, :]).sum(axis=2)  # l1[p, g]
     d_max = float(l1.max())
@@ -316,16 +352,4 @@ def make_pacman_game(layout: str | Layout | None = None, *, gamma: float = 0.9,
     )
     phi_g = np.stack([flat(1.0 / (1.0 + d)), flat(prox), flat((n_ud / n_d)[None, None, :])],
                      axis=1)
-    game = Game(
-        next_state=ns,
-        terminal=terminal,
-        features=(phi_p, phi_g),
-        gamma=gamma,
-        stationary_actions=(STAY, STAY),
-        name=name,
-        agent_names=("pacman", "ghost"),
-        feature_names=(PACMAN_FEATURES, GHOST_FEATURES),
-        action_names=(ACTION_NAMES, ACTION_NAMES),
-    )
-    init = (index[lay.pacman] * f + index[lay.ghost]) * n_m + (n_m - 1)
-    return PacmanGame(game=game, layout=lay, initial_state=int(init))
+    return phi_p, phi_g
