@@ -230,6 +230,40 @@ def build_plain_network(
             where[ll.id] = (gi, li)
     succ = {a.id: [b for b in lanelets if b.id != a.id and is_successor(a, b)] for a in lanelets}
 
+    uf = _junctions(lanelets, groups, where, succ)
+    nodes, node_id = _plain_nodes(lanelets, groups, where, succ, uf)
+    edge_ids = ["e" + "_".join(str(ll.id) for ll in group) for group in groups]
+    edges = [
+        _plain_edge(group, edge_ids[gi], node_id[uf.find(("start", gi))],
+                    node_id[uf.find(("end", gi))], succ)
+        for gi, group in enumerate(groups)
+    ]  # fmt: skip
+    connections = tuple(
+        PlainConnection(edge_ids[where[a.id][0]], where[a.id][1], edge_ids[where[b.id][0]],
+                        where[b.id][1])
+        for a in lanelets
+        for b in succ[a.id]
+    )
+    return PlainNetwork(nodes=nodes, edges=tuple(edges), connections=connections,
+                        meta=dict(meta or {}))
+
+
+
+_Succ = dict[int, list[LaneletGeom]]
+"""Lanelet id -> the lanelets that continue it."""
+
+
+def _junctions(
+    lanelets: Sequence[LaneletGeom],
+    groups: list[list[LaneletGeom]],
+    where: dict[int, tuple[int, int]],
+    succ: _Succ,
+) -> _UnionFind:
+    """The junctions: ends of cross-sections joined where a lanelet continues into another.
+
+    Raises:
+        ValueError: a cross-section whose chain starts and ends at the same junction.
+    """
     uf = _UnionFind()
     for gi in range(len(groups)):
         uf.find(("start", gi))
@@ -244,8 +278,21 @@ def build_plain_network(
                 f"lanelets {ids}: cannot be made into edges: the chain starts and ends at the "
                 "same junction (a loop of successors)"
             )
+    return uf
 
-    # nodes: mean of the lane end points that meet there
+
+def _plain_nodes(
+    lanelets: Sequence[LaneletGeom],
+    groups: list[list[LaneletGeom]],
+    where: dict[int, tuple[int, int]],
+    succ: _Succ,
+    uf: _UnionFind,
+) -> tuple[tuple[PlainNode, ...], dict[tuple[str, int], str]]:
+    """The nodes (at the mean of the lane end points that meet there) and junction -> id.
+
+    A junction where lanelets of different cross-sections continue into the same lanelet is
+    a zipper node.
+    """
     node_pts: dict[tuple[str, int], list[np.ndarray]] = {}
     for gi, group in enumerate(groups):
         for ll in group:
@@ -255,7 +302,6 @@ def build_plain_network(
     roots = sorted(node_pts, key=lambda k: (k[1], k[0]))
     node_id = {r: f"n{i}" for i, r in enumerate(roots)}
     centres = {r: np.mean(node_pts[r], axis=0) for r in roots}
-    # lanelets of different cross-sections that continue into the same lanelet: a zipper
     into: dict[int, set[int]] = {}
     for a in lanelets:
         for b in succ[a.id]:
@@ -266,49 +312,41 @@ def build_plain_network(
                   "zipper" if r in zipper else "priority")
         for r in roots
     )
+    return nodes, node_id
 
-    edge_ids = ["e" + "_".join(str(ll.id) for ll in group) for group in groups]
-    edges = []
-    for gi, group in enumerate(groups):
-        lanes = []
-        continues = any(succ[ll.id] for ll in group)  # its lanes end at a junction
-        for li, ll in enumerate(group):
-            width, _ = lane_width(ll)
-            center = densify(ll.centerline_l2)
-            if continues:
-                center = pull_back(center, JUNCTION_GAP)
-            lanes.append(
-                PlainLane(
-                    index=li,
-                    shape=tuple((float(x), float(y)) for x, y in center),
-                    width=width,
-                    speed=ll.speed,
-                    change_left=li == len(group) - 1 or ll.left_dashed,
-                    change_right=li == 0 or ll.right_dashed,
-                    params=(("lanelet", str(ll.id)),),
-                )
-            )
-        outer, _ = resample_bounds(group[-1].left, group[0].right)
+
+def _plain_edge(
+    group: list[LaneletGeom], edge_id: str, from_node: str, to_node: str, succ: _Succ
+) -> PlainEdge:
+    """The edge of one cross-section (lanes right to left), pulled back before a junction."""
+    lanes = []
+    continues = any(succ[ll.id] for ll in group)  # its lanes end at a junction
+    for li, ll in enumerate(group):
+        width, _ = lane_width(ll)
+        center = densify(ll.centerline_l2)
         if continues:
-            outer = pull_back(outer, JUNCTION_GAP)
-        edges.append(
-            PlainEdge(
-                id=edge_ids[gi],
-                from_node=node_id[uf.find(("start", gi))],
-                to_node=node_id[uf.find(("end", gi))],
-                shape=tuple((float(x), float(y)) for x, y in outer),
-                lanes=tuple(lanes),
+            center = pull_back(center, JUNCTION_GAP)
+        lanes.append(
+            PlainLane(
+                index=li,
+                shape=tuple((float(x), float(y)) for x, y in center),
+                width=width,
+                speed=ll.speed,
+                change_left=li == len(group) - 1 or ll.left_dashed,
+                change_right=li == 0 or ll.right_dashed,
+                params=(("lanelet", str(ll.id)),),
             )
         )
-    connections = tuple(
-        PlainConnection(edge_ids[where[a.id][0]], where[a.id][1], edge_ids[where[b.id][0]],
-                        where[b.id][1])
-        for a in lanelets
-        for b in succ[a.id]
+    outer, _ = resample_bounds(group[-1].left, group[0].right)
+    if continues:
+        outer = pull_back(outer, JUNCTION_GAP)
+    return PlainEdge(
+        id=edge_id,
+        from_node=from_node,
+        to_node=to_node,
+        shape=tuple((float(x), float(y)) for x, y in outer),
+        lanes=tuple(lanes),
     )
-    return PlainNetwork(nodes=nodes, edges=tuple(edges), connections=connections,
-                        meta=dict(meta or {}))
-
 
 @dataclass(frozen=True)
 class BuildResult:
@@ -362,33 +400,12 @@ def build_network(
     out_dir.mkdir(parents=True, exist_ok=True)
     nod, edg, con = write_plain_xml(plain, out_dir / name)
     net = out_dir / f"{name}.net.xml"
-    tmp = out_dir / f".{name}.net.xml.tmp"
-    args = [
-        netconvert_binary(),
-        "--node-files", str(nod),
-        "--edge-files", str(edg),
-        "--connection-files", str(con),
-        "--output-file", str(tmp),
-        *netconvert_options,
-    ]
-    proc = subprocess.run(args, capture_output=True, text=True)
-    if proc.returncode != 0:
-        tmp.unlink(missing_ok=True)
-        raise ValueError(f"netconvert failed for map {map_path}: {proc.stderr.strip()[-2000:]}")
-    tmp.replace(net)
-
-    has_out = {(c.from_edge, c.from_lane) for c in plain.connections}
-    ending = tuple(
-        f"{e.id}_{lane.index}"
-        for e in plain.edges
-        for lane in e.lanes
-        if (e.id, lane.index) not in has_out and any((e.id, k) in has_out
-                                                      for k in range(len(e.lanes)))
-    )
+    stderr = _netconvert(map_path, (nod, edg, con), net, netconvert_options)
+    ending = _ending_lanes(plain)
     true_width = [str(ll.id) for ll in lanelets if lane_width(ll)[1]]
     note = out_dir / f"{name}.build.md"
     call = command or f"sumo_scenarios.build_network({map_path.name!r}, out, name={name!r})"
-    warnings = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    warnings = [ln for ln in stderr.splitlines() if ln.strip()]
     write_atomic(
         note,
         "\n".join(
@@ -420,4 +437,45 @@ def build_network(
         n_edges=len(plain.edges),
         n_lanes=sum(len(e.lanes) for e in plain.edges),
         ending_lanes=ending,
+    )
+
+
+def _netconvert(
+    map_path: Path, plain: tuple[Path, Path, Path], net: Path, options: Sequence[str]
+) -> str:
+    """Run netconvert on the plain-XML files into ``net`` (renamed into place when done).
+
+    Returns:
+        netconvert's standard error (its warnings).
+
+    Raises:
+        ValueError: netconvert failed (its message).
+    """
+    nod, edg, con = plain
+    tmp = net.parent / f".{net.name}.tmp"
+    args = [
+        netconvert_binary(),
+        "--node-files", str(nod),
+        "--edge-files", str(edg),
+        "--connection-files", str(con),
+        "--output-file", str(tmp),
+        *options,
+    ]
+    proc = subprocess.run(args, capture_output=True, text=True)
+    if proc.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise ValueError(f"netconvert failed for map {map_path}: {proc.stderr.strip()[-2000:]}")
+    tmp.replace(net)
+    return proc.stderr
+
+
+def _ending_lanes(plain: PlainNetwork) -> tuple[str, ...]:
+    """Lanes without an outgoing connection whose edge has a lane that continues."""
+    has_out = {(c.from_edge, c.from_lane) for c in plain.connections}
+    return tuple(
+        f"{e.id}_{lane.index}"
+        for e in plain.edges
+        for lane in e.lanes
+        if (e.id, lane.index) not in has_out and any((e.id, k) in has_out
+                                                      for k in range(len(e.lanes)))
     )
