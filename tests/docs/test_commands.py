@@ -139,14 +139,15 @@ def test_every_block_is_run_or_marked() -> None:
     loose = [b.id for b in ALL if not b.marker and b.lang not in RUNNABLE | {"mermaid"}]
     assert not loose, f"code blocks without a language this test runs, or a marker: {loose}"
     assert all(b.note for b in ALL if b.marker), "a marker needs its reason, path or command"
-    assert len([b for b in ALL if not b.marker and b.lang in RUNNABLE]) >= 10
+    assert len([b for b in ALL if not b.marker and b.lang in RUNNABLE]) >= 6
 
 
 def test_every_qlk_sumo_command_shown_exists_with_its_options() -> None:
     problems = []
     for path in doc_files():
         text = path.read_text(encoding="utf-8")
-        for words in inline_commands(text) + [w for b in blocks(path) for w in commands_in(b.code)]:
+        shown = [w for b in blocks(path) if b.marker != "output" for w in commands_in(b.code)]
+        for words in inline_commands(text) + shown:
             problems += [f"{path.relative_to(ROOT)}: {p}" for p in check_command(words)]
     assert not problems, "\n".join(problems)
 

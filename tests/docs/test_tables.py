@@ -16,7 +16,12 @@ from bridge.pipeline.markdown import (
 )
 from tests.docs.conftest import ROOT, doc_files
 
-DECIMAL = re.compile(r"(?<![\w.])-?\d+\.\d+")
+FIGURE = re.compile(r"[\s\d.,/±%()+\-]*\d\.\d[\s\d.,/±%()+\-]*")
+
+
+def has_figures(row: str) -> bool:
+    """Whether a table row has a cell that is a figure (numbers only, one with decimals)."""
+    return any(FIGURE.fullmatch(cell.strip()) for cell in row.strip().strip("|").split("|"))
 
 
 def tables_outside_markers(text: str) -> list[str]:
@@ -40,7 +45,7 @@ def tables_outside_markers(text: str) -> list[str]:
                 n += 1
             before = lines[n - len(block) - 1] if n - len(block) > 0 else ""
             measured = before.startswith("<!-- measured:") and before.rstrip().endswith("-->")
-            if not inside and not measured and any(DECIMAL.search(r) for r in block[2:]):
+            if not inside and not measured and any(has_figures(r) for r in block[2:]):
                 found.append(block[0])
             continue
         n += 1
@@ -91,4 +96,5 @@ def test_a_hand_edited_table_fails_and_make_docs_mends_it(tmp_path: Path) -> Non
     assert refresh_file(page, root=tmp_path)
     assert page.read_text() == good
     assert tables_outside_markers("| a | b |\n|---|---|\n| x | 1.25 |\n") == ["| a | b |"]
+    assert not tables_outside_markers("| option | meaning |\n|---|---|\n| `-x` | default 0.3 m |")
     assert not tables_outside_markers("<!-- measured: cmd -->\n| a | b |\n|---|---|\n| x | 1.25 |")
