@@ -4,7 +4,7 @@ On the shipped DR_CHN_Merging_ZS scenario (libsumo, step 0.5 s, seed 1), the sam
 simulated time is run twice per repetition, in alternation:
 
 * uncontrolled: SUMO drives every car (``SumoConnection.step`` only);
-* controlled: ``bridge.sim.cosim.run_cosim`` in live mode: every merge pair that forms at
+* controlled: ``bridge.sim.engine.run_cosim`` in live mode: every merge pair that forms at
   the lane drop is taken over by ql-k drivers (levels online, sampled actions, posterior
   logged) of a solved merge game (30 x 4 x 30 x 3 x 3 grid, the last 42 m of the ending
   lane), rows collected in memory.
@@ -56,7 +56,7 @@ def _setup() -> tuple[Any, Any, Any, list[str]]:
 
 
 def _uncontrolled(args: list[str], n_steps: int) -> float:
-    from bridge.sim.connection import open_sumo
+    from bridge.sim.engine import open_sumo
 
     with open_sumo(args) as conn:
         t0 = time.perf_counter()
@@ -68,9 +68,9 @@ def _uncontrolled(args: list[str], n_steps: int) -> float:
 def _controlled(
     zone: Any, merge: Any, h: Any, args: list[str]
 ) -> tuple[float, list[float], int, float]:
-    import bridge.sim.cosim as cosim
-    from bridge.sim.connection import open_sumo
-    from bridge.sim.controller import LevelBelief, QlkController
+    import bridge.sim.engine as cosim
+    from bridge.sim.drivers import LevelBelief, QlkController
+    from bridge.sim.engine import open_sumo
 
     def factory(pid: str, spec: Any) -> cosim.PairControl:
         beliefs = (LevelBelief(h.pi[0]), LevelBelief(h.pi[1]))

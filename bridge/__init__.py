@@ -1,11 +1,11 @@
 """SUMO co-simulation, traffic data and pipeline of qlk-sumo.
 
 Nothing here imports SUMO at import time: the SUMO connection is created in
-one place (``bridge.sim.connection``) and passed in.
+one place (``bridge.sim.engine``) and passed in.
 
 Public entry points for a user's own code:
 
-* :class:`LearnedDrivers` (``bridge.sim.listener``): learned drivers as a step listener
+* :class:`LearnedDrivers` (``bridge.sim.engine``): learned drivers as a step listener
   of the user's traci / libsumo simulation;
 * ``bridge.env.parallel_env(**options)``: a PettingZoo ``ParallelEnv`` of the SUMO merge.
 """
@@ -17,7 +17,7 @@ __all__ = ["LearnedDrivers"]
 
 def __getattr__(name: str) -> Any:
     if name == "LearnedDrivers":  # lazy: importing bridge stays cheap and SUMO-free
-        from bridge.sim.listener import LearnedDrivers
+        from bridge.sim.engine import LearnedDrivers
 
         return LearnedDrivers
     raise AttributeError(f"module 'bridge' has no attribute {name!r}")

@@ -18,7 +18,7 @@
   ``"both"`` a ``Dict`` of the two.
 * Actions: the merge game's, ``Discrete(2 * n_acc)`` for the merger (``a1 = lon * 2 +
   lat``) and ``Discrete(n_acc)`` for the target car; they are applied to SUMO by the
-  co-simulation engine (:class:`bridge.sim.cosim.CoSimEngine`), exactly as learned
+  co-simulation engine (:class:`bridge.sim.engine.CoSimEngine`), exactly as learned
   drivers are.
 * Reward of agent ``i`` for the step into ``s'``: ``R_i(s') = w_i . phi_i(s')`` (paper
   Sec. III), ``w_i`` the model's learned weights or the user's ``weights``.
@@ -43,12 +43,22 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from bridge.sim.connection import CONNECTIONS, SumoConnection, open_sumo
-from bridge.sim.controller import LevelBelief, Observation, QlkController
-from bridge.sim.cosim import CoSimEngine
-from bridge.sim.drivers import DriverModel, load_driver_model
+from bridge.sim.drivers import (
+    DriverModel,
+    LevelBelief,
+    Observation,
+    QlkController,
+    load_driver_model,
+)
+from bridge.sim.engine import (
+    CONNECTIONS,
+    CarState,
+    CoSimEngine,
+    PairSpec,
+    SumoConnection,
+    open_sumo,
+)
 from bridge.sim.jobs import scenario_sumo_args
-from bridge.sim.pairs import CarState, PairSpec
 from bridge.sim.runinfo import CoSimResult, CoSimSettings, PairControl
 
 __all__ = ["AGENTS", "DEFAULT_MODEL", "MergeParallelEnv", "parallel_env"]

@@ -15,7 +15,7 @@ it in SUMO traffic, ``qlk-sumo extract`` turns the recording into demonstrations
   the extraction's own ``controlled_pairs.csv`` (``extract --pairs controlled``: one row
   per interaction id, any number of recordings), or from a recording's
   ``controlled_pairs.csv`` (matched on both track ids: one recording only);
-* log-likelihoods of the demonstrations under both models (``bridge.sim.analysis``).
+* log-likelihoods of the demonstrations under both models (``bridge.sim.scoring``).
 
 :func:`write_recovery` writes the rows as CSV (``qlk-sumo recovery``).
 """
@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from bridge.data.gridcheck import check_same_grid
-from bridge.sim.logs import csv_text, write_atomic_files
+from bridge.sim.engine import csv_text, write_atomic_files
 
 __all__ = ["RECOVERY_COLUMNS", "recovery", "true_levels", "write_recovery"]
 
@@ -115,8 +115,8 @@ def recovery(
         ValueError: the grids differ, or no true levels are known (message names the file).
     """
     from bridge.data.demos import load_interactions, load_merge_config
-    from bridge.sim.analysis import interaction_loglik
     from bridge.sim.drivers import load_driver_model
+    from bridge.sim.scoring import interaction_loglik
     from qlk.demonstration import Demonstration
     from qlk.games.merge import recovery_weights
     from qlk.inference import level_posterior

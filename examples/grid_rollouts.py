@@ -21,8 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from bridge.sim.controller import Observation
-from bridge.sim.drivers import load_driver_model, make_factory
+from bridge.sim.drivers import Observation, load_driver_model, make_factory
 
 ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
 ap.add_argument("model", type=Path)

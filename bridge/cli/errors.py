@@ -113,7 +113,7 @@ def classify(exc: BaseException) -> tuple[ExitCode, str] | None:
         return exc.code, str(exc)
     if _is(exc, "bridge.pipeline.ownership", "OutputLocked"):
         return ExitCode.LOCKED, str(exc)
-    if _is(exc, "bridge.sim.connection", "SumoError"):
+    if _is(exc, "bridge.sim.engine", "SumoError"):
         return ExitCode.FAILED, f"SUMO: {exc}"
     if _is(exc, "bridge.pipeline.context", "StageFailed"):
         return ExitCode.FAILED, str(exc)

@@ -60,7 +60,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 class _GuiTraci:
-    """traci whose ``start`` runs the GUI binary (``bridge.sim.connection.gui_binary``)."""
+    """traci whose ``start`` runs the GUI binary (``bridge.sim.engine.gui_binary``)."""
 
     def __init__(self) -> None:
         import traci
@@ -71,7 +71,7 @@ class _GuiTraci:
         return getattr(self._traci, name)
 
     def start(self, args: list[str]) -> None:
-        from bridge.sim.connection import gui_binary
+        from bridge.sim.engine import gui_binary
 
         self._traci.start([gui_binary(), *args[1:], "--start", "true", "--quit-on-end", "true"])
 

@@ -2,7 +2,7 @@
 
 The traffic is written in the INTERACTION raw track layout at 10 Hz
 (``bridge.data.record``), with ``recording.json`` beside it. With ``--drivers`` the merge
-pairs are taken over by ql-k drivers of a reward model (``bridge.sim.record_drivers``), and
+pairs are taken over by ql-k drivers of a reward model (``bridge.sim.drivers``), and
 ``controlled_pairs.csv`` and ``controlled_steps.csv`` are written too.
 """
 
@@ -167,7 +167,7 @@ def _run_sumo(
     import numpy as np
 
     from bridge.data.record import record_samples
-    from bridge.sim.connection import open_sumo
+    from bridge.sim.engine import open_sumo
     from sumo_scenarios.demand import HUMAN_VTYPE
 
     pairs: list[dict[str, Any]] = []
@@ -181,7 +181,7 @@ def _run_sumo(
                 conn, duration=args.duration, warmup=args.warmup, on_new_vehicle=driver_setup
             )
         else:
-            from bridge.sim.record_drivers import record_with_drivers
+            from bridge.sim.drivers import record_with_drivers
 
             samples, pairs, step_rows = record_with_drivers(
                 conn,
@@ -239,7 +239,7 @@ def _write_controlled(
         ``recording.json``'s ``drivers`` entry.
     """
     from bridge.data.controlled import CONTROLLED_PAIRS_FILE, CONTROLLED_STEPS_FILE
-    from bridge.sim.record_drivers import controlled_pairs_table, controlled_steps_table
+    from bridge.sim.drivers import controlled_pairs_table, controlled_steps_table
     from qlk.atomic import write_atomic
 
     table = controlled_pairs_table(run.samples, run.pairs, warmup=args.warmup)

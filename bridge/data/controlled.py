@@ -3,7 +3,7 @@
 ``qlk-sumo record --drivers MODEL`` writes, beside the track file, ``controlled_pairs.csv``
 (which cars the bridge drove, when, at which true levels) and ``controlled_steps.csv`` (the
 controllers' own log: the grid state they acted on and the actions they chose, see
-:mod:`bridge.sim.record_drivers`). This module reads them back:
+:mod:`bridge.sim.drivers`). This module reads them back:
 
 * :func:`controlled_pair_search` replaces the pairing rule of :mod:`bridge.data.pairs` by
   the controlled pairs themselves: the interaction runs over the steps the bridge drove the

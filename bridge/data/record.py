@@ -1,7 +1,7 @@
 """SUMO recordings written in the INTERACTION raw track layout (a stand-in dataset).
 
 :func:`record_samples` steps a running simulation (a connection passed in, libsumo or
-traci, see :mod:`bridge.sim.connection`) and collects every vehicle's state after each
+traci, see :mod:`bridge.sim.engine`) and collects every vehicle's state after each
 step; :func:`samples_to_tracks` turns those samples into INTERACTION rows at 10 Hz in the
 dataset frame; :func:`write_tracks` writes them atomically.
 
@@ -210,7 +210,7 @@ def record_samples(
 
     Args:
         conn: a started SUMO connection with ``step()``, ``time()``, ``step_length()`` and
-            the ``vehicle`` domain (:class:`bridge.sim.connection.SumoConnection`).
+            the ``vehicle`` domain (:class:`bridge.sim.engine.SumoConnection`).
         duration: [s] recorded time after the warm-up.
         warmup: [s] simulated first without recording (the network fills with traffic).
         on_new_vehicle: called as ``on_new_vehicle(conn, vehicle_id)`` once per vehicle,

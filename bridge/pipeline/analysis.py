@@ -3,11 +3,11 @@
 Writes into its stage folder:
 
 * ``table1_runs.csv``: one row per done simulation run, ``run_id, algorithm, seed, scenario,
-  demand`` and ``bridge.sim.analysis.table_one`` of that run against the recorded test
+  demand`` and ``bridge.sim.scoring.table_one`` of that run against the recorded test
   interactions (``interactions, traj_score`` [m] (the paper's Traj. Score), ``ade, fde`` [m],
   ``deci_score`` (its Deci. Score), ``loglik_recorded_per_step, loglik_logged_per_step,
   collisions``);
-* ``analysis.csv``: one row per run and test interaction (``bridge.sim.analysis.analyse_run``);
+* ``analysis.csv``: one row per run and test interaction (``bridge.sim.scoring.analyse_run``);
 * ``table1_pooled.csv``: ``table_one`` over all runs of each algorithm pooled;
 * ``example.csv``: the test interaction drawn in the road figure (paper Fig. 5, right):
   ``source`` (``recorded`` or an algorithm), ``role`` (``merger`` / ``target``), ``time`` [s]
@@ -73,7 +73,7 @@ def example_frame(recorded: pd.DataFrame, steps: pd.DataFrame, interaction_id: i
 
 
 def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
-    """``bridge.sim.analysis`` of every done run.
+    """``bridge.sim.scoring`` of every done run.
 
     Returns:
         Per-run Table I, per-interaction rows, and the pooled ``table_one`` per algorithm.
@@ -82,8 +82,8 @@ def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFram
 
     from bridge.pipeline.batch import run_status
     from bridge.pipeline.simulation import simulate_specs
-    from bridge.sim.analysis import SE_COLUMNS, analyse_run, majority_row, table_one
     from bridge.sim.drivers import load_driver_model
+    from bridge.sim.scoring import SE_COLUMNS, analyse_run, majority_row, table_one
 
     runs_dir = ctx.stage_dir("simulate") / "runs"
     models: dict[str, Any] = {}

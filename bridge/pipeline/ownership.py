@@ -61,7 +61,7 @@ _LEGACY = re.compile(r"^\.(tmp-|work-|old-|(network|recording|extract|learn|simu
 """Scratch names of earlier versions (no pid); only a lock holder removes them."""
 
 _TMP_FILE = re.compile(r"^\..+\.tmp$")
-"""Temporary files of :func:`qlk.atomic.write_atomic` and ``bridge.sim.logs``."""
+"""Temporary files of :func:`qlk.atomic.write_atomic` and ``bridge.sim.engine``."""
 
 SWEEP_DEPTH = 4
 """Folder levels :func:`sweep_stale` looks at (``RUN/stages/simulate/runs/.work-*`` is 4)."""

@@ -114,7 +114,7 @@ def aggregate_table1(runs: pd.DataFrame, pooled: pd.DataFrame | None = None) -> 
     """
     import pandas as pd
 
-    from bridge.sim.analysis import PROTOCOL_COLUMNS, SE_COLUMNS
+    from bridge.sim.scoring import PROTOCOL_COLUMNS, SE_COLUMNS
 
     missing = [c for c in ("algorithm", *TABLE1_MAIN) if c not in runs.columns]
     if missing:

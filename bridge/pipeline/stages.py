@@ -238,7 +238,7 @@ def stage_available(name: str, ctx: Context | None = None) -> str | None:
         "learn": [("qlk.fit", "fit"), ("qlk.model", "save_model"),
                   ("bridge.data.demos", "load_demonstrations")],
         "simulate": [("bridge.sim.jobs", "run_simulation")],
-        "analyse": [("bridge.sim.analysis", "analyse_run"), ("bridge.sim.analysis", "table_one")],
+        "analyse": [("bridge.sim.scoring", "analyse_run"), ("bridge.sim.scoring", "table_one")],
         "report": [],
     }
     for module, attr in probes[name]:

@@ -1,62 +1,45 @@
 """Co-simulation bridge: learned ql-k drivers take over merge pairs in SUMO (libsumo/traci).
 
-Entry points: :func:`run_simulation` (one ``qlk-sumo simulate`` job),
-:class:`LearnedDrivers` (a step listener for the user's own simulation) and
-:func:`analyse_run` / :func:`table_one` (``qlk-sumo analyse``). Nothing here imports SUMO
-at import time; :func:`open_sumo` is the one place libsumo or traci is started.
+:func:`run_simulation` runs one :class:`SimulationJob` (what ``qlk-sumo simulate`` runs):
+a saved model drives the merge pairs of recorded interactions (replay) or of live traffic,
+and the run's logs are written. :class:`LearnedDrivers` puts the same drivers into a
+simulation the user owns (a step listener); :func:`analyse_run`, :func:`table_one` and
+:func:`write_table_one` score runs (``qlk-sumo analyse``). :func:`open_sumo` is the one
+place libsumo or traci is started; nothing here imports SUMO at import time.
+
+The subpackages, each with its own public face:
+
+* :mod:`bridge.sim.engine`: the connection, the step loop (:class:`~bridge.sim.engine.CoSimEngine`),
+  taking over, inserting and releasing pairs, the run's logs;
+* :mod:`bridge.sim.safety`: the safety layer that bounds a learned pair's step
+  (:func:`~bridge.sim.safety.bound_pair`);
+* :mod:`bridge.sim.drivers`: the controllers (ql-k, PR2, LF, SUMO's own) and the saved
+  models they come from;
+* :mod:`bridge.sim.scoring`: the scores of a run and Table I.
+
+Modules with a leading underscore are private to :mod:`bridge.sim`: the subpackages import
+each other's modules directly, the rest of the project uses the public faces.
 """
 
 from typing import Any
 
-from bridge.sim.analysis import analyse_run, table_one, write_table_one
-from bridge.sim.collision import Outline, colliding_pairs, outlines_overlap
-from bridge.sim.connection import SumoConnection, SumoError, open_sumo
-from bridge.sim.controller import (
-    ConstantController,
-    Controller,
-    LevelBelief,
-    Observation,
-    QlkController,
-    ScriptedController,
-    TimePolicyController,
-)
-from bridge.sim.cosim import run_cosim
-from bridge.sim.drivers import DriverModel, load_driver_model, make_factory
-from bridge.sim.jobs import SimulationJob, run_simulation, simulate
-from bridge.sim.lf import LfController
-from bridge.sim.pairs import CarState, PairSpec, RecordedTrack
-from bridge.sim.runinfo import CoSimResult, CoSimSettings, PairControl
+from bridge.sim.engine import SumoConnection, SumoError, open_sumo
+
+from bridge.sim.drivers import DriverModel, load_driver_model, make_factory  # isort: skip
+from bridge.sim.jobs import SimulationJob, run_simulation
+from bridge.sim.scoring import analyse_run, table_one, write_table_one
 
 __all__ = [
-    "CarState",
-    "CoSimResult",
-    "CoSimSettings",
-    "ConstantController",
-    "Controller",
     "DriverModel",
     "LearnedDrivers",
-    "LevelBelief",
-    "LfController",
-    "Observation",
-    "Outline",
-    "PairControl",
-    "PairSpec",
-    "QlkController",
-    "RecordedTrack",
-    "ScriptedController",
     "SimulationJob",
     "SumoConnection",
     "SumoError",
-    "TimePolicyController",
     "analyse_run",
-    "colliding_pairs",
     "load_driver_model",
     "make_factory",
     "open_sumo",
-    "outlines_overlap",
-    "run_cosim",
     "run_simulation",
-    "simulate",
     "table_one",
     "write_table_one",
 ]
@@ -64,7 +47,7 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     if name == "LearnedDrivers":  # lazy: it subclasses traci's StepListener
-        from bridge.sim.listener import LearnedDrivers
+        from bridge.sim.engine import LearnedDrivers
 
         return LearnedDrivers
     raise AttributeError(f"module 'bridge.sim' has no attribute {name!r}")

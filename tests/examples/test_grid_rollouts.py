@@ -18,8 +18,7 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_grid_rollouts_count_the_collisions_of_each_level_rule(tmp_path: Path) -> None:
-    from bridge.sim.controller import Observation
-    from bridge.sim.drivers import load_driver_model, make_factory
+    from bridge.sim.drivers import Observation, load_driver_model, make_factory
 
     w = [[0.8, -0.5, -0.7], [0.6, 0.1, -0.2]]
     path = write_model(tmp_path / "m.json", crash_feature=False, weights=w)

@@ -24,7 +24,7 @@ see :mod:`qlk.games.merge`). Randomness comes only from the run's
   level; with a certain posterior it is the ``online`` rule's policy.
   PR2-MaxEnt models are a ql-1 policy (against ql-0), run as a fixed level 1.
 * :class:`TimePolicyController`: acts from a time-indexed policy ``pi[t][s, a]``
-  (LF-MaxEnt; see :mod:`bridge.sim.lf` for what it best-responds to in closed loop).
+  (LF-MaxEnt; see :mod:`._lf_closed_loop` for what it best-responds to in closed loop).
 * :class:`ScriptedController`: replays a fixed action sequence (recorded actions), then
   a fallback action.
 * :class:`ConstantController`: always the same action (e.g. always brake).

@@ -1,7 +1,7 @@
 """SUMO recordings in which merge pairs are driven by known ql-k drivers (ground truth).
 
-The co-simulation bridge (:func:`bridge.sim.cosim.run_cosim`, live mode) takes over merge
-pairs in SUMO traffic and drives both cars with :class:`bridge.sim.controller.QlkController`
+The co-simulation bridge (:func:`bridge.sim.engine.run_cosim`, live mode) takes over merge
+pairs in SUMO traffic and drives both cars with :class:`bridge.sim.drivers.QlkController`
 at fixed, known levels of a given reward model; the rest of the traffic is SUMO's. The
 whole traffic is recorded by the same :class:`bridge.data.record.VehicleSampler` as a plain
 recording: :class:`RecordingConnection` wraps the connection the bridge steps and samples
@@ -23,9 +23,8 @@ import numpy as np
 import pandas as pd
 
 from bridge.data.record import VehicleSampler, check_durations, track_ids
-from bridge.sim.cosim import CoSimSettings, run_cosim
-from bridge.sim.drivers import make_factory
-from bridge.sim.runinfo import step_columns
+from bridge.sim.drivers._driver_models import make_factory
+from bridge.sim.runinfo import CoSimSettings, step_columns
 
 __all__ = [
     "CONTROLLED_PAIR_COLUMNS",
@@ -78,7 +77,7 @@ class RecordingConnection:
     it unchanged.
 
     Args:
-        conn: the open connection (:class:`bridge.sim.connection.SumoConnection`).
+        conn: the open connection (:class:`bridge.sim.engine.SumoConnection`).
         sampler: the sampler (its ``start`` is the recording's time 0).
         record_from: [s] simulation time from which steps are sampled.
     """
@@ -145,6 +144,8 @@ def record_with_drivers(
         sampler.sample()
     proxy = RecordingConnection(conn, sampler, record_from=t0 + warmup)
     factory = make_factory(driver_model, fixed_levels=(lv[0], lv[1]), action="sample")
+    from bridge.sim.engine import run_cosim  # the engine runs the drivers: imported late
+
     settings = CoSimSettings(
         run_id="record",
         algorithm=driver_model.algorithm,

@@ -2,10 +2,10 @@
 
 :func:`load_driver_model` rebuilds the merge game from the model's ``game_name`` and
 ``game_config`` and, for ql-k and PR2, solves the hierarchy of the learned weights once.
-:func:`make_factory` turns it into the :data:`~bridge.sim.cosim.ControllerFactory` of
-:func:`~bridge.sim.cosim.run_cosim`:
+:func:`make_factory` turns it into the :data:`~bridge.sim.engine.ControllerFactory` of
+:func:`~bridge.sim.engine.run_cosim`:
 
-* ``qlk``: each car is a :class:`~bridge.sim.controller.QlkController`. Where its level
+* ``qlk``: each car is a :class:`~bridge.sim.drivers.QlkController`. Where its level
   comes from (``levels``):
 
   - ``"history"`` (the replays' default): the pair's level posterior from the recorded
@@ -28,7 +28,7 @@
     (:func:`training_map_levels`), whatever the interaction: PR2 drives every pair at
     level 1 in the same way. It uses nothing of the interaction it drives.
   - ``"online"``: one above the other car's current MAP level (see
-    :mod:`bridge.sim.controller`), up to ``DriverModel.response_level`` = the model's top
+    :mod:`._controllers`), up to ``DriverModel.response_level`` = the model's top
     level + 1, solved for it: a car read at the top level gets its best response, not a
     second top-level driver (capped at the top, two online drivers escalated to (2, 2) and
     each expected the other to yield; DEVELOPERS.md, "Level response, SUMO's lane spacing and
@@ -36,9 +36,9 @@
   - ``"belief"``: the quantal best response to the observer's whole posterior of the
     other car's level: each action valued by ``sum_k P(other = k) Q_{k+1}[s, a]`` (the
     hierarchy's action values, ``response_level`` for a top-level read), then
-    ``softmax(lambda .)`` (see :mod:`bridge.sim.controller`).
+    ``softmax(lambda .)`` (see :mod:`._controllers`).
 * ``pr2``: ql-1 reasoning against ql-0 (PR2-MaxEnt's depth-1 recursion), fixed level 1.
-* ``lf``: :class:`~bridge.sim.lf.LfController`, roles as in training (the car ahead at the
+* ``lf``: :class:`~bridge.sim.drivers.LfController`, roles as in training (the car ahead at the
   first step leads): the leader acts from its stationary policy against the other's
   stationary action, the follower best-responds to the leader's policy
   (``lf_follower="policy"``, ``DriverModel.follower_pi``), or, in the paper's variant
@@ -62,7 +62,7 @@ from typing import Any
 
 import numpy as np
 
-from bridge.sim.controller import (
+from bridge.sim.drivers._controllers import (
     ACTION_MODES,
     HISTORY_LEVELS,
     LEVEL_MODES,
@@ -72,9 +72,9 @@ from bridge.sim.controller import (
     QlkController,
     check_level_switch,
 )
-from bridge.sim.cosim import ControllerFactory, PairControl
-from bridge.sim.lf import LfController
-from bridge.sim.pairs import PairSpec
+from bridge.sim.drivers._lf_closed_loop import LfController
+from bridge.sim.engine._merge_pairs import PairSpec
+from bridge.sim.runinfo import ControllerFactory, PairControl
 
 __all__ = [
     "ALGORITHMS",
@@ -125,7 +125,7 @@ class DriverModel:
     """``lf``: each car's stationary leader policy ``pi[s, a]``."""
     follower_pi: tuple[np.ndarray, ...] | None = None
     """``lf``: each car's stationary best response to the other car's leader policy (the
-    follower's policy in live traffic, :func:`bridge.sim.lf.follower_policy`)."""
+    follower's policy in live traffic, :func:`._lf_closed_loop.follower_policy`)."""
     response_level: int | None = None
     """``qlk``: ``max(levels) + 1``, solved as well, the level an ``online`` driver acts at
     against a car it reads at the top level of ``levels`` (``None`` for ``pr2`` and ``lf``)."""
@@ -174,7 +174,7 @@ def load_driver_model(model: Any, *, backend: str = "reference") -> DriverModel:
             raise ValueError(f"{source}: weights of {merge.game.agent_names[i]}: expected the "
                              f"features {', '.join(names[i])} of its game_config, got {got}")
     if algorithm == "lf":
-        from bridge.sim.lf import follower_policy, leader_policy
+        from bridge.sim.drivers._lf_closed_loop import follower_policy, leader_policy
 
         leaders = tuple(
             leader_policy(merge, np.asarray(model.weights[i]), model.rationality[i], i + 1,
@@ -340,7 +340,7 @@ def make_factory(
         lf_horizon: LF-MaxEnt's look-ahead [steps].
         seed: the run's seed (the ``"prior"`` level draws, :func:`pair_generator`).
         level_switch: the observers' probability that the other car's level changes
-            between steps (:class:`~bridge.sim.controller.LevelBelief` ``switch``; 0, the
+            between steps (:class:`~bridge.sim.drivers.LevelBelief` ``switch``; 0, the
             default, is the paper's fixed level). It changes what ``"online"`` and
             ``"belief"`` drivers act on, and the logged posteriors.
         history_levels: ``levels="history"``: ``"map"`` or ``"sample"`` (module doc).

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from bridge.sim.controller import ACTION_MODES, Observation, choose_action
+from bridge.sim.drivers._controllers import ACTION_MODES, Observation, choose_action
 
 __all__ = [
     "LfController",

@@ -10,10 +10,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from bridge.sim.car_control import Car
-from bridge.sim.connection import SumoConnection
-from bridge.sim.lanes import frame_sl
-from bridge.sim.pairs import CarState, MergeFrame
+from bridge.sim.engine._merge_pairs import CarState, MergeFrame
+from bridge.sim.engine._sublane import frame_sl
+from bridge.sim.engine._sumo_connection import SumoConnection
+from bridge.sim.engine._takeover import Car
 
 __all__ = ["CLEAR_LAT_MARGIN", "CLEAR_MIN_GAP", "clear_around"]
 

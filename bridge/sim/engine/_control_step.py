@@ -1,8 +1,8 @@
 """One controlled pair for one step: observe, check, decide, command, log.
 
-The per-pair half of the co-simulation (:mod:`bridge.sim.cosim` owns the loop over SUMO
+The per-pair half of the co-simulation (:mod:`._cosim_engine` owns the loop over SUMO
 steps, insertion, live take-over and release). :func:`control_pair` does steps 1-5 of
-:mod:`bridge.sim.cosim`'s docstring for one pair; :mod:`bridge.sim.car_control` puts a
+:mod:`._cosim_engine`'s docstring for one pair; :mod:`._takeover` puts a
 car under external control and gives it back to SUMO.
 """
 
@@ -15,11 +15,10 @@ from typing import Any
 import numpy as np
 
 from bridge.mapping import GridMap, heading_from_sumo_angle
-from bridge.sim.car_control import Car
-from bridge.sim.collision import Outline, colliding_pairs, time_to_collision
-from bridge.sim.connection import SumoConnection
-from bridge.sim.controller import Controller, Observation
-from bridge.sim.lanes import (
+from bridge.sim.drivers._controllers import Controller, Observation
+from bridge.sim.engine._merge_pairs import MergeFrame, PairSpec, target_on_centre
+from bridge.sim.engine._outlines import Outline, colliding_pairs, time_to_collision
+from bridge.sim.engine._sublane import (
     ending_lane,
     frame_sl,
     lane_centre_lat,
@@ -31,12 +30,20 @@ from bridge.sim.lanes import (
     sumo_lateral_move,
     zone_of,
 )
-from bridge.sim.neighbours import FrameCar, SumoNumbers, band, swept
-from bridge.sim.overrides import PairCommand, log_fields
-from bridge.sim.pairs import MergeFrame, PairSpec, target_on_centre
+from bridge.sim.engine._sumo_connection import SumoConnection
+from bridge.sim.engine._takeover import Car
 from bridge.sim.runinfo import CoSimSettings, PairControl
-from bridge.sim.safety import bound_pair
-from bridge.sim.sight import Assist, blind_assists
+from bridge.sim.safety import (
+    Assist,
+    FrameCar,
+    PairCommand,
+    SumoNumbers,
+    band,
+    blind_assists,
+    bound_pair,
+    log_fields,
+    swept,
+)
 
 __all__ = [
     "ActivePair",
@@ -160,7 +167,7 @@ def control_pair(
     move and its lane's drift, the target car's speed.
 
     With the safety layer on, ``assists`` collects the SUMO drivers blind to a car of the
-    pair (:func:`bridge.sim.sight.blind_assists`); the caller commands them once every
+    pair (:func:`bridge.sim.safety.blind_assists`); the caller commands them once every
     pair has been stepped. Their ``steps.csv`` rows carry ``safety_override`` =
     ``sight:<pair car>`` and the speed taken off in ``safety_speed_cut``.
     """
@@ -278,7 +285,7 @@ def control_pair(
                     applied.lat1, cross=applied.lat1 > keep + 1e-9)  # fmt: skip
                 if lat_b <= applied.lat1:  # only ever back toward the merger's own lane
                     applied, edge, jump = replace(applied, lat1=lat_b), edge_b, jump_b
-            if assists is not None:  # bridge.sim.sight: SUMO drivers who lost a pair car
+            if assists is not None:  # bridge.sim.safety: SUMO drivers who lost a pair car
                 bands = [(fc[0], *band(fc[0], applied.lat1)), (fc[1], *band(fc[1], fc[1].lat))]
                 mine = blind_assists(conn, numbers, bands, fc[2:])
                 assists.extend(mine)

@@ -1,7 +1,7 @@
 """The co-simulation step loop: learned drivers take over merge pairs in SUMO traffic.
 
 At every step (``STEP = 0.5 s``), for each controlled pair (sorted by interaction id, so
-the run's generator is drawn in a fixed order), :func:`bridge.sim.pairstep.control_pair`:
+the run's generator is drawn in a fixed order), :func:`._control_step.control_pair`:
 
 1. read both cars (front-bumper position, speed, heading) and map them into the merge
    frame and onto the merge game's grid state (:meth:`MergeGrid.encode`). Values are
@@ -21,9 +21,9 @@ the run's generator is drawn in a fixed order), :func:`bridge.sim.pairstep.contr
    ``settings.safety`` the commands first pass the safety layer (:mod:`.safety`), which
    bounds them by the traffic other than the partner and reports its overrides; a lateral
    command whose speed the layer changed is then judged again on the lane that speed
-   reaches (:func:`bridge.sim.lanes.reachable_command`), and a merger moving onto the target
+   reaches (:func:`._sublane.reachable_command`), and a merger moving onto the target
    lane in the step that passes the end of its ending lane is put on the target lane by
-   ``moveTo`` (:func:`bridge.sim.lanes.lane_end_crossing`; SUMO would halt it at the end);
+   ``moveTo`` (:func:`._sublane.lane_end_crossing`; SUMO would halt it at the end);
 5. log one row per pair car and per background neighbour (in memory; written by
    :mod:`.logs` at the end of the run). ``on_grid`` says whether the state observed at
    this step is the game's successor of the previous step's state and actions;
@@ -44,18 +44,18 @@ from typing import Any
 import numpy as np
 
 from bridge.mapping import GridMap
-from bridge.sim.car_control import (
-    Car,
-    end_lateral_request,
-    release_car,
-    restore_control,
-    save_control,
-    take_control,
+from bridge.sim.engine._clearance import clear_around
+from bridge.sim.engine._control_step import (
+    ActivePair,
+    control_pair,
+    frame_sl,
+    read_car,
+    summary,
+    target_settled,
+    touching,
 )
-from bridge.sim.clearance import clear_around
-from bridge.sim.connection import SumoConnection
-from bridge.sim.frame import fast_frame
-from bridge.sim.pairs import (
+from bridge.sim.engine._fast_frame import fast_frame
+from bridge.sim.engine._merge_pairs import (
     MergeFrame,
     PairSpec,
     find_live_pairs,
@@ -64,14 +64,14 @@ from bridge.sim.pairs import (
     lane_end_s,
     live_pairs_by_lane,
 )
-from bridge.sim.pairstep import (
-    ActivePair,
-    control_pair,
-    frame_sl,
-    read_car,
-    summary,
-    target_settled,
-    touching,
+from bridge.sim.engine._sumo_connection import SumoConnection
+from bridge.sim.engine._takeover import (
+    Car,
+    end_lateral_request,
+    release_car,
+    restore_control,
+    save_control,
+    take_control,
 )
 from bridge.sim.runinfo import (
     MODES,
@@ -81,7 +81,7 @@ from bridge.sim.runinfo import (
     PairControl,
     step_columns,
 )
-from bridge.sim.sight import Assist, SightAssist
+from bridge.sim.safety import Assist, SightAssist
 
 __all__ = [
     "MODES",
@@ -98,15 +98,15 @@ class CoSimEngine:
     """The co-simulation as a stateful engine: one :meth:`step` per SUMO step.
 
     :func:`run_cosim` is a loop over it (``step`` then ``conn.step()``);
-    :class:`bridge.sim.listener.LearnedDrivers` calls it from a step listener of a
+    :class:`bridge.sim.engine.LearnedDrivers` calls it from a step listener of a
     simulation the user owns. Each :meth:`step` does, at the current SUMO time ``t``
     (before SUMO's next step): insert the replay pairs due at ``t``, take over the live
     pairs that formed (live mode), and observe, log, decide and act for every controlled
     pair (module doc), releasing the pairs whose interaction ended.
 
     Args:
-        conn: the open connection (:func:`bridge.sim.connection.open_sumo` or
-            :func:`bridge.sim.connection.attach`).
+        conn: the open connection (:func:`bridge.sim.engine.open_sumo` or
+            :func:`bridge.sim.engine.attach`).
         frame: the scenario's merge frame.
         merge: the merge game (``.game``, ``.grid``, ``.config``).
         pairs: replay mode: the pairs to insert at their ``start_time``.
@@ -229,7 +229,7 @@ class CoSimEngine:
 
         A pair is inserted one step before its start time, placed by ``moveToXY`` so that it
         stands at exactly its recorded position (lateral offset included) when it is first
-        observed, at its start time (:func:`~bridge.sim.pairs.insert_car`). A pair due at
+        observed, at its start time (:func:`~._merge_pairs.insert_car`). A pair due at
         the very first step of a run is inserted at once, on its lane's centre.
         """
         conn, cfg, active = self.conn, self.cfg, self.active
@@ -398,7 +398,7 @@ def run_cosim(
     """Run the co-simulation on an open SUMO connection (a loop over :class:`CoSimEngine`).
 
     Args:
-        conn: the open connection (:func:`bridge.sim.connection.open_sumo`).
+        conn: the open connection (:func:`bridge.sim.engine.open_sumo`).
         frame: the scenario's merge frame, or (live mode) several: pairs are then taken
             over at every one of them in the same run, one engine per merge stepped in
             the given order; interaction ids are prefixed ``m<k>-`` (``k`` the merge's
@@ -411,7 +411,7 @@ def run_cosim(
         rng: the run's generator (the only randomness of the bridge).
         n_levels: number of level-posterior columns of ``steps.csv``.
         on_step: called with each engine after each control step, before SUMO's step
-            (e.g. :func:`bridge.sim.gui.paint`; it must not change the simulation).
+            (e.g. :func:`bridge.sim.engine.paint`; it must not change the simulation).
 
     Returns:
         The :class:`CoSimResult`.

@@ -1,6 +1,6 @@
 """What ``--gui`` shows in sumo-gui: controlled cars coloured by role and level.
 
-:func:`paint` runs after each control step (:func:`bridge.sim.cosim.run_cosim`'s
+:func:`paint` runs after each control step (:func:`bridge.sim.engine.run_cosim`'s
 ``on_step``). Every car of a controlled pair is coloured by its role, darker for a higher
 inferred level (the observer's MAP level, eq. 5, or the assigned level without level
 inference), and carries the vehicle parameters ``qlk.role``, ``qlk.interaction``,

@@ -10,7 +10,7 @@ car 1's grid range upstream of the lane end, and the uncontrolled target-lane ca
 car 2's grid range that is longitudinally nearest to it (front bumpers), if that distance
 is at most ``max_gap``. Each car is taken over at most once per run. With a merge zone
 that names its SUMO lanes (``ending_lanes``, ``target_lanes``) the lanes are SUMO's and
-``s`` is estimated from the lane position (``bridge.sim.cosim``); otherwise
+``s`` is estimated from the lane position (``._cosim_engine``); otherwise
 :func:`find_live_pairs` decides from the merge frame (ending lane: ``lat < lane_width /
 2``; target lane: ``|lat - lane_width| < lane_width / 2``).
 
@@ -18,7 +18,7 @@ The game puts car 2 upright on the target-lane centre. A target-lane car whose f
 (its outline's corners in the merge frame) reaches more than ``TARGET_CENTRE_TOLERANCE``
 beyond the upright car on its lane's centre toward the ending lane (SUMO's sublane model: a
 car still finishing its lane change from the ending lane, or one standing astride the lane
-line), or that is turned (``bridge.sim.neighbours.turned``: a car SUMO turned in a lane
+line), or that is turned (``bridge.sim.safety.turned``: a car SUMO turned in a lane
 change at low speed, its rear still in the lane it came from) is not taken over until it is
 where the game puts it (:func:`target_on_centre`). The bridge leaves a target car's lateral
 position to SUMO, so such a car stays as it was taken, where the game does not see it: a
@@ -35,7 +35,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from bridge.sim.neighbours import turned
+from bridge.sim.safety import turned
 
 __all__ = [
     "CarState",
@@ -299,7 +299,7 @@ def target_on_centre(lo: float, hi: float, width: float, lane_width: float) -> b
 
     Its footprint reaches at most ``TARGET_CENTRE_TOLERANCE`` beyond the upright car on the
     target-lane centre toward the ending lane, and it is not turned
-    (:func:`bridge.sim.neighbours.turned`). Off the centre away from the ending lane is no
+    (:func:`bridge.sim.safety.turned`). Off the centre away from the ending lane is no
     conflict with the merger.
     """
     tol = TARGET_CENTRE_TOLERANCE
@@ -329,7 +329,7 @@ def live_pairs_by_lane(
     target_range: tuple[float, float],
     max_gap: float,
 ) -> list[tuple[str, str]]:
-    """Live pairs from SUMO's lanes (the rule of :mod:`bridge.sim.pairs`, lane-based).
+    """Live pairs from SUMO's lanes (the rule of :mod:`._merge_pairs`, lane-based).
 
     A merger is an untaken car on an ending lane, a target an untaken car on a target
     lane; ``s`` [m] of each is estimated from its lane position (``s`` of the lane's end

@@ -2,7 +2,7 @@
 
 Reads ``interactions.csv`` / ``trajectories.csv`` / ``extract.json`` with
 ``bridge.data.demos.load_interactions`` and turns each interaction into a
-:class:`~bridge.sim.pairs.PairSpec`: both cars' recorded initial state (front bumper
+:class:`~bridge.sim.engine.PairSpec`: both cars' recorded initial state (front bumper
 ``s``, ``lat``, speed ``v`` mapped to network x/y by the merge frame), the recorded
 trajectory, the grid demonstration and the decision labels.
 
@@ -14,7 +14,7 @@ Insertion times keep the recorded timing but never overlap: pair ``j`` is insert
 ``max(warmup + t0_j - min t0, end of pair j-1 + gap)`` (:func:`schedule`).
 
 History and future: with ``history_steps = h`` a pair is inserted at its recorded state at
-step ``h`` and its :attr:`~bridge.sim.pairs.PairSpec.record` holds steps ``0..h`` only (the
+step ``h`` and its :attr:`~bridge.sim.engine.PairSpec.record` holds steps ``0..h`` only (the
 history), so no model can read the future it is scored on; ``future_visible`` keeps the
 whole record in it, for the rules that are defined by the future (the ``fixed`` levels, the
 LF follower of the recorded trajectory).
@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from bridge.sim.pairs import PairSpec, pair_spec
+from bridge.sim.engine._merge_pairs import PairSpec, pair_spec
 
 __all__ = ["load_recorded_pairs", "recorded_tracks", "schedule"]
 

@@ -21,7 +21,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from bridge.sim.cosim import CoSimResult, step_columns
+from bridge.sim.engine._cosim_engine import CoSimResult, step_columns
 from qlk.atomic import file_mode
 
 __all__ = [
@@ -120,7 +120,7 @@ def write_run(run_dir: str | Path, result: CoSimResult, config: dict[str, Any]) 
 
     Args:
         run_dir: output directory (created).
-        result: what :func:`bridge.sim.cosim.run_cosim` returned.
+        result: what :func:`bridge.sim.engine.run_cosim` returned.
         config: the run's configuration (JSON-serialisable); versions are added.
 
     Returns:

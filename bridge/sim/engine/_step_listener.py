@@ -1,10 +1,10 @@
 """Learned drivers in a simulation the user owns: a traci / libsumo step listener.
 
-:class:`LearnedDrivers` runs the co-simulation engine (:class:`bridge.sim.cosim.CoSimEngine`,
+:class:`LearnedDrivers` runs the co-simulation engine (:class:`bridge.sim.engine.CoSimEngine`,
 live mode) inside the user's own SUMO loop. Attach it with ``traci.addStepListener(drivers)``
 (or ``libsumo.addStepListener``), or call ``drivers.step()`` after every
 ``simulationStep()``. At every step it finds the merge pairs that formed at the lane drop
-(:mod:`bridge.sim.pairs`), takes them over, drives them with the learned model, and gives
+(:mod:`._merge_pairs`), takes them over, drives them with the learned model, and gives
 them back to SUMO when their interaction ends; :meth:`LearnedDrivers.write` writes the
 same ``steps.csv``, ``interactions.csv`` and ``run.json`` as ``qlk-sumo simulate``.
 
@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 from traci.step import StepListener  # pure Python; the class libsumo's listeners use too
 
-from bridge.sim.connection import SumoConnection, attach
-from bridge.sim.cosim import CoSimEngine
-from bridge.sim.drivers import DriverModel, load_driver_model, make_factory
-from bridge.sim.logs import write_run
+from bridge.sim.drivers._driver_models import DriverModel, load_driver_model, make_factory
+from bridge.sim.engine._cosim_engine import CoSimEngine
+from bridge.sim.engine._run_logs import write_run
+from bridge.sim.engine._sumo_connection import SumoConnection, attach
 from bridge.sim.runinfo import CoSimResult, CoSimSettings
 
 __all__ = ["LearnedDrivers", "merge_frame_of"]

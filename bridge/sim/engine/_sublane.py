@@ -8,7 +8,7 @@ lines lie further apart (the shipped taper's start: 1.07 m), offsets just beyond
 edge cannot be reached, and a merger commanded one lateral cell moved 2.3 m; where they lie
 closer (its end: 0.9 m), a car that leaves its lane lands short. The bridge
 asks here where a commanded offset lands and how to command it
-(:func:`bridge.sim.pairstep.control_pair`); the safety layer asks where a held merger stays
+(:func:`._control_step.control_pair`); the safety layer asks where a held merger stays
 on its lane (:func:`lane_hold`).
 """
 
@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from bridge.sim.connection import SumoConnection
-from bridge.sim.pairs import MergeFrame
+from bridge.sim.engine._merge_pairs import MergeFrame
+from bridge.sim.engine._sumo_connection import SumoConnection
 
 __all__ = [
     "HOLD_MARGIN",
@@ -299,5 +299,5 @@ def _lane_profile(frame: MergeFrame, lane: Any) -> tuple[np.ndarray, np.ndarray]
 
 
 def zone_of(frame: Any) -> Any:
-    """The merge zone behind a frame (a :class:`~bridge.sim.frame.FastFrame` keeps it)."""
+    """The merge zone behind a frame (a :class:`~._fast_frame.FastFrame` keeps it)."""
     return getattr(frame, "zone", None) or frame

@@ -6,8 +6,8 @@ gives a car back to SUMO's default modes (:data:`DEFAULT_SPEED_MODE`,
 :data:`DEFAULT_LANE_CHANGE_MODE`), :func:`save_control` / :func:`restore_control` undo the
 take-over of a live SUMO car with its own settings, and :func:`end_lateral_request`
 cancels the bridge's last lateral request on a car being given back.
-:mod:`bridge.sim.cosim` calls them when it takes a pair over and releases it;
-:mod:`bridge.sim.pairstep` commands the cars in between.
+:mod:`._cosim_engine` calls them when it takes a pair over and releases it;
+:mod:`._control_step` commands the cars in between.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from bridge.sim.connection import SumoConnection
-from bridge.sim.neighbours import CONTROLLED_SPEED_MODE
+from bridge.sim.engine._sumo_connection import SumoConnection
+from bridge.sim.safety import CONTROLLED_SPEED_MODE
 
 __all__ = [
     "DEFAULT_LANE_CHANGE_MODE",

@@ -1,6 +1,6 @@
 """The safety layer's speed bounds of a controlled car against non-partner leaders and followers.
 
-Rules 2 and 3 of :mod:`bridge.sim.safety` (which calls them from
+Rules 2 and 3 of :mod:`._pair_bounds` (which calls them from
 :func:`~bridge.sim.safety.bound_pair` for both cars of a pair, and whose docstring gives
 the rules in full):
 
@@ -12,7 +12,7 @@ the rules in full):
   a follower SUMO does not let see the car is kept out of its reach for
   :data:`BLIND_HORIZON`.
 
-The partner is never an obstacle here (:mod:`bridge.sim.partner` owns its rules).
+The partner is never an obstacle here (:mod:`._partner_rules` owns its rules).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from bridge.sim.neighbours import (
+from bridge.sim.safety._frame_cars import (
     LOOKAHEAD,
     FrameCar,
     SumoNumbers,

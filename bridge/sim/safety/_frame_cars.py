@@ -3,8 +3,8 @@
 :class:`FrameCar` is a car in the merge frame with its footprint; :class:`SumoNumbers`
 reads (once per call) the vType numbers and car-following answers SUMO gives for it;
 :func:`sumo_blind` says when SUMO's driver behind a car will not brake for it. Used by the
-safety layer's bounds (:mod:`bridge.sim.safety`, which re-exports these names) and by the
-sight assist (:mod:`bridge.sim.sight`).
+safety layer's bounds (:mod:`._pair_bounds`, which re-exports these names) and by the
+sight assist (:mod:`._sight_assist`).
 """
 
 from __future__ import annotations

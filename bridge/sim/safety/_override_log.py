@@ -4,8 +4,8 @@
 :class:`PairCommand` and returns the command to apply with each change it made as an
 :class:`Override` (:data:`BOUNDS` names the bounds). :func:`log_fields` turns one car's
 overrides into its ``steps.csv`` fields (``safety_override``, ``safety_speed_cut``,
-``safety_lat_held``). The bridge's step (:mod:`bridge.sim.pairstep`) builds the commands
-and logs the overrides; the layer's rules are in :mod:`bridge.sim.safety`.
+``safety_lat_held``). The bridge's step (:mod:`bridge.sim.engine`) builds the commands
+and logs the overrides; the layer's rules are in :mod:`._pair_bounds`.
 """
 
 from __future__ import annotations

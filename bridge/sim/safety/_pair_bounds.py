@@ -2,7 +2,7 @@
 
 A learned pair is a model of two drivers who see each other and nothing else. The layer
 sits between the model's intended commands and SUMO (:func:`bound_pair` is called by
-:mod:`bridge.sim.pairstep` where a pair's commands are applied) and changes them only where
+:mod:`bridge.sim.engine` where a pair's commands are applied) and changes them only where
 they would drive a controlled car into a car that is *not its partner*:
 
 1. **Lateral gate** (the merger only). A lateral move toward the target lane *starts*
@@ -19,7 +19,7 @@ they would drive a controlled car into a car that is *not its partner*:
    spaces lanes by their widths and not by their drawn shapes, that moved mergers 1.1 m
    sideways in one step (DEVELOPERS.md). A step that does take the merger's centre off
    its lane lands where it is commanded: the bridge subtracts SUMO's lane-spacing error
-   (:func:`bridge.sim.lanes.sumo_lateral_move`), so the layer judges the commanded
+   (:func:`bridge.sim.engine._sublane.sumo_lateral_move`), so the layer judges the commanded
    offset. (Moves under way used to be left alone because a
    merger released astride stood at the lane end for good; that was the bridge's own
    lateral request outliving the release, which every release now cancels.) A safe gap
@@ -33,7 +33,7 @@ they would drive a controlled car into a car that is *not its partner*:
    comfortable ``decel`` instead, mergers waited for gaps that dense traffic at the merge
    does not offer and stood at the lane end: README.)
    A held move keeps the merger on the centre of its current lateral cell.
-2. **Follow bound** (both cars, :func:`bridge.sim.follow.speed_bound`). The commanded
+2. **Follow bound** (both cars, :func:`._follow_bounds.speed_bound`). The commanded
    speed ``v'`` of each controlled car is at most the safe following speed to its nearest
    non-partner leader: the car whose front bumper is ahead and whose lane band overlaps
    the band the car sweeps in this step.
@@ -53,7 +53,7 @@ they would drive a controlled car into a car that is *not its partner*:
    acceleration); that cap is not a safety bound, so when it binds the speed is asked
    again with the commanded speed as the current one.
 
-3. **Rear bound** (both cars, :func:`bridge.sim.follow.rear_bound`). A SUMO follower
+3. **Rear bound** (both cars, :func:`._follow_bounds.rear_bound`). A SUMO follower
    brakes at most at its ``emergencyDecel`` (9 m/s^2 in the shipped scenario), the game at
    12 m/s^2: the commanded speed is at least the least speed from which every non-partner follower
    behind the car can still stop (:func:`min_future_gap` with both braking at the
@@ -78,11 +78,11 @@ they would drive a controlled car into a car that is *not its partner*:
    drift carried mergers that kept their cell into their partner, which the game plans at
    the cell's centre: a merger behind its partner also goes only as fast as keeps the
    drift from bringing the two within ``minGap`` where the game's plan would not have
-   (:func:`bridge.sim.partner.partner_drift_speed`; logged ``drift`` with the partner as
+   (:func:`._partner_rules.partner_drift_speed`; logged ``drift`` with the partner as
    the obstacle).
 
 5. **Partner bound** (both cars) and **partner hold** (the merger), in
-   :mod:`bridge.sim.partner`. A pair car whose speed the layer changed in this step is not
+   :mod:`._partner_rules`. A pair car whose speed the layer changed in this step is not
    doing what its partner's model expects of it. The partner behind it in its lane band
    (the band it sweeps in this step included) follows it in that step like any other
    leader, taken at its commanded speed (logged as ``partner``); the cars are bounded in
@@ -101,7 +101,7 @@ they would drive a controlled car into a car that is *not its partner*:
    bound's rule, logged ``exited``).
 
 **Cars of other controlled pairs.** The pairs of a step are bounded one after the other
-(:mod:`bridge.sim.cosim`, oldest first). A car of a pair bounded earlier in the step is
+(:mod:`bridge.sim.engine`, oldest first). A car of a pair bounded earlier in the step is
 seen at what it was commanded (:attr:`FrameCar.commanded`, its footprint swept over its
 commanded lateral move and, for a merger, over its lane's drift): a follower moves on at
 its command, a leader is taken at the lower of its speed and its command. A car of a pair
@@ -118,8 +118,8 @@ not yet reacting and free to accelerate).
 
 Apart from rules 5 and 6 the partner is never an obstacle: how the two pair cars
 deal with each other is the model's. Each override is returned as an
-:class:`~bridge.sim.overrides.Override` (which bound, the obstacle, by how much);
-:mod:`bridge.sim.pairstep` logs it in ``steps.csv`` (``safety_override``,
+:class:`~._override_log.Override` (which bound, the obstacle, by how much);
+:mod:`bridge.sim.engine` logs it in ``steps.csv`` (``safety_override``,
 ``safety_speed_cut``, ``safety_lat_held``) and counts it in the interaction summary
 (``safety_overrides``).
 
@@ -143,8 +143,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
 
-from bridge.sim.follow import REAR_MARGIN, rear_bound, speed_bound
-from bridge.sim.neighbours import (
+from bridge.sim.safety._follow_bounds import REAR_MARGIN, rear_bound, speed_bound
+from bridge.sim.safety._frame_cars import (
     LAT_MARGIN,
     TOL,
     FrameCar,
@@ -154,8 +154,8 @@ from bridge.sim.neighbours import (
     min_future_gap,
     overlaps,
 )
-from bridge.sim.overrides import Override, PairCommand
-from bridge.sim.partner import partner_drift_speed, partner_hold, partner_speed
+from bridge.sim.safety._override_log import Override, PairCommand
+from bridge.sim.safety._partner_rules import partner_drift_speed, partner_hold, partner_speed
 
 __all__ = ["bound_pair"]
 
@@ -235,7 +235,7 @@ def bound_pair(
             controlled when it runs under :data:`CONTROLLED_SPEED_MODE`.
         drift: ``drift(s_next)`` [m], how far the merger's ending lane carries it toward
             the target lane when its front moves on to ``s_next`` (SUMO keeps a car's
-            offset from its lane's centre; :func:`bridge.sim.lanes.lane_drift`); ``None``:
+            offset from its lane's centre; :func:`bridge.sim.engine._sublane.lane_drift`); ``None``:
             not known (no drift bound).
         numbers: the step's cached vType numbers (made with ``brake`` and ``dt``; default:
             new ones), to share with the sight assist.

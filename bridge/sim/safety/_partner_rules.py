@@ -2,7 +2,7 @@
 
 How the two cars of a learned pair deal with each other is the model's: it plans their
 interaction on the grid, each car expecting the other to do what the game's policy says,
-and the layer (:mod:`bridge.sim.safety`) never treats the partner as an obstacle for that.
+and the layer (:mod:`._pair_bounds`) never treats the partner as an obstacle for that.
 When the layer changes a car's speed (a SUMO car ahead, a follower behind, the lane end),
 that car no longer does what its partner's model expects, and the pair's plan can bring the
 two into each other where the model's own commands would not have. In such a step the
@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from bridge.sim.neighbours import (
+from bridge.sim.safety._frame_cars import (
     LAT_MARGIN,
     TOL,
     FrameCar,
@@ -139,7 +139,7 @@ def partner_hold(
     closer than the rear car's ``minGap`` and closer than at ``model_speeds``
     (:func:`step_gap`): the layer's speeds, not the model's plan, bring the two together.
     The merger then moves at most until its footprint's margin touches the partner's band,
-    and never beyond ``lat1_hold`` (the side guard's rule, :mod:`bridge.sim.safety`).
+    and never beyond ``lat1_hold`` (the side guard's rule, :mod:`._pair_bounds`).
     """
     if lat1 <= merger.lat + TOL or target.lat <= merger.lat:
         return None
@@ -172,7 +172,7 @@ def partner_drift_speed(
         v_target: the partner's commanded speed [m/s].
         lat1: the merger's commanded lateral offset [m].
         drift: ``drift(s_next)`` [m], how far its lane carries the merger toward the target
-            lane when its front moves on to ``s_next`` (:func:`bridge.sim.lanes.lane_drift`).
+            lane when its front moves on to ``s_next`` (the engine's ``lane_drift``).
 
     At speed ``v`` the step is *clear* unless, at its end (:func:`step_gap`), the merger
     carried by the drift is closer to its partner than its ``minGap`` and closer than at

@@ -7,7 +7,7 @@ controlled car that moved sideways at low speed stands turned (SUMO turns a car 
 ``atan(v_lat / v)``), its rear reaching back into the lane beside it: the SUMO driver
 there either has no leader (SUMO keeps the car's back on the lane before the one its
 front is on) or has the car as its leader without upright overlap, and drives into it
-(DEVELOPERS.md, "SUMO drivers who lose a pair car"; :func:`bridge.sim.neighbours.sumo_blind`).
+(DEVELOPERS.md, "SUMO drivers who lose a pair car"; :func:`._frame_cars.sumo_blind`).
 The safety layer's rear bound keeps a *moving* car out of such a driver's reach; a
 standing car it cannot help. Behind a turned car even a driver whose ``getLeader`` names
 the car with upright overlap was seen to drive on into it without braking (traced,
@@ -23,7 +23,7 @@ acceleration still apply; the braking is limited to the driver's ``emergencyDece
 as SUMO's car following limits it), and given back (``setSpeed(-1)`` and its own speed
 mode) at the start of the next step unless it is still blind then.
 
-Pure functions over the layer's :class:`~bridge.sim.neighbours.FrameCar` plus the connection;
+Pure functions over the layer's :class:`~bridge.sim.safety.FrameCar` plus the connection;
 :class:`SightAssist` keeps which drivers are commanded.
 """
 
@@ -33,7 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from bridge.sim.neighbours import FrameCar, SumoNumbers, overlaps, sumo_blind, turned
+from bridge.sim.safety._frame_cars import FrameCar, SumoNumbers, overlaps, sumo_blind, turned
 
 __all__ = ["ASSIST_SPEED_MODE", "Assist", "SightAssist", "beside_lane", "blind_assists"]
 
@@ -87,8 +87,8 @@ def blind_assists(
 
     A driver is behind a car (front bumper behind its rear) with its footprint in the car's
     band, not under the bridge's control, and blind to it
-    (:func:`bridge.sim.neighbours.sumo_blind`), or the car is turned
-    (:func:`bridge.sim.neighbours.turned`): behind a turned car SUMO's driver was seen to
+    (:func:`._frame_cars.sumo_blind`), or the car is turned
+    (:func:`bridge.sim.safety.turned`): behind a turned car SUMO's driver was seen to
     drive on although ``getLeader`` named the car with upright overlap (module doc), or the
     car is on another lane than the driver (:func:`beside_lane`). It is
     assisted when SUMO's car following behind the car (gap and speeds now, the car braking

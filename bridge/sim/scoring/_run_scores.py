@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bridge.sim.logs import csv_text, read_run_json, write_atomic_files
+from bridge.sim.engine._run_logs import csv_text, read_run_json, write_atomic_files
 
 __all__ = [
     "ANALYSIS_COLUMNS",
@@ -101,7 +101,7 @@ def interaction_loglik(
     s = states[: actions.shape[0]]
     scored = np.arange(actions.shape[0]) >= start
     if dm.algorithm == "lf":
-        from bridge.sim.lf import _OTHER_AXES, lf_policies
+        from bridge.sim.drivers._lf_closed_loop import _OTHER_AXES, lf_policies
         from qlk.baselines.lf import merge_leader
 
         cells = dm.merge.grid.cells(states)
@@ -183,7 +183,7 @@ def analyse_run(
     Raises:
         FileNotFoundError: incomplete run or missing recorded interactions.
     """
-    from bridge.sim.recorded import recorded_tracks
+    from bridge.sim.engine._replay_pairs import recorded_tracks
 
     run_dir = Path(run_dir)
     meta = read_run_json(run_dir)
@@ -199,7 +199,7 @@ def analyse_run(
     logged = _logged(steps)
     algorithm = str(meta.get("settings", {}).get("algorithm", "unknown"))
     if model is None and job.get("model"):
-        from bridge.sim.drivers import load_driver_model
+        from bridge.sim.drivers._driver_models import load_driver_model
 
         model = load_driver_model(job["model"], backend=job.get("backend", "reference"))
     rows: list[dict[str, Any]] = []

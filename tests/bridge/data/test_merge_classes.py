@@ -20,7 +20,7 @@ import pytest
 from bridge.data.extract import extract_interactions
 from bridge.data.record import record_samples, samples_to_tracks, track_ids, write_tracks
 from bridge.data.tracks import read_tracks
-from bridge.sim.connection import open_sumo
+from bridge.sim.engine import open_sumo
 from qlk.games.merge import MergeConfig, make_merge_game
 from sumo_scenarios import merge_zone
 from tests.sumo_scenarios.merge_nets import LANE, ClassNet, build

@@ -33,9 +33,9 @@ TARGET_SCRIPT = (2, 2, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1)
 
 def scripted_traffic_run(lane_drop: Any, zone: Any, merge: Any, **settings: Any) -> Any:
     """Run the scripted pairs; ``settings`` go to :class:`bridge.sim.CoSimSettings`."""
-    from bridge.sim import CoSimSettings, PairControl, ScriptedController
+    from bridge.sim.drivers import ScriptedController
+    from bridge.sim.engine import CoSimSettings, PairControl, pair_spec
     from bridge.sim.jobs import simulate
-    from bridge.sim.pairs import pair_spec
 
     specs = []
     for j, (s1, s2) in enumerate([(-21.0, -18.0), (-19.5, -21.0), (-18.0, -19.5)]):
@@ -97,7 +97,7 @@ def toy_conn(
 
 def golden_rows(result: Any) -> list[tuple[str, ...]]:
     """The run's steps as text rows of :data:`GOLDEN_COLUMNS` (floats in ``repr``)."""
-    from bridge.sim.cosim import step_columns
+    from bridge.sim.engine import step_columns
 
     cols = step_columns(result.n_levels)
     idx = [cols.index(c) for c in GOLDEN_COLUMNS]

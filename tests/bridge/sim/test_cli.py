@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from bridge.cli.main import main
-from bridge.sim.analysis import TABLE_COLUMNS
-from bridge.sim.logs import RUN_FILES
+from bridge.sim.engine import RUN_FILES
+from bridge.sim.scoring import TABLE_COLUMNS
 from tests.bridge.sim.conftest import RATIONALITY, WEIGHTS, game_config
 from tests.bridge.sim.lane_drop import LaneDrop
 from tests.bridge.sim.recorded_fixture import write_recorded

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from bridge.mapping import heading_from_sumo_angle
-from bridge.sim.collision import (
+from bridge.sim.engine import (
     Outline,
     colliding_pairs,
     outline_corners,

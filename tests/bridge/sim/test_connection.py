@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import pytest
 
-from bridge.sim.connection import SumoError, check_args, open_sumo
+from bridge.sim.engine import SumoError, check_args, open_sumo
 from tests.bridge.sim.lane_drop import LaneDrop
 
 

@@ -5,7 +5,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim.controller import (
+from bridge.sim.drivers import (
     ConstantController,
     LevelBelief,
     Observation,

@@ -6,19 +6,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim import (
-    ConstantController,
-    CoSimSettings,
-    LevelBelief,
-    PairControl,
-    QlkController,
-    ScriptedController,
-    SumoError,
-)
-from bridge.sim.cosim import step_columns
+from bridge.sim import SumoError
+from bridge.sim.drivers import ConstantController, LevelBelief, QlkController, ScriptedController
+from bridge.sim.engine import RUN_FILES, CoSimSettings, PairControl, pair_spec, step_columns
 from bridge.sim.jobs import simulate
-from bridge.sim.logs import RUN_FILES
-from bridge.sim.pairs import pair_spec
 from qlk.demonstration import sample_demonstration
 from tests.bridge.sim.lane_drop import CAR_LENGTH, LaneDrop
 

@@ -6,11 +6,24 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim.controller import Observation
-from bridge.sim.cosim import CoSimResult
-from bridge.sim.drivers import DriverModel, make_factory, normalise_algorithm, training_map_levels
-from bridge.sim.lf import LfController, lf_policies, own_transitions
-from bridge.sim.logs import RUN_FILES, csv_text, read_run_json, write_atomic_files, write_run
+from bridge.sim.drivers import (
+    DriverModel,
+    LfController,
+    Observation,
+    lf_policies,
+    make_factory,
+    normalise_algorithm,
+    own_transitions,
+    training_map_levels,
+)
+from bridge.sim.engine import (
+    RUN_FILES,
+    CoSimResult,
+    csv_text,
+    read_run_json,
+    write_atomic_files,
+    write_run,
+)
 
 
 def test_normalise_algorithm() -> None:
@@ -113,8 +126,8 @@ def test_csv_and_atomic_writes(tmp_path: Path) -> None:
 
 def test_lf_driver_likelihood_matches_the_lf_baseline(merge: Any, hierarchy: Any) -> None:
     """Leader and follower policies of the bridge give the LF baseline's log-likelihood."""
-    from bridge.sim.analysis import interaction_loglik
-    from bridge.sim.lf import leader_policy
+    from bridge.sim.drivers import leader_policy
+    from bridge.sim.scoring import interaction_loglik
     from qlk.baselines.lf import lf_objective
     from qlk.demonstration import sample_demonstration
     from qlk.fit import default_leaders
@@ -154,7 +167,7 @@ def test_lf_driver_likelihood_matches_the_lf_baseline(merge: Any, hierarchy: Any
 def test_logged_transitions_need_a_next_state() -> None:
     import pandas as pd
 
-    from bridge.sim.analysis import _logged
+    from bridge.sim.scoring import _logged
 
     rows = []
     for t, (a1, a2) in enumerate([(1, 0), (3, 2), (1, 1)]):  # no closing row with -1
@@ -169,7 +182,7 @@ def test_logged_transitions_need_a_next_state() -> None:
 def test_portable_path_is_relative_inside_the_working_folder(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from bridge.sim.logs import portable_path
+    from bridge.sim.engine import portable_path
 
     (tmp_path / "clone" / "results").mkdir(parents=True)
     monkeypatch.chdir(tmp_path / "clone")
@@ -194,7 +207,7 @@ def test_atomic_files_get_the_umask_mode_not_mkstemp_s(tmp_path: Path) -> None:
 def test_lf_follower_in_live_traffic_answers_the_leaders_policy(merge: Any) -> None:
     """Live (no record), the follower best-responds to the leader's policy, not to a
     constant-speed prediction that keeps the merger in its lane."""
-    from bridge.sim.lf import follower_policy
+    from bridge.sim.drivers import follower_policy
 
     n_s, acc = merge.game.n_states, np.asarray(merge.config.accelerations)
 

@@ -10,10 +10,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim import CoSimSettings, LevelBelief, PairControl, QlkController
-from bridge.sim.connection import GUI_BINARY_ENV, open_sumo
-from bridge.sim.cosim import run_cosim
-from bridge.sim.gui import RELEASED_COLOUR, colour_of, paint
+from bridge.sim.drivers import LevelBelief, QlkController
+from bridge.sim.engine import (
+    GUI_BINARY_ENV,
+    RELEASED_COLOUR,
+    CoSimSettings,
+    PairControl,
+    colour_of,
+    open_sumo,
+    paint,
+    run_cosim,
+)
 from tests.bridge.sim.lane_drop import LaneDrop
 
 
@@ -84,7 +91,7 @@ def test_cli_simulate_and_net_run_with_gui(
     fake_gui: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from bridge.cli.main import main
-    from bridge.sim.logs import read_run_json
+    from bridge.sim.engine import read_run_json
 
     model = Path(__file__).resolve().parents[3] / "results/paper/stages/learn/models/qlk.json"
     out = tmp_path / "run"

@@ -12,9 +12,14 @@ import numpy as np
 import pytest
 
 from bridge.cli.main import main
-from bridge.sim.analysis import interaction_loglik
-from bridge.sim.drivers import DriverModel, history_posterior, load_driver_model, make_factory
-from bridge.sim.recorded import load_recorded_pairs
+from bridge.sim.drivers import (
+    DriverModel,
+    history_posterior,
+    load_driver_model,
+    make_factory,
+)
+from bridge.sim.engine import load_recorded_pairs
+from bridge.sim.scoring import interaction_loglik
 from qlk.inference import pair_level_posterior
 from tests.bridge.sim.conftest import RATIONALITY, WEIGHTS, game_config
 from tests.bridge.sim.lane_drop import LaneDrop
@@ -128,7 +133,7 @@ def test_a_pair_starts_at_the_end_of_its_history(
     extraction: Path, merge: Any, lane_drop: LaneDrop
 ) -> None:
     import sumo_scenarios
-    from bridge.sim.recorded import recorded_tracks
+    from bridge.sim.engine import recorded_tracks
 
     frame = sumo_scenarios.merge_zone(lane_drop.net)
     whole = load_recorded_pairs(extraction, frame, merge, history_steps=0)
@@ -214,7 +219,7 @@ def test_history_levels_come_from_the_history_and_the_population(
 def test_the_loglik_of_the_future_is_conditioned_on_the_history(
     merge: Any, hierarchy: Any, extraction: Path
 ) -> None:
-    from bridge.sim.recorded import recorded_tracks
+    from bridge.sim.engine import recorded_tracks
 
     dm = DriverModel(None, "qlk", merge, hierarchy, (0, 1, 2))
     rec = next(iter(recorded_tracks(extraction).values()))

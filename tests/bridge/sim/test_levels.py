@@ -8,9 +8,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim.controller import Observation, QlkController
 from bridge.sim.drivers import (
     DriverModel,
+    Observation,
+    QlkController,
     level_population,
     load_driver_model,
     make_factory,

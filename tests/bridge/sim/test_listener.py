@@ -8,10 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim import CoSimSettings, DriverModel, make_factory
-from bridge.sim.cosim import step_columns
+from bridge.sim import DriverModel, make_factory
+from bridge.sim.engine import RUN_FILES, CoSimSettings, step_columns
 from bridge.sim.jobs import simulate
-from bridge.sim.logs import RUN_FILES
 from tests.bridge.sim.lane_drop import LaneDrop
 
 
@@ -152,7 +151,7 @@ def test_listener_refuses_a_simulation_it_cannot_drive(
 
 
 def test_attach_without_a_simulation_is_a_clear_error() -> None:
-    from bridge.sim.connection import SumoError, attach
+    from bridge.sim.engine import SumoError, attach
 
     with pytest.raises(TypeError, match="expected the libsumo module"):
         attach(object())

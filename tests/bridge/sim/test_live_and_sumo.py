@@ -6,12 +6,18 @@ from typing import Any
 import pytest
 
 from bridge.mapping import heading_from_sumo_angle
-from bridge.sim import CoSimSettings, LevelBelief, PairControl, QlkController
-from bridge.sim.collision import Outline, colliding_pairs
-from bridge.sim.connection import open_sumo
-from bridge.sim.cosim import step_columns
+from bridge.sim.drivers import LevelBelief, QlkController
+from bridge.sim.engine import (
+    CarState,
+    CoSimSettings,
+    Outline,
+    PairControl,
+    colliding_pairs,
+    insert_car,
+    open_sumo,
+    step_columns,
+)
 from bridge.sim.jobs import simulate
-from bridge.sim.pairs import CarState, insert_car
 from tests.bridge.sim.lane_drop import LaneDrop
 
 
@@ -102,7 +108,7 @@ def test_insert_car_on_a_junction_moves_to_the_next_lane(lane_drop: LaneDrop) ->
 
 
 def test_find_live_pairs_from_the_merge_frame() -> None:
-    from bridge.sim.pairs import find_live_pairs
+    from bridge.sim.engine import find_live_pairs
     from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET, StraightFrame
 
     pos = {
@@ -157,9 +163,9 @@ def test_a_released_merger_is_not_held_by_the_bridges_last_lateral_request(
     The bridge asks a SUMO car on the ending lane to move toward the road edge (as a hold
     against a tapering lane can), then gives it back. Left alone, SUMO keeps the request and
     the car stands at the end of the ending lane for good; with the request cancelled
-    (:func:`~bridge.sim.car_control.end_lateral_request`, as every release does) it merges.
+    (:func:`~bridge.sim.engine._takeover.end_lateral_request`, as every release does) it merges.
     """
-    from bridge.sim.car_control import (
+    from bridge.sim.engine import (
         Car,
         end_lateral_request,
         restore_control,
@@ -197,9 +203,8 @@ def test_a_pair_whose_car_touches_another_car_is_taken_over_only_once_apart(
     """A contact that began under SUMO's drivers is not handed to the learned drivers."""
     import numpy as np
 
-    from bridge.sim.controller import ConstantController
-    from bridge.sim.cosim import CoSimEngine
-    from bridge.sim.pairstep import touching
+    from bridge.sim.drivers import ConstantController
+    from bridge.sim.engine import CoSimEngine, touching
     from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET
 
     def factory(pid: str, spec: Any) -> PairControl:
@@ -231,10 +236,8 @@ def test_a_target_car_off_its_lane_centre_toward_the_merger_is_taken_over_once_o
     the ending lane (SUMO's lane change not finished) is not taken over; back on it, it is."""
     import numpy as np
 
-    from bridge.sim.controller import ConstantController
-    from bridge.sim.cosim import CoSimEngine
-    from bridge.sim.lanes import frame_sl
-    from bridge.sim.pairs import TARGET_CENTRE_TOLERANCE, target_on_centre
+    from bridge.sim.drivers import ConstantController
+    from bridge.sim.engine import TARGET_CENTRE_TOLERANCE, CoSimEngine, frame_sl, target_on_centre
     from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET
 
     def factory(pid: str, spec: Any) -> PairControl:

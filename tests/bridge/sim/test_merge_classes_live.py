@@ -13,8 +13,8 @@ from typing import Any
 
 import pytest
 
-from bridge.sim import CoSimSettings, LevelBelief, PairControl, QlkController
-from bridge.sim.cosim import step_columns
+from bridge.sim.drivers import LevelBelief, QlkController
+from bridge.sim.engine import CoSimSettings, PairControl, step_columns
 from bridge.sim.jobs import simulate
 from sumo_scenarios import merge_zone
 from tests.bridge.sim.conftest import RATIONALITY, WEIGHTS

@@ -14,10 +14,8 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.neighbours import FrameCar, SumoNumbers
-from bridge.sim.overrides import PairCommand
-from bridge.sim.pairstep import _as_seen
-from bridge.sim.safety import bound_pair
+from bridge.sim.engine import _as_seen
+from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, bound_pair
 from tests.bridge.sim.safety_fixture import toy_conn
 
 DT = 0.5  # [s]

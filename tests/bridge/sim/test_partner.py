@@ -1,4 +1,4 @@
-"""The layer's rules for a pair car's partner (bridge.sim.partner), with a toy connection."""
+"""The layer's rules for a pair car's partner (``_partner_rules``), with a toy connection."""
 
 from __future__ import annotations
 
@@ -7,10 +7,15 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.neighbours import FrameCar, SumoNumbers
-from bridge.sim.overrides import PairCommand
-from bridge.sim.partner import partner_hold, partner_speed, step_gap
-from bridge.sim.safety import bound_pair
+from bridge.sim.safety import (
+    FrameCar,
+    PairCommand,
+    SumoNumbers,
+    bound_pair,
+    partner_hold,
+    partner_speed,
+    step_gap,
+)
 from tests.bridge.sim.safety_fixture import toy_conn
 
 DT = 0.5  # [s]

@@ -7,7 +7,7 @@ import pytest
 
 from bridge.cli.main import main
 from bridge.data.record import VehicleSampler, samples_to_tracks
-from bridge.sim.record_drivers import (
+from bridge.sim.drivers import (
     CONTROLLED_PAIR_COLUMNS,
     RecordingConnection,
     controlled_pairs_table,

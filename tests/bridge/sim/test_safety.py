@@ -8,10 +8,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim import ConstantController, CoSimSettings, PairControl
-from bridge.sim.connection import open_sumo
-from bridge.sim.cosim import run_cosim, step_columns
-from bridge.sim.pairs import pair_spec
+from bridge.sim.drivers import ConstantController
+from bridge.sim.engine import (
+    CoSimSettings,
+    PairControl,
+    open_sumo,
+    pair_spec,
+    run_cosim,
+    step_columns,
+)
 from tests.bridge.sim.lane_drop import X_END, LaneDrop
 from tests.bridge.sim.safety_fixture import (
     golden_rows,
@@ -188,7 +193,7 @@ def test_a_hard_braking_car_leaves_its_follower_room_to_stop(
 
 
 def test_min_future_gap_follows_the_euler_update() -> None:
-    from bridge.sim.neighbours import min_future_gap
+    from bridge.sim.safety import min_future_gap
 
     # both stand: the gap stays
     assert min_future_gap(3.0, 0.0, 9.0, 0.0, 9.0, 0.5) == 3.0
@@ -230,7 +235,7 @@ def test_a_move_under_way_waits_beside_a_car_in_the_target_lane(
 def test_lane_hold_keeps_a_held_merger_on_the_narrower_of_its_lane_and_the_next() -> None:
     from types import SimpleNamespace
 
-    from bridge.sim.lanes import HOLD_MARGIN, lane_hold
+    from bridge.sim.engine import HOLD_MARGIN, lane_hold
     from sumo_scenarios.merge_zone import LaneGeometry
 
     shape = np.array([[0.0, 0.0], [10.0, 0.0]])
@@ -282,9 +287,7 @@ def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> No
     """``lat1_hold`` finite: on an ending lane (stop); ``inf``: changed lanes (no stop)."""
     from types import SimpleNamespace
 
-    from bridge.sim.neighbours import FrameCar
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
 
     veh = SimpleNamespace(
         getLeader=lambda vid, dist: None, getMinGap=lambda vid: 2.5,
@@ -304,9 +307,7 @@ def test_the_lane_end_stop_is_only_for_a_merger_still_on_its_ending_lane() -> No
 
 def test_a_partner_slowed_by_the_layer_is_followed_and_otherwise_left_to_the_model() -> None:
     """The partner bound: the target brakes for a standing car, the merger behind it too."""
-    from bridge.sim.neighbours import FrameCar
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
 
     m = FrameCar("m", s=-17.0, lat=4.0, speed=10.0, length=4.5, width=1.8)  # merged, behind
     g = FrameCar("g", s=-10.0, lat=4.0, speed=10.0, length=4.5, width=1.8)
@@ -330,9 +331,7 @@ def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() ->
     (footprint ``lo`` 1.5 m), where a SUMO car comes up at 10.8 m/s without having it as
     its leader (the traced live case, DEVELOPERS.md): it will not brake for the merger.
     """
-    from bridge.sim.neighbours import FrameCar
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
 
     m = FrameCar("m", s=-27.0, lat=4.0, speed=6.6, length=4.5, width=1.8, lo=1.5)
     g = FrameCar("g", s=-60.0, lat=4.0, speed=5.0, length=4.5, width=1.8)  # far behind
@@ -363,9 +362,7 @@ def test_a_follower_that_sumo_does_not_let_see_the_car_is_kept_out_of_reach() ->
 
 def test_a_speed_the_rear_bound_adds_never_takes_the_car_into_its_partner() -> None:
     """The blind follower of the previous test, with the target car standing 3 m ahead."""
-    from bridge.sim.neighbours import FrameCar
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
 
     m = FrameCar("m", s=-27.0, lat=4.0, speed=6.6, length=4.5, width=1.8, lo=1.5)
     f = FrameCar("f", s=-47.8, lat=1.5, speed=10.8, length=4.5, width=1.8)
@@ -386,9 +383,7 @@ def test_a_merger_keeping_its_lane_is_not_carried_into_a_car_beside_by_the_taper
     """The drift bound: the ending lane's centre runs 0.3 m sideways per metre toward the
     target lane, the merger keeps its lane beside a target-lane car; it may drive on only
     as far as keeps its footprint out of that car's band (with the margin)."""
-    from bridge.sim.neighbours import LAT_MARGIN, FrameCar
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import LAT_MARGIN, FrameCar, PairCommand, bound_pair
 
     m = FrameCar("m", s=-10.0, lat=1.0, speed=8.0, length=4.5, width=1.8)
     g = FrameCar("g", s=-40.0, lat=4.0, speed=8.0, length=4.5, width=1.8)  # far behind
@@ -419,9 +414,7 @@ def test_a_merger_the_taper_carried_past_its_hold_is_still_bounded_by_the_drift(
     nor the drift bound (judged by the hold alone) looked, and the lane's drift carried it
     0.98 m into the car beside. It is still on its lane: the drift bound and the lane end
     apply."""
-    from bridge.sim.neighbours import FrameCar
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
 
     m = FrameCar("m", s=-21.0, lat=1.4, speed=12.0, length=4.6, width=1.8)
     g = FrameCar("g", s=-60.0, lat=4.0, speed=8.0, length=4.6, width=1.8)  # far behind
@@ -451,9 +444,7 @@ def test_a_car_changing_lanes_toward_the_pair_is_judged_where_its_move_takes_it(
     toward it at 1.5 m/s: at the start of the step its footprint is clear of the target
     car's band, swept over the step (``neighbours.swept``) it is not, and the target car
     brakes for it as for a leader."""
-    from bridge.sim.neighbours import LAT_MARGIN, FrameCar, swept
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import LAT_MARGIN, FrameCar, PairCommand, bound_pair, swept
 
     m = FrameCar("m", s=-40.0, lat=0.0, speed=8.0, length=4.5, width=1.8)  # far behind
     g = FrameCar("g", s=-10.0, lat=3.5, speed=8.0, length=4.5, width=1.8)
@@ -486,7 +477,7 @@ def test_a_merger_follows_a_partner_that_has_left_the_game_and_stops_there(
     """The target car drives into its exit cell and brakes to a stop there; the merged
     merger behind it keeps its speed. The game no longer sees the target (an exited car is
     no obstacle), so only the layer's exited-partner rule keeps the merger off it."""
-    from bridge.sim import ScriptedController
+    from bridge.sim.drivers import ScriptedController
 
     cfg = merge.config
     acc = cfg.accelerations
@@ -515,9 +506,7 @@ def test_a_merger_follows_a_partner_that_has_left_the_game_and_stops_there(
 def test_an_exited_partner_is_followed_and_a_partner_in_the_game_is_not() -> None:
     """Rule 6 of the layer on the toy connection: the same standing target car ahead of the
     merger is the model's business while the game sees it, an obstacle once it has left."""
-    from bridge.sim.neighbours import FrameCar
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
 
     m = FrameCar("m", s=4.0, lat=4.0, speed=6.0, length=4.5, width=1.8)  # merged, behind
     g = FrameCar("g", s=13.5, lat=4.0, speed=0.0, length=4.5, width=1.8)
@@ -539,10 +528,7 @@ def test_an_exited_partner_is_followed_and_a_partner_in_the_game_is_not() -> Non
 def test_the_lanes_drift_does_not_carry_a_merger_keeping_its_cell_into_its_partner() -> None:
     """The traced kind (PR2 seed 97, LF seed 117): a merger keeping its cell behind its
     partner's rear, carried sideways by its taper lane, which the game does not know."""
-    from bridge.sim.neighbours import FrameCar, SumoNumbers
-    from bridge.sim.overrides import PairCommand
-    from bridge.sim.partner import step_gap
-    from bridge.sim.safety import bound_pair
+    from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, bound_pair, step_gap
 
     m = FrameCar("m", s=-19.9, lat=1.49, speed=12.0, length=4.5, width=1.8)
     g = FrameCar("g", s=-13.5, lat=4.0, speed=12.0, length=4.5, width=1.8)

@@ -1,4 +1,4 @@
-"""SUMO drivers who have lost a controlled car (bridge.sim.sight)."""
+"""SUMO drivers who have lost a controlled car (bridge.sim.safety)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,14 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.neighbours import FrameCar, SumoNumbers, band
-from bridge.sim.sight import ASSIST_SPEED_MODE, SightAssist, blind_assists
+from bridge.sim.safety import (
+    ASSIST_SPEED_MODE,
+    FrameCar,
+    SightAssist,
+    SumoNumbers,
+    band,
+    blind_assists,
+)
 
 DT = 0.5  # [s]
 
@@ -86,9 +92,9 @@ def test_an_assisted_sumo_driver_brakes_harder_than_decel_and_is_given_back() ->
     """Against SUMO: the assist brakes a SUMO car at its ``emergencyDecel`` (the same
     ``setSpeed`` under SUMO's default speed mode is capped at ``decel``: car ``c``), and the
     next step's release gives the car its own speed mode and SUMO's driving back."""
-    from bridge.sim.connection import open_sumo
+    from bridge.sim.engine import open_sumo
     from bridge.sim.jobs import scenario_sumo_args
-    from bridge.sim.sight import Assist
+    from bridge.sim.safety import Assist
 
     with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
         v = conn.vehicle
@@ -117,9 +123,9 @@ def test_an_assist_keeps_sumos_safe_speed_for_a_leader_sumo_sees() -> None:
     """Against SUMO: an assist never makes a driver faster than SUMO's car following lets
     it drive behind a car it sees (``ASSIST_SPEED_MODE`` keeps SUMO's safe speed): asked
     every step to keep its speed, it still stops behind the standing car."""
-    from bridge.sim.connection import open_sumo
+    from bridge.sim.engine import open_sumo
     from bridge.sim.jobs import scenario_sumo_args
-    from bridge.sim.sight import Assist
+    from bridge.sim.safety import Assist
 
     with open_sumo(scenario_sumo_args("dr_chn_merging_zs", seed=0)) as conn:
         v = conn.vehicle

@@ -1,0 +1,18 @@
+"""The old flat path of :mod:`bridge.sim.drivers._controllers`: a re-export for the modules not yet moved.
+
+Import from :mod:`bridge.sim.drivers` instead; this module goes once nothing imports it.
+"""
+
+from bridge.sim.drivers._controllers import ACTION_MODES as ACTION_MODES
+from bridge.sim.drivers._controllers import HISTORY_LEVELS as HISTORY_LEVELS
+from bridge.sim.drivers._controllers import LEVEL_MODES as LEVEL_MODES
+from bridge.sim.drivers._controllers import LF_FOLLOWERS as LF_FOLLOWERS
+from bridge.sim.drivers._controllers import ConstantController as ConstantController
+from bridge.sim.drivers._controllers import Controller as Controller
+from bridge.sim.drivers._controllers import LevelBelief as LevelBelief
+from bridge.sim.drivers._controllers import Observation as Observation
+from bridge.sim.drivers._controllers import QlkController as QlkController
+from bridge.sim.drivers._controllers import ScriptedController as ScriptedController
+from bridge.sim.drivers._controllers import TimePolicyController as TimePolicyController
+from bridge.sim.drivers._controllers import check_level_switch as check_level_switch
+from bridge.sim.drivers._controllers import choose_action as choose_action

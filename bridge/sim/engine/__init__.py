@@ -1,0 +1,86 @@
+"""The co-simulation engine: SUMO's connection, the step loop and what it reads and writes.
+
+:class:`CoSimEngine` steps the controlled pairs once per SUMO step (insert the replay pairs
+due, take over the live pairs that formed, observe, decide, bound, apply and log each pair,
+release the pairs whose interaction ended); :func:`run_cosim` is the loop over it on an
+open connection, :class:`LearnedDrivers` runs it from a step listener of a simulation the
+user owns. :func:`open_sumo` is the one place libsumo or traci is started. The run's
+settings, a pair's controllers and the result are :class:`CoSimSettings`,
+:class:`PairControl` and :class:`CoSimResult`; :func:`write_run` writes ``steps.csv``,
+``interactions.csv`` and ``run.json``. The modules with a leading underscore are private
+to :mod:`bridge.sim`.
+"""
+
+from typing import Any
+
+from bridge.sim.engine._cosim_engine import CoSimEngine, run_cosim
+from bridge.sim.engine._gui_paint import paint
+from bridge.sim.engine._merge_pairs import CarState, MergeFrame, PairSpec, RecordedTrack
+from bridge.sim.engine._outlines import Outline, colliding_pairs, outlines_overlap
+from bridge.sim.engine._replay_pairs import load_recorded_pairs, recorded_tracks
+from bridge.sim.engine._run_logs import (
+    RUN_FILES,
+    csv_text,
+    portable_path,
+    read_run_json,
+    write_atomic_files,
+    write_run,
+)
+from bridge.sim.engine._sumo_connection import (
+    CONNECTIONS,
+    SumoConnection,
+    SumoError,
+    attach,
+    gui_binary,
+    open_sumo,
+)
+from bridge.sim.runinfo import (
+    MODES,
+    ControllerFactory,
+    CoSimResult,
+    CoSimSettings,
+    PairControl,
+    step_columns,
+)
+
+__all__ = [
+    "CONNECTIONS",
+    "MODES",
+    "RUN_FILES",
+    "CarState",
+    "CoSimEngine",
+    "CoSimResult",
+    "CoSimSettings",
+    "ControllerFactory",
+    "LearnedDrivers",
+    "MergeFrame",
+    "Outline",
+    "PairControl",
+    "PairSpec",
+    "RecordedTrack",
+    "SumoConnection",
+    "SumoError",
+    "attach",
+    "colliding_pairs",
+    "csv_text",
+    "gui_binary",
+    "load_recorded_pairs",
+    "open_sumo",
+    "outlines_overlap",
+    "paint",
+    "portable_path",
+    "read_run_json",
+    "recorded_tracks",
+    "run_cosim",
+    "step_columns",
+    "write_atomic_files",
+    "write_run",
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "LearnedDrivers":  # lazy: it subclasses traci's StepListener
+        from bridge.sim.engine._step_listener import LearnedDrivers
+
+        return LearnedDrivers
+    raise AttributeError(f"module 'bridge.sim.engine' has no attribute {name!r}")

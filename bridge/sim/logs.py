@@ -1,0 +1,12 @@
+"""The old flat path of :mod:`bridge.sim.engine._run_logs`: a re-export for the modules not yet moved.
+
+Import from :mod:`bridge.sim.engine` instead; this module goes once nothing imports it.
+"""
+
+from bridge.sim.engine._run_logs import INTERACTION_COLUMNS as INTERACTION_COLUMNS
+from bridge.sim.engine._run_logs import RUN_FILES as RUN_FILES
+from bridge.sim.engine._run_logs import csv_text as csv_text
+from bridge.sim.engine._run_logs import portable_path as portable_path
+from bridge.sim.engine._run_logs import read_run_json as read_run_json
+from bridge.sim.engine._run_logs import write_atomic_files as write_atomic_files
+from bridge.sim.engine._run_logs import write_run as write_run
