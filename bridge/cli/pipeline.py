@@ -25,9 +25,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(f"--stage: expected one of {', '.join(STAGES)}, got {args.stage!r}")
     cfg = load_config(args.experiment)
     if args.out:
-        from dataclasses import replace
-
-        cfg = replace(cfg, output=args.out)
+        cfg = cfg.replace(output=args.out)
     run_dir = run_experiment(cfg, stage=args.stage, progress=not args.quiet, force=args.force,
                              upstream=True)
     _print_table1(run_dir)
@@ -48,22 +46,20 @@ def _print_table1(run_dir: Any) -> None:
 
 
 def _batch(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from bridge.pipeline.config import load_config
     from bridge.pipeline.stages import run_experiment
 
     cfg = load_config(args.experiment)
     batch = cfg.batch
     if args.workers is not None:
-        batch = replace(batch, workers=args.workers)
+        batch = batch.replace(workers=args.workers)
     if args.backend is not None:
-        batch = replace(batch, backend=args.backend)
+        batch = batch.replace(backend=args.backend)
     if args.address is not None:
-        batch = replace(batch, address=args.address)
-    cfg = replace(cfg, batch=batch)
+        batch = batch.replace(address=args.address)
+    cfg = cfg.replace(batch=batch)
     if args.out:
-        cfg = replace(cfg, output=args.out)
+        cfg = cfg.replace(output=args.out)
     run_experiment(cfg, stage="simulate", progress=not args.quiet, resume=args.resume,
                    upstream=True)
     return 0
@@ -76,9 +72,7 @@ def _curve(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.experiment)
     if args.out:
-        from dataclasses import replace
-
-        cfg = replace(cfg, output=args.out)
+        cfg = cfg.replace(output=args.out)
     histories = _floats(args.history, "--history")
     with own_output(cfg.output):
         information_curve(cfg, histories=histories, progress=not args.quiet)

@@ -11,7 +11,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["register"]
+from bridge.settings import add_flags
+from bridge.sim.jobs import SimulationJob
+from bridge.sim.settings import DriverSettings
+
+__all__ = ["FLAG_FIELDS", "register"]
+
+CONNECTIONS = ("libsumo", "traci")
+FLAG_FIELDS: tuple[str, ...] = (
+    *DriverSettings.model_fields, "seed", "scenario", "merge", "duration", "warmup",
+    "drivers", "run_id", "backend",
+)
+"""The job's settings given as ``simulate`` flags, derived from their one definition."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -24,69 +35,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--model", required=True, type=Path, help="learned model JSON")
     p.add_argument("--interactions", type=Path, help="extraction directory (replay mode)")
     p.add_argument("--out", required=True, type=Path, help="run directory")
-    p.add_argument("--mode", choices=("replay", "live"), default="replay")
-    p.add_argument("--seed", type=int, default=0, help="seed of SUMO and of the drivers")
-    p.add_argument("--connection", choices=("libsumo", "traci"), default="libsumo")
-    p.add_argument("--action", choices=("sample", "argmax"), default="sample")
-    p.add_argument(
-        "--levels",
-        choices=("auto", "history", "prior", "online", "fixed", "common", "belief"),
-        default="auto",
-        help="auto (default): history in replay, online in live mode; history: each pair's "
-        "levels are the MAP (or a draw, --history-levels sample) of the level posterior of its "
-        "recorded history (--history), with the model's population of level pairs as prior, "
-        "held fixed; prior: each pair's two levels are drawn at take-over from the model's "
-        "population of level pairs (its training posteriors) and kept; online (default, as "
-        "the pipeline): each car acts one level above the other's current MAP level, inferred "
-        "from its actions so far (paper eq. 5); two such cars escalate to level 2 each; "
-        "fixed: each pair's levels are the MAP of its own recorded test trajectory, which "
-        "uses the answer the run is scored against (live mode: the most frequent training "
-        "MAP level); common: every pair at each car's most frequent level of the model's "
-        "population (training MAP levels; a true model's known level pairs), as PR2 drives "
-        "every pair at level 1; belief: each car weighs its actions by their values against "
-        "every level the other may be, with the posterior of its actions so far, and answers "
-        "that (the quantal best response to the posterior)",
-    )
-    p.add_argument("--history", type=float, default=1.0, metavar="SECONDS",
-                   help="replay: the first SECONDS of each interaction are given to the models "
-                   "and not scored; the pair is inserted at its recorded state at their end "
-                   "(a multiple of 0.5; default 1.0, 0 = from the start)")
-    p.add_argument("--history-levels", choices=("map", "sample"), default="map",
-                   help="--levels history: drive at the MAP level pair of the history's "
-                   "posterior (default) or at one drawn from it")
-    p.add_argument("--lf-follower", choices=("policy", "recorded"), default="policy",
-                   help="LF models: the follower answers the leader's policy (default) or the "
-                   "other car's recorded trajectory (the paper's variant; it reads the future "
-                   "the replay is scored on)")
-    p.add_argument("--level-switch", type=float, default=0.0, metavar="P",
-                   help="online and belief levels: the probability that the other car's level "
-                   "changes between steps, in each car's belief (0, default: the paper's fixed "
-                   "level)")
+    add_flags(p, SimulationJob, FLAG_FIELDS)
+    p.add_argument("--connection", choices=CONNECTIONS, default="libsumo",
+                   help="how SUMO is driven (libsumo in this process, or traci)")
     p.add_argument("--split", choices=("train", "test", "spare", "all"), default="test",
                    help="split to replay (default test; 'all' for every one)")
-    p.add_argument("--scenario", default="dr_chn_merging_zs")
     p.add_argument("--net", type=Path, help="SUMO network instead of the scenario's")
     p.add_argument("--routes", type=Path, help="SUMO routes (with --net)")
-    p.add_argument("--merge", default=None, metavar="ID[,ID...]",
-                   help="merge whose pairs are driven (qlk-sumo net merges; default: the "
-                   "network's default merge); live mode: several, comma-separated, at once")
-    p.add_argument("--duration", type=float, default=600.0, help="live mode: time [s]")
-    p.add_argument("--warmup", type=float, default=60.0, help="replay: time before pair 1 [s]")
-    p.add_argument("--replay-clearance", type=float, default=1.0, metavar="SECONDS",
-                   help="replay: time headway cleared of background cars around an inserted "
-                   "pair (0 keeps them all; default 1.0)")
-    p.add_argument("--safety", choices=("on", "off"), default="on",
-                   help="safety layer around the learned pair: bound its commands by the other "
-                   "traffic (on, default) or apply the model's commands unchanged (off)")
-    p.add_argument("--drivers", choices=("model", "sumo"), default="model",
-                   help="live mode: 'sumo' detects the pairs on the model's grid and leaves "
-                   "them to SUMO's own drivers (the baseline)")
-    p.add_argument("--run-id", default="run")
     p.add_argument("--force", action="store_true",
                    help="replace the contents of a non-empty --out that is not a simulate run "
                    "folder (without it, such a folder is refused)")
-    p.add_argument("--backend", choices=("reference", "fast"), default="fast",
-                   help="Bellman backend for solving the model (default fast)")
     p.add_argument("--gui", action="store_true",
                    help="watch it in sumo-gui (over traci): mergers red, target cars blue, "
                         "darker for a higher inferred level; vehicle parameters qlk.role, "
@@ -114,16 +72,10 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.mode == "replay" and args.interactions is None:
         raise ValueError("--interactions: required in replay mode")
     job = SimulationJob(
-        model=args.model, out=args.out, interactions=args.interactions, mode=args.mode,
-        seed=args.seed, connection="traci" if args.gui else args.connection,
-        action=args.action, levels=args.levels, level_switch=args.level_switch, gui=args.gui,
-        history=args.history, history_levels=args.history_levels,
-        lf_follower=args.lf_follower,
-        split=None if args.split == "all" else args.split, scenario=args.scenario,
-        net=args.net, routes=args.routes, duration=args.duration, warmup=args.warmup,
-        run_id=args.run_id, backend=args.backend, replay_clearance=args.replay_clearance,
-        safety=args.safety == "on", drivers=args.drivers,
-        merge=args.merge,
+        model=args.model, out=args.out, interactions=args.interactions,
+        connection="traci" if args.gui else args.connection, gui=args.gui,
+        split=None if args.split == "all" else args.split, net=args.net, routes=args.routes,
+        **{name: getattr(args, name) for name in FLAG_FIELDS},
     )  # fmt: skip
     _check_target(args.out, force=args.force)
     with own_output(args.out):

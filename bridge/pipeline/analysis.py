@@ -141,7 +141,7 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     if ctx.config.drivers.enabled:
         from bridge.pipeline.known import TRUE_MODEL, recovery_rows
 
-        learned = {a: ctx.stage_dir("learn") / "models" / f"{a}.json"
+        learned = {str(a): ctx.stage_dir("learn") / "models" / f"{a}.json"
                    for a in ctx.config.learner.algorithms}  # fmt: skip
         truth = ctx.stage_dir("recording") / TRUE_MODEL
         rec = pd.DataFrame(recovery_rows(learned, truth, extract,

@@ -1,6 +1,6 @@
 """The curve of information: Table I against the length of the history a replay is given.
 
-Under the replay protocol (:mod:`bridge.sim.recorded`, :class:`bridge.sim.jobs.SimulationJob`)
+Under the replay protocol (:mod:`bridge.sim.engine`, :class:`bridge.sim.jobs.SimulationJob`)
 every model sees the first ``history`` seconds of a test interaction and nothing after them,
 and is scored on the rest. :func:`information_curve` replays the test split of a finished
 experiment run at several history lengths with all of its models (the learned ones and, with
@@ -15,7 +15,7 @@ known drivers, the true model) and writes one Table I per protocol variant:
   trajectory, LF's follower on the recorded trajectory (``uses_future = 1``).
 
 Outputs, in the run folder: ``history_curve.csv`` (``variant``, then the columns of
-:data:`bridge.sim.analysis.TABLE_COLUMNS`) and ``figures/history_curve.png``; the runs stay
+:data:`bridge.sim.scoring.TABLE_COLUMNS`) and ``figures/history_curve.png``; the runs stay
 in ``stages/curve/`` (a rerun keeps the finished ones).
 """
 
@@ -81,9 +81,9 @@ def curve_variants(histories: Sequence[float]) -> list[Variant]:
 
 
 def _variant_config(cfg: ExperimentConfig, v: Variant) -> ExperimentConfig:
-    sim = dataclasses.replace(cfg.simulation, history=v.history, levels=v.levels,
-                              history_levels=v.history_levels, lf_follower=v.lf_follower)
-    return dataclasses.replace(cfg, simulation=sim)
+    sim = cfg.simulation.replace(history=v.history, levels=v.levels,
+                                 history_levels=v.history_levels, lf_follower=v.lf_follower)
+    return cfg.replace(simulation=sim)
 
 
 def _specs(ctx: Context, variants: Sequence[Variant]) -> list[tuple[Variant, Any]]:
@@ -126,7 +126,7 @@ def information_curve(
         StageFailed: replays failed (the finished ones are kept; rerun to retry).
     """
     from bridge.pipeline.batch import run_batch
-    from bridge.sim.jobs import check_history
+    from bridge.sim.settings import check_history
 
     for h in histories:
         check_history(h)
@@ -173,8 +173,8 @@ def _check_lengths(ctx: Context, histories: Sequence[float]) -> None:
 
 def _tables(ctx: Context, pairs: Sequence[tuple[Variant, Any]]) -> list[dict[str, Any]]:
     """Table I of each variant and history (runs of one model pooled)."""
-    from bridge.sim.analysis import analyse_run, table_one
     from bridge.sim.drivers import load_driver_model
+    from bridge.sim.scoring import analyse_run, table_one
 
     models: dict[str, Any] = {}
     by_variant: dict[tuple[str, float], list[dict[str, Any]]] = {}
@@ -196,7 +196,7 @@ def _tables(ctx: Context, pairs: Sequence[tuple[Variant, Any]]) -> list[dict[str
 def _csv(rows: Sequence[dict[str, Any]]) -> str:
     import pandas as pd
 
-    from bridge.sim.analysis import TABLE_COLUMNS
+    from bridge.sim.scoring import TABLE_COLUMNS
 
     buf = io.StringIO()
     pd.DataFrame(rows, columns=["variant", *TABLE_COLUMNS]).to_csv(

@@ -13,7 +13,6 @@ fakes outputs); the stages before them still run.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from bridge.pipeline.config import ExperimentConfig, load_config
@@ -40,7 +39,7 @@ def demo_config(out: str | None = None) -> ExperimentConfig:
         raise FileNotFoundError("experiments/demo.toml: not found (run from the repository)")
     cfg = load_config(path)
     if out is not None:
-        cfg = replace(cfg, output=out)
+        cfg = cfg.replace(output=out)
     target = Path(cfg.output).resolve()
     paper = (Path.cwd() / "results" / "paper").resolve()
     if target == paper or paper in target.parents or target == (_REPO / "results" / "paper"):

@@ -38,20 +38,22 @@ ql-k drivers' beliefs), ``workers``; ``[experiment]`` gives ``name`` and ``outpu
 from __future__ import annotations
 
 import csv
+import enum
 import io
-import math
 import re
 import shutil
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar
+
+from pydantic import Field, Strict, StrictInt, model_validator
 
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
 from bridge.pipeline.live_summary import format_summary, summarise_live
-from bridge.sim.controller import ACTION_MODES, LEVEL_MODES, check_level_switch
+from bridge.settings import Settings, setting
+from bridge.sim.settings import Action, DriverSettings, Finite, LevelRule, OnOff
 from qlk.atomic import write_atomic
 
 __all__ = [
@@ -69,59 +71,58 @@ LIVE_COLUMNS: tuple[str, ...] = (
     "background_emergency_braking",
 )  # fmt: skip
 ALGORITHMS = ("qlk", "pr2", "lf", "sumo")
-_KEYS = ("models", "algorithms", "seeds", "duration", "scenario", "safety", "action", "levels",
-         "level_switch", "workers")  # fmt: skip
 
 
-@dataclass(frozen=True, kw_only=True)
-class LiveConfig:
-    """A live experiment (validated on construction; errors name the key)."""
+class LiveDriver(enum.StrEnum):
+    """Who drives a live run's pairs: a learned model, or SUMO's own drivers."""
 
-    name: str = "live"
-    """Experiment name."""
-    output: str = "results/live"
-    """Output folder."""
-    models: str = "results/paper/stages/learn/models"
-    """Folder of the learned models (``<algorithm>.json``)."""
-    algorithms: tuple[str, ...] = ALGORITHMS
-    """Drivers of the pairs: ``qlk``, ``pr2``, ``lf`` (learned) and ``sumo`` (SUMO's own)."""
-    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
-    """SUMO ``--seed`` and the drivers' generator of each run."""
-    duration: float = 600.0
-    """Simulated time of each run [s]."""
-    scenario: str = "dr_chn_merging_zs"
-    """Shipped scenario."""
-    safety: str = "on"
-    """Safety layer around the learned pairs (``on``/``off``)."""
-    action: str = "sample"
-    """``sample`` or ``argmax``."""
-    levels: str = "online"
-    """``prior``, ``online``, ``fixed``, ``common`` or ``belief`` (ql-k levels,
-    :func:`bridge.sim.drivers.make_factory`)."""
-    level_switch: float = 0.0
-    """Probability that the other car's level changes between steps, in the ql-k drivers'
-    level beliefs (``online``/``belief``; 0: the paper's fixed level)."""
-    workers: int = 2
-    """Worker processes."""
+    QLK = "qlk"
+    PR2 = "pr2"
+    LF = "lf"
+    SUMO = "sumo"
 
-    def __post_init__(self) -> None:
-        sec = "experiment.live"
-        bad = [a for a in self.algorithms if a not in ALGORITHMS]
-        if not self.algorithms or bad or len(set(self.algorithms)) != len(self.algorithms):
-            raise ValueError(f"{sec}.algorithms: expected distinct values of {ALGORITHMS}, "
-                             f"got {list(self.algorithms)}")  # fmt: skip
-        if not self.seeds or any(not isinstance(s, int) or s < 0 for s in self.seeds):
-            raise ValueError(f"{sec}.seeds: expected non-negative integers, got {self.seeds}")
-        if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"{sec}.duration: expected a time > 0 [s], got {self.duration}")
-        for key, allowed in (("safety", ("on", "off")), ("action", ACTION_MODES),
-                             ("levels", LEVEL_MODES)):  # fmt: skip
-            if getattr(self, key) not in allowed:
-                raise ValueError(f"{sec}.{key}: expected one of {allowed}, "
-                                 f"got {getattr(self, key)!r}")  # fmt: skip
-        check_level_switch(self.level_switch, f"{sec}.level_switch")
-        if not isinstance(self.workers, int) or self.workers < 1:
-            raise ValueError(f"{sec}.workers: expected an integer >= 1, got {self.workers!r}")
+
+def _shared(name: str) -> Any:
+    """A field of :class:`DriverSettings` (the driver settings are declared once)."""
+    return DriverSettings.model_fields[name]
+
+
+class LiveConfig(Settings):
+    """A live experiment, ``[experiment.live]`` (validated on construction; errors name the key).
+
+    ``safety``, ``action``, ``levels`` and ``level_switch`` are the co-simulation's own
+    settings (:class:`bridge.sim.settings.DriverSettings`).
+    """
+
+    SECTION: ClassVar[str] = "experiment.live"
+    name: str = setting("live", "Experiment name.")
+    output: str = setting("results/live", "Output folder.")
+    models: Annotated[str, Strict()] = setting(
+        "", "Folder of the learned models (`<algorithm>.json`, e.g. an experiment run's "
+        "`stages/learn/models`); required.")
+    algorithms: Annotated[tuple[LiveDriver, ...], Field(min_length=1)] = setting(
+        tuple(LiveDriver), "Drivers of the pairs: `qlk`, `pr2`, `lf` (learned) and `sumo` "
+        "(SUMO's own drivers, the pairs detected on the `qlk` model's grid).")
+    seeds: tuple[Annotated[StrictInt, Field(ge=0)], ...] = setting(
+        (0, 1, 2, 3, 4), "SUMO `--seed` and the drivers' generator of each run.",
+        min_length=1)
+    duration: Annotated[Finite, Field(gt=0.0)] = setting(600.0, "Simulated time of each run.",
+                                                         unit="s")
+    scenario: str = setting("dr_chn_merging_zs", "Shipped scenario.")
+    safety: OnOff = _shared("safety")
+    action: Action = _shared("action")
+    levels: LevelRule = _shared("levels")
+    level_switch: Finite = _shared("level_switch")
+    workers: Annotated[StrictInt, Field(ge=1)] = setting(2, "Worker processes.")
+
+    @model_validator(mode="after")
+    def _distinct_and_live(self) -> Any:
+        if len(set(self.algorithms)) != len(self.algorithms):
+            raise ValueError(f"algorithms: expected distinct values of {ALGORITHMS}, got "
+                             f"{[a.value for a in self.algorithms]}")
+        if self.levels == LevelRule.HISTORY:
+            raise ValueError("levels: 'history' needs a replay (live traffic has no record)")
+        return self
 
     @classmethod
     def from_toml(cls, data: Mapping[str, Any], source: str) -> LiveConfig:
@@ -132,22 +133,18 @@ class LiveConfig:
         """
         exp = dict(data.get("experiment", {}))
         live = dict(exp.pop("live", {}))
-        unknown = sorted(set(live) - set(_KEYS))
-        if unknown:
-            raise ValueError(f"{source}: experiment.live: unknown key {unknown[0]!r}")
         extra = sorted(set(exp) - {"name", "output"})
         if extra:
             raise ValueError(f"{source}: experiment: unknown key {extra[0]!r} in a live "
                              f"experiment")  # fmt: skip
+        unknown = sorted(set(live) - set(cls.model_fields) - {"name", "output"})
+        if unknown:
+            raise ValueError(f"{source}: experiment.live: unknown key {unknown[0]!r}")
         kw: dict[str, Any] = {k: exp[k] for k in ("name", "output") if k in exp}
-        for k, v in live.items():
-            kw[k] = tuple(v) if k in ("algorithms", "seeds") else v
-        if "duration" in kw:
-            kw["duration"] = float(kw["duration"])
         try:
-            return cls(**kw)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{source}: {exc}") from exc
+            return cls(**kw, **live)
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
 
 
 def has_live_section(path: str | Path) -> bool:
@@ -173,7 +170,7 @@ def live_job(spec: RunSpec, out: Path) -> None:
         model=p["model"], out=out / "run", mode="live", seed=spec.seed, action=p["action"],
         levels=p["levels"], level_switch=float(p.get("level_switch", 0.0)),
         scenario=spec.scenario, run_id=spec.run_id, duration=p["duration"],
-        safety=p["safety"] == "on", drivers="sumo" if sumo else "model",
+        safety=p["safety"], drivers="sumo" if sumo else "model",
         sumo_extra=("--statistic-output", str(stats), "--tripinfo-output", str(trips),
                     "--vehroute-output", str(routes), "--vehroute-output.exit-times", "true",
                     "--vehroute-output.write-unfinished", "true"),  # fmt: skip
@@ -298,6 +295,9 @@ def run_live(
         raise ValueError(f"{path}: {exc}") from exc
     cfg = LiveConfig.from_toml(data, str(path))
     output = Path(out or cfg.output)
+    if not cfg.models:
+        raise ValueError(f"{path}: experiment.live.models: required (the folder of the learned "
+                         f"models, e.g. an experiment run's stages/learn/models)")
     models = Path(cfg.models)
     for alg in cfg.algorithms:
         m = models / f"{'qlk' if alg == 'sumo' else alg}.json"
@@ -307,8 +307,8 @@ def run_live(
     def params(scenario: str, model: str, demand: float, seed: int) -> dict[str, Any]:
         m = models / f"{'qlk' if model == 'sumo' else model}.json"
         # as given (relative to the working directory): batch.json is the same in any clone
-        return {"model": m.as_posix(), "duration": cfg.duration, "safety": cfg.safety,
-                "action": cfg.action, "levels": cfg.levels,
+        return {"model": m.as_posix(), "duration": cfg.duration, "safety": cfg.safety.value,
+                "action": cfg.action.value, "levels": _live_levels(cfg.levels),
                 **({"level_switch": float(ls)} if (ls := cfg.level_switch) else {})}  # fmt: skip
 
     specs = make_grid(seeds=cfg.seeds, scenarios=[cfg.scenario], models=cfg.algorithms,
@@ -329,3 +329,8 @@ def run_live(
     write_atomic(output / "live.csv", buf.getvalue())
     write_atomic(output / "summary.csv", format_summary(summarise_live(rows)))
     return output
+
+
+def _live_levels(rule: LevelRule) -> str:
+    """The level rule a live run's spec names (``auto`` is ``online`` in live traffic)."""
+    return LevelRule.ONLINE.value if rule == LevelRule.AUTO else rule.value

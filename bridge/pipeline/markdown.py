@@ -192,93 +192,38 @@ def refresh_file(path: str | Path, *, check: bool = False, root: Path = ROOT) ->
 def toml_reference() -> str:
     """The experiment TOML reference (``docs/experiment-toml.md``) as markdown.
 
-    Every key of every section of :class:`bridge.pipeline.config.ExperimentConfig` with its
-    type (the field's ``kind`` metadata, else its annotation), its default and the docstring
-    written under the field in ``config.py``. All knowledge of how the configuration is
-    defined lives in this one function.
+    Every key of every section of :class:`bridge.pipeline.config.ExperimentConfig` and of
+    ``[experiment.live]`` with its type, default, allowed values, unit and meaning, read from
+    the settings' one definition (:func:`bridge.settings.describe`). All knowledge of how the
+    configuration is defined lives in this one function.
     """
-    import ast
-    import dataclasses
-    import inspect
+    from bridge.pipeline.config import SECTIONS, ExperimentConfig
+    from bridge.pipeline.live import LiveConfig
+    from bridge.settings import describe
 
-    from bridge.pipeline import config
+    def cell(text: Any) -> str:
+        return str(text).replace("|", "\\|")
 
-    kinds = {
-        "float": "number", "pos_float": "number > 0", "nonneg_float": "number >= 0",
-        "pos_int": "integer > 0", "nonneg_int": "integer >= 0", "int_ge2": "integer >= 2",
-        "unit_open": "number in [0, 1)", "bool": "true or false", "str": "string",
-        "name": "name (no spaces or slashes)",
-        "split": "count >= 0, fraction in (0, 1] or \"all\"",
-        "weights": "list of number lists, one per car",
-        "level_pairs": "list of [merger, target] level pairs",
-    }  # fmt: skip
-
-    def kind_text(kind: str | None, annotation: str) -> str:
-        if kind is None:
-            return {"tuple[str, ...]": "list of strings", "tuple[int, ...]": "list of integers",
-                    "str": "string", "float": "number", "int": "integer"}.get(annotation,
-                                                                            annotation)
-        if kind.startswith("opt:"):
-            return kind_text(kind[4:], annotation) + ", optional"
-        if kind.startswith("choice:"):
-            return "one of " + ", ".join(f"`\"{c}\"`" for c in kind[7:].split("|"))
-        if kind.startswith("list:"):
-            return "list of " + kind_text(kind[5:], annotation).replace("one of", "values of")
-        return kinds.get(kind, kind)
-
-    def toml_value(value: Any) -> str:
-        if value is None:
-            return "unset"
-        if isinstance(value, bool):
-            return "true" if value else "false"
-        if isinstance(value, str):
-            return f'"{value}"'
-        if isinstance(value, tuple | list):
-            return "[" + ", ".join(toml_value(v) for v in value) + "]"
-        return repr(value)
-
-    def plain(doc: str) -> str:  # reST roles and literals as markdown code, one line
-        doc = re.sub(r":\w+:`~?([^`]+)`", r"`\1`", " ".join(inspect.cleandoc(doc).split()))
-        return doc.replace("``", "`")
-
-    def docstrings(cls: type) -> dict[str, str]:
-        tree = ast.parse(inspect.getsource(cls))
-        body = tree.body[0].body  # type: ignore[attr-defined]
-        out: dict[str, str] = {}
-        for node, after in zip(body, body[1:], strict=False):
-            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                    and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
-                    and isinstance(after.value.value, str)):  # fmt: skip
-                out[node.target.id] = plain(after.value.value)
-        return out
-
-    def rows(cls: type, skip: set[str]) -> list[str]:
-        docs = docstrings(cls)
-        lines = ["| key | type | default | meaning |", "|---|---|---|---|"]
-        for f in dataclasses.fields(cls):
-            if f.name in skip:
+    def rows(cls: Any, skip: set[str]) -> list[str]:
+        lines = ["| key | type | default | allowed | unit | meaning |",
+                 "|---|---|---|---|---|---|"]  # fmt: skip
+        for r in describe(cls):
+            if r.name in skip:
                 continue
-            if f.default is not dataclasses.MISSING:
-                default = f.default
-            elif f.default_factory is not dataclasses.MISSING:
-                default = f.default_factory()
-            else:  # pragma: no cover - every key of an experiment has a default
-                default = None
-            annotation = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
-            kind = kind_text(f.metadata.get("kind"), annotation)
-            meaning = docs.get(f.name, "").replace("|", "\\|")
-            lines.append(f"| `{f.name}` | {kind} | `{toml_value(default)}` | {meaning} |")
+            lines.append(f"| `{r.name}` | {cell(r.type)} | "
+                         f"`{toml_value(r.default)}` | {cell(r.allowed)} | {r.unit} | "
+                         f"{cell(r.help)} |")
         return lines
 
-    top = config.ExperimentConfig
-    sections = {f.name: f.default_factory for f in dataclasses.fields(top)  # type: ignore[misc]
-                if f.default_factory is not dataclasses.MISSING
-                and isinstance(f.default_factory, type)
-                and issubclass(f.default_factory, config._Section)}  # fmt: skip
+    def doc_of(cls: Any) -> str:
+        doc = " ".join((cls.__doc__ or "").split("\n\n")[0].split())
+        doc = re.sub(r"^``\[experiment\.\w+\]``:\s*", "", doc).replace("``", "`")
+        return doc[:1].upper() + doc[1:]
+
     out = [
         "# The experiment TOML reference",
         "",
-        "<!-- generated by `make docs` from bridge/pipeline/config.py; do not edit -->",
+        "<!-- generated by `make docs` from the settings' definitions; do not edit -->",
         "",
         "An experiment file (`experiments/*.toml`, run with `qlk-sumo run FILE`) has one table",
         "`[experiment]` and the sub-tables below. Every key is optional except",
@@ -287,14 +232,10 @@ def toml_reference() -> str:
         "",
         "## `[experiment]`",
         "",
-        *rows(top, set(sections)),
+        *rows(ExperimentConfig, set(SECTIONS)),
     ]
-    for name, cls in sections.items():
-        doc = re.sub(r"^`\[experiment\.\w+\]`:\s*", "", plain(cls.__doc__ or ""))
-        out += ["", f"## `[experiment.{name}]`", "", doc[:1].upper() + doc[1:], "",
-                *rows(cls, set())]  # fmt: skip
-    from bridge.pipeline.live import LiveConfig
-
+    for name, cls in SECTIONS.items():
+        out += ["", f"## `[experiment.{name}]`", "", doc_of(cls), "", *rows(cls, set())]
     out += [
         "",
         "## `[experiment.live]`: a live experiment",
@@ -307,6 +248,19 @@ def toml_reference() -> str:
         *rows(LiveConfig, {"name", "output"}),
     ]
     return "\n".join(out) + "\n"
+
+
+def toml_value(value: Any) -> str:
+    """A default as TOML writes it (``unset`` for none)."""
+    if value is None:
+        return "unset"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    return repr(value)
 
 
 # --------------------------------------------------------------------------- command line

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 from bridge.pipeline.batch import RunSpec, make_grid, pending_runs, run_batch
 from bridge.pipeline.context import StageFailed
 from bridge.pipeline.manifest import hash_path
-from bridge.sim.logs import portable_path
+from bridge.sim.engine import portable_path
 
 if TYPE_CHECKING:  # pragma: no cover
     from bridge.pipeline.context import Context
@@ -29,18 +29,16 @@ __all__ = ["check_workers_import", "simulate_specs", "simulate_stage", "simulati
 def simulation_job(spec: RunSpec, out: Path) -> None:
     """One batch run: replay the test interactions with one learned model (``bridge.sim``)."""
     from bridge.sim.jobs import SimulationJob, run_simulation
+    from bridge.sim.settings import DriverSettings
 
     p = spec.params
     extra: tuple[str, ...] = () if spec.demand == 1.0 else ("--scale", f"{spec.demand:g}")
+    shared = {k: p[k] for k in DriverSettings.model_fields if k in p}
     job = SimulationJob(
-        model=p["model"], out=out, interactions=p["interactions"], mode=p["mode"],
-        seed=spec.seed, action=p["action"], levels=p["levels"], split="test",
-        history=float(p.get("history", 0.0)), history_levels=p.get("history_levels", "map"),
-        lf_follower=p.get("lf_follower", "recorded"),
-        scenario=spec.scenario, run_id=spec.run_id, backend=p["backend"], sumo_extra=extra,
-        replay_clearance=float(p.get("replay_clearance", 1.0)),
-        safety=p.get("safety", "on") == "on", merge=p.get("merge") or None,
-        level_switch=float(p.get("level_switch", 0.0)),
+        model=p["model"], out=out, interactions=p["interactions"], seed=spec.seed,
+        split="test", scenario=spec.scenario, run_id=spec.run_id, backend=p["backend"],
+        sumo_extra=extra, merge=p.get("merge") or None,
+        **{"history": 0.0, "lf_follower": "recorded", **shared},  # specs of older batches
     )
     result = run_simulation(job)
     print(f"{spec.run_id}: {len(result.interactions)} interactions, {result.n_steps} SUMO steps")
@@ -62,31 +60,26 @@ def simulate_specs(ctx: Context) -> tuple[RunSpec, ...]:
             return ctx.stage_dir("recording") / TRUE_MODEL
         return models / f"{model}.json"
 
+    sim = cfg.simulation.to_dict()
+
     def params(scenario: str, model: str, demand: float, seed: int) -> dict[str, Any]:
         path = model_path(model)
         if model not in model_hash:
             model_hash[model] = hash_path(path) if path.exists() else ""
         # the inputs' hashes are part of the spec: a resumed batch reruns runs whose model or
         # interactions changed, not only missing or failed ones
+        protocol = ("history", "history_levels", "lf_follower") if sim["mode"] == "replay" else ()
         return {"model": portable_path(path), "model_sha256": model_hash[model],
                 "interactions": portable_path(interactions), "interactions_sha256": data_hash,
-                "mode": cfg.simulation.mode, "action": cfg.simulation.action,
-                "levels": cfg.simulation.levels, "backend": cfg.learner.backend,
-                "replay_clearance": cfg.simulation.replay_clearance,
-                "safety": cfg.simulation.safety,
+                "backend": cfg.learner.backend.value,
+                **{k: sim[k] for k in ("mode", "action", "levels", "replay_clearance", "safety",
+                                       *protocol)},
                 **({"merge": cfg.scenario.merge} if cfg.scenario.merge else {}),
-                **(_protocol_params(cfg.simulation) if cfg.simulation.mode == "replay" else {}),
-                **({"level_switch": ls} if (ls := cfg.simulation.level_switch) else {})}
+                **({"level_switch": ls} if (ls := sim["level_switch"]) else {})}
 
     names = tuple(cfg.learner.algorithms) + (("true",) if cfg.drivers.enabled else ())
     return make_grid(seeds=cfg.simulation.seeds, scenarios=cfg.scenario.names,
                      models=names, demand=cfg.simulation.demand, params=params)
-
-
-def _protocol_params(sim: Any) -> dict[str, Any]:
-    """The replay protocol's settings of a run (``bridge.sim.jobs.SimulationJob``)."""
-    return {"history": sim.history, "history_levels": sim.history_levels,
-            "lf_follower": sim.lf_follower}
 
 
 def check_workers_import(module: str = "libsumo") -> None:

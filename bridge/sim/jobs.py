@@ -7,38 +7,30 @@ traffic, one seed for both SUMO (``--seed``) and the bridge's generator.
 
 from __future__ import annotations
 
-import math
+import enum
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import StrictBool, StrictInt, model_validator
 
+from bridge.settings import setting
 from bridge.sim.connection import CONNECTIONS, open_sumo
-from bridge.sim.controller import (
-    HISTORY_LEVELS,
-    LEVEL_MODES,
-    LF_FOLLOWERS,
-    check_level_switch,
-)
-from bridge.sim.cosim import MODES, ControllerFactory, CoSimResult, CoSimSettings, run_cosim
+from bridge.sim.cosim import ControllerFactory, CoSimResult, CoSimSettings, run_cosim
 from bridge.sim.logs import portable_path, write_run
 from bridge.sim.pairs import MergeFrame, PairSpec
+from bridge.sim.settings import Backend, DriverSettings, Finite, Mode, OnOff
 
 __all__ = [
-    "DRIVERS",
+    "Drivers",
     "SimulationJob",
-    "check_history",
     "replay_protocol",
     "run_simulation",
     "scenario_sumo_args",
     "simulate",
 ]
-
-
-DRIVERS = ("model", "sumo")
-"""Values of :attr:`SimulationJob.drivers`."""
 
 
 def simulate(
@@ -140,153 +132,64 @@ def scenario_sumo_args(
     return ["-c", str(sc.sumocfg), *base, *extra]
 
 
-@dataclass(frozen=True, kw_only=True)
-class SimulationJob:
-    """A ``qlk-sumo simulate`` job (validated on construction)."""
+class Drivers(enum.StrEnum):
+    """Who drives the pairs of a run."""
 
-    model: str | Path
-    """Saved model JSON (``qlk.model.save_model``), any of qlk / pr2 / lf."""
-    out: str | Path
-    """Run directory."""
-    interactions: str | Path | None = None
-    """Directory of recorded interactions (``interactions.csv``, ``trajectories.csv``);
-    required in replay mode."""
-    mode: str = "replay"
-    """``replay`` or ``live``."""
-    seed: int = 0
-    """Seed of SUMO and of the bridge's generator."""
-    connection: str = "libsumo"
-    """``libsumo`` or ``traci``."""
-    action: str = "sample"
-    """``sample`` or ``argmax``."""
-    levels: str = "auto"
-    """Where a ql-k driver's level comes from (:func:`bridge.sim.drivers.make_factory`):
-    ``auto`` is ``history`` in replay (the level posterior of the pair's recorded history)
-    and ``online`` in live traffic (one above the other car's level inferred from its
-    actions so far); ``fixed`` in replay is the MAP of the whole recorded trajectory,
-    which reads the future the run is scored on."""
-    history: float = 1.0
-    """Replay: the first ``history`` seconds of each interaction are given to the models
-    and not scored; the pair is inserted at its recorded state at their end [s] (a
-    multiple of the 0.5 s step; 0: from the interaction's start)."""
-    history_levels: str = "map"
-    """``levels="history"``: drive at the MAP level pair (``map``) or at one drawn from the
-    history's posterior (``sample``)."""
-    lf_follower: str = "policy"
-    """LF: the follower answers the leader's policy (``policy``), or the other car's
-    recorded trajectory (``recorded``, the paper's variant: it reads the future)."""
-    level_switch: float = 0.0
-    """Probability that the other car's level changes between steps, in the observers'
-    level beliefs (:func:`bridge.sim.drivers.make_factory`; 0: the paper's fixed level)."""
-    split: str | None = "test"
-    """Replay only interactions of this split (``None``: all)."""
-    scenario: str = "dr_chn_merging_zs"
-    """Shipped scenario (ignored when ``net`` is given)."""
-    net: str | Path | None = None
-    """Explicit SUMO network (with ``routes``) instead of the scenario."""
-    routes: str | Path | None = None
-    """Explicit SUMO routes."""
-    warmup: float = 60.0
-    """Replay: background traffic time before the first pair [s]."""
-    duration: float = 600.0
-    """Live: simulated time [s]."""
-    extra_steps: int = 10
-    """Replay: steps beyond the recorded length before control is released."""
-    run_id: str = "run"
-    """Run id of the log rows."""
-    backend: str = "fast"
-    """Bellman backend for solving the model's hierarchy (``fast``: numba)."""
-    sumo_extra: tuple[str, ...] = field(default=())
-    """Extra SUMO options."""
-    warnings_log: str | Path | None = None
-    """File for SUMO's warnings (e.g. its emergency braking, by vehicle); ``None``: off."""
-    replay_clearance: float = 1.0
-    """Replay: time headway [s] cleared of background cars around an inserted pair
-    (:attr:`bridge.sim.runinfo.CoSimSettings.replay_clearance`; 0 = keep them all)."""
-    gui: bool = False
-    """Run in sumo-gui (needs ``connection="traci"``), controlled cars coloured."""
-    safety: bool = True
-    """Run the safety layer (:mod:`bridge.sim.safety`); ``False``: the pure model."""
-    drivers: str = "model"
-    """``model``: the model drives the pairs; ``sumo`` (live mode only): the same pair
-    detection on the model's grid, the pairs left to SUMO's drivers (the baseline)."""
-    merge: str | None = None
-    """Merge of the network whose pairs are driven (``qlk-sumo net merges``; default: the
-    network's default merge); in live mode several, comma-separated, are driven at once."""
+    MODEL = "model"
+    """The learned (or true) model."""
+    SUMO = "sumo"
+    """SUMO's own drivers (live mode): the same pair detection, the pairs left to SUMO."""
 
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
+
+class SimulationJob(DriverSettings):
+    """A ``qlk-sumo simulate`` job: :class:`DriverSettings` and what one run needs besides.
+
+    Validated on construction; a bad value raises :class:`ValueError` naming the field.
+    """
+
+    model: str | Path = setting(..., "Saved model JSON (`qlk.model.save_model`): qlk, pr2, "
+                                "lf or a true model.")
+    out: str | Path = setting(..., "Run directory.")
+    interactions: str | Path | None = setting(
+        None, "Directory of recorded interactions (an extraction); required in replay mode.")
+    seed: StrictInt = setting(0, "Seed of SUMO and of the drivers.", ge=0)
+    connection: str = setting("libsumo", "`libsumo` or `traci`.")
+    split: str | None = setting("test", "Replay only interactions of this split (`None`: all).")
+    scenario: str = setting("dr_chn_merging_zs", "Shipped scenario (ignored with `net`).")
+    net: str | Path | None = setting(None, "SUMO network instead of the scenario's (with "
+                                     "`routes`).")
+    routes: str | Path | None = setting(None, "SUMO routes (with `net`).")
+    warmup: Finite = setting(60.0, "Replay: background traffic time before the first pair.",
+                             unit="s", ge=0.0)
+    duration: Finite = setting(600.0, "Live: simulated time.", unit="s", ge=0.0)
+    extra_steps: StrictInt = setting(10, "Replay: steps beyond the recorded length before "
+                                     "control is released.", ge=0)
+    run_id: str = setting("run", "Run id of the log rows.")
+    backend: Backend = setting(Backend.FAST, "Bellman backend for solving the model's "
+                               "hierarchy (`fast`: numba, `reference`: numpy).")
+    sumo_extra: tuple[str, ...] = setting((), "Extra SUMO options.")
+    warnings_log: str | Path | None = setting(
+        None, "File for SUMO's warnings (e.g. its emergency braking, by vehicle); unset: off.")
+    gui: StrictBool = setting(False, "Run in sumo-gui (needs `connection = traci`), the "
+                              "controlled cars coloured.")
+    drivers: Drivers = setting(Drivers.MODEL, "`model`: the model drives the pairs; `sumo` "
+                               "(live mode only): the pairs are detected and left to SUMO.")
+    merge: str | None = setting(
+        None, "Merge of the network whose pairs are driven (`qlk-sumo net merges`; default: "
+        "the network's default merge); in live mode several, comma-separated, at once.")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Any:
         if self.connection not in CONNECTIONS:
-            raise ValueError(f"connection: expected one of {CONNECTIONS}, got {self.connection!r}")
+            raise ValueError(f"connection: expected one of {CONNECTIONS}, got "
+                             f"{self.connection!r}")
         if self.gui and self.connection != "traci":
             raise ValueError("gui: sumo-gui runs over traci; use connection='traci'")
-        if self.mode == "replay" and self.interactions is None:
+        if self.mode == Mode.REPLAY and self.interactions is None:
             raise ValueError("interactions: required in replay mode")
-        for name in ("warmup", "duration", "replay_clearance"):
-            v = float(getattr(self, name))
-            if not math.isfinite(v) or v < 0:
-                raise ValueError(f"{name}: expected a finite value >= 0, got {v}")
-        check_level_switch(self.level_switch)
-        check_history(self.history, self.step)
-        for name, allowed in (("levels", ("auto", *LEVEL_MODES)),
-                              ("history_levels", HISTORY_LEVELS), ("lf_follower", LF_FOLLOWERS)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
-        if self.mode == "live" and self.resolved_levels == "history":
-            raise ValueError("levels: 'history' needs replay mode (live traffic has no record)")
-        if self.mode == "live" and self.lf_follower == "recorded":
-            raise ValueError("lf_follower: 'recorded' needs replay mode (live traffic has no "
-                             "record)")
-        if int(self.seed) < 0:
-            raise ValueError(f"seed: expected >= 0, got {self.seed}")
-        if not isinstance(self.safety, bool):
-            raise TypeError(f"safety: expected a bool, got {self.safety!r}")
-        if self.drivers not in DRIVERS:
-            raise ValueError(f"drivers: expected one of {DRIVERS}, got {self.drivers!r}")
-        if self.drivers == "sumo" and self.mode != "live":
+        if self.drivers == Drivers.SUMO and self.mode != Mode.LIVE:
             raise ValueError("drivers: 'sumo' (pairs left to SUMO) needs mode 'live'")
-
-
-    step: float = 0.5
-    """The merge game's sampling period [s] (the history is a whole number of steps)."""
-
-    @property
-    def resolved_levels(self) -> str:
-        """The level rule with ``auto`` resolved: ``history`` in replay, ``online`` live."""
-        if self.levels != "auto":
-            return self.levels
-        return "history" if self.mode == "replay" else "online"
-
-    @property
-    def history_steps(self) -> int:
-        """The history in steps (replay; 0 in live mode)."""
-        return round(self.history / self.step) if self.mode == "replay" else 0
-
-    def uses_future(self, algorithm: str) -> bool:
-        """Whether a model of ``algorithm`` (``qlk``, ``true``, ``pr2``, ``lf``) reads the future.
-
-        The rules that read the recorded future a replay is scored on: ``fixed`` levels of a
-        ql-k model, the LF follower of the recorded trajectory (labelled in Table I).
-        """
-        if self.mode != "replay":
-            return False
-        if algorithm == "lf":
-            return self.lf_follower == "recorded"
-        return algorithm in ("qlk", "true") and self.resolved_levels == "fixed"
-
-
-def check_history(history: float, step: float = 0.5) -> float:
-    """``history`` [s] if it is a finite, non-negative multiple of ``step``.
-
-    Raises:
-        ValueError: naming the value.
-    """
-    h = float(history)
-    if not math.isfinite(h) or h < 0 or abs(h / step - round(h / step)) > 1e-9:
-        raise ValueError(f"history: expected a non-negative multiple of the {step:g} s step, "
-                         f"got {history!r}")
-    return h
+        return self
 
 
 def run_simulation(job: SimulationJob) -> CoSimResult:
@@ -301,7 +204,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     from bridge.sim.drivers import DriverModel, load_driver_model, make_factory, sumo_factory
     from bridge.sim.recorded import load_recorded_pairs
 
-    observe = job.drivers == "sumo"
+    observe = job.drivers == Drivers.SUMO
     if observe:  # only the model's grid is needed: no hierarchy to solve
         from qlk.games import make_game
         from qlk.model import load_model
@@ -335,7 +238,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     settings = CoSimSettings(
         run_id=job.run_id, algorithm="sumo" if observe else dm.label, mode=job.mode,
         end_time=job.duration if job.mode == "live" else None,
-        replay_clearance=job.replay_clearance, safety=job.safety,
+        replay_clearance=job.replay_clearance, safety=job.safety == OnOff.ON,
     )  # fmt: skip
     if observe:
         factory = sumo_factory()
@@ -347,7 +250,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     paths = ("model", "interactions", "net", "routes", "out")
     job_meta = {
         k: (portable_path(v) if k in paths and v is not None else v)
-        for k, v in asdict(job).items()
+        for k, v in job.to_dict().items()
     }
     config = {
         "job": job_meta, "model_algorithm": dm.model.algorithm, "levels": list(dm.levels),

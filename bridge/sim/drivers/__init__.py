@@ -32,6 +32,7 @@ from bridge.sim.drivers._driven_recording import (
 )
 from bridge.sim.drivers._driver_models import (
     DriverModel,
+    history_posterior,
     load_driver_model,
     make_factory,
     sumo_factory,
@@ -55,6 +56,7 @@ __all__ = [
     "check_level_switch",
     "controlled_pairs_table",
     "controlled_steps_table",
+    "history_posterior",
     "load_driver_model",
     "make_factory",
     "record_with_drivers",

@@ -34,7 +34,7 @@ def test_values_are_read_and_normalised():
     ("doc", "match"),
     [
         ({"experiment": {"learner": {"max_iter": -3}}},
-         r"experiment\.learner\.max_iter: expected a positive integer, got -3"),
+         r"experiment\.learner\.max_iter: expected a value > 0, got -3"),
         ({"experiment": {"learner": {"max_iter": 2.5}}}, r"experiment\.learner\.max_iter"),
         ({"experiment": {"learner": {"max_iter": True}}}, r"experiment\.learner\.max_iter"),
         ({"experiment": {"learner": {"max_itr": 3}}}, r"experiment\.learner\.max_itr: unknown key"),
@@ -44,19 +44,19 @@ def test_values_are_read_and_normalised():
          r"experiment\.learner\.algorithms\[1\]: expected one of qlk, pr2, lf, got 'gail'"),
         ({"experiment": {"learner": {"algorithms": []}}}, r"experiment\.learner\.algorithms"),
         ({"experiment": {"learner": {"levels": [0, 0]}}}, r"experiment\.learner\.levels: dup"),
-        ({"experiment": {"grid": {"n_y1": 1}}}, r"experiment\.grid\.n_y1: expected an int"),
+        ({"experiment": {"grid": {"n_y1": 1}}}, r"experiment\.grid\.n_y1: expected a value >= 2"),
         ({"experiment": {"data": {"n_test": 0}}}, r"experiment\.data\.n_test"),
         ({"experiment": {"simulation": {"demand": [1.0, -1]}}},
-         r"experiment\.simulation\.demand\[1\]: expected a positive number"),
+         r"experiment\.simulation\.demand\[1\]: expected a value > 0"),
         ({"experiment": {"simulation": {"mode": "fly"}}}, r"experiment\.simulation\.mode"),
         ({"experiment": {"simulation": {"levels": "map"}}},
          r"experiment\.simulation\.levels: expected one of auto, history, prior, online"),
         ({"experiment": {"simulation": {"step_length": 0.1}}},
          r"experiment\.simulation\.step_length"),
         ({"experiment": {"simulation": {"replay_clearance": -1}}},
-         r"experiment\.simulation\.replay_clearance: expected a non-negative number"),
+         r"experiment\.simulation\.replay_clearance: expected a value >= 0"),
         ({"experiment": {"simulation": {"level_switch": 1.0}}},
-         r"experiment\.simulation\.level_switch: expected a number in \[0, 1\)"),
+         r"experiment\.simulation\.level_switch: expected a value < 1"),
         ({"experiment": {"batch": {"backend": "dask"}}}, r"experiment\.batch\.backend"),
         ({"experiment": {"batch": "x"}}, r"experiment\.batch: expected a table"),
         ({"experiment": {"name": "a b"}}, r"experiment\.name"),
@@ -144,33 +144,41 @@ def test_the_crash_feature_is_one_grid_key_and_pads_the_known_drivers():
         truth_model(fixed.grid.merge_kwargs(), cfg.drivers)
 
 
-def test_the_action_and_level_choices_are_the_controllers_own() -> None:
-    """The TOML keys, the CLI and the live experiment accept what the controllers own."""
-    import dataclasses
+def test_every_driver_setting_is_declared_once() -> None:
+    """The TOML table, the job, the live experiment and the CLI flags derive from one field."""
+    import enum
 
     from bridge.cli.main import build_parser
     from bridge.pipeline.config import SimulationConfig
-    from bridge.sim.controller import ACTION_MODES, HISTORY_LEVELS, LEVEL_MODES, LF_FOLLOWERS
+    from bridge.pipeline.live import LiveConfig
+    from bridge.sim.jobs import SimulationJob
+    from bridge.sim.settings import DriverSettings
 
-    rules = ("auto", *LEVEL_MODES)  # auto: history in replay, online live
-    kinds = {f.name: f.metadata["kind"] for f in dataclasses.fields(SimulationConfig)}
-    assert kinds["action"] == "choice:" + "|".join(ACTION_MODES)
-    assert kinds["levels"] == "choice:" + "|".join(rules)
-    assert kinds["history_levels"] == "choice:" + "|".join(HISTORY_LEVELS)
-    assert kinds["lf_follower"] == "choice:" + "|".join(LF_FOLLOWERS)
     sim = build_parser()._subparsers._group_actions[0].choices["simulate"]  # type: ignore[union-attr]
-    opts = {a.dest: a.choices for a in sim._actions}
-    assert tuple(opts["action"]) == ACTION_MODES and tuple(opts["levels"]) == rules
-    assert tuple(opts["history_levels"]) == HISTORY_LEVELS
-    assert tuple(opts["lf_follower"]) == LF_FOLLOWERS
+    flags = {a.dest: a for a in sim._actions}
+    for name, info in DriverSettings.model_fields.items():
+        for cls in (SimulationConfig, SimulationJob, LiveConfig):
+            if name not in cls.model_fields:
+                continue  # the live experiment takes the live-traffic subset
+            other = cls.model_fields[name]
+            assert (other.default, other.description, other.annotation) == (
+                info.default, info.description, info.annotation), (cls.__name__, name)
+        flag = flags[name]
+        default = info.default.value if isinstance(info.default, enum.Enum) else info.default
+        assert flag.default == default, name
+        if isinstance(info.default, enum.Enum):
+            assert tuple(flag.choices) == tuple(m.value for m in type(info.default)), name
+        assert info.description and info.description.split(".")[0] in (flag.help or ""), name
+    # no other module spells out a driver setting's default
+    assert SimulationJob(model="m", out="o", interactions="i").replay_clearance == 1.0
 
 
 @pytest.mark.parametrize("value, match", [
     (0.25, "experiment.simulation.history: expected a non-negative multiple of the 0.5 s step"),
-    (-1.0, "experiment.simulation.history: expected a non-negative number"),
+    (-1.0, "experiment.simulation.history: expected a non-negative multiple"),
 ])
 def test_a_bad_history_names_the_key(value, match):
     with pytest.raises(ValueError, match=match):
         parse_config({"experiment": {"simulation": {"history": value}}})
-    with pytest.raises(ValueError, match="levels: 'history' needs mode"):
+    with pytest.raises(ValueError, match="simulation.levels: 'history' needs replay mode"):
         parse_config({"experiment": {"simulation": {"mode": "live", "levels": "history"}}})
