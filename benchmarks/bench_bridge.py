@@ -69,6 +69,7 @@ def _controlled(
     zone: Any, merge: Any, h: Any, args: list[str]
 ) -> tuple[float, list[float], int, float]:
     import bridge.sim.engine as cosim
+    import bridge.sim.engine._cosim_engine as loop
     from bridge.sim.drivers import LevelBelief, QlkController
     from bridge.sim.engine import open_sumo
 
@@ -81,7 +82,7 @@ def _controlled(
         )  # fmt: skip
 
     costs: list[float] = []
-    real = cosim._control_pair
+    real = loop.step_pair
 
     def timed(*a: Any, **k: Any) -> Any:
         t = time.perf_counter()
@@ -89,7 +90,7 @@ def _controlled(
         costs.append(time.perf_counter() - t)
         return out
 
-    cosim._control_pair = timed  # type: ignore[assignment]
+    loop.step_pair = timed  # type: ignore[assignment]
     step_time = [0.0]
     try:
         settings = cosim.CoSimSettings(mode="live", end_time=DURATION)
@@ -108,7 +109,7 @@ def _controlled(
                                   rng=np.random.default_rng(SEED), n_levels=3)  # fmt: skip
             wall = time.perf_counter() - t0
     finally:
-        cosim._control_pair = real  # type: ignore[assignment]
+        loop.step_pair = real  # type: ignore[assignment]
     return res.n_steps / wall, costs, len(res.interactions), step_time[0] / wall
 
 

@@ -1,6 +1,7 @@
-"""The old flat path of :mod:`bridge.sim.scoring._run_scores`: a re-export for the modules not yet moved.
+"""A re-export at the old flat path, for the modules not yet moved to the subpackages.
 
-Import from :mod:`bridge.sim.scoring` instead; this module goes once nothing imports it.
+The names live in :mod:`bridge.sim.scoring._run_scores`;
+import them from :mod:`bridge.sim.scoring`.
 """
 
 from bridge.sim.scoring._run_scores import ALGORITHM_ORDER as ALGORITHM_ORDER

@@ -1,6 +1,7 @@
-"""The old flat path of :mod:`bridge.sim.drivers._controllers`: a re-export for the modules not yet moved.
+"""A re-export at the old flat path, for the modules not yet moved to the subpackages.
 
-Import from :mod:`bridge.sim.drivers` instead; this module goes once nothing imports it.
+The names live in :mod:`bridge.sim.drivers._controllers`;
+import them from :mod:`bridge.sim.drivers`.
 """
 
 from bridge.sim.drivers._controllers import ACTION_MODES as ACTION_MODES

@@ -1,6 +1,7 @@
-"""The old flat path of :mod:`bridge.sim.engine._replay_pairs`: a re-export for the modules not yet moved.
+"""A re-export at the old flat path, for the modules not yet moved to the subpackages.
 
-Import from :mod:`bridge.sim.engine` instead; this module goes once nothing imports it.
+The names live in :mod:`bridge.sim.engine._replay_pairs`;
+import them from :mod:`bridge.sim.engine`.
 """
 
 from bridge.sim.engine._replay_pairs import load_recorded_pairs as load_recorded_pairs

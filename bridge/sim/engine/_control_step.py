@@ -1,27 +1,45 @@
-"""One controlled pair for one step: observe, check, decide, command, log.
+"""One controlled pair for one step: observe, decide, bound, apply, log.
 
 The per-pair half of the co-simulation (:mod:`._cosim_engine` owns the loop over SUMO
-steps, insertion, live take-over and release). :func:`control_pair` does steps 1-5 of
-:mod:`._cosim_engine`'s docstring for one pair; :mod:`._takeover` puts a
-car under external control and gives it back to SUMO.
+steps, insertion, live take-over and release). :func:`step_pair` runs the pipeline for one
+pair, each stage a function that returns a value:
+
+1. :func:`~._pair_observation.observe_pair`: both cars and their neighbours, in the merge
+   frame and on the grid; :func:`~._pair_outcome.assess` judges the observation (the
+   game's transition, gaps, collisions, the end of control);
+2. :func:`decide`: each car's controller chooses its action and the observer's level
+   posteriors take it in (paper eq. 5);
+3. :func:`plan`: the game's transition as commands (:meth:`bridge.mapping.GridMap.command`),
+   the merger's lateral target where SUMO can put it (:func:`~._sublane.reachable_command`);
+4. :func:`bound`: with ``settings.safety``, the safety layer bounds the commands by the
+   traffic other than the partner (:func:`bridge.sim.safety.bound_pair`) and names the
+   SUMO drivers blind to a pair car (:func:`bridge.sim.safety.blind_assists`);
+5. :func:`apply`: the commands go to SUMO (``setSpeed``; ``changeSublane`` or, onto the
+   target lane past the end of the ending lane, ``moveTo``);
+6. :func:`log_rows`: the ``steps.csv`` rows of the pair cars and their neighbours.
+
+:mod:`._takeover` puts a car under external control and gives it back to SUMO.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from bridge.mapping import GridMap, heading_from_sumo_angle
+from bridge.mapping import Command, GridMap
 from bridge.sim.drivers._controllers import Controller, Observation
-from bridge.sim.engine._merge_pairs import MergeFrame, PairSpec, target_on_centre
-from bridge.sim.engine._outlines import Outline, colliding_pairs, time_to_collision
+from bridge.sim.engine._merge_pairs import MergeFrame
+from bridge.sim.engine._outlines import Outline
+from bridge.sim.engine._pair_observation import (
+    PairObservation,
+    frame_cars,
+    observe_pair,
+)
+from bridge.sim.engine._pair_outcome import ActivePair, Assessment, assess, pair_outlines
 from bridge.sim.engine._sublane import (
     ending_lane,
-    frame_sl,
-    lane_centre_lat,
     lane_drift,
     lane_end_crossing,
     lane_hold,
@@ -31,11 +49,11 @@ from bridge.sim.engine._sublane import (
     zone_of,
 )
 from bridge.sim.engine._sumo_connection import SumoConnection
-from bridge.sim.engine._takeover import Car
-from bridge.sim.runinfo import CoSimSettings, PairControl
+from bridge.sim.runinfo import CoSimSettings
 from bridge.sim.safety import (
     Assist,
     FrameCar,
+    Override,
     PairCommand,
     SumoNumbers,
     band,
@@ -44,303 +62,296 @@ from bridge.sim.safety import (
     log_fields,
     swept,
 )
+from qlk.games.merge import MergeConfig
 
 __all__ = [
-    "ActivePair",
-    "control_pair",
-    "frame_cars",
-    "frame_sl",
-    "read_car",
-    "summary",
-    "touching",
+    "Bounded",
+    "Committed",
+    "Decision",
+    "Plan",
+    "StepContext",
+    "StepOutcome",
+    "apply",
+    "bound",
+    "decide",
+    "log_rows",
+    "plan",
+    "step_pair",
 ]
 
+Committed = dict[str, tuple[tuple[float, ...], float]]
+"""This step's commands of the cars of the pairs stepped so far: vehicle id ->
+``(lateral moves [m] in frame lat, speed [m/s])`` (no moves: SUMO's)."""
 
-@dataclass
-class ActivePair:
-    """A pair under control and what its interaction summary accumulates."""
-
-    pid: str
-    merger: Car
-    target: Car
-    control: PairControl
-    spec: PairSpec | None
-    start_time: float
-    max_steps: int
-    dt: float
-    step: int = 0
-    merge_step: int | None = None
-    merge_order: str = "none"
-    merged_for: int = 0
-    min_gap: float = math.inf
-    ttc_min: float = math.inf
-    collision: bool = False
-    pair_collision: bool = False
-    collided_with: set[str] = field(default_factory=set)
-    cleared: tuple[str, ...] = ()
-    expected: int | None = None
-    """The game's successor state the last step's command aimed at."""
-    prev: tuple[float, float] | None = None
-    """``(s1, s2)`` [m] observed at the previous step (speed levels from displacements)."""
-    off_grid_steps: int = 0
-    commanded: int = 0  # car-steps with a command applied
-    overridden: int = 0  # of them, changed by the safety layer
+_EPS = 1e-9
 
 
-def read_car(conn: SumoConnection, vid: str) -> tuple[float, float, float, float, float, str]:
-    """``(x, y, speed, acceleration, angle, lane)`` of a car (front bumper, SUMO units)."""
-    v = conn.vehicle
-    x, y = v.getPosition(vid)
-    return (x, y, v.getSpeed(vid), v.getAcceleration(vid), v.getAngle(vid), v.getLaneID(vid))
+@dataclass(frozen=True)
+class StepContext:
+    """What every pair's step shares: the frame, the game and the run's settings."""
+
+    conn: SumoConnection
+    frame: MergeFrame
+    cfg: MergeConfig
+    grid: GridMap
+    terminal: np.ndarray
+    """Whether each grid state is terminal in the game."""
+    settings: CoSimSettings
+    blank_levels: tuple[str, ...]
+    """The empty level-posterior columns of a row without beliefs."""
 
 
-def touching(
-    conn: SumoConnection, vids: tuple[str, ...], positions: dict[str, tuple[float, float]]
-) -> bool:
-    """Whether a car of ``vids`` overlaps another car now (the collision flags' outlines).
+@dataclass(frozen=True)
+class Decision:
+    """The actions of a pair's cars at one step and the levels they acted at."""
 
-    ``positions``: ``(x, y)`` of every car present. A pair whose car already touches
-    another car (SUMO's drivers turn slow lane changers by up to 90 degrees) is not taken
-    over: the contact is not the learned drivers' (DEVELOPERS.md).
+    a1: int = -1
+    a2: int = -1
+    levels: tuple[Any, Any] = ("", "")
+    """The level each car acts at (``""``: it has none)."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The game's transition as the pair's commands, before the safety layer."""
+
+    cmd: Command
+    command: PairCommand
+    """Speeds and the merger's reachable lateral target."""
+    edge: float
+    """The merger's lane edge the lateral target is judged at (:mod:`._sublane`)."""
+    jump: float
+    """SUMO's lane-spacing error at that edge."""
+    cross: bool
+    """The game moves the merger a cell toward the target lane."""
+    ending: str | None
+    """The ending lane the merger is on (``None``: it is not on one)."""
+    side: int
+    """``+1`` if ``+lat`` is SUMO's left, ``-1`` if the target lane is on the right."""
+
+
+@dataclass(frozen=True)
+class Bounded:
+    """The commands to apply, with what the safety layer changed and whom it assists."""
+
+    command: PairCommand
+    edge: float
+    jump: float
+    overrides: tuple[Override, ...] = ()
+    assists: tuple[Assist, ...] = ()
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """What one pair's step produced (:func:`step_pair`)."""
+
+    reason: str | None
+    """Why the interaction ended (``None``: it goes on)."""
+    rows: list[tuple[Any, ...]]
+    """The step's ``steps.csv`` rows."""
+    assists: tuple[Assist, ...] = ()
+    """The SUMO drivers blind to a pair car (commanded once every pair has been stepped)."""
+    committed: Committed | None = None
+    """The pair cars' commands, for the pairs stepped after this one."""
+
+
+def decide(ap: ActivePair, obs: PairObservation, rng: np.random.Generator) -> Decision:
+    """Each car's action from its controller; the observer's beliefs take them in."""
+    beliefs = ap.control.beliefs
+    seen = Observation.from_beliefs(ap.step, obs.state, obs.continuous, beliefs)
+    a1 = ap.control.merger.choose(seen, rng)
+    a2 = ap.control.target.choose(seen, rng)
+    levels = ap.control.levels
+    acting = (
+        _acting_level(ap.control.merger, seen, levels[0]),
+        _acting_level(ap.control.target, seen, levels[1]),
+    )
+    if beliefs:
+        beliefs[0].update(obs.state, a1)
+        beliefs[1].update(obs.state, a2)
+    return Decision(a1, a2, acting)
+
+
+def plan(ctx: StepContext, obs: PairObservation, decision: Decision) -> Plan:
+    """The game's transition under the decision as commands SUMO can carry out.
+
+    The merger's lateral target is the chosen cell, or the nearest ``lat`` SUMO can put it
+    at (its lane spacing); only a command beyond its ``lat`` can take it off its lane, and
+    one that keeps its cell never does (:func:`~._sublane.reachable_lat`).
     """
-    veh = conn.vehicle
-    reach = 20.0  # [m] two cars' lengths: nothing farther can touch
-    near = [
-        vid for vid in sorted(positions)
-        if any(math.dist(positions[vid], positions[c]) <= reach for c in vids)
-    ]  # fmt: skip
-    outlines = {vid: sumo_outline(conn, vid, *positions[vid], veh.getAngle(vid)) for vid in near}
-    return any(a in vids or b in vids for a, b in colliding_pairs(outlines))
+    conn, frame, cfg, m = ctx.conn, ctx.frame, ctx.cfg, obs.merger
+    cmd = ctx.grid.command(obs.state, decision.a1, decision.a2, x1=m.s, x2=obs.target.s)
+    keep = int(obs.cells[1]) * cfg.dy1  # the centre of the merger's lateral cell
+    cross = cmd.lat1 > keep + _EPS  # the game moves it a cell toward the target lane
+    lat_cmd, edge, jump = reachable_command(conn, frame, m.vid, m.lane, m.lat,
+                                            m.s + cmd.v1 * cfg.step, cmd.lat1, cross=cross)
+    side = getattr(zone_of(frame), "side", 1)  # +lat is SUMO's left unless -1
+    ending = ending_lane(conn, frame, m.lane)
+    return Plan(cmd, PairCommand(cmd.v1, cmd.v2, lat_cmd, keep), edge, jump, cross, ending,
+                side)  # fmt: skip
 
 
-def target_settled(
-    conn: SumoConnection,
-    frame: MergeFrame,
-    vid: str,
-    positions: dict[str, tuple[float, float]],
-) -> bool:
-    """Whether target-lane car ``vid`` is upright on its lane's centre (:func:`target_on_centre`).
+def bound(
+    ctx: StepContext,
+    obs: PairObservation,
+    planned: Plan,
+    outlines: dict[str, Outline],
+    committed: Committed | None,
+    *,
+    assist: bool,
+) -> Bounded:
+    """The planned commands bounded by the safety layer (unchanged without it).
 
-    Its footprint is its SUMO outline (SUMO's angle) in the merge frame, its lane's centre
-    where SUMO's lateral lane position says (the game's ``lane_width`` is the centre only
-    where the road's lanes are that far apart: at the shipped road's westbound merge they
-    are 2.8 m apart); ``positions``: ``(x, y)`` of the cars present.
+    The layer sees the neighbours over their lateral moves in this step, the cars of pairs
+    stepped earlier in it over every move they were given (:func:`_as_seen`). A lateral
+    command whose speed the layer changed is then judged again on the lane that speed
+    reaches (:func:`~._sublane.reachable_command`). With ``assist``, the SUMO drivers blind
+    to a pair car are named (:func:`bridge.sim.safety.blind_assists`).
     """
-    x, y = positions[vid]
-    veh = conn.vehicle
-    outline = sumo_outline(conn, vid, x, y, veh.getAngle(vid))
-    ((s, lat),) = frame_sl(frame, [(x, y)])
-    (car,) = frame_cars(frame, [(vid, s, lat, 0.0)], {vid: outline})
-    centre = lane_centre_lat(conn, frame, vid, lat)
-    return target_on_centre(car.lo, car.hi, outline.width, centre)
+    if not ctx.settings.safety:
+        return Bounded(planned.command, planned.edge, planned.jump)
+    conn, frame, cfg, m, g = ctx.conn, ctx.frame, ctx.cfg, obs.merger, obs.target
+    applied = replace(planned.command, lat1_hold=lane_hold(conn, frame, m.vid, m.lane, m.lat))
+    cars = [(c.vid, c.s, c.lat, c.speed) for c in (m, g, *obs.neighbours)]
+    fc = frame_cars(frame, cars, outlines)
+    fc[2:] = [_as_seen(c, planned.side * conn.vehicle.getLateralSpeed(c.vid) * cfg.step,
+                       committed) for c in fc[2:]]  # fmt: skip
+    brake = -min(cfg.accelerations)
+    numbers = SumoNumbers(conn, brake, cfg.step)
+    lane = planned.ending or m.lane
+    applied, overrides = bound_pair(
+        conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step, target_lat=cfg.lane_width,
+        brake=brake, drift=lambda s_next: lane_drift(frame, lane, m.s, s_next),
+        numbers=numbers, exited=ctx.grid.exited(planned.cmd.next_state),
+    )  # fmt: skip
+    edge, jump = planned.edge, planned.jump
+    if applied.speed1 != planned.cmd.v1 and applied.lat1 > m.lat:  # the lane at the new speed
+        lat_b, edge_b, jump_b = reachable_command(
+            conn, frame, m.vid, m.lane, m.lat, m.s + applied.speed1 * cfg.step,
+            applied.lat1, cross=applied.lat1 > planned.command.lat1_keep + _EPS)  # fmt: skip
+        if lat_b <= applied.lat1:  # only ever back toward the merger's own lane
+            applied, edge, jump = replace(applied, lat1=lat_b), edge_b, jump_b
+    assists: tuple[Assist, ...] = ()
+    if assist:  # SUMO drivers who lost a pair car
+        bands = [(fc[0], *band(fc[0], applied.lat1)), (fc[1], *band(fc[1], fc[1].lat))]
+        assists = tuple(blind_assists(conn, numbers, bands, fc[2:]))
+    return Bounded(applied, edge, jump, overrides, assists)
 
 
-def sumo_outline(conn: SumoConnection, vid: str, x: float, y: float, angle: float) -> Outline:
-    """The outline of SUMO car ``vid`` at front bumper ``(x, y)`` and SUMO ``angle`` [deg]."""
-    veh = conn.vehicle
-    return Outline(x, y, heading_from_sumo_angle(angle), veh.getLength(vid), veh.getWidth(vid))
+def apply(ctx: StepContext, obs: PairObservation, planned: Plan, bounded: Bounded) -> Committed:
+    """Command the pair in SUMO; return its cars' commands for the pairs stepped after it.
+
+    Speeds by ``setSpeed``; ``lat`` grows towards the target lane (SUMO's left unless the
+    target is on the right). The target car's lateral position is SUMO's (holding it on its
+    lane centre by ``changeSublane`` turned it and raised the background collisions,
+    DEVELOPERS.md). With the safety layer, a merger moving onto the target lane in the step
+    that passes the end of its ending lane is put there by ``moveTo``
+    (:func:`~._sublane.lane_end_crossing`; SUMO would halt it at the end).
+    """
+    conn, frame, cfg, m = ctx.conn, ctx.frame, ctx.cfg, obs.merger
+    veh, applied = conn.vehicle, bounded.command
+    veh.setSpeed(m.vid, applied.speed1)
+    veh.setSpeed(obs.target.vid, applied.speed2)
+    lane = planned.ending or m.lane
+    s_next = m.s + applied.speed1 * cfg.step
+    # the merger goes to its commanded offset, or its lane carries it (the drift)
+    carried = lane_drift(frame, lane, m.s, s_next)
+    committed = {m.vid: ((applied.lat1 - m.lat, carried), applied.speed1),
+                 obs.target.vid: ((), applied.speed2)}  # fmt: skip
+    onto = None
+    if ctx.settings.safety and planned.cross and applied.lat1 >= (cfg.n_y1 - 1) * cfg.dy1 - _EPS:
+        onto = lane_end_crossing(conn, frame, m.vid, m.lane, applied.speed1 * cfg.step)
+    if onto is not None:
+        veh.moveTo(m.vid, *onto)
+        move = 0.0
+    elif planned.cross and applied.lat1 > planned.command.lat1_keep + _EPS:  # SUMO's drift too
+        move = moving_request(applied.lat1, m.lat, bounded.edge, bounded.jump,
+                              lane_drift(frame, lane, m.s, s_next))  # fmt: skip
+    else:
+        move = sumo_lateral_move(applied.lat1, m.lat, bounded.edge, bounded.jump)
+    veh.changeSublane(m.vid, planned.side * move)
+    return committed
 
 
-def control_pair(
-    conn: SumoConnection,
+def log_rows(
+    ctx: StepContext,
     ap: ActivePair,
-    frame: MergeFrame,
-    cfg: Any,
-    grid: GridMap,
-    terminal: np.ndarray,
+    obs: PairObservation,
+    judged: Assessment,
+    decision: Decision,
+    bounded: Bounded | None,
+    t: float,
+) -> list[tuple[Any, ...]]:
+    """The ``steps.csv`` rows of the pair cars and their neighbours at time ``t``.
+
+    A neighbour the safety layer assists carries ``safety_override`` = ``sight:<pair car>``
+    and the speed taken off in ``safety_speed_cut``.
+    """
+    beliefs, blank = ap.control.beliefs, ctx.blank_levels
+    post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank
+    post2 = tuple(float(p) for p in beliefs[1].probs) if beliefs else blank
+    overrides = bounded.overrides if bounded is not None else ()
+    sighted = {a.vid: a for a in bounded.assists} if bounded is not None else {}
+    hit_ids = judged.hit_ids
+    rid, pid, on, off = ctx.settings.run_id, ap.pid, judged.on_grid, judged.off_grid
+    rows: list[tuple[Any, ...]] = []
+    for car, role, action, level, post in (
+        (obs.merger, "merger", decision.a1, decision.levels[0], post1),
+        (obs.target, "target", decision.a2, decision.levels[1], post2),
+    ):
+        rows.append((rid, pid, t, car.vid, role, 1, car.x, car.y, car.s, car.lat, car.speed,
+                     car.accel, car.lane, obs.state, action, level, int(car.vid in hit_ids),
+                     on, off, *log_fields(overrides, role), *post))  # fmt: skip
+    for n in obs.neighbours:
+        a = sighted.get(n.vid)
+        sight = (f"sight:{a.leader}", a.cut, "") if a else ("", "", "")
+        rows.append((rid, pid, t, n.vid, "background-neighbour", 0, n.x, n.y, n.s, n.lat,
+                     n.speed, n.accel, n.lane, "", "", "", int(n.vid in hit_ids), "", "",
+                     *sight, *blank))  # fmt: skip
+    return rows
+
+
+def step_pair(
+    ctx: StepContext,
+    ap: ActivePair,
     present: set[str],
     positions: dict[str, tuple[float, float]],
-    rows: list[tuple[Any, ...]],
     rng: np.random.Generator,
-    settings: CoSimSettings,
-    blank_levels: tuple[str, ...],
     t: float,
-    assists: list[Assist] | None = None,
-    committed: dict[str, tuple[tuple[float, ...], float]] | None = None,
-) -> str | None:
-    """Observe, log, decide and act for one pair at time ``t``; return an end reason.
+    committed: Committed | None = None,
+) -> StepOutcome:
+    """Observe, decide, bound, apply and log one pair at time ``t``.
 
     ``committed`` holds the commands of the cars of the pairs stepped before this one in
-    the same step (vehicle id -> ``(lateral moves [m] in frame lat, speed [m/s])``; no
-    moves: SUMO's); the safety layer sees those cars over their moves at their commanded
-    speed (:func:`_as_seen`), and this pair's commands are added: the merger's commanded
-    move and its lane's drift, the target car's speed.
-
-    With the safety layer on, ``assists`` collects the SUMO drivers blind to a car of the
-    pair (:func:`bridge.sim.safety.blind_assists`); the caller commands them once every
-    pair has been stepped. Their ``steps.csv`` rows carry ``safety_override`` =
-    ``sight:<pair car>`` and the speed taken off in ``safety_speed_cut``.
+    the same step (``None`` without the safety layer); the outcome carries this pair's,
+    and, with the layer on, the SUMO drivers blind to a car of the pair
+    (:func:`bridge.sim.safety.blind_assists`), commanded by the caller once every pair has
+    been stepped.
     """
-    m, g = ap.merger, ap.target
-    if m.vid not in present or g.vid not in present:
-        return "left_network"
-    x1, y1, v1, acc1, ang1, lane1 = read_car(conn, m.vid)
-    x2, y2, v2, acc2, ang2, lane2 = read_car(conn, g.vid)
-    r = settings.neighbour_radius
-    neighbours = [
-        vid for vid in sorted(positions)
-        if vid != m.vid and vid != g.vid
-        and min(math.hypot(positions[vid][0] - x1, positions[vid][1] - y1),
-                math.hypot(positions[vid][0] - x2, positions[vid][1] - y2)) <= r
-    ]  # fmt: skip
-    nb = [read_car(conn, vid) for vid in neighbours]
-    sl = frame_sl(frame, [(x1, y1), (x2, y2), *((n[0], n[1]) for n in nb)])
-    (s1, lat1), (s2, lat2) = sl[0], sl[1]
-    state, cells = grid.cells(s1, lat1, s2, v1, v2, prev=ap.prev)
-    ap.prev = (s1, s2)
-    merged = cells[1] == cfg.n_y1 - 1
-    on_grid: Any = ""
-    off_grid = ""
-    if ap.expected is not None:
-        off_grid = grid.check_transition(ap.expected, state)
-        on_grid = int(not off_grid)
-        ap.off_grid_steps += 1 - on_grid
-
-    # metrics (merge frame; car 2 on the target-lane centre)
-    gap_lon = max(abs(s1 - s2) - (g.length if s2 > s1 else m.length), 0.0)
-    dlat = abs(lat2 - lat1)
-    gap_lat = max(dlat - (m.width + g.width) / 2, 0.0)
-    ap.min_gap = min(ap.min_gap, math.hypot(gap_lon, gap_lat))
-    if gap_lat == 0.0:
-        if s2 >= s1:
-            ttc = time_to_collision(s2, v2, s1, v1, g.length)
-        else:
-            ttc = time_to_collision(s1, v1, s2, v2, m.length)
-        ap.ttc_min = min(ap.ttc_min, ttc)
-    if merged and ap.merge_step is None:
-        ap.merge_step = ap.step
-        ap.merge_order = "merger_first" if s1 > s2 else "target_first"
-    ap.merged_for = ap.merged_for + 1 if merged else 0
-
-    # collisions: pair cars against each other and against neighbours
-    outlines = {
-        m.vid: Outline(x1, y1, heading_from_sumo_angle(ang1), m.length, m.width),
-        g.vid: Outline(x2, y2, heading_from_sumo_angle(ang2), g.length, g.width),
-    }
-    nb_rows = []
-    veh = conn.vehicle
-    for vid, (nx, ny, nv, na, nang, nlane), (ns, nlat) in zip(neighbours, nb, sl[2:]):
-        outlines[vid] = sumo_outline(conn, vid, nx, ny, nang)
-        nb_rows.append((vid, nx, ny, ns, nlat, nv, na, nlane))
-    hits = [p for p in colliding_pairs(outlines) if m.vid in p or g.vid in p]
-    hit_ids = {vid for p in hits for vid in p}
-    if hits:
-        ap.collision = True
-        ap.pair_collision = ap.pair_collision or tuple(sorted((m.vid, g.vid))) in hits
-        ap.collided_with.update(hit_ids - {m.vid, g.vid})
-
-    reason: str | None = None
-    if terminal[state]:
-        reason = "terminal"
-    elif merged and ap.merged_for > settings.release_after:
-        reason = "merged"
-    elif ap.step >= ap.max_steps:
-        reason = "max_steps"
-
-    a1 = a2 = -1
-    overrides: tuple[Any, ...] = ()
-    sighted: dict[str, Assist] = {}
-    levels = ap.control.levels
-    act_levels: tuple[Any, Any] = ("", "")
-    beliefs = ap.control.beliefs
-    if reason is None and not ap.control.observe:
-        obs = Observation.from_beliefs(ap.step, state, (s1, lat1, s2, v1, v2), beliefs)
-        a1 = ap.control.merger.choose(obs, rng)
-        a2 = ap.control.target.choose(obs, rng)
-        act_levels = (
-            _acting_level(ap.control.merger, obs, levels[0]),
-            _acting_level(ap.control.target, obs, levels[1]),
-        )
-        if beliefs:
-            beliefs[0].update(state, a1)
-            beliefs[1].update(state, a2)
-        cmd = grid.command(state, a1, a2, x1=s1, x2=s2)
-        # the chosen cell, or the nearest lat SUMO can put the merger at (its lane spacing);
-        # only a command beyond its lat can take it off its lane, and one that keeps its
-        # cell never does (lanes.reachable_lat)
-        keep = int(cells[1]) * cfg.dy1  # the centre of the merger's lateral cell
-        cross = cmd.lat1 > keep + 1e-9  # the game moves it a cell toward the target lane
-        lat_cmd, edge, jump = reachable_command(conn, frame, m.vid, lane1, lat1,
-                                                s1 + cmd.v1 * cfg.step, cmd.lat1, cross=cross)
-        applied = PairCommand(cmd.v1, cmd.v2, lat_cmd, keep)
-        side = getattr(zone_of(frame), "side", 1)  # +lat is SUMO's left unless -1
-        ending = ending_lane(conn, frame, lane1)
-        if settings.safety:  # bridge.sim.safety: bound by the non-partner traffic
-            applied = replace(applied, lat1_hold=lane_hold(conn, frame, m.vid, lane1, lat1))
-            cars = [(m.vid, s1, lat1, v1), (g.vid, s2, lat2, v2),
-                    *((r[0], r[3], r[4], r[5]) for r in nb_rows)]  # fmt: skip
-            fc = frame_cars(frame, cars, outlines)
-            fc[2:] = [_as_seen(c, side * veh.getLateralSpeed(c.vid) * cfg.step, committed)
-                      for c in fc[2:]]  # fmt: skip
-            numbers = SumoNumbers(conn, -min(cfg.accelerations), cfg.step)
-            applied, overrides = bound_pair(
-                conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step,
-                target_lat=cfg.lane_width, brake=-min(cfg.accelerations),
-                drift=lambda s_next: lane_drift(frame, ending or lane1, s1, s_next),
-                numbers=numbers, exited=grid.exited(cmd.next_state),
-            )  # fmt: skip
-            if applied.speed1 != cmd.v1 and applied.lat1 > lat1:  # the lane at the new speed
-                lat_b, edge_b, jump_b = reachable_command(
-                    conn, frame, m.vid, lane1, lat1, s1 + applied.speed1 * cfg.step,
-                    applied.lat1, cross=applied.lat1 > keep + 1e-9)  # fmt: skip
-                if lat_b <= applied.lat1:  # only ever back toward the merger's own lane
-                    applied, edge, jump = replace(applied, lat1=lat_b), edge_b, jump_b
-            if assists is not None:  # bridge.sim.safety: SUMO drivers who lost a pair car
-                bands = [(fc[0], *band(fc[0], applied.lat1)), (fc[1], *band(fc[1], fc[1].lat))]
-                mine = blind_assists(conn, numbers, bands, fc[2:])
-                assists.extend(mine)
-                sighted = {a.vid: a for a in mine}
+    if ap.merger.vid not in present or ap.target.vid not in present:
+        return StepOutcome("left_network", [])
+    obs = observe_pair(ctx.conn, ctx.frame, ctx.grid, ap.vids, ap.prev, positions=positions,
+                       radius=ctx.settings.neighbour_radius)  # fmt: skip
+    outlines = pair_outlines(ctx.conn, ap, obs)
+    judged = assess(ap, obs, outlines, cfg=ctx.cfg, grid=ctx.grid, terminal=ctx.terminal,
+                    release_after=ctx.settings.release_after)  # fmt: skip
+    ap.tally(obs, judged)
+    decision, bounded, mine = Decision(), None, None
+    if judged.reason is None and not ap.control.observe:
+        decision = decide(ap, obs, rng)
+        planned = plan(ctx, obs, decision)
+        bounded = bound(ctx, obs, planned, outlines, committed, assist=committed is not None)
         ap.commanded += 2
-        ap.overridden += len({o.role for o in overrides})
-        veh.setSpeed(m.vid, applied.speed1)
-        veh.setSpeed(g.vid, applied.speed2)
-        if committed is not None:  # what the pairs stepped after this one see of it
-            # the merger goes to its commanded offset, or its lane carries it (the drift)
-            carried = lane_drift(frame, ending or lane1, s1, s1 + applied.speed1 * cfg.step)
-            committed[m.vid] = ((applied.lat1 - lat1, carried), applied.speed1)
-            committed[g.vid] = ((), applied.speed2)
-        # lat grows towards the target lane: SUMO's left unless the target is on the right.
-        # The target car's lateral position is SUMO's (holding it on its lane centre by
-        # changeSublane turned it and raised the background collisions, DEVELOPERS.md)
-        onto = None  # with the layer: a move onto the target lane SUMO would halt at the lane end
-        if settings.safety and cross and applied.lat1 >= (cfg.n_y1 - 1) * cfg.dy1 - 1e-9:
-            onto = lane_end_crossing(conn, frame, m.vid, lane1, applied.speed1 * cfg.step)
-        if onto is not None:
-            veh.moveTo(m.vid, *onto)
-            move = 0.0
-        elif cross and applied.lat1 > keep + 1e-9:  # moving over: SUMO adds its lane's drift
-            s_next = s1 + applied.speed1 * cfg.step
-            drift = lane_drift(frame, ending or lane1, s1, s_next)
-            move = moving_request(applied.lat1, lat1, edge, jump, drift)
-        else:
-            move = sumo_lateral_move(applied.lat1, lat1, edge, jump)
-        veh.changeSublane(m.vid, side * move)
-        ap.expected = cmd.next_state
-
-    post1 = tuple(float(p) for p in beliefs[0].probs) if beliefs else blank_levels
-    post2 = tuple(float(p) for p in beliefs[1].probs) if beliefs else blank_levels
-    rid, pid = settings.run_id, ap.pid
-    rows.append((rid, pid, t, m.vid, "merger", 1, x1, y1, s1, lat1, v1, acc1, lane1, state, a1,
-                 act_levels[0], int(m.vid in hit_ids), on_grid, off_grid,
-                 *log_fields(overrides, "merger"), *post1))  # fmt: skip
-    rows.append((rid, pid, t, g.vid, "target", 1, x2, y2, s2, lat2, v2, acc2, lane2, state, a2,
-                 act_levels[1], int(g.vid in hit_ids), on_grid, off_grid,
-                 *log_fields(overrides, "target"), *post2))  # fmt: skip
-    for vid, nx, ny, ns, nlat, nv, na, nlane in nb_rows:
-        a = sighted.get(vid)
-        sight = (f"sight:{a.leader}", a.cut, "") if a else ("", "", "")
-        rows.append((rid, pid, t, vid, "background-neighbour", 0, nx, ny, ns, nlat, nv, na,
-                     nlane, "", "", "", int(vid in hit_ids), "", "", *sight,
-                     *blank_levels))  # fmt: skip
+        ap.overridden += len({o.role for o in bounded.overrides})
+        mine = apply(ctx, obs, planned, bounded)
+        ap.expected = planned.cmd.next_state
+    rows = log_rows(ctx, ap, obs, judged, decision, bounded, t)
     ap.step += 1
-    return reason
+    assists = bounded.assists if bounded is not None else ()
+    return StepOutcome(judged.reason, rows, assists, mine)
 
 
-def _as_seen(
-    car: FrameCar,
-    lateral: float,
-    committed: dict[str, tuple[tuple[float, ...], float]] | None,
-) -> FrameCar:
+def _as_seen(car: FrameCar, lateral: float, committed: Committed | None) -> FrameCar:
     """A neighbour as the layer sees it in this step: swept over its lateral move.
 
     The move is ``lateral`` [m] (SUMO's lateral speed over the step), or, for a car of a
@@ -358,81 +369,9 @@ def _as_seen(
     return replace(out, commanded=max(speed, 0.0))
 
 
-def frame_cars(
-    frame: MergeFrame,
-    cars: list[tuple[str, float, float, float]],
-    outlines: dict[str, Outline],
-) -> list[FrameCar]:
-    """:class:`FrameCar` of ``(vid, s, lat, speed)`` with their outline's footprint.
-
-    The outline's four corners are projected into the merge frame (one call for all cars).
-    """
-    corners = [outlines[vid].corners() for vid, *_ in cars]
-    pts = [(float(x), float(y)) for c in corners for x, y in c]
-    sl = np.array(frame_sl(frame, pts), dtype=np.float64).reshape(len(cars), 4, 2)
-    out = []
-    for (vid, s, lat, v), c in zip(cars, sl, strict=True):
-        o = outlines[vid]
-        out.append(FrameCar(vid, s, lat, v, o.length, o.width,
-                            front=max(float(c[:, 0].max()), s), rear=float(c[:, 0].min()),
-                            lo=float(c[:, 1].min()), hi=float(c[:, 1].max())))  # fmt: skip
-    return out
-
-
 def _acting_level(controller: Controller, obs: Observation, assigned: int | None) -> Any:
     """The level a controller acts at this step (``""`` if it has none)."""
     fn = getattr(controller, "acting_level", None)
     if fn is not None:
         return int(fn(obs))
     return "" if assigned is None else assigned
-
-
-def summary(ap: ActivePair, settings: CoSimSettings, reason: str) -> dict[str, Any]:
-    """The ``interactions.csv`` row of a pair whose control ended for ``reason``."""
-    beliefs = ap.control.beliefs
-    maps: tuple[Any, Any] = (
-        (beliefs[0].map_level, beliefs[1].map_level) if beliefs else ("", "")
-    )
-    assigned = ap.control.levels
-    if ap.control.level_source in ("online", "belief"):
-        lv = maps
-    else:
-        lv = tuple("" if a is None else a for a in assigned)  # type: ignore[assignment]
-    labels = ap.spec.labels if ap.spec is not None else {}
-    order = ap.merge_order
-    return {
-        "run_id": settings.run_id,
-        "interaction_id": ap.pid,
-        "algorithm": settings.algorithm,
-        "mode": settings.mode,
-        "merger_id": ap.merger.vid,
-        "target_id": ap.target.vid,
-        "start_time": ap.start_time,
-        "n_steps": ap.step,
-        "end_reason": reason,
-        "level_merger": lv[0],
-        "level_target": lv[1],
-        "level_source": ap.control.level_source,
-        "map_level_merger": maps[0],
-        "map_level_target": maps[1],
-        "merge_order": order,
-        "merger_decision": {"merger_first": "merge_ahead", "target_first": "merge_behind"}.get(
-            order, "none"
-        ),
-        "target_decision": {"merger_first": "yield", "target_first": "not_yield"}.get(
-            order, "none"
-        ),
-        "merge_time": "" if ap.merge_step is None else ap.merge_step * ap.dt,
-        "min_gap": ap.min_gap,
-        "collision": int(ap.collision),
-        "pair_collision": int(ap.pair_collision),
-        "collided_with": ";".join(sorted(ap.collided_with)),
-        "ttc_min": ap.ttc_min,
-        "cleared_vehicles": ";".join(ap.cleared),
-        "off_grid_steps": ap.off_grid_steps,
-        "safety_overrides": ap.overridden,
-        "commanded_car_steps": ap.commanded,
-        "override_share": ap.overridden / ap.commanded if ap.commanded else 0.0,
-        "recorded_merger_decision": labels.get("merger_decision", ""),
-        "recorded_target_decision": labels.get("target_decision", ""),
-    }

@@ -45,15 +45,7 @@ import numpy as np
 
 from bridge.mapping import GridMap
 from bridge.sim.engine._clearance import clear_around
-from bridge.sim.engine._control_step import (
-    ActivePair,
-    control_pair,
-    frame_sl,
-    read_car,
-    summary,
-    target_settled,
-    touching,
-)
+from bridge.sim.engine._control_step import Committed, StepContext, step_pair
 from bridge.sim.engine._fast_frame import fast_frame
 from bridge.sim.engine._merge_pairs import (
     MergeFrame,
@@ -64,6 +56,8 @@ from bridge.sim.engine._merge_pairs import (
     lane_end_s,
     live_pairs_by_lane,
 )
+from bridge.sim.engine._pair_observation import observe_pair, target_settled, touching
+from bridge.sim.engine._pair_outcome import ActivePair, summary
 from bridge.sim.engine._sumo_connection import SumoConnection
 from bridge.sim.engine._takeover import (
     Car,
@@ -82,6 +76,7 @@ from bridge.sim.runinfo import (
     step_columns,
 )
 from bridge.sim.safety import Assist, SightAssist
+from qlk.games.merge import MergeGame
 
 __all__ = [
     "MODES",
@@ -128,7 +123,7 @@ class CoSimEngine:
         self,
         conn: SumoConnection,
         frame: MergeFrame,
-        merge: Any,
+        merge: MergeGame,
         *,
         pairs: Sequence[PairSpec] = (),
         factory: ControllerFactory,
@@ -186,6 +181,8 @@ class CoSimEngine:
         self.blank_levels = ("",) * n_levels
         self.sumo_version = conn.version()
         self.sight = SightAssist()
+        self.context = StepContext(conn, frame, cfg, self.grid, merge.game.terminal, settings,
+                                   self.blank_levels)  # fmt: skip
 
     @property
     def idle(self) -> bool:
@@ -212,17 +209,15 @@ class CoSimEngine:
     def observe(self, pid: str) -> tuple[int, tuple[float, float, float, float, float]] | None:
         """Grid state and ``(s1, lat1, s2, v1, v2)`` of a controlled pair now.
 
-        Read and mapped as the control step reads them (``None``: a car has left).
+        The control step's own observation (:func:`~._pair_observation.observe_pair`);
+        ``None``: a car has left.
         """
         ap = self.active[pid]
         present = set(self.conn.vehicle.getIDList()) - self.gone
         if ap.merger.vid not in present or ap.target.vid not in present:
             return None
-        x1, y1, v1, *_ = read_car(self.conn, ap.merger.vid)
-        x2, y2, v2, *_ = read_car(self.conn, ap.target.vid)
-        (s1, lat1), (s2, _) = frame_sl(self.frame, [(x1, y1), (x2, y2)])
-        state, _ = self.grid.cells(s1, lat1, s2, v1, v2, prev=ap.prev)
-        return int(state), (s1, lat1, s2, v1, v2)
+        obs = observe_pair(self.conn, self.frame, self.grid, ap.vids, ap.prev)
+        return int(obs.state), obs.continuous
 
     def insert_due(self, t: float) -> None:
         """Insert the replay pairs due at ``t + dt`` and take them over (part of :meth:`step`).
@@ -335,21 +330,19 @@ class CoSimEngine:
             present = set(conn.vehicle.getIDList()) - self.gone
         if positions is None:
             positions = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
-        assists: list[Assist] | None = [] if self.settings.safety else None
+        assists: list[Assist] = []
         # this step's commands so far, for the layer (bridge.sim.safety, other pairs' cars)
-        committed: dict[str, tuple[tuple[float, ...], float]] | None = (
-            {} if self.settings.safety else None
-        )
+        committed: Committed | None = {} if self.settings.safety else None
         for pid in sorted(active):  # oldest first: mostly the pair further along the road
             ap = active[pid]
-            done = control_pair(
-                conn, ap, self.frame, self.cfg, self.grid, self.merge.game.terminal,
-                present, positions, self.rows, self.rng, self.settings, self.blank_levels, t,
-                assists, committed,
-            )  # fmt: skip
-            if done is not None:
+            out = step_pair(self.context, ap, present, positions, self.rng, t, committed)
+            self.rows.extend(out.rows)
+            assists.extend(out.assists)
+            if committed is not None and out.committed is not None:
+                committed.update(out.committed)
+            if out.reason is not None:
                 self._release_pair(ap, present)
-                self.summaries.append(summary(ap, self.settings, done))
+                self.summaries.append(summary(ap, self.settings, out.reason))
                 del active[pid]
         if assists:
             self.sight.apply(conn, assists)
@@ -386,7 +379,7 @@ class CoSimEngine:
 def run_cosim(
     conn: SumoConnection,
     frame: MergeFrame | Sequence[MergeFrame],
-    merge: Any,
+    merge: MergeGame,
     *,
     pairs: Sequence[PairSpec] = (),
     factory: ControllerFactory,

@@ -17,7 +17,7 @@ from bridge.sim.safety._frame_cars import (
     swept,
     turned,
 )
-from bridge.sim.safety._override_log import PairCommand, log_fields
+from bridge.sim.safety._override_log import Override, PairCommand, log_fields
 from bridge.sim.safety._pair_bounds import bound_pair
 from bridge.sim.safety._sight_assist import Assist, SightAssist, blind_assists
 
@@ -25,6 +25,7 @@ __all__ = [
     "CONTROLLED_SPEED_MODE",
     "Assist",
     "FrameCar",
+    "Override",
     "PairCommand",
     "SightAssist",
     "SumoNumbers",

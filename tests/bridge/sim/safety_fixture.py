@@ -34,7 +34,8 @@ TARGET_SCRIPT = (2, 2, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1)
 def scripted_traffic_run(lane_drop: Any, zone: Any, merge: Any, **settings: Any) -> Any:
     """Run the scripted pairs; ``settings`` go to :class:`bridge.sim.CoSimSettings`."""
     from bridge.sim.drivers import ScriptedController
-    from bridge.sim.engine import CoSimSettings, PairControl, pair_spec
+    from bridge.sim.engine import CoSimSettings, PairControl
+    from bridge.sim.engine._merge_pairs import pair_spec
     from bridge.sim.jobs import simulate
 
     specs = []

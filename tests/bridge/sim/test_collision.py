@@ -5,13 +5,8 @@ import math
 import pytest
 
 from bridge.mapping import heading_from_sumo_angle
-from bridge.sim.engine import (
-    Outline,
-    colliding_pairs,
-    outline_corners,
-    outlines_overlap,
-    time_to_collision,
-)
+from bridge.sim.engine import Outline, colliding_pairs, outlines_overlap
+from bridge.sim.engine._outlines import outline_corners, time_to_collision
 
 
 def test_corners_are_behind_the_front_bumper() -> None:

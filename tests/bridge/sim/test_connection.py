@@ -2,7 +2,8 @@ from __future__ import annotations
 
 import pytest
 
-from bridge.sim.engine import SumoError, check_args, open_sumo
+from bridge.sim.engine import SumoError, open_sumo
+from bridge.sim.engine._sumo_connection import check_args
 from tests.bridge.sim.lane_drop import LaneDrop
 
 

@@ -11,8 +11,8 @@ from bridge.sim.drivers import (
     Observation,
     QlkController,
     ScriptedController,
-    choose_action,
 )
+from bridge.sim.drivers._controllers import choose_action
 from qlk.demonstration import sample_demonstration
 from qlk.inference import level_posterior
 

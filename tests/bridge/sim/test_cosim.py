@@ -8,7 +8,8 @@ import pytest
 
 from bridge.sim import SumoError
 from bridge.sim.drivers import ConstantController, LevelBelief, QlkController, ScriptedController
-from bridge.sim.engine import RUN_FILES, CoSimSettings, PairControl, pair_spec, step_columns
+from bridge.sim.engine import RUN_FILES, CoSimSettings, PairControl, step_columns
+from bridge.sim.engine._merge_pairs import pair_spec
 from bridge.sim.jobs import simulate
 from qlk.demonstration import sample_demonstration
 from tests.bridge.sim.lane_drop import CAR_LENGTH, LaneDrop

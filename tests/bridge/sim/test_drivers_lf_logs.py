@@ -6,16 +6,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim.drivers import (
-    DriverModel,
-    LfController,
-    Observation,
-    lf_policies,
-    make_factory,
-    normalise_algorithm,
-    own_transitions,
-    training_map_levels,
-)
+from bridge.sim.drivers import DriverModel, LfController, Observation, make_factory
+from bridge.sim.drivers._driver_models import normalise_algorithm, training_map_levels
+from bridge.sim.drivers._lf_closed_loop import lf_policies, own_transitions
 from bridge.sim.engine import (
     RUN_FILES,
     CoSimResult,
@@ -126,7 +119,7 @@ def test_csv_and_atomic_writes(tmp_path: Path) -> None:
 
 def test_lf_driver_likelihood_matches_the_lf_baseline(merge: Any, hierarchy: Any) -> None:
     """Leader and follower policies of the bridge give the LF baseline's log-likelihood."""
-    from bridge.sim.drivers import leader_policy
+    from bridge.sim.drivers._lf_closed_loop import leader_policy
     from bridge.sim.scoring import interaction_loglik
     from qlk.baselines.lf import lf_objective
     from qlk.demonstration import sample_demonstration
@@ -167,7 +160,7 @@ def test_lf_driver_likelihood_matches_the_lf_baseline(merge: Any, hierarchy: Any
 def test_logged_transitions_need_a_next_state() -> None:
     import pandas as pd
 
-    from bridge.sim.scoring import _logged
+    from bridge.sim.scoring._run_scores import _logged
 
     rows = []
     for t, (a1, a2) in enumerate([(1, 0), (3, 2), (1, 1)]):  # no closing row with -1
@@ -207,7 +200,7 @@ def test_atomic_files_get_the_umask_mode_not_mkstemp_s(tmp_path: Path) -> None:
 def test_lf_follower_in_live_traffic_answers_the_leaders_policy(merge: Any) -> None:
     """Live (no record), the follower best-responds to the leader's policy, not to a
     constant-speed prediction that keeps the merger in its lane."""
-    from bridge.sim.drivers import follower_policy
+    from bridge.sim.drivers._lf_closed_loop import follower_policy
 
     n_s, acc = merge.game.n_states, np.asarray(merge.config.accelerations)
 

@@ -5,7 +5,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.sim.engine import FastFrame, fast_frame
+from bridge.sim.engine._fast_frame import FastFrame, fast_frame
 
 
 def _zones(zone: Any) -> list[Any]:

@@ -11,16 +11,9 @@ import numpy as np
 import pytest
 
 from bridge.sim.drivers import LevelBelief, QlkController
-from bridge.sim.engine import (
-    GUI_BINARY_ENV,
-    RELEASED_COLOUR,
-    CoSimSettings,
-    PairControl,
-    colour_of,
-    open_sumo,
-    paint,
-    run_cosim,
-)
+from bridge.sim.engine import CoSimSettings, PairControl, open_sumo, paint, run_cosim
+from bridge.sim.engine._gui_paint import RELEASED_COLOUR, colour_of
+from bridge.sim.engine._sumo_connection import GUI_BINARY_ENV
 from tests.bridge.sim.lane_drop import LaneDrop
 
 

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from bridge.sim.engine import HOLD_MARGIN, lane_crossing, reachable_lat, sumo_lateral_move
+from bridge.sim.engine._sublane import HOLD_MARGIN, lane_crossing, reachable_lat, sumo_lateral_move
 from sumo_scenarios.merge_zone import LaneGeometry
 
 

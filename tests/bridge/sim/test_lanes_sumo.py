@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.engine import Car, take_control
+from bridge.sim.engine._takeover import Car, take_control
 
 CELL = 4.0 / 3.0  # [m] one lateral cell of the merge grid
 
@@ -15,7 +15,9 @@ def _one_step(request: Any, depart: float = 1.0) -> tuple[float, float, float]:
     """A merger ``depart`` [m] into the taper lane at 6 m/s; ``request(lat, edge, jump)``
     gives the ``changeSublane`` distance. Returns ``lat`` and ``jump`` before, ``lat`` after."""
     import sumo_scenarios
-    from bridge.sim.engine import fast_frame, frame_sl, lane_crossing, open_sumo
+    from bridge.sim.engine import open_sumo
+    from bridge.sim.engine._fast_frame import fast_frame
+    from bridge.sim.engine._sublane import frame_sl, lane_crossing
     from bridge.sim.jobs import scenario_sumo_args
 
     zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
@@ -44,7 +46,7 @@ def test_sumo_moves_a_merger_leaving_its_taper_lane_by_the_spacing_error() -> No
     What SUMO still adds is the drift: SUMO keeps a car's offset from its lane's centre,
     and the taper lane's centre runs toward the target lane (DEVELOPERS.md).
     """
-    from bridge.sim.engine import reachable_lat, sumo_lateral_move
+    from bridge.sim.engine._sublane import reachable_lat, sumo_lateral_move
 
     lat, jump, still = _one_step(lambda lat, edge, jump: 0.0)
     drift = still - lat
@@ -60,7 +62,7 @@ def test_sumo_moves_a_merger_leaving_its_taper_lane_by_the_spacing_error() -> No
 
 def test_near_the_taper_end_sumo_puts_a_merger_short_and_the_command_makes_up_for_it() -> None:
     """There the drawn lanes lie closer than SUMO spaces them: a negative jump."""
-    from bridge.sim.engine import reachable_lat, sumo_lateral_move
+    from bridge.sim.engine._sublane import reachable_lat, sumo_lateral_move
 
     lat, jump, still = _one_step(lambda lat, edge, jump: 0.0, depart=15.0)
     drift = still - lat
@@ -107,7 +109,9 @@ def test_a_merger_inside_the_taper_junction_is_held_on_the_lane_it_leads_to(past
     taper lane; ``lane_hold`` keeps it there (it used to be ``inf`` inside a junction, and a
     held step put the merger onto the target lane). 0.3 m past the hold it is put there."""
     import sumo_scenarios
-    from bridge.sim.engine import ending_lane, fast_frame, frame_sl, lane_hold, open_sumo
+    from bridge.sim.engine import open_sumo
+    from bridge.sim.engine._fast_frame import fast_frame
+    from bridge.sim.engine._sublane import ending_lane, frame_sl, lane_hold
     from bridge.sim.jobs import scenario_sumo_args
 
     zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
@@ -133,14 +137,9 @@ def test_a_merger_inside_the_taper_junction_that_keeps_its_cell_stays_on_its_lan
     junction lane leads to (it used to give ``inf`` there, and a merger whose kept cell's
     centre lay 0.3 m further was put onto the target lane). A cell change still crosses."""
     import sumo_scenarios
-    from bridge.sim.engine import (
-        fast_frame,
-        frame_sl,
-        lane_crossing,
-        open_sumo,
-        reachable_lat,
-        sumo_lateral_move,
-    )
+    from bridge.sim.engine import open_sumo
+    from bridge.sim.engine._fast_frame import fast_frame
+    from bridge.sim.engine._sublane import frame_sl, lane_crossing, reachable_lat, sumo_lateral_move
     from bridge.sim.jobs import scenario_sumo_args
 
     zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
@@ -161,7 +160,7 @@ def test_a_merger_inside_the_taper_junction_that_keeps_its_cell_stays_on_its_lan
 def _shipped() -> tuple[Any, Any]:
     """The shipped scenario's merge zone and its fast frame."""
     import sumo_scenarios
-    from bridge.sim.engine import fast_frame
+    from bridge.sim.engine._fast_frame import fast_frame
 
     zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
     return zone, fast_frame(zone)
@@ -185,7 +184,9 @@ def _across_the_edge(request: Any) -> tuple[float, float]:
     that its step takes it onto the taper; ``request(lat, edge, jump, drift)`` gives the
     ``changeSublane`` distance toward one cell over. Returns the target and the landed lat."""
     import sumo_scenarios
-    from bridge.sim.engine import fast_frame, frame_sl, lane_crossing, lane_drift, open_sumo
+    from bridge.sim.engine import open_sumo
+    from bridge.sim.engine._fast_frame import fast_frame
+    from bridge.sim.engine._sublane import frame_sl, lane_crossing, lane_drift
     from bridge.sim.jobs import scenario_sumo_args
 
     zone = sumo_scenarios.get("dr_chn_merging_zs").merge_zone()
@@ -211,7 +212,7 @@ def test_a_merger_moving_over_onto_the_taper_lands_in_its_cell_despite_the_drift
     """The traced live case (DEVELOPERS.md): commanded one cell from its lane's centre while
     its step takes it onto the taper, a merger was carried 0.9 m further by the taper's
     drift, beside its partner; the moving request aims short by the drift."""
-    from bridge.sim.engine import moving_request, reachable_lat, sumo_lateral_move
+    from bridge.sim.engine._sublane import moving_request, reachable_lat, sumo_lateral_move
 
     target, landed = _across_the_edge(
         lambda lat, edge, jump, drift: sumo_lateral_move(reachable_lat(CELL, edge, jump), lat,
@@ -233,7 +234,8 @@ def test_a_merger_kept_in_its_cell_is_judged_on_the_lane_its_commanded_speed_rea
     5.8 m/s. Judged at the model's speed, the step stays on its own, wider lane and the kept
     cell's centre passes; SUMO carries the offset into the junction and onto the target
     lane. Judged at the commanded speed, the merger is brought back and stays on the taper."""
-    from bridge.sim.engine import frame_sl, open_sumo, reachable_command, sumo_lateral_move
+    from bridge.sim.engine import open_sumo
+    from bridge.sim.engine._sublane import frame_sl, reachable_command, sumo_lateral_move
     from bridge.sim.jobs import scenario_sumo_args
 
     zone, frame = _shipped()
@@ -266,7 +268,8 @@ def test_a_merger_moving_over_past_the_end_of_its_lane_is_put_on_the_target_lane
     its centre toward the target lane, moving over. SUMO moves it along its lane first and
     halts it at the lane's end; put on the target lane by ``lane_end_crossing`` it drives
     its 6 m there. A step that ends on its lane is left alone."""
-    from bridge.sim.engine import frame_sl, lane_end_crossing, open_sumo
+    from bridge.sim.engine import open_sumo
+    from bridge.sim.engine._sublane import frame_sl, lane_end_crossing
     from bridge.sim.jobs import scenario_sumo_args
 
     zone, frame = _shipped()

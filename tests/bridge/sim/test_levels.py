@@ -12,11 +12,10 @@ from bridge.sim.drivers import (
     DriverModel,
     Observation,
     QlkController,
-    level_population,
     load_driver_model,
     make_factory,
-    pair_generator,
 )
+from bridge.sim.drivers._driver_models import level_population, pair_generator
 from tests.bridge.sim.conftest import write_model
 
 

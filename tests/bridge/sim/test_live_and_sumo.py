@@ -13,10 +13,10 @@ from bridge.sim.engine import (
     Outline,
     PairControl,
     colliding_pairs,
-    insert_car,
     open_sumo,
     step_columns,
 )
+from bridge.sim.engine._merge_pairs import insert_car
 from bridge.sim.jobs import simulate
 from tests.bridge.sim.lane_drop import LaneDrop
 
@@ -108,7 +108,7 @@ def test_insert_car_on_a_junction_moves_to_the_next_lane(lane_drop: LaneDrop) ->
 
 
 def test_find_live_pairs_from_the_merge_frame() -> None:
-    from bridge.sim.engine import find_live_pairs
+    from bridge.sim.engine._merge_pairs import find_live_pairs
     from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET, StraightFrame
 
     pos = {
@@ -165,7 +165,7 @@ def test_a_released_merger_is_not_held_by_the_bridges_last_lateral_request(
     the car stands at the end of the ending lane for good; with the request cancelled
     (:func:`~bridge.sim.engine._takeover.end_lateral_request`, as every release does) it merges.
     """
-    from bridge.sim.engine import (
+    from bridge.sim.engine._takeover import (
         Car,
         end_lateral_request,
         restore_control,
@@ -204,7 +204,8 @@ def test_a_pair_whose_car_touches_another_car_is_taken_over_only_once_apart(
     import numpy as np
 
     from bridge.sim.drivers import ConstantController
-    from bridge.sim.engine import CoSimEngine, touching
+    from bridge.sim.engine import CoSimEngine
+    from bridge.sim.engine._pair_observation import touching
     from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET
 
     def factory(pid: str, spec: Any) -> PairControl:
@@ -237,7 +238,9 @@ def test_a_target_car_off_its_lane_centre_toward_the_merger_is_taken_over_once_o
     import numpy as np
 
     from bridge.sim.drivers import ConstantController
-    from bridge.sim.engine import TARGET_CENTRE_TOLERANCE, CoSimEngine, frame_sl, target_on_centre
+    from bridge.sim.engine import CoSimEngine
+    from bridge.sim.engine._merge_pairs import TARGET_CENTRE_TOLERANCE, target_on_centre
+    from bridge.sim.engine._sublane import frame_sl
     from tests.bridge.sim.lane_drop import X_END, Y_ENDING, Y_TARGET
 
     def factory(pid: str, spec: Any) -> PairControl:

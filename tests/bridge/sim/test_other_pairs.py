@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.engine import _as_seen
+from bridge.sim.engine._control_step import _as_seen
 from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, bound_pair
 from tests.bridge.sim.safety_fixture import toy_conn
 

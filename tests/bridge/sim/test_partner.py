@@ -7,15 +7,8 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.safety import (
-    FrameCar,
-    PairCommand,
-    SumoNumbers,
-    bound_pair,
-    partner_hold,
-    partner_speed,
-    step_gap,
-)
+from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, bound_pair
+from bridge.sim.safety._partner_rules import partner_hold, partner_speed, step_gap
 from tests.bridge.sim.safety_fixture import toy_conn
 
 DT = 0.5  # [s]

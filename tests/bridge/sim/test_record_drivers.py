@@ -7,11 +7,8 @@ import pytest
 
 from bridge.cli.main import main
 from bridge.data.record import VehicleSampler, samples_to_tracks
-from bridge.sim.drivers import (
-    CONTROLLED_PAIR_COLUMNS,
-    RecordingConnection,
-    controlled_pairs_table,
-)
+from bridge.sim.drivers import controlled_pairs_table
+from bridge.sim.drivers._driven_recording import CONTROLLED_PAIR_COLUMNS, RecordingConnection
 from tests.bridge.data.test_record import FakeConn
 
 

@@ -9,14 +9,8 @@ import numpy as np
 import pytest
 
 from bridge.sim.drivers import ConstantController
-from bridge.sim.engine import (
-    CoSimSettings,
-    PairControl,
-    open_sumo,
-    pair_spec,
-    run_cosim,
-    step_columns,
-)
+from bridge.sim.engine import CoSimSettings, PairControl, open_sumo, run_cosim, step_columns
+from bridge.sim.engine._merge_pairs import pair_spec
 from tests.bridge.sim.lane_drop import X_END, LaneDrop
 from tests.bridge.sim.safety_fixture import (
     golden_rows,
@@ -193,7 +187,7 @@ def test_a_hard_braking_car_leaves_its_follower_room_to_stop(
 
 
 def test_min_future_gap_follows_the_euler_update() -> None:
-    from bridge.sim.safety import min_future_gap
+    from bridge.sim.safety._frame_cars import min_future_gap
 
     # both stand: the gap stays
     assert min_future_gap(3.0, 0.0, 9.0, 0.0, 9.0, 0.5) == 3.0
@@ -235,7 +229,7 @@ def test_a_move_under_way_waits_beside_a_car_in_the_target_lane(
 def test_lane_hold_keeps_a_held_merger_on_the_narrower_of_its_lane_and_the_next() -> None:
     from types import SimpleNamespace
 
-    from bridge.sim.engine import HOLD_MARGIN, lane_hold
+    from bridge.sim.engine._sublane import HOLD_MARGIN, lane_hold
     from sumo_scenarios.merge_zone import LaneGeometry
 
     shape = np.array([[0.0, 0.0], [10.0, 0.0]])
@@ -383,7 +377,8 @@ def test_a_merger_keeping_its_lane_is_not_carried_into_a_car_beside_by_the_taper
     """The drift bound: the ending lane's centre runs 0.3 m sideways per metre toward the
     target lane, the merger keeps its lane beside a target-lane car; it may drive on only
     as far as keeps its footprint out of that car's band (with the margin)."""
-    from bridge.sim.safety import LAT_MARGIN, FrameCar, PairCommand, bound_pair
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair
+    from bridge.sim.safety._frame_cars import LAT_MARGIN
 
     m = FrameCar("m", s=-10.0, lat=1.0, speed=8.0, length=4.5, width=1.8)
     g = FrameCar("g", s=-40.0, lat=4.0, speed=8.0, length=4.5, width=1.8)  # far behind
@@ -444,7 +439,8 @@ def test_a_car_changing_lanes_toward_the_pair_is_judged_where_its_move_takes_it(
     toward it at 1.5 m/s: at the start of the step its footprint is clear of the target
     car's band, swept over the step (``neighbours.swept``) it is not, and the target car
     brakes for it as for a leader."""
-    from bridge.sim.safety import LAT_MARGIN, FrameCar, PairCommand, bound_pair, swept
+    from bridge.sim.safety import FrameCar, PairCommand, bound_pair, swept
+    from bridge.sim.safety._frame_cars import LAT_MARGIN
 
     m = FrameCar("m", s=-40.0, lat=0.0, speed=8.0, length=4.5, width=1.8)  # far behind
     g = FrameCar("g", s=-10.0, lat=3.5, speed=8.0, length=4.5, width=1.8)
@@ -528,7 +524,8 @@ def test_an_exited_partner_is_followed_and_a_partner_in_the_game_is_not() -> Non
 def test_the_lanes_drift_does_not_carry_a_merger_keeping_its_cell_into_its_partner() -> None:
     """The traced kind (PR2 seed 97, LF seed 117): a merger keeping its cell behind its
     partner's rear, carried sideways by its taper lane, which the game does not know."""
-    from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, bound_pair, step_gap
+    from bridge.sim.safety import FrameCar, PairCommand, SumoNumbers, bound_pair
+    from bridge.sim.safety._partner_rules import step_gap
 
     m = FrameCar("m", s=-19.9, lat=1.49, speed=12.0, length=4.5, width=1.8)
     g = FrameCar("g", s=-13.5, lat=4.0, speed=12.0, length=4.5, width=1.8)

@@ -7,14 +7,8 @@ from typing import Any
 
 import pytest
 
-from bridge.sim.safety import (
-    ASSIST_SPEED_MODE,
-    FrameCar,
-    SightAssist,
-    SumoNumbers,
-    band,
-    blind_assists,
-)
+from bridge.sim.safety import FrameCar, SightAssist, SumoNumbers, band, blind_assists
+from bridge.sim.safety._sight_assist import ASSIST_SPEED_MODE
 
 DT = 0.5  # [s]
 
