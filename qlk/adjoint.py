@@ -55,6 +55,7 @@ def adjoint_gradient(
     posterior: np.ndarray,
     loglik: np.ndarray,
     fixed_levels: Sequence[int] | None = None,
+    step_coef: Sequence[np.ndarray] | None = None,
 ) -> np.ndarray:
     """The exact gradient ``dJ/dtheta[w]`` of the objective by the adjoint method.
 
@@ -67,6 +68,9 @@ def adjoint_gradient(
         posterior: final level posteriors ``posterior[d, i, k]`` (eq. 5).
         loglik: per-agent log-likelihoods ``loglik[d, i, k]`` (eq. 1).
         fixed_levels: one level per agent for the plain log-likelihood (eq. 1 mode).
+        step_coef: per demonstration ``d``, ``step_coef[d][t, i, k] = dJ/dl[t, i, k]`` of an
+            objective of the per-step log-likelihoods (the Markov level model,
+            :mod:`qlk.markov_objective`); replaces the eq. 2 / eq. 1 coefficients.
 
     Returns:
         ``grad[w]`` over ``theta = [w_1, ..., w_n]``.
@@ -74,7 +78,10 @@ def adjoint_gradient(
     Raises:
         RuntimeError: an adjoint solve did not converge within ``settings.max_sweeps``.
     """
-    if fixed_levels is not None:
+    coef: np.ndarray | Sequence[np.ndarray]
+    if step_coef is not None:
+        coef = step_coef
+    elif fixed_levels is not None:
         coef = np.zeros_like(loglik)
         for i, k in enumerate(int(k) for k in fixed_levels):
             coef[:, i, levels.index(k)] = 1.0
@@ -88,20 +95,23 @@ def _sources(
     hier: Hierarchy,
     demos: Sequence[Demonstration],
     levels: tuple[int, ...],
-    coef: np.ndarray,
+    coef: np.ndarray | Sequence[np.ndarray],
 ) -> dict[tuple[int, int], np.ndarray]:
     """``g[(i, k)][s, a] = dJ/dQ_ik[s, a]`` from the demonstrations (step 2).
 
-    The arrays are scratch buffers (:mod:`qlk.backends._workspace`), consumed (and
+    ``coef[d, i, k]`` (one coefficient per demonstration) or ``coef[d][t, i, k]`` (one per
+    step). The arrays are scratch buffers (:mod:`qlk.backends._workspace`), consumed (and
     modified) by :func:`_backprop`.
     """
+    per_step = not isinstance(coef, np.ndarray)
     out: dict[tuple[int, int], np.ndarray] = {}
     for i in range(game.n_agents):
         lam = hier.rationality[i]
         for kk, k in enumerate(levels):
             g = scratch(f"adjoint.src.{i}.{k}", (game.n_states, game.n_actions[i]), zero=True)
             for d, demo in enumerate(demos):
-                if demo.n_steps == 0 or coef[d, i, kk] == 0.0:
+                c = coef[d][:, i, kk, None] if per_step else coef[d][i, kk]
+                if demo.n_steps == 0 or not np.any(c):
                     continue
                 s = demo.states[:-1]
                 z = lam * hier.q[i][k][s]
@@ -109,7 +119,7 @@ def _sources(
                 p = np.exp(z)
                 p /= p.sum(axis=1, keepdims=True)
                 p[np.arange(s.size), demo.actions[:, i]] -= 1.0
-                np.add.at(g, s, -coef[d, i, kk] * lam * p)
+                np.add.at(g, s, -c * lam * p)
             out[(i, k)] = g
     return out
 
@@ -119,7 +129,7 @@ def _backprop(
     hier: Hierarchy,
     demos: Sequence[Demonstration],
     levels: tuple[int, ...],
-    coef: np.ndarray,
+    coef: np.ndarray | Sequence[np.ndarray],
     settings: QLKSettings,
 ) -> np.ndarray:
     prep = prepare_game(game)

@@ -53,6 +53,9 @@ class Demonstration:
     """True intelligence level ``levels[i]`` of each agent (synthetic data), or ``None``."""
     name: str = ""
     """Optional name (e.g. the source track and pair)."""
+    step_levels: np.ndarray | None = None
+    """Level ``step_levels[t, i]`` agent ``i`` acted at in step ``t`` (synthetic data with
+    switching levels, :mod:`qlk.level_dynamics`), or ``None``."""
 
     def __post_init__(self) -> None:
         states = _int_array(self.states, "states", 1)
@@ -78,6 +81,12 @@ class Demonstration:
             if np.any(levels < 0):
                 raise ValueError(f"levels: expected non-negative levels, got {levels.tolist()}")
             object.__setattr__(self, "levels", levels)
+        if self.step_levels is not None:
+            path = _int_array(self.step_levels, "step_levels", 2)
+            if path.shape != actions.shape or np.any(path < 0):
+                raise ValueError(f"step_levels: expected non-negative levels of shape "
+                                 f"{actions.shape} (one per step and agent), got {path.shape}")
+            object.__setattr__(self, "step_levels", path)
         object.__setattr__(self, "name", str(self.name))
 
     @property
@@ -167,10 +176,15 @@ def sample_demonstration(
     max_steps: int,
     rng: np.random.Generator,
     name: str = "",
+    level_switch: float | Sequence[float] = 0.0,
+    level_set: Sequence[int] | None = None,
 ) -> Demonstration:
     """Roll out synthetic ql-k agents: agent ``i`` samples from ``hierarchy.pi[i][levels[i]]``.
 
-    Stops at a terminal state or after ``max_steps`` transitions.
+    Stops at a terminal state or after ``max_steps`` transitions. With ``level_switch``
+    ``rho > 0`` the levels follow the chain of :mod:`qlk.level_dynamics`: ``levels`` are the
+    levels of step 0, and the level path (drawn first, from the same ``rng``) is
+    :func:`qlk.level_dynamics.sample_level_path`; with ``rho = 0`` the draws are today's.
 
     Args:
         game: the game.
@@ -180,9 +194,11 @@ def sample_demonstration(
         max_steps: maximum number of transitions.
         rng: the random generator (the only source of randomness).
         name: name of the demonstration.
+        level_switch: switch probability ``rho`` (one, or one per agent) in ``[0, 1)``.
+        level_set: the levels a switch moves between (default: all solved levels).
 
     Returns:
-        A :class:`Demonstration` with ``levels`` set.
+        A :class:`Demonstration` with ``levels`` (of step 0) and ``step_levels`` set.
     """
     levels = tuple(int(k) for k in levels)
     if len(levels) != game.n_agents:
@@ -192,18 +208,43 @@ def sample_demonstration(
             raise ValueError(f"levels[{i}] = {k} is not in the solved hierarchy")
     if not 0 <= start < game.n_states:
         raise ValueError(f"start: {start} is out of range [0, {game.n_states})")
+    path = _level_path(hierarchy, levels, int(max_steps), rng, level_switch, level_set)
     states = [int(start)]
     actions: list[list[int]] = []
     s = int(start)
-    for _ in range(int(max_steps)):
+    for t in range(int(max_steps)):
         if game.terminal[s]:
             break
         joint = [
-            int(rng.choice(game.n_actions[i], p=hierarchy.pi[i][levels[i]][s]))
+            int(rng.choice(game.n_actions[i], p=hierarchy.pi[i][int(path[t, i])][s]))
             for i in range(game.n_agents)
         ]
         s = int(game.next_state[(s, *joint)])
         actions.append(joint)
         states.append(s)
     acts = np.array(actions, dtype=np.int64).reshape(len(actions), game.n_agents)
-    return Demonstration(states=np.array(states), actions=acts, levels=np.array(levels), name=name)
+    return Demonstration(
+        states=np.array(states), actions=acts, levels=np.array(levels), name=name,
+        step_levels=path[: len(actions)],
+    )  # fmt: skip
+
+
+def _level_path(
+    hierarchy: Hierarchy,
+    levels: tuple[int, ...],
+    n_steps: int,
+    rng: np.random.Generator,
+    level_switch: float | Sequence[float],
+    level_set: Sequence[int] | None,
+) -> np.ndarray:
+    """``path[t, i]``: constant ``levels`` for ``rho = 0``, else the Markov chain's draw."""
+    from qlk.level_dynamics import check_level_switch, sample_level_path
+
+    rho = check_level_switch(level_switch, len(levels))
+    if not np.any(rho > 0):
+        return np.tile(np.array(levels, dtype=np.int64), (n_steps, 1))
+    ks = tuple(range(hierarchy.max_level + 1)) if level_set is None else tuple(level_set)
+    for k in ks:
+        if not 0 <= int(k) <= hierarchy.max_level:
+            raise ValueError(f"level_set: level {k} is not in the solved hierarchy")
+    return sample_level_path(rng, levels, n_steps, rho, ks)

@@ -31,7 +31,7 @@ from qlk.game import Game
 from qlk.hierarchy import Hierarchy, QLKSettings, solve_hierarchy
 from qlk.inference import level_posterior, resolve_prior, step_logliks
 
-__all__ = ["ObjectiveResult", "objective", "objective_adjoint"]
+__all__ = ["ObjectiveResult", "check_demos", "objective", "objective_adjoint"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,9 +54,20 @@ class ObjectiveResult:
     """The solved hierarchy (pass as ``warm=`` to the next evaluation)."""
     n_transitions: int
     """Total number of transitions over all demonstrations."""
+    level_switch: np.ndarray | None = None
+    """Switch probabilities ``rho[i]`` of the Markov level model (:mod:`qlk.markov_objective`),
+    or ``None`` (levels fixed along each demonstration, the paper's model)."""
+    grad_level_switch: np.ndarray | None = None
+    """``d value / d rho[i]`` (Markov level model with gradients), or ``None``."""
+    step_posteriors: tuple[np.ndarray, ...] = ()
+    """Markov level model: smoothed posteriors ``step_posteriors[d][t, i, k]``; else empty."""
+    criterion: str = "expected"
+    """What ``value`` is: ``"expected"`` (eq. 2, generalised under Markov levels),
+    ``"marginal"`` (the marginal log-likelihood) or ``"loglik"`` (eq. 1, fixed levels)."""
 
 
-def _check_demos(game: Game, demos: Sequence[Demonstration], validate: bool) -> None:
+def check_demos(game: Game, demos: Sequence[Demonstration], validate: bool) -> None:
+    """Refuse an empty list, a non-demonstration or (with ``validate``) an invalid one."""
     if len(demos) == 0:
         raise ValueError("demos: expected at least one demonstration")
     for d, demo in enumerate(demos):
@@ -80,10 +91,14 @@ def objective(
     warm: Hierarchy | None = None,
     fixed_levels: Sequence[int] | None = None,
     validate: bool = True,
+    level_switch: float | Sequence[float] | np.ndarray | None = None,
+    criterion: str = "expected",
 ) -> ObjectiveResult:
     """Evaluate eq. 2 (or eq. 1 with ``fixed_levels``) and its exact gradient.
 
-    The hierarchy is solved once (with gradients if asked) and used for both.
+    The hierarchy is solved once (with gradients if asked) and used for both. With
+    ``level_switch`` the levels follow a Markov chain (:func:`qlk.markov_objective.
+    markov_objective`, also for ``rho = 0``).
 
     Args:
         game: the game.
@@ -95,19 +110,32 @@ def objective(
         warm: previous hierarchy for warm starts.
         fixed_levels: one level per agent: plain log-likelihood at those levels.
         validate: check every demonstration against the game first.
+        level_switch: switch probability ``rho`` (one, or one per agent) of the Markov level
+            model, or ``None`` (fixed levels).
+        criterion: with ``level_switch``: ``"expected"`` or ``"marginal"``.
 
     Returns:
         The :class:`ObjectiveResult`.
 
     Raises:
-        ValueError: empty or invalid demonstrations, bad prior or fixed levels.
+        ValueError: empty or invalid demonstrations, bad prior or fixed levels, a level
+            switch with fixed levels.
     """
+    if level_switch is not None:
+        if fixed_levels is not None:
+            raise ValueError("level_switch: fixed levels (fixed_levels) cannot switch")
+        from qlk.markov_objective import markov_objective
+
+        return markov_objective(
+            game, theta, demos, settings, level_switch=level_switch, criterion=criterion,
+            prior=prior, gradients=gradients, warm=warm, validate=validate,
+        )  # fmt: skip
     if gradients and settings.gradient_method == "adjoint":
         return objective_adjoint(
             game, theta, demos, settings, prior=prior, warm=warm, fixed_levels=fixed_levels,
             validate=validate,
         )  # fmt: skip
-    _check_demos(game, demos, validate)
+    check_demos(game, demos, validate)
     if fixed_levels is not None:
         return _fixed_level_objective(game, theta, demos, settings, fixed_levels, gradients, warm)
     return _posterior_objective(game, theta, demos, settings, prior, gradients, warm)
@@ -160,6 +188,7 @@ def _fixed_level_objective(
         levels=levels,
         hierarchy=hier,
         n_transitions=n_trans,
+        criterion="loglik",
     )
 
 
