@@ -85,7 +85,7 @@ def simulate(
     if out_dir is not None:
         meta = {
             "run_id": settings.run_id, "seed": seed, "connection": connection,
-            "settings": asdict(settings), "sumo_args": list(sumo_args),
+            "settings": settings.to_dict(), "sumo_args": list(sumo_args),
             "merge_config": asdict(merge.config), **(config or {}),
         }  # fmt: skip
         write_run(out_dir, result, meta)

@@ -5,13 +5,16 @@ See :mod:`bridge.sim.cosim` for the step loop that uses them.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
+from pydantic import AfterValidator, Field, Strict, StrictBool, StrictInt
+
+from bridge.settings import Settings, setting
 from bridge.sim.controller import Controller, LevelBelief
 from bridge.sim.pairs import PairSpec
+from bridge.sim.settings import DriverSettings, Finite, Mode, OnOff
 
 __all__ = [
     "MODES",
@@ -22,63 +25,54 @@ __all__ = [
     "step_columns",
 ]
 
-MODES = ("replay", "live")
+MODES = tuple(m.value for m in Mode)
 
 
-@dataclass(frozen=True, kw_only=True)
-class CoSimSettings:
-    """Settings of one co-simulation run (validated on construction)."""
+def _run_id(value: str) -> str:
+    if not value or "," in value:
+        raise ValueError(f"expected a non-empty id without commas, got {value!r}")
+    return value
 
-    run_id: str = "run"
-    """Run id written into every log row."""
-    algorithm: str = "qlk"
-    """Algorithm of the model driving the pairs (logged)."""
-    mode: str = "replay"
-    """``"replay"`` (insert recorded pairs) or ``"live"`` (take over pairs in traffic)."""
-    end_time: float | None = None
-    """Simulation time at which the run stops [s]; replay default: all pairs done
-    (:func:`bridge.sim.cosim.run_cosim` needs it in live mode; a step listener runs as
-    long as the user's simulation)."""
-    release_after: int = 4
-    """Steps the merge must be complete before control is released."""
-    neighbour_radius: float = 30.0
-    """Background cars within this distance [m] of a pair car are logged and checked."""
-    insert_type: str | None = None
-    """vType of inserted (replay) cars (default: ``controlled`` if the scenario defines it,
-    else SUMO's ``DEFAULT_VEHTYPE``)."""
-    live_max_gap: float = 15.0
-    """Live mode: largest front-bumper distance of a new pair [m]."""
-    live_max_steps: int = 120
-    """Live mode: steps after which a pair is released in any case."""
-    live_max_pairs: int = 1_000_000
-    """Live mode: most pairs taken over in one run."""
-    replay_clearance: float = 1.0
-    """Replay mode: time headway [s] kept free around an inserted pair. At insertion, a
-    background car in the lane band of a pair car whose bumper-to-bumper gap to it is below
-    ``2.5 m + replay_clearance * (speed of the rear car)`` is removed (logged as
-    ``cleared_vehicles``): a recorded pair placed into other traffic would otherwise start
-    overlapping or on a car's bumper. ``0`` keeps every background car."""
-    safety: bool = True
-    """Bound the controlled cars' commands by the non-partner traffic
-    (:mod:`bridge.sim.safety`); ``False`` applies the model's commands unchanged."""
 
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
-        if not self.run_id or "," in self.run_id:
-            raise ValueError(f"run_id: expected a non-empty id without commas, got {self.run_id!r}")
-        if self.end_time is not None and not (math.isfinite(self.end_time) and self.end_time > 0):
-            raise ValueError(f"end_time: expected a positive time, got {self.end_time}")
-        for name in ("release_after", "live_max_steps", "live_max_pairs"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
-        for name in ("neighbour_radius", "live_max_gap"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
-        if not (math.isfinite(self.replay_clearance) and self.replay_clearance >= 0):
-            raise ValueError(
-                f"replay_clearance: expected a headway >= 0 [s], got {self.replay_clearance}"
-            )
+def _shared(name: str) -> Any:
+    """A field of :class:`~bridge.sim.settings.DriverSettings` (declared once, there)."""
+    return DriverSettings.model_fields[name]
+
+
+class CoSimSettings(Settings):
+    """Settings of one co-simulation run (validated on construction; errors name the field).
+
+    ``mode`` and ``replay_clearance`` are the run's :class:`DriverSettings`; ``safety`` is
+    its ``safety`` switch as the engine reads it (``True`` for ``on``).
+    """
+
+    run_id: Annotated[str, Strict(), AfterValidator(_run_id)] = setting(
+        "run", "Run id written into every log row.")
+    algorithm: str = setting("qlk", "Algorithm of the model driving the pairs (logged).")
+    mode: Mode = _shared("mode")
+    end_time: Annotated[Finite, Field(gt=0.0)] | None = setting(
+        None, "Simulation time at which the run stops; replay default: all pairs done "
+        "(`run_cosim` needs it in live mode; a step listener runs as long as the user's "
+        "simulation).", unit="s")
+    release_after: Annotated[StrictInt, Field(ge=1)] = setting(
+        4, "Steps the merge must be complete before control is released.")
+    neighbour_radius: Annotated[Finite, Field(gt=0.0)] = setting(
+        30.0, "Background cars within this distance of a pair car are logged and checked.",
+        unit="m")
+    insert_type: str | None = setting(
+        None, "vType of inserted (replay) cars (default: `controlled` if the scenario "
+        "defines it, else SUMO's `DEFAULT_VEHTYPE`).")
+    live_max_gap: Annotated[Finite, Field(gt=0.0)] = setting(
+        15.0, "Live mode: largest front-bumper distance of a new pair.", unit="m")
+    live_max_steps: Annotated[StrictInt, Field(ge=1)] = setting(
+        120, "Live mode: steps after which a pair is released in any case.")
+    live_max_pairs: Annotated[StrictInt, Field(ge=1)] = setting(
+        1_000_000, "Live mode: most pairs taken over in one run.")
+    replay_clearance: Finite = _shared("replay_clearance")
+    safety: StrictBool = setting(
+        DriverSettings.model_fields["safety"].default == OnOff.ON,
+        "Bound the controlled cars' commands by the non-partner traffic (`bridge.sim.safety`); "
+        "`False` applies the model's commands unchanged.")
 
 
 @dataclass

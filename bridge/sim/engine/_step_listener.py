@@ -205,7 +205,7 @@ class LearnedDrivers(StepListener):  # type: ignore[misc]
         """
         meta = {
             "run_id": self.settings.run_id, "seed": self.seed, "connection": self.conn.kind,
-            "settings": asdict(self.settings), "merge_config": asdict(self.driver.merge.config),
+            "settings": self.settings.to_dict(), "merge_config": asdict(self.driver.merge.config),
             "source": "LearnedDrivers", "model": self.model_path,
             "model_algorithm": self.driver.model.algorithm, "levels": list(self.driver.levels),
             "options": dict(self.options), **(config or {}),

@@ -92,6 +92,6 @@ def test_simulate_errors_are_clear(tmp_path: Path, capsys: pytest.CaptureFixture
     args = ["simulate", "--model", str(model), "--out", str(tmp_path / "r"),
             "--interactions", str(tmp_path), "--replay-clearance", "-1"]  # fmt: skip
     assert main(args) == 1
-    assert "replay_clearance: expected a finite value >= 0, got -1.0" in capsys.readouterr().err
+    assert "replay_clearance: expected a value >= 0.0, got -1.0" in capsys.readouterr().err
     assert main(["analyse", str(tmp_path / "missing")]) == 1
     assert "run.json" in capsys.readouterr().err
