@@ -88,6 +88,31 @@ class _External:
         return self.action
 
 
+def _check_options(
+    qlk_levels: dict[str, int], observation: str, connection: str, max_steps: int
+) -> None:
+    """Reject an unknown agent, observation or connection and ``max_steps < 1``."""
+    for name in qlk_levels:
+        if name not in AGENTS:
+            raise ValueError(f"qlk_levels: unknown agent {name!r}; expected {AGENTS}")
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"observation: expected one of {OBSERVATIONS}, got {observation!r}")
+    if connection not in CONNECTIONS:
+        raise ValueError(f"connection: expected one of {CONNECTIONS}, got {connection!r}")
+    if int(max_steps) < 1:
+        raise ValueError(f"max_steps: expected >= 1, got {max_steps}")
+
+
+def _reward_weights(w: Any, features: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Each agent's reward weights as arrays, one per feature of its car."""
+    weights = (np.asarray(w[0], dtype=np.float64), np.asarray(w[1], dtype=np.float64))
+    for i in range(2):
+        n_f = features[i].shape[1]
+        if weights[i].shape != (n_f,):
+            raise ValueError(f"weights[{i}]: expected {n_f} values, got shape {weights[i].shape}")
+    return weights
+
+
 class MergeParallelEnv(ParallelEnv):  # type: ignore[misc]
     """The SUMO merge as a PettingZoo parallel env (module doc).
 
@@ -135,15 +160,7 @@ class MergeParallelEnv(ParallelEnv):  # type: ignore[misc]
         import sumo_scenarios
 
         qlk_levels = dict(qlk_levels or {})
-        for name in qlk_levels:
-            if name not in AGENTS:
-                raise ValueError(f"qlk_levels: unknown agent {name!r}; expected {AGENTS}")
-        if observation not in OBSERVATIONS:
-            raise ValueError(f"observation: expected one of {OBSERVATIONS}, got {observation!r}")
-        if connection not in CONNECTIONS:
-            raise ValueError(f"connection: expected one of {CONNECTIONS}, got {connection!r}")
-        if int(max_steps) < 1:
-            raise ValueError(f"max_steps: expected >= 1, got {max_steps}")
+        _check_options(qlk_levels, observation, connection, max_steps)
         self.driver: DriverModel = (
             model if isinstance(model, DriverModel) else load_driver_model(model, backend=backend)
         )
@@ -155,14 +172,9 @@ class MergeParallelEnv(ParallelEnv):  # type: ignore[misc]
                 raise ValueError(f"qlk_levels[{name!r}]: {k} is not a solved level 0..{solved - 1}")
         self.merge = self.driver.merge
         cfg = self.cfg = self.merge.config
-        w = self.driver.model.weights if weights is None else weights
-        self.weights = tuple(np.asarray(w[i], dtype=np.float64) for i in range(2))
-        for i in range(2):
-            n_f = self.merge.game.features[i].shape[1]
-            if self.weights[i].shape != (n_f,):
-                raise ValueError(
-                    f"weights[{i}]: expected {n_f} values, got shape {self.weights[i].shape}"
-                )
+        self.weights = _reward_weights(
+            self.driver.model.weights if weights is None else weights, self.merge.game.features
+        )
         self.qlk_levels = {k: int(v) for k, v in qlk_levels.items()}
         self.possible_agents = [a for a in AGENTS if a not in self.qlk_levels]
         if not self.possible_agents:

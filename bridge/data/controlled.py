@@ -247,23 +247,10 @@ def fidelity(
         coord += (a != b).sum(axis=0)
         n_steps += int(ok.sum())
         n_match += int(st_match.sum())
-        demo = it.demonstration
-        row_eq = [0, 0]
-        n_t = 0
-        for t in range(demo.n_steps):
-            if not ok[t]:
-                continue
-            s = int(demo.states[t])
-            chosen = (int(logged["action_merger"].iloc[t]), int(logged["action_target"].iloc[t]))
-            if min(chosen) < 0:
-                continue
-            n_t += 1
-            for car in (1, 2):
-                got = int(demo.actions[t, car - 1])
-                act_ex[car - 1] += int(got == chosen[car - 1])
-                eq = _equivalent(grid, s, got, chosen[car - 1], car)
-                act_eq[car - 1] += int(eq)
-                row_eq[car - 1] += int(eq)
+        n_t, row_ex, row_eq = _action_matches(grid, it.demonstration, logged, ok)
+        for car in (0, 1):
+            act_ex[car] += row_ex[car]
+            act_eq[car] += row_eq[car]
         n_trans += n_t
         g = pd.to_numeric(log["on_grid"], errors="coerce").dropna()
         on_grid.extend(g.tolist())
@@ -281,11 +268,51 @@ def fidelity(
             }
         )
 
+    fig = _figures(len(rows), n_steps, n_trans, n_match, act_eq, act_ex, on_grid, coord)
+    return fig, pd.DataFrame(rows)
+
+
+def _action_matches(
+    grid: MergeGrid, demo: Any, logged: pd.DataFrame, ok: np.ndarray
+) -> tuple[int, list[int], list[int]]:
+    """Steps compared, exact and equivalent action matches of each car of one interaction.
+
+    A step counts where the controllers' log has it (``ok``) and both cars were commanded.
+    """
+    exact, equivalent = [0, 0], [0, 0]
+    n_t = 0
+    for t in range(demo.n_steps):
+        if not ok[t]:
+            continue
+        s = int(demo.states[t])
+        chosen = (int(logged["action_merger"].iloc[t]), int(logged["action_target"].iloc[t]))
+        if min(chosen) < 0:
+            continue
+        n_t += 1
+        for car in (1, 2):
+            got = int(demo.actions[t, car - 1])
+            exact[car - 1] += int(got == chosen[car - 1])
+            equivalent[car - 1] += int(_equivalent(grid, s, got, chosen[car - 1], car))
+    return n_t, exact, equivalent
+
+
+def _figures(
+    n_pairs: int,
+    n_steps: int,
+    n_trans: int,
+    n_match: int,
+    act_eq: list[int],
+    act_ex: list[int],
+    on_grid: list[float],
+    coord: np.ndarray,
+) -> Fidelity:
+    """The :class:`Fidelity` of the counts over every interaction."""
+
     def share(k: int, n: int) -> float:
         return k / n if n else 0.0
 
-    fig = Fidelity(
-        pairs=len(rows),
+    return Fidelity(
+        pairs=n_pairs,
         steps=n_steps,
         transitions=n_trans,
         state_match=share(n_match, n_steps),
@@ -298,7 +325,6 @@ def fidelity(
             c: share(int(v), n_steps) for c, v in zip(("x1", "lat1", "x2", "v1", "v2"), coord)
         },
     )
-    return fig, pd.DataFrame(rows)
 
 
 def write_fidelity(

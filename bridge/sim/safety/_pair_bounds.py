@@ -235,7 +235,7 @@ def bound_pair(
             controlled when it runs under :data:`CONTROLLED_SPEED_MODE`.
         drift: ``drift(s_next)`` [m], how far the merger's ending lane carries it toward
             the target lane when its front moves on to ``s_next`` (SUMO keeps a car's
-            offset from its lane's centre; :func:`bridge.sim.engine._sublane.lane_drift`); ``None``:
+            offset from its lane's centre; the engine's ``lane_drift``); ``None``:
             not known (no drift bound).
         numbers: the step's cached vType numbers (made with ``brake`` and ``dt``; default:
             new ones), to share with the sight assist.
@@ -249,60 +249,16 @@ def bound_pair(
     """
     sumo = numbers if numbers is not None else SumoNumbers(conn, brake, dt)
     out: list[Override] = []
-    cmd = intended
     others = [n for n in nearby if n.vid not in (merger.vid, target.vid)]
-    step = cmd.lat1 - merger.lat
-    starting = cmd.lat1_keep <= TOL  # the move leaves the ending-lane cell
-    if starting and step > TOL and cmd.lat1 > cmd.lat1_keep + TOL:
-        lo = merger.lo + step
-        hi = merger.hi + max(target_lat - merger.lat, step)
-        checked = [n for n in others if n.lat > merger.lat + TOL and overlaps(n, lo, hi)]
-        for n in sorted(checked, key=lambda c: (abs(c.s - merger.s), c.vid)):
-            # steps until the footprint meets n's band, moving by `step` per step
-            k = 1
-            while k < 8 and merger.hi + k * step + LAT_MARGIN <= n.lo:
-                k += 1
-            if _lane_gap_conflict(sumo, merger, cmd.speed1, n, dt, steps=k):
-                out.append(Override("merger", "lane_gap", n.vid, cmd.lat1 - cmd.lat1_keep))
-                cmd = replace(cmd, lat1=cmd.lat1_keep)
-                break
+    cmd = _lane_gap_hold(sumo, merger, intended, others, dt, target_lat, out)
     cmd = _side_guard(sumo, merger, cmd, others, dt, out)
     roles = [("merger", merger, target), ("target", target, merger)]
     if target.s > merger.s:  # the car ahead first: its partner may have to follow it
         roles.reverse()
     for role, car, partner in roles:
         v_cmd = cmd.speed1 if role == "merger" else cmd.speed2
-        lo, hi = band(car, cmd.lat1 if role == "merger" else car.lat)
-        # what the partner does in this step (the car ahead was bounded first)
-        at = {"v_partner": cmd.speed2 if role == "merger" else cmd.speed1,
-              "partner_move": 0.0 if role == "merger" else cmd.lat1 - merger.lat}  # fmt: skip
-        v_min, rear_who = rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
-        v_up = max(v_cmd, v_min)
-        if v_up > v_cmd + TOL:  # a speed the layer adds never takes the car into its partner
-            v_up = max(v_cmd, min(v_up, partner_speed(sumo, car, partner, v_up, lo, hi, **at)))
-        v_max, lead_who = speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
-        bound = "follow"
-        if role == "merger" and drift is not None and _stays_on_its_lane(merger, cmd):
-            v_d, d_who = _drift_speed(sumo, car, cmd, v_up, others, drift)
-            if v_d < v_max:
-                v_max, lead_who, bound = v_d, d_who, "drift"
-            v_d = partner_drift_speed(sumo, car, partner, v_up, cmd.speed2, cmd.lat1, drift)
-            if v_d < v_max:  # the partner too: the game does not know the drift
-                v_max, lead_who, bound = v_d, partner.vid, "drift"
-        if exited[1 if role == "merger" else 0]:  # the partner has left the game's road
-            v_x = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
-            if v_x < v_max:
-                v_max, lead_who, bound = v_x, partner.vid, "exited"
-        if any(o.role != role and o.bound in ("follow", "partner", "drift", "exited")
-               for o in out):  # fmt: skip
-            v_p = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
-            if v_p < v_max:
-                v_max, lead_who, bound = v_p, partner.vid, "partner"
-        v = min(v_up, v_max)
-        if v > v_cmd + TOL:
-            out.append(Override(role, "rear", rear_who, v - v_cmd))
-        elif v < v_cmd - TOL:
-            out.append(Override(role, bound, lead_who, v_cmd - v))
+        v = _bounded_speed(conn, sumo, role, car, partner, merger, cmd, others, drift=drift,
+                           exited=exited[1 if role == "merger" else 0], out=out)  # fmt: skip
         if v != v_cmd:
             cmd = replace(cmd, speed1=v) if role == "merger" else replace(cmd, speed2=v)
     moved = ("follow", "rear", "partner", "drift", "exited")  # a speed bound other than the end
@@ -314,16 +270,116 @@ def bound_pair(
         out.append(Override("merger", "side", target.vid, cmd.lat1 - held))
         cmd = replace(cmd, lat1=held)
     if _stays_on_its_lane(merger, cmd):
-        v_end = _lane_end_speed(sumo, merger, cmd.speed1)
-        if v_end < cmd.speed1 - TOL:
-            out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))
-            cmd = replace(cmd, speed1=v_end)
-            v_p = partner_speed(sumo, target, merger, cmd.speed2, *band(target, target.lat),
-                                v_partner=cmd.speed1, partner_move=cmd.lat1 - merger.lat)
-            if v_p < cmd.speed2 - TOL:
-                out.append(Override("target", "partner", merger.vid, cmd.speed2 - v_p))
-                cmd = replace(cmd, speed2=v_p)
+        cmd = _lane_end_bound(sumo, merger, target, cmd, out)
     return cmd, tuple(sorted(out, key=lambda o: o.role != "merger"))  # merger first
+
+
+def _lane_gap_hold(
+    sumo: SumoNumbers,
+    merger: FrameCar,
+    cmd: PairCommand,
+    others: Sequence[FrameCar],
+    dt: float,
+    target_lat: float,
+    out: list[Override],
+) -> PairCommand:
+    """The lane-gap bound: a move that leaves the ending-lane cell waits for a gap beside it.
+
+    The first conflicting car (nearest in ``s``) holds the merger in its cell; the override
+    is appended to ``out``.
+    """
+    step = cmd.lat1 - merger.lat
+    starting = cmd.lat1_keep <= TOL  # the move leaves the ending-lane cell
+    if not (starting and step > TOL and cmd.lat1 > cmd.lat1_keep + TOL):
+        return cmd
+    lo = merger.lo + step
+    hi = merger.hi + max(target_lat - merger.lat, step)
+    checked = [n for n in others if n.lat > merger.lat + TOL and overlaps(n, lo, hi)]
+    for n in sorted(checked, key=lambda c: (abs(c.s - merger.s), c.vid)):
+        # steps until the footprint meets n's band, moving by `step` per step
+        k = 1
+        while k < 8 and merger.hi + k * step + LAT_MARGIN <= n.lo:
+            k += 1
+        if _lane_gap_conflict(sumo, merger, cmd.speed1, n, dt, steps=k):
+            out.append(Override("merger", "lane_gap", n.vid, cmd.lat1 - cmd.lat1_keep))
+            return replace(cmd, lat1=cmd.lat1_keep)
+    return cmd
+
+
+def _bounded_speed(
+    conn: Any,
+    sumo: SumoNumbers,
+    role: str,
+    car: FrameCar,
+    partner: FrameCar,
+    merger: FrameCar,
+    cmd: PairCommand,
+    others: Sequence[FrameCar],
+    *,
+    drift: Callable[[float], float] | None,
+    exited: bool,
+    out: list[Override],
+) -> float:
+    """One pair car's commanded speed bounded by the speed rules; the override into ``out``.
+
+    The rear bound raises the speed (never into the partner), then the follow, drift,
+    exited-partner and partner bounds lower it; ``exited``: the partner has left the
+    game's road.
+    """
+    v_cmd = cmd.speed1 if role == "merger" else cmd.speed2
+    lo, hi = band(car, cmd.lat1 if role == "merger" else car.lat)
+    # what the partner does in this step (the car ahead was bounded first)
+    at = {"v_partner": cmd.speed2 if role == "merger" else cmd.speed1,
+          "partner_move": 0.0 if role == "merger" else cmd.lat1 - merger.lat}  # fmt: skip
+    v_min, rear_who = rear_bound(conn, sumo, car, partner.vid, v_cmd, lo, hi, others)
+    v_up = max(v_cmd, v_min)
+    if v_up > v_cmd + TOL:  # a speed the layer adds never takes the car into its partner
+        v_up = max(v_cmd, min(v_up, partner_speed(sumo, car, partner, v_up, lo, hi, **at)))
+    v_max, lead_who = speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
+    bound = "follow"
+    if role == "merger" and drift is not None and _stays_on_its_lane(merger, cmd):
+        v_d, d_who = _drift_speed(sumo, car, cmd, v_up, others, drift)
+        if v_d < v_max:
+            v_max, lead_who, bound = v_d, d_who, "drift"
+        v_d = partner_drift_speed(sumo, car, partner, v_up, cmd.speed2, cmd.lat1, drift)
+        if v_d < v_max:  # the partner too: the game does not know the drift
+            v_max, lead_who, bound = v_d, partner.vid, "drift"
+    if exited:  # the partner has left the game's road
+        v_x = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
+        if v_x < v_max:
+            v_max, lead_who, bound = v_x, partner.vid, "exited"
+    if any(o.role != role and o.bound in ("follow", "partner", "drift", "exited")
+           for o in out):  # fmt: skip
+        v_p = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
+        if v_p < v_max:
+            v_max, lead_who, bound = v_p, partner.vid, "partner"
+    v = min(v_up, v_max)
+    if v > v_cmd + TOL:
+        out.append(Override(role, "rear", rear_who, v - v_cmd))
+    elif v < v_cmd - TOL:
+        out.append(Override(role, bound, lead_who, v_cmd - v))
+    return v
+
+
+def _lane_end_bound(
+    sumo: SumoNumbers,
+    merger: FrameCar,
+    target: FrameCar,
+    cmd: PairCommand,
+    out: list[Override],
+) -> PairCommand:
+    """A merger that stays on its ending lane stops before its end; its partner follows."""
+    v_end = _lane_end_speed(sumo, merger, cmd.speed1)
+    if v_end >= cmd.speed1 - TOL:
+        return cmd
+    out.append(Override("merger", "lane_end", "", cmd.speed1 - v_end))
+    cmd = replace(cmd, speed1=v_end)
+    v_p = partner_speed(sumo, target, merger, cmd.speed2, *band(target, target.lat),
+                        v_partner=cmd.speed1, partner_move=cmd.lat1 - merger.lat)
+    if v_p < cmd.speed2 - TOL:
+        out.append(Override("target", "partner", merger.vid, cmd.speed2 - v_p))
+        cmd = replace(cmd, speed2=v_p)
+    return cmd
 
 
 def _stays_on_its_lane(m: FrameCar, cmd: PairCommand) -> bool:

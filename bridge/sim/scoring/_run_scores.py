@@ -209,34 +209,10 @@ def analyse_run(
         iid = str(d["interaction_id"])
         if iid not in recs or iid not in logged:
             continue
-        rec, lg = recs[iid], logged[iid]
-        fut = {k: rec[k][h:] for k in ("s1", "lat1", "s2", "lat2")}  # the scored future
-        n = min(len(fut["s1"]), len(lg["s1"]))
-        d1 = np.hypot(lg["s1"][:n] - fut["s1"][:n], lg["lat1"][:n] - fut["lat1"][:n])
-        d2 = np.hypot(lg["s2"][:n] - fut["s2"][:n], lg["lat2"][:n] - fut["lat2"][:n])
-        dt = (d1 + d2) / 2
-        all_d.extend(d1.tolist())
-        all_d.extend(d2.tolist())
-        for t in range(n):
-            per_step.append((d["run_id"], iid, t, float(d1[t]), float(d2[t]), float(dt[t])))
-        rec_dec = str(rec["target_decision"] or "none")
-        reg_dec = str(d["target_decision"]) if str(d["target_decision"]) in DECISIONS else "none"
-        ll_logged = ll_rec = math.nan
-        if model is not None:  # both conditioned on the recorded history
-            ll_logged = interaction_loglik(
-                model, np.concatenate([rec["states"][:h], lg["states"]]),
-                np.concatenate([rec["actions"][:h], lg["actions"]]), start=h,
-            )  # fmt: skip
-            ll_rec = interaction_loglik(model, rec["states"], rec["actions"], start=h)
-        rows.append({
-            "run_id": d["run_id"], "interaction_id": iid, "algorithm": algorithm,
-            "n_compared": n, "traj_score": float(dt.mean()),
-            "fde": float((d1[n - 1] + d2[n - 1]) / 2), "recorded_target_decision": rec_dec,
-            "target_decision": reg_dec, "decision_correct": int(rec_dec == reg_dec),
-            "loglik_logged": ll_logged, "loglik_recorded": ll_rec,
-            "logged_steps": int(lg["actions"].shape[0]),
-            "recorded_steps": int(len(rec["actions"])) - h,
-        })  # fmt: skip
+        row, steps_of, dists = _score_interaction(d, recs[iid], logged[iid], h, model, algorithm)
+        rows.append(row)
+        per_step.extend(steps_of)
+        all_d.extend(dists)
     conf = pd.DataFrame(0, index=list(DECISIONS), columns=list(DECISIONS))
     for r in rows:
         conf.loc[r["recorded_target_decision"], r["target_decision"]] += 1
@@ -261,6 +237,50 @@ def analyse_run(
             "confusion.csv": csv_text(("recorded", *DECISIONS), conf_rows),
         })  # fmt: skip
     return out
+
+
+
+def _score_interaction(
+    d: dict[str, Any],
+    rec: dict[str, Any],
+    lg: dict[str, Any],
+    h: int,
+    model: Any,
+    algorithm: str,
+) -> tuple[dict[str, Any], list[tuple[Any, ...]], list[float]]:
+    """One interaction's ``analysis.csv`` row, ``per_step.csv`` rows and car distances.
+
+    ``d``: its ``interactions.csv`` row; ``rec`` / ``lg``: its recorded and logged
+    trajectories; ``h``: the history steps (not scored).
+    """
+    iid = str(d["interaction_id"])
+    fut = {k: rec[k][h:] for k in ("s1", "lat1", "s2", "lat2")}  # the scored future
+    n = min(len(fut["s1"]), len(lg["s1"]))
+    d1 = np.hypot(lg["s1"][:n] - fut["s1"][:n], lg["lat1"][:n] - fut["lat1"][:n])
+    d2 = np.hypot(lg["s2"][:n] - fut["s2"][:n], lg["lat2"][:n] - fut["lat2"][:n])
+    dt = (d1 + d2) / 2
+    dists = [*d1.tolist(), *d2.tolist()]
+    per_step = [(d["run_id"], iid, t, float(d1[t]), float(d2[t]), float(dt[t]))
+                for t in range(n)]  # fmt: skip
+    rec_dec = str(rec["target_decision"] or "none")
+    reg_dec = str(d["target_decision"]) if str(d["target_decision"]) in DECISIONS else "none"
+    ll_logged = ll_rec = math.nan
+    if model is not None:  # both conditioned on the recorded history
+        ll_logged = interaction_loglik(
+            model, np.concatenate([rec["states"][:h], lg["states"]]),
+            np.concatenate([rec["actions"][:h], lg["actions"]]), start=h,
+        )  # fmt: skip
+        ll_rec = interaction_loglik(model, rec["states"], rec["actions"], start=h)
+    row = {
+        "run_id": d["run_id"], "interaction_id": iid, "algorithm": algorithm,
+        "n_compared": n, "traj_score": float(dt.mean()),
+        "fde": float((d1[n - 1] + d2[n - 1]) / 2), "recorded_target_decision": rec_dec,
+        "target_decision": reg_dec, "decision_correct": int(rec_dec == reg_dec),
+        "loglik_logged": ll_logged, "loglik_recorded": ll_rec,
+        "logged_steps": int(lg["actions"].shape[0]),
+        "recorded_steps": int(len(rec["actions"])) - h,
+    }  # fmt: skip
+    return row, per_step, dists
 
 
 def history_steps(meta: dict[str, Any], step: float = 0.5) -> int:
