@@ -184,7 +184,8 @@ def sample_demonstration(
     Stops at a terminal state or after ``max_steps`` transitions. With ``level_switch``
     ``rho > 0`` the levels follow the chain of :mod:`qlk.level_dynamics`: ``levels`` are the
     levels of step 0, and the level path (drawn first, from the same ``rng``) is
-    :func:`qlk.level_dynamics.sample_level_path`; with ``rho = 0`` the draws are today's.
+    :func:`qlk.level_dynamics.sample_level_path`; with ``rho = 0`` the draws are those
+    without ``level_switch``.
 
     Args:
         game: the game.

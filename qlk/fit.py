@@ -15,6 +15,10 @@ optimiser settings:
 * ``"lf"``: ``J`` = the LF-MaxEnt log-likelihood (:func:`qlk.baselines.lf.lf_objective`),
   maximised here with the same gradient ascent / L-BFGS-B rules as the core learner.
 
+``level_switch`` (ql-k only) lets each agent's level change during an interaction
+(:mod:`qlk.level_dynamics`): a fixed switch probability, or one learned with the weights by
+the marginal log-likelihood (:mod:`qlk.markov_objective`); the model carries it.
+
 A merge game with a fixed crash weight (:attr:`qlk.games.merge.MergeConfig.crash_weight`)
 has those weights held at their value by all three (:func:`qlk.games.merge.fixed_weights`).
 """
@@ -35,6 +39,7 @@ from qlk.games.merge import MergeGame, fixed_weights
 from qlk.games.pacman import PacmanGame
 from qlk.hierarchy import QLKSettings
 from qlk.learner import IterationRecord, fit_qlk, maximize
+from qlk.level_dynamics import resolve_level_switch
 from qlk.model import LearnedModel, model_from_fit
 
 __all__ = ["ALGORITHMS", "ALGORITHM_LABELS", "Algorithm", "default_leaders", "fit", "game_config"]
@@ -118,6 +123,8 @@ def fit(
     callback: Callable[[IterationRecord], None] | None = None,
     progress: bool = False,
     extra: dict[str, Any] | None = None,
+    level_switch: float | Sequence[float] | str | None = 0.0,
+    level_switch_init: float = 0.1,
 ) -> LearnedModel:
     """Learn reward weights with one of the three algorithms.
 
@@ -141,15 +148,26 @@ def fit(
         callback: called with every :class:`~qlk.learner.IterationRecord`.
         progress: show a tqdm progress bar.
         extra: JSON-serialisable metadata stored in the model.
+        level_switch: ql-k only: ``0`` fixed levels (the paper's), a probability in
+            ``[0, 1)`` (or one per agent) fixed, ``None`` or ``"learn"`` learned per agent,
+            ``"shared"`` one learned for all agents
+            (:func:`qlk.level_dynamics.resolve_level_switch`).
+        level_switch_init: initial value of a learned switch probability.
 
     Returns:
         The :class:`~qlk.model.LearnedModel` (``extra`` holds ``converged``, ``reason``
         and, for LF, the roles).
 
     Raises:
-        ValueError: unknown algorithm, bad demonstrations or hyperparameters.
+        ValueError: unknown algorithm, bad demonstrations or hyperparameters, a bad
+            ``level_switch`` or one for PR2/LF (no levels that could switch).
     """
     core, settings = _checked(algorithm, game, settings)
+    if algorithm != "qlk":
+        plan = resolve_level_switch(level_switch, core.n_agents, 2)
+        if plan.mode != "off":
+            raise ValueError(f"level_switch: algorithm {algorithm!r} has no levels that could "
+                             f"switch (got {level_switch!r}); use 'qlk'")  # fmt: skip
     cfg = game_config(game)
     held = fixed_weights(game.config) if isinstance(game, MergeGame) else {}
     meta = dict(extra or {})
@@ -160,6 +178,8 @@ def fit(
             core, demonstrations, used, rng=rng, learning_rate=learning_rate, l2=l2,
             max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method, init=init,
             callback=callback, progress=progress, fixed_levels=fixed, fixed_weights=held,
+            level_switch=level_switch if algorithm == "qlk" else 0.0,
+            level_switch_init=level_switch_init,
         )  # fmt: skip
         meta.update(converged=bool(res.converged), reason=str(res.reason))
         return model_from_fit(

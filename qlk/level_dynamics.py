@@ -302,7 +302,15 @@ def hmm_terms(
     Raises:
         ValueError: bad shapes, transition or prior.
     """
-    ll, a, p0 = _prepared(loglik, transition, prior)
+    return _terms(*_prepared(loglik, transition, prior))
+
+
+def _terms(ll: np.ndarray, a: np.ndarray, p0: np.ndarray) -> HMMTerms:
+    """:func:`hmm_terms` on checked arrays.
+
+    The formulas hold for any positive ``a`` (normalised rows are not needed), which lets
+    the tests differentiate entry by entry.
+    """
     n_t, n, n_k = ll.shape
     flt = _forward(ll, a, p0)
     beta, v = _backward(ll, a, flt)

@@ -10,15 +10,18 @@ given the states, so everything factorises over agents as in eq. 5):
   ``gamma`` as eq. 2 is through the eq. 5 posterior. At ``rho = 0`` it is eq. 2 exactly.
 * ``criterion="marginal"``: the marginal log-likelihood
   ``M(theta, rho) = sum_xi sum_i log P(a^i | s, theta, rho)`` (the forward algorithm); at
-  ``rho = 0`` it is today's marginal log-likelihood metric.
+  ``rho = 0`` it is the fixed-level marginal log-likelihood
+  (``ObjectiveResult.marginal_loglik``).
 
 **Which learns rho.** ``M``. It is the likelihood of the data under the model, so its
-maximiser in ``rho`` is consistent (EM on it is Baum-Welch). ``E`` is not: ``E = M -
-E_q[log P(path | rho)] - H(q)`` (up to the prior), and maximising it in ``rho`` rewards the
-level paths that put each step at its own best level, not the switches the data show;
-with ``gamma`` held fixed it has no ``rho`` gradient at all. A joint fit of ``theta`` and
-``rho`` therefore maximises ``M`` in both (one function, one optimiser); a fit with ``rho``
-fixed by the user maximises ``E`` in ``theta``, which is the paper's learner at ``rho = 0``.
+maximiser in ``rho`` is the maximum-likelihood estimate (EM on it is Baum-Welch). ``E`` is
+not a likelihood of ``rho``: ``E = M - E_q[log P(path | rho)] - H(q)`` (the path prior and
+the entropy of the path posterior ``q``), so its maximiser in ``rho`` trades the data's fit
+against the prior probability and the entropy of the paths and is in general not the
+switch rate the data show; with ``gamma`` held fixed it has no ``rho`` gradient at all. A
+joint fit of ``theta`` and ``rho`` therefore maximises ``M`` in both (one function, one
+optimiser); a fit with ``rho`` fixed by the user maximises ``E`` in ``theta``, which is the
+paper's learner at ``rho = 0``.
 
 **Gradients.** ``dX/dtheta = sum_xi sum_{t,i,k} (dX/dl_t(k)) dl_t(k)/dtheta`` with the
 per-step coefficients of :func:`qlk.level_dynamics.hmm_terms` (``gamma`` for ``M``), either

@@ -3,8 +3,15 @@
 A :class:`LearnedModel` holds everything needed to use a learned reward again: the
 algorithm, the game's name and the config its factory needs (``qlk.games.make_game(name,
 **config)``), the per-agent weights, the rationality, the level set, the smooth-max
-settings, the final level posteriors and the training history. Files are written
-atomically; loading checks the schema version and every key.
+settings, the final level posteriors, the training history and, for a model with levels
+that change during an interaction (:mod:`qlk.level_dynamics`), the level dynamics. Files are
+written atomically; loading checks the schema version and every key.
+
+The level dynamics are the optional key ``level_dynamics``:
+``{"model": "switch-uniform", "rho": [rho_1, ..., rho_n], "learned": true}`` (agent ``i``
+keeps its level with probability ``1 - rho_i``, else moves to another level uniformly). A
+file without it (every file of a fixed-level model, and every older file) is the paper's
+model: ``rho = 0``.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from qlk.atomic import write_atomic
 from qlk.game import Game
 from qlk.hierarchy import QLKSettings
 from qlk.learner import FitResult
+from qlk.level_dynamics import check_level_switch, switch_matrix
 from qlk.smoothmax import SmoothMax
 
 __all__ = ["SCHEMA_VERSION", "LearnedModel", "load_model", "model_from_fit", "save_model"]
@@ -31,6 +39,10 @@ SCHEMA_VERSION = 1
 """Version of the JSON layout written by :func:`save_model`."""
 
 _HISTORY_KEYS = ("objective", "regularised", "marginal_loglik", "grad_norm", "weights")
+LEVEL_MODEL = "switch-uniform"
+"""The ``level_dynamics.model`` of :func:`qlk.level_dynamics.switch_matrix`."""
+NO_LEVELS = ("pr2-maxent", "lf-maxent")
+"""Algorithms without a level posterior (no level dynamics)."""
 
 
 def _finite(values: np.ndarray, what: str) -> None:
@@ -69,6 +81,11 @@ class LearnedModel:
     """Free JSON-serialisable metadata (seed, metrics, ...)."""
     schema_version: int = SCHEMA_VERSION
     """JSON schema version."""
+    level_switch: tuple[float, ...] = ()
+    """Switch probability ``rho_i`` of each agent's level chain, or ``()``: levels fixed
+    along an interaction (the paper's model, ``rho = 0``)."""
+    level_switch_learned: bool = False
+    """True if ``level_switch`` was learned (else fixed when the model was fitted)."""
 
     def __post_init__(self) -> None:
         if self.schema_version != SCHEMA_VERSION:
@@ -111,6 +128,7 @@ class LearnedModel:
             if len(fn) != n or any(len(f) != len(w) for f, w in zip(fn, weights)):
                 raise ValueError("feature_names: expected one name per weight of every agent")
             object.__setattr__(self, "feature_names", fn)
+        self._check_level_dynamics(n, len(levels))
         if not isinstance(self.history, Mapping):
             raise TypeError("history: expected a mapping of lists")
         for key in ("game_config", "history", "extra"):
@@ -118,6 +136,31 @@ class LearnedModel:
                 json.dumps(getattr(self, key), allow_nan=False)
             except (TypeError, ValueError) as exc:
                 raise TypeError(f"{key}: not JSON-serialisable ({exc})") from exc
+
+    def _check_level_dynamics(self, n: int, n_levels: int) -> None:
+        """Validate ``level_switch`` (``ValueError`` naming ``level_dynamics``)."""
+        if not self.level_switch:
+            object.__setattr__(self, "level_switch", ())
+            return
+        if self.algorithm in NO_LEVELS:
+            raise ValueError(f"level_dynamics: algorithm {self.algorithm!r} has no levels "
+                             "that could switch")  # fmt: skip
+        if n_levels < 2:
+            raise ValueError("level_dynamics: the level set has one level; nothing to switch to")
+        rho = check_level_switch(list(self.level_switch), n, "level_dynamics.rho")
+        object.__setattr__(self, "level_switch", tuple(float(x) for x in rho))
+        if not isinstance(self.level_switch_learned, bool):
+            raise ValueError("level_dynamics.learned: expected true or false")
+
+    @property
+    def rho(self) -> np.ndarray:
+        """``rho[i]``: the switch probabilities (zeros for a fixed-level model)."""
+        n = len(self.weights)
+        return np.array(self.level_switch) if self.level_switch else np.zeros(n)
+
+    def transition(self) -> np.ndarray:
+        """``transition[i, k, l]`` of each agent's level chain (the identity: fixed levels)."""
+        return switch_matrix(self.rho, len(self.levels))
 
     @property
     def theta(self) -> np.ndarray:
@@ -154,7 +197,11 @@ class LearnedModel:
             "agent_names": list(self.agent_names),
             "feature_names": [list(f) for f in self.feature_names],
             "extra": self.extra,
-        }
+            **({"level_dynamics": {
+                "model": LEVEL_MODEL, "rho": list(self.level_switch),
+                "learned": self.level_switch_learned,
+            }} if self.level_switch else {}),
+        }  # fmt: skip
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<dict>") -> LearnedModel:
@@ -182,6 +229,7 @@ class LearnedModel:
             )
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ValueError(f"{source}: key 'smooth': {exc}") from exc
+        switch, learned = _level_dynamics(data.get("level_dynamics"), source)
         try:
             return cls(
                 algorithm=data["algorithm"],
@@ -196,9 +244,37 @@ class LearnedModel:
                 agent_names=tuple(data.get("agent_names", ())),
                 feature_names=tuple(tuple(f) for f in data.get("feature_names", ())),
                 extra=dict(data.get("extra", {})),
+                level_switch=switch,
+                level_switch_learned=learned,
             )
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{source}: {exc}") from exc
+
+
+def _level_dynamics(value: Any, source: str) -> tuple[tuple[float, ...], bool]:
+    """``(rho, learned)`` of a file's ``level_dynamics`` key (absent: fixed levels).
+
+    Raises:
+        ValueError: naming ``source`` and the key for a malformed entry.
+    """
+    if value is None:
+        return (), False
+    if not isinstance(value, Mapping) or value.get("model") != LEVEL_MODEL:
+        raise ValueError(f"{source}: key 'level_dynamics': expected an object with model "
+                         f"{LEVEL_MODEL!r}, got {value!r}")  # fmt: skip
+    rho = value.get("rho")
+    if not isinstance(rho, list) or not rho:
+        raise ValueError(f"{source}: key 'level_dynamics.rho': expected one probability per "
+                         f"agent, got {rho!r}")  # fmt: skip
+    learned = value.get("learned", False)
+    if not isinstance(learned, bool):
+        raise ValueError(f"{source}: key 'level_dynamics.learned': expected true or false")
+    try:
+        rho_t = tuple(float(x) for x in rho)
+    except (TypeError, ValueError):
+        raise ValueError(f"{source}: key 'level_dynamics.rho': expected numbers, "
+                         f"got {rho!r}") from None  # fmt: skip
+    return rho_t, learned
 
 
 def model_from_fit(
@@ -220,6 +296,8 @@ def model_from_fit(
         "weights": hist.weights.tolist(),
     }
     assert set(history) == set(_HISTORY_KEYS)
+    if fit.level_switch_learned:
+        history["level_switch"] = hist.level_switch.tolist()
     return LearnedModel(
         algorithm=algorithm,
         game_name=game.name,
@@ -233,6 +311,8 @@ def model_from_fit(
         agent_names=game.agent_names,
         feature_names=game.feature_names,
         extra=dict(extra or {}),
+        level_switch=() if fit.level_switch is None else tuple(fit.level_switch.tolist()),
+        level_switch_learned=fit.level_switch_learned,
     )
 
 
