@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from bridge.sim.drivers import DriverModel, LfController, Observation, make_factory
-from bridge.sim.drivers._driver_models import normalise_algorithm, training_map_levels
+from bridge.sim.drivers._driver_models import normalise_algorithm
+from bridge.sim.drivers._level_sources import training_map_levels
 from bridge.sim.drivers._lf_closed_loop import lf_policies, own_transitions
 from bridge.sim.engine import (
     RUN_FILES,

@@ -15,7 +15,7 @@ from bridge.sim.drivers import (
     load_driver_model,
     make_factory,
 )
-from bridge.sim.drivers._driver_models import level_population, pair_generator
+from bridge.sim.drivers._level_sources import level_population, pair_generator
 from tests.bridge.sim.conftest import write_model
 
 
