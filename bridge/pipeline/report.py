@@ -150,7 +150,7 @@ def format_table1(table: pd.DataFrame) -> str:
     if "history_s" in table.columns and len(table):
         h = float(table["history_s"].iloc[0])
         lines.append(f"replays given the first {h:g} s of each test interaction, scored on the "
-                     f"rest (+- the standard deviation over runs)")
+                     f"rest")
     lines.append(f"{'algorithm':<18} {'Traj. Score [m]':>16} {'Deci. Score':>12} "
                  f"{'balanced':>9} {'runs':>5}")
     for _, r in table.iterrows():
