@@ -3,7 +3,9 @@
 Runs every measurement in its own process (:mod:`benchmarks.tasks`, so peak memory is per
 task), writes ``benchmarks/results/*.csv``, prints a table and ends with the four
 machine-readable lines ``speedup_vs_reference=``, ``seconds_per_learner_iteration=``,
-``bandwidth_fraction=``, ``peak_memory_gib=``.
+``bandwidth_fraction=``, ``peak_memory_gib=``. Before them, ``markov_level_iteration_ratio=``:
+one learner iteration of the Markov level model (:mod:`qlk.markov_objective`, joint weights and
+``rho``) over one of the fixed-level model, both measured in this run (target <= 1.3).
 
 Afterwards the other groups' benchmark modules (:data:`OTHERS`) run, each in its own
 process; their rows go to ``results/others.csv`` and the table.
@@ -176,6 +178,14 @@ def main(argv: list[str]) -> int:
         for r in ln.values() for j, t in enumerate(r["seconds_per_iteration"])
     ])
 
+    print("(6) Markov level model vs fixed levels: learner iteration (same process)")
+    lv = run("level_dynamics", n_x=big, iters=10)
+    write_csv("level_dynamics.csv", [
+        {"measurement": m, "model": k, "iteration": j + 1, "seconds": t}
+        for m in ("replay", "learner") for k, ts in lv[f"{m}_seconds"].items()
+        for j, t in enumerate(ts)
+    ])  # fmt: skip
+
     print("(1) reference: per-sweep cost x sweep count (see benchmarks.tasks)")
     est = run("reference_estimate", n_x=big, probe_sweeps=3)
     solve_fast = sum(r["fast_ordered_seconds"] for r in est["levels"])
@@ -234,6 +244,7 @@ def main(argv: list[str]) -> int:
         print("other benchmarks (batch throughput, co-simulation bridge)")
         run_others()
     _table(bw, ev, ln, est, ref_250k, speedup, ident, checks, scale_rows)
+    _level_table(lv)
     print(f"| total benchmark time | {time.perf_counter() - t_start:.0f} s |")
     print()
     print("# the forward-gradient figures, then the four lines of the shipped path")
@@ -243,6 +254,7 @@ def main(argv: list[str]) -> int:
     print(f"peak_memory_gib_forward={ev['forward']['peak_memory_gib']:.3f}")
     print(f"state_scaling_exponent={exponent['states']:.3f}")
     print(f"action_scaling_exponent={exponent['joint_actions']:.3f}")
+    print(f"markov_level_iteration_ratio={lv['replay_ratio']:.3f}")
     print(f"speedup_vs_reference={speedup['adjoint']:.1f}")
     print(f"seconds_per_learner_iteration={ln['adjoint']['median']:.3f}")
     print(f"bandwidth_fraction={bw['value_fraction']:.3f}")
@@ -321,6 +333,19 @@ def _table(
         for axis in ("states", "joint_actions"):
             row(f"(5) {m}: largest log-log growth exponent in {axis.replace('_', ' ')} "
                 "(1 = linear)", f"{growth_exponent(scale_rows, axis, m):.2f}")
+
+
+def _level_table(lv: dict[str, Any]) -> None:
+    """Rows of measurement (6): the Markov level model's cost over the fixed-level one."""
+    where = f"{lv['n_states']:,} states, {lv['n_demos']} demos, {lv['n_transitions']} steps"
+    print(f"| (6) one learner iteration at the same weights, {where}: fixed / Markov "
+          f"(median of {len(lv['replay_seconds']['fixed'])}) | "
+          f"{lv['fixed_replay_median']:.3f} / {lv['markov_replay_median']:.3f} s; "
+          f"median paired ratio {lv['replay_ratio']:.3f}x (target <= 1.3), best-of ratio "
+          f"{lv['replay_best_ratio']:.3f}x |")
+    print(f"| (6) learner runs, s per iteration: fixed / joint weights + rho | "
+          f"{lv['fixed_learner_median']:.3f} / {lv['markov_learner_median']:.3f} s = "
+          f"{lv['learner_ratio']:.3f}x |")
 
 
 if __name__ == "__main__":

@@ -149,6 +149,63 @@ def learner(n_x: int, iters: int, mode: str) -> dict[str, Any]:
     }
 
 
+def level_dynamics(n_x: int, iters: int) -> dict[str, Any]:
+    """Cost of the Markov level model (:mod:`qlk.markov_objective`) against fixed levels.
+
+    Shipped path (backend ``fast``, adjoint gradient). Two measurements in this process:
+
+    * ``replay``: the fixed-level learner's weights, iteration by iteration, evaluated by
+      both objectives (fixed levels: eq. 2; Markov: the marginal log-likelihood at a learned
+      ``rho = 0.1`` with its ``rho`` gradient), each warm-started from its own previous
+      solve, in alternating order: the cost of one learner iteration at the same weights;
+      ``replay_ratio`` is the median of the paired ratios (the two evaluations of one
+      iteration run back to back, so the other tenants of the machine slow both alike),
+      ``replay_best_ratio`` the ratio of the fastest evaluations.
+    * ``learners``: the fixed-level learner and the joint (weights + ``rho``) learner, each
+      run for ``iters`` gd iterations from the same initial weights: seconds per iteration.
+    """
+    from qlk.learner import fit_qlk
+    from qlk.objective import objective
+
+    warm_up()
+    s = _settings_for("adjoint")
+    mg, demos = problem(n_x)
+    runs: dict[str, list[float]] = {}
+    for name, switch in (("fixed", 0.0), ("markov", None)):
+        stamps: list[float] = []
+        t0 = time.perf_counter()
+        fit = fit_qlk(
+            mg.game, demos, s, rng=np.random.default_rng(INIT_SEED), max_iter=iters,
+            tol_grad=0.0, tol_obj=0.0, level_switch=switch,
+            callback=lambda rec, st=stamps: st.append(time.perf_counter()),
+        )  # fmt: skip
+        runs[name] = np.diff(np.array([t0, *stamps]))[1:].tolist()
+        if name == "fixed":
+            thetas = fit.history.weights
+    warm: dict[str, Any] = {"fixed": None, "markov": None}
+    replay: dict[str, list[float]] = {"fixed": [], "markov": []}
+    for j, theta in enumerate(thetas):
+        order = ("fixed", "markov") if j % 2 == 0 else ("markov", "fixed")
+        for name in order:
+            kw = {} if name == "fixed" else {"level_switch": 0.1, "criterion": "marginal"}
+            t, res = _timed(lambda th=theta, n=name, k=kw: objective(
+                mg.game, th, demos, s, warm=warm[n], validate=False, **k))
+            warm[name] = res.hierarchy
+            if j > 0:  # the first is a cold solve
+                replay[name].append(t)
+    med = {f"{k}_replay_median": float(np.median(v)) for k, v in replay.items()}
+    med |= {f"{k}_learner_median": float(np.median(v)) for k, v in runs.items()}
+    paired = np.array(replay["markov"]) / np.array(replay["fixed"])
+    return {
+        "n_states": mg.game.n_states, "n_demos": len(demos),
+        "n_transitions": int(sum(d.n_steps for d in demos)), **med,
+        "replay_ratio": float(np.median(paired)),  # same weights, back to back
+        "replay_best_ratio": min(replay["markov"]) / min(replay["fixed"]),
+        "learner_ratio": med["markov_learner_median"] / med["fixed_learner_median"],
+        "replay_seconds": replay, "learner_seconds": runs, "peak_memory_gib": _maxrss_gib(),
+    }  # fmt: skip
+
+
 def reference_eval(n_x: int, tol: float) -> dict[str, Any]:
     """Reference and fast cold objective + gradient in the same process (small grid)."""
     from qlk.hierarchy import solve_hierarchy
@@ -367,6 +424,7 @@ TASKS: dict[str, Callable[..., dict[str, Any]]] = {
     "fast_eval": fast_eval,
     "scaling": scaling,
     "learner": learner,
+    "level_dynamics": level_dynamics,
     "reference_eval": reference_eval,
     "reference_estimate": reference_estimate,
     "sweep_bandwidth": sweep_bandwidth,

@@ -208,7 +208,7 @@ def _forward(ll: np.ndarray, a: np.ndarray, p0: np.ndarray) -> LevelFilter:
         u = pred[t] * e[t]
         scale[t] = u.sum(axis=1)
         filt[t] = u / scale[t][:, None]
-        pred[t + 1] = np.einsum("ik,ikl->il", filt[t], a)
+        pred[t + 1] = (filt[t][:, None, :] @ a)[:, 0, :]
     marginal = (np.log(scale) + m).sum(axis=0)
     return LevelFilter(predicted=pred, filtered=filt, scale=scale, marginal=marginal)
 
@@ -223,7 +223,7 @@ def _backward(ll: np.ndarray, a: np.ndarray, flt: LevelFilter) -> tuple[np.ndarr
     e = np.exp(ll - ll.max(axis=2, keepdims=True))
     for t in range(n_t - 2, -1, -1):
         v[t] = e[t + 1] * beta[t + 1] / flt.scale[t + 1][:, None]
-        beta[t] = np.einsum("ikl,il->ik", a, v[t])
+        beta[t] = (a @ v[t][:, :, None])[:, :, 0]
     return beta, v
 
 
@@ -284,6 +284,8 @@ class HMMTerms:
 
 def _safe_div(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     """``num / den`` with 0 where ``den`` is 0 (a level the data rule out entirely)."""
+    if np.all(den > 0):
+        return num / den
     return np.divide(num, den, out=np.zeros(np.broadcast(num, den).shape), where=den > 0)
 
 
@@ -320,10 +322,10 @@ def _terms(ll: np.ndarray, a: np.ndarray, p0: np.ndarray) -> HMMTerms:
     for t in range(n_t):
         fwd[t] = ll[t]
         if t > 0:
-            carried = np.einsum("ik,ikl->il", flt.filtered[t - 1] * fwd[t - 1], a)
+            carried = ((flt.filtered[t - 1] * fwd[t - 1])[:, None, :] @ a)[:, 0, :]
             fwd[t] += _safe_div(carried, flt.predicted[t])
     for t in range(n_t - 2, -1, -1):
-        nxt = np.einsum("ikl,il->ik", a, v[t] * (ll[t + 1] + bwd[t + 1]))
+        nxt = (a @ (v[t] * (ll[t + 1] + bwd[t + 1]))[:, :, None])[:, :, 0]
         bwd[t] = _safe_div(nxt, beta[t])
     expected = np.einsum("tik,tik->i", gamma, ll)
     dl = gamma * (1.0 + fwd + bwd - expected[None, :, None])

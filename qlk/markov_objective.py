@@ -44,8 +44,8 @@ from qlk.game import Game
 from qlk.hierarchy import Hierarchy, QLKSettings, solve_hierarchy
 from qlk.inference import resolve_prior, step_logliks
 from qlk.level_dynamics import (
+    _terms,
     check_level_switch,
-    hmm_terms,
     switch_matrix,
     switch_matrix_derivative,
 )
@@ -110,7 +110,7 @@ def markov_objective(
     coefs, posts, lls, steps = [], [], [], []
     for demo in demos:
         ll, dll = step_logliks(hier, demo, levels, gradients=forward)
-        terms = hmm_terms(ll, trans, p)
+        terms = _terms(ll, trans, p)  # trans and p are checked
         value += float(terms.expected.sum() if criterion == "expected" else terms.marginal.sum())
         marginal += float(terms.marginal.sum())
         coef = terms.dexpected_dl if criterion == "expected" else terms.smoothed
