@@ -62,7 +62,9 @@ __all__ = [
     "build_plain_network",
     "densify",
     "netconvert_binary",
+    "pull_back",
     "sumo_version",
+    "trim_end",
 ]
 
 NETCONVERT_OPTIONS: tuple[str, ...] = (
@@ -106,6 +108,20 @@ def pull_back(line: np.ndarray, gap: float) -> np.ndarray:
     length = float(np.hypot(*seg))
     out[-1] = out[-2] + seg * (max(length - gap, 0.05) / length)
     return out
+
+
+def trim_end(line: np.ndarray, gap: float) -> np.ndarray:
+    """``line`` ``[n, 2]`` without the points closer than ``2 * gap`` [m] before its end.
+
+    Lanelet2 centre lines often end in a segment of a few centimetres (bounds with nearly
+    coincident last points); :func:`pull_back` can move such an end back by only a few
+    millimetres, and netconvert then makes an internal lane pointing backwards. Dropping
+    those points first makes the last segment long enough for the full ``gap``; the first
+    point is always kept.
+    """
+    arc_to_end = np.hypot(*(line - line[-1]).T)
+    keep = np.concatenate([[True], arc_to_end[1:-1] >= 2.0 * gap, [True]])
+    return np.asarray(line[keep], dtype=np.float64)
 
 
 def lane_width(ll: LaneletGeom) -> tuple[float, bool]:
@@ -325,7 +341,7 @@ def _plain_edge(
         width, _ = lane_width(ll)
         center = densify(ll.centerline_l2)
         if continues:
-            center = pull_back(center, JUNCTION_GAP)
+            center = pull_back(trim_end(center, JUNCTION_GAP), JUNCTION_GAP)
         lanes.append(
             PlainLane(
                 index=li,
@@ -339,7 +355,7 @@ def _plain_edge(
         )
     outer, _ = resample_bounds(group[-1].left, group[0].right)
     if continues:
-        outer = pull_back(outer, JUNCTION_GAP)
+        outer = pull_back(trim_end(outer, JUNCTION_GAP), JUNCTION_GAP)
     return PlainEdge(
         id=edge_id,
         from_node=from_node,

@@ -63,6 +63,7 @@ __all__ = [
 REF_SPACING = 0.5  # [m] point spacing of the reference line
 REF_SIGMA = 3.0  # [m] Gaussian smoothing of the reference line
 RIBBON_TOL = 1.0  # [m] ending line farther than W + this from the target line: ribbon frame
+MIN_SPACING = 0.5  # [m] an ending lane closer than this to the target lane's centre: no frame
 
 
 @dataclass(frozen=True, eq=False)
@@ -394,7 +395,52 @@ def zone_of(net: Any, m: Merge) -> MergeZone:
     a zipper, an on-ramp without acceleration lane), both lanes continue through their
     junction-internal lanes (when ``net`` has them): the ending lane ends where it has joined
     the target lane, at the start of the lane they share.
+
+    Raises:
+        ValueError: A shape the frame cannot describe, in one line naming the merge, its
+            lanes and the shape.
     """
+    try:
+        return _zone(net, m)
+    except ValueError as exc:
+        raise ValueError(f"{_describe(m)}: shape not supported: {exc}") from None
+
+
+def _describe(m: Merge) -> str:
+    """``merge ID (KIND, ending lanes A, B; target lanes C, D; target on the left)``."""
+    where = "left" if m.side > 0 else "right"
+    return (f"merge {m.id} ({m.kind}, ending lanes {', '.join(m.ending_lanes)}; target lanes "
+            f"{', '.join(m.target_lanes)}; target on the {where})")
+
+
+def _shape(lane: Any) -> np.ndarray:
+    return np.asarray(lane.getShape(), dtype=float)
+
+
+def _spacing(m: Merge, beside: list[Any], reference: np.ndarray, end: Any,
+             target: list[Any]) -> tuple[float, int]:
+    """Lane spacing [m] and the side of the target lane (+1 left, -1 right).
+
+    Where the lanes run side by side, the spacing is the median distance of the ending
+    lane's centre line from the reference line, and the side the one the geometry shows
+    (a merge from the left gets the mirrored frame whatever the lane indices say); where
+    they only meet at a junction, the mean of the two lanes' widths and ``m.side``.
+
+    Raises:
+        ValueError: The ending lane runs (nearly) on the target lane's centre line.
+    """
+    if not beside:
+        return 0.5 * (float(end.getWidth()) + float(target[0].getWidth())), m.side
+    pts = _densify(_chain_lanes([_shape(lane) for lane in beside]))
+    d = float(np.median(_project(pts, reference)[1]))
+    if abs(d) < MIN_SPACING:
+        raise ValueError(f"the ending lane runs {abs(d):.2f} m from the target lane's centre "
+                         f"line (below {MIN_SPACING} m: the lanes overlap)")
+    return abs(d), (-1 if d > 0 else 1)
+
+
+def _zone(net: Any, m: Merge) -> MergeZone:
+    """:func:`zone_of` without the one-line error."""
     ending = [net.getLane(i) for i in m.ending_lanes]
     target = [net.getLane(i) for i in m.target_lanes]
     joined = [c.getToLane() for c in ending[-1].getOutgoing() if c.getToLane() in target]
@@ -404,39 +450,28 @@ def zone_of(net: Any, m: Merge) -> MergeZone:
         if k > 0:
             target[k:k] = via_lanes(net, target[k - 1], joined[0])
     end = ending[-1]
-    reference = smooth_reference(
-        _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in target])
-    )
-    lane_end = np.asarray(end.getShape()[-1], dtype=float)
+    reference = smooth_reference(_chain_lanes([_shape(lane) for lane in target]))
+    lane_end = _shape(end)[-1]
     s_end, _, _ = _project(lane_end[None], reference)
-    ending_pts = _chain_lanes([np.asarray(lane.getShape(), dtype=float) for lane in ending])
+    ending_pts = _chain_lanes([_shape(lane) for lane in ending])
     s_e, d_e, _ = _project(ending_pts, reference)
     target_edges = {lane.getEdge() for lane in target}
     beside = [lane for lane in ending if lane.getEdge() in target_edges]
-    if beside:  # the spacing where the lanes run side by side
-        pts = _densify(_chain_lanes([np.asarray(lane.getShape(), dtype=float)
-                                     for lane in beside]))
-        offset = float(np.median(-m.side * _project(pts, reference)[1]))
-    else:  # the lanes only meet at a junction
-        offset = 0.5 * (float(end.getWidth()) + float(target[0].getWidth()))
+    offset, side = _spacing(m, beside, reference, end, target)
     total = float(np.hypot(*np.diff(reference, axis=0).T).sum())
     edges = []
     for lane in ending + target:
         if lane.getEdge() not in edges:
             edges.append(lane.getEdge())
-    lanes = tuple(
-        LaneGeometry(lane.getID(), np.asarray(lane.getShape(), dtype=float),
-                     float(lane.getWidth()))
-        for edge in edges
-        for lane in edge.getLanes()
-    )
+    lanes = tuple(LaneGeometry(lane.getID(), _shape(lane), float(lane.getWidth()))
+                  for edge in edges for lane in edge.getLanes())
     rungs = None
     start_s = float(s_e[0] - s_end[0])
-    if np.max(-m.side * d_e) > offset + RIBBON_TOL or np.min(-m.side * d_e) < -RIBBON_TOL:
+    if np.max(-side * d_e) > offset + RIBBON_TOL or np.min(-side * d_e) < -RIBBON_TOL:
         ending_line = ending_pts  # not smoothed: the rungs end on SUMO's own centre line
         length = float(np.hypot(*np.diff(ending_line, axis=0).T).sum())
         beside_from = -sum(lane.getLength() for lane in beside) if beside else None
-        rungs = ending_rungs(reference, float(s_end[0]), ending_line, offset, m.side,
+        rungs = ending_rungs(reference, float(s_end[0]), ending_line, offset, side,
                              beside_from=beside_from)
         start_s = -length
     return MergeZone(
@@ -451,6 +486,6 @@ def zone_of(net: Any, m: Merge) -> MergeZone:
         ending_start_s=start_s,
         merge_id=m.id,
         kind=m.kind,
-        side=m.side,
+        side=side,
         ending_reference=rungs,
     )

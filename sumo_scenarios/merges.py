@@ -28,7 +28,9 @@ end everywhere). Two situations are found:
      ending: rank = (edge priority, number of lanes of the edge); which link SUMO makes
      major at a priority junction of equal roads (by angle) does not count;
    - ``zipper`` when the ranks are equal (netconvert's ``zipper`` junctions, or two roads
-     of equal priority); the ending lane is then the one on the right in the driving
+     of equal priority); the ending lane is then the one that turns more into the joint
+     lane (a road joining a straight one at an angle, from either side) when the two turns
+     differ by more than :data:`ZIPPER_TURN`, else the one on the right in the driving
      direction (a fixed rule, so that the id is stable).
 
 The ending lane is extended upstream through unique predecessors that lead only into it;
@@ -56,6 +58,7 @@ TAPER_SHIFT = 0.25  # [-] lane end closer to the target by this fraction of the 
 TARGET_MARGIN = 20.0  # [m] the target chain reaches this far upstream of the ending chain
 STRAIGHT = ("s", "R", "L")  # link directions that count as going on (no turns)
 MAJOR_STATES = ("M", "=", "Z", "O", "G", "g")
+ZIPPER_TURN = math.radians(5.0)  # [rad] roads of a zipper whose turns differ more: not a tie
 
 
 @dataclass(frozen=True)
@@ -267,6 +270,14 @@ def _right_of(a: Any, b: Any, to_lane: Any) -> bool:
     return float(d[0] * w[1] - d[1] * w[0]) < 0.0
 
 
+def _turn(lane: Any, to_lane: Any) -> float:
+    """Angle [rad] between the last segment of ``lane`` and the first one of ``to_lane``."""
+    a = np.asarray(lane.getShape()[-2:], dtype=float)
+    b = np.asarray(to_lane.getShape()[:2], dtype=float)
+    da, db = a[1] - a[0], b[1] - b[0]
+    return abs(math.atan2(float(da[0] * db[1] - da[1] * db[0]), float(np.dot(da, db))))
+
+
 def _converging(to_lane: Any, links: list[Any]) -> Merge:
     froms = [c.getFromLane() for c in links]
     if len({lane.getEdge() for lane in froms}) == 1:
@@ -281,7 +292,11 @@ def _converging(to_lane: Any, links: list[Any]) -> Merge:
         if _rank(hi) == _rank(lo):
             kind = "zipper"
             a, b = hi.getFromLane(), lo.getFromLane()
-            end, target = (a, b) if _right_of(a, b, to_lane) else (b, a)
+            turn_a, turn_b = _turn(a, to_lane), _turn(b, to_lane)
+            if abs(turn_a - turn_b) > ZIPPER_TURN:  # the road that turns into the lane ends
+                end, target = (a, b) if turn_a > turn_b else (b, a)
+            else:
+                end, target = (a, b) if _right_of(a, b, to_lane) else (b, a)
         else:
             kind = "on_ramp"
             end, target = lo.getFromLane(), hi.getFromLane()

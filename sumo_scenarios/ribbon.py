@@ -21,8 +21,10 @@ cosine of the angle. There the frame is a *ribbon*:
   ``W`` (as on a lane drop), so ``lat`` rises towards ``W`` as converging lanes close in;
   elsewhere the real centre line takes over within ``BLEND`` of ``s`` and ``BLEND_GAP`` of
   distance (it is used as it is from a distance of ``W`` on), so the ribbon is continuous
-  and no rung is shorter than ``W - BLEND_GAP``; upstream of its start the ending line is
-  extended along its first segment.
+  and no rung is shorter than ``W - BLEND_GAP``. On an acceleration lane the hand-over lies
+  on its first ``BLEND`` metres, where its centre line already runs at ``W`` beside the
+  target lane, so that a ramp that meets it at a kink keeps ``lat = 0`` up to its end; upstream
+  of its start the ending line is extended along its first segment.
 
 :func:`ribbon_project` inverts ``p`` (the quadratic of a bilinear quad), :func:`ribbon_point`
 evaluates it.
@@ -83,7 +85,7 @@ def ending_rungs(
     if beside_from is None:  # the lanes meet at the lane end: hand over within BLEND after it
         beta = np.clip(1.0 - s / BLEND, 0.0, 1.0)
     else:
-        beta = np.clip((beside_from - s) / BLEND, 0.0, 1.0)
+        beta = np.clip((beside_from + BLEND - s) / BLEND, 0.0, 1.0)
     gap = np.hypot(*(real - reference).T)
     beta = np.minimum(beta, np.clip((gap - lane_offset) / BLEND_GAP + 1.0, 0.0, 1.0))
     out: np.ndarray = virtual + beta[:, None] * (real - virtual)

@@ -59,6 +59,9 @@ class ClassNet:
     """Expected target lane at the lane end."""
     lanelet_map: Path | None = None
     """The Lanelet2 map, for maps."""
+    closing_m: float = 9.0
+    """How far upstream of the lane end [m] the lanes stop running at their full spacing
+    (a lane that comes in at an angle is closer than that spacing over its last metres)."""
 
     def sumo_args(self, *, seed: int = 1) -> list[str]:
         """SUMO command line without the binary."""

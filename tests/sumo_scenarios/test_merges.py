@@ -15,7 +15,11 @@ import pytest
 
 from bridge.cli.main import main as cli_main
 from sumo_scenarios import KINDS, list_merges, merge_zone
-from tests.sumo_scenarios.merge_nets import LANE, NAMES, ClassNet, build
+from tests.sumo_scenarios import merge_shapes
+from tests.sumo_scenarios.merge_nets import LANE, ClassNet, build
+from tests.sumo_scenarios.merge_nets import NAMES as CLASS_NAMES
+
+NAMES = CLASS_NAMES + merge_shapes.NAMES
 
 LAT_TOL = 0.35  # [m] smoothing of the reference line (3 m Gaussian) at lane joints and ramps
 
@@ -23,7 +27,7 @@ LAT_TOL = 0.35  # [m] smoothing of the reference line (3 m Gaussian) at lane joi
 @pytest.fixture(scope="module")
 def nets(tmp_path_factory: pytest.TempPathFactory) -> dict[str, ClassNet]:
     root = tmp_path_factory.mktemp("merge_nets")
-    return {n: build(n, root / n) for n in NAMES}
+    return {n: (build if n in CLASS_NAMES else merge_shapes.build)(n, root / n) for n in NAMES}
 
 
 def _dense(shape: np.ndarray, step: float = 1.0) -> np.ndarray:
@@ -83,7 +87,7 @@ def test_frame_matches_the_lanes(name: str, nets: dict[str, ClassNet]) -> None:
                 continue
             pts = _dense(np.asarray(net.getLane(lid).getShape(), dtype=float))
             sl = z.project(pts)
-            full = sl[:, 0] < (-45.0 if c.kind == "lane_end" else -9.0)
+            full = sl[:, 0] < (-45.0 if c.kind == "lane_end" else -c.closing_m)
             assert np.all(np.abs(sl[full, 1] - lat_true) < LAT_TOL), (lid, sl[:, 1].min(),
                                                                       sl[:, 1].max())
             # s grows by the arc length travelled along the lane
