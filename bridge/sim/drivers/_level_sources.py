@@ -10,16 +10,14 @@ from __future__ import annotations
 import zlib
 from collections import Counter
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from bridge.sim.engine._merge_pairs import PairSpec
 
-if TYPE_CHECKING:
-    from bridge.sim.drivers._driver_models import DriverModel
-
 __all__ = [
+    "DriverModel",
     "LevelRule",
     "history_posterior",
     "level_population",
@@ -27,6 +25,30 @@ __all__ = [
     "recorded_map_levels",
     "training_map_levels",
 ]
+
+
+class DriverModel(Protocol):
+    """What the level rules read of a :class:`~._driver_models.DriverModel`."""
+
+    @property
+    def model(self) -> Any:
+        """The learned model (weights, training posteriors, known levels)."""
+        ...
+
+    @property
+    def algorithm(self) -> str:
+        """``qlk``, ``pr2`` or ``lf``."""
+        ...
+
+    @property
+    def hierarchy(self) -> Any:
+        """The solved hierarchy (``None`` for ``lf``)."""
+        ...
+
+    @property
+    def levels(self) -> tuple[int, ...]:
+        """The model's level set."""
+        ...
 
 
 def recorded_map_levels(dm: DriverModel, spec: PairSpec) -> tuple[int, int] | None:
