@@ -2,7 +2,8 @@
 
 Nothing here looks SUMO or lanelet2 up at import time; they are imported inside functions.
 
-- ``get("dr_chn_merging_zs")`` / ``get("plain_onramp")`` -> :class:`Scenario` (paths: net,
+- ``get("dr_chn_merging_zs")`` / ``get("plain_onramp")`` / ``get(FOLDER or NAME)`` of a folder
+  written by ``write_scenario`` (``qlk-sumo scenario new``) -> :class:`Scenario` (paths: net,
   routes, vtypes, sumocfg).
 - ``list_merges(net_path)`` -> every forced merge of any SUMO network (:class:`Merge`: id, kind
   ``lane_end`` / ``lane_drop`` / ``on_ramp`` / ``zipper``, ending and target lanes).
@@ -36,6 +37,7 @@ from sumo_scenarios.merge_zone import (
 )
 from sumo_scenarios.merges import KINDS, Merge, find_merges
 from sumo_scenarios.netcheck import NetCheck, check_net
+from sumo_scenarios.new_scenario import write_experiment, write_scenario
 from sumo_scenarios.plain_onramp import build_plain_onramp
 from sumo_scenarios.registry import SCENARIOS, Scenario, get
 from sumo_scenarios.runcheck import RunStats, run_scenario
@@ -68,7 +70,9 @@ __all__ = [
     "sumo_args",
     "sumo_binary",
     "write_demand",
+    "write_experiment",
     "write_routes",
+    "write_scenario",
     "write_scenario_files",
     "write_sumocfg",
     "write_vtypes",

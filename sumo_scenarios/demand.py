@@ -44,6 +44,7 @@ __all__ = [
     "ROUTES",
     "SUMO_OPTIONS",
     "Stream",
+    "folder_streams",
     "onramp_streams",
     "scenario_streams",
     "streams",
@@ -108,8 +109,8 @@ class Stream:
     """Flow [veh/h] of the whole stream."""
 
     def __post_init__(self) -> None:
-        if self.route not in ROUTES and self.route not in ONRAMP_ROUTES:
-            raise ValueError(f"Stream {self.name}.route: unknown route {self.route!r}")
+        if not self.route:
+            raise ValueError(f"Stream {self.name}.route: must not be empty")
         if not self.lanes:
             raise ValueError(f"Stream {self.name}.lanes: at least one lane")
         if not self.rate >= 0:
@@ -166,7 +167,8 @@ def scenario_streams(
     """Routes and demand streams of a shipped scenario, stream rates overridden by ``rates``.
 
     Args:
-        name: Scenario name (``dr_chn_merging_zs`` or ``plain_onramp``).
+        name: Scenario name (``dr_chn_merging_zs``, ``plain_onramp``, or a scenario folder of
+            ``qlk-sumo scenario new``: its path or registered name).
         rates: ``{stream name: veh/h}``; unnamed streams keep their defaults.
 
     Raises:
@@ -174,9 +176,10 @@ def scenario_streams(
     """
     tables = {"dr_chn_merging_zs": (ROUTES, streams()), "plain_onramp": (ONRAMP_ROUTES,
                                                                          onramp_streams())}
-    if name not in tables:
-        raise ValueError(f"scenario: no demand for {name!r}; known: {', '.join(tables)}")
-    routes, base = tables[name]
+    if name in tables:
+        routes, base = tables[name]
+    else:
+        routes, base = folder_streams(name)
     rates = dict(rates or {})
     unknown = sorted(set(rates) - {st.name for st in base})
     if unknown:
@@ -184,6 +187,28 @@ def scenario_streams(
                          f"{', '.join(st.name for st in base)})")
     out = tuple(Stream(st.name, st.route, st.lanes, float(rates.get(st.name, st.rate)))
                 for st in base)
+    return routes, out
+
+
+def folder_streams(name: str) -> tuple[dict[str, tuple[str, ...]], tuple[Stream, ...]]:
+    """Routes and streams of a scenario folder (its ``scenario.json``).
+
+    Raises:
+        ValueError: ``name`` is no scenario folder, or its streams are malformed.
+    """
+    from sumo_scenarios.folders import find_folder, read_scenario_json
+
+    folder = find_folder(name)
+    if folder is None:
+        raise ValueError(f"scenario: no demand for {name!r}; known: dr_chn_merging_zs, "
+                         "plain_onramp, or a folder written by `qlk-sumo scenario new`")
+    info = read_scenario_json(folder)
+    try:
+        routes = {str(k): tuple(str(e) for e in v) for k, v in info["routes_table"].items()}
+        out = tuple(Stream(str(st["name"]), str(st["route"]), tuple(int(i) for i in st["lanes"]),
+                           float(st["rate"])) for st in info["streams"])
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise ValueError(f"scenario {folder}: malformed streams in scenario.json: {exc}") from None
     return routes, out
 
 

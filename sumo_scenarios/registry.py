@@ -1,4 +1,8 @@
-"""Shipped scenarios: ``get(name)`` returns the paths of a scenario's SUMO files."""
+"""Scenarios: ``get(name)`` returns the paths of a scenario's SUMO files.
+
+A name is a shipped scenario's (:data:`SCENARIOS`), or a scenario folder written by
+``qlk-sumo scenario new`` (its path or registered name, :mod:`.folders`).
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
+from sumo_scenarios.folders import find_folder, read_scenario_json, scenario_key
 from sumo_scenarios.merge_zone import MergeZone, merge_zone
 
 __all__ = ["SCENARIOS", "Scenario", "get"]
@@ -36,6 +41,9 @@ class Scenario:
     """Vehicle types ``vtypes.add.xml`` (human drivers and externally controlled cars)."""
     sumocfg: Path
     """SUMO configuration ``<name>.sumocfg`` (step length 0.5 s, sublane model)."""
+    merges: tuple[str, ...] = ()
+    """Merge ids of a scenario folder, the first its default merge (``()``: the network's
+    default, :func:`~sumo_scenarios.merge_zone.default_merge`)."""
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -46,33 +54,41 @@ class Scenario:
     ) -> MergeZone:
         """A forced merge of this scenario's network (cached; see :func:`merge_zone`).
 
-        ``merge_id`` (or its alias ``ending_lane``) chooses it; default the network's default.
+        ``merge_id`` (or its alias ``ending_lane``) chooses it; default the scenario's first
+        merge, else the network's default.
         """
         if merge_id is not None and ending_lane is not None and merge_id != ending_lane:
             raise ValueError(f"merge_id {merge_id!r} and ending_lane {ending_lane!r}: give one")
-        return _merge_zone_cached(str(self.net), merge_id if merge_id is not None else ending_lane)
+        wanted = merge_id if merge_id is not None else ending_lane
+        if wanted is None and self.merges:
+            wanted = self.merges[0]
+        return _merge_zone_cached(str(self.net), wanted)
 
 
 def get(name: str = "dr_chn_merging_zs") -> Scenario:
-    """Paths of a shipped scenario.
+    """Paths of a shipped scenario or of a scenario folder.
 
     Args:
-        name: One of :data:`SCENARIOS`.
+        name: One of :data:`SCENARIOS`, or a scenario folder (``qlk-sumo scenario new``):
+            its path or its registered name.
 
     Returns:
         The scenario's paths.
 
     Raises:
-        ValueError: Unknown name.
+        ValueError: Unknown name, or a folder whose ``scenario.json`` cannot be read.
     """
-    if name not in SCENARIOS:
-        raise ValueError(f"name: unknown scenario {name!r}; available: {', '.join(SCENARIOS)}")
-    d = _HERE / name
-    return Scenario(
-        name=name,
-        directory=d,
-        net=d / f"{name}.net.xml",
-        routes=d / f"{name}.rou.xml",
-        vtypes=d / "vtypes.add.xml",
-        sumocfg=d / f"{name}.sumocfg",
-    )
+    if name in SCENARIOS:
+        d = _HERE / name
+        return Scenario(name=name, directory=d, net=d / f"{name}.net.xml",
+                        routes=d / f"{name}.rou.xml", vtypes=d / "vtypes.add.xml",
+                        sumocfg=d / f"{name}.sumocfg")
+    folder = find_folder(name)
+    if folder is None:
+        raise ValueError(f"name: unknown scenario {name!r}; available: {', '.join(SCENARIOS)}, "
+                         "or a folder written by `qlk-sumo scenario new` (its path or name)")
+    info = read_scenario_json(folder)
+    return Scenario(name=scenario_key(folder, str(info["name"])), directory=folder,
+                    net=folder / info["net"], routes=folder / info["routes"],
+                    vtypes=folder / info["vtypes"], sumocfg=folder / info["sumocfg"],
+                    merges=tuple(str(m) for m in info["merges"]))

@@ -21,6 +21,7 @@ __all__ = ["HelpFormatter", "build_parser", "main"]
 
 COMMAND_MODULES: tuple[str, ...] = (
     "bridge.cli.net",  # net build / net check            (sumo_scenarios)
+    "bridge.cli.scenario",  # scenario new                  (sumo_scenarios)
     "bridge.cli.learn",  # learn, synth                     (qlk)
     "bridge.cli.data",  # extract, record                  (bridge.data)
     "bridge.cli.sim",  # simulate, analyse                (bridge.sim)

@@ -13,6 +13,7 @@ from sumo_scenarios.demand import (
     ROUTES,
     Stream,
     sumo_args,
+    write_demand,
     write_routes,
     write_vtypes,
 )
@@ -61,7 +62,7 @@ def test_write_routes_bad_input(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="rate"):
         Stream("x", "east", (0,), -1.0)
     with pytest.raises(ValueError, match="route"):
-        Stream("x", "nowhere", (0,), 1.0)
+        write_demand(tmp_path / "r.xml", ROUTES, [Stream("x", "nowhere", (0,), 1.0)])
 
 
 def test_vtypes(tmp_path: Path) -> None:
