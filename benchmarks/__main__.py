@@ -178,13 +178,7 @@ def main(argv: list[str]) -> int:
         for r in ln.values() for j, t in enumerate(r["seconds_per_iteration"])
     ])
 
-    print("(6) Markov level model vs fixed levels: learner iteration (same process)")
-    lv = run("level_dynamics", n_x=big, iters=10)
-    write_csv("level_dynamics.csv", [
-        {"measurement": m, "model": k, "iteration": j + 1, "seconds": t}
-        for m in ("replay", "learner") for k, ts in lv[f"{m}_seconds"].items()
-        for j, t in enumerate(ts)
-    ])  # fmt: skip
+    lv = _level_cost(big)
 
     print("(1) reference: per-sweep cost x sweep count (see benchmarks.tasks)")
     est = run("reference_estimate", n_x=big, probe_sweeps=3)
@@ -333,6 +327,18 @@ def _table(
         for axis in ("states", "joint_actions"):
             row(f"(5) {m}: largest log-log growth exponent in {axis.replace('_', ' ')} "
                 "(1 = linear)", f"{growth_exponent(scale_rows, axis, m):.2f}")
+
+
+def _level_cost(n_x: int) -> dict[str, Any]:
+    """Measurement (6), written to ``level_dynamics.csv``."""
+    print("(6) Markov level model vs fixed levels: learner iteration (same process)")
+    lv = run("level_dynamics", n_x=n_x, iters=10)
+    write_csv("level_dynamics.csv", [
+        {"measurement": m, "model": k, "iteration": j + 1, "seconds": t}
+        for m in ("replay", "learner") for k, ts in lv[f"{m}_seconds"].items()
+        for j, t in enumerate(ts)
+    ])  # fmt: skip
+    return lv
 
 
 def _level_table(lv: dict[str, Any]) -> None:

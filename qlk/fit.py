@@ -148,10 +148,8 @@ def fit(
         callback: called with every :class:`~qlk.learner.IterationRecord`.
         progress: show a tqdm progress bar.
         extra: JSON-serialisable metadata stored in the model.
-        level_switch: ql-k only: ``0`` fixed levels (the paper's), a probability in
-            ``[0, 1)`` (or one per agent) fixed, ``None`` or ``"learn"`` learned per agent,
-            ``"shared"`` one learned for all agents
-            (:func:`qlk.level_dynamics.resolve_level_switch`).
+        level_switch: ql-k only: the level dynamics (``0``: fixed levels; see
+            :func:`qlk.level_dynamics.resolve_level_switch`).
         level_switch_init: initial value of a learned switch probability.
 
     Returns:
@@ -159,54 +157,65 @@ def fit(
         and, for LF, the roles).
 
     Raises:
-        ValueError: unknown algorithm, bad demonstrations or hyperparameters, a bad
-            ``level_switch`` or one for PR2/LF (no levels that could switch).
+        ValueError: unknown algorithm, bad demonstrations, hyperparameters or level dynamics.
     """
-    core, settings = _checked(algorithm, game, settings)
-    if algorithm != "qlk":
-        plan = resolve_level_switch(level_switch, core.n_agents, 2)
-        if plan.mode != "off":
-            raise ValueError(f"level_switch: algorithm {algorithm!r} has no levels that could "
-                             f"switch (got {level_switch!r}); use 'qlk'")  # fmt: skip
+    core, settings = _checked(algorithm, game, settings, level_switch)
     cfg = game_config(game)
     held = fixed_weights(game.config) if isinstance(game, MergeGame) else {}
     meta = dict(extra or {})
+    opts: dict[str, Any] = dict(
+        learning_rate=learning_rate, l2=l2, max_iter=max_iter, tol_grad=tol_grad,
+        tol_obj=tol_obj, method=method, callback=callback, progress=progress,
+    )  # fmt: skip
     if algorithm in ("qlk", "pr2"):
-        fixed = pr2_levels(core.n_agents) if algorithm == "pr2" else None
-        used = settings if fixed is None else dataclasses.replace(settings, levels=(1,))
-        res = fit_qlk(
-            core, demonstrations, used, rng=rng, learning_rate=learning_rate, l2=l2,
-            max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method, init=init,
-            callback=callback, progress=progress, fixed_levels=fixed, fixed_weights=held,
-            level_switch=level_switch if algorithm == "qlk" else 0.0,
-            level_switch_init=level_switch_init,
-        )  # fmt: skip
-        meta.update(converged=bool(res.converged), reason=str(res.reason))
-        return model_from_fit(
-            res, core, used, algorithm=ALGORITHM_LABELS[algorithm], game_config=cfg, extra=meta
-        )
+        opts.update(rng=rng, init=init, fixed_weights=held, level_switch=level_switch,
+                    level_switch_init=level_switch_init)  # fmt: skip
+        return _level_model(algorithm, core, demonstrations, settings, cfg, meta, opts)
     roles = list(default_leaders(game, demonstrations) if leaders is None else leaders)
     validate_demonstrations(core, demonstrations, "demonstrations")
     theta0 = core.join_weights(core.split_weights(init)) if init is not None else (
         rng.standard_normal(core.n_weights))  # fmt: skip
     records, converged, reason = maximize(
         _lf_evaluate(core, demonstrations, roles, settings), theta0,
-        n_transitions=int(sum(d.n_steps for d in demonstrations)), learning_rate=learning_rate,
-        l2=l2, max_iter=max_iter, tol_grad=tol_grad, tol_obj=tol_obj, method=method,
-        callback=callback, progress=progress, desc="fit_lf", fixed=held,
+        n_transitions=int(sum(d.n_steps for d in demonstrations)), desc="fit_lf", fixed=held,
+        **opts,
     )  # fmt: skip
     meta.update(converged=converged, reason=reason, leaders=[int(x) for x in roles],
                 policy="lf")  # fmt: skip
     return _lf_model(core, cfg, settings, records, meta)
 
 
+def _level_model(
+    algorithm: str,
+    core: Game,
+    demos: Sequence[Demonstration],
+    settings: QLKSettings,
+    cfg: dict[str, Any],
+    meta: dict[str, Any],
+    opts: dict[str, Any],
+) -> LearnedModel:
+    """ql-k or PR2 (every agent at level 1) through :func:`qlk.learner.fit_qlk`."""
+    fixed = pr2_levels(core.n_agents) if algorithm == "pr2" else None
+    used = settings if fixed is None else dataclasses.replace(settings, levels=(1,))
+    if fixed is not None:
+        opts = {**opts, "level_switch": 0.0}  # refused before (_checked) unless off
+    res = fit_qlk(core, demos, used, fixed_levels=fixed, **opts)
+    meta.update(converged=bool(res.converged), reason=str(res.reason))
+    return model_from_fit(
+        res, core, used, algorithm=ALGORITHM_LABELS[algorithm], game_config=cfg, extra=meta
+    )
+
+
 def _checked(
-    algorithm: str, game: GameLike, settings: QLKSettings | None
+    algorithm: str,
+    game: GameLike,
+    settings: QLKSettings | None,
+    level_switch: float | Sequence[float] | str | None,
 ) -> tuple[Game, QLKSettings]:
     """The core game and the settings (``QLKSettings()`` for ``None``) of a fit.
 
     Raises:
-        ValueError: an unknown algorithm.
+        ValueError: an unknown algorithm, or level dynamics for PR2/LF.
         TypeError: not a game, or ``settings`` not a :class:`~qlk.hierarchy.QLKSettings`.
     """
     if algorithm not in ALGORITHMS:
@@ -215,6 +224,9 @@ def _checked(
     settings = QLKSettings() if settings is None else settings
     if not isinstance(settings, QLKSettings):
         raise TypeError(f"settings: expected QLKSettings, got {type(settings).__name__}")
+    if algorithm != "qlk" and resolve_level_switch(level_switch, core.n_agents, 2).mode != "off":
+        raise ValueError(f"level_switch: algorithm {algorithm!r} has no levels that could "
+                         f"switch (got {level_switch!r}); use 'qlk'")  # fmt: skip
     return core, settings
 
 

@@ -168,10 +168,8 @@ def fit_qlk(
         fixed_levels: fixed level per agent (plain likelihood, eq. 1).
         fixed_weights: flat weight index -> value of weights held fixed (see
             :func:`maximize`).
-        level_switch: level dynamics (:func:`qlk.level_dynamics.resolve_level_switch`):
-            ``0`` fixed levels (the paper's model), a number in ``[0, 1)`` (or one per agent)
-            a fixed switch probability, ``None``/``"learn"`` one learned per agent,
-            ``"shared"`` one learned for all agents.
+        level_switch: the level dynamics (:func:`qlk.level_dynamics.resolve_level_switch`;
+            ``0``: fixed levels).
         level_switch_init: initial value of a learned switch probability.
 
     Returns:
@@ -185,11 +183,7 @@ def fit_qlk(
         theta = rng.standard_normal(game.n_weights)
     else:
         theta = game.join_weights(game.split_weights(init))
-    plan = resolve_level_switch(
-        level_switch, game.n_agents, len(settings.levels), init=level_switch_init
-    )
-    if plan.mode != "off" and fixed_levels is not None:
-        raise ValueError("level_switch: fixed levels (fixed_levels) cannot switch")
+    plan = _plan(game, settings, level_switch, level_switch_init, fixed_levels)
     validate_demonstrations(game, demos, "demos")
     qlk = _QLKObjective(game, demos, settings, prior, fixed_levels, plan)
     start = np.concatenate([theta, plan.rho[: plan.n_params]]) if plan.n_params else theta
@@ -202,18 +196,25 @@ def fit_qlk(
     final = records[-1].theta
     res = qlk.at(np.concatenate([final, records[-1].level_switch]))
     return FitResult(
-        theta=final,
-        weights=game.split_weights(final),
-        normalized_weights=normalize_weights(game, final),
-        posterior=res.posterior,
-        levels=res.levels,
-        history=History(tuple(records)),
-        converged=converged,
-        reason=reason,
-        result=res,
-        level_switch=res.level_switch,
-        level_switch_learned=plan.mode == "learn",
-    )
+        theta=final, weights=game.split_weights(final),
+        normalized_weights=normalize_weights(game, final), posterior=res.posterior,
+        levels=res.levels, history=History(tuple(records)), converged=converged, reason=reason,
+        result=res, level_switch=res.level_switch, level_switch_learned=plan.mode == "learn",
+    )  # fmt: skip
+
+
+def _plan(
+    game: Game,
+    settings: QLKSettings,
+    level_switch: float | Sequence[float] | str | None,
+    init: float,
+    fixed_levels: Sequence[int] | None,
+) -> LevelSwitchPlan:
+    """The level dynamics of a fit (``ValueError`` naming ``level_switch``)."""
+    plan = resolve_level_switch(level_switch, game.n_agents, len(settings.levels), init=init)
+    if plan.mode != "off" and fixed_levels is not None:
+        raise ValueError("level_switch: fixed levels (fixed_levels) cannot switch")
+    return plan
 
 
 class _QLKObjective:

@@ -250,7 +250,7 @@ def test_a_learned_rho_recovers_the_switching_rate(rho_true):
                 init=init, max_iter=40, level_switch="shared")  # fmt: skip
     rho = np.array(model.level_switch)
     assert model.level_switch_learned and rho[0] == rho[1]
-    assert abs(rho[0] - rho_true) < 0.06, rho
+    assert abs(rho[0] - rho_true) < 0.05, rho
     assert len(model.history["level_switch"]) == len(model.history["objective"])
 
 
