@@ -64,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 def _simulate(args: argparse.Namespace) -> int:
     from bridge.pipeline.ownership import own_output
-    from bridge.sim.connection import SumoError
+    from bridge.sim.engine import SumoError
     from bridge.sim.jobs import SimulationJob, run_simulation
 
     if not args.model.is_file():
@@ -124,7 +124,7 @@ def _remove_older_files(out: Path) -> None:
     """After a successful run: remove what the earlier contents left (e.g. ``analysis/``)."""
     import shutil
 
-    from bridge.sim.logs import RUN_FILES
+    from bridge.sim.engine import RUN_FILES
 
     for name in _visible(out):
         if name not in RUN_FILES:
@@ -139,7 +139,7 @@ def _analyse(args: argparse.Namespace) -> int:
     import contextlib
 
     from bridge.pipeline.ownership import own_output
-    from bridge.sim.analysis import analyse_run, table_one, write_table_one
+    from bridge.sim.scoring import analyse_run, table_one, write_table_one
 
     with contextlib.ExitStack() as owned:  # analyse writes RUN_DIR/analysis/ and table1.csv
         for d in dict.fromkeys([*args.run_dirs, args.out or args.run_dirs[0]]):

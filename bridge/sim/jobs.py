@@ -17,10 +17,18 @@ import numpy as np
 from pydantic import StrictBool, StrictInt, model_validator
 
 from bridge.settings import setting
-from bridge.sim.connection import CONNECTIONS, open_sumo
-from bridge.sim.cosim import ControllerFactory, CoSimResult, CoSimSettings, run_cosim
-from bridge.sim.logs import portable_path, write_run
-from bridge.sim.pairs import MergeFrame, PairSpec
+from bridge.sim.engine import (
+    CONNECTIONS,
+    ControllerFactory,
+    CoSimResult,
+    CoSimSettings,
+    MergeFrame,
+    PairSpec,
+    open_sumo,
+    portable_path,
+    run_cosim,
+    write_run,
+)
 from bridge.sim.settings import Backend, DriverSettings, Finite, Mode, OnOff
 
 __all__ = [
@@ -64,7 +72,7 @@ def simulate(
         n_levels: level-posterior columns.
         config: extra run configuration for ``run.json``.
         gui: run in sumo-gui (traci) with the controlled cars coloured by role and level
-            (:mod:`bridge.sim.gui`).
+            (:mod:`bridge.sim.engine`'s ``paint``).
 
     Raises:
         SumoError: SUMO failed; the message says when.
@@ -72,7 +80,7 @@ def simulate(
     rng = np.random.default_rng(seed)
     on_step = None
     if gui:
-        from bridge.sim.gui import paint
+        from bridge.sim.engine import paint
 
         on_step = paint
     with open_sumo(
@@ -202,7 +210,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
     """
     import sumo_scenarios
     from bridge.sim.drivers import DriverModel, load_driver_model, make_factory, sumo_factory
-    from bridge.sim.recorded import load_recorded_pairs
+    from bridge.sim.engine import load_recorded_pairs
 
     observe = job.drivers == Drivers.SUMO
     if observe:  # only the model's grid is needed: no hierarchy to solve

@@ -1,6 +1,6 @@
 """Data of a co-simulation run: settings, a pair's controllers, the result, log columns.
 
-See :mod:`bridge.sim.cosim` for the step loop that uses them.
+See :mod:`bridge.sim.engine` for the step loop that uses them.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, Field, Strict, StrictBool, StrictInt
 
 from bridge.settings import Settings, setting
-from bridge.sim.controller import Controller, LevelBelief
-from bridge.sim.pairs import PairSpec
+from bridge.sim.drivers._controllers import Controller, LevelBelief
+from bridge.sim.engine._merge_pairs import PairSpec
 from bridge.sim.settings import DriverSettings, Finite, Mode, OnOff
 
 __all__ = [
@@ -127,10 +127,11 @@ def step_columns(n_levels: int) -> tuple[str, ...]:
     previous step's state and joint action, 0 if not, empty at take-over and for
     neighbours), ``off_grid`` (the coordinates ``x1;lat1;x2;v1;v2`` that differ from it),
     the safety layer's changes to the car's command at this step
-    (:func:`bridge.sim.overrides.log_fields`: ``safety_override`` = ``bound:obstacle`` or empty,
+    (``log_fields`` of ``bridge/sim/safety/_override_log.py``: ``safety_override`` =
+    ``bound:obstacle`` or empty,
     ``safety_speed_cut`` [m/s], ``safety_lat_held`` [m]; empty for neighbours), and the
     observer's posterior ``p_level_k`` over the level set after this step's action (eq. 5,
-    carried one step on with a level switch, :class:`bridge.sim.controller.LevelBelief`;
+    carried one step on with a level switch, :class:`bridge.sim.drivers.LevelBelief`;
     empty for neighbours and for LF drivers). The ``action`` is the model's choice, also
     when the safety layer changed the command, and the posterior is updated with it
     (:mod:`bridge.sim.safety`).
