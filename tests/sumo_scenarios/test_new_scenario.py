@@ -94,3 +94,26 @@ def test_new_scenario_drives_cars_through_the_merge(tmp_path: Path, index: Path,
     through = [v for v, seq in lanes.items() if v.startswith("m0_target.")
                and any(lane.startswith("e14_") for lane in seq)]
     assert len(merged) >= 10 and len(through) >= 10, (len(merged), len(through))
+
+
+@pytest.mark.slow
+def test_run_learns_drivers_in_the_new_scenario(tmp_path: Path, index: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """``run`` on the written experiment, made tiny: recording, extraction, learning, replays
+    in the scenario's traffic and Table I (about 45 s on 2 cores)."""
+    out = _new_scenario(tmp_path, capsys)
+    text = (out / "experiment.toml").read_text()
+    for old, new in (("record_duration = 900", "record_duration = 300"),
+                     ("n_train = 30", "n_train = 4"), ("n_test = 15", "n_test = 2"),
+                     ("max_iter = 20", "max_iter = 3"), ("restarts = 3", "restarts = 1"),
+                     ("seeds = [0, 1, 2]", "seeds = [0]")):
+        assert old in text
+        text = text.replace(old, new)
+    tiny = out / "tiny.toml"
+    tiny.write_text(text)
+    assert cli_main(["run", str(tiny)]) == 0
+    assert "Ours (ql-k)" in capsys.readouterr().out
+    table = (out / "results" / "table1.csv").read_text()
+    assert "ql-k" in table or "qlk" in table
+    rec = json.loads(next((out / "results").rglob("recording.json")).read_text())
+    assert rec["scenario"] == "left_merge" and rec["merge"] == MERGE
