@@ -31,7 +31,10 @@ the extended first/last segment, so the mapping is defined everywhere near the c
 Any merge of any network (:mod:`.merges`: ``lane_end``, ``lane_drop``, ``on_ramp``,
 ``zipper``) gets this frame: ``merge_zone(net, merge_id=ID)``. Where the target lane lies to
 the right of the ending lane (a left lane drops), ``lat`` is measured along the right-hand
-normal (``side = -1``). Where the ending lane's centre line comes in at an angle (more than
+normal (``side = -1``); the side is the one the lanes' geometry shows where they run side
+by side, whatever their SUMO indices say. A shape the frame cannot describe (an ending lane
+on the target lane's centre line) raises one ``ValueError`` line naming the merge, its lanes
+and the shape (:func:`zone_of`). Where the ending lane's centre line comes in at an angle (more than
 ``W + RIBBON_TOL`` from the target lane's: a ramp or a zipper), the frame is the ribbon of
 :mod:`.ribbon` between the two centre lines, with the same meaning of ``s`` and ``lat``; the
 lane spacing ``W`` is then the mean of the two lanes' widths.
