@@ -28,6 +28,8 @@ from qlk.learner import (
     maximize,
     normalize_weights,
 )
+from qlk.level_dynamics import MarkovLevelPosterior, markov_level_posterior
+from qlk.markov_objective import markov_objective
 from qlk.metrics import WeightCorrelation, log_likelihood, weight_correlation
 from qlk.model import LearnedModel, load_model, model_from_fit, save_model
 from qlk.objective import ObjectiveResult, objective
@@ -45,6 +47,7 @@ __all__ = [
     "LearnedModel",
     "LevelPosterior",
     "LevelSolution",
+    "MarkovLevelPosterior",
     "ObjectiveResult",
     "QLKSettings",
     "SmoothMax",
@@ -54,6 +57,8 @@ __all__ = [
     "level_posterior",
     "load_model",
     "log_likelihood",
+    "markov_level_posterior",
+    "markov_objective",
     "maximize",
     "model_from_fit",
     "normalize_weights",
