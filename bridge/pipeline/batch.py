@@ -137,6 +137,8 @@ class BatchSummary:
     """Batch folder."""
     tables: tuple[str, ...]
     """Collected table names (``tables/<name>.csv``)."""
+    rerun: int = 0
+    """Runs submitted again because they were lost with a Ray node (Ray backend)."""
 
 
 # ------------------------------------------------------------------ process backend
@@ -178,6 +180,35 @@ def _died(spec: RunSpec, scratch: Path, exitcode: int | None, attempt: str) -> R
 
 
 @contextlib.contextmanager
+def _sigint_ignored_by_children(start_method: str) -> Iterator[None]:
+    """Start children meanwhile with SIGINT ignored; hold this process's SIGINT until the end.
+
+    A Ctrl-C at the terminal goes to the whole process group. The batch process handles it
+    (it stops its workers and exits 130 with one line); a worker that inherits an ignored
+    SIGINT never sees it, so it prints no traceback of its own. Here SIGINT is blocked as well
+    as ignored, so one that arrives meanwhile stays pending and reaches this process's own
+    handler when the block ends. (multiprocessing's resource tracker unblocks SIGINT when it
+    starts, so it is started first.)
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if start_method != "fork":
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, old)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+
+@contextlib.contextmanager
 def _worker_threads(workers: int) -> Iterator[None]:
     """Give each worker ``cpu_count // workers`` threads (BLAS, OpenMP, numba).
 
@@ -211,7 +242,7 @@ def _run_processes(job: JobFn | str, todo: Sequence[RunSpec], runs_dir: Path, *,
                           os.getpid()),
                     name=f"qlk-run-{spec.run_id}",
                 )
-                with _worker_threads(workers):
+                with _worker_threads(workers), _sigint_ignored_by_children(start_method):
                     proc.start()
                 active[proc.sentinel] = (proc, spec, scratch, attempt)
             ready = multiprocessing.connection.wait(list(active), timeout=1.0)
@@ -349,6 +380,7 @@ def run_batch(
     bar = tqdm(total=len(todo), desc="batch", unit="run", disable=None if progress else True,
                file=sys.stderr)  # fmt: skip
     n_failed = 0
+    rerun = 0
 
     def on_finish(spec: RunSpec) -> None:
         nonlocal n_failed
@@ -365,9 +397,10 @@ def run_batch(
         else:
             from bridge.pipeline.ray_backend import run_ray
 
-            run_ray(job, todo, runs_dir, workers=workers, address=address, on_finish=on_finish)
+            rerun = run_ray(job, todo, runs_dir, workers=workers, address=address,
+                            on_finish=on_finish, log=bar.write)
     finally:
         bar.close()
         tables = collect_tables(runs_dir, specs, out_dir)
     failed = tuple(s.run_id for s in specs if run_status(runs_dir, s) != "done")
-    return BatchSummary(len(specs), len(todo), skipped, failed, out_dir, tables)
+    return BatchSummary(len(specs), len(todo), skipped, failed, out_dir, tables, rerun)
