@@ -239,7 +239,7 @@ def _level_path(
     level_set: Sequence[int] | None,
 ) -> np.ndarray:
     """``path[t, i]``: constant ``levels`` for ``rho = 0``, else the Markov chain's draw."""
-    from qlk.level_dynamics import check_level_switch, sample_level_path
+    from qlk.level_chain import check_level_switch, sample_level_path
 
     rho = check_level_switch(level_switch, len(levels))
     if not np.any(rho > 0):

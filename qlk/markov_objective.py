@@ -49,7 +49,7 @@ from qlk.level_dynamics import (
     switch_matrix,
     switch_matrix_derivative,
 )
-from qlk.objective import ObjectiveResult, check_demos
+from qlk.objective_result import ObjectiveResult, check_demos
 
 __all__ = ["CRITERIA", "markov_objective"]
 
