@@ -178,15 +178,18 @@ def _kill_one(pids: Sequence[int], rng: Any) -> bool:
     return True
 
 
-def _arm_full(batch: Path, specs: Sequence[RunSpec], control: Path, rng: Any) -> bool:
-    """Arm a full disk for a run that has not started yet (no folder, no scratch)."""
+def _arm_full(batch: Path, specs: Sequence[RunSpec], control: Path, rng: Any,
+              workers: int) -> bool:
+    """Arm a full disk for a run that is not done and has not started (not the next ones)."""
+    from bridge.pipeline.runs import run_status
+
     runs = batch / "runs"
     started = {p.name.split("@")[0].removeprefix(".work-") for p in runs.glob(".work-*")}
-    todo = [s.run_id for s in specs if not (runs / s.run_id).exists() and s.run_id not in started]
-    if len(todo) < 2:
+    todo = [s.run_id for s in specs
+            if run_status(runs, s) != "done" and s.run_id not in started]
+    if len(todo) <= workers:
         return False
-    run_id = str(rng.choice(todo[1:]))  # not the very next one: its worker may be starting
-    (control / f"full-{run_id}").write_text("")
+    (control / f"full-{rng.choice(todo[workers:])}").write_text("")
     return True
 
 
@@ -198,7 +201,7 @@ def _inject(kind: str, proc: subprocess.Popen[str], ctx: dict[str, Any]) -> bool
     if kind == "sumo":
         return _kill_one(_sumos(proc.pid), rng)
     if kind == "full":
-        return _arm_full(ctx["batch"], ctx["specs"], ctx["control"], rng)
+        return _arm_full(ctx["batch"], ctx["specs"], ctx["control"], rng, ctx["workers"])
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C at the terminal: the whole process group
     return True
 
@@ -304,7 +307,7 @@ def _schedule(n_runs: int, n_faults: int, workers: int, rng: Any) -> list[tuple[
         raise ValueError(f"--faults: expected at least {len(KINDS)} (one of each kind)")
     kinds = [*KINDS, *(("worker", "sumo", "full")[i % 3] for i in range(n_faults - len(KINDS)))]
     rng.shuffle(kinds)
-    last = max(2, n_runs - 2 * workers)
+    last = max(2, n_runs - 3 * workers)
     at = sorted(int(x) for x in rng.integers(0, last, size=n_faults))
     return list(zip(at, kinds, strict=True))
 
@@ -317,7 +320,7 @@ def _chaos_batches(specs: Sequence[RunSpec], out: Path, grid: Path, *, n_faults:
     rng = np.random.default_rng(seed)
     batch, control = out / "chaos", out / "control"
     control.mkdir(exist_ok=True)
-    ctx = {"rng": rng, "batch": batch, "specs": specs, "control": control}
+    ctx = {"rng": rng, "batch": batch, "specs": specs, "control": control, "workers": workers}
     faults = _schedule(len(specs), n_faults, workers, rng)
     injected: Counter[str] = Counter()
     missed: Counter[str] = Counter()
@@ -351,7 +354,7 @@ def _chaos_batches(specs: Sequence[RunSpec], out: Path, grid: Path, *, n_faults:
         if proc.returncode == 0 or len(exits) > 3 * n_faults + 5:
             break
         log(f"chaos: batch exited {proc.returncode}; resuming")
-    for kind, _ in faults:
+    for _, kind in faults:
         missed[kind] += 1
     hits = len(list(control.glob("*.hit")))
     injected["full"] = hits  # an armed full disk counts when its run hit it
