@@ -90,6 +90,13 @@ def _add_record_driver_flags(r: argparse.ArgumentParser) -> None:
         "writes controlled_pairs.csv and the controllers' own log controlled_steps.csv",
     )
     r.add_argument("--driver-levels", default="1,2", help="levels of merger,target (default 1,2)")
+    r.add_argument(
+        "--level-switch", dest="driver_level_switch", type=float, default=None, metavar="RHO",
+        help="the drivers change level during each interaction: each step each car leaves its "
+        "level with probability RHO in [0, 1) for one of the model's other levels (its own "
+        "chain, seeded by --seed and the pair), starting at --driver-levels; "
+        "controlled_steps.csv logs the level it acted at (default: fixed levels)",
+    )
     r.add_argument("--merge-config", default=None, metavar="JSON",
                    help="the merge grid the recording is for (MergeConfig JSON or an "
                         "extract.json): a --drivers model on another grid is refused")

@@ -29,6 +29,7 @@ RECORD_OPTIONS: tuple[tuple[str, str], ...] = (
     ("drivers", "--drivers"),
     ("driver_levels", "--driver-levels"),
     ("driver_backend", "--driver-backend"),
+    ("driver_level_switch", "--level-switch"),
     ("merge_config", "--merge-config"),
     ("rate_ending", "--rate-ending"),
     ("rate_main", "--rate-main"),

@@ -3,7 +3,10 @@
 The traffic is written in the INTERACTION raw track layout at 10 Hz
 (``bridge.data.record``), with ``recording.json`` beside it. With ``--drivers`` the merge
 pairs are taken over by ql-k drivers of a reward model (``bridge.sim.drivers``), and
-``controlled_pairs.csv`` and ``controlled_steps.csv`` are written too.
+``controlled_pairs.csv`` and ``controlled_steps.csv`` are written too; with
+``--level-switch RHO`` the drivers change level during each interaction (each car its own
+chain seeded by ``--seed`` and the pair) and ``controlled_steps.csv`` logs the level each
+car acted at in every step.
 """
 
 from __future__ import annotations
@@ -135,9 +138,12 @@ def _driver_model(args: argparse.Namespace, step: float) -> tuple[Any, tuple[int
             ``--merge-config``.
     """
     if args.drivers is None:
+        if args.driver_level_switch is not None:
+            raise ValueError("--level-switch: needs --drivers (the known drivers that switch)")
         return None, ()
     from bridge.sim.drivers import load_driver_model
 
+    _level_switch(args)
     levels = _levels(args.driver_levels)
     driver_model = load_driver_model(args.drivers, backend=args.driver_backend)
     if abs(driver_model.merge.config.step - step) > 1e-12:
@@ -192,6 +198,8 @@ def _run_sumo(
                 warmup=args.warmup,
                 rng=np.random.default_rng(args.seed),
                 on_new_vehicle=driver_setup,
+                level_switch=_level_switch(args),
+                seed=args.seed,
             )
     return _Run(samples=samples, pairs=pairs, step_rows=step_rows, version=version)
 
@@ -252,7 +260,7 @@ def _write_controlled(
         out_dir / CONTROLLED_STEPS_FILE,
         steps.to_csv(index=False, lineterminator="\n").encode(),
     )
-    return {
+    info = {
         "model": str(args.drivers),
         "algorithm": driver_model.algorithm,
         "levels": list(levels),
@@ -260,6 +268,23 @@ def _write_controlled(
         "merge_config": driver_model.model.game_config,
         "controlled_pairs": len(table),
     }
+    if _level_switch(args) > 0:
+        info["level_switch"] = _level_switch(args)
+    return info
+
+
+def _level_switch(args: argparse.Namespace) -> float:
+    """``--level-switch`` (0 when not given).
+
+    Raises:
+        ValueError: not a probability in ``[0, 1)``.
+    """
+    value = args.driver_level_switch
+    if value is None:
+        return 0.0
+    if not 0.0 <= value < 1.0:
+        raise ValueError(f"--level-switch: expected a probability in [0, 1), got {value:g}")
+    return float(value)
 
 
 def _rates(args: argparse.Namespace) -> dict[str, float]:

@@ -114,6 +114,18 @@ def _split(value: Any) -> Any:
     raise ValueError(f"expected a count >= 0, a fraction in (0, 1] or \"all\", got {value!r}")
 
 
+def _level_switch(value: Any) -> Any:
+    from qlk.level_chain import check_level_switch
+
+    if value in ("learn", "shared"):
+        return value
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise ValueError(f"expected a probability in [0, 1), \"learn\" or \"shared\", got "
+                         f"{value!r}")  # fmt: skip
+    check_level_switch(value, 1, "level_switch")
+    return float(value)
+
+
 Name = Annotated[str, Strict(), AfterValidator(_name)]
 Positive = Annotated[Finite, Field(gt=0.0)]
 NonNegative = Annotated[Finite, Field(ge=0.0)]
@@ -255,6 +267,33 @@ class LearnerConfig(Settings):
     seed: Count = setting(0, "Seed of the initial weights of the restarts.")
     backend: Backend = setting(Backend.FAST, "Bellman backend of `qlk.backends` (numba `fast` "
                                "or numpy `reference`).")
+    level_switch: Annotated[Any, AfterValidator(_level_switch)] = setting(
+        0.0, "Ours: the level dynamics (`qlk.level_dynamics`). 0: each driver keeps one level "
+        "along an interaction (the paper's model); a probability in [0, 1): each step a "
+        "driver's level changes with it, to another level alike; `\"learn\"`: one switch "
+        "probability per car learned with the weights (marginal likelihood); `\"shared\"`: "
+        "one for both cars.")
+
+    @model_validator(mode="after")
+    def _levels_to_switch(self) -> Any:
+        if self.level_switch != 0.0:
+            if Algorithm.QLK not in self.algorithms:
+                raise ValueError(f"level_switch: algorithms {[a.value for a in self.algorithms]} "
+                                 "have no levels that could switch; add \"qlk\"")  # fmt: skip
+            if len(self.levels) < 2:
+                raise ValueError("level_switch: the level set has one level; nothing to switch "
+                                 "to")  # fmt: skip
+        return self
+
+    def dynamics(self) -> dict[str, Any]:
+        """This section as a manifest entry, without ``level_switch`` at its default (0).
+
+        The stages of an experiment without level dynamics thus stay up to date.
+        """
+        out = self.to_dict()
+        if self.level_switch == 0.0:
+            out.pop("level_switch", None)
+        return out  # type: ignore[no-any-return]
 
 
 class SimulationConfig(DriverSettings):
@@ -337,6 +376,11 @@ class DriversConfig(Settings):
                                   "(one per level pair).")
     duration: Positive = setting(300.0, "Recorded time of each recording.", unit="s")
     warmup: NonNegative = setting(60.0, "Warm-up before recording.", unit="s")
+    level_switch: Finite = setting(
+        0.0, "The drivers' own level dynamics: each step each car leaves its level with this "
+        "probability for another of `levels` (its own seeded chain from its `level_pairs` "
+        "level; `qlk-sumo record --level-switch`); 0: each car keeps its level.",
+        ge=0.0, lt=1.0)
 
     @model_validator(mode="after")
     def _consistent(self) -> Any:
@@ -353,6 +397,13 @@ class DriversConfig(Settings):
     def enabled(self) -> bool:
         """Whether the recording is made by known drivers."""
         return bool(self.weights)
+
+    def dynamics(self) -> dict[str, Any]:
+        """This section as a manifest entry, without ``level_switch`` at its default (0)."""
+        out = self.to_dict()
+        if self.level_switch == 0.0:
+            out.pop("level_switch", None)
+        return out  # type: ignore[no-any-return]
 
 
 class ReportConfig(Settings):
@@ -400,8 +451,15 @@ class ExperimentConfig(Settings):
         return self
 
     def section(self, name: str) -> dict[str, Any]:
-        """The plain dictionary of one sub-table (used for manifests)."""
-        return getattr(self, name).to_dict()  # type: ignore[no-any-return]
+        """The plain dictionary of one sub-table (used for manifests).
+
+        Level dynamics at their default are left out: manifests written before them stay
+        valid.
+        """
+        group = getattr(self, name)
+        if hasattr(group, "dynamics"):
+            return group.dynamics()  # type: ignore[no-any-return]
+        return group.to_dict()  # type: ignore[no-any-return]
 
 
 SECTIONS: dict[str, type[Settings]] = {

@@ -6,7 +6,10 @@ With ``[experiment.drivers] weights`` set (:class:`bridge.pipeline.config.Driver
   experiment's grid, the given weights, rationality and level set; no training) and one
   recording per level pair, ``tracks/L<merger>-<target>_s<seed>/``, by ``qlk-sumo record
   --drivers true.json`` in its own process (libsumo holds one simulation per process);
-  each recording carries its ``controlled_pairs.csv`` and ``controlled_steps.csv``;
+  each recording carries its ``controlled_pairs.csv`` and ``controlled_steps.csv``; with
+  ``[experiment.drivers] level_switch`` above 0 the drivers change level during each
+  interaction (``record --level-switch``; the true model carries that level dynamics) and
+  ``controlled_steps.csv`` logs the level each car acted at;
 * the ``extract`` stage (``[experiment.data] pairs = "controlled"``) keeps exactly the
   controlled pairs and writes ``fidelity.csv`` (:mod:`bridge.data.controlled`);
 * the ``simulate`` stage also runs the true model (model ``true``);
@@ -76,6 +79,7 @@ def truth_model(grid: dict[str, Any], drivers: Any) -> Any:
         levels=drivers.levels, smooth=SmoothMax("lse"), agent_names=("car1", "car2"),
         feature_names=(names, names),
         extra={"truth": True, "level_pairs": [list(p) for p in drivers.level_pairs]},
+        level_switch=(drivers.level_switch,) * 2 if drivers.level_switch > 0 else (),
     )  # fmt: skip
 
 
@@ -103,12 +107,15 @@ def record_known(
     tracks = out / "tracks"
     for (k1, k2), seed in zip(drivers.level_pairs, drivers.seeds):
         dst = tracks / f"L{k1}-{k2}_s{seed}"
-        log(f"recording: ql-k drivers at levels {k1},{k2} (seed {seed}, "
+        switching = f", switching with {drivers.level_switch:g}" if drivers.level_switch else ""
+        log(f"recording: ql-k drivers at levels {k1},{k2}{switching} (seed {seed}, "
             f"{drivers.duration:g} s after {drivers.warmup:g} s warm-up)")  # fmt: skip
         args = ["--scenario", scenario, "--drivers", model.name, "--driver-levels", f"{k1},{k2}",
                 "--duration", f"{drivers.duration:g}", "--warmup", f"{drivers.warmup:g}",
                 "--seed", str(seed), "--out", str(dst.relative_to(out)), "--region", "merge",
-                "--gzip", *(["--merge", merge] if merge else [])]  # fmt: skip
+                "--gzip", *(["--merge", merge] if merge else []),
+                *(["--level-switch", f"{rho:g}"] if (rho := drivers.level_switch) > 0 else []),
+                ]  # fmt: skip
         log(run_record(args, f"recording L{k1}-{k2} seed {seed}", cwd=out))
     return tracks
 

@@ -11,7 +11,15 @@
   column ``w:<car>:<feature>`` per weight (``loglik`` = the marginal log-likelihood of the
   training demonstrations, ``sum_xi log sum_k P(xi | w, k) P(k)``; for PR2 and LF it equals
   their plain likelihood);
-* ``restarts.csv``: ``algorithm, restart, iterations, final_loglik, converged, reason, chosen``.
+* ``restarts.csv``: ``algorithm, restart, iterations, final_loglik, converged, reason, chosen``
+  (and ``rho``, the switch probability of each car, with ``[experiment.learner]
+  level_switch``);
+* ``levels.csv``: ours' per-step filtered and smoothed level posteriors of every test
+  interaction (:mod:`bridge.pipeline.levels`; with known drivers, the level each car acted
+  at).
+
+``[experiment.learner] level_switch`` gives ours level dynamics (``qlk.fit.fit``'s
+``level_switch``: fixed, learned per car or shared); PR2 and LF keep their fixed levels.
 
 Restart ``r`` of algorithm number ``j`` draws its initial weights from
 ``np.random.default_rng([learner.seed, j, r])``.
@@ -21,6 +29,7 @@ from __future__ import annotations
 
 import io
 import shutil
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -30,11 +39,10 @@ from qlk.atomic import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from collections.abc import Callable
-    from pathlib import Path
 
     from bridge.pipeline.context import Context
 
-__all__ = ["extract_stage", "history_rows", "learn_stage"]
+__all__ = ["extract_stage", "history_rows", "learn_stage", "write_levels"]
 
 
 def extract_stage(ctx: Context, out: Path) -> None:
@@ -133,12 +141,13 @@ def _learn(ctx: Context, out: Path, poll: Callable[[], None]) -> None:
         best: tuple[float, int] | None = None
         for r in range(cfg.restarts):
             ctx.log(f"learn: {alg}, restart {r + 1}/{cfg.restarts}")
+            dynamics = {"level_switch": _spec(cfg.level_switch)} if alg == "qlk" else {}
             model = fit(
                 alg, mg, demos, rng=np.random.default_rng([cfg.seed, j, r]), settings=settings,
                 learning_rate=cfg.learning_rate, l2=cfg.l2, max_iter=cfg.max_iter,
                 tol_grad=cfg.tol_grad, method=cfg.method,  # type: ignore[arg-type]
                 progress=ctx.progress, extra={"restart": r, "experiment": ctx.config.name},
-                callback=lambda _rec: poll(),
+                callback=lambda _rec: poll(), **dynamics,
             )
             save_model(models / f"{alg}_r{r}.json", model)
             rows = history_rows(model, alg, r)
@@ -147,7 +156,9 @@ def _learn(ctx: Context, out: Path, poll: Callable[[], None]) -> None:
             summary.append({"algorithm": alg, "restart": r, "iterations": len(rows) - 1,
                             "final_loglik": final,
                             "converged": bool(model.extra.get("converged", False)),
-                            "reason": str(model.extra.get("reason", "")), "chosen": False})
+                            "reason": str(model.extra.get("reason", "")), "chosen": False,
+                            **({"rho": " ".join(f"{x:.6g}" for x in model.rho)}
+                               if cfg.level_switch != 0.0 else {})})  # fmt: skip
             if best is None or final > best[0]:
                 best = (final, r)
         assert best is not None
@@ -160,3 +171,21 @@ def _learn(ctx: Context, out: Path, poll: Callable[[], None]) -> None:
         buf = io.StringIO()
         pd.DataFrame(rows).to_csv(buf, index=False, lineterminator="\n")
         write_atomic(out / name, buf.getvalue())
+    if "qlk" in cfg.algorithms:
+        write_levels(models / "qlk.json", extract_dir, out, backend=cfg.backend.value)
+
+
+def _spec(value: Any) -> Any:
+    """``[experiment.learner] level_switch`` as ``qlk.fit.fit``'s ``level_switch``."""
+    return "learn" if value == "learn" else value
+
+
+def write_levels(model: Path, extract_dir: Path, out: Path, *, backend: str = "fast") -> Path:
+    """Write ``out/levels.csv``: ``model``'s per-step level posteriors of the test split."""
+    from bridge.pipeline.levels import LEVELS_FILE, acting_levels, level_table, with_acting_levels
+
+    table, _ = level_table(model, extract_dir, split="test", backend=backend)
+    table = with_acting_levels(table, acting_levels(extract_dir))
+    buf = io.StringIO()
+    table.to_csv(buf, index=False, lineterminator="\n")
+    return write_atomic(out / LEVELS_FILE, buf.getvalue())

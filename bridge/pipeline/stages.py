@@ -13,7 +13,9 @@ Stages, in order (each in ``RUN/stages/<name>/`` with a manifest, see
    replays every test interaction in SUMO with one learned model (``bridge.sim``).
 6. ``analyse``: log-likelihood, trajectory and decision similarity per run; the example
    interaction of the road figure.
-7. ``report``: tables and figures in ``RUN/`` (:mod:`.report`).
+7. ``report``: tables and figures in ``RUN/`` (:mod:`.report`), and ours' per-step level
+   posteriors of the test interactions, ``levels.csv`` and ``figures/levels.png``
+   (:mod:`.levels`).
 
 A stage runs when its manifest is missing or stale (inputs, config or versions changed); its
 outputs are written into a temporary folder that replaces the old one in one rename, except
@@ -184,10 +186,28 @@ def _report_run(ctx: Context, out: Path) -> None:
     from bridge.pipeline.report import write_report
 
     res = write_report(ctx.run_dir, figures=ctx.config.report.figures)
+    files = [*res.files, *_level_report(ctx.run_dir, ctx.config.report.figures)]
     write_atomic(out / "files.txt",
-                      "".join(f"{p.relative_to(ctx.run_dir)}\n" for p in res.files))
+                      "".join(f"{p.relative_to(ctx.run_dir)}\n" for p in files))
     for note in res.skipped:
         ctx.log(f"report: skipped {note}")
+
+
+def _level_report(run_dir: Path, figures: bool) -> list[Path]:
+    """``RUN/levels.csv`` and ``RUN/figures/levels.png`` from the learn stage (if it has them)."""
+    from bridge.pipeline.levels import LEVELS_FILE, plot_level_paths
+
+    src = run_dir / "stages" / "learn" / LEVELS_FILE
+    if not src.is_file():
+        return []
+    out = [write_atomic(run_dir / LEVELS_FILE, src.read_bytes())]
+    if figures:
+        import pandas as pd
+
+        table = pd.read_csv(src)
+        if len(table):
+            out.append(plot_level_paths(table, run_dir / "figures" / "levels.png"))
+    return out
 
 
 def _dirs(*names: str) -> Callable[[Context], list[Path]]:
@@ -384,6 +404,7 @@ def regenerate_report(run_dir: str | os.PathLike[str]) -> Path:
         figures = cfg.report.figures
     with own_output(run):
         res = write_report(run, figures=figures)
+        _level_report(run, figures)
     for note in res.skipped:
         print(f"report: skipped {note}", file=sys.stderr)
     if res.table1 is not None:

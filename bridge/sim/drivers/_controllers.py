@@ -23,6 +23,8 @@ see :mod:`qlk.games.merge`). Randomness comes only from the run's
   goes with the posterior of eq. 5, instead of the best response to its most probable
   level; with a certain posterior it is the ``online`` rule's policy.
   PR2-MaxEnt models are a ql-1 policy (against ql-0), run as a fixed level 1.
+  With a :class:`LevelChain` (``chain``) a driver of an assigned level changes level during
+  the interaction: it acts at the chain's level of each step, started at ``level``.
 * :class:`TimePolicyController`: acts from a time-indexed policy ``pi[t][s, a]``
   (LF-MaxEnt; see :mod:`._lf_closed_loop` for what it best-responds to in closed loop).
 * :class:`ScriptedController`: replays a fixed action sequence (recorded actions), then
@@ -51,6 +53,7 @@ __all__ = [
     "ConstantController",
     "Controller",
     "LevelBelief",
+    "LevelChain",
     "Observation",
     "QlkController",
     "ScriptedController",
@@ -136,6 +139,40 @@ def _check_policies(policies: Sequence[np.ndarray], what: str) -> tuple[np.ndarr
     return out
 
 
+class LevelChain:
+    """The level a switching driver acts at in each step of its interaction.
+
+    The path is :func:`qlk.level_chain.sample_level_path` of the uniform-to-others chain
+    (keep the level with probability ``1 - rho``, else move to one of the other ``levels``),
+    drawn step by step from the car's own generator as the steps come: the same path as one
+    draw of the whole interaction.
+
+    Args:
+        first: the level of step 0.
+        rho: the switch probability, in ``[0, 1)``.
+        levels: the levels the chain moves between (``first`` among them).
+        rng: the car's generator (nothing else draws from it).
+    """
+
+    def __init__(
+        self, first: int, rho: float, levels: Sequence[int], rng: np.random.Generator
+    ) -> None:
+        from qlk.level_chain import sample_level_path
+
+        self._draw = sample_level_path
+        self.rho = check_level_switch(rho, "level_switch")
+        self.levels = tuple(int(k) for k in levels)
+        self._rng = rng
+        self._path = [int(self._draw(rng, [first], 1, self.rho, self.levels)[0, 0])]
+
+    def level_at(self, step: int) -> int:
+        """The level of step ``step`` (0 at take-over)."""
+        while len(self._path) <= step:
+            nxt = self._draw(self._rng, [self._path[-1]], 2, self.rho, self.levels)
+            self._path.append(int(nxt[1, 0]))
+        return self._path[max(int(step), 0)]
+
+
 @dataclass
 class QlkController:
     """A ql-k driver of one car, from its quantal policies ``policies[k][s, a]``.
@@ -165,6 +202,8 @@ class QlkController:
     """``levels="belief"``: lambda of the quantal response (the model's, of this car)."""
     belief_levels: tuple[int, ...] | None = None
     """``levels="belief"``: the level values of the posterior in ``Observation.level_probs``."""
+    chain: LevelChain | None = None
+    """A level that changes during the interaction (assigned levels only; class doc)."""
 
     def __post_init__(self) -> None:
         self.policies = _check_policies(self.policies, "policies")
@@ -188,6 +227,9 @@ class QlkController:
         self.allowed_levels = tuple(sorted(allowed))
         if self.level not in self.allowed_levels:
             raise ValueError(f"level: {self.level} is not one of {self.allowed_levels}")
+        if self.chain is not None and self.levels in ("online", "belief"):
+            raise ValueError(f"chain: a level chain needs an assigned level, not "
+                             f"levels={self.levels!r}")  # fmt: skip
 
     def response_level(self, other: int) -> int:
         """The allowed level that answers a ql-``other`` car (one above, capped)."""
@@ -198,7 +240,7 @@ class QlkController:
     def acting_level(self, obs: Observation) -> int:
         """The level it acts at for this observation (``belief``: the answer to the MAP)."""
         if self.levels not in ("online", "belief"):
-            return self.level
+            return self.level if self.chain is None else self.chain.level_at(obs.step)
         return self.response_level(obs.map_levels[1 if self.car == 1 else 0])
 
     def distribution(self, obs: Observation) -> np.ndarray:

@@ -12,6 +12,13 @@ and their true levels are returned beside it (:func:`controlled_pairs_table`), a
 controllers' own log of every controlled step (:func:`controlled_steps_table`: the grid
 state each controller acted on and the actions it chose), the ground truth against which
 extraction is checked (:mod:`bridge.data.controlled`).
+
+With ``level_switch`` above 0 the known drivers change level during the interaction: each
+car follows its own seeded level chain from its given level
+(:class:`bridge.sim.drivers.LevelChain`), and the ``level_merger``/``level_target`` of
+``controlled_steps.csv`` are the levels each car acted at in that step (those of
+``controlled_pairs.csv`` are the levels the cars started at). At 0 the drivers keep their
+levels and draw nothing more from any generator.
 """
 
 from __future__ import annotations
@@ -111,6 +118,8 @@ def record_with_drivers(
     rng: np.random.Generator,
     on_new_vehicle: Callable[[Any, str], None] | None = None,
     max_gap: float = 15.0,
+    level_switch: float = 0.0,
+    seed: int = 0,
 ) -> tuple[pd.DataFrame, list[dict[str, Any]], list[tuple[Any, ...]]]:
     """Run live ql-k pair control and record all traffic.
 
@@ -124,6 +133,9 @@ def record_with_drivers(
         rng: the bridge's generator (action sampling).
         on_new_vehicle: called once per new vehicle (see ``VehicleSampler``).
         max_gap: [m] largest front-bumper distance of a pair the bridge takes over.
+        level_switch: the drivers' probability of changing level between two steps (module
+            doc), in ``[0, 1)``.
+        seed: the seed of the cars' level chains (with each pair's id and car).
 
     Returns:
         ``(samples, pairs, steps)``: the samples (``bridge.data.record.SAMPLE_COLUMNS``, time
@@ -131,7 +143,7 @@ def record_with_drivers(
         step rows (:func:`bridge.sim.runinfo.step_columns` of ``driver_model.n_levels``).
 
     Raises:
-        ValueError: bad durations or levels.
+        ValueError: bad durations, levels or ``level_switch``.
     """
     check_durations(duration, warmup)
     lv = tuple(int(k) for k in levels)
@@ -143,7 +155,8 @@ def record_with_drivers(
     if warmup == 0:
         sampler.sample()
     proxy = RecordingConnection(conn, sampler, record_from=t0 + warmup)
-    factory = make_factory(driver_model, fixed_levels=(lv[0], lv[1]), action="sample")
+    factory = make_factory(driver_model, fixed_levels=(lv[0], lv[1]), action="sample",
+                           seed=seed, level_chain=level_switch)
     from bridge.sim.engine import run_cosim  # the engine runs the drivers: imported late
 
     settings = CoSimSettings(

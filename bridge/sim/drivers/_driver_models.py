@@ -46,7 +46,16 @@
   reads the future the replay is scored on.
 
 For ``qlk`` and ``pr2`` the observer's level posterior over the model's level set is
-updated every step and logged.
+updated every step and logged. Its switch probability (:class:`~bridge.sim.drivers.
+LevelBelief` ``switch``) is the observed car's ``rho`` of a model with level dynamics
+(``LearnedModel.level_switch``; 0 for a fixed-level model), unless ``level_switch`` is set
+above 0: then it is that, for every car. ``online`` drivers thus act on the model's forward
+filter and ``belief`` drivers on its predicted level.
+
+``level_chain`` (known drivers of a recording) lets an assigned level change during the
+interaction: each car acts at the path of its own seeded chain
+(:class:`~bridge.sim.drivers.LevelChain`, :func:`chain_generator`) started at its
+assigned level.
 
 :func:`sumo_factory` is the ``sumo`` baseline of a live experiment: the same pair
 detection, the pairs left to SUMO's own drivers (:attr:`PairControl.observe`).
@@ -67,11 +76,13 @@ from bridge.sim.drivers._controllers import (
     LF_FOLLOWERS,
     ConstantController,
     LevelBelief,
+    LevelChain,
     QlkController,
     check_level_switch,
 )
 from bridge.sim.drivers._level_sources import (
     LevelRule,
+    chain_generator,
     history_posterior,
     level_population,
 )
@@ -82,6 +93,7 @@ from bridge.sim.runinfo import ControllerFactory, PairControl
 __all__ = [
     "ALGORITHMS",
     "DriverModel",
+    "belief_switch",
     "history_posterior",
     "level_population",
     "load_driver_model",
@@ -219,6 +231,7 @@ def make_factory(
     level_switch: float = 0.0,
     history_levels: str = "map",
     lf_follower: str = "policy",
+    level_chain: float = 0.0,
 ) -> ControllerFactory:
     """The controller factory of a driver model (rules in the module doc).
 
@@ -231,17 +244,27 @@ def make_factory(
         lf_horizon: LF-MaxEnt's look-ahead [steps].
         seed: the run's seed (the ``"prior"`` level draws, :func:`pair_generator`).
         level_switch: the observers' probability that the other car's level changes
-            between steps (:class:`~bridge.sim.drivers.LevelBelief` ``switch``; 0, the
-            default, is the paper's fixed level). It changes what ``"online"`` and
-            ``"belief"`` drivers act on, and the logged posteriors.
+            between steps (:class:`~bridge.sim.drivers.LevelBelief` ``switch``); 0, the
+            default, takes each observed car's ``rho`` from the model (0, the paper's
+            fixed level, for a model without level dynamics). It changes what ``"online"``
+            and ``"belief"`` drivers act on, and the logged posteriors.
         history_levels: ``levels="history"``: ``"map"`` or ``"sample"`` (module doc).
         lf_follower: ``lf``: ``"policy"`` or ``"recorded"`` (module doc).
+        level_chain: the drivers' own probability of changing level between steps (module
+            doc); 0 keeps each car at its assigned level.
 
     Raises:
         ValueError: bad ``levels``/``action``/``history_levels``/``lf_follower`` mode, a
-            fixed level outside the solved ones, or ``level_switch`` outside ``[0, 1)``.
+            fixed level outside the solved ones, ``level_switch`` or ``level_chain``
+            outside ``[0, 1)``, or ``level_chain`` with ``online``/``belief`` levels or an
+            algorithm without levels.
     """
     check_level_switch(level_switch)
+    check_level_switch(level_chain, "level_chain")
+    if level_chain > 0 and (dm.algorithm in ("lf", "pr2") or (
+            levels in ("online", "belief") and fixed_levels is None)):
+        raise ValueError(f"level_chain: needs ql-k drivers at assigned levels, got algorithm "
+                         f"{dm.algorithm!r} with levels {levels!r}")  # fmt: skip
     for name, value, allowed_values in (
         ("levels", levels, LEVEL_MODES), ("action", action, ACTION_MODES),
         ("history_levels", history_levels, HISTORY_LEVELS),
@@ -253,7 +276,8 @@ def make_factory(
         return _lf_factory(dm, action=action, lf_horizon=lf_horizon,
                            recorded=lf_follower == "recorded")  # fmt: skip
     return _qlk_factory(dm, levels=levels, action=action, fixed_levels=fixed_levels, seed=seed,
-                        level_switch=level_switch, history_levels=history_levels)  # fmt: skip
+                        level_switch=level_switch, history_levels=history_levels,
+                        level_chain=level_chain)  # fmt: skip
 
 
 def _lf_factory(
@@ -288,9 +312,11 @@ def _qlk_factory(
     seed: int,
     level_switch: float,
     history_levels: str,
+    level_chain: float,
 ) -> ControllerFactory:
     """ql-k and PR2 pairs: two :class:`QlkController` and the observers' beliefs."""
     model, h = dm.model, dm.hierarchy
+    switch = belief_switch(dm, level_switch)
     allowed = (1,) if dm.algorithm == "pr2" else dm.levels
     if fixed_levels is not None:
         for i, k in enumerate(fixed_levels):
@@ -303,15 +329,21 @@ def _qlk_factory(
     def factory(pid: str, spec: PairSpec | None) -> PairControl:
         lv, start, mode = rule.levels_of(dm, pid, spec)
         belief = mode == "belief"
+        chains = [
+            LevelChain(lv[car - 1], level_chain, dm.levels, chain_generator(seed, pid, car))
+            if level_chain > 0 else None
+            for car in (1, 2)
+        ]
         ctrls = [
             QlkController(h.pi[car - 1], car=car, level=lv[car - 1], levels=mode, action=action,
                           allowed_levels=allowed, q_values=h.q[car - 1] if belief else None,
                           rationality=float(model.rationality[car - 1]) if belief else 1.0,
-                          belief_levels=dm.levels if belief else None)  # fmt: skip
+                          belief_levels=dm.levels if belief else None,
+                          chain=chains[car - 1])  # fmt: skip
             for car in (1, 2)
         ]
         b1, b2 = (
-            LevelBelief([h.pi[i][k] for k in dm.levels], levels=dm.levels, switch=level_switch,
+            LevelBelief([h.pi[i][k] for k in dm.levels], levels=dm.levels, switch=switch[i],
                         prior=None if (p := start[i]) is None else _positive(p))
             for i in (0, 1)
         )  # fmt: skip
@@ -319,6 +351,21 @@ def _qlk_factory(
         return PairControl(ctrls[0], ctrls[1], beliefs, lv, mode)
 
     return factory
+
+
+def belief_switch(dm: DriverModel, level_switch: float = 0.0) -> tuple[float, float]:
+    """Each observer belief's switch probability (of car 1's and car 2's level).
+
+    ``level_switch`` if above 0, else the observed car's ``rho`` of the model's level
+    dynamics (0 without them).
+    """
+    if level_switch > 0:
+        return (float(level_switch), float(level_switch))
+    rho = getattr(dm.model, "rho", None)
+    if rho is None or dm.algorithm not in ("qlk", "true") or len(dm.levels) < 2:
+        return (0.0, 0.0)
+    r = np.asarray(rho, dtype=np.float64)
+    return (float(r[0]), float(r[1]))
 
 
 def _positive(p: np.ndarray) -> np.ndarray:

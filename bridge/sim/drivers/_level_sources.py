@@ -19,6 +19,7 @@ from bridge.sim.engine._merge_pairs import PairSpec
 __all__ = [
     "DriverModel",
     "LevelRule",
+    "chain_generator",
     "history_posterior",
     "level_population",
     "pair_generator",
@@ -161,6 +162,15 @@ def pair_generator(seed: int, pid: str) -> np.random.Generator:
     A pair draws the same levels whatever other pairs the run had.
     """
     return np.random.default_rng([int(seed), zlib.crc32(pid.encode("utf-8"))])
+
+
+def chain_generator(seed: int, pid: str, car: int) -> np.random.Generator:
+    """The generator of one car's level chain (a switching driver).
+
+    From the run's seed, the pair's id and the car (1 or 2): each car has its own chain,
+    the same whatever other pairs the run had.
+    """
+    return np.random.default_rng([int(seed), zlib.crc32(pid.encode("utf-8")), int(car)])
 
 
 @dataclass(frozen=True)
