@@ -144,68 +144,9 @@ def write_extraction(
     out = Path(out_dir)
     cfg = grid.config
     unit = np.array([cfg.dx1, cfg.dy1, cfg.dx2, cfg.dv1, cfg.dv2])
-    rows = []
-    traj_parts = []
-    for it in interactions:
-        p, tr, demo = it.pair, it.trajectory, it.demonstration
-        n = len(tr)
-        rows.append(
-            {
-                "interaction_id": it.interaction_id,
-                "split": it.split,
-                "source": p.source,
-                "case_id": p.case_id,
-                "car1_track_id": p.merger,
-                "car2_track_id": p.target,
-                "car1_role": "merger",
-                "car2_role": "target",
-                "car1_decision": p.merger_decision,
-                "car2_decision": p.target_decision,
-                "merge_time": p.merge_ms / 1000.0,
-                "start_time": p.start_ms / 1000.0,
-                "end_time": float(tr["time"].iloc[-1]),
-                "n_steps": demo.n_steps,
-                "exact_share": float(tr["exact"].iloc[:-1].astype(bool).mean()),
-                "on_path_share": float(tr["on_path"].mean()),
-                "snap_error_cells": float((it.snap_error / unit).mean()),
-            }
-        )
-        gx1, glat1, gx2, gv1, gv2 = _grid_values(grid, demo.states)
-        act = np.full((n, 2), -1, dtype=np.int64)
-        act[:-1] = demo.actions
-        for car, track, gx, glat, gv in (
-            (1, p.merger, gx1, glat1, gv1),
-            (2, p.target, gx2, np.full(n, cfg.lane_width), gv2),
-        ):
-            traj_parts.append(
-                pd.DataFrame(
-                    {
-                        "interaction_id": it.interaction_id,
-                        "step": np.arange(n),
-                        "time": tr["time"].to_numpy(),
-                        "car": car,
-                        "track_id": track,
-                        "x": tr[f"x{car}"].to_numpy(),
-                        "y": tr[f"y{car}"].to_numpy(),
-                        "s": tr[f"s{car}"].to_numpy(),
-                        "lat": tr[f"lat{car}"].to_numpy(),
-                        "v": tr[f"v{car}"].to_numpy(),
-                        "a": tr[f"a{car}"].to_numpy(),
-                        "lane": tr[f"lane{car}"].to_numpy(),
-                        "state": demo.states,
-                        "observed_state": tr["observed"].to_numpy(),
-                        "action": pd.array(
-                            [None if a < 0 else int(a) for a in act[:, car - 1]], dtype="Int64"
-                        ),
-                        "grid_x": gx,
-                        "grid_lat": glat,
-                        "grid_v": gv,
-                        "exact": tr["exact"].to_numpy(),
-                        "on_path": tr["on_path"].to_numpy(),
-                    }
-                )
-            )
-    inter = pd.DataFrame(rows, columns=list(INTERACTION_COLUMNS))
+    inter = pd.DataFrame([_interaction_row(it, unit) for it in interactions],
+                         columns=list(INTERACTION_COLUMNS))  # fmt: skip
+    traj_parts = [part for it in interactions for part in _trajectory_rows(it, grid)]
     traj = (
         pd.concat(traj_parts, ignore_index=True)
         .sort_values(["interaction_id", "step", "car"], kind="stable")
@@ -221,7 +162,80 @@ def write_extraction(
         out / "trajectories.csv",
         traj.to_csv(index=False, float_format="%.4f", lineterminator="\n").encode(),
     )
-    meta = {
+    meta = _extraction_meta(cfg, report, pairing, provenance)
+    p_meta = write_atomic(
+        out / "extract.json", (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
+    )
+    return p_int, p_traj, p_meta
+
+
+def _interaction_row(it: Interaction, unit: np.ndarray) -> dict[str, Any]:
+    """One row of ``interactions.csv``."""
+    p, tr, demo = it.pair, it.trajectory, it.demonstration
+    return {
+        "interaction_id": it.interaction_id,
+        "split": it.split,
+        "source": p.source,
+        "case_id": p.case_id,
+        "car1_track_id": p.merger,
+        "car2_track_id": p.target,
+        "car1_role": "merger",
+        "car2_role": "target",
+        "car1_decision": p.merger_decision,
+        "car2_decision": p.target_decision,
+        "merge_time": p.merge_ms / 1000.0,
+        "start_time": p.start_ms / 1000.0,
+        "end_time": float(tr["time"].iloc[-1]),
+        "n_steps": demo.n_steps,
+        "exact_share": float(tr["exact"].iloc[:-1].astype(bool).mean()),
+        "on_path_share": float(tr["on_path"].mean()),
+        "snap_error_cells": float((it.snap_error / unit).mean()),
+    }
+
+
+def _trajectory_rows(it: Interaction, grid: MergeGrid) -> list[pd.DataFrame]:
+    """The rows of ``trajectories.csv`` of one interaction, car 1 then car 2."""
+    p, tr, demo = it.pair, it.trajectory, it.demonstration
+    n = len(tr)
+    gx1, glat1, gx2, gv1, gv2 = _grid_values(grid, demo.states)
+    act = np.full((n, 2), -1, dtype=np.int64)
+    act[:-1] = demo.actions
+    parts = []
+    for car, track, gx, glat, gv in (
+        (1, p.merger, gx1, glat1, gv1),
+        (2, p.target, gx2, np.full(n, grid.config.lane_width), gv2),
+    ):
+        parts.append(pd.DataFrame({
+            "interaction_id": it.interaction_id,
+            "step": np.arange(n),
+            "time": tr["time"].to_numpy(),
+            "car": car,
+            "track_id": track,
+            "x": tr[f"x{car}"].to_numpy(),
+            "y": tr[f"y{car}"].to_numpy(),
+            "s": tr[f"s{car}"].to_numpy(),
+            "lat": tr[f"lat{car}"].to_numpy(),
+            "v": tr[f"v{car}"].to_numpy(),
+            "a": tr[f"a{car}"].to_numpy(),
+            "lane": tr[f"lane{car}"].to_numpy(),
+            "state": demo.states,
+            "observed_state": tr["observed"].to_numpy(),
+            "action": pd.array([None if a < 0 else int(a) for a in act[:, car - 1]],
+                               dtype="Int64"),
+            "grid_x": gx,
+            "grid_lat": glat,
+            "grid_v": gv,
+            "exact": tr["exact"].to_numpy(),
+            "on_path": tr["on_path"].to_numpy(),
+        }))  # fmt: skip
+    return parts
+
+
+def _extraction_meta(
+    cfg: Any, report: ExtractionReport, pairing: PairingConfig, provenance: dict[str, Any] | None
+) -> dict[str, Any]:
+    """The content of ``extract.json``."""
+    return {
         "schema_version": SCHEMA_VERSION,
         "game": "merge",
         "merge_config": {
@@ -242,10 +256,6 @@ def write_extraction(
         },
         "provenance": provenance or {},
     }
-    p_meta = write_atomic(
-        out / "extract.json", (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
-    )
-    return p_int, p_traj, p_meta
 
 
 def read_table(
