@@ -21,14 +21,30 @@ def _run(args: argparse.Namespace) -> int:
         print(f"live: {out / 'live.csv'}")
         return 0
 
+    cfg = load_config(args.experiment)
+    if cfg.switching.enabled:  # [experiment.switching]: bridge.pipeline.switching
+        return _run_switching(args, cfg)
     if args.stage is not None and args.stage not in STAGES:
         raise ValueError(f"--stage: expected one of {', '.join(STAGES)}, got {args.stage!r}")
-    cfg = load_config(args.experiment)
     if args.out:
         cfg = cfg.replace(output=args.out)
     run_dir = run_experiment(cfg, stage=args.stage, progress=not args.quiet, force=args.force,
                              upstream=True)
     _print_table1(run_dir)
+    return 0
+
+
+def _run_switching(args: argparse.Namespace, cfg: Any) -> int:
+    """``qlk-sumo run`` of a switching experiment (:mod:`bridge.pipeline.switching`)."""
+    from bridge.pipeline.switching import run_switching
+
+    if args.stage is not None:
+        raise ValueError("--stage: a switching experiment runs its own runs whole (no --stage)")
+    if args.out:
+        cfg = cfg.replace(output=args.out)
+    out = run_switching(cfg, progress=not args.quiet, force=args.force)
+    print(f"switching: {out / 'recovery.csv'}")
+    print((out / "recovery.csv").read_text())
     return 0
 
 

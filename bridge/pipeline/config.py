@@ -46,6 +46,7 @@ __all__ = [
     "ReportConfig",
     "ScenarioConfig",
     "SimulationConfig",
+    "SwitchingConfig",
     "load_config",
     "parse_config",
 ]
@@ -406,6 +407,28 @@ class DriversConfig(Settings):
         return out  # type: ignore[no-any-return]
 
 
+class SwitchingConfig(Settings):
+    """``[experiment.switching]``: known drivers with and without level changes, both models.
+
+    With ``recordings`` set, ``qlk-sumo run`` runs :mod:`bridge.pipeline.switching`: per
+    entry the known drivers of ``[experiment.drivers]`` are recorded with that switch
+    probability, and ours is learned on the recording twice, with fixed levels and with the
+    level dynamics of ``[experiment.learner] level_switch``; recovery, Table I and the
+    per-step level posteriors of the four are written side by side.
+    """
+
+    SECTION: ClassVar[str] = "experiment.switching"
+    recordings: Annotated[tuple[Annotated[Finite, Field(ge=0.0, lt=1.0)], ...],
+                          AfterValidator(_unique)] = setting(
+        (), "The drivers' switch probability of each recording set (`[experiment.drivers] "
+        "level_switch`); empty = not a switching experiment.")  # fmt: skip
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the experiment is a switching one."""
+        return bool(self.recordings)
+
+
 class ReportConfig(Settings):
     """``[experiment.report]``: figures of the report."""
 
@@ -433,11 +456,18 @@ class ExperimentConfig(Settings):
     batch: BatchConfig = Field(default_factory=BatchConfig)
     report: ReportConfig = Field(default_factory=ReportConfig)
     drivers: DriversConfig = Field(default_factory=DriversConfig)
+    switching: SwitchingConfig = Field(default_factory=SwitchingConfig)
 
     @model_validator(mode="after")
     def _consistent(self) -> Any:
         if not self.output:
             raise ValueError("output: expected a non-empty path")
+        if self.switching.enabled and not self.drivers.enabled:
+            raise ValueError("switching.recordings: needs known drivers "
+                             "(experiment.drivers.weights)")  # fmt: skip
+        if self.switching.enabled and self.learner.level_switch == 0.0:
+            raise ValueError("learner.level_switch: a switching experiment learns a model with "
+                             "level dynamics; set a probability, \"learn\" or \"shared\"")
         if self.data.pairs == Pairs.CONTROLLED and not self.drivers.enabled:
             raise ValueError("data.pairs: \"controlled\" needs known drivers "
                              "(experiment.drivers.weights)")

@@ -91,8 +91,12 @@ def record_known(
     grid: dict[str, Any],
     drivers: Any,
     log: Any = print,
+    workers: int = 1,
 ) -> Path:
     """Write the true model and one known-driver recording per level pair into ``out``.
+
+    ``workers`` recordings run at once (each in its own process); the files do not depend
+    on it.
 
     Returns:
         The ``tracks`` folder.
@@ -100,11 +104,14 @@ def record_known(
     Raises:
         StageFailed: a recording failed (names its level pair and seed, with its message).
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from bridge.pipeline.context import run_record
     from qlk.model import save_model
 
     model = save_model(out / TRUE_MODEL, truth_model(grid, drivers))
     tracks = out / "tracks"
+    jobs = []
     for (k1, k2), seed in zip(drivers.level_pairs, drivers.seeds):
         dst = tracks / f"L{k1}-{k2}_s{seed}"
         switching = f", switching with {drivers.level_switch:g}" if drivers.level_switch else ""
@@ -116,7 +123,10 @@ def record_known(
                 "--gzip", *(["--merge", merge] if merge else []),
                 *(["--level-switch", f"{rho:g}"] if (rho := drivers.level_switch) > 0 else []),
                 ]  # fmt: skip
-        log(run_record(args, f"recording L{k1}-{k2} seed {seed}", cwd=out))
+        jobs.append((args, f"recording L{k1}-{k2} seed {seed}"))
+    with ThreadPoolExecutor(max_workers=max(1, int(workers))) as pool:
+        for line in pool.map(lambda job: run_record(job[0], job[1], cwd=out), jobs):
+            log(line)
     return tracks
 
 

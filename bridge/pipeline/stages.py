@@ -138,7 +138,8 @@ def _recording_run(ctx: Context, out: Path) -> None:
 
         record_known(out, scenario=ctx.config.scenario.names[0],
                      merge=ctx.config.scenario.merge, grid=ctx.config.grid.merge_kwargs(),
-                     drivers=ctx.config.drivers, log=ctx.log)  # fmt: skip
+                     drivers=ctx.config.drivers, log=ctx.log,
+                     workers=ctx.config.batch.workers)  # fmt: skip
         return
     src = _recording_source(ctx)
     dst = out / "tracks"

@@ -4,7 +4,8 @@ A :class:`Controller` chooses one car's merge-game action from an :class:`Observ
 each step; :class:`QlkController` (ql-k and PR2 levels, online and belief levels with a
 :class:`LevelBelief`), :class:`LfController` (LF-MaxEnt leader and follower),
 :class:`TimePolicyController`, :class:`ScriptedController` and
-:class:`ConstantController` are the kinds. :func:`load_driver_model` rebuilds a saved
+:class:`ConstantController` are the kinds; a :class:`LevelChain` makes a ql-k driver of
+an assigned level change level during the interaction. :func:`load_driver_model` rebuilds a saved
 model's game and solves it once; :func:`make_factory` turns it into the engine's
 :data:`~bridge.sim.engine.ControllerFactory` (:func:`sumo_factory`: SUMO drives the pairs).
 :func:`record_with_drivers` records SUMO traffic in which known ql-k drivers drive the merge
@@ -19,6 +20,7 @@ from bridge.sim.drivers._controllers import (
     ConstantController,
     Controller,
     LevelBelief,
+    LevelChain,
     Observation,
     QlkController,
     ScriptedController,
@@ -48,6 +50,7 @@ __all__ = [
     "Controller",
     "DriverModel",
     "LevelBelief",
+    "LevelChain",
     "LfController",
     "Observation",
     "QlkController",
