@@ -124,10 +124,10 @@ def _remove_older_files(out: Path) -> None:
     """After a successful run: remove what the earlier contents left (e.g. ``analysis/``)."""
     import shutil
 
-    from bridge.sim.engine import RUN_FILES
+    from bridge.sim.engine import RUN_FILES, SSM_FILES
 
     for name in _visible(out):
-        if name not in RUN_FILES:
+        if name not in (*RUN_FILES, *SSM_FILES):
             p = out / name
             if p.is_dir() and not p.is_symlink():
                 shutil.rmtree(p)

@@ -13,7 +13,10 @@ Writes into its stage folder:
   ``source`` (``recorded`` or an algorithm), ``role`` (``merger`` / ``target``), ``time`` [s]
   from the interaction's start, ``x`` = ``s`` (front bumper along the carriageway, 0 = end of
   the ending lane) [m], ``y`` = ``lat`` (from the ending-lane centre toward the target lane)
-  [m]; the regenerations are those of the first seed and demand level.
+  [m]; the regenerations are those of the first seed and demand level;
+* ``ssm_summary.csv``: one row per algorithm, ``algorithm`` and
+  :data:`bridge.sim.scoring.SSM_SUMMARY_COLUMNS` over the interactions of all its runs (the
+  batch's ``ssm_pairs.csv``, SUMO's SSM device; written when the runs carried it).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from bridge.pipeline.context import Context
 
-__all__ = ["analyse_stage", "example_frame"]
+__all__ = ["analyse_stage", "example_frame", "ssm_table"]
 
 STEP = 0.5  # [s] the merge game's sampling period
 
@@ -70,6 +73,28 @@ def example_frame(recorded: pd.DataFrame, steps: pd.DataFrame, interaction_id: i
                                        "time": r["time"].to_numpy() - t0,
                                        "x": r["s"].to_numpy(), "y": r["lat"].to_numpy()}))
     return pd.concat(parts, ignore_index=True)
+
+
+def ssm_table(path: Path) -> pd.DataFrame | None:
+    """The surrogate safety measures per algorithm of a batch's ``ssm_pairs.csv``.
+
+    Returns:
+        One row per algorithm (``model``), in the order they first appear: ``algorithm`` and
+        :data:`bridge.sim.scoring.SSM_SUMMARY_COLUMNS`; ``None`` if the file does not exist.
+    """
+    import csv
+
+    import pandas as pd
+
+    from bridge.sim.scoring import ssm_summary
+
+    if not path.is_file():
+        return None
+    by_alg: dict[str, list[dict[str, str]]] = {}
+    with path.open(newline="") as fh:
+        for r in csv.DictReader(fh):
+            by_alg.setdefault(r["model"], []).append(r)
+    return pd.DataFrame([{"algorithm": a, **ssm_summary(rs)} for a, rs in by_alg.items()])
 
 
 def _analyse_runs(ctx: Context) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
@@ -126,6 +151,9 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     write_atomic(out / "table1_runs.csv", _csv(table))
     write_atomic(out / "analysis.csv", _csv(per_interaction))
     write_atomic(out / "table1_pooled.csv", _csv(pooled))
+    ssm = ssm_table(ctx.stage_dir("simulate") / "tables" / "ssm_pairs.csv")
+    if ssm is not None:
+        write_atomic(out / "ssm_summary.csv", _csv(ssm))
     extract = ctx.stage_dir("extract")
     inter = pd.read_csv(extract / "interactions.csv")
     test_ids = sorted(int(i) for i in inter.loc[inter["split"] == "test", "interaction_id"])

@@ -23,11 +23,18 @@ batch runner (:mod:`bridge.pipeline.batch`; finished runs are kept when rerun).
 * ``emergency_braking``: SUMO's own count of emergency braking events (statistic output):
   every vehicle's, the controlled cars' included (the game brakes at up to 12 m/s^2);
 * ``background_emergency_braking``: those of vehicles never part of a pair (SUMO's
-  warnings, :func:`emergency_braking_events`): what the pairs made SUMO's drivers do.
+  warnings, :func:`emergency_braking_events`): what the pairs made SUMO's drivers do;
+* ``ttc_under_1_5``, ``ttc_under_3``: interactions whose minimum time to collision (SUMO's
+  SSM device on every vehicle, any conflict of a pair car while the pair is controlled or
+  observed; the run's ``ssm_pairs.csv``, :mod:`bridge.sim.engine`) is below 1.5 s and 3 s.
+
+Each run also leaves ``ssm.csv`` (every conflict of the device) and ``ssm_pairs.csv`` (one
+row per interaction), collected into ``OUTPUT/tables/``.
 
 ``OUTPUT/summary.csv`` has one row per algorithm (:mod:`bridge.pipeline.live_summary`):
-the sums, the pair-collision rate with its 95% interval, and the one-sided exact test of
-that rate against the ``sumo`` baseline's.
+the sums, the pair-collision rate with its 95% interval, the one-sided exact test of
+that rate against the ``sumo`` baseline's, and the surrogate safety measures with their
+intervals.
 
 TOML keys of ``[experiment.live]`` (all optional): ``models``, ``algorithms``, ``seeds``,
 ``duration`` [s], ``scenario``, ``safety`` (``on``/``off``), ``action``, ``levels``,
@@ -53,6 +60,7 @@ from pydantic import Field, Strict, StrictInt, model_validator
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
 from bridge.pipeline.live_summary import format_summary, summarise_live
 from bridge.settings import Settings, setting
+from bridge.sim.engine import SSM_FILES
 from bridge.sim.settings import Action, DriverSettings, Finite, LevelRule, OnOff
 from qlk.atomic import write_atomic
 
@@ -68,7 +76,7 @@ __all__ = [
 LIVE_COLUMNS: tuple[str, ...] = (
     "algorithm", "seed", "interactions", "pair_collisions", "background_collisions",
     "override_share", "background_mean_speed", "throughput", "emergency_braking",
-    "background_emergency_braking",
+    "background_emergency_braking", "ttc_under_1_5", "ttc_under_3",
 )  # fmt: skip
 ALGORITHMS = ("qlk", "pr2", "lf", "sumo")
 
@@ -177,11 +185,12 @@ def live_job(spec: RunSpec, out: Path) -> None:
         warnings_log=str(warnings),
     )  # fmt: skip
     result = run_simulation(job)
-    for name in ("interactions.csv", "steps.csv"):  # batch tables (steps.csv is not committed)
-        shutil.copyfile(out / "run" / name, out / name)
+    for name in ("interactions.csv", "steps.csv", *SSM_FILES):  # batch tables
+        shutil.copyfile(out / "run" / name, out / name)  # (steps.csv is not committed)
     exit_edge = sumo_scenarios.get(spec.scenario).merge_zone().exit_edge
     row = live_row(spec.model, spec.seed, result.interactions, stats, trips, p["duration"],
-                   vehroutes=routes, exit_edge=exit_edge, warnings=warnings)  # fmt: skip
+                   vehroutes=routes, exit_edge=exit_edge, warnings=warnings,
+                   ssm_pairs=out / "ssm_pairs.csv")  # fmt: skip
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(LIVE_COLUMNS), lineterminator="\n")
     w.writeheader()
@@ -201,6 +210,7 @@ def live_row(
     vehroutes: Path,
     exit_edge: str,
     warnings: Path,
+    ssm_pairs: Path | None = None,
 ) -> dict[str, Any]:
     """The ``live.csv`` row of one run from its summaries and SUMO's output files.
 
@@ -214,6 +224,7 @@ def live_row(
         vehroutes: SUMO's ``--vehroute-output`` with exit times (unfinished vehicles too).
         exit_edge: the merge's exit edge (vehicles that left it drove through the merge).
         warnings: SUMO's warnings (``--error-log``), for the emergency braking by vehicle.
+        ssm_pairs: the run's ``ssm_pairs.csv`` (``None``: the TTC counts are empty).
 
     Raises:
         ValueError: the warnings hold another number of emergency braking events than
@@ -255,7 +266,17 @@ def live_row(
         "throughput": through / duration * 3600.0,
         "emergency_braking": braking,
         "background_emergency_braking": sum(vid not in taken for vid, _ in events),
+        **_ttc_counts(ssm_pairs),
     }
+
+
+def _ttc_counts(ssm_pairs: Path | None) -> dict[str, Any]:
+    """``ttc_under_1_5`` and ``ttc_under_3`` of a run's ``ssm_pairs.csv`` (empty if none)."""
+    if ssm_pairs is None:
+        return {"ttc_under_1_5": "", "ttc_under_3": ""}
+    with ssm_pairs.open(newline="") as fh:
+        ttc = [float(r["ttc_min"]) for r in csv.DictReader(fh)]
+    return {"ttc_under_1_5": sum(t < 1.5 for t in ttc), "ttc_under_3": sum(t < 3.0 for t in ttc)}
 
 
 _BRAKING = re.compile(r"^Warning: Vehicle '(?P<vid>.+)' performs emergency braking .*"
@@ -327,7 +348,12 @@ def run_live(
     w.writeheader()
     w.writerows(rows)
     write_atomic(output / "live.csv", buf.getvalue())
-    write_atomic(output / "summary.csv", format_summary(summarise_live(rows)))
+    ssm = output / "tables" / "ssm_pairs.csv"
+    ssm_rows = None
+    if ssm.is_file():
+        with ssm.open(newline="") as fh:
+            ssm_rows = list(csv.DictReader(fh))
+    write_atomic(output / "summary.csv", format_summary(summarise_live(rows, ssm=ssm_rows)))
     return output
 
 

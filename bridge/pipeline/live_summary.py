@@ -14,7 +14,13 @@ algorithm and seed, :data:`bridge.pipeline.live.LIVE_COLUMNS`) into one row per 
   often per interaction than the ``sumo`` baseline's" (empty for ``sumo`` itself and when
   the tables hold no ``sumo`` rows). Small: more often than SUMO's own drivers; large: the
   data do not tell them apart. It treats interactions as independent trials, which pairs
-  of one run are not quite (they share the traffic).
+  of one run are not quite (they share the traffic);
+* the surrogate safety measures of SUMO's SSM device (:func:`bridge.sim.scoring.ssm_summary`
+  of the runs' ``ssm_pairs.csv``, :data:`bridge.sim.scoring.SSM_SUMMARY_COLUMNS`): shares of
+  interactions with a minimum TTC under 1.5 s and 3 s with Clopper-Pearson intervals, the
+  median minimum TTC and the median PET at the merge with order-statistic intervals, and
+  ``ttc_3_excess_p``, the one-sided Fisher exact p-value of "this driver's interactions have
+  a TTC under 3 s more often than the ``sumo`` baseline's" (empty without those tables).
 
 ``python examples/live_summary.py LIVE_CSV...`` prints it for tables of several
 experiments (e.g. three 20-seed copies of ``experiments/live.toml``);
@@ -30,12 +36,15 @@ from typing import Any
 
 from scipy import stats
 
+from bridge.sim.scoring import SSM_SUMMARY_COLUMNS, ssm_summary
+
 __all__ = ["SUMMARY_COLUMNS", "format_summary", "summarise_live"]
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "algorithm", "runs", "interactions", "pair_collisions", "pair_collision_rate",
     "pair_rate_low", "pair_rate_high", "pair_excess_p", "background_collisions",
-    "runs_with_background_collision", "background_emergency_braking",
+    "runs_with_background_collision", "background_emergency_braking", *SSM_SUMMARY_COLUMNS,
+    "ttc_3_excess_p",
 )  # fmt: skip
 CONFIDENCE = 0.95
 """Level of the pair-collision rate's interval."""
@@ -56,7 +65,10 @@ def _int(row: Mapping[str, Any], key: str, where: str) -> int:
 
 
 def summarise_live(
-    rows: Iterable[Mapping[str, Any]], *, source: str = ""
+    rows: Iterable[Mapping[str, Any]],
+    *,
+    source: str = "",
+    ssm: Iterable[Mapping[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """One summary row per algorithm of ``live.csv`` rows (module doc).
 
@@ -64,6 +76,8 @@ def summarise_live(
         rows: the tables' rows (``csv.DictReader``).
         source: the file the rows are from, for errors (then they name its line: the
             header is line 1).
+        ssm: the runs' ``ssm_pairs.csv`` rows with their algorithm in ``model`` (the
+            batch's ``tables/ssm_pairs.csv``); ``None``: the SSM columns are empty.
 
     Raises:
         ValueError: a row without an algorithm or with a bad count (the row is named), or
@@ -108,8 +122,29 @@ def summarise_live(
         values: dict[str, Any] = {**s, "algorithm": alg, "pair_collision_rate": rate,
                                   "pair_rate_low": low, "pair_rate_high": high,
                                   "pair_excess_p": p}  # fmt: skip
-        out.append({c: values[c] for c in SUMMARY_COLUMNS})
+        out.append({c: values.get(c, "") for c in SUMMARY_COLUMNS})
+    if ssm is not None:
+        _add_ssm(out, ssm)
     return out
+
+
+def _add_ssm(out: list[dict[str, Any]], ssm: Iterable[Mapping[str, Any]]) -> None:
+    """Fill the SSM columns of the summary rows ``out`` from ``ssm_pairs.csv`` rows."""
+    by_alg: dict[str, list[Mapping[str, Any]]] = {}
+    for r in ssm:
+        by_alg.setdefault(str(r.get("model", "")), []).append(r)
+    figures = {alg: ssm_summary(rs) for alg, rs in by_alg.items()}
+    base = figures.get(BASELINE)
+    for row in out:
+        f = figures.get(str(row["algorithm"]))
+        if f is None:
+            continue
+        row.update(f)
+        if base is not None and row["algorithm"] != BASELINE and f["ssm_interactions"]:
+            k, n = f["ttc_under_3"], f["ssm_interactions"]
+            bk, bn = base["ttc_under_3"], base["ssm_interactions"]
+            table = [[k, n - k], [bk, bn - bk]]
+            row["ttc_3_excess_p"] = float(stats.fisher_exact(table, alternative="greater").pvalue)
 
 
 def format_summary(summary: Iterable[Mapping[str, Any]]) -> str:

@@ -10,7 +10,9 @@ The report of a run folder ``RUN`` is built only from the stage outputs under
 * ``stages/analyse/example.csv``: the example test interaction, ``source`` (``recorded`` or an
   algorithm), ``role`` (``merger`` / ``target``), ``time`` [s], ``x``, ``y`` [m].
 
-It writes ``RUN/table1.csv`` (means over runs per algorithm), ``RUN/history.csv``,
+It writes ``RUN/table1.csv`` (means over runs per algorithm), ``RUN/ssm_summary.csv``
+(the surrogate safety measures per algorithm, ``stages/analyse/ssm_summary.csv``, when the
+runs carried SUMO's SSM device), ``RUN/history.csv``,
 ``RUN/weights.csv`` (final weights of each restart) and ``RUN/figures/*.png``:
 ``loglik_history.png``, ``weights_<algorithm>.png`` (paper Fig. 6), ``example_interaction.png``
 (paper Fig. 5, right) and ``scores.png``. Missing inputs skip their figure (and say so).
@@ -52,7 +54,8 @@ WEIGHT_PREFIX = "w:"
 TABLE1_MAIN = ("traj_score", "deci_score")
 """Columns every Table-I row must have (paper Table I: Traj. Score [m], Deci. Score)."""
 REPORT_FILES = ("table1.csv", "table1_runs.csv", "history.csv", "weights.csv",
-                "sim_interactions.csv", "sim_runs.csv", "recovery.csv", "fidelity.csv")
+                "sim_interactions.csv", "sim_runs.csv", "recovery.csv", "fidelity.csv",
+                "ssm_summary.csv")
 """The tables :func:`write_report` writes into ``RUN/`` (figures go to ``RUN/figures/``)."""
 FIGURES = "figures"
 
@@ -392,7 +395,7 @@ def write_report(run_dir: str | os.PathLike[str], *, figures: bool = True,
     else:
         skipped.append("Table I and score bars (no stages/analyse/table1_runs.csv)")
 
-    for name in ("recovery.csv", "fidelity.csv"):  # experiments with known drivers
+    for name in ("recovery.csv", "fidelity.csv", "ssm_summary.csv"):  # known drivers; SSM device
         src = stages / "analyse" / name
         if src.exists():
             write_atomic(run / name, src.read_bytes())

@@ -19,14 +19,25 @@ from pydantic import StrictBool, StrictInt, model_validator
 from bridge.settings import setting
 from bridge.sim.engine import (
     CONNECTIONS,
+    PAIR_COLUMNS,
+    SSM_COLUMNS,
+    SSM_MEASURES,
+    SSM_RANGE,
+    SSM_THRESHOLDS,
     ControllerFactory,
     CoSimResult,
     CoSimSettings,
     MergeFrame,
     PairSpec,
+    csv_text,
     open_sumo,
+    pair_measures,
     portable_path,
+    read_ssm_log,
     run_cosim,
+    ssm_args,
+    ssm_rows,
+    step_columns,
     write_run,
 )
 from bridge.sim.settings import Backend, DriverSettings, Finite, Mode, OnOff
@@ -55,6 +66,7 @@ def simulate(
     n_levels: int = 0,
     config: dict[str, Any] | None = None,
     gui: bool = False,
+    ssm: bool = False,
 ) -> CoSimResult:
     """Run one co-simulation and write its logs (nothing is written if anything fails).
 
@@ -73,6 +85,9 @@ def simulate(
         config: extra run configuration for ``run.json``.
         gui: run in sumo-gui (traci) with the controlled cars coloured by role and level
             (:mod:`bridge.sim.engine`'s ``paint``).
+        ssm: equip every vehicle with SUMO's SSM device and write ``ssm.csv`` and
+            ``ssm_pairs.csv`` (:mod:`bridge.sim.engine`'s ``read_ssm_log``; needs
+            ``out_dir``).
 
     Raises:
         SumoError: SUMO failed; the message says when.
@@ -83,21 +98,52 @@ def simulate(
         from bridge.sim.engine import paint
 
         on_step = paint
-    with open_sumo(
-        sumo_args, connection=connection, step_length=merge.config.step, gui=gui
-    ) as conn:
-        result = run_cosim(
-            conn, frame, merge, pairs=pairs, factory=factory, settings=settings, rng=rng,
-            n_levels=n_levels, on_step=on_step,
-        )  # fmt: skip
-    if out_dir is not None:
-        meta = {
-            "run_id": settings.run_id, "seed": seed, "connection": connection,
-            "settings": settings.to_dict(), "sumo_args": list(sumo_args),
-            "merge_config": asdict(merge.config), **(config or {}),
-        }  # fmt: skip
-        write_run(out_dir, result, meta)
+    xml = None
+    if ssm and out_dir is not None:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        xml = Path(out_dir) / f".ssm.{settings.run_id}.xml"
+    try:
+        with open_sumo(
+            [*sumo_args, *(ssm_args(xml) if xml is not None else ())], connection=connection,
+            step_length=merge.config.step, gui=gui,
+        ) as conn:
+            result = run_cosim(
+                conn, frame, merge, pairs=pairs, factory=factory, settings=settings, rng=rng,
+                n_levels=n_levels, on_step=on_step,
+            )  # fmt: skip
+        if out_dir is not None:
+            meta = {
+                "run_id": settings.run_id, "seed": seed, "connection": connection,
+                "settings": settings.to_dict(), "sumo_args": list(sumo_args),
+                "merge_config": asdict(merge.config), **(config or {}),
+            }  # fmt: skip
+            extra = {}
+            if xml is not None:
+                meta["ssm"] = {"measures": list(SSM_MEASURES),
+                               "thresholds": list(SSM_THRESHOLDS), "range": SSM_RANGE}
+                extra = _ssm_files(xml, frame, merge, settings.run_id, result)
+            write_run(out_dir, result, meta, extra)
+    finally:
+        if xml is not None:
+            xml.unlink(missing_ok=True)
     return result
+
+
+def _ssm_files(xml: Path, frame: Any, merge: Any, run_id: str,
+               result: CoSimResult) -> dict[str, str]:  # fmt: skip
+    """``ssm.csv`` and ``ssm_pairs.csv`` of a run from its SSM device log."""
+    conflicts = read_ssm_log(xml, frame)
+    one = frame[0] if isinstance(frame, Sequence) else frame
+    lane_width = float(getattr(one, "lane_offset", merge.config.lane_width))
+    pairs = pair_measures(
+        conflicts, result.interactions, result.step_rows, step_columns(result.n_levels),
+        run_id=run_id, dt=merge.config.step, lane_width=lane_width,
+    )  # fmt: skip
+    rows = ssm_rows(conflicts, result.interactions, run_id)
+    return {
+        "ssm.csv": csv_text(SSM_COLUMNS, ([r[c] for c in SSM_COLUMNS] for r in rows)),
+        "ssm_pairs.csv": csv_text(PAIR_COLUMNS, ([r[c] for c in PAIR_COLUMNS] for r in pairs)),
+    }
 
 
 def scenario_sumo_args(
@@ -185,6 +231,9 @@ class SimulationJob(DriverSettings):
     merge: str | None = setting(
         None, "Merge of the network whose pairs are driven (`qlk-sumo net merges`; default: "
         "the network's default merge); in live mode several, comma-separated, at once.")
+    ssm: OnOff = setting(OnOff.ON, "SUMO's SSM device on every vehicle (`on`): the run's "
+                         "conflicts with their TTC, DRAC and PET in `ssm.csv`, per "
+                         "interaction in `ssm_pairs.csv`; `off`: neither.")
 
     @model_validator(mode="after")
     def _consistent(self) -> Any:
@@ -268,6 +317,7 @@ def run_simulation(job: SimulationJob) -> CoSimResult:
         args, frame=frame, merge=dm.merge, factory=factory, settings=settings, seed=job.seed,
         out_dir=job.out, pairs=pairs, connection=job.connection,
         n_levels=0 if observe else dm.n_levels, config=config, gui=job.gui,
+        ssm=job.ssm == OnOff.ON,
     )  # fmt: skip
 
 

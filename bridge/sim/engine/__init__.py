@@ -7,7 +7,9 @@ open connection, :class:`LearnedDrivers` runs it from a step listener of a simul
 user owns. :func:`open_sumo` is the one place libsumo or traci is started. The run's
 settings, a pair's controllers and the result are :class:`CoSimSettings`,
 :class:`PairControl` and :class:`CoSimResult`; :func:`write_run` writes ``steps.csv``,
-``interactions.csv`` and ``run.json``. The modules with a leading underscore are private
+``interactions.csv`` and ``run.json``; :func:`ssm_args`, :func:`read_ssm_log`,
+:func:`ssm_rows` and :func:`pair_measures` give SUMO's surrogate safety measures of a run
+(``ssm.csv``, ``ssm_pairs.csv``). The modules with a leading underscore are private
 to :mod:`bridge.sim`.
 """
 
@@ -25,6 +27,19 @@ from bridge.sim.engine._run_logs import (
     read_run_json,
     write_atomic_files,
     write_run,
+)
+from bridge.sim.engine._ssm import (
+    PAIR_COLUMNS,
+    SSM_COLUMNS,
+    SSM_FILES,
+    SSM_MEASURES,
+    SSM_RANGE,
+    SSM_THRESHOLDS,
+    merge_pet,
+    pair_measures,
+    read_ssm_log,
+    ssm_args,
+    ssm_rows,
 )
 from bridge.sim.engine._sumo_connection import (
     CONNECTIONS,
@@ -46,7 +61,13 @@ from bridge.sim.runinfo import (
 __all__ = [
     "CONNECTIONS",
     "MODES",
+    "PAIR_COLUMNS",
     "RUN_FILES",
+    "SSM_COLUMNS",
+    "SSM_FILES",
+    "SSM_MEASURES",
+    "SSM_RANGE",
+    "SSM_THRESHOLDS",
     "CarState",
     "CoSimEngine",
     "CoSimResult",
@@ -65,13 +86,18 @@ __all__ = [
     "csv_text",
     "gui_binary",
     "load_recorded_pairs",
+    "merge_pet",
     "open_sumo",
     "outlines_overlap",
+    "pair_measures",
     "paint",
     "portable_path",
     "read_run_json",
+    "read_ssm_log",
     "recorded_tracks",
     "run_cosim",
+    "ssm_args",
+    "ssm_rows",
     "step_columns",
     "write_atomic_files",
     "write_run",

@@ -217,4 +217,6 @@ def summary(ap: ActivePair, settings: CoSimSettings, reason: str) -> dict[str, A
         "override_share": ap.overridden / ap.commanded if ap.commanded else 0.0,
         "recorded_merger_decision": labels.get("merger_decision", ""),
         "recorded_target_decision": labels.get("target_decision", ""),
+        "merger_length": ap.merger.length,  # not in interactions.csv: for ssm_pairs.csv
+        "target_length": ap.target.length,
     }

@@ -115,13 +115,20 @@ def write_atomic_files(directory: Path, files: dict[str, str]) -> list[Path]:
                 tmp_path.unlink()
 
 
-def write_run(run_dir: str | Path, result: CoSimResult, config: dict[str, Any]) -> list[Path]:
+def write_run(
+    run_dir: str | Path,
+    result: CoSimResult,
+    config: dict[str, Any],
+    extra: dict[str, str] | None = None,
+) -> list[Path]:
     """Write a run's ``steps.csv``, ``interactions.csv`` and ``run.json``.
 
     Args:
         run_dir: output directory (created).
         result: what :func:`bridge.sim.engine.run_cosim` returned.
         config: the run's configuration (JSON-serialisable); versions are added.
+        extra: further files (name: text, e.g. the SSM tables), written with the logs and
+            before ``run.json``.
 
     Returns:
         The written paths.
@@ -136,10 +143,11 @@ def write_run(run_dir: str | Path, result: CoSimResult, config: dict[str, Any]) 
     meta["versions"] = {**meta["versions"], "sumo": result.sumo_version, **_package_versions()}
     meta["n_sumo_steps"] = result.n_steps
     meta["n_interactions"] = len(result.interactions)
-    meta["files"] = list(RUN_FILES)
+    extra = dict(extra or {})
+    meta["files"] = [*RUN_FILES[:-1], *extra, RUN_FILES[-1]]
     text = json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n"
     return write_atomic_files(
-        run_dir, {"steps.csv": steps, "interactions.csv": inter, "run.json": text}
+        run_dir, {"steps.csv": steps, "interactions.csv": inter, **extra, "run.json": text}
     )
 
 

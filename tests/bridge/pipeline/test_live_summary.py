@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -88,3 +89,21 @@ def test_the_example_names_a_bad_file_and_line(tmp_path: Path) -> None:
                           text=True)  # fmt: skip
     assert fail.returncode == 2 and fail.stdout == ""
     assert fail.stderr.strip() == f"{bad}: line 3: pair_collisions 3 > interactions 2"
+
+
+def _ssm(alg: str, ttc: list[float]) -> list[dict[str, str]]:
+    return [{"model": alg, "interaction_id": str(j), "ttc_min": repr(t), "merge_pet": "1.0",
+             "pet_min": ""} for j, t in enumerate(ttc)]  # fmt: skip
+
+
+def test_surrogate_safety_measures_beside_sumo_s_own_drivers() -> None:
+    rows = [_row("qlk", 4, 0, 0), _row("sumo", 4, 0, 0)]
+    ssm = _ssm("qlk", [0.5, 1.0, 2.0, 5.0]) + _ssm("sumo", [4.0, 5.0, math.inf, math.inf])
+    q, s = summarise_live(rows, ssm=ssm)
+    assert (q["ttc_under_1_5"], q["ttc_under_3"], s["ttc_under_3"]) == (2, 3, 0)
+    assert q["ttc_3_share"] == pytest.approx(0.75) and s["ttc_median"] == math.inf
+    # 3 of the 3 interactions under 3 s are qlk's, 4 of the 8 are: P = C(4,3) C(4,0) / C(8,3)
+    assert q["ttc_3_excess_p"] == pytest.approx(4 / 56)
+    assert s["ttc_3_excess_p"] == ""
+    (bare,) = summarise_live([_row("lf", 1, 0, 0)])
+    assert bare["ttc_3_share"] == "" and bare["ttc_3_excess_p"] == ""

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bridge.cli.main import main
-from bridge.sim.engine import RUN_FILES
+from bridge.sim.engine import RUN_FILES, SSM_FILES
 from bridge.sim.scoring import TABLE_COLUMNS
 from tests.bridge.sim.conftest import RATIONALITY, WEIGHTS, game_config
 from tests.bridge.sim.lane_drop import LaneDrop
@@ -46,8 +46,10 @@ def test_simulate_and_analyse_three_algorithms(
                      "--out", str(out), "--seed", "3", "--net", str(lane_drop.net),
                      "--routes", str(lane_drop.routes), "--warmup", "5", "--run-id", alg])
         assert code == 0, capsys.readouterr().err
-        assert sorted(p.name for p in out.iterdir()) == sorted(RUN_FILES)
+        assert sorted(p.name for p in out.iterdir()) == sorted((*RUN_FILES, *SSM_FILES))
         inter = _read(out / "interactions.csv")
+        pairs = _read(out / "ssm_pairs.csv")  # SUMO's SSM device, on in every replay
+        assert [r["interaction_id"] for r in pairs] == ["0", "1", "2", "3"]
         assert [r["interaction_id"] for r in inter] == ["0", "1", "2", "3"]
         runs.append(out)
     qlk_inter = _read(runs[0] / "interactions.csv")
