@@ -61,11 +61,9 @@ from bridge.sim.engine import (
 from bridge.sim.jobs import scenario_sumo_args
 from bridge.sim.runinfo import CoSimResult, CoSimSettings, PairControl
 
-__all__ = ["AGENTS", "DEFAULT_MODEL", "MergeParallelEnv", "parallel_env"]
+__all__ = ["AGENTS", "MergeParallelEnv", "parallel_env"]
 
 AGENTS = ("merger", "target")
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "results/paper/stages/learn/models/qlk.json"
-"""The committed paper-size ql-k model (50x4x50x5x5 grid of DR_CHN_Merging_ZS)."""
 OBSERVATIONS = ("grid", "continuous", "both")
 _PID = "episode"
 
@@ -141,7 +139,7 @@ class MergeParallelEnv(ParallelEnv):  # type: ignore[misc]
     def __init__(
         self,
         *,
-        model: Any = DEFAULT_MODEL,
+        model: Any,
         qlk_levels: dict[str, int] | None = None,
         observation: str = "grid",
         weights: Any = None,

@@ -4,7 +4,8 @@ import sys
 from bridge.env import parallel_env
 
 seed = int(sys.argv[1]) if len(sys.argv) > 1 else 0
-env = parallel_env(qlk_levels={"target": 2})  # the target car is the learned ql-2 driver
+env = parallel_env(model="results/paper/stages/learn/models/qlk.json",  # a learned model
+                   qlk_levels={"target": 2})  # the target car is its ql-2 driver
 observations, infos = env.reset(seed=seed)
 env.action_space("merger").seed(seed)
 total, steps = 0.0, 0

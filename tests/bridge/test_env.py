@@ -9,17 +9,18 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bridge.env import DEFAULT_MODEL, parallel_env
+from bridge.env import parallel_env
 
 ROOT = Path(__file__).resolve().parents[2]
+PAPER_MODEL = ROOT / "results" / "paper" / "stages" / "learn" / "models" / "qlk.json"
 
 
 @pytest.fixture(scope="module")
 def paper_driver() -> Any:
-    """The default model of the env (committed paper-size ql-k model), solved once."""
+    """The committed paper-size ql-k model, solved once."""
     from bridge.sim.drivers import load_driver_model
 
-    return load_driver_model(DEFAULT_MODEL, backend="fast")
+    return load_driver_model(PAPER_MODEL, backend="fast")
 
 
 @pytest.mark.parametrize("qlk_levels", [{"target": 2}, {}, {"merger": 1}])
