@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import os
 import shutil
@@ -33,7 +34,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -240,14 +241,19 @@ def campaign(n_trials: int, seed: int, base: Path, *, parallel: int = 2,
     rng = np.random.default_rng(seed)
     plan = [(i, commands[i % len(commands)]) for i in range(n_trials)]
     delays = [float(rng.uniform(0.0, 1.1 * refs[c].seconds)) for _, c in plan]
-    with ThreadPoolExecutor(max_workers=parallel) as pool:
+    fields = [f.name for f in dataclasses.fields(Trial)]
+    with (base / "trials.csv").open("w", newline="") as fh, \
+            ThreadPoolExecutor(max_workers=parallel) as pool:
+        w = csv.DictWriter(fh, fieldnames=fields, lineterminator="\n")
+        w.writeheader()
         futures = [pool.submit(trial, i, c, d, base / f"trial-{i}", up, refs[c])
                    for (i, c), d in zip(plan, delays, strict=True)]
-        trials = [f.result() for f in futures]
-    with (base / "trials.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(asdict(trials[0])), lineterminator="\n")
-        w.writeheader()
-        w.writerows(asdict(t) for t in trials)
+        trials = []
+        for future in as_completed(futures):  # each row as it comes: a long campaign's figures
+            trials.append(future.result())
+            w.writerow(asdict(trials[-1]))
+            fh.flush()
+    trials.sort(key=lambda t: t.index)
     return trials
 
 
