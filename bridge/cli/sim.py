@@ -20,7 +20,7 @@ __all__ = ["FLAG_FIELDS", "register"]
 CONNECTIONS = ("libsumo", "traci")
 FLAG_FIELDS: tuple[str, ...] = (
     *DriverSettings.model_fields, "seed", "scenario", "merge", "duration", "warmup",
-    "drivers", "run_id", "backend",
+    "drivers", "run_id", "backend", "ssm",
 )
 """The job's settings given as ``simulate`` flags, derived from their one definition."""
 
