@@ -77,17 +77,33 @@ def _add_epilog(sub: Any, epilog: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``qlk-sumo`` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not hasattr(args, "func"):
-        parser.print_help()
-        return 2
+    """Entry point of the ``qlk-sumo`` console script.
+
+    Building the parser imports every command module, which takes seconds on a loaded
+    machine; it runs inside :func:`bridge.cli.errors.run_command` too, so a Ctrl-C then is
+    exit 130 and one line, as later.
+    """
     from bridge.cli.errors import run_command
+
+    words = list(sys.argv[1:] if argv is None else argv)
+    parsed: list[argparse.Namespace] = []
+
+    def parse() -> int:
+        parser = build_parser()
+        parsed.append(parser.parse_args(argv))
+        if not hasattr(parsed[0], "func"):
+            parser.print_help()
+            return 2
+        return 0
+
+    code = run_command(next((w for w in words if not w.startswith("-")), "start"), parse)
+    if code or not parsed:
+        return code
+    args = parsed[0]
     from bridge.pipeline.ownership import set_command_line
 
     name = " ".join(x for x in (args.command, getattr(args, "net_command", None)) if x)
-    set_command_line(["qlk-sumo", *(sys.argv[1:] if argv is None else argv)])
+    set_command_line(["qlk-sumo", *words])
     return run_command(name, lambda: int(args.func(args) or 0))
 
 
