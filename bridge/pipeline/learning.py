@@ -13,7 +13,8 @@
   their plain likelihood);
 * ``restarts.csv``: ``algorithm, restart, iterations, final_loglik, converged, reason, chosen``
   (and ``rho``, the switch probability of each car, with ``[experiment.learner]
-  level_switch``);
+  level_switch``; a restart whose level recursions break down numerically is logged,
+  listed with ``reason = failed: ...`` and skipped);
 * ``levels.csv``: ours' per-step filtered and smoothed level posteriors of every test
   interaction (:mod:`bridge.pipeline.levels`; with known drivers, the level each car acted
   at).
@@ -142,13 +143,23 @@ def _learn(ctx: Context, out: Path, poll: Callable[[], None]) -> None:
         for r in range(cfg.restarts):
             ctx.log(f"learn: {alg}, restart {r + 1}/{cfg.restarts}")
             dynamics = {"level_switch": _spec(cfg.level_switch)} if alg == "qlk" else {}
-            model = fit(
-                alg, mg, demos, rng=np.random.default_rng([cfg.seed, j, r]), settings=settings,
-                learning_rate=cfg.learning_rate, l2=cfg.l2, max_iter=cfg.max_iter,
-                tol_grad=cfg.tol_grad, method=cfg.method,  # type: ignore[arg-type]
-                progress=ctx.progress, extra={"restart": r, "experiment": ctx.config.name},
-                callback=lambda _rec: poll(), **dynamics,
-            )
+            try:
+                model = fit(
+                    alg, mg, demos, rng=np.random.default_rng([cfg.seed, j, r]),
+                    settings=settings, learning_rate=cfg.learning_rate, l2=cfg.l2,
+                    max_iter=cfg.max_iter, tol_grad=cfg.tol_grad,
+                    method=cfg.method,  # type: ignore[arg-type]
+                    progress=ctx.progress, extra={"restart": r, "experiment": ctx.config.name},
+                    callback=lambda _rec: poll(), **dynamics,
+                )  # fmt: skip
+            except RuntimeError as exc:  # the level dynamics' recursions broke down
+                if not dynamics or dynamics["level_switch"] == 0.0:
+                    raise
+                ctx.log(f"learn: {alg}, restart {r + 1}: failed ({exc}); skipped")
+                summary.append({"algorithm": alg, "restart": r, "iterations": 0,
+                                "final_loglik": float("nan"), "converged": False,
+                                "reason": f"failed: {exc}", "chosen": False, "rho": ""})
+                continue
             save_model(models / f"{alg}_r{r}.json", model)
             rows = history_rows(model, alg, r)
             history.extend(rows)
@@ -161,7 +172,8 @@ def _learn(ctx: Context, out: Path, poll: Callable[[], None]) -> None:
                                if cfg.level_switch != 0.0 else {})})  # fmt: skip
             if best is None or final > best[0]:
                 best = (final, r)
-        assert best is not None
+        if best is None:
+            raise RuntimeError(f"learn: {alg}: every restart failed (restarts.csv)")
         shutil.copyfile(models / f"{alg}_r{best[1]}.json", models / f"{alg}.json")
         for row in summary:
             if row["algorithm"] == alg and row["restart"] == best[1]:

@@ -136,7 +136,9 @@ def level_scores(table: pd.DataFrame, marginal: dict[int, float]) -> dict[str, f
     steps = int((table["car"] == 1).sum()) if len(table) else 0
     out = {"loglik_per_step": sum(marginal.values()) / steps if steps else float("nan"),
            "n_steps": float(steps)}  # fmt: skip
-    known = table.dropna(subset=["acting_level"]) if "acting_level" in table else table.iloc[:0]
+    if "acting_level" not in table:
+        table = table.assign(acting_level=np.nan)
+    known = table.dropna(subset=["acting_level"])
     hit = known["map_smoothed"].astype(int) == known["acting_level"].astype(int)
     out["step_level_accuracy"] = float(hit.mean()) if len(known) else float("nan")
     for car, name in ((1, "merger"), (2, "target")):
