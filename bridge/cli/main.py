@@ -26,7 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "bridge.cli.data",  # extract, record                  (bridge.data)
     "bridge.cli.sim",  # simulate, analyse                (bridge.sim)
     "bridge.cli.pipeline",  # run, batch, report, demo      (bridge.pipeline)
-    "bridge.cli.model",  # model new, recovery             (qlk.model, bridge.recovery)
+    "bridge.cli.truth",  # model new, recovery             (qlk.model, bridge.recovery)
 )
 
 

@@ -12,8 +12,8 @@ import argparse
 from pathlib import Path
 
 from bridge.settings import add_flags
+from bridge.sim.driver_settings import DriverSettings
 from bridge.sim.jobs import SimulationJob
-from bridge.sim.settings import DriverSettings
 
 __all__ = ["FLAG_FIELDS", "register"]
 

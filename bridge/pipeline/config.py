@@ -6,7 +6,7 @@ optional and defaults to the paper's setting (Tian, Tomizuka and Sun, IROS 2021,
 all three algorithms (ours = ``qlk``, ``pr2`` = PR2-MaxEnt IRL, ``lf`` = LF-MaxEnt IRL).
 Settings the paper does not state (optimiser step, iterations, restarts, simulation seeds and
 demand levels) carry our own defaults, documented at each field. ``[experiment.simulation]``
-holds the co-simulation's own settings (:class:`bridge.sim.settings.DriverSettings`, the
+holds the co-simulation's own settings (:class:`bridge.sim.driver_settings.DriverSettings`, the
 same fields as ``qlk-sumo simulate``'s flags) and the batch's seeds and demand levels.
 
 Example::
@@ -34,7 +34,7 @@ from pydantic import AfterValidator, Field, Strict, StrictBool, StrictInt, model
 
 from bridge.pipeline.config_drivers import DriversConfig, SwitchingConfig
 from bridge.settings import Settings, setting
-from bridge.sim.settings import Backend, DriverSettings, Finite
+from bridge.sim.driver_settings import Backend, DriverSettings, Finite
 
 __all__ = [
     "ALGORITHMS",
@@ -301,7 +301,7 @@ class LearnerConfig(Settings):
 class SimulationConfig(DriverSettings):
     """``[experiment.simulation]``: co-simulation runs (seeds x scenarios x models x demand).
 
-    Its driver and replay settings are :class:`bridge.sim.settings.DriverSettings`'s.
+    Its driver and replay settings are :class:`bridge.sim.driver_settings.DriverSettings`'s.
     """
 
     SECTION: ClassVar[str] = "experiment.simulation"

@@ -11,7 +11,7 @@ from typing import Annotated, Any, ClassVar
 from pydantic import AfterValidator, Field, StrictInt, model_validator
 
 from bridge.settings import Settings, setting
-from bridge.sim.settings import Finite
+from bridge.sim.driver_settings import Finite
 
 __all__ = ["DriversConfig", "SwitchingConfig"]
 

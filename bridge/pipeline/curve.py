@@ -126,7 +126,7 @@ def information_curve(
         StageFailed: replays failed (the finished ones are kept; rerun to retry).
     """
     from bridge.pipeline.batch import run_batch
-    from bridge.sim.settings import check_history
+    from bridge.sim.driver_settings import check_history
 
     for h in histories:
         check_history(h)

@@ -60,8 +60,8 @@ from pydantic import Field, Strict, StrictInt, model_validator
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
 from bridge.pipeline.live_summary import format_summary, summarise_live
 from bridge.settings import Settings, setting
+from bridge.sim.driver_settings import Action, DriverSettings, Finite, LevelRule, OnOff
 from bridge.sim.engine import SSM_FILES
-from bridge.sim.settings import Action, DriverSettings, Finite, LevelRule, OnOff
 from qlk.atomic import write_atomic
 
 __all__ = [
@@ -99,7 +99,7 @@ class LiveConfig(Settings):
     """A live experiment, ``[experiment.live]`` (validated on construction; errors name the key).
 
     ``safety``, ``action``, ``levels`` and ``level_switch`` are the co-simulation's own
-    settings (:class:`bridge.sim.settings.DriverSettings`).
+    settings (:class:`bridge.sim.driver_settings.DriverSettings`).
     """
 
     SECTION: ClassVar[str] = "experiment.live"

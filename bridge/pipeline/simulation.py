@@ -28,8 +28,8 @@ __all__ = ["check_workers_import", "simulate_specs", "simulate_stage", "simulati
 
 def simulation_job(spec: RunSpec, out: Path) -> None:
     """One batch run: replay the test interactions with one learned model (``bridge.sim``)."""
+    from bridge.sim.driver_settings import DriverSettings
     from bridge.sim.jobs import SimulationJob, run_simulation
-    from bridge.sim.settings import DriverSettings
 
     p = spec.params
     extra: tuple[str, ...] = () if spec.demand == 1.0 else ("--scale", f"{spec.demand:g}")

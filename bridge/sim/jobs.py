@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import StrictBool, StrictInt, model_validator
 
 from bridge.settings import setting
+from bridge.sim.driver_settings import Backend, DriverSettings, Finite, Mode, OnOff
 from bridge.sim.engine import (
     CONNECTIONS,
     PAIR_COLUMNS,
@@ -40,7 +41,6 @@ from bridge.sim.engine import (
     step_columns,
     write_run,
 )
-from bridge.sim.settings import Backend, DriverSettings, Finite, Mode, OnOff
 
 __all__ = [
     "Drivers",

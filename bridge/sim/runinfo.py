@@ -12,9 +12,9 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, Field, Strict, StrictBool, StrictInt
 
 from bridge.settings import Settings, setting
+from bridge.sim.driver_settings import DriverSettings, Finite, Mode, OnOff
 from bridge.sim.drivers._controllers import Controller, LevelBelief
 from bridge.sim.engine._merge_pairs import PairSpec
-from bridge.sim.settings import DriverSettings, Finite, Mode, OnOff
 
 __all__ = [
     "MODES",
@@ -35,7 +35,7 @@ def _run_id(value: str) -> str:
 
 
 def _shared(name: str) -> Any:
-    """A field of :class:`~bridge.sim.settings.DriverSettings` (declared once, there)."""
+    """A field of :class:`~bridge.sim.driver_settings.DriverSettings` (declared once, there)."""
     return DriverSettings.model_fields[name]
 
 

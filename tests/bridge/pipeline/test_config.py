@@ -151,8 +151,8 @@ def test_every_driver_setting_is_declared_once() -> None:
     from bridge.cli.main import build_parser
     from bridge.pipeline.config import SimulationConfig
     from bridge.pipeline.live import LiveConfig
+    from bridge.sim.driver_settings import DriverSettings
     from bridge.sim.jobs import SimulationJob
-    from bridge.sim.settings import DriverSettings
 
     sim = build_parser()._subparsers._group_actions[0].choices["simulate"]  # type: ignore[union-attr]
     flags = {a.dest: a for a in sim._actions}
