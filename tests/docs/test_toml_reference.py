@@ -65,7 +65,8 @@ def test_every_documented_key_is_accepted_with_its_documented_default() -> None:
 
         value = tomllib.loads(f"v = {m.group(2)}")["v"]
         cfg = parse_config({"experiment": {section: {m.group(1): value}}})
-        assert cfg.section(section)[m.group(1)] == ExperimentConfig().section(section)[m.group(1)]
+        got = getattr(cfg, section).to_dict()[m.group(1)]
+        assert got == getattr(ExperimentConfig(), section).to_dict()[m.group(1)]
 
 
 def test_a_changed_definition_fails_the_check(tmp_path: Path) -> None:
