@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -81,7 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Building the parser imports every command module, which takes seconds on a loaded
     machine; it runs inside :func:`bridge.cli.errors.run_command` too, so a Ctrl-C then is
-    exit 130 and one line, as later.
+    exit 130 and one line, as later. Run as a program (``argv`` unset), a Ctrl-C after the
+    command ended is ignored: it leaves the exit code as it is.
     """
     from bridge.cli.errors import run_command
 
@@ -104,7 +107,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     name = " ".join(x for x in (args.command, getattr(args, "net_command", None)) if x)
     set_command_line(["qlk-sumo", *words])
-    return run_command(name, lambda: int(args.func(args) or 0))
+    code = run_command(name, lambda: int(args.func(args) or 0))
+    if argv is None and threading.current_thread() is threading.main_thread():
+        # the command is over and its exit code fixed: a Ctrl-C while the interpreter shuts
+        # down (where Python's own handler is gone) would end it as killed by SIGINT
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover
