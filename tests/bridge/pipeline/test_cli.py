@@ -28,7 +28,7 @@ def test_run_rejects_unknown_stage_and_bad_config(tmp_path: Path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[experiment.batch]\nworkers = 0\n")
     assert main(["batch", str(bad)]) == 1
-    assert "experiment.batch.workers: expected a positive integer, got 0" in (
+    assert "experiment.batch.workers: expected a value > 0, got 0" in (
         capsys.readouterr().err)
     assert main(["run", str(tmp_path / "absent.toml")]) == 1
 
