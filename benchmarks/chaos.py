@@ -358,7 +358,7 @@ def _chaos_batches(specs: Sequence[RunSpec], out: Path, grid: Path, *, n_faults:
         missed[kind] += 1
     hits = len(list(control.glob("*.hit")))
     injected["full"] = hits  # an armed full disk counts when its run hit it
-    missed["full"] += len(list(control.glob("full-*")))
+    missed["full"] += len([p for p in control.glob("full-*") if p.suffix != ".hit"])
     return {"injected": dict(injected), "missed": dict(+missed), "exits": exits,
             "resumes": len(exits) - 1, "problems": problems}
 

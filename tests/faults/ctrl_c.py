@@ -11,7 +11,8 @@ process group, sends SIGINT to the group after a delay drawn uniformly from
 * the exit code is 130 with exactly one line ``qlk-sumo CMD: interrupted...`` and no traceback
   (or 0, when the command finished before the signal; counted apart);
 * no half-written file: no ``.*.tmp`` file, no scratch folder of the interrupted processes,
-  and every result file present is byte-identical to the undisturbed one;
+  and every result file present is byte-identical to the undisturbed one (a batch table of
+  an interrupted batch holds the finished runs' rows of the undisturbed table);
 * every simulation run that was finished is kept (its attempt token survives the rerun);
 * the rerun (the same command; ``batch`` with ``--resume``) exits 0 with the same files.
 
@@ -170,9 +171,24 @@ def reference(command: str, base: Path, up: Path) -> Reference:
     return Reference(seconds, same)
 
 
-def _check(command: str, out: Path, ref: Reference, files: dict[str, bytes]) -> list[str]:
-    return [f"{name}: differs from the undisturbed run" for name, data in files.items()
-            if name in ref.files and ref.files[name] != data]
+def _check(out: Path, ref: Reference, files: dict[str, bytes], *, partial: bool = False
+           ) -> list[str]:
+    """Result files that differ from the undisturbed ones.
+
+    With ``partial`` (an interrupted batch), a batch table (``tables/*.csv``) may hold the
+    finished runs only: its header and each of its rows must be the undisturbed table's.
+    """
+    bad = []
+    for name, data in files.items():
+        if name not in ref.files or ref.files[name] == data:
+            continue
+        if partial and "tables/" in name:
+            want = ref.files[name].splitlines()
+            rows = data.splitlines()
+            if rows[:1] == want[:1] and set(rows) <= set(want):
+                continue
+        bad.append(f"{name}: differs from the undisturbed run")
+    return bad
 
 
 def trial(index: int, command: str, delay: float, work: Path, up: Path,
@@ -200,7 +216,7 @@ def trial(index: int, command: str, delay: float, work: Path, up: Path,
     elif proc.returncode != 0:
         problems.append(f"exit {proc.returncode}: {err.strip()[-300:]!r}")
     problems += [f"left {name}" for name in _leftovers(out, pids)]
-    problems += _check(command, out, ref, _files(out))
+    problems += _check(out, ref, _files(out), partial=True)
     kept = _attempts(out)
     rerun = [*args, "--resume"] if command == "batch" else args
     res = subprocess.run(cmd(*rerun), capture_output=True, text=True, cwd=work, env=qlk_env(),
@@ -208,7 +224,7 @@ def trial(index: int, command: str, delay: float, work: Path, up: Path,
     if res.returncode != 0:
         problems.append(f"rerun: exit {res.returncode}: {res.stderr.strip()[-300:]!r}")
     files = _files(out)
-    problems += [f"rerun: {p}" for p in _check(command, out, ref, files)]
+    problems += [f"rerun: {p}" for p in _check(out, ref, files)]
     problems += [f"rerun: {name} missing" for name in ref.files if name not in files]
     after = _attempts(out)
     problems += [f"finished run {r} was rerun" for r, a in kept.items() if after.get(r) != a]
