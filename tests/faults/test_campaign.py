@@ -181,7 +181,8 @@ def test_full_disk_in_simulate_keeps_the_earlier_run(upstream: Path, tmp_path: P
     line = error_line(res, "simulate", 74)
     assert f"{out}: No space left on device" in line
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != "run.json"} == before
-    assert sorted(p.name for p in out.iterdir()) == ["interactions.csv", "run.json", "steps.csv"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "interactions.csv", "run.json", "ssm.csv", "ssm_pairs.csv", "steps.csv"]
     assert qlk(*args).returncode == 0
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != "run.json"} == before
 

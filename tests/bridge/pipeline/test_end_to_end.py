@@ -89,7 +89,8 @@ def test_forced_simulate_reruns_every_run(tiny_run):
     out, _ = tiny_run
     log: list[str] = []
     run_experiment(_cfg(out), stage="simulate", force=True, progress=False, log=log.append)
-    assert "simulate: 1/1 runs done (0 kept from before); tables: interactions, steps" in log
+    assert ("simulate: 1/1 runs done (0 kept from before); tables: interactions, ssm, "
+            "ssm_pairs, steps") in log
     log.clear()
     run_experiment(_cfg(out), stage="simulate", progress=False, log=log.append)
     assert log[-1] == "stage simulate: up to date, skipped"
