@@ -11,6 +11,9 @@ import pytest
 from bridge.cli.main import main
 from tests.faults.conftest import error_line, qlk
 
+RUN_FOLDER = ["interactions.csv", "run.json", "ssm.csv", "ssm_pairs.csv", "steps.csv"]
+"""What a simulate run folder holds."""
+
 
 def _run(capsys: pytest.CaptureFixture[str], *args: str | Path) -> tuple[int, str, str]:
     rc = main([str(a) for a in args])
@@ -72,12 +75,12 @@ def test_simulate_refuses_a_foreign_folder_and_replaces_its_own_run(
     assert f"--out: {sim} is not empty and not a simulate run folder (holds notes.txt)" in line
     assert "--force" in line and (sim / "notes.txt").read_text() == "mine"
     assert qlk(*args, "--force").returncode == 0
-    assert sorted(p.name for p in sim.iterdir()) == ["interactions.csv", "run.json", "steps.csv"]
+    assert sorted(p.name for p in sim.iterdir()) == RUN_FOLDER
     assert qlk("analyse", sim).returncode == 0  # writes analysis/ and table1.csv into the run
     assert (sim / "analysis").is_dir() and (sim / "table1.csv").exists()
     res = qlk(*args)  # its own run folder: allowed, and the older files go
     assert res.returncode == 0, res.stderr
-    assert sorted(p.name for p in sim.iterdir()) == ["interactions.csv", "run.json", "steps.csv"]
+    assert sorted(p.name for p in sim.iterdir()) == RUN_FOLDER
 
 
 def test_folders_have_the_usual_permissions(reference: Path):
