@@ -30,6 +30,7 @@ from typing import Any
 
 from bridge.pipeline.config import ExperimentConfig
 from bridge.pipeline.context import Context, StageFailed
+from bridge.sim.driver_settings import STEP
 from qlk.atomic import write_atomic
 
 __all__ = [
@@ -166,9 +167,9 @@ def _check_lengths(ctx: Context, histories: Sequence[float]) -> None:
         raise ValueError(f"{ctx.stage_dir('extract')}: no test interaction")
     shortest = test.loc[test["n_steps"].idxmin()]
     for h in histories:
-        if round(h / 0.5) >= int(shortest["n_steps"]):
+        if round(h / STEP) >= int(shortest["n_steps"]):
             raise ValueError(f"history: {h:g} s is not shorter than test interaction "
-                             f"{shortest['interaction_id']} ({shortest['n_steps'] * 0.5:g} s)")
+                             f"{shortest['interaction_id']} ({shortest['n_steps'] * STEP:g} s)")
 
 
 def _tables(ctx: Context, pairs: Sequence[tuple[Variant, Any]]) -> list[dict[str, Any]]:

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bridge.sim.driver_settings import STEP
 from bridge.sim.engine._run_logs import csv_text, read_run_json, write_atomic_files
 
 __all__ = [
@@ -283,7 +284,7 @@ def _score_interaction(
     return row, per_step, dists
 
 
-def history_steps(meta: dict[str, Any], step: float = 0.5) -> int:
+def history_steps(meta: dict[str, Any], step: float = STEP) -> int:
     """Steps of each interaction a run was given as history (``run.json`` ``protocol``)."""
     return round(float(meta.get("protocol", {}).get("history_s", 0.0)) / step)
 
