@@ -13,7 +13,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from qlk.demonstration import Demonstration
 from qlk.hierarchy import Hierarchy
@@ -53,6 +52,7 @@ class WeightCorrelation:
 
 
 def _corr(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    from scipy import stats  # imported on use: it is 1 s of a command's start-up
     if a.size < 2 or np.ptp(a) == 0 or np.ptp(b) == 0:
         return math.nan, math.nan
     return float(stats.pearsonr(a, b)[0]), float(stats.spearmanr(a, b)[0])

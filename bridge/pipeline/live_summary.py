@@ -34,8 +34,6 @@ import io
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from scipy import stats
-
 from bridge.sim.scoring import SSM_SUMMARY_COLUMNS, ssm_summary
 
 __all__ = ["SUMMARY_COLUMNS", "format_summary", "summarise_live"]
@@ -83,6 +81,7 @@ def summarise_live(
         ValueError: a row without an algorithm or with a bad count (the row is named), or
             more pair collisions than interactions.
     """
+    from scipy import stats  # imported on use: it is 1 s of a command's start-up
     sums: dict[str, dict[str, int]] = {}
     for n, row in enumerate(rows, start=1):
         where = f"{source}: line {n + 1}" if source else f"row {n}"
@@ -130,6 +129,7 @@ def summarise_live(
 
 def _add_ssm(out: list[dict[str, Any]], ssm: Iterable[Mapping[str, Any]]) -> None:
     """Fill the SSM columns of the summary rows ``out`` from ``ssm_pairs.csv`` rows."""
+    from scipy import stats  # imported on use: it is 1 s of a command's start-up
     by_alg: dict[str, list[Mapping[str, Any]]] = {}
     for r in ssm:
         by_alg.setdefault(str(r.get("model", "")), []).append(r)

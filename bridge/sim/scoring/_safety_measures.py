@@ -25,8 +25,6 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from scipy import stats
-
 __all__ = ["SSM_SUMMARY_COLUMNS", "median_interval", "share_interval", "ssm_summary"]
 
 CONFIDENCE = 0.95
@@ -40,6 +38,7 @@ SSM_SUMMARY_COLUMNS: tuple[str, ...] = (
 
 def share_interval(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float, float]:
     """``(k / n, low, high)``: a share with its exact (Clopper-Pearson) interval (NaN if n = 0)."""
+    from scipy import stats  # imported on use: it is 1 s of a command's start-up
     if n == 0:
         return math.nan, math.nan, math.nan
     ci = stats.binomtest(k, n).proportion_ci(confidence_level=confidence, method="exact")
@@ -56,6 +55,7 @@ def median_interval(
     with at least ``confidence`` for any continuous distribution. Infinite values count as
     the largest. NaN where there are no values (median) or too few (interval).
     """
+    from scipy import stats  # imported on use: it is 1 s of a command's start-up
     x = sorted(float(v) for v in values)
     n = len(x)
     if n == 0:
