@@ -2,16 +2,18 @@
 
 A file is written to a temporary file in its own directory and renamed over the target with
 ``os.replace``, so that readers see either the old file or the complete new one, never a
-half-written file.
+half-written file. :func:`write_atomic` writes one file, :func:`write_atomic_files` several
+that are renamed into place together, in order, once all are complete.
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 
-__all__ = ["file_mode", "write_atomic"]
+__all__ = ["file_mode", "write_atomic", "write_atomic_files"]
 
 
 def file_mode() -> int:
@@ -23,6 +25,44 @@ def file_mode() -> int:
     umask = os.umask(0)
     os.umask(umask)
     return 0o666 & ~umask
+
+
+def _payload(data: bytes | str) -> bytes:
+    if isinstance(data, str):
+        return data.encode("utf-8")
+    if isinstance(data, bytes | bytearray | memoryview):
+        return bytes(data)
+    raise TypeError(f"data: expected bytes or str, got {type(data).__name__}")
+
+
+def _named(exc: OSError, path: Path) -> OSError:
+    """``exc``, or one naming ``path`` where it names no file (``write()``, ``fsync()``)."""
+    if exc.filename is None:
+        return OSError(exc.errno, exc.strerror, str(path))
+    return exc
+
+
+def _write_temp(path: Path, data: bytes | str, *, fsync: bool) -> Path:
+    """A complete temporary copy of ``data`` beside ``path``, with :func:`file_mode`'s bits.
+
+    Removed again if writing it fails.
+    """
+    payload = _payload(data)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(payload)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.chmod(tmp, file_mode())
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise _named(exc, path) from exc
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return Path(tmp)
 
 
 def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, fsync: bool = True) -> Path:
@@ -43,29 +83,44 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, fsync: bool
         TypeError: if ``data`` is neither bytes nor str.
         OSError: the file cannot be written (it names ``path``, also for a full disk).
     """
-    if isinstance(data, str):
-        payload = data.encode("utf-8")
-    elif isinstance(data, bytes | bytearray | memoryview):
-        payload = bytes(data)
-    else:
-        raise TypeError(f"data: expected bytes or str, got {type(data).__name__}")
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
-            if fsync:
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, p)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        if exc.filename is None:  # write() and fsync() errors (disk full) name no file
-            raise OSError(exc.errno, exc.strerror, str(p)) from exc
-        raise
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    (p,) = write_atomic_files(Path(path).parent, {Path(path).name: data}, fsync=fsync)
     return p
+
+
+def write_atomic_files(directory: str | os.PathLike[str], files: Mapping[str, bytes | str], *,
+                       fsync: bool = True) -> list[Path]:
+    """Write several files into ``directory`` so that each appears complete or not at all.
+
+    Every content is first written completely to a temporary file in ``directory``; then
+    they are renamed into place in the given order (a reader that sees the last one sees
+    all). On any error no temporary file is left behind.
+
+    Args:
+        directory: the folder (created).
+        files: file name -> content (``str`` is written as UTF-8 without newline
+            translation).
+        fsync: flush each content to disk before the renames.
+
+    Returns:
+        The final paths, in order.
+
+    Raises:
+        TypeError: a content is neither bytes nor str.
+        OSError: a file cannot be written (it names the file, also for a full disk).
+    """
+    folder = Path(directory)
+    folder.mkdir(parents=True, exist_ok=True)
+    temps: list[tuple[Path, Path]] = []
+    try:
+        for name, data in files.items():
+            final = folder / name
+            temps.append((final, _write_temp(final, data, fsync=fsync)))
+        for final, tmp in temps:
+            try:
+                os.replace(tmp, final)
+            except OSError as exc:
+                raise _named(exc, final) from exc
+        return [final for final, _ in temps]
+    finally:
+        for _, tmp in temps:
+            tmp.unlink(missing_ok=True)
