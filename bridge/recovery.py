@@ -31,7 +31,8 @@ import numpy as np
 import pandas as pd
 
 from bridge.data.gridcheck import check_same_grid
-from bridge.sim.engine import csv_text, write_atomic_files
+from bridge.sim.engine import log_csv
+from qlk.atomic import write_atomic
 
 __all__ = ["RECOVERY_COLUMNS", "recovery", "true_levels", "write_recovery"]
 
@@ -162,5 +163,4 @@ def recovery(
 def write_recovery(path: str | Path, rows: list[dict[str, Any]]) -> Path:
     """Write recovery rows as CSV (columns :data:`RECOVERY_COLUMNS`) atomically."""
     path = Path(path)
-    text = csv_text(RECOVERY_COLUMNS, ([r[c] for c in RECOVERY_COLUMNS] for r in rows))
-    return write_atomic_files(path.parent, {path.name: text})[0]
+    return write_atomic(path, log_csv(RECOVERY_COLUMNS, rows))

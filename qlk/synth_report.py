@@ -23,7 +23,6 @@ Writes, into one directory (every file atomically: temp file + ``os.replace``):
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
@@ -40,6 +39,7 @@ from qlk.games import make_game
 from qlk.games.merge import MergeGame
 from qlk.games.pacman import PacmanGame
 from qlk.synth import SynthResult, summary
+from qlk.tables import csv_text
 
 __all__ = ["DEMO_INTERACTION_COLUMNS", "DEMO_TRAJECTORY_COLUMNS", "write_demonstrations",
            "write_report"]  # fmt: skip
@@ -64,18 +64,7 @@ _COLORS = {"qlk": "tab:blue", "pr2": "tab:orange", "lf": "tab:green"}
 
 
 def _csv_bytes(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> bytes:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({c: _fmt(r.get(c, "")) for c in columns})
-    return buf.getvalue().encode()
-
-
-def _fmt(v: Any) -> Any:
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else repr(v)
-    return v
+    return csv_text(columns, rows, extra="ignore").encode()
 
 
 def _columns(rows: Sequence[dict[str, Any]]) -> list[str]:

@@ -249,17 +249,12 @@ def _write_controlled(
     from bridge.data.controlled import CONTROLLED_PAIRS_FILE, CONTROLLED_STEPS_FILE
     from bridge.sim.drivers import controlled_pairs_table, controlled_steps_table
     from qlk.atomic import write_atomic
+    from qlk.tables import frame_csv
 
     table = controlled_pairs_table(run.samples, run.pairs, warmup=args.warmup)
-    write_atomic(
-        out_dir / CONTROLLED_PAIRS_FILE,
-        table.to_csv(index=False, lineterminator="\n").encode(),
-    )
+    write_atomic(out_dir / CONTROLLED_PAIRS_FILE, frame_csv(table))
     steps = controlled_steps_table(run.step_rows, driver_model.n_levels, warmup=args.warmup)
-    write_atomic(
-        out_dir / CONTROLLED_STEPS_FILE,
-        steps.to_csv(index=False, lineterminator="\n").encode(),
-    )
+    write_atomic(out_dir / CONTROLLED_STEPS_FILE, frame_csv(steps))
     info = {
         "model": str(args.drivers),
         "algorithm": driver_model.algorithm,

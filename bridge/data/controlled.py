@@ -340,13 +340,12 @@ def write_fidelity(
         The figures and the two paths.
     """
     from qlk.atomic import write_atomic
+    from qlk.tables import frame_csv
 
     fig, per_pair = fidelity(interactions, controlled[0], controlled[1], grid)
     out = Path(out_dir)
     paths = (
-        write_atomic(out / "controlled_pairs.csv",
-                     per_pair.to_csv(index=False, lineterminator="\n").encode()),
-        write_atomic(out / "fidelity.csv",
-                     pd.DataFrame([fig.row()]).to_csv(index=False, lineterminator="\n").encode()),
-    )  # fmt: skip
+        write_atomic(out / "controlled_pairs.csv", frame_csv(per_pair)),
+        write_atomic(out / "fidelity.csv", frame_csv(pd.DataFrame([fig.row()]))),
+    )
     return fig, paths

@@ -44,6 +44,7 @@ from qlk.atomic import write_atomic
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.game import Game
 from qlk.games.merge import MergeConfig, MergeGrid
+from qlk.tables import frame_csv
 
 __all__ = [
     "INTERACTION_COLUMNS",
@@ -154,14 +155,8 @@ def write_extraction(
         if traj_parts
         else pd.DataFrame(columns=list(TRAJECTORY_COLUMNS))
     )
-    p_int = write_atomic(
-        out / "interactions.csv",
-        inter.to_csv(index=False, float_format="%.4f", lineterminator="\n").encode(),
-    )
-    p_traj = write_atomic(
-        out / "trajectories.csv",
-        traj.to_csv(index=False, float_format="%.4f", lineterminator="\n").encode(),
-    )
+    p_int = write_atomic(out / "interactions.csv", frame_csv(inter, float_format="%.4f"))
+    p_traj = write_atomic(out / "trajectories.csv", frame_csv(traj, float_format="%.4f"))
     meta = _extraction_meta(cfg, report, pairing, provenance)
     p_meta = write_atomic(
         out / "extract.json", (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()

@@ -39,6 +39,7 @@ import pandas as pd
 
 from bridge.data.tracks import FRAME_PERIOD_MS, RAW_COLUMNS
 from qlk.atomic import write_atomic
+from qlk.tables import frame_csv
 
 __all__ = [
     "SAMPLE_COLUMNS",
@@ -383,8 +384,7 @@ def _format(tracks: pd.DataFrame) -> str:
         t[c] = t[c].map(lambda v: f"{v:.3f}")
     for c in ("length", "width"):
         t[c] = t[c].map(lambda v: f"{v:.2f}")
-    text: str = t.to_csv(index=False, lineterminator="\n")
-    return text.replace("-0.000", "0.000")
+    return frame_csv(t).replace("-0.000", "0.000")
 
 
 def write_tracks(tracks: pd.DataFrame, path: str | os.PathLike[str]) -> Path:

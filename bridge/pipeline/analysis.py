@@ -21,11 +21,11 @@ Writes into its stage folder:
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from qlk.atomic import write_atomic
+from qlk.tables import frame_csv
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -35,12 +35,6 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["analyse_stage", "example_frame", "ssm_table"]
 
 STEP = 0.5  # [s] the merge game's sampling period
-
-
-def _csv(df: pd.DataFrame) -> str:
-    buf = io.StringIO()
-    df.to_csv(buf, index=False, lineterminator="\n")
-    return buf.getvalue()
 
 
 def example_frame(recorded: pd.DataFrame, steps: pd.DataFrame, interaction_id: int, *,
@@ -148,12 +142,12 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     import pandas as pd
 
     table, per_interaction, pooled = _analyse_runs(ctx)
-    write_atomic(out / "table1_runs.csv", _csv(table))
-    write_atomic(out / "analysis.csv", _csv(per_interaction))
-    write_atomic(out / "table1_pooled.csv", _csv(pooled))
+    write_atomic(out / "table1_runs.csv", frame_csv(table))
+    write_atomic(out / "analysis.csv", frame_csv(per_interaction))
+    write_atomic(out / "table1_pooled.csv", frame_csv(pooled))
     ssm = ssm_table(ctx.stage_dir("simulate") / "tables" / "ssm_pairs.csv")
     if ssm is not None:
-        write_atomic(out / "ssm_summary.csv", _csv(ssm))
+        write_atomic(out / "ssm_summary.csv", frame_csv(ssm))
     extract = ctx.stage_dir("extract")
     inter = pd.read_csv(extract / "interactions.csv")
     test_ids = sorted(int(i) for i in inter.loc[inter["split"] == "test", "interaction_id"])
@@ -165,7 +159,7 @@ def analyse_stage(ctx: Context, out: Path) -> None:
     sim = ctx.config.simulation
     ex = example_frame(pd.read_csv(extract / "trajectories.csv"), steps, test_ids[k],
                        seed=sim.seeds[0], demand=sim.demand[0])
-    write_atomic(out / "example.csv", _csv(ex))
+    write_atomic(out / "example.csv", frame_csv(ex))
     if ctx.config.drivers.enabled:
         from bridge.pipeline.known import TRUE_MODEL, recovery_rows
 
@@ -174,7 +168,7 @@ def analyse_stage(ctx: Context, out: Path) -> None:
         truth = ctx.stage_dir("recording") / TRUE_MODEL
         rec = pd.DataFrame(recovery_rows(learned, truth, extract,
                                          backend=ctx.config.learner.backend))  # fmt: skip
-        write_atomic(out / "recovery.csv", _csv(rec))
+        write_atomic(out / "recovery.csv", frame_csv(rec))
         if (extract / "fidelity.csv").exists():
             write_atomic(out / "fidelity.csv", (extract / "fidelity.csv").read_bytes())
         ctx.log("analyse: recovery " + "; ".join(

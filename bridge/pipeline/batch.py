@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import io
 import json
 import multiprocessing as mp
 import multiprocessing.connection
@@ -69,6 +68,7 @@ from bridge.pipeline.runs import (
     run_status,
 )
 from qlk.atomic import write_atomic
+from qlk.tables import csv_text
 
 __all__ = [
     "DONE_MARKER",
@@ -308,20 +308,10 @@ def collect_tables(runs_dir: str | Path, specs: Sequence[RunSpec], out_dir: str 
                     rows.append({**row, **key})
     for name, (cols, rows) in tables.items():
         write_atomic(out_dir / "tables" / f"{name}.csv",
-                          _csv_text([*KEY_COLUMNS, *cols], rows))
+                     csv_text([*KEY_COLUMNS, *cols], rows, extra="ignore"))
     write_atomic(out_dir / "runs.csv",
-                      _csv_text([*KEY_COLUMNS, "status", "error", "wall_s"], summary))
+                 csv_text([*KEY_COLUMNS, "status", "error", "wall_s"], summary, extra="ignore"))
     return tuple(sorted(tables))
-
-
-def _csv_text(columns: Sequence[str], rows: Iterable[Mapping[str, str]]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(columns), restval="", extrasaction="ignore",
-                       lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(r)
-    return buf.getvalue()
 
 
 # ------------------------------------------------------------------ driver

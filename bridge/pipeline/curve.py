@@ -22,7 +22,6 @@ in ``stages/curve/`` (a rerun keeps the finished ones).
 from __future__ import annotations
 
 import dataclasses
-import io
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ from bridge.pipeline.config import ExperimentConfig
 from bridge.pipeline.context import Context, StageFailed
 from bridge.sim.driver_settings import STEP
 from qlk.atomic import write_atomic
+from qlk.tables import frame_csv
 
 __all__ = [
     "CURVE_FILE",
@@ -199,11 +199,7 @@ def _csv(rows: Sequence[dict[str, Any]]) -> str:
 
     from bridge.sim.scoring import TABLE_COLUMNS
 
-    buf = io.StringIO()
-    pd.DataFrame(rows, columns=["variant", *TABLE_COLUMNS]).to_csv(
-        buf, index=False, lineterminator="\n"
-    )
-    return buf.getvalue()
+    return frame_csv(pd.DataFrame(rows, columns=["variant", *TABLE_COLUMNS]))
 
 
 def plot_history_curve(rows: Sequence[dict[str, Any]], path: Path) -> Path:

@@ -28,7 +28,6 @@ Restart ``r`` of algorithm number ``j`` draws its initial weights from
 
 from __future__ import annotations
 
-import io
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,6 +36,7 @@ import numpy as np
 
 from bridge.pipeline.interrupts import interrupt_at_safe_points
 from qlk.atomic import write_atomic
+from qlk.tables import frame_csv
 
 if TYPE_CHECKING:  # pragma: no cover
     from collections.abc import Callable
@@ -180,9 +180,7 @@ def _learn(ctx: Context, out: Path, poll: Callable[[], None]) -> None:
                 row["chosen"] = True
         ctx.log(f"learn: {alg}: best restart {best[1]}, training log-likelihood {best[0]:.2f}")
     for name, rows in (("history.csv", history), ("restarts.csv", summary)):
-        buf = io.StringIO()
-        pd.DataFrame(rows).to_csv(buf, index=False, lineterminator="\n")
-        write_atomic(out / name, buf.getvalue())
+        write_atomic(out / name, frame_csv(pd.DataFrame(rows)))
     if "qlk" in cfg.algorithms:
         write_levels(models / "qlk.json", extract_dir, out, backend=cfg.backend.value)
 
@@ -198,6 +196,4 @@ def write_levels(model: Path, extract_dir: Path, out: Path, *, backend: str = "f
 
     table, _ = level_table(model, extract_dir, split="test", backend=backend)
     table = with_acting_levels(table, acting_levels(extract_dir))
-    buf = io.StringIO()
-    table.to_csv(buf, index=False, lineterminator="\n")
-    return write_atomic(out / LEVELS_FILE, buf.getvalue())
+    return write_atomic(out / LEVELS_FILE, frame_csv(table))

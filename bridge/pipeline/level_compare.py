@@ -21,7 +21,6 @@ Run as ``python -m bridge.pipeline.level_compare EXTRACT OUT [--max-iter N] [--r
 from __future__ import annotations
 
 import argparse
-import io
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from qlk.atomic import write_atomic
+from qlk.tables import frame_csv
 
 __all__ = ["change_counts", "compare_level_models", "main"]
 
@@ -114,9 +114,7 @@ def compare_level_models(
     comparison = pd.DataFrame(rows)
     for df, name in ((comparison, "comparison.csv"),
                      (pd.concat(tables, ignore_index=True), "levels.csv")):
-        buf = io.StringIO()
-        df.to_csv(buf, index=False, lineterminator="\n")
-        write_atomic(out / name, buf.getvalue())
+        write_atomic(out / name, frame_csv(df))
     plot_level_paths(tables[1], out / "levels.png",
                      title=f"learned level dynamics on {extract} (rho = {rows[1]['rho']}; "
                      "solid: smoothed, dashed: filtered)")  # fmt: skip

@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import csv
 import enum
-import io
 import re
 import shutil
 import tomllib
@@ -63,6 +62,7 @@ from bridge.settings import Settings, setting
 from bridge.sim.driver_settings import Action, DriverSettings, Finite, LevelRule, OnOff
 from bridge.sim.engine import SSM_FILES
 from qlk.atomic import write_atomic
+from qlk.tables import csv_text
 
 __all__ = [
     "LIVE_COLUMNS",
@@ -191,11 +191,7 @@ def live_job(spec: RunSpec, out: Path) -> None:
     row = live_row(spec.model, spec.seed, result.interactions, stats, trips, p["duration"],
                    vehroutes=routes, exit_edge=exit_edge, warnings=warnings,
                    ssm_pairs=out / "ssm_pairs.csv")  # fmt: skip
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(LIVE_COLUMNS), lineterminator="\n")
-    w.writeheader()
-    w.writerow(row)
-    write_atomic(out / "live.csv", buf.getvalue())
+    write_atomic(out / "live.csv", csv_text(LIVE_COLUMNS, [row]))
     print(f"{spec.run_id}: {row}")
 
 
@@ -342,12 +338,7 @@ def run_live(
     table = output / "tables" / "live.csv"
     with table.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(LIVE_COLUMNS), extrasaction="ignore",
-                       lineterminator="\n")  # fmt: skip
-    w.writeheader()
-    w.writerows(rows)
-    write_atomic(output / "live.csv", buf.getvalue())
+    write_atomic(output / "live.csv", csv_text(LIVE_COLUMNS, rows, extra="ignore"))
     ssm = output / "tables" / "ssm_pairs.csv"
     ssm_rows = None
     if ssm.is_file():

@@ -29,12 +29,11 @@ experiments (e.g. three 20-seed copies of ``experiments/live.toml``);
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Iterable, Mapping
 from typing import Any
 
 from bridge.sim.scoring import SSM_SUMMARY_COLUMNS, ssm_summary
+from qlk.tables import csv_text
 
 __all__ = ["SUMMARY_COLUMNS", "format_summary", "summarise_live"]
 
@@ -149,9 +148,4 @@ def _add_ssm(out: list[dict[str, Any]], ssm: Iterable[Mapping[str, Any]]) -> Non
 
 def format_summary(summary: Iterable[Mapping[str, Any]]) -> str:
     """The summary as CSV text (:data:`SUMMARY_COLUMNS`, floats rounded to 6 digits)."""
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(SUMMARY_COLUMNS), lineterminator="\n")
-    w.writeheader()
-    for row in summary:
-        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    return buf.getvalue()
+    return csv_text(SUMMARY_COLUMNS, summary, float_format="%.6g")

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from qlk.atomic import write_atomic
+from qlk.tables import frame_csv
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -87,7 +88,7 @@ def _save_fig(fig: Any, path: Path) -> Path:
 
 
 def _write_csv(df: pd.DataFrame, path: Path) -> Path:
-    write_atomic(path, df.to_csv(index=False, lineterminator="\n"))
+    write_atomic(path, frame_csv(df))
     return path
 
 

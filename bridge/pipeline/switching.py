@@ -28,7 +28,6 @@ Written into ``RUN/``:
 
 from __future__ import annotations
 
-import io
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +37,7 @@ import pandas as pd
 
 from bridge.pipeline.config import ExperimentConfig
 from qlk.atomic import write_atomic
+from qlk.tables import frame_csv
 
 __all__ = ["MODELS", "recovery_row", "run_switching", "sub_config", "sub_dir"]
 
@@ -164,9 +164,7 @@ def _write_json(path: Path, data: Any) -> None:
 
 
 def _csv(df: pd.DataFrame, path: Path) -> Path:
-    buf = io.StringIO()
-    df.to_csv(buf, index=False, lineterminator="\n")
-    return write_atomic(path, buf.getvalue())
+    return write_atomic(path, frame_csv(df))
 
 
 def _write_tables(

@@ -30,7 +30,7 @@ from bridge.sim.engine import (
     CoSimSettings,
     MergeFrame,
     PairSpec,
-    csv_text,
+    log_csv,
     open_sumo,
     pair_measures,
     portable_path,
@@ -141,8 +141,8 @@ def _ssm_files(xml: Path, frame: Any, merge: Any, run_id: str,
     )  # fmt: skip
     rows = ssm_rows(conflicts, result.interactions, run_id)
     return {
-        "ssm.csv": csv_text(SSM_COLUMNS, ([r[c] for c in SSM_COLUMNS] for r in rows)),
-        "ssm_pairs.csv": csv_text(PAIR_COLUMNS, ([r[c] for c in PAIR_COLUMNS] for r in pairs)),
+        "ssm.csv": log_csv(SSM_COLUMNS, rows),
+        "ssm_pairs.csv": log_csv(PAIR_COLUMNS, pairs),
     }
 
 

@@ -22,10 +22,9 @@ from bridge.sim.engine._outlines import Outline, colliding_pairs, outlines_overl
 from bridge.sim.engine._replay_pairs import load_recorded_pairs, recorded_tracks
 from bridge.sim.engine._run_logs import (
     RUN_FILES,
-    csv_text,
+    log_csv,
     portable_path,
     read_run_json,
-    write_atomic_files,
     write_run,
 )
 from bridge.sim.engine._ssm import (
@@ -83,9 +82,9 @@ __all__ = [
     "SumoError",
     "attach",
     "colliding_pairs",
-    "csv_text",
     "gui_binary",
     "load_recorded_pairs",
+    "log_csv",
     "merge_pet",
     "open_sumo",
     "outlines_overlap",
@@ -99,7 +98,6 @@ __all__ = [
     "ssm_args",
     "ssm_rows",
     "step_columns",
-    "write_atomic_files",
     "write_run",
 ]
 

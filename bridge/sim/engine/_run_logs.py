@@ -7,30 +7,26 @@ only when all of them are complete are they moved into place with ``os.replace``
 log file and no temporary file behind.
 
 Floats are written with Python's shortest round-trip ``repr`` (``inf`` for no value),
-so equal runs give byte-identical files.
+so equal runs give byte-identical files; flags are ``0``/``1`` (:func:`log_csv`).
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import json
-import os
-import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from bridge.sim.engine._cosim_engine import CoSimResult, step_columns
-from qlk.atomic import file_mode
+from qlk.atomic import write_atomic_files
+from qlk.tables import csv_text
 
 __all__ = [
     "INTERACTION_COLUMNS",
     "RUN_FILES",
-    "csv_text",
+    "log_csv",
     "portable_path",
     "read_run_json",
-    "write_atomic_files",
     "write_run",
 ]
 
@@ -61,58 +57,12 @@ INTERACTION_COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 
 
-def _cell(v: Any) -> str:
-    if isinstance(v, bool):
-        return str(int(v))
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
+def log_csv(columns: Sequence[str], rows: Iterable[Sequence[Any] | Mapping[str, Any]]) -> str:
+    """A log's CSV text: :func:`qlk.tables.csv_text` with flags written ``0``/``1``.
 
-
-def csv_text(columns: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
-    """CSV text with a header, Unix line ends and deterministic float formatting."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(columns)
-    n = len(columns)
-    for j, row in enumerate(rows):
-        if len(row) != n:
-            raise ValueError(f"row {j}: expected {n} values, got {len(row)}")
-        w.writerow([_cell(v) for v in row])
-    return buf.getvalue()
-
-
-def write_atomic_files(directory: Path, files: dict[str, str]) -> list[Path]:
-    """Write several text files so that each appears complete or not at all.
-
-    All contents go to temporary files in ``directory`` first; then they are renamed
-    into place in the given order. On any error the temporary files are removed.
-
-    Returns:
-        The final paths, in order.
+    A mapping row's keys outside ``columns`` are left out.
     """
-    directory.mkdir(parents=True, exist_ok=True)
-    temps: list[tuple[str, Path]] = []
-    try:
-        mode = file_mode()
-        for name, text in files.items():
-            fd, tmp_name = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
-            os.chmod(tmp_name, mode)
-            temps.append((name, Path(tmp_name)))
-            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-        out = []
-        for name, tmp_path in temps:
-            final = directory / name
-            os.replace(tmp_path, final)
-            out.append(final)
-        return out
-    finally:
-        for _, tmp_path in temps:
-            if tmp_path.exists():
-                tmp_path.unlink()
+    return csv_text(columns, rows, bools=("0", "1"), extra="ignore")
 
 
 def write_run(
@@ -134,10 +84,8 @@ def write_run(
         The written paths.
     """
     run_dir = Path(run_dir)
-    steps = csv_text(step_columns(result.n_levels), result.step_rows)
-    inter = csv_text(
-        INTERACTION_COLUMNS, ([d[c] for c in INTERACTION_COLUMNS] for d in result.interactions)
-    )
+    steps = log_csv(step_columns(result.n_levels), result.step_rows)
+    inter = log_csv(INTERACTION_COLUMNS, result.interactions)
     meta = dict(config)
     meta.setdefault("versions", {})
     meta["versions"] = {**meta["versions"], "sumo": result.sumo_version, **_package_versions()}

@@ -36,7 +36,8 @@ import numpy as np
 import pandas as pd
 
 from bridge.sim.driver_settings import STEP
-from bridge.sim.engine._run_logs import csv_text, read_run_json, write_atomic_files
+from bridge.sim.engine._run_logs import log_csv, read_run_json
+from qlk.atomic import write_atomic, write_atomic_files
 
 __all__ = [
     "ANALYSIS_COLUMNS",
@@ -232,10 +233,9 @@ def analyse_run(
     if write:
         conf_rows = [(k, *(int(conf.loc[k, c]) for c in DECISIONS)) for k in DECISIONS]
         write_atomic_files(run_dir / "analysis", {
-            "analysis.csv": csv_text(ANALYSIS_COLUMNS, ([r[c] for c in ANALYSIS_COLUMNS]
-                                                        for r in rows)),
-            "per_step.csv": csv_text(tuple(per_step_df.columns), per_step),
-            "confusion.csv": csv_text(("recorded", *DECISIONS), conf_rows),
+            "analysis.csv": log_csv(ANALYSIS_COLUMNS, rows),
+            "per_step.csv": log_csv(tuple(per_step_df.columns), per_step),
+            "confusion.csv": log_csv(("recorded", *DECISIONS), conf_rows),
         })  # fmt: skip
     return out
 
@@ -411,5 +411,4 @@ def _protocol(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def write_table_one(out_dir: str | Path, table: Sequence[dict[str, Any]]) -> Path:
     """Write ``table1.csv`` (columns :data:`TABLE_COLUMNS`) atomically."""
-    text = csv_text(TABLE_COLUMNS, ([r[c] for c in TABLE_COLUMNS] for r in table))
-    return write_atomic_files(Path(out_dir), {"table1.csv": text})[0]
+    return write_atomic(Path(out_dir) / "table1.csv", log_csv(TABLE_COLUMNS, table))

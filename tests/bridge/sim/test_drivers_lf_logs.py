@@ -13,11 +13,11 @@ from bridge.sim.drivers._lf_closed_loop import lf_policies, own_transitions
 from bridge.sim.engine import (
     RUN_FILES,
     CoSimResult,
-    csv_text,
+    log_csv,
     read_run_json,
-    write_atomic_files,
     write_run,
 )
+from qlk.atomic import write_atomic_files
 
 
 def test_normalise_algorithm() -> None:
@@ -102,9 +102,10 @@ def test_lf_best_response_brakes_for_a_car_cutting_in(merge: Any) -> None:
 
 
 def test_csv_and_atomic_writes(tmp_path: Path) -> None:
-    assert csv_text(("a", "b"), [(1, 0.1), (True, float("inf"))]) == "a,b\n1,0.1\n1,inf\n"
+    assert log_csv(("a", "b"), [(1, 0.1), (True, float("inf"))]) == "a,b\n1,0.1\n1,inf\n"
+    assert log_csv(("a",), [{"a": False, "not_logged": 1}]) == "a\n0\n"
     with pytest.raises(ValueError, match="row 0"):
-        csv_text(("a", "b"), [(1,)])
+        log_csv(("a", "b"), [(1,)])
     with pytest.raises(TypeError):
         write_atomic_files(tmp_path / "d", {"x.csv": "ok", "y.csv": 3})  # type: ignore[dict-item]
     assert list((tmp_path / "d").iterdir()) == []  # neither file nor temp file left
