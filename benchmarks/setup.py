@@ -17,11 +17,12 @@ MAX_STEPS = 30
 SEED = 2021
 
 
-def merge_config(n_x: int, n_acc: int = 5) -> MergeConfig:
+def merge_config(n_x: int, n_acc: int = 5, n_v: int = 5) -> MergeConfig:
     """The merge grid with ``n_x`` longitudinal cells per car (``n_x = 50``: the paper's).
 
-    States ``n_x * 4 * n_x * 5 * 5``: 16 -> 25,600, 32 -> 102,400, 50 -> 250,000,
-    100 -> 1,000,000 (a finer/longer road: same 1.5 m cells, more of them).
+    States ``n_x * 4 * n_x * n_v * n_v``: 16 -> 25,600, 32 -> 102,400, 50 -> 250,000,
+    100 -> 1,000,000 (a finer/longer road: same 1.5 m cells, more of them); ``n_x = 100,
+    n_v = 10`` -> 4,000,000 (speed levels of 1.5 m/s up to 13.5 m/s, 0.75 m cells).
 
     ``n_acc`` (odd) accelerations ``6 j`` m/s^2, ``|j| <= n_acc // 2``, for both cars:
     joint actions ``2 n_acc * n_acc`` (3 -> 18, 5 -> 50 (the paper's), 7 -> 98, 9 -> 162).
@@ -31,12 +32,16 @@ def merge_config(n_x: int, n_acc: int = 5) -> MergeConfig:
     if n_acc < 1 or n_acc % 2 == 0:
         raise ValueError(f"n_acc: expected an odd number >= 1, got {n_acc}")
     acc = tuple(6.0 * j for j in range(-(n_acc // 2), n_acc // 2 + 1))
-    if n_x == 50 and n_acc == 5:
+    if n_x == 50 and n_acc == 5 and n_v == 5:
         return MergeConfig()
-    x_min = -1.5 * round(0.8 * n_x) if n_x != 50 else MergeConfig().x1_min
+    if n_v == 5:
+        v_max, dx = 12.0, 1.5
+    else:  # 1.5 m/s per level: the accelerations stay multiples of dv / step = 3 m/s^2
+        v_max, dx = 1.5 * (n_v - 1), 0.75
+    x_min = -dx * round(0.8 * n_x) if n_x != 50 else MergeConfig().x1_min
     return MergeConfig(
-        n_x1=n_x, n_x2=n_x, x1_min=x_min, x2_min=x_min, accelerations=acc,
-        name=f"merge-{n_x}-a{n_acc}",
+        n_x1=n_x, n_x2=n_x, n_v1=n_v, n_v2=n_v, v_max=v_max, x1_min=x_min, x2_min=x_min,
+        accelerations=acc, name=f"merge-{n_x}-a{n_acc}" + (f"-v{n_v}" if n_v != 5 else ""),
     )  # fmt: skip
 
 
@@ -50,9 +55,11 @@ def settings(backend: str, tol: float = 1e-10, gradient: str = "auto") -> QLKSet
                        gradient=gradient)  # fmt: skip
 
 
-def problem(n_x: int, n_acc: int = 5) -> tuple[MergeGame, list[Demonstration]]:
+def problem(
+    n_x: int, n_acc: int = 5, n_v: int = 5
+) -> tuple[MergeGame, list[Demonstration]]:
     """The merge game and ``N_DEMOS`` demonstrations of ql-k agents at ``TRUE_THETA``."""
-    mg = make_merge_game(merge_config(n_x, n_acc))
+    mg = make_merge_game(merge_config(n_x, n_acc, n_v))
     rng = np.random.default_rng(SEED)
     truth = solve_hierarchy(mg.game, TRUE_THETA, settings("fast"), gradients=False)
     demos = []

@@ -16,6 +16,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from benchmarks import iteration
 from benchmarks.setup import TRUE_THETA, problem, settings, warm_up
 from qlk.hierarchy import QLKSettings
 
@@ -428,6 +429,7 @@ TASKS: dict[str, Callable[..., dict[str, Any]]] = {
     "reference_eval": reference_eval,
     "reference_estimate": reference_estimate,
     "sweep_bandwidth": sweep_bandwidth,
+    **iteration.TASKS,
 }
 
 
