@@ -22,7 +22,7 @@ algorithm and seed, :data:`bridge.pipeline.live.LIVE_COLUMNS`) into one row per 
   ``ttc_3_excess_p``, the one-sided Fisher exact p-value of "this driver's interactions have
   a TTC under 3 s more often than the ``sumo`` baseline's" (empty without those tables).
 
-``python examples/live_summary.py LIVE_CSV...`` prints it for tables of several
+``python examples/summarise_live.py LIVE_CSV...`` prints it for tables of several
 experiments (e.g. three 20-seed copies of ``experiments/live.toml``);
 :func:`bridge.pipeline.live.run_live` writes it as ``OUTPUT/summary.csv``.
 """

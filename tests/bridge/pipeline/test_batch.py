@@ -11,7 +11,7 @@ import pytest
 from bridge.pipeline.batch import DONE_MARKER, RunSpec, make_grid, run_batch, run_status
 from tests.procs import sigint_default
 
-JOB = "tests.bridge.pipeline.jobs:toy_job"
+JOB = "tests.bridge.pipeline.toy_jobs:toy_job"
 ROOT = Path(__file__).resolve().parents[3]
 
 
@@ -115,7 +115,7 @@ tmp = sys.argv[1]
 specs = make_grid(seeds=range(8), scenarios=["toy"], models=["good"], demand=[1.0],
                   params=lambda sc, m, d, seed: {"sleep": 0.6, "counter": tmp + "/counter",
                                                  **({"hold": tmp + "/go"} if seed >= 4 else {})})
-run_batch(specs, "tests.bridge.pipeline.jobs:toy_job", tmp + "/batch", workers=2,
+run_batch(specs, "tests.bridge.pipeline.toy_jobs:toy_job", tmp + "/batch", workers=2,
           resume=len(sys.argv) > 2, progress=False)
 """
 
@@ -171,7 +171,7 @@ def test_workers_get_a_share_of_the_cores(tmp_path: Path, monkeypatch):
     for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
         monkeypatch.delenv(v, raising=False)
     specs = make_grid(seeds=[0], scenarios=["toy"], models=["m"], demand=[1.0])
-    run_batch(specs, "tests.bridge.pipeline.jobs:env_job", tmp_path, workers=2, progress=False)
+    run_batch(specs, "tests.bridge.pipeline.toy_jobs:env_job", tmp_path, workers=2, progress=False)
     rows = (tmp_path / "tables" / "env.csv").read_text().splitlines()[1:]
     share = str(max(1, (os.cpu_count() or 1) // 2))
     assert [r.rsplit(",", 1)[1] for r in rows] == [share] * 3

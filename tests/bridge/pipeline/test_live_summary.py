@@ -82,7 +82,7 @@ def test_the_example_names_a_bad_file_and_line(tmp_path: Path) -> None:
     good.write_text(head + "sumo,4,0,0,0\nqlk,4,1,0,2\n")
     bad = tmp_path / "b.csv"
     bad.write_text(head + "qlk,4,0,0,0\nqlk,2,3,0,0\n")
-    script = str(REPO / "examples" / "live_summary.py")
+    script = str(REPO / "examples" / "summarise_live.py")
     ok = subprocess.run([sys.executable, script, str(good)], capture_output=True, text=True)
     assert ok.returncode == 0 and ok.stdout.splitlines()[1].startswith("sumo,1,4,0,")
     fail = subprocess.run([sys.executable, script, str(good), str(bad)], capture_output=True,

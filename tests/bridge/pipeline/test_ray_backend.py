@@ -7,7 +7,7 @@ import pytest
 from bridge.pipeline.batch import make_grid, run_batch
 
 ray = pytest.importorskip("ray")
-JOB = "tests.bridge.pipeline.jobs:toy_job"
+JOB = "tests.bridge.pipeline.toy_jobs:toy_job"
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +67,7 @@ def test_ray_killed_worker_is_recorded_and_batch_goes_on(tmp_path: Path, local_r
 
 def test_ray_tasks_get_one_thread_per_pool(tmp_path: Path, local_ray):
     specs = make_grid(seeds=[0], scenarios=["toy"], models=["m"], demand=[1.0])
-    run_batch(specs, "tests.bridge.pipeline.jobs:env_job", tmp_path, workers=2, backend="ray",
+    run_batch(specs, "tests.bridge.pipeline.toy_jobs:env_job", tmp_path, workers=2, backend="ray",
               progress=False)
     rows = (tmp_path / "tables" / "env.csv").read_text().splitlines()[1:]
     assert [r.rsplit(",", 1)[1] for r in rows] == ["1"] * 3

@@ -18,7 +18,7 @@ import pytest
 from bridge.pipeline.batch import make_grid, run_batch
 
 ray = pytest.importorskip("ray")
-JOB = "tests.bridge.pipeline.jobs:toy_job"
+JOB = "tests.bridge.pipeline.toy_jobs:toy_job"
 pytestmark = pytest.mark.slow
 
 

@@ -1,6 +1,6 @@
 """Print the per-driver summary of one or more live experiments' ``live.csv`` tables.
 
-Usage: ``python examples/live_summary.py LIVE_CSV [LIVE_CSV ...]``, e.g. the tables of three
+Usage: ``python examples/summarise_live.py LIVE_CSV [LIVE_CSV ...]``, e.g. the tables of three
 20-seed copies of ``experiments/live.toml``. The columns are those of
 :mod:`bridge.pipeline.live_summary` (the ``summary.csv`` a live experiment writes).
 """
@@ -17,7 +17,7 @@ from bridge.pipeline.live_summary import format_summary, summarise_live
 def main(argv: list[str]) -> int:
     """Summarise the tables named in ``argv``; 2 on a usage or input error."""
     if not argv:
-        print("usage: python examples/live_summary.py LIVE_CSV [LIVE_CSV ...]", file=sys.stderr)
+        print("usage: python examples/summarise_live.py LIVE_CSV [LIVE_CSV ...]", file=sys.stderr)
         return 2
     rows = []
     for name in argv:
