@@ -85,6 +85,21 @@ class LaneGeometry:
             raise ValueError(f"LaneGeometry {self.id}.shape: must be (n >= 2, 2)")
         if not self.width > 0:
             raise ValueError(f"LaneGeometry {self.id}.width: must be > 0 [m]")
+        object.__setattr__(self, "length", float(np.hypot(*np.diff(self.shape, axis=0).T).sum()))
+        pad = self.width / 2 + 1e-5
+        object.__setattr__(self, "box", (*(self.shape.min(axis=0) - pad),
+                                         *(self.shape.max(axis=0) + pad)))
+
+    length: float = field(init=False, repr=False)
+    """Length of the centre line [m]."""
+    box: tuple[float, float, float, float] = field(init=False, repr=False)
+    """``(x_min, y_min, x_max, y_max)`` [m] of the lane: the centre line grown by half the
+    width (a point outside it is in no lane's area)."""
+
+    def may_hold(self, x: float, y: float) -> bool:
+        """Whether ``(x, y)`` [m] lies in :attr:`box` (a cheap test before the projection)."""
+        x0, y0, x1, y1 = self.box
+        return x0 <= x <= x1 and y0 <= y <= y1
 
 
 def _project(xy: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -211,9 +226,10 @@ class MergeZone:
         p = np.array([[x, y]], dtype=float)
         best, best_d = "", math.inf
         for lane in self.lanes:
+            if not lane.may_hold(x, y):
+                continue
             s, d, dist = _project(p, lane.shape)
-            length = float(np.hypot(*np.diff(lane.shape, axis=0).T).sum())
-            if -1e-6 <= s[0] <= length + 1e-6 and abs(d[0]) <= lane.width / 2 + 1e-9:
+            if -1e-6 <= s[0] <= lane.length + 1e-6 and abs(d[0]) <= lane.width / 2 + 1e-9:
                 if dist[0] < best_d:
                     best, best_d = lane.id, float(dist[0])
         return best
