@@ -99,7 +99,8 @@ def make_grid(
 
     Args:
         seeds: Run seeds.
-        scenarios: Scenario names.
+        scenarios: Scenario names (a scenario folder's path names its runs by the folder's
+            name).
         models: Model names.
         demand: Demand levels.
         params: Optional ``params(scenario, model, demand, seed)`` giving each run's extra settings.
@@ -111,13 +112,14 @@ def make_grid(
                 for seed in seeds:
                     p = params(scenario, model, level, seed) if params else {}
                     out.append(RunSpec(
-                        run_id=f"{scenario}__{model}__d{float(level):g}__s{int(seed)}",
+                        run_id=f"{Path(scenario).name}__{model}__d{float(level):g}__s{int(seed)}",
                         seed=int(seed), scenario=scenario, model=model, demand=float(level),
                         params=p,
                     ))
     ids = [s.run_id for s in out]
     if len(set(ids)) != len(ids):
-        raise ValueError("batch grid: duplicate runs (repeated seeds, models or demand levels)")
+        raise ValueError("batch grid: duplicate runs (repeated seeds, models, demand levels or "
+                         "scenario folder names)")
     return tuple(out)
 
 

@@ -108,6 +108,12 @@ def _name(value: str) -> str:
     return value
 
 
+def _scenario(value: str) -> str:
+    if "/" in value and value.strip() and not any(c in value for c in "\t\n"):
+        return value  # a scenario folder's path (load_config resolves it)
+    return _name(value)
+
+
 def _split(value: Any) -> Any:
     if value == "all" or (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
         return value
@@ -137,6 +143,7 @@ Split = Annotated[Any, AfterValidator(_split)]
 
 _LIST = (Field(min_length=1), AfterValidator(_unique))  # a non-empty list of unique values
 NameList = Annotated[tuple[Name, ...], *_LIST]
+ScenarioList = Annotated[tuple[Annotated[str, Strict(), AfterValidator(_scenario)], ...], *_LIST]
 CountList = Annotated[tuple[Count, ...], *_LIST]
 PositiveList = Annotated[tuple[Positive, ...], *_LIST]
 FiniteList = Annotated[tuple[Finite, ...], *_LIST]
@@ -148,8 +155,10 @@ class ScenarioConfig(Settings):
     """``[experiment.scenario]``: which SUMO scenarios and which traffic data."""
 
     SECTION: ClassVar[str] = "experiment.scenario"
-    names: NameList = setting(("dr_chn_merging_zs",), "Scenario names of "
-                                 "`sumo_scenarios.get`; the batch runs every one of them.")
+    names: ScenarioList = setting(("dr_chn_merging_zs",), "Scenarios: shipped names of "
+        "`sumo_scenarios.get`, registered names or paths of folders written by `qlk-sumo "
+        "scenario new` (a path has a slash; relative paths are relative to the TOML file's "
+        "folder); the batch runs every one of them.")
     recording: Annotated[str, Strict()] = setting(
         "", "Directory of a SUMO recording in the INTERACTION raw layout; \"\" = the recording "
         "shipped with the (first) scenario.")
@@ -450,4 +459,24 @@ def load_config(path: str | Path) -> ExperimentConfig:
         # paper-size experiment into results/paper
         raise ValueError(f"{path}: experiment.output: required (where the results go), e.g. "
                          f"[experiment] output = \"results/{cfg.name}\"; see experiments/")
-    return cfg
+    names = tuple(_scenario_folder(n, path) if "/" in n else n for n in cfg.scenario.names)
+    if names == cfg.scenario.names:
+        return cfg
+    return cfg.model_copy(update={"scenario": cfg.scenario.model_copy(update={"names": names})})
+
+
+def _scenario_folder(name: str, toml: Path) -> str:
+    """A scenario folder's path in ``toml``'s ``names``, as the runs name it (``portable_path``).
+
+    Raises:
+        ValueError: the folder has no ``scenario.json``.
+    """
+    from bridge.sim.engine import portable_path
+    from sumo_scenarios.folders import SCENARIO_JSON
+
+    folder = toml.parent / Path(name).expanduser()
+    if not (folder / SCENARIO_JSON).is_file():
+        raise ValueError(f"{toml}: experiment.scenario.names: {name!r}: no {SCENARIO_JSON} in "
+                         f"{folder} (a folder of `qlk-sumo scenario new`)")  # fmt: skip
+    path = portable_path(folder)
+    return path if "/" in path else f"./{path}"

@@ -61,7 +61,7 @@ def test_values_are_read_and_normalised():
         ({"experiment": {"batch": "x"}}, r"experiment\.batch: expected a table"),
         ({"experiment": {"name": "a b"}}, r"experiment\.name"),
         ({"experiment": {"output": ""}}, r"experiment\.output"),
-        ({"experiment": {"scenario": {"names": ["a/b"]}}}, r"experiment\.scenario\.names\[0\]"),
+        ({"experiment": {"scenario": {"names": ["a b"]}}}, r"experiment\.scenario\.names\[0\]"),
     ],
 )
 def test_bad_input_names_the_key(doc, match):
@@ -80,6 +80,28 @@ def test_load_config_file_errors(tmp_path: Path):
         load_config(wrong)
     with pytest.raises(FileNotFoundError):
         load_config(tmp_path / "absent.toml")
+
+
+def test_a_scenario_folder_is_named_relative_to_the_toml_file(tmp_path: Path, monkeypatch):
+    from bridge.pipeline.batch import make_grid
+
+    (tmp_path / "roads" / "my_merge").mkdir(parents=True)
+    (tmp_path / "roads" / "my_merge" / "scenario.json").write_text("{}")
+    (tmp_path / "exp").mkdir()
+    toml = tmp_path / "exp" / "e.toml"
+    toml.write_text('[experiment]\noutput = "out"\n[experiment.scenario]\n'
+                    'names = ["dr_chn_merging_zs", "../roads/my_merge"]\n')
+    monkeypatch.chdir(tmp_path)
+    names = load_config(toml).scenario.names
+    assert names == ("dr_chn_merging_zs", "roads/my_merge")
+    (run,) = make_grid(seeds=[0], scenarios=names[1:], models=["qlk"], demand=[1.0])
+    assert run.run_id == "my_merge__qlk__d1__s0" and run.scenario == "roads/my_merge"
+    monkeypatch.chdir(tmp_path / "roads")
+    assert load_config(toml).scenario.names[1] == "./my_merge"
+    toml.write_text('[experiment]\noutput = "out"\n[experiment.scenario]\nnames = ["../nowhere"]\n')
+    with pytest.raises(ValueError, match=r"e\.toml: experiment\.scenario\.names: '\.\./nowhere': "
+                                         r"no scenario\.json in"):
+        load_config(toml)
 
 
 @pytest.mark.parametrize("name", ["demo", "paper"])
