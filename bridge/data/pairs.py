@@ -30,12 +30,20 @@ The pairing rule (ours; the paper does not give one), :func:`find_merge_pairs`:
    than ``min_steps_before`` steps before the merge step are dropped.
 4. Labels, from the order at the last step: the merger ends up in front -> merger
    ``merge-ahead``, partner ``yield``; otherwise ``merge-behind`` and ``not-yield``.
+
+Step 2's choice, the nearest car along ``s`` within ``max_gap`` (the first of equals), is
+:func:`nearest_partner`, which the live pairs of the co-simulation
+(``bridge.sim.engine._merge_pairs``) use too. The rest is the recorded data's own: a
+recording knows where each car goes, so a merger is found by its completed crossing and the
+interaction is cut around it; live traffic has no future, and a pair is taken over while
+the merger is still on its ending lane.
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,6 +64,7 @@ __all__ = [
     "find_merge_pairs",
     "map_to_merge_frame",
     "merge_time_ms",
+    "nearest_partner",
 ]
 
 STEP_MS = 500  # [ms] the merge game's step (0.5 s)
@@ -246,6 +255,28 @@ def merge_time_ms(g: pd.DataFrame) -> int | None:
     return int(g["t_ms"].to_numpy()[last_end + 1 + after[0]])
 
 
+def nearest_partner(
+    s: float, candidates: Iterable[tuple[str, float]], *, max_gap: float
+) -> tuple[str, float] | None:
+    """The partner of a merger at ``s`` [m]: the candidate nearest along ``s``, if close enough.
+
+    Args:
+        s: the merger's position along the road [m].
+        candidates: ``(id, s)`` of the target-lane cars that may be its partner.
+        max_gap: largest distance along ``s`` [m].
+
+    Returns:
+        ``(id, distance)`` of the nearest candidate (the first of equally near ones), or
+        ``None`` when there is none or it is farther than ``max_gap``.
+    """
+    best: tuple[str, float] | None = None
+    for cid, cs in candidates:
+        d = abs(cs - s)
+        if best is None or d < best[1]:
+            best = (cid, d)
+    return best if best is not None and best[1] <= max_gap else None
+
+
 def find_merge_pairs(mapped: pd.DataFrame, *, config: PairingConfig | None = None) -> PairSearch:
     """Find merge pairs by the rule of the module docstring.
 
@@ -294,11 +325,11 @@ def _pair_for(
     others = now[(now["track_id"] != merger) & (now["lane"] == LANE_TARGET)]
     if others.empty:
         return None, "no target-lane car at the merge"
-    ds = others["s"].to_numpy() - float(me["s"])
-    k = int(np.argmin(np.abs(ds)))
-    if abs(ds[k]) > cfg.max_gap:
+    near = nearest_partner(float(me["s"]), zip(others["track_id"].astype(str),
+                                               others["s"].astype(float)), max_gap=cfg.max_gap)
+    if near is None:
         return None, "nearest target-lane car beyond max_gap"
-    partner = str(others["track_id"].iloc[k])
+    partner = near[0]
 
     def state(tid: str, t: int) -> pd.Series | None:
         key = (tid, t)

@@ -8,11 +8,18 @@ Positions are front-bumper centres (SUMO's ``getPosition``, the merge game's ``x
 Live pair rule (ours; the paper gives none): an uncontrolled car in the ending lane within
 car 1's grid range upstream of the lane end, and the uncontrolled target-lane car inside
 car 2's grid range that is longitudinally nearest to it (front bumpers), if that distance
-is at most ``max_gap``. Each car is taken over at most once per run. With a merge zone
+is at most ``max_gap`` (``bridge.data.pairs.nearest_partner``, the partner rule of the
+recorded data too). Each car is taken over at most once per run. With a merge zone
 that names its SUMO lanes (``ending_lanes``, ``target_lanes``) the lanes are SUMO's and
 ``s`` is estimated from the lane position (``._cosim_engine``); otherwise
 :func:`find_live_pairs` decides from the merge frame (ending lane: ``lat < lane_width /
 2``; target lane: ``|lat - lane_width| < lane_width / 2``).
+
+The rest differs from the recorded data's rule (``bridge.data.pairs``) because live traffic
+has no future: a recording's merger is known by its completed crossing into the target
+lane, and its partner is chosen at that moment; a live pair is taken over while the merger
+is still on its ending lane, before it has crossed, so a merger is any car on that lane near
+its end, and mergers are paired in id order, each with the nearest target left over.
 
 The game puts car 2 upright on the target-lane centre. A target-lane car whose footprint
 (its outline's corners in the merge frame) reaches more than ``TARGET_CENTRE_TOLERANCE``
@@ -35,6 +42,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from bridge.data.pairs import nearest_partner
 from bridge.sim.safety import turned
 
 __all__ = [
@@ -272,19 +280,19 @@ def find_live_pairs(
             mergers.append((vid, s))
         elif abs(lat - lane_width) < lane_width / 2 and target_range[0] <= s < target_range[1]:
             targets.append((vid, s))
+    return _paired(mergers, targets, max_gap)
+
+
+def _paired(mergers: Sequence[tuple[str, float]], targets: Sequence[tuple[str, float]],
+            max_gap: float) -> list[tuple[str, str]]:
+    """Each merger ``(id, s)`` in turn with the nearest target not yet paired (``max_gap``)."""
     pairs: list[tuple[str, str]] = []
     taken: set[str] = set()
     for mid, s1 in mergers:
-        best: tuple[float, str] | None = None
-        for tid, s2 in targets:
-            if tid in taken:
-                continue
-            d = abs(s2 - s1)
-            if d <= max_gap and (best is None or d < best[0]):
-                best = (d, tid)
-        if best is not None:
-            taken.add(best[1])
-            pairs.append((mid, best[1]))
+        near = nearest_partner(s1, [t for t in targets if t[0] not in taken], max_gap=max_gap)
+        if near is not None:
+            taken.add(near[0])
+            pairs.append((mid, near[0]))
     return pairs
 
 
@@ -353,19 +361,7 @@ def live_pairs_by_lane(
     mergers = on(ending_lanes, *merger_range)
     if not mergers:
         return []
-    targets = on(target_lanes, *target_range)
-    pairs: list[tuple[str, str]] = []
-    used: set[str] = set()
-    for mid, s1 in mergers:
-        best: tuple[float, str] | None = None
-        for tid, s2 in targets:
-            d = abs(s2 - s1)
-            if tid not in used and d <= max_gap and (best is None or d < best[0]):
-                best = (d, tid)
-        if best is not None:
-            used.add(best[1])
-            pairs.append((mid, best[1]))
-    return pairs
+    return _paired(mergers, on(target_lanes, *target_range), max_gap)
 
 
 def grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:

@@ -221,3 +221,15 @@ def test_grid_fit_reports_what_the_grid_cannot_hold() -> None:
     warnings = " ".join(grid_fit_warnings(fit, cfg))
     assert "median speed" in warnings and "v1 samples" in warnings
     assert "v2 samples" not in warnings
+
+
+def test_the_partner_is_the_nearest_car_within_max_gap_the_first_of_equals() -> None:
+    from bridge.data.pairs import nearest_partner
+    from bridge.sim.engine._merge_pairs import _paired
+
+    cars = [("a", 10.0), ("b", -4.0), ("c", 4.0)]
+    assert nearest_partner(0.0, cars, max_gap=5.0) == ("b", 4.0)
+    assert nearest_partner(0.0, cars, max_gap=3.9) is None
+    assert nearest_partner(0.0, [], max_gap=5.0) is None
+    # live traffic: mergers in turn, each with the nearest target left over
+    assert _paired([("m1", 0.0), ("m2", 1.0)], cars, 5.0) == [("m1", "b"), ("m2", "c")]
