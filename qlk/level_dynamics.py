@@ -23,16 +23,21 @@ step_logliks`), ``t = 0..T-1``; ``transition[i, k, l]``; ``prior[i, k]``;
 the eq. 5 posterior ``P(k | xi_{0:t})`` row for row; ``filtered[t, i, k] = P(k_t | a_{0:t})``;
 ``smoothed[t, i, k] = gamma_t(k) = P(k_t | a_{0:T-1})``, the offline posterior.
 
-**Recursions** (scaled, Rabiner 1989): with ``e_t = exp(l_t - max_k l_t)``, ``u_t =
-predicted_t * e_t``, ``c_t = sum_k u_t``: ``filtered_t = u_t / c_t``, ``predicted_{t+1} =
-filtered_t A``, ``log P(a_{0:T-1}) = sum_t (log c_t + max_k l_t)`` (the forward algorithm);
-``beta_{T-1} = 1``, ``beta_t = A (e_{t+1} beta_{t+1}) / c_{t+1}``, ``gamma_t = filtered_t
-beta_t``.
+**Recursions** (in logs, so that no step underflows: a level whose probability is below
+the float range at one step may be the only one that explains a later action): with
+``log u_t = log predicted_t + l_t`` and ``log c_t = logsumexp_k log u_t`` (``c_t =
+P(a_t | a_{0:t-1})``): ``log filtered_t = log u_t - log c_t``, ``log predicted_{t+1}(l) =
+logsumexp_k (log filtered_t(k) + log A[k, l])``, ``log P(a_{0:T-1}) = sum_t log c_t`` (the
+forward algorithm; Rabiner 1989's scaled recursions, each product a sum of logs);
+``log beta_{T-1} = 0``, ``log v_t = l_{t+1} + log beta_{t+1} - log c_{t+1}``, ``log beta_t(k)
+= logsumexp_l (log A[k, l] + log v_t(l))``, ``gamma_t = exp(log filtered_t + log beta_t)``.
+For finite ``l``, a positive prior and a positive diagonal of ``A`` every log is finite
+(``log A = -inf`` off the diagonal at ``rho = 0`` drops out of the sums).
 
 **Gradients** (:func:`hmm_terms`), for the two objectives of :mod:`qlk.markov_objective`:
 the marginal log-likelihood ``M = log P(a_{0:T-1})`` has ``dM/dl_t(k) = gamma_t(k)`` and
-``dM/dA[k, l] = sum_t R_t(k, l)``, ``R_t(k, l) = filtered_t(k) e_{t+1}(l) beta_{t+1}(l) /
-c_{t+1}`` (``= xi_t(k, l) / A[k, l]``, finite at ``rho = 0``). The expected per-step
+``dM/dA[k, l] = sum_t R_t(k, l)``, ``R_t(k, l) = filtered_t(k) v_t(l)`` (``= xi_t(k, l) /
+A[k, l]``, defined at ``rho = 0`` too). The expected per-step
 log-likelihood ``E = sum_t sum_k gamma_t(k) l_t(k)`` (eq. 2 generalised) is ``E_q[S]`` of the
 path log-likelihood ``S = sum_t l_t(k_t)`` under the smoothed path posterior ``q``; since
 ``l_t(k)`` is the natural parameter of ``1[k_t = k]``, ``dE/dl_t(k) = gamma_t(k) (1 +
@@ -42,6 +47,14 @@ E[S])``. The conditional expectations come from one forward pass
 ``B_t(k) = E[sum_{tau > t} l_tau | k_t = k, a_{t+1:T-1}]``: ``E[S | k_t] = F_t + B_t`` and
 ``E[S | k_t, k_{t+1}] = F_t(k) + l_{t+1}(l) + B_{t+1}(l)``. At ``rho = 0`` these are the
 eq. 2 terms: ``dE/dL(k) = P(k) (1 + L(k) - sum_k' P L)``. All of it is ``O(T |K|^2)``.
+``F`` and ``B`` average over the neighbouring level with weights that are probabilities
+(``exp`` of differences of the logs above), and ``log R_t = log filtered_t(k) + log
+v_t(l)``. ``R_t(k, l)`` is at most ``1 / A[k, l]``; where ``A[k, l] = 0`` it is the ratio
+of a switching path's likelihood to the data's and can exceed the float range (data that
+``rho = 0`` explains ``e^1000`` times worse than one switch): the sums over steps are
+formed relative to their largest term, and a result beyond the float range is the largest
+float with its sign (``dexpected_da``, ``dmarginal_da`` and the ``rho`` derivatives of
+:func:`_terms`).
 """
 
 from __future__ import annotations
@@ -93,10 +106,30 @@ class LevelFilter:
     """``predicted[t, i, k] = P(k_t = K[k] | a_{0:t-1})``, ``t = 0..T``: the online belief."""
     filtered: np.ndarray
     """``filtered[t, i, k] = P(k_t = K[k] | a_{0:t})``, ``t = 0..T-1``."""
-    scale: np.ndarray
-    """``scale[t, i] = c_t`` (the normaliser of step ``t``, relative to ``max_k l_t``)."""
+    log_predicted: np.ndarray
+    """``log predicted`` (finite where ``predicted`` underflows to 0)."""
+    log_filtered: np.ndarray
+    """``log filtered`` (finite where ``filtered`` underflows to 0)."""
+    step_loglik: np.ndarray
+    """``step_loglik[t, i] = log c_t = log P(a_t^i | a_{0:t-1}^i)``."""
     marginal: np.ndarray
     """``marginal[i] = log P(a_{0:T-1}^i | s)``, the level paths summed out."""
+
+
+_LOG_MAX = float(np.log(np.finfo(np.float64).max))
+"""The log of the largest float: a derivative above it is saturated (:func:`_saturated`)."""
+
+
+def _lse(x: np.ndarray, axis: int) -> np.ndarray:
+    """``log sum exp`` along ``axis`` (the axis dropped); the maximum must be finite."""
+    m = x.max(axis=axis, keepdims=True)
+    return np.squeeze(m + np.log(np.exp(x - m).sum(axis=axis, keepdims=True)), axis=axis)
+
+
+def _log(a: np.ndarray) -> np.ndarray:
+    """``log a`` with ``-inf`` for 0 entries (a switch the chain rules out)."""
+    with np.errstate(divide="ignore"):
+        return np.log(a)
 
 
 def _prepared(
@@ -117,7 +150,7 @@ def forward_filter(
     """The forward algorithm: online level beliefs and the marginal log-likelihood.
 
     Args:
-        loglik: ``loglik[t, i, k]`` (module doc).
+        loglik: ``loglik[t, i, k]`` (module doc), finite.
         transition: ``[K, K]`` or ``[n, K, K]`` (:func:`check_transition`).
         prior: the level prior of step 0 (:func:`qlk.inference.resolve_prior`).
 
@@ -128,38 +161,40 @@ def forward_filter(
         ValueError: bad shapes, transition or prior.
     """
     ll, a, p0 = _prepared(loglik, transition, prior)
-    return _forward(ll, a, p0)
+    return _forward(ll, _log(a), p0)
 
 
-def _forward(ll: np.ndarray, a: np.ndarray, p0: np.ndarray) -> LevelFilter:
+def _forward(ll: np.ndarray, la: np.ndarray, p0: np.ndarray) -> LevelFilter:
+    """The forward recursion in logs; ``la[i, k, l] = log A_i[k, l]``."""
     n_t, n, n_k = ll.shape
-    m = ll.max(axis=2) if n_t else np.zeros((0, n))
-    e = np.exp(ll - m[..., None])
-    pred = np.empty((n_t + 1, n, n_k))
-    filt = np.empty((n_t, n, n_k))
-    scale = np.empty((n_t, n))
-    pred[0] = p0
+    lpred = np.empty((n_t + 1, n, n_k))
+    lfilt = np.empty((n_t, n, n_k))
+    lc = np.empty((n_t, n))
+    lpred[0] = np.log(p0)
     for t in range(n_t):
-        u = pred[t] * e[t]
-        scale[t] = u.sum(axis=1)
-        filt[t] = u / scale[t][:, None]
-        pred[t + 1] = (filt[t][:, None, :] @ a)[:, 0, :]
-    marginal = (np.log(scale) + m).sum(axis=0)
-    return LevelFilter(predicted=pred, filtered=filt, scale=scale, marginal=marginal)
+        u = lpred[t] + ll[t]
+        lc[t] = _lse(u, 1)
+        lfilt[t] = u - lc[t][:, None]
+        lpred[t + 1] = _lse(lfilt[t][:, :, None] + la, 1)
+    return LevelFilter(
+        predicted=np.exp(lpred), filtered=np.exp(lfilt), log_predicted=lpred,
+        log_filtered=lfilt, step_loglik=lc, marginal=lc.sum(axis=0),
+    )  # fmt: skip
 
 
-def _backward(ll: np.ndarray, a: np.ndarray, flt: LevelFilter) -> tuple[np.ndarray, np.ndarray]:
-    """``beta[t, i, k]`` (scaled) and ``v[t, i, l] = e_{t+1}(l) beta_{t+1}(l) / c_{t+1}``."""
+def _backward(ll: np.ndarray, la: np.ndarray, flt: LevelFilter) -> tuple[np.ndarray, np.ndarray]:
+    """The backward recursion in logs: ``(log beta, log v)`` (module doc).
+
+    ``log beta[t, i, k]`` is the scaled ``beta_t``; ``log v[t, i, l] = l_{t+1}(l) +
+    log beta_{t+1}(l) - log c_{t+1}``, ``t = 0..T-2``.
+    """
     n_t, n, n_k = ll.shape
-    beta = np.ones((n_t, n, n_k))
-    v = np.zeros((max(n_t - 1, 0), n, n_k))
-    if n_t == 0:
-        return beta, v
-    e = np.exp(ll - ll.max(axis=2, keepdims=True))
+    lbeta = np.zeros((n_t, n, n_k))
+    lv = np.zeros((max(n_t - 1, 0), n, n_k))
     for t in range(n_t - 2, -1, -1):
-        v[t] = e[t + 1] * beta[t + 1] / flt.scale[t + 1][:, None]
-        beta[t] = (a @ v[t][:, :, None])[:, :, 0]
-    return beta, v
+        lv[t] = ll[t + 1] + lbeta[t + 1] - flt.step_loglik[t + 1][:, None]
+        lbeta[t] = _lse(la + lv[t][:, None, :], 2)
+    return lbeta, lv
 
 
 def forward_backward(
@@ -178,9 +213,10 @@ def forward_backward(
         ValueError: bad shapes, transition or prior.
     """
     ll, a, p0 = _prepared(loglik, transition, prior)
-    flt = _forward(ll, a, p0)
-    beta, _ = _backward(ll, a, flt)
-    return flt, flt.filtered * beta
+    la = _log(a)
+    flt = _forward(ll, la, p0)
+    lbeta, _ = _backward(ll, la, flt)
+    return flt, np.exp(flt.log_filtered + lbeta)
 
 
 def marginal_loglik(
@@ -215,13 +251,11 @@ class HMMTerms:
     dmarginal_da: np.ndarray
     """``d marginal[i] / d transition[i, k, l]``, ``[n, K, K]``; ``d marginal / d loglik``
     is ``smoothed``."""
-
-
-def _safe_div(num: np.ndarray, den: np.ndarray) -> np.ndarray:
-    """``num / den`` with 0 where ``den`` is 0 (a level the data rule out entirely)."""
-    if np.all(den > 0):
-        return num / den
-    return np.divide(num, den, out=np.zeros(np.broadcast(num, den).shape), where=den > 0)
+    dexpected_drho: np.ndarray | None = None
+    """``d expected[i] / d rho_i = sum_kl dexpected_da[i, k, l] D[k, l]`` for the given
+    ``D = d transition / d rho`` (``_terms(..., dtransition=D)``), else ``None``."""
+    dmarginal_drho: np.ndarray | None = None
+    """``d marginal[i] / d rho_i``, as ``dexpected_drho``."""
 
 
 def hmm_terms(
@@ -242,34 +276,70 @@ def hmm_terms(
     return _terms(*_prepared(loglik, transition, prior))
 
 
-def _terms(ll: np.ndarray, a: np.ndarray, p0: np.ndarray) -> HMMTerms:
+def _saturated(total: np.ndarray, log_scale: np.ndarray) -> np.ndarray:
+    """``total * exp(log_scale)``, at most the largest float in size (module doc)."""
+    with np.errstate(divide="ignore"):
+        size = np.minimum(np.log(np.abs(total)) + log_scale, _LOG_MAX)
+    return np.sign(total) * np.exp(size)
+
+
+def _conditional_sums(
+    ll: np.ndarray, la: np.ndarray, flt: LevelFilter, lbeta: np.ndarray, lv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The conditional sums ``(F, B)`` of the expected log-likelihood (module doc).
+
+    ``F[t, i, k] = E[sum_{tau <= t} l_tau | k_t = k, a_{0:t}]``, ``B[t, i, k] =
+    E[sum_{tau > t} l_tau | k_t = k, a_{t+1:T-1}]``; each step averages with weights that
+    are probabilities (``P(k_{t-1} | k_t, a_{0:t-1})``, ``P(k_{t+1} | k_t, a_{t+1:T-1})``).
+    """
+    n_t = ll.shape[0]
+    fwd = np.empty_like(ll)
+    bwd = np.zeros_like(ll)
+    if n_t:
+        fwd[0] = ll[0]
+    for t in range(1, n_t):
+        back = np.exp(
+            flt.log_filtered[t - 1][:, :, None] + la - flt.log_predicted[t][:, None, :]
+        )  # [i, k, l]: P(k_{t-1}=k | k_t=l)
+        fwd[t] = ll[t] + np.einsum("ikl,ik->il", back, fwd[t - 1])
+    for t in range(n_t - 2, -1, -1):
+        ahead = np.exp(la + lv[t][:, None, :] - lbeta[t][:, :, None])  # P(k_{t+1}=l | k_t=k)
+        bwd[t] = np.einsum("ikl,il->ik", ahead, ll[t + 1] + bwd[t + 1])
+    return fwd, bwd
+
+
+def _terms(
+    ll: np.ndarray, a: np.ndarray, p0: np.ndarray, dtransition: np.ndarray | None = None
+) -> HMMTerms:
     """:func:`hmm_terms` on checked arrays.
 
+    With ``dtransition[k, l] = dA[k, l] / d rho`` it also gives the ``rho`` derivatives
+    (each summed before it is saturated, module doc).
     The formulas hold for any positive ``a`` (normalised rows are not needed), which lets
     the tests differentiate entry by entry.
     """
     n_t, n, n_k = ll.shape
-    flt = _forward(ll, a, p0)
-    beta, v = _backward(ll, a, flt)
-    gamma = flt.filtered * beta
-    fwd = np.empty_like(ll)  # F_t(k)
-    bwd = np.zeros_like(ll)  # B_t(k)
-    for t in range(n_t):
-        fwd[t] = ll[t]
-        if t > 0:
-            carried = ((flt.filtered[t - 1] * fwd[t - 1])[:, None, :] @ a)[:, 0, :]
-            fwd[t] += _safe_div(carried, flt.predicted[t])
-    for t in range(n_t - 2, -1, -1):
-        nxt = (a @ (v[t] * (ll[t + 1] + bwd[t + 1]))[:, :, None])[:, :, 0]
-        bwd[t] = _safe_div(nxt, beta[t])
+    la = _log(a)
+    flt = _forward(ll, la, p0)
+    lbeta, lv = _backward(ll, la, flt)
+    gamma = np.exp(flt.log_filtered + lbeta)
+    fwd, bwd = _conditional_sums(ll, la, flt, lbeta, lv)
     expected = np.einsum("tik,tik->i", gamma, ll)
     dl = gamma * (1.0 + fwd + bwd - expected[None, :, None])
-    r = np.einsum("tik,til->tikl", flt.filtered[:-1], v) if n_t > 1 else np.zeros((0, n, n_k, n_k))
+    lr = flt.log_filtered[:-1, :, :, None] + lv[:, :, None, :]  # log R_t(k, l), [t, i, k, l]
     cond = fwd[:-1, :, :, None] + (ll[1:] + bwd[1:])[:, :, None, :] - expected[None, :, None, None]
+    top = lr.max(axis=0) if n_t > 1 else np.zeros((n, n_k, n_k))
+    r = np.exp(lr - top)
+    drho: dict[str, np.ndarray | None] = {"dexpected_drho": None, "dmarginal_drho": None}
+    if dtransition is not None:
+        high = top.max(axis=(1, 2))  # [i]
+        w = np.exp(top - high[:, None, None]) * dtransition
+        drho = {"dexpected_drho": _saturated(np.einsum("tikl,ikl->i", r * cond, w), high),
+                "dmarginal_drho": _saturated(np.einsum("tikl,ikl->i", r, w), high)}  # fmt: skip
     return HMMTerms(
         filter=flt, smoothed=gamma, expected=expected, marginal=flt.marginal,
-        dexpected_dl=dl, dexpected_da=np.einsum("tikl->ikl", r * cond),
-        dmarginal_da=np.einsum("tikl->ikl", r),
+        dexpected_dl=dl, dexpected_da=_saturated((r * cond).sum(axis=0), top),
+        dmarginal_da=_saturated(r.sum(axis=0), top), **drho,
     )  # fmt: skip
 
 

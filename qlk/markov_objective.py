@@ -27,7 +27,9 @@ paper's learner at ``rho = 0``.
 per-step coefficients of :func:`qlk.level_dynamics.hmm_terms` (``gamma`` for ``M``), either
 forward (the hierarchy's ``dq``, eq. 6-7) or by the adjoint (:func:`qlk.adjoint.
 adjoint_gradient` with per-step sources); ``dX/drho_i = sum (dX/dA_i[k, l]) dA[k, l]/drho``
-(:func:`qlk.level_dynamics.switch_matrix_derivative`). Both are exact.
+(:func:`qlk.level_dynamics.switch_matrix_derivative`). Both are exact; a ``rho`` derivative
+beyond the float range (possible only at ``rho = 0``, :mod:`qlk.level_dynamics`) is the
+largest float with its sign.
 
 Index order as :mod:`qlk.objective`; ``grad_level_switch[i]`` over agents.
 """
@@ -55,6 +57,7 @@ __all__ = ["CRITERIA", "markov_objective"]
 
 CRITERIA = ("expected", "marginal")
 """``criterion`` values of :func:`markov_objective` (module doc)."""
+_BIG = float(np.finfo(np.float64).max)
 
 
 def markov_objective(
@@ -110,12 +113,14 @@ def markov_objective(
     coefs, posts, lls, steps = [], [], [], []
     for demo in demos:
         ll, dll = step_logliks(hier, demo, levels, gradients=forward)
-        terms = _terms(ll, trans, p)  # trans and p are checked
+        terms = _terms(ll, trans, p, dtrans)  # trans and p are checked
         value += float(terms.expected.sum() if criterion == "expected" else terms.marginal.sum())
         marginal += float(terms.marginal.sum())
         coef = terms.dexpected_dl if criterion == "expected" else terms.smoothed
-        da = terms.dexpected_da if criterion == "expected" else terms.dmarginal_da
-        grad_rho += np.einsum("ikl,kl->i", da, dtrans)
+        drho = terms.dexpected_drho if criterion == "expected" else terms.dmarginal_drho
+        assert drho is not None
+        with np.errstate(over="ignore"):  # a saturated derivative stays the largest float
+            grad_rho = np.clip(grad_rho + drho, -_BIG, _BIG)
         if grad is not None and dll is not None:
             grad += np.einsum("tik,tikw->w", coef, dll)
         coefs.append(coef)
