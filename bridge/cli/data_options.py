@@ -11,6 +11,7 @@ import argparse
 import json
 import shlex
 from pathlib import Path
+from typing import Any
 
 __all__ = ["EXTRACT_OPTIONS", "RECORD_OPTIONS", "command_line", "read_merge_config"]
 
@@ -107,22 +108,28 @@ def read_merge_config(path: str | None) -> object:
         FileNotFoundError: no such file.
         ValueError: not JSON, not an object, or fields ``MergeConfig`` refuses.
     """
+    from bridge.data.demos import merge_config_from
     from qlk.games.merge import MergeConfig
 
     if path is None:
         return MergeConfig()
+    return merge_config_from(merge_config_fields(path), "--merge-config")
+
+
+def merge_config_fields(path: str) -> dict[str, Any]:
+    """The ``MergeConfig`` fields of a ``--merge-config`` file (as :func:`read_merge_config`).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not JSON, or not an object.
+    """
     try:
         data = json.loads(Path(path).read_text())
     except FileNotFoundError:
         raise FileNotFoundError(f"--merge-config: no such file {path}") from None
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"--merge-config: {path} is not valid JSON ({exc})") from None
     if not isinstance(data, dict):
         raise ValueError(f"--merge-config: {path}: expected a JSON object of MergeConfig fields")
-    data = data.get("merge_config", data)  # accept an extract.json too
-    if "accelerations" in data:
-        data["accelerations"] = tuple(data["accelerations"])
-    try:
-        return MergeConfig(**data)
-    except TypeError as exc:
-        raise ValueError(f"--merge-config: {exc}") from None
+    fields: dict[str, Any] = data.get("merge_config", data)  # an extract.json works too
+    return fields

@@ -34,16 +34,11 @@ def _levels(text: str) -> tuple[int, ...]:
 
 def _load_game_and_demos(directory: Path, game_name: str, split: str | None) -> tuple[Any, list]:
     """The game wrapper (from ``extract.json``) and the demonstrations of ``directory``."""
-    from bridge.data.demos import load_demonstrations, load_merge_config
+    from bridge.data.demos import load_demonstrations, load_merge_config, read_extract_json
     from qlk.games import make_game, make_merge_game
 
     meta_path = directory / "extract.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"--demonstrations: no extract.json in {directory}")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{meta_path}: not valid JSON ({exc})") from None
+    meta = read_extract_json(directory, what="--demonstrations")
     stored = meta.get("game", "merge") if isinstance(meta, dict) else "merge"
     if stored != game_name:
         raise ValueError(f"--game: {game_name!r}, but {meta_path} holds {stored!r} demonstrations")
@@ -65,30 +60,19 @@ def _with_merge_config(wrapper: Any, path: str | None, directory: Path) -> Any:
     """The merge game with ``--merge-config`` fields applied (the grid must stay the demos')."""
     import dataclasses
 
+    from bridge.cli.data_options import merge_config_fields
+    from bridge.data.demos import merge_config_from
     from bridge.data.gridcheck import check_same_grid
     from qlk.games import make_merge_game
 
     if path is None:
         return wrapper
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"--merge-config: no such file {path}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"--merge-config: {path} is not valid JSON ({exc})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"--merge-config: {path}: expected a JSON object of MergeConfig fields")
-    fields = data.get("merge_config", data)  # an extract.json works too
+    fields = merge_config_fields(path)
     known = {f.name for f in dataclasses.fields(wrapper.config)}
     unknown = sorted(set(fields) - known)
     if unknown:
         raise ValueError(f"--merge-config: {path}: unknown field(s) {', '.join(unknown)}")
-    if "accelerations" in fields:
-        fields["accelerations"] = tuple(fields["accelerations"])
-    try:
-        cfg = dataclasses.replace(wrapper.config, **fields)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"--merge-config: {path}: {exc}") from None
+    cfg = merge_config_from(fields, f"--merge-config: {path}", wrapper.config)
     check_same_grid(wrapper.config, cfg, expected_what=f"the demonstrations' grid "
                     f"({directory / 'extract.json'}); extract them again on that grid",
                     got_what=f"--merge-config {path}")  # fmt: skip

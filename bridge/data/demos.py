@@ -54,6 +54,8 @@ __all__ = [
     "load_demonstrations",
     "load_interactions",
     "load_merge_config",
+    "merge_config_from",
+    "read_extract_json",
     "read_table",
     "write_extraction",
 ]
@@ -282,24 +284,56 @@ def load_merge_config(directory: str | os.PathLike[str]) -> MergeConfig:
         ValueError: unreadable file, wrong schema version, or a bad configuration.
     """
     path = Path(directory) / "extract.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"demonstrations: no extract.json in {directory}")
-    try:
-        meta = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    meta = read_extract_json(directory)
     if not isinstance(meta, dict) or meta.get("schema_version") != SCHEMA_VERSION:
         got = meta.get("schema_version") if isinstance(meta, dict) else None
         raise ValueError(f"{path}: schema_version: expected {SCHEMA_VERSION}, got {got!r}")
     cfg = meta.get("merge_config")
     if not isinstance(cfg, dict):
         raise ValueError(f"{path}: merge_config: expected an object")
-    if "accelerations" in cfg:
-        cfg["accelerations"] = tuple(cfg["accelerations"])
+    return merge_config_from(cfg, f"{path}: merge_config")
+
+
+def read_extract_json(directory: str | os.PathLike[str], *, what: str = "demonstrations") -> Any:
+    """The parsed ``extract.json`` of an extraction folder.
+
+    Args:
+        directory: the folder.
+        what: the input it is, for the error of a missing file (``"--demonstrations"``).
+
+    Raises:
+        FileNotFoundError: no ``extract.json``.
+        ValueError: not JSON (naming the file).
+    """
+    path = Path(directory) / "extract.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{what}: no extract.json in {directory}")
     try:
-        return MergeConfig(**cfg)
-    except TypeError as exc:
-        raise ValueError(f"{path}: merge_config: {exc}") from None
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+
+
+def merge_config_from(
+    fields: dict[str, Any], where: str, base: MergeConfig | None = None
+) -> MergeConfig:
+    """A :class:`MergeConfig` from JSON fields (``accelerations`` a list).
+
+    Args:
+        fields: ``MergeConfig`` field values.
+        where: what the fields are, for errors (``"--merge-config: PATH"``).
+        base: the configuration the fields change (``None``: the defaults).
+
+    Raises:
+        ValueError: a field ``MergeConfig`` does not know or refuses, naming ``where``.
+    """
+    fields = dict(fields)
+    if "accelerations" in fields:
+        fields["accelerations"] = tuple(fields["accelerations"])
+    try:
+        return MergeConfig(**fields) if base is None else dataclasses.replace(base, **fields)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {exc}") from None
 
 
 def load_interactions(
