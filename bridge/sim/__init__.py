@@ -23,6 +23,7 @@ each other's modules directly, the rest of the project uses the public faces.
 
 from typing import Any
 
+from bridge.sim import engine
 from bridge.sim.engine import SumoConnection, SumoError, open_sumo
 
 from bridge.sim.drivers import DriverModel, load_driver_model, make_factory  # isort: skip
@@ -46,8 +47,7 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    if name == "LearnedDrivers":  # lazy: it subclasses traci's StepListener
-        from bridge.sim.engine import LearnedDrivers
-
-        return LearnedDrivers
-    raise AttributeError(f"module 'bridge.sim' has no attribute {name!r}")
+    """``LearnedDrivers``, :mod:`bridge.sim.engine`'s (imported on use)."""
+    if name != "LearnedDrivers":
+        raise AttributeError(f"module 'bridge.sim' has no attribute {name!r}")
+    return engine.LearnedDrivers
