@@ -7,7 +7,7 @@ check notes the CSV lines that break it in a :class:`_Problems`, which raises on
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +70,17 @@ class _Problems:
         self.total += int(lines.size)
         for line in lines[:MAX_REPORTED]:
             self.items.append((int(line), message))
+
+    def add_each(self, mask: np.ndarray, lines: np.ndarray, message: Callable[[int], str]
+                 ) -> None:
+        """A problem at ``lines[i]`` for every ``i`` where ``mask`` holds.
+
+        The first :data:`MAX_REPORTED` get ``message(i)``, the others are counted.
+        """
+        hits = np.flatnonzero(mask)
+        for i in hits[:MAX_REPORTED]:
+            self.add(lines[i : i + 1], message(int(i)))
+        self.total += max(0, int(hits.size) - MAX_REPORTED)
 
     def raise_if_any(self, path: Path) -> None:
         if not self.items:
@@ -237,15 +248,14 @@ def _check_duplicates(df: pd.DataFrame, lines: np.ndarray, problems: _Problems) 
         return
     first = df.drop_duplicates(["case_id", "track_id", "frame_id"], keep="first")
     first_line = first.set_index(["case_id", "track_id", "frame_id"])["line"]
-    for idx in np.flatnonzero(dup)[:MAX_REPORTED]:
+
+    def message(idx: int) -> str:
         key = (df.at[idx, "case_id"], df.at[idx, "track_id"], df.at[idx, "frame_id"])
-        problems.add(
-            lines[idx : idx + 1],
-            f"duplicate (track_id {key[1]}, frame_id {key[2]}"
-            + (f", case_id {key[0]}" if key[0] >= 0 else "")
-            + f"), first at line {int(first_line.loc[key])}",
-        )
-    problems.total += max(0, int(dup.sum()) - MAX_REPORTED)
+        return (f"duplicate (track_id {key[1]}, frame_id {key[2]}"
+                + (f", case_id {key[0]}" if key[0] >= 0 else "")
+                + f"), first at line {int(first_line.loc[key])}")  # fmt: skip
+
+    problems.add_each(dup, lines, message)
 
 
 def _check_sequences(df: pd.DataFrame, problems: _Problems, *, max_speed: float) -> None:
@@ -258,22 +268,14 @@ def _check_sequences(df: pd.DataFrame, problems: _Problems, *, max_speed: float)
     ln = df["line"].to_numpy()[1:]
     prev_ln = df["line"].to_numpy()[:-1]
     bad_ts = same & (dts != FRAME_PERIOD_MS * dframe)
-    for i in np.flatnonzero(bad_ts)[:MAX_REPORTED]:
-        problems.add(
-            ln[i : i + 1],
-            f"timestamp_ms step {int(dts[i])} ms for a frame_id step of {int(dframe[i])} "
-            f"(expected {FRAME_PERIOD_MS} ms per frame; previous frame at line {int(prev_ln[i])})",
-        )
-    problems.total += max(0, int(bad_ts.sum()) - MAX_REPORTED)
+    problems.add_each(bad_ts, ln, lambda i: (
+        f"timestamp_ms step {int(dts[i])} ms for a frame_id step of {int(dframe[i])} "
+        f"(expected {FRAME_PERIOD_MS} ms per frame; previous frame at line {int(prev_ln[i])})"))
     dt = dframe * (FRAME_PERIOD_MS / 1000.0)
     dist = np.hypot(np.diff(df["x"].to_numpy()), np.diff(df["y"].to_numpy()))
     with np.errstate(divide="ignore", invalid="ignore"):
         jump_speed = np.where(dt > 0, dist / np.where(dt > 0, dt, 1.0), 0.0)
     jump = same & ~bad_ts & (jump_speed > max_speed)
-    for i in np.flatnonzero(jump)[:MAX_REPORTED]:
-        problems.add(
-            ln[i : i + 1],
-            f"physically impossible jump of {dist[i]:.2f} m in {dt[i]:.1f} s "
-            f"({jump_speed[i]:.1f} m/s > {max_speed:g} m/s) from line {int(prev_ln[i])}",
-        )
-    problems.total += max(0, int(jump.sum()) - MAX_REPORTED)
+    problems.add_each(jump, ln, lambda i: (
+        f"physically impossible jump of {dist[i]:.2f} m in {dt[i]:.1f} s "
+        f"({jump_speed[i]:.1f} m/s > {max_speed:g} m/s) from line {int(prev_ln[i])}"))
