@@ -12,18 +12,27 @@ from bridge.pipeline.markdown import ROOT, TOML_REFERENCE, toml_reference
 DOC = ROOT / TOML_REFERENCE
 
 
-def documented_keys(text: str) -> set[str]:
-    """Every ``section.key`` of the reference's tables (``experiment.key`` at the top)."""
-    keys: set[str] = set()
+def table_rows(text: str) -> list[tuple[str, str, str]]:
+    """``(section, key, default)`` of every row of the reference's tables.
+
+    ``section`` is the table's heading (``experiment`` or ``experiment.learner``), ``default``
+    the text of the row's default column.
+    """
+    rows = []
     section = ""
     for line in text.splitlines():
         m = re.match(r"## `\[(experiment(?:\.\w+)?)\]`", line)
         if m:
             section = m.group(1)
-        m = re.match(r"\| `(\w+)` \|", line)
+        m = re.match(r"\| `(\w+)` \| [^|]* \| (`[^`]*`|[^|`]*) \|", line)
         if m and section:
-            keys.add(f"{section}.{m.group(1)}")
-    return keys
+            rows.append((section, m.group(1), m.group(2).strip("`")))
+    return rows
+
+
+def documented_keys(text: str) -> set[str]:
+    """Every ``section.key`` of the reference's tables (``experiment.key`` at the top)."""
+    return {f"{section}.{key}" for section, key, _ in table_rows(text)}
 
 
 def config_keys() -> set[str]:
@@ -52,21 +61,19 @@ def test_the_reference_names_every_key_and_no_other() -> None:
 
 
 def test_every_documented_key_is_accepted_with_its_documented_default() -> None:
-    text = DOC.read_text(encoding="utf-8")
-    section = ""
-    for line in text.splitlines():
-        m = re.match(r"## `\[experiment\.(\w+)\]`", line)
-        if m:
-            section = m.group(1)
-        m = re.match(r"\| `(\w+)` \| [^|]* \| `([^`]*)` \|", line)
-        if not m or section in ("", "live") or m.group(2) == "unset":
-            continue
-        import tomllib
+    import tomllib
 
-        value = tomllib.loads(f"v = {m.group(2)}")["v"]
-        cfg = parse_config({"experiment": {section: {m.group(1): value}}})
-        got = getattr(cfg, section).to_dict()[m.group(1)]
-        assert got == getattr(ExperimentConfig(), section).to_dict()[m.group(1)]
+    checked = 0
+    for heading, key, default in table_rows(DOC.read_text(encoding="utf-8")):
+        section = heading.removeprefix("experiment").removeprefix(".")
+        if section in ("", "live") or default == "unset":
+            continue
+        value = tomllib.loads(f"v = {default}")["v"]
+        cfg = parse_config({"experiment": {section: {key: value}}})
+        got = getattr(cfg, section).to_dict()[key]
+        assert got == getattr(ExperimentConfig(), section).to_dict()[key]
+        checked += 1
+    assert checked > 30
 
 
 def test_a_changed_definition_fails_the_check(tmp_path: Path) -> None:

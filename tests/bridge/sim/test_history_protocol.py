@@ -67,6 +67,15 @@ def _garble_future(src: Path, dst: Path, h: int) -> None:
         w.writerows(rows)
 
 
+def _simulate(model: Path, interactions: Path, out: Path, lane_drop: LaneDrop,
+              capsys: pytest.CaptureFixture[str], *flags: str) -> None:
+    """``qlk-sumo simulate`` of the extraction ``interactions`` on the lane drop, seed 5."""
+    code = main(["simulate", "--model", str(model), "--interactions", str(interactions),
+                 "--out", str(out), "--seed", "5", "--net", str(lane_drop.net),
+                 "--routes", str(lane_drop.routes), "--warmup", "5", *flags])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+
+
 @pytest.fixture(scope="module")
 def extraction(tmp_path_factory: pytest.TempPathFactory, merge: Any, hierarchy: Any) -> Path:
     rec = tmp_path_factory.mktemp("history") / "extraction"
@@ -88,11 +97,7 @@ def test_no_model_reads_the_future(
         logs = []
         for name, rec in (("real", extraction), ("garbled", garbled)):
             out = tmp_path / f"{alg}_{name}"
-            code = main(["simulate", "--model", str(model), "--interactions", str(rec),
-                         "--out", str(out), "--seed", "5", "--net", str(lane_drop.net),
-                         "--routes", str(lane_drop.routes), "--warmup", "5",
-                         "--history", str(HISTORY)])  # fmt: skip
-            assert code == 0, capsys.readouterr().err
+            _simulate(model, rec, out, lane_drop, capsys, "--history", str(HISTORY))
             logs.append(out)
         a, b = logs
         assert (a / "steps.csv").read_bytes() == (b / "steps.csv").read_bytes(), alg
@@ -118,11 +123,7 @@ def test_the_recorded_lf_follower_reads_the_future(
     outs = []
     for name, rec in (("real", extraction), ("garbled", garbled)):
         out = tmp_path / f"run_{name}"
-        code = main(["simulate", "--model", str(model), "--interactions", str(rec),
-                     "--out", str(out), "--seed", "5", "--net", str(lane_drop.net),
-                     "--routes", str(lane_drop.routes), "--warmup", "5",
-                     "--lf-follower", "recorded"])  # fmt: skip
-        assert code == 0, capsys.readouterr().err
+        _simulate(model, rec, out, lane_drop, capsys, "--lf-follower", "recorded")
         outs.append(out)
     proto = json.loads((outs[0] / "run.json").read_text())["protocol"]
     assert proto["uses_future"] == 1 and proto["history_s"] == 1.0

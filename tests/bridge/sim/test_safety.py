@@ -99,13 +99,7 @@ def test_the_lateral_move_waits_for_a_safe_gap_on_the_target_lane(
     """The merger always wants to merge, next to a car standing in the target lane."""
     cfg = merge.config
     spec = _spec(zone, merge, s1=-20.0, v1=3.0, s2=-21.0, v2=0.0, steps=30)
-    kw = _always_merging(merge, spec, s_block=-15.0)
-    res, rows = _run_with_blocker(lane_drop, zone, merge, safety=True, **kw)
-    (summary,) = res.interactions
-    merger = [r for r in rows if r["role"] == "merger"]
-    assert summary["collision"] == 0
-    held = [r for r in merger if r["safety_override"].startswith("lane_gap")]
-    assert held and all(r["safety_override"] == f"lane_gap:{BLOCKER}" for r in held)
+    summary, merger, held = _held_beside_the_blocker(lane_drop, zone, merge, spec, "lane_gap")
     assert all(r["safety_lat_held"] == pytest.approx(cfg.dy1) for r in held)
     block_rear = -15.0 - 4.5
     for r in merger:  # beside the standing car, the merger stays clear of its lane band
@@ -114,8 +108,25 @@ def test_the_lateral_move_waits_for_a_safe_gap_on_the_target_lane(
     assert summary["merge_order"] != "none"  # it merges once past the standing car
     first_move = next(r for r in merger if r["lat"] > 1.5 * cfg.dy1)
     assert first_move["s"] - cfg.car_length > -15.0  # not before its rear has passed
+
+
+def _held_beside_the_blocker(lane_drop: LaneDrop, zone: Any, merge: Any, spec: Any, rule: str
+                             ) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
+    """An always-merging merger beside the standing blocker, held by ``rule``.
+
+    Checks that the layer holds it without a collision and that without the layer it drives
+    into the blocker; returns the interaction, the merger's rows and its held rows.
+    """
+    kw = _always_merging(merge, spec, s_block=-15.0)
+    res, rows = _run_with_blocker(lane_drop, zone, merge, safety=True, **kw)
+    (summary,) = res.interactions
+    merger = [r for r in rows if r["role"] == "merger"]
+    assert summary["collision"] == 0
+    held = [r for r in merger if r["safety_override"].startswith(rule)]
+    assert held and all(r["safety_override"] == f"{rule}:{BLOCKER}" for r in held)
     res_off, _ = _run_with_blocker(lane_drop, zone, merge, safety=False, **kw)
     assert BLOCKER in res_off.interactions[0]["collided_with"]
+    return summary, merger, held
 
 
 def test_safety_off_reproduces_the_trajectories_from_before_the_layer(
@@ -209,21 +220,13 @@ def test_a_move_under_way_waits_beside_a_car_in_the_target_lane(
     """
     cfg = merge.config
     spec = _spec(zone, merge, s1=-17.0, v1=3.0, s2=-40.0, v2=0.0, steps=30, lat1=cfg.dy1)
-    kw = _always_merging(merge, spec, s_block=-15.0)
-    res, rows = _run_with_blocker(lane_drop, zone, merge, safety=True, **kw)
-    (summary,) = res.interactions
-    merger = [r for r in rows if r["role"] == "merger"]
-    assert summary["collision"] == 0
-    held = [r for r in merger if r["safety_override"].startswith("side")]
-    assert held and all(r["safety_override"] == f"side:{BLOCKER}" for r in held)
+    summary, merger, held = _held_beside_the_blocker(lane_drop, zone, merge, spec, "side")
     assert all(r["safety_lat_held"] > 0 for r in held)
     band_lo = cfg.lane_width - 1.8 / 2  # the standing car's band (fixture car: 1.8 m wide)
     for r in merger:  # alongside the standing car the merger's footprint stays out of it
         if r["s"] > -15.0 - 4.5 and r["s"] - cfg.car_length < -15.0:
             assert r["lat"] + cfg.car_width / 2 < band_lo
     assert summary["merge_order"] != "none"  # it merges once past the standing car
-    res_off, _ = _run_with_blocker(lane_drop, zone, merge, safety=False, **kw)
-    assert BLOCKER in res_off.interactions[0]["collided_with"]
 
 
 def test_lane_hold_keeps_a_held_merger_on_the_narrower_of_its_lane_and_the_next() -> None:
