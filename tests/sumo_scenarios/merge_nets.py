@@ -118,6 +118,34 @@ STRAIGHT_NODES = _node("A", -300, 0) + _node("B", 0, 0) + _node("C", 200, 0)
 RAMP_NODES = _node("A", -300, 0) + _node("R", -250, -45) + _node("B", 0, 0)
 
 
+def on_ramp(d: Path, name: str, nodes: str) -> ClassNet:
+    """A one-lane ramp ``R -> B`` joining the one-lane main road ``A -> B -> C`` at ``B``."""
+    edges = (_edge("main", "A", "B", 1, 3) + _edge("ramp", "R", "B", 1, 1) +
+             _edge("down", "B", "C", 1, 3))
+    net = _netconvert(d, name, nodes, edges)
+    r = _routes(d, {"main": "main down", "ramp": "ramp down"},
+                [("main", "car", "0", 0.2), ("ramp", "late", "0", 0.2)])
+    return ClassNet(name, "on_ramp", net, r, "ramp_0", "main_0")
+
+
+def accel_ramp(d: Path, name: str, nodes: str, acc: str, *, ramp_lane: int) -> ClassNet:
+    """The ramp continues as lane ``ramp_lane`` of the two-lane edge ``acc`` (``B -> C``).
+
+    The main road ``A -> B`` goes on as the other lane and, after ``C``, as ``down``; the
+    acceleration lane ends at ``C``.
+    """
+    main_lane = 1 - ramp_lane
+    cons = (f'  <connection from="main" to="acc" fromLane="0" toLane="{main_lane}"/>\n'
+            f'  <connection from="ramp" to="acc" fromLane="0" toLane="{ramp_lane}"/>\n'
+            f'  <connection from="acc" to="down" fromLane="{main_lane}" toLane="0"/>\n')
+    edges = (_edge("main", "A", "B", 1, 3) + _edge("ramp", "R", "B", 1, 1) + acc +
+             _edge("down", "C", "D", 1, 3))
+    net = _netconvert(d, name, nodes, edges, cons)
+    r = _routes(d, {"main": "main acc down", "ramp": "ramp acc down"},
+                [("main", "car", "0", 0.3), ("ramp", "late", str(ramp_lane), 0.2)])
+    return ClassNet(name, "on_ramp", net, r, f"acc_{ramp_lane}", f"acc_{main_lane}")
+
+
 def build(name: str, directory: Path) -> ClassNet:
     """Build network ``name`` (module docstring) into ``directory``."""
     d = directory
@@ -142,24 +170,10 @@ def build(name: str, directory: Path) -> ClassNet:
         r = _routes(d, straight, [("main", "car", "1", 0.3), ("main", "late", "0", 0.2)])
         return ClassNet(name, "lane_drop", net, r, "up_0", "up_1")
     if name == "on_ramp":
-        nodes = RAMP_NODES + _node("C", 300, 0)
-        edges = (_edge("main", "A", "B", 1, 3) + _edge("ramp", "R", "B", 1, 1) +
-                 _edge("down", "B", "C", 1, 3))
-        net = _netconvert(d, name, nodes, edges)
-        r = _routes(d, {"main": "main down", "ramp": "ramp down"},
-                    [("main", "car", "0", 0.2), ("ramp", "late", "0", 0.2)])
-        return ClassNet(name, "on_ramp", net, r, "ramp_0", "main_0")
+        return on_ramp(d, name, RAMP_NODES + _node("C", 300, 0))
     if name == "on_ramp_accel":
-        nodes = RAMP_NODES + _node("C", 80, 0) + _node("D", 300, 0)
-        edges = (_edge("main", "A", "B", 1, 3) + _edge("ramp", "R", "B", 1, 1) +
-                 _edge("acc", "B", "C", 2, 3) + _edge("down", "C", "D", 1, 3))
-        cons = ('  <connection from="main" to="acc" fromLane="0" toLane="1"/>\n'
-                '  <connection from="ramp" to="acc" fromLane="0" toLane="0"/>\n'
-                '  <connection from="acc" to="down" fromLane="1" toLane="0"/>\n')
-        net = _netconvert(d, name, nodes, edges, cons)
-        r = _routes(d, {"main": "main acc down", "ramp": "ramp acc down"},
-                    [("main", "car", "0", 0.3), ("ramp", "late", "0", 0.2)])
-        return ClassNet(name, "on_ramp", net, r, "acc_0", "acc_1")
+        return accel_ramp(d, name, RAMP_NODES + _node("C", 80, 0) + _node("D", 300, 0),
+                          _edge("acc", "B", "C", 2, 3), ramp_lane=0)
     if name == "zipper":
         nodes = (_node("L", -300, 40) + _node("R", -300, -40) + _node("B", 0, 0, "zipper") +
                  _node("C", 300, 0))

@@ -36,6 +36,8 @@ from tests.sumo_scenarios.merge_nets import (
     _netconvert,
     _node,
     _routes,
+    accel_ramp,
+    on_ramp,
 )
 
 X0, XJ, X3 = 1000.0, 1250.0, 1450.0  # start, junction, end of the through road [m]
@@ -50,27 +52,13 @@ def _xs(a: float, b: float, n: int) -> list[float]:
 def build_plain(name: str, d: Path) -> ClassNet:
     """One of the plain-XML networks (module docstring)."""
     if name == "on_ramp_left":
-        nodes = (_node("A", -300, 0) + _node("R", -250, 45) + _node("B", 0, 0) +
-                 _node("C", 300, 0))
-        edges = (_edge("main", "A", "B", 1, 3) + _edge("ramp", "R", "B", 1, 1) +
-                 _edge("down", "B", "C", 1, 3))
-        net = _netconvert(d, name, nodes, edges)
-        r = _routes(d, {"main": "main down", "ramp": "ramp down"},
-                    [("main", "car", "0", 0.2), ("ramp", "late", "0", 0.2)])
-        return ClassNet(name, "on_ramp", net, r, "ramp_0", "main_0")
+        return on_ramp(d, name, _node("A", -300, 0) + _node("R", -250, 45) + _node("B", 0, 0) +
+                       _node("C", 300, 0))
     if name == "on_ramp_accel_left":
         nodes = (_node("A", -300, 0) + _node("R", -250, 45) + _node("B", 0, 0) +
                  _node("C", 80, 0) + _node("D", 300, 0))
         acc = _edge("acc", "B", "C", 2, 3).replace("/>", ' spreadType="center"/>')
-        edges = (_edge("main", "A", "B", 1, 3) + _edge("ramp", "R", "B", 1, 1) + acc +
-                 _edge("down", "C", "D", 1, 3))  # acc centred: the main road goes straight on
-        cons = ('  <connection from="main" to="acc" fromLane="0" toLane="0"/>\n'
-                '  <connection from="ramp" to="acc" fromLane="0" toLane="1"/>\n'
-                '  <connection from="acc" to="down" fromLane="0" toLane="0"/>\n')
-        net = _netconvert(d, name, nodes, edges, cons)
-        r = _routes(d, {"main": "main acc down", "ramp": "ramp acc down"},
-                    [("main", "car", "0", 0.3), ("ramp", "late", "1", 0.2)])
-        return ClassNet(name, "on_ramp", net, r, "acc_1", "acc_0")
+        return accel_ramp(d, name, nodes, acc, ramp_lane=1)  # acc centred: main goes straight
     if name == "zipper_angled":
         nodes = (_node("S", -300, 0) + _node("L", -150, 90) + _node("B", 0, 0, "zipper") +
                  _node("C", 300, 0))
