@@ -91,6 +91,16 @@ def _is_number(text: str) -> bool:
     return True
 
 
+class _Domain:
+    """A backend domain, by the attribute's name: ``conn.vehicle`` is ``conn.api.vehicle``."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, conn: Any, owner: type | None = None) -> Any:
+        return self if conn is None else getattr(conn.api, self.name)
+
+
 @dataclass
 class SumoConnection:
     """A running SUMO simulation, reached through libsumo or traci.
@@ -111,30 +121,16 @@ class SumoConnection:
     _owned: bool = True  # False: the caller's simulation (attach): never closed here
 
     # domains, the same names in libsumo and traci
-    @property
-    def vehicle(self) -> Any:
-        """The vehicle domain (``getPosition``, ``setSpeed``, ...)."""
-        return self.api.vehicle
-
-    @property
-    def simulation(self) -> Any:
-        """The simulation domain (``getTime``, ``getDeltaT``, ``convertRoad``, ...)."""
-        return self.api.simulation
-
-    @property
-    def lane(self) -> Any:
-        """The lane domain."""
-        return self.api.lane
-
-    @property
-    def route(self) -> Any:
-        """The route domain."""
-        return self.api.route
-
-    @property
-    def vehicletype(self) -> Any:
-        """The vehicle-type domain."""
-        return self.api.vehicletype
+    vehicle = _Domain()
+    """The vehicle domain (``getPosition``, ``setSpeed``, ...)."""
+    simulation = _Domain()
+    """The simulation domain (``getTime``, ``getDeltaT``, ``convertRoad``, ...)."""
+    lane = _Domain()
+    """The lane domain."""
+    route = _Domain()
+    """The route domain."""
+    vehicletype = _Domain()
+    """The vehicle-type domain."""
 
     @property
     def exceptions(self) -> tuple[type[BaseException], ...]:
