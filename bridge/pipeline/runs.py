@@ -107,8 +107,8 @@ class RunSpec:
 
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
-"""Thread-pool sizes set for each worker (process backend: ``cpu_count // workers``, Ray: 1)."""
-"""Thread-pool sizes set for each worker process (unless already set by the user)."""
+"""Thread-pool sizes set for each worker unless the user set them (process backend:
+``cpu_count // workers``, Ray: 1)."""
 
 
 @dataclass(frozen=True)
