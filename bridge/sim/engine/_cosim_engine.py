@@ -67,27 +67,11 @@ from bridge.sim.engine._takeover import (
     save_control,
     take_control,
 )
-from bridge.sim.runinfo import (
-    MODES,
-    ControllerFactory,
-    CoSimResult,
-    CoSimSettings,
-    PairControl,
-    step_columns,
-)
+from bridge.sim.runinfo import ControllerFactory, CoSimResult, CoSimSettings
 from bridge.sim.safety import Assist, SightAssist
 from qlk.games.merge import MergeGame
 
-__all__ = [
-    "MODES",
-    "CoSimEngine",
-    "CoSimResult",
-    "CoSimSettings",
-    "PairControl",
-    "ControllerFactory",
-    "run_cosim",
-    "step_columns",
-]
+__all__ = ["CoSimEngine", "run_cosim"]
 
 class CoSimEngine:
     """The co-simulation as a stateful engine: one :meth:`step` per SUMO step.

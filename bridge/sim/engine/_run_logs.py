@@ -17,7 +17,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from bridge.sim.engine._cosim_engine import CoSimResult, step_columns
+from bridge.sim.runinfo import CoSimResult, step_columns
 from qlk.atomic import write_atomic_files
 from qlk.tables import csv_text
 
