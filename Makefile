@@ -24,9 +24,15 @@ typecheck: $(STAMP)
 	$(BIN)/mypy qlk bridge
 
 unit: $(STAMP)
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 --dist loadgroup
 
-test: lint typecheck unit
+# The numba kernels compile (tests/warm_up.py) while ruff and mypy run; then the tests, on
+# two workers.
+test: $(STAMP)
+	@$(BIN)/python -m tests.warm_up & warm=$$!; \
+	$(MAKE) --no-print-directory lint typecheck; status=$$?; \
+	wait $$warm; exit $$status
+	$(MAKE) --no-print-directory unit
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

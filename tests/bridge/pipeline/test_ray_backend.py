@@ -8,6 +8,7 @@ from bridge.pipeline.batch import make_grid, run_batch
 
 ray = pytest.importorskip("ray")
 JOB = "tests.bridge.pipeline.toy_jobs:toy_job"
+pytestmark = pytest.mark.xdist_group("ray")  # one Ray instance per machine
 
 
 @pytest.fixture(scope="module")

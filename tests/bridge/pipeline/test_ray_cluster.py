@@ -19,7 +19,7 @@ from bridge.pipeline.batch import make_grid, run_batch
 
 ray = pytest.importorskip("ray")
 JOB = "tests.bridge.pipeline.toy_jobs:toy_job"
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 
 @pytest.fixture(scope="module")
