@@ -146,6 +146,22 @@ def accel_ramp(d: Path, name: str, nodes: str, acc: str, *, ramp_lane: int) -> C
     return ClassNet(name, "on_ramp", net, r, f"acc_{ramp_lane}", f"acc_{main_lane}")
 
 
+def zipper(d: Path, name: str, nodes: str, target: tuple[str, str], ending: tuple[str, str]
+           ) -> ClassNet:
+    """Two one-lane roads ``(edge, from node)`` into one at the ``zipper`` node ``B``.
+
+    ``ending`` is the road that ends there, ``target`` the one the merged road continues;
+    the road ``down`` goes on to ``C``.
+    """
+    (t_edge, t_node), (e_edge, e_node) = target, ending
+    edges = (_edge(t_edge, t_node, "B", 1) + _edge(e_edge, e_node, "B", 1) +
+             _edge("down", "B", "C", 1))
+    net = _netconvert(d, name, nodes, edges)
+    r = _routes(d, {t_edge[0]: f"{t_edge} down", e_edge[0]: f"{e_edge} down"},
+                [(t_edge[0], "car", "0", 0.25), (e_edge[0], "late", "0", 0.25)])
+    return ClassNet(name, "zipper", net, r, f"{e_edge}_0", f"{t_edge}_0")
+
+
 def build(name: str, directory: Path) -> ClassNet:
     """Build network ``name`` (module docstring) into ``directory``."""
     d = directory
@@ -177,12 +193,7 @@ def build(name: str, directory: Path) -> ClassNet:
     if name == "zipper":
         nodes = (_node("L", -300, 40) + _node("R", -300, -40) + _node("B", 0, 0, "zipper") +
                  _node("C", 300, 0))
-        edges = (_edge("left", "L", "B", 1) + _edge("right", "R", "B", 1) +
-                 _edge("down", "B", "C", 1))
-        net = _netconvert(d, name, nodes, edges)
-        r = _routes(d, {"l": "left down", "r": "right down"},
-                    [("l", "car", "0", 0.25), ("r", "late", "0", 0.25)])
-        return ClassNet(name, "zipper", net, r, "right_0", "left_0")
+        return zipper(d, name, nodes, ("left", "L"), ("right", "R"))
     if name == "netgenerate":
         return _netgenerate(d)
     if name in ("ll_taper", "ll_zipper"):

@@ -33,11 +33,11 @@ from tests.sumo_scenarios.merge_nets import (
     LANE,
     ClassNet,
     _edge,
-    _netconvert,
     _node,
     _routes,
     accel_ramp,
     on_ramp,
+    zipper,
 )
 
 X0, XJ, X3 = 1000.0, 1250.0, 1450.0  # start, junction, end of the through road [m]
@@ -62,12 +62,7 @@ def build_plain(name: str, d: Path) -> ClassNet:
     if name == "zipper_angled":
         nodes = (_node("S", -300, 0) + _node("L", -150, 90) + _node("B", 0, 0, "zipper") +
                  _node("C", 300, 0))
-        edges = (_edge("straight", "S", "B", 1) + _edge("left", "L", "B", 1) +
-                 _edge("down", "B", "C", 1))
-        net = _netconvert(d, name, nodes, edges)
-        r = _routes(d, {"s": "straight down", "l": "left down"},
-                    [("s", "car", "0", 0.25), ("l", "late", "0", 0.25)])
-        return ClassNet(name, "zipper", net, r, "left_0", "straight_0")
+        return zipper(d, name, nodes, ("straight", "S"), ("left", "L"))
     raise ValueError(f"unknown network {name!r}")
 
 
