@@ -122,6 +122,7 @@ PROFILE_PARTS: dict[str, list[tuple[str, str, str]]] = {
         ("qlk.objective", "adjoint_gradient", "gradient (adjoint)"),
         ("qlk.adjoint", "_sources", "  sources"),
         ("qlk.backends._adjoint", "wave_adjoint", "  adjoint pass"),
+        ("qlk.backends._adjoint", "push_adjoint", "  adjoint pass"),
         ("qlk.backends._kernels", "backup", "  backup (dV/dQ)"),
         ("qlk.backends._adjoint", "pi_adjoint", "  policy adjoint"),
         ("qlk.backends._adjoint", "softmax_adjoint", "  softmax adjoint"),

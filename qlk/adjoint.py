@@ -152,8 +152,9 @@ def _backprop(
                 others = prep.others[i]
                 pis = [_solved(part.pi[j][k - 1]) for j in others]
                 y, gpo = _level_adjoint(
-                    prep, i, q_ik, rewards[i], _joint(pis), gi, smooth, game.gamma, settings
-                )
+                    prep, i, q_ik, rewards[i], _joint(pis), gi, smooth, game.gamma, settings,
+                    lam, _at(part.backup, i, k), part.pi[i][k],
+                )  # fmt: skip
                 grad[slices[i]] += game.features[i].T @ y
                 for m, j in enumerate(others):
                     gpj = readonly(np.ascontiguousarray(_marginal_adjoint(gpo, pis, m)))
@@ -174,6 +175,11 @@ def _backprop(
             )
             grad[slices[i]] += game.features[i].T @ occ
     return grad
+
+
+def _at(rows: list[list[np.ndarray | None]], i: int, k: int) -> np.ndarray | None:
+    """``rows[i][k]``, or ``None`` where ``rows`` does not hold it."""
+    return rows[i][k] if i < len(rows) and k < len(rows[i]) else None
 
 
 def _solved(arr: np.ndarray | None) -> np.ndarray:
@@ -215,10 +221,16 @@ def _level_adjoint(
     smooth: object,
     gamma: float,
     settings: QLKSettings,
+    lam: float,
+    backup: np.ndarray | None = None,
+    pi_own: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Adjoint of one level: occupancy ``y[s]`` and ``dJ/dpi_others[s, b]`` (step 3).
 
-    Both are scratch buffers, valid until the next call.
+    ``backup[s]`` (``reward + gamma cont V``, from the level's solve) and the level's own
+    policy ``pi_own[s, a]`` are used where given: with log-sum-exp at temperature
+    ``1 / lam`` the weights ``dV/dQ`` are that policy. Both results are scratch buffers,
+    valid until the next call.
     """
     from qlk.smoothmax import SmoothMax
 
@@ -227,51 +239,72 @@ def _level_adjoint(
     n_s, n_a, _ = ns_key.shape
     cont = readonly(np.ascontiguousarray(prep.cont, dtype=np.float64))
     active = prep.cont > 0
-    ns = readonly(ns_key)
     if smooth.kind == "lse":
         assert smooth.temperature is not None
         kind, param = 0, float(smooth.temperature)
     else:
         kind, param = 1, float(smooth.kappa)
-    bk = scratch("adjoint.bk", (n_s,))
-    wts = scratch("adjoint.wts", (n_s, n_a))
-    K.backup(
-        readonly(np.ascontiguousarray(q, dtype=np.float64)),
-        readonly(np.ascontiguousarray(reward, dtype=np.float64)), cont, gamma, kind, param,
-        bk, wts, True, 64,
-    )  # fmt: skip
+    q = readonly(np.ascontiguousarray(q, dtype=np.float64))
+    shared = kind == 0 and param * lam == 1.0 and pi_own is not None
+    if backup is None or not shared:
+        bk = scratch("adjoint.bk", (n_s,))
+        wts = scratch("adjoint.wts", (n_s, n_a))
+        reward = readonly(np.ascontiguousarray(reward, dtype=np.float64))
+        K.backup(q, reward, cont, gamma, kind, param, bk, wts, not shared, 64)
+        if shared:
+            assert pi_own is not None
+            wts = pi_own
+    else:
+        assert pi_own is not None
+        bk, wts = backup, pi_own
     pi = readonly(np.ascontiguousarray(pi_others, dtype=np.float64))
     g = readonly(np.ascontiguousarray(g, dtype=np.float64))
-    wts_r = readonly(wts)
-    mu = scratch("adjoint.mu", (n_s, n_a))
+    wts_r = readonly(np.ascontiguousarray(wts, dtype=np.float64))
     y = scratch("adjoint.y", (n_s,))
     gpo = scratch("adjoint.gpo", pi_others.shape)
     order = get_ordering(ns_key, active)
     if order.suitable(n_s):  # in the ordering's solve order (see qlk.backends._dependency_order)
         perm = order.perm
-        rev = get_reverse(order.table, active[perm])
-        pi_p = scratch("adjoint.pi_p", pi.shape)
-        KA.gather_rows(pi, perm, pi_p)
-        fails = KA.wave_adjoint(
-            *rev, readonly(pi_p), g, cont, wts_r, gamma, perm, order.level_ptr,
-            order.comp_ptr, order.comp_cyclic, settings.tol * (1.0 - gamma),
-            settings.max_sweeps, mu, y,
+        bk_p = scratch("adjoint.bk_p", (n_s,))
+        KA.gather_rows(readonly(np.ascontiguousarray(bk)), perm, bk_p)
+        fails = KA.push_adjoint(
+            order.table, perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi, g,
+            cont, wts_r, readonly(bk_p), gamma, settings.tol * (1.0 - gamma),
+            settings.max_sweeps, scratch("adjoint.ybuf", (KA.NCHUNK, n_s)),
+            scratch("adjoint.mu", (n_s, n_a)), y, gpo,
         )  # fmt: skip
         if fails:
             raise RuntimeError(
                 f"adjoint_gradient: adjoint not converged in {fails} cyclic components "
                 f"after {settings.max_sweeps} inner sweeps"
             )
-        bk_p = scratch("adjoint.bk_p", (n_s,))
-        KA.gather_rows(bk, perm, bk_p)
-        KA.pi_adjoint(order.table, perm, readonly(mu), readonly(bk_p), cont, gpo)
         return y, gpo
-    rev = get_reverse(ns_key, active)
+    return _jacobi_adjoint(prep, i, pi, g, cont, wts_r, readonly(bk), gamma, settings, y, gpo)
+
+
+def _jacobi_adjoint(
+    prep: PreparedGame,
+    i: int,
+    pi: np.ndarray,
+    g: np.ndarray,
+    cont: np.ndarray,
+    wts: np.ndarray,
+    bk: np.ndarray,
+    gamma: float,
+    settings: QLKSettings,
+    y: np.ndarray,
+    gpo: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The adjoint of one level by Jacobi sweeps over the reverse table (no useful order)."""
+    ns_key = prep.next_state[i]
+    n_s, n_a, _ = ns_key.shape
+    rev = get_reverse(ns_key, prep.cont > 0)
+    mu = scratch("adjoint.mu", (n_s, n_a))
     mu[:] = g
     mu_new = scratch("adjoint.mu_new", (n_s, n_a))
     sweeps = 0
     while True:
-        res = KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)
+        res = KA.adjoint_sweep(*rev, pi, g, cont, wts, gamma, mu, mu_new, y)
         mu, mu_new = mu_new, mu
         sweeps += 1
         if res <= settings.tol:
@@ -281,7 +314,7 @@ def _level_adjoint(
                 f"adjoint_gradient: adjoint not converged after {sweeps} sweeps "
                 f"(residual {res:.3g} > tol {settings.tol:.3g})"
             )
-    KA.adjoint_sweep(*rev, pi, g, cont, wts_r, gamma, mu, mu_new, y)  # y(mu)
+    KA.adjoint_sweep(*rev, pi, g, cont, wts, gamma, mu, mu_new, y)  # y(mu)
     identity = np.arange(n_s, dtype=np.int64)
-    KA.pi_adjoint(ns, identity, readonly(mu), readonly(bk), cont, gpo)
+    KA.pi_adjoint(readonly(ns_key), identity, readonly(mu), bk, cont, gpo)
     return y, gpo

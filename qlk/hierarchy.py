@@ -241,6 +241,9 @@ class _Part:
     dq: list[list[np.ndarray | None]] | None
     dpi: list[list[np.ndarray | None]] | None
     sweeps: list[list[int]]
+    backup: list[list[np.ndarray | None]] = field(default_factory=list)
+    """``backup[i][k][s] = R_i(s) + gamma cont[s] V_ik[s]`` where the backend returned it
+    (the adjoint's successor values; ``None`` where not)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -317,6 +320,7 @@ def _solve_part(
     dq = [row[:] for row in empty] if gradients else None
     dpi = [row[:] for row in empty] if gradients else None
     sweeps = [[0] * (k_max + 1) for _ in range(n)]
+    backup = [row[:] for row in empty]
     cont = prep.cont
     for i in range(n):
         q0 = rewards[i][prep.reflex_next[i]] * cont[:, None]
@@ -351,15 +355,17 @@ def _solve_part(
                 dreward=prep.dreward[i] if gradients else None,
                 dpi_others=djoint,
                 dq_init=dq_init,
+                rationality=lam,
             )
             q[i][k] = sol.q
-            pi[i][k] = policy(sol.q, lam)
+            pi[i][k] = sol.pi if sol.pi is not None else policy(sol.q, lam)
+            backup[i][k] = sol.backup
             sweeps[i][k] = sol.sweeps
             if dq is not None and dpi is not None:
                 assert sol.dq is not None
                 dq[i][k] = sol.dq
                 dpi[i][k] = policy_grad(pi[i][k], sol.dq, lam)  # type: ignore[arg-type]
-    return _Part(pi=pi, q=q, dq=dq, dpi=dpi, sweeps=sweeps)
+    return _Part(pi=pi, q=q, dq=dq, dpi=dpi, sweeps=sweeps, backup=backup)
 
 
 def _warm_part(warm: Hierarchy | None, lam: float, game: Game, k_max: int) -> _Part | None:

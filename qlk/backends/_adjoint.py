@@ -8,11 +8,17 @@ source ``g[s, a] = dJ/dQ[s, a]``, the adjoint ``mu = (I - dF/dQ)^-T g`` solves
     ``y[s'] = sum_{(s, a, b): ns[s, a, b] = s', s active} pi[s, b] mu[s, a]``
 
 (``wts = dV/dQ``). ``y`` is the discounted "occupancy" of entering ``s'``: the gradient of
-``J`` with respect to ``reward[s']``. The predecessors of each state are stored once per
-table as a reverse CSR (:func:`build_reverse`), so every kernel gathers (no scatter, no
-atomics). The ordered kernel visits components from the
-deepest to depth 0 (the reverse of the value solve): a state's predecessors are deeper or
-in its own (cyclic) component.
+``J`` with respect to ``reward[s']``.
+
+The ordered kernel (:func:`push_adjoint`) visits components from the deepest to depth 0
+(the reverse of the value solve): a state's predecessors are deeper or in its own (cyclic)
+component, so its ``y`` is complete when it is reached. Each state then pushes
+``pi[s, b] mu[s, a]`` to its successors along the forward table in solve order (the
+ordering's own table: no reverse table is stored) and forms ``dJ/dpi_others`` from the same
+rows. The states of one depth run in :data:`NCHUNK` fixed chunks in parallel, each pushing
+into its own row of ``ybuf[c, n]`` (no atomics; the sums do not depend on the threads).
+The Jacobi kernel (:func:`adjoint_sweep`, for tables without a useful ordering) gathers
+over a reverse CSR (:func:`build_reverse`).
 """
 
 from __future__ import annotations
@@ -23,13 +29,18 @@ from numba import njit, prange
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
 
 __all__ = [
+    "NCHUNK",
     "adjoint_sweep",
     "build_reverse",
     "gather_rows",
     "pi_adjoint",
+    "push_adjoint",
     "softmax_adjoint",
     "wave_adjoint",
 ]
+
+NCHUNK = 4
+"""Fixed chunks of a depth's components in :func:`push_adjoint` (rows of its ``ybuf``)."""
 
 
 @njit(cache=True)
@@ -289,3 +300,193 @@ def softmax_adjoint(
                 out[s, a] += v
             else:
                 out[s, a] = v
+
+
+@njit(cache=True, inline="always")
+def _push_row(
+    table: np.ndarray,
+    n: int,
+    t: int,
+    pi: np.ndarray,
+    mu: np.ndarray,
+    bk_p: np.ndarray,
+    yrow: np.ndarray,
+    gp: np.ndarray,
+    lo: int,
+    hi: int,
+) -> None:  # pragma: no cover
+    """Push ``pi[t, b] mu[a]`` of position ``n`` (state ``t``) to ``yrow[table[n, a, b]]``.
+
+    Successor positions in ``lo:hi`` (the state's own component) are left out. Writes
+    ``gp[b] = sum_a mu[a] bk_p[table[n, a, b]]`` (every successor).
+    """
+    n_a = table.shape[1]
+    n_b = table.shape[2]
+    for b in range(n_b):
+        gp[b] = 0.0
+    for a in range(n_a):
+        m = mu[a]
+        for b in range(n_b):
+            sp = table[n, a, b]
+            gp[b] += m * bk_p[sp]
+            if sp < lo or sp >= hi:
+                yrow[sp] += pi[t, b] * m
+
+
+@njit(cache=True, inline="always")
+def _incoming(ybuf: np.ndarray, n: int) -> float:  # pragma: no cover
+    y = 0.0
+    for c in range(ybuf.shape[0]):
+        y += ybuf[c, n]
+    return y
+
+
+@njit(cache=True)
+def _cyclic_push(
+    table: np.ndarray,
+    perm: np.ndarray,
+    m0: int,
+    m1: int,
+    pi: np.ndarray,
+    g: np.ndarray,
+    cont: np.ndarray,
+    wts: np.ndarray,
+    bk_p: np.ndarray,
+    gamma: float,
+    eps: float,
+    max_inner: int,
+    yrow: np.ndarray,
+    ybuf: np.ndarray,
+    mu_p: np.ndarray,
+    y: np.ndarray,
+    gpo: np.ndarray,
+    gp: np.ndarray,
+) -> int:  # pragma: no cover
+    """A cyclic component of several states (positions ``m0:m1``), iterated to ``eps``.
+
+    Its states' incoming ``y`` from deeper components is complete; the part from inside
+    the component is iterated with ``mu`` (Jacobi, from ``mu = g``) until a change of at
+    most ``eps (1 - gamma)``: a Jacobi change bounds its error only by ``1 / (1 - gamma)``
+    times itself. Returns 1 if not converged within ``max_inner`` iterations, else 0.
+    """
+    n_a = table.shape[1]
+    n_b = table.shape[2]
+    size = m1 - m0
+    y_in = np.empty(size)
+    y_int = np.zeros(size)
+    for n in range(m0, m1):
+        y_in[n - m0] = _incoming(ybuf, n)
+        for a in range(n_a):
+            mu_p[n, a] = g[perm[n], a]
+    failed = 1
+    for _ in range(max_inner + 1):
+        y_int[:] = 0.0
+        for n in range(m0, m1):
+            t = perm[n]
+            for a in range(n_a):
+                for b in range(n_b):
+                    sp = table[n, a, b]
+                    if m0 <= sp < m1:
+                        y_int[sp - m0] += pi[t, b] * mu_p[n, a]
+        if failed == 0:
+            break  # y_int of the final mu
+        delta = 0.0
+        for n in range(m0, m1):
+            t = perm[n]
+            f = gamma * cont[t] * (y_in[n - m0] + y_int[n - m0])
+            for a in range(n_a):
+                v = g[t, a] + f * wts[t, a]
+                diff = abs(v - mu_p[n, a])
+                if not diff <= delta:
+                    delta = diff if diff == diff else np.inf
+                mu_p[n, a] = v
+        if delta <= eps * (1.0 - gamma):
+            failed = 0
+    for n in range(m0, m1):
+        t = perm[n]
+        y[t] = y_in[n - m0] + y_int[n - m0]
+        _push_row(table, n, perm[n], pi, mu_p[n], bk_p, yrow, gp, m0, m1)
+        for b in range(n_b):
+            gpo[t, b] = gp[b]
+    return failed
+
+
+@njit(parallel=True, cache=True)
+def push_adjoint(
+    table: np.ndarray,
+    perm: np.ndarray,
+    level_ptr: np.ndarray,
+    comp_ptr: np.ndarray,
+    comp_cyclic: np.ndarray,
+    pi: np.ndarray,
+    g: np.ndarray,
+    cont: np.ndarray,
+    wts: np.ndarray,
+    bk_p: np.ndarray,
+    gamma: float,
+    eps: float,
+    max_inner: int,
+    ybuf: np.ndarray,
+    mu_p: np.ndarray,
+    y: np.ndarray,
+    gpo: np.ndarray,
+) -> int:  # pragma: no cover
+    """The adjoint of one level in dependency order, deepest first; returns failures.
+
+    ``table`` is :attr:`~qlk.backends._dependency_order.Ordering.table` (solve order,
+    position ``n`` = state ``perm[n]``), ``bk_p[n]`` the backup ``reward + gamma cont V`` in
+    solve order; ``pi[s, b]`` (the others' policy), ``g``, ``cont`` and ``wts`` in state
+    order. Writes the occupancy ``y[s]`` (every state) and ``gpo[s, b] = dJ/dpi_others[s,
+    b] = sum_a mu[s, a] bk[ns[s, a, b]]`` (0 for inactive ``s``), both in state order;
+    ``ybuf[c, n]`` (``[NCHUNK, S]``) and ``mu_p[n, a]`` are workspace.
+    """
+    n_s, n_a, n_b = table.shape
+    nchunk = ybuf.shape[0]
+    for n in prange(n_s):
+        for c in range(nchunk):
+            ybuf[c, n] = 0.0
+    fails = np.zeros(nchunk, dtype=np.int64)
+    n_levels = level_ptr.size - 1
+    for dd in range(n_levels):
+        d = n_levels - 1 - dd
+        lo = level_ptr[d]
+        cnt = level_ptr[d + 1] - lo
+        for c in prange(nchunk):
+            mu = np.empty(n_a)
+            gp = np.empty(n_b)
+            yrow = ybuf[c]
+            for j in range(lo + cnt * c // nchunk, lo + cnt * (c + 1) // nchunk):
+                m0 = comp_ptr[j]
+                t = perm[m0]
+                if cont[t] == 0.0:
+                    continue  # inactive states: y after the loop
+                if comp_cyclic[j] and comp_ptr[j + 1] - m0 > 1:
+                    fails[c] += _cyclic_push(
+                        table, perm, m0, comp_ptr[j + 1], pi, g, cont, wts, bk_p, gamma, eps,
+                        max_inner, yrow, ybuf, mu_p, y, gpo, gp,
+                    )  # fmt: skip
+                    continue
+                f = gamma * cont[t]
+                yt = _incoming(ybuf, m0)
+                if comp_cyclic[j]:  # one state with self-loops: closed form (linear)
+                    s_g = 0.0
+                    s_w = 0.0
+                    for a in range(n_a):
+                        for b in range(n_b):
+                            if table[m0, a, b] == m0:
+                                s_g += pi[t, b] * g[t, a]
+                                s_w += pi[t, b] * wts[t, a]
+                    yt = (yt + s_g) / (1.0 - f * s_w)
+                y[t] = yt
+                for a in range(n_a):
+                    mu[a] = g[t, a] + f * yt * wts[t, a]
+                _push_row(table, m0, t, pi, mu, bk_p, yrow, gp, m0, m0 + 1)
+                for b in range(n_b):
+                    gpo[t, b] = gp[b]
+    for n in prange(n_s):  # inactive states last: every active state precedes them
+        t = perm[n]
+        if cont[t] == 0.0:
+            y[t] = _incoming(ybuf, n)
+            for b in range(n_b):
+                gpo[t, b] = 0.0
+    return int(fails.sum())

@@ -17,10 +17,37 @@ from qlk.backends._dependency_order import Ordering
 from qlk.backends._kernels import dq_state, q_row, q_state, smooth_row, smooth_weights_row
 from qlk.backends._workspace import scratch
 
-__all__ = ["wave_grad", "wave_value"]
+__all__ = ["policy_row", "wave_grad", "wave_value"]
 
 _BLOCK = 32
 """Components per parallel task within one depth (temporaries are allocated per task)."""
+
+
+@njit(cache=True, inline="always")
+def policy_row(
+    q: np.ndarray, s: int, kind: int, param: float, lam: float, pi: np.ndarray
+) -> float:  # pragma: no cover
+    """``pi[s, :] = softmax(lam q[s, :])`` (eq. 4); returns the smooth max ``V(q[s, :])``.
+
+    With log-sum-exp at temperature ``param == 1 / lam`` both share one exponential per
+    action, and ``pi[s, :]`` is then also ``dV/dQ[s, :]`` exactly (the adjoint's weights).
+    """
+    n_a = q.shape[1]
+    m = q[s, 0]
+    for a in range(1, n_a):
+        if q[s, a] > m:
+            m = q[s, a]
+    shared = kind == 0 and param * lam == 1.0
+    acc = 0.0
+    for a in range(n_a):
+        e = np.exp((q[s, a] - m) / param) if shared else np.exp(lam * (q[s, a] - m))
+        pi[s, a] = e
+        acc += e
+    for a in range(n_a):
+        pi[s, a] /= acc
+    if shared:
+        return m + param * np.log(acc)
+    return smooth_row(q, s, kind, param)
 
 
 @njit(cache=True)
@@ -110,11 +137,15 @@ def _value_comp(
     max_inner: int,
     q: np.ndarray,
     bkp: np.ndarray,
+    want_pi: bool,
+    lam: float,
+    pi_own: np.ndarray,
 ) -> int:  # pragma: no cover
     """Solve the values of the component at positions ``m0:m1``.
 
-    ``bkp`` is in solve order, ``q`` in state order. Returns the inner iterations (-1: not
-    converged).
+    ``bkp`` is in solve order, ``q`` in state order. With ``want_pi`` also the quantal
+    policy ``pi_own[s, :] = softmax(lam q[s, :])`` of its states (:func:`policy_row`).
+    Returns the inner iterations (-1: not converged).
     """
     n_a = table.shape[1]
     if not cyc:
@@ -123,13 +154,20 @@ def _value_comp(
             return 0
         for a in range(n_a):
             q[s, a] = q_row(table, m0, a, pi, s, bkp)
-        bkp[m0] = reward[s] + gamma * cont[s] * smooth_row(q, s, kind, param)
+        if want_pi:
+            v = policy_row(q, s, kind, param, lam, pi_own)
+        else:
+            v = smooth_row(q, s, kind, param)
+        bkp[m0] = reward[s] + gamma * cont[s] * v
         return 1
     if m1 - m0 == 1:
-        return _value_self_loop(
+        it = _value_self_loop(
             table, perm, pi, reward, cont, gamma, kind, param, m0, have_init, eps, max_inner,
             q, bkp,
         )  # fmt: skip
+        if want_pi:
+            policy_row(q, perm[m0], kind, param, lam, pi_own)
+        return it
     for n in range(m0, m1):
         s = perm[n]
         if have_init:
@@ -147,6 +185,9 @@ def _value_comp(
             if not dd <= delta:
                 delta = dd
         if (it > 1 or have_init) and delta <= eps:
+            if want_pi:
+                for n in range(m0, m1):
+                    policy_row(q, perm[n], kind, param, lam, pi_own)
             return it
     return -1
 
@@ -171,6 +212,9 @@ def _wave_value(
     bk: np.ndarray,
     bkp: np.ndarray,
     status: np.ndarray,
+    want_pi: bool,
+    lam: float,
+    pi_own: np.ndarray,
 ) -> None:  # pragma: no cover
     n_a = table.shape[1]
     n_s = table.shape[0]
@@ -179,6 +223,8 @@ def _wave_value(
         if cont[s] == 0.0:
             for a in range(n_a):
                 q[s, a] = 0.0
+                if want_pi:
+                    pi_own[s, a] = 1.0 / n_a
             bkp[n] = reward[s]
     for d in range(level_ptr.size - 1):
         lo = level_ptr[d]
@@ -188,6 +234,7 @@ def _wave_value(
                 status[j] = _value_comp(
                     table, perm, pi, reward, cont, gamma, kind, param, comp_ptr[j],
                     comp_ptr[j + 1], comp_cyclic[j], have_init, eps, max_inner, q, bkp,
+                    want_pi, lam, pi_own,
                 )  # fmt: skip
     for n in prange(n_s):
         bk[perm[n]] = bkp[n]
@@ -206,20 +253,26 @@ def wave_value(
     max_inner: int,
     q: np.ndarray,
     bk: np.ndarray,
+    rationality: float | None = None,
+    pi_own: np.ndarray | None = None,
 ) -> int:
     """Solve the value fixed point component by component in dependency order.
 
     ``q[s, a]`` holds the warm start on entry if ``have_init`` (used for cyclic components
     only) and the solution on exit; ``bk[s] = reward[s] + gamma cont[s] V[s]`` on exit
-    (both in state order). Returns the number of components not converged within
-    ``max_inner`` inner sweeps.
+    (both in state order). With ``rationality`` (lambda) and ``pi_own`` ``[S, A]``, also the
+    quantal policy ``pi_own[s, a] = softmax(lambda q[s, :])[a]`` of the solution (eq. 4).
+    Returns the number of components not converged within ``max_inner`` inner sweeps.
     """
     n_s = order.perm.size
     bkp = scratch("order.bkp", (n_s,))
     status = scratch("order.status", (order.comp_cyclic.size,), np.int64)
+    want_pi = rationality is not None and pi_own is not None
+    pi_out = pi_own if pi_own is not None and want_pi else np.empty((1, 1))
     _wave_value(
         order.table, order.perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi,
         reward, cont, gamma, kind, param, have_init, eps, max_inner, q, bk, bkp, status,
+        want_pi, float(rationality) if rationality is not None else 1.0, pi_out,
     )  # fmt: skip
     return int(np.count_nonzero(status < 0))
 

@@ -29,6 +29,11 @@ class LevelSolution:
     """Jacobi sweeps done (value sweeps plus gradient sweeps)."""
     residual: float
     """Final ``max |Q_new - Q|`` (and of ``dQ`` when gradients were computed: the larger)."""
+    pi: np.ndarray | None = None
+    """The reasoning agent's quantal policy ``pi[s, a] = softmax(lambda q[s, :])[a]``
+    (eq. 4) if ``rationality`` was given and the backend computed it, else ``None``."""
+    backup: np.ndarray | None = None
+    """``backup[s] = reward[s] + gamma cont[s] V[s]`` of ``q``, or ``None``."""
 
 
 class Backend(Protocol):
@@ -49,6 +54,7 @@ class Backend(Protocol):
         dreward: np.ndarray | None = None,
         dpi_others: np.ndarray | None = None,
         dq_init: np.ndarray | None = None,
+        rationality: float | None = None,
     ) -> LevelSolution:
         """Solve one ql-k level; see :func:`qlk.backends.reference.solve_level`."""
         ...

@@ -144,6 +144,7 @@ def solve_level(
     dreward: np.ndarray | None = None,
     dpi_others: np.ndarray | None = None,
     dq_init: np.ndarray | None = None,
+    rationality: float | None = None,
     method: Literal["auto", "ordered", "jacobi"] = "auto",
 ) -> LevelSolution:
     """Solve the ql-k fixed point of one agent against the others' policy (eq. 3, 6-7).
@@ -165,11 +166,14 @@ def solve_level(
         dreward: ``dreward[s, w]``; enables the gradient.
         dpi_others: ``dpi_others[s, b, w]``; ``None`` = zeros.
         dq_init: warm start of the gradient ``[S, A, W]``.
+        rationality: lambda of the reasoning agent; if given, ``pi`` of the result is its
+            quantal policy (eq. 4), computed in the ordered pass (``None`` when Jacobi
+            sweeps changed ``q`` after it: the caller computes it).
         method: ``"auto"``, ``"ordered"`` or ``"jacobi"`` (module docstring).
 
     Returns:
-        The :class:`LevelSolution`; ``sweeps`` counts Jacobi sweeps plus ordered passes
-        (value and gradient).
+        The :class:`LevelSolution` (with ``backup``); ``sweeps`` counts Jacobi sweeps plus
+        ordered passes (value and gradient).
 
     Raises:
         ValueError: shape mismatches, unknown method, p-norm without contraction or with
@@ -179,13 +183,14 @@ def solve_level(
     lv = _level(next_state, reward, cont, pi_others, gamma, smooth, tol, max_sweeps, method)
     q_start, dr, dpi, dq_start = _warm_starts(lv, q_init, dreward, dpi_others, dq_init)
     _choose_order(lv, method)
-    q, bk, residual, sweeps = _solve_values(lv, q_start)
+    q, bk, residual, sweeps, pi = _solve_values(lv, q_start, rationality)
     if dr is None:
-        return LevelSolution(q=q, dq=None, sweeps=sweeps, residual=residual)
+        return LevelSolution(q=q, dq=None, sweeps=sweeps, residual=residual, pi=pi, backup=bk)
     dq, d_residual, g_sweeps = _solve_gradient(lv, q, bk, dr, dpi, dq_start)
     return LevelSolution(
-        q=q, dq=dq, sweeps=sweeps + g_sweeps, residual=max(residual, d_residual)
-    )
+        q=q, dq=dq, sweeps=sweeps + g_sweeps, residual=max(residual, d_residual), pi=pi,
+        backup=bk,
+    )  # fmt: skip
 
 
 @dataclass(eq=False)
@@ -302,12 +307,13 @@ def _choose_order(lv: _Level, method: str) -> None:
 
 
 def _solve_values(
-    lv: _Level, q_start: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray, float, int]:
+    lv: _Level, q_start: np.ndarray | None, rationality: float | None
+) -> tuple[np.ndarray, np.ndarray, float, int, np.ndarray | None]:
     """The value fixed point: an ordered pass if chosen, then Jacobi sweeps if still needed.
 
     Returns:
-        ``(q, bk, residual, sweeps)``; ``bk[s] = reward[s] + gamma cont[s] V[s]``.
+        ``(q, bk, residual, sweeps, pi)``; ``bk[s] = reward[s] + gamma cont[s] V[s]``;
+        ``pi`` the quantal policy at ``rationality`` from the ordered pass, or ``None``.
 
     Raises:
         ValueError: a p-norm with non-positive Q.
@@ -321,12 +327,14 @@ def _solve_values(
     sweeps = 0
     residual = np.inf
     bk = np.empty(n_s)
+    pi_own = None
     if lv.use_ordered:
         assert lv.order is not None
         q = q_start if q_start is not None else np.empty((n_s, n_a))
+        pi_own = np.empty((n_s, n_a)) if rationality is not None else None
         fails = wave_value(
             lv.order, pi, reward, cont, gamma, kind, param, q_start is not None,
-            tol * (1.0 - gamma), max_sweeps, q, bk,
+            tol * (1.0 - gamma), max_sweeps, q, bk, rationality, pi_own,
         )  # fmt: skip
         sweeps += 1
         if fails:
@@ -354,7 +362,8 @@ def _solve_values(
             ns, pi, reward, cont, gamma, kind, param, q, bk, tol, max_sweeps, active
         )
         sweeps += n
-    return q, bk, residual, sweeps
+        pi_own = None  # q changed after the ordered pass
+    return q, bk, residual, sweeps, pi_own
 
 
 def _solve_gradient(

@@ -60,6 +60,7 @@ def solve_level(
     dreward: np.ndarray | None = None,
     dpi_others: np.ndarray | None = None,
     dq_init: np.ndarray | None = None,
+    rationality: float | None = None,
 ) -> LevelSolution:
     """Solve the ql-k fixed point of one agent against the others' policy (eq. 3, 6-7).
 
@@ -87,6 +88,8 @@ def solve_level(
         dreward: ``dreward[s, w] = d reward[s] / d theta[w]``; enables the gradient.
         dpi_others: ``dpi_others[s, b, w]``; ``None`` = zeros.
         dq_init: warm start of the gradient ``[S, A, W]``.
+        rationality: accepted for the backend contract; the reference leaves the policy to
+            the caller (``pi`` of the result is ``None``).
 
     Returns:
         The :class:`LevelSolution`.
