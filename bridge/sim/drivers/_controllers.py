@@ -45,6 +45,8 @@ from typing import Protocol
 
 import numpy as np
 
+from bridge.sim.driver_settings import Action, HistoryLevels, LevelRule, LfFollower
+
 __all__ = [
     "ACTION_MODES",
     "HISTORY_LEVELS",
@@ -62,14 +64,15 @@ __all__ = [
     "choose_action",
 ]
 
-ACTION_MODES = ("sample", "argmax")
-LEVEL_MODES = ("history", "prior", "online", "fixed", "common", "belief")
-"""Where a ql-k driver's level comes from (:func:`bridge.sim.drivers.make_factory`)."""
-HISTORY_LEVELS = ("map", "sample")
+ACTION_MODES: tuple[str, ...] = tuple(m.value for m in Action)
+"""How a driver picks its action (:class:`~bridge.sim.driver_settings.Action`)."""
+LEVEL_MODES: tuple[str, ...] = tuple(m.value for m in LevelRule if m is not LevelRule.AUTO)
+"""Where a ql-k driver's level comes from (:func:`bridge.sim.drivers.make_factory`): the
+rules of :class:`~bridge.sim.driver_settings.LevelRule` once ``auto`` is resolved."""
+HISTORY_LEVELS: tuple[str, ...] = tuple(m.value for m in HistoryLevels)
 """``levels="history"``: the MAP level pair of the history's posterior, or one drawn from it."""
-LF_FOLLOWERS = ("policy", "recorded")
-"""What an LF follower answers: the leader's policy, or the other car's recorded trajectory
-(the paper's variant, which reads the future a replay is scored on)."""
+LF_FOLLOWERS: tuple[str, ...] = tuple(m.value for m in LfFollower)
+"""What an LF follower answers (:class:`~bridge.sim.driver_settings.LfFollower`)."""
 
 
 @dataclass(frozen=True)
