@@ -35,6 +35,7 @@ from pydantic import AfterValidator, Field, Strict, StrictBool, StrictInt, model
 from bridge.pipeline.config_drivers import DriversConfig, SwitchingConfig
 from bridge.settings import Settings, setting
 from bridge.sim.driver_settings import Backend, DriverSettings, Finite
+from qlk.fit import ALGORITHMS  # ours (latent ql-k levels), PR2-MaxEnt IRL, LF-MaxEnt IRL
 
 __all__ = [
     "ALGORITHMS",
@@ -52,16 +53,17 @@ __all__ = [
     "parse_config",
 ]
 
-ALGORITHMS: tuple[str, ...] = ("qlk", "pr2", "lf")
-"""Learning algorithms: ours (latent ql-k levels), PR2-MaxEnt IRL, LF-MaxEnt IRL."""
 
 
 class Algorithm(enum.StrEnum):
-    """A learning algorithm of ``[experiment.learner] algorithms``."""
+    """A learning algorithm of ``[experiment.learner] algorithms`` (:data:`qlk.fit.ALGORITHMS`)."""
 
     QLK = "qlk"
     PR2 = "pr2"
     LF = "lf"
+
+
+assert tuple(Algorithm) == ALGORITHMS, "the learner's algorithms are qlk.fit's"
 
 
 class Method(enum.StrEnum):
