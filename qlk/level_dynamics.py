@@ -91,6 +91,7 @@ __all__ = [
     "hmm_terms",
     "marginal_loglik",
     "markov_level_posterior",
+    "max_likelihood_switch",
     "resolve_level_switch",
     "sample_level_path",
     "switch_matrix",
@@ -391,3 +392,51 @@ def markov_level_posterior(
         levels=levels, predicted=flt.predicted, filtered=flt.filtered, smoothed=gamma,
         marginal=flt.marginal,
     )  # fmt: skip
+
+
+def max_likelihood_switch(
+    logliks: Sequence[np.ndarray],
+    n_levels: int,
+    prior: np.ndarray | Sequence[float] | None = None,
+    *,
+    step: float = 0.01,
+) -> tuple[float, float]:
+    """The maximum-likelihood shared ``rho`` for given per-step log-likelihoods.
+
+    Maximises ``sum_d sum_i marginal`` (the level paths summed out) over one ``rho`` for
+    every agent and demonstration, the weights held: on a grid of ``step`` over ``[0,
+    RHO_MAX]``, then by bounded Brent search between the best point's neighbours.
+
+    Args:
+        logliks: ``logliks[d][t, i, k]`` per demonstration (module doc).
+        n_levels: ``|K|``.
+        prior: the level prior of step 0.
+        step: the grid spacing.
+
+    Returns:
+        ``(rho, marginal)``: the maximiser and the summed marginal log-likelihood there.
+
+    Raises:
+        ValueError: no demonstrations, a bad shape or prior.
+    """
+    from scipy.optimize import minimize_scalar
+
+    if not logliks:
+        raise ValueError("logliks: expected at least one demonstration")
+    first = np.asarray(logliks[0])
+    n = first.shape[1] if first.ndim == 3 else 0
+    checked = [_prepared(x, np.eye(n_levels), prior) for x in logliks]
+    lls, p0 = [c[0] for c in checked], checked[0][2]
+
+    def total(rho: float) -> float:
+        la = _log(switch_matrix(np.full(n, rho), n_levels))
+        return float(sum(_forward(x, la, p0).marginal.sum() for x in lls))
+
+    grid = np.append(np.arange(0.0, RHO_MAX, step), RHO_MAX)
+    values = np.array([total(float(r)) for r in grid])
+    j = int(np.argmax(values))
+    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+    res = minimize_scalar(lambda r: -total(float(r)), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-7})  # fmt: skip
+    best = (float(res.x), -float(res.fun))
+    return best if best[1] >= values[j] else (float(grid[j]), float(values[j]))

@@ -19,7 +19,16 @@ Written into ``RUN/``:
   weights), ``step_level_accuracy`` (the share of steps whose smoothed MAP level is the
   level the car acted at, over every extracted interaction) and its test-split value,
   ``heldout_loglik_per_step`` (the test interactions' log-likelihood with the level paths
-  summed out, per step) and ``train_loglik_per_step``;
+  summed out, per step) and ``train_loglik_per_step``; and what the data allow
+  (:func:`oracle_scores`, the true model of the recording given): ``rho_oracle`` (the
+  maximum-likelihood shared ``rho`` of the training split at the true weights),
+  ``step_level_accuracy_oracle`` (the smoothed MAP level at the true weights and
+  ``rho_true``), ``distinct_share`` (the share of steps at which the acting level's policy
+  differs from every other level's, KL above :data:`EQUIVALENT_KL`), the step accuracy on
+  those steps (``step_level_accuracy_distinct``, ``..._distinct_oracle``) and the step
+  accuracy up to equivalent levels (``step_level_accuracy_equivalent``, ``..._oracle``: a
+  MAP level counts when it acts like the acting level at the step's state, KL at most
+  :data:`EQUIVALENT_KL`; KL between the true model's policies);
 * ``table1.csv``: each run's Table I rows with ``rho_true`` and ``model`` in front;
 * ``levels.csv``: every run's per-step filtered and smoothed level posteriors of the test
   interactions (:mod:`bridge.pipeline.levels`) with ``rho_true`` and ``model``;
@@ -33,18 +42,29 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from bridge.pipeline.config import ExperimentConfig
 from qlk.atomic import write_atomic
 from qlk.tables import frame_csv
 
-__all__ = ["MODELS", "recovery_row", "run_switching", "sub_config", "sub_dir"]
+__all__ = [
+    "EQUIVALENT_KL",
+    "MODELS",
+    "oracle_scores",
+    "recovery_row",
+    "run_switching",
+    "sub_config",
+    "sub_dir",
+]
 
 MODELS: tuple[str, ...] = ("fixed", "markov")
 """The two models learned on every recording: fixed levels, and level dynamics."""
 _SHARED = ("network", "recording", "extract")
 """The stages both models of one recording share."""
+EQUIVALENT_KL = 0.01
+"""[nats] Two levels act alike at a state when ``KL(pi_acting || pi_other)`` is at most this."""
 
 
 def sub_dir(run_dir: Path, rho_true: float, model: str) -> Path:
@@ -154,7 +174,90 @@ def recovery_row(
         "train_loglik_per_step": fit["loglik_per_step"],
         "n_demonstrations": int(qlk["n_demonstrations"]), "n_steps": int(every["n_steps"]),
         "n_test_steps": int(held["n_steps"]),
+        **oracle_scores(run / "stages" / "recording" / "true.json", extract, table, rho_true,
+                        backend=backend),
     }  # fmt: skip
+
+
+def _true_hierarchy(path: Path, backend: str) -> Any:
+    from qlk.games import make_game
+    from qlk.hierarchy import solve_hierarchy
+    from qlk.model import load_model
+
+    model = load_model(path)
+    game: Any = make_game(model.game_name, **model.game_config)
+    core = getattr(game, "game", game)
+    return model, solve_hierarchy(core, model.theta, model.settings(backend=backend),
+                                  gradients=False)  # fmt: skip
+
+
+def _kl_rows(pi: Any, states: np.ndarray, acting: np.ndarray) -> np.ndarray:
+    """``kl[t, l] = KL(pi[acting_t][s_t] || pi[l][s_t])`` for one car (``pi[k][s, a]``)."""
+    p = np.stack([np.asarray(pi[k])[states] for k in range(len(pi))])  # [k, t, a]
+    logp = np.log(np.maximum(p, 1e-300))
+    own = np.arange(len(states))
+    return np.einsum("ta,lta->tl", p[acting, own], logp[acting, own][None] - logp)
+
+
+def oracle_scores(
+    true_model: Path, extract: Path, table: pd.DataFrame, rho_true: float, *, backend: str
+) -> dict[str, float]:
+    """What the data allow: the level scores of the true model of the recording (module doc).
+
+    Args:
+        true_model: the recording's ``true.json``.
+        extract: the extraction.
+        table: the learned model's :func:`bridge.pipeline.levels.level_table` with
+            ``acting_level`` (every split).
+        rho_true: the recording's switch probability.
+        backend: Bellman backend.
+    """
+    from bridge.data.demos import load_interactions
+    from qlk.inference import step_logliks
+    from qlk.level_dynamics import forward_backward, max_likelihood_switch, switch_matrix
+
+    model, hier = _true_hierarchy(true_model, backend)
+    levels = tuple(model.levels)
+    known = table.dropna(subset=["acting_level"])
+    acting = {(int(r.interaction_id), int(r.step), int(r.car)):  # level indices
+              (levels.index(int(r.acting_level)), levels.index(int(r.map_smoothed)))
+              for r in known.itertuples()}  # fmt: skip
+    trans = switch_matrix(np.full(2, rho_true), len(levels))
+    hits: dict[str, list[bool]] = {"oracle": [], "equiv": [], "equiv_oracle": [], "distinct": [],
+                                   "distinct_oracle": [], "is_distinct": []}  # fmt: skip
+    train = []
+    for it in load_interactions(extract, split=None):
+        ll, _ = step_logliks(hier, it.demonstration, levels, gradients=False)
+        if it.split == "train":
+            train.append(ll)
+        oracle = np.argmax(forward_backward(ll, trans)[1], axis=2)  # [t, i]
+        states = it.demonstration.states[:-1]
+        for i in range(2):
+            rows = [(t, *acting[key]) for t in range(len(states))
+                    if (key := (it.interaction_id, t, i + 1)) in acting]  # fmt: skip
+            if not rows:
+                continue
+            t, k, m = (np.array(c) for c in zip(*rows, strict=True))
+            kl = _kl_rows([hier.pi[i][lv] for lv in levels], states[t], k)
+            apart = np.where(np.eye(len(levels), dtype=bool)[k], np.inf, kl)  # the others
+            distinct = apart.min(axis=1) > EQUIVALENT_KL
+            o = oracle[t, i]
+            hits["oracle"].extend(o == k)
+            hits["equiv"].extend(kl[np.arange(len(t)), m] <= EQUIVALENT_KL)
+            hits["equiv_oracle"].extend(kl[np.arange(len(t)), o] <= EQUIVALENT_KL)
+            hits["distinct"].extend((m == k)[distinct])
+            hits["distinct_oracle"].extend((o == k)[distinct])
+            hits["is_distinct"].extend(distinct)
+    mean = {name: float(np.mean(v)) if v else float("nan") for name, v in hits.items()}
+    return {
+        "rho_oracle": max_likelihood_switch(train, len(levels))[0] if train else float("nan"),
+        "step_level_accuracy_oracle": mean["oracle"],
+        "distinct_share": mean["is_distinct"],
+        "step_level_accuracy_distinct": mean["distinct"],
+        "step_level_accuracy_distinct_oracle": mean["distinct_oracle"],
+        "step_level_accuracy_equivalent": mean["equiv"],
+        "step_level_accuracy_equivalent_oracle": mean["equiv_oracle"],
+    }
 
 
 def _write_json(path: Path, data: Any) -> None:
