@@ -238,7 +238,7 @@ def _breakdown(game: Any, hier: Any) -> dict[str, float]:
     return {
         "game": size(game.next_state, game.terminal, *game.features),
         "prepared": size(*prep.next_state, *prep.reflex_next, prep.cont,
-                         *getattr(prep, "_dreward_cache", {}).values()),
+                         *prep._dreward.values()),
         "orderings": size(*cached),
         "hierarchy": size(*(a for rows in (hier.q, hier.pi) for r in rows for a in r),
                           *_arrays(hier.parts)),

@@ -96,19 +96,20 @@ def _sources(
     demos: Sequence[Demonstration],
     levels: tuple[int, ...],
     coef: np.ndarray | Sequence[np.ndarray],
-) -> dict[tuple[int, int], np.ndarray]:
-    """``g[(i, k)][s, a] = dJ/dQ_ik[s, a]`` from the demonstrations (step 2).
+) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
+    """``g[(i, k)][s, a] = dJ/dQ_ik[s, a]`` from the demonstrations (step 2), sparse.
 
     ``coef[d, i, k]`` (one coefficient per demonstration) or ``coef[d][t, i, k]`` (one per
-    step). The arrays are scratch buffers (:mod:`qlk.backends._workspace`), consumed (and
-    modified) by :func:`_backprop`.
+    step). Each entry is ``(states[n], values[n, a])``: ``g[states[n]] += values[n]`` (the
+    demonstrations' states, repeated where visited again); levels without a non-zero
+    source are left out.
     """
     per_step = not isinstance(coef, np.ndarray)
-    out: dict[tuple[int, int], np.ndarray] = {}
+    out: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
     for i in range(game.n_agents):
         lam = hier.rationality[i]
         for kk, k in enumerate(levels):
-            g = scratch(f"adjoint.src.{i}.{k}", (game.n_states, game.n_actions[i]), zero=True)
+            rows, vals = [], []
             for d, demo in enumerate(demos):
                 c = coef[d][:, i, kk, None] if per_step else coef[d][i, kk]
                 if demo.n_steps == 0 or not np.any(c):
@@ -119,9 +120,47 @@ def _sources(
                 p = np.exp(z)
                 p /= p.sum(axis=1, keepdims=True)
                 p[np.arange(s.size), demo.actions[:, i]] -= 1.0
-                np.add.at(g, s, -c * lam * p)
-            out[(i, k)] = g
+                rows.append(s)
+                vals.append(-c * lam * p)
+            if rows:
+                out[(i, k)] = (np.concatenate(rows), np.concatenate(vals))
     return out
+
+
+class _Sources:
+    """The dense ``g[(i, k)][s, a]`` of one lambda's part, built when first needed.
+
+    A buffer starts as the demonstrations' sparse sources (of the agents that reason with
+    this lambda) and receives the adjoints of the level above. Agent ``i`` has two
+    scratch buffers, one per parity of ``k``: ``g[(i, k)]`` is consumed before
+    ``g[(i, k - 2)]`` is first written (levels are visited from the top down).
+    """
+
+    def __init__(
+        self, game: Game, src: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]
+    ) -> None:
+        self.game, self.src = game, src
+        self.dense: dict[tuple[int, int], np.ndarray] = {}
+
+    def get(self, i: int, k: int) -> np.ndarray:
+        """The buffer of ``(i, k)``, created (zeros + sources) on first use."""
+        buf = self.dense.get((i, k))
+        if buf is None:
+            shape = (self.game.n_states, self.game.n_actions[i])
+            buf = scratch(f"adjoint.g.{i}.{k % 2}", shape, zero=True)
+            if (i, k) in self.src:
+                rows, vals = self.src[(i, k)]
+                np.add.at(buf, rows, vals)
+            self.dense[(i, k)] = buf
+        return buf
+
+    def pop(self, i: int, k: int) -> np.ndarray | None:
+        """The buffer of ``(i, k)`` if it has any term (and forget it), else ``None``."""
+        if (i, k) not in self.dense and (i, k) not in self.src:
+            return None
+        buf = self.get(i, k)
+        del self.dense[(i, k)]
+        return buf
 
 
 def _backprop(
@@ -139,15 +178,13 @@ def _backprop(
     slices = game.weight_slices()
     for lam, part in hier.parts.items():
         # sources of this part: the agents that reason with this lambda
-        g: dict[tuple[int, int], np.ndarray] = {
-            key: val for key, val in src.items() if hier.rationality[key[0]] == lam
-        }
+        g = _Sources(game, {key: v for key, v in src.items() if hier.rationality[key[0]] == lam})
         smooth = settings.smooth.resolve(lam)
         for k in range(len(part.q[0]) - 1, 0, -1):
             for i in range(game.n_agents):
-                gi = g.pop((i, k), None)
                 q_ik = part.q[i][k]
-                if gi is None or q_ik is None or not np.any(gi):
+                gi = g.pop(i, k) if q_ik is not None else None
+                if gi is None or q_ik is None:
                     continue
                 others = prep.others[i]
                 pis = [_solved(part.pi[j][k - 1]) for j in others]
@@ -158,15 +195,9 @@ def _backprop(
                 grad[slices[i]] += game.features[i].T @ y
                 for m, j in enumerate(others):
                     gpj = readonly(np.ascontiguousarray(_marginal_adjoint(gpo, pis, m)))
-                    acc = g.get((j, k - 1))
-                    if acc is None:  # a buffer of this part (sources belong to one part)
-                        acc = scratch(f"adjoint.acc.{lam!r}.{j}.{k - 1}", gpj.shape)
-                        g[(j, k - 1)] = acc
-                        KA.softmax_adjoint(readonly(pis[m]), gpj, lam, acc, False)
-                    else:
-                        KA.softmax_adjoint(readonly(pis[m]), gpj, lam, acc, True)
+                    KA.softmax_adjoint(readonly(pis[m]), gpj, lam, g.get(j, k - 1), True)
         for i in range(game.n_agents):  # level 0: Q0 = R(s'_stationary) cont
-            g0 = g.pop((i, 0), None)
+            g0 = g.pop(i, 0)
             if g0 is None:
                 continue
             g0 *= prep.cont[:, None]  # a buffer of this evaluation: modified in place
@@ -270,8 +301,7 @@ def _level_adjoint(
         fails = KA.push_adjoint(
             order.table, perm, order.level_ptr, order.comp_ptr, order.comp_cyclic, pi, g,
             cont, wts_r, readonly(bk_p), gamma, settings.tol * (1.0 - gamma),
-            settings.max_sweeps, scratch("adjoint.ybuf", (KA.NCHUNK, n_s)),
-            scratch("adjoint.mu", (n_s, n_a)), y, gpo,
+            settings.max_sweeps, scratch("adjoint.ybuf", (KA.NCHUNK, n_s)), y, gpo,
         )  # fmt: skip
         if fails:
             raise RuntimeError(

@@ -148,15 +148,33 @@ class PreparedGame:
 
     next_state: tuple[np.ndarray, ...]
     """Per agent ``i``: ``next_state_i[s, a_i, b]`` with the others' joint action ``b``
-    (C-order over the other agents in agent order) last."""
+    (C-order over the other agents in agent order) last. Read-only; with two agents both
+    are views of the game's table (agent 1's with the two action axes swapped)."""
     others: tuple[tuple[int, ...], ...]
     """Per agent ``i``: the other agents, in order."""
     reflex_next: tuple[np.ndarray, ...]
     """Per agent ``i``: ``s'[s, a_i]`` with the others at their stationary actions (ql-0)."""
     cont: np.ndarray
     """``cont[s] = 1 - terminal[s]`` (float)."""
-    dreward: tuple[np.ndarray, ...]
-    """Per agent ``i``: ``dR_i[s, w] / dtheta[w]`` (phi_i embedded at agent i's slice)."""
+    game: weakref.ref[Game] = field(repr=False)
+    """The game (weakly: the cache must not keep it alive)."""
+    _dreward: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    @property
+    def dreward(self) -> tuple[np.ndarray, ...]:
+        """Per agent ``i``: ``dR_i[s, w] / dtheta[w]`` (phi_i embedded at agent i's slice).
+
+        Built on first use (``[S, W]`` per agent: only the forward gradient needs it).
+        """
+        if not self._dreward:
+            game = self.game()
+            assert game is not None, "the prepared game no longer exists"
+            for i, sl in enumerate(game.weight_slices()):
+                d = np.zeros((game.n_states, game.n_weights))
+                d[:, sl] = game.features[i]
+                d.setflags(write=False)
+                self._dreward[i] = d
+        return tuple(self._dreward[i] for i in range(len(self._dreward)))
 
 
 _PREPARED: dict[int, tuple[weakref.ref[Game], PreparedGame]] = {}
@@ -165,26 +183,27 @@ _PREPARED: dict[int, tuple[weakref.ref[Game], PreparedGame]] = {}
 def _prepare(game: Game) -> PreparedGame:
     n = game.n_agents
     n_s = game.n_states
-    tables, others, reflex, drew = [], [], [], []
-    for i, sl in enumerate(game.weight_slices()):
+    tables, others, reflex = [], [], []
+    for i in range(n):
         oth = tuple(j for j in range(n) if j != i)
-        ns_i = np.moveaxis(game.next_state, 1 + i, 1).reshape(n_s, game.n_actions[i], -1)
-        ns_i = np.ascontiguousarray(ns_i)
+        ns_i = np.moveaxis(game.next_state, 1 + i, 1)
+        if n > 2:  # the others' actions flattened into one axis: a copy
+            ns_i = np.ascontiguousarray(ns_i.reshape(n_s, game.n_actions[i], -1))
+        elif n == 1:
+            ns_i = ns_i.reshape(n_s, game.n_actions[i], 1)
         b_stat = 0
         for j in oth:
             b_stat = b_stat * game.n_actions[j] + game.stationary_actions[j]
         ref = np.ascontiguousarray(ns_i[:, :, b_stat])
-        d = np.zeros((n_s, game.n_weights))
-        d[:, sl] = game.features[i]
-        for arr in (ns_i, ref, d):
+        ns_i = ns_i.view()
+        for arr in (ns_i, ref):
             arr.setflags(write=False)
         tables.append(ns_i)
         others.append(oth)
         reflex.append(ref)
-        drew.append(d)
     cont = 1.0 - game.terminal.astype(np.float64)
     cont.setflags(write=False)
-    return PreparedGame(tuple(tables), tuple(others), tuple(reflex), cont, tuple(drew))
+    return PreparedGame(tuple(tables), tuple(others), tuple(reflex), cont, weakref.ref(game))
 
 
 def prepare_game(game: Game) -> PreparedGame:

@@ -357,7 +357,6 @@ def _cyclic_push(
     max_inner: int,
     yrow: np.ndarray,
     ybuf: np.ndarray,
-    mu_p: np.ndarray,
     y: np.ndarray,
     gpo: np.ndarray,
     gp: np.ndarray,
@@ -374,10 +373,11 @@ def _cyclic_push(
     size = m1 - m0
     y_in = np.empty(size)
     y_int = np.zeros(size)
+    mu_c = np.empty((size, n_a))  # mu_c[n - m0, a]
     for n in range(m0, m1):
         y_in[n - m0] = _incoming(ybuf, n)
         for a in range(n_a):
-            mu_p[n, a] = g[perm[n], a]
+            mu_c[n - m0, a] = g[perm[n], a]
     failed = 1
     for _ in range(max_inner + 1):
         y_int[:] = 0.0
@@ -387,7 +387,7 @@ def _cyclic_push(
                 for b in range(n_b):
                     sp = table[n, a, b]
                     if m0 <= sp < m1:
-                        y_int[sp - m0] += pi[t, b] * mu_p[n, a]
+                        y_int[sp - m0] += pi[t, b] * mu_c[n - m0, a]
         if failed == 0:
             break  # y_int of the final mu
         delta = 0.0
@@ -396,16 +396,16 @@ def _cyclic_push(
             f = gamma * cont[t] * (y_in[n - m0] + y_int[n - m0])
             for a in range(n_a):
                 v = g[t, a] + f * wts[t, a]
-                diff = abs(v - mu_p[n, a])
+                diff = abs(v - mu_c[n - m0, a])
                 if not diff <= delta:
                     delta = diff if diff == diff else np.inf
-                mu_p[n, a] = v
+                mu_c[n - m0, a] = v
         if delta <= eps * (1.0 - gamma):
             failed = 0
     for n in range(m0, m1):
         t = perm[n]
         y[t] = y_in[n - m0] + y_int[n - m0]
-        _push_row(table, n, perm[n], pi, mu_p[n], bk_p, yrow, gp, m0, m1)
+        _push_row(table, n, perm[n], pi, mu_c[n - m0], bk_p, yrow, gp, m0, m1)
         for b in range(n_b):
             gpo[t, b] = gp[b]
     return failed
@@ -427,7 +427,6 @@ def push_adjoint(
     eps: float,
     max_inner: int,
     ybuf: np.ndarray,
-    mu_p: np.ndarray,
     y: np.ndarray,
     gpo: np.ndarray,
 ) -> int:  # pragma: no cover
@@ -438,7 +437,7 @@ def push_adjoint(
     solve order; ``pi[s, b]`` (the others' policy), ``g``, ``cont`` and ``wts`` in state
     order. Writes the occupancy ``y[s]`` (every state) and ``gpo[s, b] = dJ/dpi_others[s,
     b] = sum_a mu[s, a] bk[ns[s, a, b]]`` (0 for inactive ``s``), both in state order;
-    ``ybuf[c, n]`` (``[NCHUNK, S]``) and ``mu_p[n, a]`` are workspace.
+    ``ybuf[c, n]`` (``[NCHUNK, S]``) is workspace.
     """
     n_s, n_a, n_b = table.shape
     nchunk = ybuf.shape[0]
@@ -463,7 +462,7 @@ def push_adjoint(
                 if comp_cyclic[j] and comp_ptr[j + 1] - m0 > 1:
                     fails[c] += _cyclic_push(
                         table, perm, m0, comp_ptr[j + 1], pi, g, cont, wts, bk_p, gamma, eps,
-                        max_inner, yrow, ybuf, mu_p, y, gpo, gp,
+                        max_inner, yrow, ybuf, y, gpo, gp,
                     )  # fmt: skip
                     continue
                 f = gamma * cont[t]

@@ -22,7 +22,7 @@ from __future__ import annotations
 import hashlib
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, TypeVar
 
 import numpy as np
@@ -239,11 +239,19 @@ def _fingerprint(arr: np.ndarray) -> str:
     return hashlib.blake2b(sample.tobytes() + str(arr.shape).encode(), digest_size=16).hexdigest()
 
 
+def _owner(arr: np.ndarray) -> np.ndarray:
+    """The array that owns ``arr``'s memory (``arr`` itself, or the base of a view)."""
+    base = arr.base
+    return base if isinstance(base, np.ndarray) else arr
+
+
 def _key(ns: np.ndarray, active: np.ndarray) -> tuple[tuple[object, ...], weakref.ref | None]:
-    """Cache key of a table and active set (identity for read-only tables, else contents)."""
+    """Cache key of a table and active set: memory and layout (read-only), else contents."""
     act_key = hashlib.blake2b(np.packbits(active).tobytes(), digest_size=16).hexdigest()
-    if not ns.flags.writeable:
-        return ("id", id(ns), _fingerprint(ns), act_key), weakref.ref(ns)
+    if not ns.flags.writeable and ns.flags.c_contiguous:
+        ptr = ns.__array_interface__["data"][0]
+        key = ("mem", ptr, ns.shape, str(ns.dtype), _fingerprint(ns), act_key)
+        return key, weakref.ref(_owner(ns))
     digest = hashlib.blake2b(np.ascontiguousarray(ns).tobytes(), digest_size=16).hexdigest()
     return ("digest", digest, ns.shape, str(ns.dtype), act_key), None
 
@@ -252,7 +260,7 @@ def _cached(kind: str, ns: np.ndarray, active: np.ndarray, build: Callable[[], T
     key, ref = _key(ns, active)
     key = (kind, *key)
     hit = _CACHE.get(key)
-    if hit is not None and (hit[0] is None or hit[0]() is ns):
+    if hit is not None and (hit[0] is None or hit[0]() is _owner(ns)):
         return hit[1]  # type: ignore[no-any-return]
     value = build()
     for dead in [k for k, (r, _) in _CACHE.items() if r is not None and r() is None]:
@@ -263,13 +271,31 @@ def _cached(kind: str, ns: np.ndarray, active: np.ndarray, build: Callable[[], T
     return value
 
 
+def _swapped(ns: np.ndarray) -> bool:
+    """Whether ``ns`` is a C-contiguous ``[S, A, B]`` table with its action axes swapped."""
+    return ns.ndim == 3 and not ns.flags.c_contiguous and np.swapaxes(ns, 1, 2).flags.c_contiguous
+
+
 def get_ordering(ns: np.ndarray, active: np.ndarray) -> Ordering:
     """The :class:`Ordering` of ``ns`` restricted to ``active`` states (cached).
 
-    A read-only table (as :class:`qlk.game.Game` stores it) is cached by identity (weakly,
-    as long as it lives, with a sampled fingerprint as a guard); a writeable one by a digest
-    of all its contents. ``active`` always enters the key by content.
+    A read-only C-contiguous table (as :class:`qlk.game.Game` stores it) is cached by its
+    memory and layout, weakly (as long as the array that owns the memory lives), with a
+    sampled fingerprint as a guard; a writeable one by a digest of all its contents.
+    ``active`` always enters the key by content. A table whose two action axes are
+    swapped (another agent's view of the same table: the same successors, so the same
+    components and solve order) shares the ordering of the unswapped one; its
+    :attr:`Ordering.table` is that ordering's table with the axes swapped (a view).
     """
+    if _swapped(ns):
+        base = np.swapaxes(ns, 1, 2)
+
+        def build() -> Ordering:
+            order = get_ordering(base, active)
+            table = np.swapaxes(order.table, 1, 2)
+            return replace(order, table=table)
+
+        return _cached("swapped", base, active, build)
     return _cached("order", ns, active, lambda: _build(ns, active))
 
 

@@ -115,19 +115,25 @@ def readonly(arr: np.ndarray) -> np.ndarray:
 
 
 def _as_int_table(ns: np.ndarray) -> np.ndarray:
-    """The table as C-contiguous int32 (int64 only beyond 2**31 states).
+    """The table as int32 (int64 only beyond 2**31 states).
 
-    One numba specialisation; :class:`qlk.game.Game` tables are int32 already (no copy).
+    :class:`qlk.game.Game` tables are int32 already: they are used as they are, also as a
+    view with the action axes swapped (another agent's table, no copy).
     """
     if not np.issubdtype(ns.dtype, np.integer) or ns.ndim != 3:
         return ns  # rejected by _validate
     if ns.shape[0] >= 2**31 - 1:
         return np.ascontiguousarray(ns, dtype=np.int64)
-    if ns.dtype == np.int32 and ns.flags.c_contiguous:
+    if ns.dtype == np.int32 and (ns.flags.c_contiguous or _swapped(ns)):
         return ns
     if ns.size and (ns.min() < 0 or ns.max() >= ns.shape[0]):
         return ns  # out of range: rejected (with the message) by _validate
     return np.ascontiguousarray(ns, dtype=np.int32)
+
+
+def _swapped(ns: np.ndarray) -> bool:
+    """Whether ``ns`` is a C-contiguous table with its two action axes swapped."""
+    return bool(np.swapaxes(ns, 1, 2).flags.c_contiguous)
 
 
 def solve_level(
