@@ -9,7 +9,7 @@ their controlled pairs extracted, ours learned with fixed levels (``fixed``: the
 model) or with ``[experiment.learner] level_switch`` (``markov``), replayed and analysed.
 The two models of one ``rho_true`` share the recording and the extraction (the ``markov``
 run starts from copies of the ``fixed`` run's stages, which its manifests accept as up to
-date).
+date; ``--force`` reruns them once, in the ``fixed`` run).
 
 Written into ``RUN/``:
 
@@ -84,13 +84,35 @@ def sub_config(cfg: ExperimentConfig, rho_true: float, model: str) -> Experiment
     )
 
 
-def _share_stages(src: Path, dst: Path) -> None:
-    """Copy the recording's shared stages of the ``fixed`` run into the ``markov`` run."""
+def _share_stages(src: Path, dst: Path, *, replace: bool = False) -> None:
+    """Copy the recording's shared stages of the ``fixed`` run into the ``markov`` run.
+
+    A stage the ``markov`` run has already is kept unless ``replace``.
+    """
     for name in _SHARED:
         s, d = src / "stages" / name, dst / "stages" / name
-        if s.is_dir() and not (d / "manifest.json").is_file():
+        if s.is_dir() and (replace or not (d / "manifest.json").is_file()):
             shutil.rmtree(d, ignore_errors=True)
             shutil.copytree(s, d)
+
+
+def _run_model(
+    sub: ExperimentConfig, *, shares: bool, progress: bool, force: bool,
+    log: Callable[[str], None],
+) -> Path:  # fmt: skip
+    """One model's run.
+
+    With ``force``, a run that ``shares`` the first model's recording reruns every stage but
+    the shared ones (copied from that run, rerun in the same command).
+    """
+    from bridge.pipeline.stages import STAGES, run_experiment
+
+    if not (force and shares):
+        return run_experiment(sub, progress=progress, force=force, log=log)
+    for name in STAGES:
+        out = run_experiment(sub, stage=name, progress=progress, force=name not in _SHARED,
+                             log=log)  # fmt: skip
+    return out
 
 
 def run_switching(
@@ -107,7 +129,6 @@ def run_switching(
         StageFailed: a stage of a run failed.
     """
     from bridge.pipeline.ownership import own_output
-    from bridge.pipeline.stages import run_experiment
 
     if not cfg.switching.enabled:
         raise ValueError("experiment.switching.recordings: expected at least one recording")
@@ -120,9 +141,11 @@ def run_switching(
         for model in MODELS:
             sub = sub_config(cfg, rho_true, model)
             sink(f"switching: recording rho = {rho_true:g}, model {model} -> {sub.output}")
-            if model != MODELS[0]:
-                _share_stages(sub_dir(run_dir, rho_true, MODELS[0]), Path(sub.output))
-            out = run_experiment(sub, progress=progress, force=force, log=sink)
+            shares = model != MODELS[0]
+            if shares:
+                _share_stages(sub_dir(run_dir, rho_true, MODELS[0]), Path(sub.output),
+                              replace=force)  # fmt: skip
+            out = _run_model(sub, shares=shares, progress=progress, force=force, log=sink)
             rows.append(recovery_row(out, rho_true, model, backend=cfg.learner.backend.value))
             tables.append(_tagged(out / "table1.csv", rho_true, model))
             levels.append(_tagged(out / "stages" / "learn" / "levels.csv", rho_true, model))
