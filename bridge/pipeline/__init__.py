@@ -13,15 +13,21 @@
 - :mod:`bridge.pipeline.report`: CSV tables and PNG figures of a run folder.
 - :mod:`bridge.pipeline.demo`: ``qlk-sumo demo`` (``make demo``).
 
-Importing this package is cheap: SUMO, Ray, pandas and matplotlib are imported inside functions.
+Importing this package is cheap: its names are imported on first use (:mod:`bridge._lazy`), and
+SUMO, Ray, pandas and matplotlib inside functions.
 """
 
-from bridge.pipeline.batch import BatchSummary, RunSpec, make_grid, run_batch
-from bridge.pipeline.config import ExperimentConfig, load_config, parse_config
-from bridge.pipeline.manifest import hash_path, is_fresh, write_manifest
-from bridge.pipeline.ownership import OutputLocked, own_output
-from bridge.pipeline.report import write_report
-from bridge.pipeline.stages import STAGES, regenerate_report, run_experiment
+from typing import TYPE_CHECKING
+
+from bridge._lazy import lazy_face
+
+if TYPE_CHECKING:
+    from bridge.pipeline.batch import BatchSummary, RunSpec, make_grid, run_batch
+    from bridge.pipeline.config import ExperimentConfig, load_config, parse_config
+    from bridge.pipeline.manifest import hash_path, is_fresh, write_manifest
+    from bridge.pipeline.ownership import OutputLocked, own_output
+    from bridge.pipeline.report import write_report
+    from bridge.pipeline.stages import STAGES, regenerate_report, run_experiment
 
 __all__ = [
     "STAGES",
@@ -41,3 +47,16 @@ __all__ = [
     "write_manifest",
     "write_report",
 ]
+
+__getattr__, __dir__ = lazy_face(__name__, {
+    "BatchSummary": "bridge.pipeline.batch", "RunSpec": "bridge.pipeline.batch",
+    "make_grid": "bridge.pipeline.batch", "run_batch": "bridge.pipeline.batch",
+    "ExperimentConfig": "bridge.pipeline.config", "load_config": "bridge.pipeline.config",
+    "parse_config": "bridge.pipeline.config",
+    "hash_path": "bridge.pipeline.manifest", "is_fresh": "bridge.pipeline.manifest",
+    "write_manifest": "bridge.pipeline.manifest",
+    "OutputLocked": "bridge.pipeline.ownership", "own_output": "bridge.pipeline.ownership",
+    "write_report": "bridge.pipeline.report",
+    "STAGES": "bridge.pipeline.stages", "regenerate_report": "bridge.pipeline.stages",
+    "run_experiment": "bridge.pipeline.stages",
+})  # fmt: skip

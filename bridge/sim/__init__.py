@@ -18,17 +18,20 @@ The subpackages, each with its own public face:
 * :mod:`bridge.sim.scoring`: the scores of a run and Table I.
 
 Modules with a leading underscore are private to :mod:`bridge.sim`: the subpackages import
-each other's modules directly, the rest of the project uses the public faces.
+each other's modules directly, the rest of the project uses the public faces. The names are
+imported on first use (:mod:`bridge._lazy`), so importing one module of the package (say
+:mod:`bridge.sim.driver_settings`) does not import the rest.
 """
 
-from typing import Any
+from typing import TYPE_CHECKING
 
-from bridge.sim import engine
-from bridge.sim.engine import SumoConnection, SumoError, open_sumo
+from bridge._lazy import lazy_face
 
-from bridge.sim.drivers import DriverModel, load_driver_model, make_factory  # isort: skip
-from bridge.sim.jobs import SimulationJob, run_simulation
-from bridge.sim.scoring import analyse_run, table_one, write_table_one
+if TYPE_CHECKING:
+    from bridge.sim.drivers import DriverModel, load_driver_model, make_factory
+    from bridge.sim.engine import LearnedDrivers, SumoConnection, SumoError, open_sumo
+    from bridge.sim.jobs import SimulationJob, run_simulation
+    from bridge.sim.scoring import analyse_run, table_one, write_table_one
 
 __all__ = [
     "DriverModel",
@@ -45,9 +48,13 @@ __all__ = [
     "write_table_one",
 ]
 
-
-def __getattr__(name: str) -> Any:
-    """``LearnedDrivers``, :mod:`bridge.sim.engine`'s (imported on use)."""
-    if name != "LearnedDrivers":
-        raise AttributeError(f"module 'bridge.sim' has no attribute {name!r}")
-    return engine.LearnedDrivers
+__getattr__, __dir__ = lazy_face(__name__, {
+    "engine": "bridge.sim.engine",
+    "DriverModel": "bridge.sim.drivers", "load_driver_model": "bridge.sim.drivers",
+    "make_factory": "bridge.sim.drivers",
+    "LearnedDrivers": "bridge.sim.engine", "SumoConnection": "bridge.sim.engine",
+    "SumoError": "bridge.sim.engine", "open_sumo": "bridge.sim.engine",
+    "SimulationJob": "bridge.sim.jobs", "run_simulation": "bridge.sim.jobs",
+    "analyse_run": "bridge.sim.scoring", "table_one": "bridge.sim.scoring",
+    "write_table_one": "bridge.sim.scoring",
+})  # fmt: skip
