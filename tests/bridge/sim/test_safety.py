@@ -112,11 +112,7 @@ def test_the_lateral_move_waits_for_a_safe_gap_on_the_target_lane(
 
 def _held_beside_the_blocker(lane_drop: LaneDrop, zone: Any, merge: Any, spec: Any, rule: str
                              ) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
-    """An always-merging merger beside the standing blocker, held by ``rule``.
-
-    Checks that the layer holds it without a collision and that without the layer it drives
-    into the blocker; returns the interaction, the merger's rows and its held rows.
-    """
+    """Held by ``rule`` beside the blocker, no collision; without the layer, into it."""
     kw = _always_merging(merge, spec, s_block=-15.0)
     res, rows = _run_with_blocker(lane_drop, zone, merge, safety=True, **kw)
     (summary,) = res.interactions
