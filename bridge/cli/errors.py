@@ -28,6 +28,7 @@ __all__ = [
     "ExitCode",
     "classify",
     "exit_code_help",
+    "interrupted",
     "run_command",
 ]
 
@@ -176,10 +177,10 @@ def run_command(command: str, func: Callable[[], int]) -> int:
     try:
         return int(func() or 0)
     except KeyboardInterrupt:
-        return _interrupted(command)
+        return interrupted(command)
     except Exception as exc:  # noqa: BLE001 - this is the one top-level handler
         if _wraps_interrupt(exc):
-            return _interrupted(command)
+            return interrupted(command)
         known = classify(exc)
         if debug:
             traceback.print_exc()
@@ -195,7 +196,7 @@ def run_command(command: str, func: Callable[[], int]) -> int:
         return ExitCode.INTERNAL
 
 
-def _interrupted(command: str) -> int:
+def interrupted(command: str) -> int:
     """Report Ctrl-C in one line; return :attr:`ExitCode.INTERRUPTED`.
 
     CPython (3.11) marks a ``KeyboardInterrupt`` that ends a string ``exec`` as unhandled even

@@ -86,9 +86,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     exit 130 and one line, as later. Run as a program (``argv`` unset), a Ctrl-C after the
     command ended is ignored: it leaves the exit code as it is.
     """
-    from bridge.cli.errors import run_command
-
     words = list(sys.argv[1:] if argv is None else argv)
+    try:
+        from bridge.cli.errors import run_command
+    except KeyboardInterrupt:  # a Ctrl-C while the error handler itself is imported
+        return _interrupted_at_start(words)
     parsed: list[argparse.Namespace] = []
 
     def parse() -> int:
@@ -103,16 +105,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     if code or not parsed:
         return code
     args = parsed[0]
-    from bridge.pipeline.ownership import set_command_line
-
     name = " ".join(x for x in (args.command, getattr(args, "net_command", None)) if x)
-    set_command_line(["qlk-sumo", *words])
-    code = run_command(name, lambda: int(args.func(args) or 0))
+
+    def handle() -> int:
+        from bridge.pipeline.ownership import set_command_line
+
+        set_command_line(["qlk-sumo", *words])
+        return int(args.func(args) or 0)
+
+    code = run_command(name, handle)
     if argv is None and threading.current_thread() is threading.main_thread():
         # the command is over and its exit code fixed: a Ctrl-C while the interpreter shuts
         # down (where Python's own handler is gone) would end it as killed by SIGINT
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     return code
+
+
+def _interrupted_at_start(words: Sequence[str]) -> int:
+    """Exit 130 and one line for a Ctrl-C before the command's handler runs.
+
+    The interrupted import is retried for the message (stdlib only, milliseconds).
+    """
+    from bridge.cli.errors import interrupted
+
+    return interrupted(next((w for w in words if not w.startswith("-")), "start"))
 
 
 if __name__ == "__main__":  # pragma: no cover

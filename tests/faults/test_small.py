@@ -105,3 +105,27 @@ def test_help_lists_the_exit_codes(command: list[str], capsys):
     for code in ("0", "1", "2", "3", "69", "70", "74", "75", "130"):
         assert f"\n  {code:>3}  " in text
     assert "QLK_SUMO_DEBUG=1" in text
+
+
+@pytest.mark.parametrize("module", ["bridge.cli.main", "bridge.cli.errors",
+                                    "bridge.pipeline.ownership"])
+def test_ctrl_c_while_the_command_line_is_imported_is_one_line(tmp_path: Path, module: str):
+    """A Ctrl-C that lands in an import before the command's handler runs: 130 and one line."""
+    import signal
+    import subprocess
+    import time
+
+    from tests.faults.conftest import cmd, faulty_env, wait_for
+
+    flag = tmp_path / "importing"
+    env = faulty_env(QLK_FAULT_SLOW_IMPORT=f"{module}|3|{flag}")
+    args = ("learn", "--demonstrations", tmp_path / "none", "--out", tmp_path / "m.json")
+    proc = subprocess.Popen(cmd(*args), env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    wait_for(flag.exists, timeout=60, what=f"the import of {module}")
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.splitlines() == [
+        "qlk-sumo learn: interrupted; finished work is kept, rerun to continue"], err

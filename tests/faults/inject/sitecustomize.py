@@ -8,6 +8,9 @@ Environment variables (set by the tests for one ``qlk-sumo`` process and its wor
 * ``QLK_FAULT_EROFS="FOLDER"``: creating or writing anything under ``FOLDER`` fails with
   ``EROFS``, as on a read-only mount (used when the tests run as root, where ``chmod`` does not
   stop writes).
+* ``QLK_FAULT_SLOW_IMPORT="MODULE|SECONDS|FILE"``: importing ``MODULE`` first touches ``FILE``
+  (the test's signal that the import is under way) and then sleeps ``SECONDS``, so a signal
+  sent meanwhile lands inside that import.
 """
 
 import builtins
@@ -16,6 +19,7 @@ import io
 import os
 
 _full = os.environ.get("QLK_FAULT_ENOSPC", "")
+_slow = os.environ.get("QLK_FAULT_SLOW_IMPORT", "")
 _ro = os.environ.get("QLK_FAULT_EROFS", "")
 
 
@@ -67,3 +71,20 @@ if _ro:
 
     os.open, os.mkdir = _ro_open, _ro_mkdir
     builtins.open = io.open = _ro_bopen
+
+if _slow:
+    import importlib.abc
+    import sys
+    import time
+
+    _module, _seconds, _flag = _slow.split("|")
+
+    class _SlowImport(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            if name == _module:
+                with open(_flag, "w"):
+                    pass
+                time.sleep(float(_seconds))
+            return None  # the usual finders then import it
+
+    sys.meta_path.insert(0, _SlowImport())
