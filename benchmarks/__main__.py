@@ -1,11 +1,16 @@
 """``make bench``: the fast backend on the merge grid.
 
 Runs every measurement in its own process (:mod:`benchmarks.tasks`, so peak memory is per
-task), writes ``benchmarks/results/*.csv``, prints a table and ends with the four
-machine-readable lines ``speedup_vs_reference=``, ``seconds_per_learner_iteration=``,
-``bandwidth_fraction=``, ``peak_memory_gib=``. Before them, ``markov_level_iteration_ratio=``:
-one learner iteration of the Markov level model (:mod:`qlk.markov_objective`, joint weights and
-``rho``) over one of the fixed-level model, both measured in this run (target <= 1.3).
+task), writes ``benchmarks/results/*.csv``, prints where one learner iteration's time goes
+(:func:`benchmarks.iteration.profile`, the pinned baseline beside the code), a table, and
+the targets as ratios with their absolute figures beside (:func:`_targets`). It ends with
+machine-readable lines: ``markov_level_iteration_ratio=`` (one learner iteration of the
+Markov level model, :mod:`qlk.markov_objective`, over one of the fixed-level model, target
+<= 1.3), ``speedup_vs_reference=``, ``seconds_per_learner_iteration=``,
+``bandwidth_fraction=``, ``peak_memory_gib=``, and the targets' lines
+``learner_iteration_speedup_vs_baseline=`` (the frozen copy of the solver in
+:mod:`benchmarks._baseline` over the code, paired in one process), ``peak_memory_gib_1m=``
+and ``peak_memory_gib_4m=`` (4,000,000 states: 100 x 4 x 100 x 10 x 10).
 
 Afterwards the other groups' benchmark modules (:data:`OTHERS`) run, each in its own
 process; their rows go to ``results/others.csv`` and the table.
@@ -163,6 +168,13 @@ def main(argv: list[str]) -> int:
     print("modes: adjoint = shipped path (objective, backend 'fast', gradient 'auto' = adjoint);")
     print("  forward = the same with gradient 'forward' (eq. 6-7 recursion)")
 
+    print("(0) where one learner iteration's time goes, code and pinned baseline")
+    prof = run("profile", n_x=big, iters=6)
+    write_csv("profile.csv", [
+        {"implementation": name, "part": k.strip(), "inside_gradient": k.startswith(" "),
+         "seconds": v} for name in ("baseline", "new") for k, v in prof[name].items()
+    ])  # fmt: skip
+
     print("(3) one Bellman sweep")
     bw = run("sweep_bandwidth", n_x=big)
     write_csv("sweep.csv", [bw])
@@ -177,6 +189,14 @@ def main(argv: list[str]) -> int:
         {"mode": r["mode"], "iteration": j + 1, "seconds": t}
         for r in ln.values() for j, t in enumerate(r["seconds_per_iteration"])
     ])
+
+    print("(2) learner iteration: the code against its pinned baseline, paired")
+    base = run("baseline", n_x=big, iters=10)
+    write_csv("baseline.csv", [
+        {"iteration": j, "seconds_new": a, "seconds_baseline": b}
+        for j, (a, b) in enumerate(zip(base["seconds_new"], base["seconds_baseline"],
+                                       strict=True))
+    ])  # fmt: skip
 
     lv = _level_cost(big)
 
@@ -213,13 +233,23 @@ def main(argv: list[str]) -> int:
         for m in MODES:
             sc = run("scaling", sizes=grid, mode=m, rounds=SCALING_ROUNDS)
             scale_rows += [_scale_row(axis, m, r) for r in sc["rows"]]
+    mem: dict[str, dict[str, Any]] = {}
     if not quick:
         print("(4)/(5) peak memory at 1M states (one problem per process)")
         for m in MODES:
             mem_1m = run("fast_eval", n_x=100, repeats=1, mode=m)
+            mem[f"1m_{m}"] = mem_1m
             for r in scale_rows:
                 if r["mode"] == m and r["n_states"] == mem_1m["n_states"]:
                     r["peak_memory_gib"] = mem_1m["peak_memory_gib"]
+    if not quick or smoke:
+        print("(4) 4M states (100 x 4 x 100 x 10 x 10): one objective + gradient, own process")
+        mem["4m"] = run("memory", n_x=8 if smoke else 100, n_v=10)
+        write_csv("memory.csv", [{
+            "n_states": r["n_states"], "task": k, "peak_memory_gib": r["peak_memory_gib"],
+            "seconds": r.get("seconds_eval", r.get("seconds_cold", "")),
+            **{f"gib_{a}": v for a, v in r.get("arrays_gib", {}).items()},
+        } for k, r in mem.items()])  # fmt: skip
     for r in scale_rows:
         if r["n_states"] == ev[r["mode"]]["n_states"] and r["n_joint_actions"] == 50:
             r["peak_memory_gib"] = ev[r["mode"]]["peak_memory_gib"]
@@ -237,8 +267,11 @@ def main(argv: list[str]) -> int:
     if not smoke and "--no-others" not in argv:
         print("other benchmarks (batch throughput, co-simulation bridge)")
         run_others()
+    _profile_table(prof)
     _table(bw, ev, ln, est, ref_250k, speedup, ident, checks, scale_rows)
     _level_table(lv)
+    tg = _targets(base, speedup["adjoint"], ref_250k, ev["adjoint"], bw, mem)
+    write_csv("targets.csv", [{"target": k, "value": v} for k, v in tg.items()])
     print(f"| total benchmark time | {time.perf_counter() - t_start:.0f} s |")
     print()
     print("# the forward-gradient figures, then the four lines of the shipped path")
@@ -253,7 +286,62 @@ def main(argv: list[str]) -> int:
     print(f"seconds_per_learner_iteration={ln['adjoint']['median']:.3f}")
     print(f"bandwidth_fraction={bw['value_fraction']:.3f}")
     print(f"peak_memory_gib={ev['adjoint']['peak_memory_gib']:.3f}")
+    print("# the targets (ratios and peak memory) not printed above:")
+    for key, value in tg.items():
+        if key not in ("speedup_vs_reference", "bandwidth_fraction"):
+            print(f"{key}={value:.3f}")
     return 0
+
+
+def _profile_table(prof: dict[str, Any]) -> None:
+    """Where one learner iteration's time goes: seconds per part, baseline and code."""
+    b, n = prof["baseline"], prof["new"]
+    print()
+    print(f"where one learner iteration's time goes ({prof['n_states']:,} states, shipped "
+          f"path, median of {prof['iterations']} iterations; parts indented are inside the "
+          "gradient)")
+    print("| part | pinned baseline [s] | code [s] | code / baseline |")
+    print("|---|---|---|---|")
+    for k in dict.fromkeys([*b, *n]):
+        vb, vn = b.get(k, 0.0), n.get(k, 0.0)
+        ratio = f"{vn / vb:.2f}" if vb > 0 else "-"
+        print(f"| {k.replace(' ', '&nbsp;', 2) if k.startswith(' ') else k} | {vb:.3f} | "
+              f"{vn:.3f} | {ratio} |")
+
+
+def _targets(
+    base: dict[str, Any],
+    speedup_ref: float,
+    ref_250k: float,
+    ev: dict[str, Any],
+    bw: dict[str, Any],
+    mem: dict[str, dict[str, Any]],
+) -> dict[str, float]:
+    """Print the targets (ratio or figure, target, absolute values, met) and return them."""
+    rows = [
+        ("learner_iteration_speedup_vs_baseline", base["speedup"], ">= 2", base["speedup"] >= 2,
+         f"{base['median_baseline']:.3f} s baseline / {base['median_new']:.3f} s code "
+         f"(medians; paired ratio of {base['iterations']} iterations, {base['n_states']:,} "
+         f"states; max |grad diff| {base['grad_diff']:.2g})"),
+        ("speedup_vs_reference", speedup_ref, ">= 800", speedup_ref >= 800,
+         f"reference {ref_250k:.0f} s (estimated) / cold objective + gradient "
+         f"{ev['seconds_cold']:.3f} s"),
+        ("bandwidth_fraction", bw["value_fraction"], ">= 0.3", bw["value_fraction"] >= 0.3,
+         f"value sweep {bw['value_sweep_bandwidth'] / 1e9:.1f} GB/s of the copy's "
+         f"{max(bw['copy_bandwidth_numpy'], bw['copy_bandwidth_numba']) / 1e9:.1f} GB/s"),
+    ]  # fmt: skip
+    for key, task, limit in (("1m_adjoint", "1m", 2.0), ("4m", "4m", 8.0)):
+        if key in mem:
+            r = mem[key]
+            rows.append((f"peak_memory_gib_{task}", r["peak_memory_gib"], f"<= {limit:g}",
+                         r["peak_memory_gib"] <= limit,
+                         f"{r['n_states']:,} states, ru_maxrss of its own process"))
+    print()
+    print("| target | value | target | met | absolute |")
+    print("|---|---|---|---|---|")
+    for key, value, limit, met, absolute in rows:
+        print(f"| {key} | {value:.3f} | {limit} | {'met' if met else 'MISSED'} | {absolute} |")
+    return {key: float(value) for key, value, *_ in rows}
 
 
 def _table(

@@ -115,14 +115,17 @@ def baseline(n_x: int, iters: int) -> dict[str, Any]:
 PROFILE_PARTS: dict[str, list[tuple[str, str, str]]] = {
     "new": [
         ("qlk.backends.fast", "wave_value", "value pass"),
+        ("qlk.backends._pair", "wave_value_pair", "value pass"),
         ("qlk.backends._kernels", "value_residual_at", "value pass"),
         ("qlk.backends.fast", "_jacobi_values", "value pass"),
         ("qlk.backends.policy", "quantal_policy", "policy (softmax)"),
+        ("qlk.backends.policy", "reflex_level", "policy (softmax)"),
         ("qlk.objective", "level_posterior", "level posterior"),
         ("qlk.objective", "adjoint_gradient", "gradient (adjoint)"),
         ("qlk.adjoint", "_sources", "  sources"),
         ("qlk.backends._adjoint", "wave_adjoint", "  adjoint pass"),
         ("qlk.backends._adjoint", "push_adjoint", "  adjoint pass"),
+        ("qlk.adjoint", "push_adjoint_pair", "  adjoint pass (with the softmax adjoint)"),
         ("qlk.backends._kernels", "backup", "  backup (dV/dQ)"),
         ("qlk.backends._adjoint", "pi_adjoint", "  policy adjoint"),
         ("qlk.backends._adjoint", "softmax_adjoint", "  softmax adjoint"),
@@ -141,7 +144,10 @@ def _timers(parts: list[tuple[str, str, str]], acc: dict[str, float]) -> Iterato
     """Wrap each ``module.function`` of ``parts`` to add its seconds to ``acc[part]``."""
     saved = []
     for mod_name, fn, part in parts:
-        __import__(mod_name)
+        try:
+            __import__(mod_name)
+        except ImportError:
+            continue  # a module the implementation does not have
         mod = sys.modules[mod_name]
         f = getattr(mod, fn, None)
         if f is None:

@@ -30,12 +30,14 @@ differs in method, and it agrees with the forward gradient to the solver toleran
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from qlk.backends import _adjoint as KA
 from qlk.backends import _kernels as K
 from qlk.backends._dependency_order import get_ordering, get_reverse
+from qlk.backends._pair import push_adjoint_pair
 from qlk.backends._workspace import scratch
 from qlk.backends.fast import readonly
 from qlk.demonstration import Demonstration
@@ -181,9 +183,10 @@ def _backprop(
         g = _Sources(game, {key: v for key, v in src.items() if hier.rationality[key[0]] == lam})
         smooth = settings.smooth.resolve(lam)
         for k in range(len(part.q[0]) - 1, 0, -1):
+            done = _pair_level(game, prep, part, k, rewards, g, smooth, settings, lam, grad)
             for i in range(game.n_agents):
                 q_ik = part.q[i][k]
-                gi = g.pop(i, k) if q_ik is not None else None
+                gi = g.pop(i, k) if q_ik is not None and not done else None
                 if gi is None or q_ik is None:
                     continue
                 others = prep.others[i]
@@ -206,6 +209,39 @@ def _backprop(
             )
             grad[slices[i]] += game.features[i].T @ occ
     return grad
+
+
+def _pair_level(
+    game: Game,
+    prep: PreparedGame,
+    part: Any,
+    k: int,
+    rewards: Sequence[np.ndarray],
+    g: _Sources,
+    smooth: object,
+    settings: QLKSettings,
+    lam: float,
+    grad: np.ndarray,
+) -> bool:
+    """Level ``k`` of both agents of a two-agent game in one pass, where it applies.
+
+    Adds to ``grad`` and to the sources of level ``k - 1``; returns whether it did.
+    """
+    if game.n_agents != 2 or any(part.q[i][k] is None for i in range(2)):
+        return False
+    keys = [(i, k) in g.dense or (i, k) in g.src for i in range(2)]
+    if not all(keys):
+        return False
+    gs = (g.get(0, k), g.get(1, k))
+    below = (g.get(1, k - 1), g.get(0, k - 1))
+    res = _pair_adjoint(prep, part, k, rewards, gs, below, smooth, game.gamma, settings, lam)
+    if res is None:
+        return False
+    slices = game.weight_slices()
+    for i, y in enumerate(res):
+        g.pop(i, k)
+        grad[slices[i]] += game.features[i].T @ y
+    return True
 
 
 def _at(rows: list[list[np.ndarray | None]], i: int, k: int) -> np.ndarray | None:
@@ -263,34 +299,13 @@ def _level_adjoint(
     ``1 / lam`` the weights ``dV/dQ`` are that policy. Both results are scratch buffers,
     valid until the next call.
     """
-    from qlk.smoothmax import SmoothMax
-
-    assert isinstance(smooth, SmoothMax)
     ns_key = prep.next_state[i]
-    n_s, n_a, _ = ns_key.shape
+    n_s = ns_key.shape[0]
     cont = readonly(np.ascontiguousarray(prep.cont, dtype=np.float64))
     active = prep.cont > 0
-    if smooth.kind == "lse":
-        assert smooth.temperature is not None
-        kind, param = 0, float(smooth.temperature)
-    else:
-        kind, param = 1, float(smooth.kappa)
-    q = readonly(np.ascontiguousarray(q, dtype=np.float64))
-    shared = kind == 0 and param * lam == 1.0 and pi_own is not None
-    if backup is None or not shared:
-        bk = scratch("adjoint.bk", (n_s,))
-        wts = scratch("adjoint.wts", (n_s, n_a))
-        reward = readonly(np.ascontiguousarray(reward, dtype=np.float64))
-        K.backup(q, reward, cont, gamma, kind, param, bk, wts, not shared, 64)
-        if shared:
-            assert pi_own is not None
-            wts = pi_own
-    else:
-        assert pi_own is not None
-        bk, wts = backup, pi_own
+    bk, wts_r = _weights(prep, i, q, reward, smooth, gamma, lam, backup, pi_own, "")
     pi = readonly(np.ascontiguousarray(pi_others, dtype=np.float64))
     g = readonly(np.ascontiguousarray(g, dtype=np.float64))
-    wts_r = readonly(np.ascontiguousarray(wts, dtype=np.float64))
     y = scratch("adjoint.y", (n_s,))
     gpo = scratch("adjoint.gpo", pi_others.shape)
     order = get_ordering(ns_key, active)
@@ -310,6 +325,99 @@ def _level_adjoint(
             )
         return y, gpo
     return _jacobi_adjoint(prep, i, pi, g, cont, wts_r, readonly(bk), gamma, settings, y, gpo)
+
+
+def _weights(
+    prep: PreparedGame,
+    i: int,
+    q: np.ndarray,
+    reward: np.ndarray,
+    smooth: object,
+    gamma: float,
+    lam: float,
+    backup: np.ndarray | None,
+    pi_own: np.ndarray | None,
+    tag: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(bk[s], wts[s, a])``: the backup ``reward + gamma cont V`` and ``dV/dQ`` of a level.
+
+    From the level's solve where given (``wts`` is the policy ``pi_own`` under log-sum-exp
+    at temperature ``1 / lam``), else computed (scratch buffers named with ``tag``).
+    """
+    from qlk.smoothmax import SmoothMax
+
+    assert isinstance(smooth, SmoothMax)
+    n_s, n_a = prep.next_state[i].shape[:2]
+    if smooth.kind == "lse":
+        assert smooth.temperature is not None
+        kind, param = 0, float(smooth.temperature)
+    else:
+        kind, param = 1, float(smooth.kappa)
+    shared = kind == 0 and param * lam == 1.0 and pi_own is not None
+    if backup is None or not shared:
+        bk = scratch(f"adjoint.bk{tag}", (n_s,))
+        wts = scratch(f"adjoint.wts{tag}", (n_s, n_a))
+        K.backup(
+            readonly(np.ascontiguousarray(q, dtype=np.float64)),
+            readonly(np.ascontiguousarray(reward, dtype=np.float64)),
+            readonly(np.ascontiguousarray(prep.cont, dtype=np.float64)), gamma, kind, param,
+            bk, wts, not shared, 64,
+        )  # fmt: skip
+        if shared:
+            assert pi_own is not None
+            wts = pi_own
+    else:
+        assert pi_own is not None
+        bk, wts = backup, pi_own
+    return readonly(np.ascontiguousarray(bk)), readonly(np.ascontiguousarray(wts, dtype=float))
+
+
+def _pair_adjoint(
+    prep: PreparedGame,
+    part: Any,
+    k: int,
+    rewards: Sequence[np.ndarray],
+    g: tuple[np.ndarray, np.ndarray],
+    g_below: tuple[np.ndarray, np.ndarray],
+    smooth: object,
+    gamma: float,
+    settings: QLKSettings,
+    lam: float,
+) -> list[np.ndarray] | None:
+    """Both agents' :func:`_level_adjoint` of level ``k`` in one pass (two-agent games).
+
+    Returns the occupancies ``y[i]``; agent ``i``'s policy adjoint is added, through the
+    other's softmax, to ``g_below[i]`` (the other's source of level ``k - 1``). ``None``
+    where the agents do not share a suitable ordering (solve them one by one).
+    """
+    n_s = prep.cont.shape[0]
+    active = prep.cont > 0
+    o0, o1 = (get_ordering(ns, active) for ns in prep.next_state)
+    if not (o0.suitable(n_s) and o1.perm is o0.perm and o0.table.flags.c_contiguous):
+        return None
+    bk_p, wts, pis, ys = [], [], [], []
+    for i in range(2):
+        bk, w = _weights(
+            prep, i, part.q[i][k], rewards[i], smooth, gamma, lam, _at(part.backup, i, k),
+            part.pi[i][k], f".{i}",
+        )  # fmt: skip
+        bk_p.append(scratch(f"adjoint.bk_p.{i}", (n_s,)))
+        KA.gather_rows(bk, o0.perm, bk_p[-1])
+        wts.append(w)
+        pis.append(readonly(np.ascontiguousarray(part.pi[1 - i][k - 1], dtype=np.float64)))
+        ys.append(scratch(f"adjoint.y.{i}", (n_s,)))
+    fails = push_adjoint_pair(
+        o0, o1.table, (pis[0], pis[1]), (readonly(g[0]), readonly(g[1])),
+        readonly(np.ascontiguousarray(prep.cont, dtype=np.float64)), (wts[0], wts[1]),
+        (readonly(bk_p[0]), readonly(bk_p[1])), gamma, settings.tol * (1.0 - gamma),
+        settings.max_sweeps, lam, (ys[0], ys[1]), g_below,
+    )  # fmt: skip
+    if fails:
+        raise RuntimeError(
+            f"adjoint_gradient: adjoint not converged in {fails} cyclic components "
+            f"after {settings.max_sweeps} inner sweeps"
+        )
+    return ys
 
 
 def _jacobi_adjoint(

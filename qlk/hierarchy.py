@@ -342,40 +342,43 @@ def _solve_part(
     backup = [row[:] for row in empty]
     cont = prep.cont
     for i in range(n):
-        q0 = rewards[i][prep.reflex_next[i]] * cont[:, None]
+        if settings.backend == "fast":
+            from qlk.backends.policy import reflex_level
+
+            q0, pi[i][0] = reflex_level(rewards[i], prep.reflex_next[i], cont, lam)
+        else:
+            q0 = rewards[i][prep.reflex_next[i]] * cont[:, None]
+            pi[i][0] = policy(q0, lam)
         q[i][0] = q0
-        pi[i][0] = policy(q0, lam)
         if dq is not None and dpi is not None:
             dq0 = prep.dreward[i][prep.reflex_next[i]] * cont[:, None, None]
             dq[i][0] = dq0
             dpi[i][0] = policy_grad(pi[i][0], dq0, lam)  # type: ignore[arg-type]
     for k in range(1, k_max + 1):
+        pair = None
+        if settings.backend == "fast" and n == 2 and dq is None:
+            if k < k_max or needed_top == {0, 1}:
+                pair = _solve_pair(game, prep, rewards, lam, settings, smooth, pi, k, warm)
         for i in range(n):
             if k == k_max and i not in needed_top:
                 continue
-            pis = [pi[j][k - 1] for j in prep.others[i]]
-            dpis = None if dpi is None else [dpi[j][k - 1] for j in prep.others[i]]
-            joint, djoint = _joint_policy(pis, dpis)  # type: ignore[arg-type]
-            shape = (game.n_states, game.n_actions[i])
-            q_init = None if warm is None else _init(warm.q, i, k, shape)
-            dq_init = None
-            if warm is not None and gradients:
-                dq_init = _init(warm.dq, i, k, (*shape, game.n_weights))
-            sol = backend.solve_level(
-                prep.next_state[i],
-                rewards[i],
-                cont,
-                joint,
-                gamma=game.gamma,
-                smooth=smooth,
-                tol=settings.tol,
-                max_sweeps=settings.max_sweeps,
-                q_init=q_init,
-                dreward=prep.dreward[i] if gradients else None,
-                dpi_others=djoint,
-                dq_init=dq_init,
-                rationality=lam,
-            )
+            if pair is not None:
+                sol = pair[i]
+            else:
+                pis = [pi[j][k - 1] for j in prep.others[i]]
+                dpis = None if dpi is None else [dpi[j][k - 1] for j in prep.others[i]]
+                joint, djoint = _joint_policy(pis, dpis)  # type: ignore[arg-type]
+                shape = (game.n_states, game.n_actions[i])
+                q_init = None if warm is None else _init(warm.q, i, k, shape)
+                dq_init = None
+                if warm is not None and gradients:
+                    dq_init = _init(warm.dq, i, k, (*shape, game.n_weights))
+                sol = backend.solve_level(
+                    prep.next_state[i], rewards[i], cont, joint, gamma=game.gamma,
+                    smooth=smooth, tol=settings.tol, max_sweeps=settings.max_sweeps,
+                    q_init=q_init, dreward=prep.dreward[i] if gradients else None,
+                    dpi_others=djoint, dq_init=dq_init, rationality=lam,
+                )  # fmt: skip
             q[i][k] = sol.q
             pi[i][k] = sol.pi if sol.pi is not None else policy(sol.q, lam)
             backup[i][k] = sol.backup
@@ -385,6 +388,35 @@ def _solve_part(
                 dq[i][k] = sol.dq
                 dpi[i][k] = policy_grad(pi[i][k], sol.dq, lam)  # type: ignore[arg-type]
     return _Part(pi=pi, q=q, dq=dq, dpi=dpi, sweeps=sweeps, backup=backup)
+
+
+def _solve_pair(
+    game: Game,
+    prep: PreparedGame,
+    rewards: Sequence[np.ndarray],
+    lam: float,
+    settings: QLKSettings,
+    smooth: SmoothMax,
+    pi: list[list[np.ndarray | None]],
+    k: int,
+    warm: _Part | None,
+) -> tuple[Any, Any] | None:
+    """Level ``k`` of both agents of a two-agent game in one pass of the fast backend.
+
+    ``None`` where that pass does not apply (:func:`qlk.backends._pair.solve_level_pair`).
+    """
+    from qlk.backends._pair import solve_level_pair
+
+    others = (pi[1][k - 1], pi[0][k - 1])
+    assert others[0] is not None and others[1] is not None
+    shapes = [(game.n_states, game.n_actions[i]) for i in range(2)]
+    q_inits = (None, None) if warm is None else (
+        _init(warm.q, 0, k, shapes[0]), _init(warm.q, 1, k, shapes[1]))  # fmt: skip
+    return solve_level_pair(
+        (prep.next_state[0], prep.next_state[1]), (rewards[0], rewards[1]), prep.cont,
+        (others[0], others[1]), gamma=game.gamma, smooth=smooth, tol=settings.tol,
+        max_sweeps=settings.max_sweeps, q_inits=q_inits, rationality=lam,
+    )
 
 
 def _warm_part(warm: Hierarchy | None, lam: float, game: Game, k_max: int) -> _Part | None:

@@ -334,6 +334,28 @@ def _push_row(
 
 
 @njit(cache=True, inline="always")
+def _emit(
+    gpo: np.ndarray, t: int, gp: np.ndarray, pi: np.ndarray, lam: float
+) -> None:  # pragma: no cover
+    """``gpo[t, :] = gp`` (``lam == 0``), else the softmax adjoint added in its place.
+
+    With ``lam > 0``, ``gpo`` is the source of the level below of the agent whose policy
+    ``pi = softmax(lam Q)`` is answered: ``gpo[t, b] += lam pi[t, b] (gp[b] - sum_b' pi[t,
+    b'] gp[b'])`` (:func:`softmax_adjoint` of ``gp``).
+    """
+    n_b = gp.shape[0]
+    if lam == 0.0:
+        for b in range(n_b):
+            gpo[t, b] = gp[b]
+        return
+    m = 0.0
+    for b in range(n_b):
+        m += pi[t, b] * gp[b]
+    for b in range(n_b):
+        gpo[t, b] += lam * pi[t, b] * (gp[b] - m)
+
+
+@njit(cache=True, inline="always")
 def _incoming(ybuf: np.ndarray, n: int) -> float:  # pragma: no cover
     y = 0.0
     for c in range(ybuf.shape[0]):
@@ -360,6 +382,7 @@ def _cyclic_push(
     y: np.ndarray,
     gpo: np.ndarray,
     gp: np.ndarray,
+    lam: float,
 ) -> int:  # pragma: no cover
     """A cyclic component of several states (positions ``m0:m1``), iterated to ``eps``.
 
@@ -406,9 +429,55 @@ def _cyclic_push(
         t = perm[n]
         y[t] = y_in[n - m0] + y_int[n - m0]
         _push_row(table, n, perm[n], pi, mu_c[n - m0], bk_p, yrow, gp, m0, m1)
-        for b in range(n_b):
-            gpo[t, b] = gp[b]
+        _emit(gpo, t, gp, pi, lam)
     return failed
+
+
+@njit(cache=True, inline="always")
+def _single_push(
+    table: np.ndarray,
+    perm: np.ndarray,
+    m0: int,
+    cyclic: bool,
+    pi: np.ndarray,
+    g: np.ndarray,
+    cont: np.ndarray,
+    wts: np.ndarray,
+    bk_p: np.ndarray,
+    gamma: float,
+    yrow: np.ndarray,
+    ybuf: np.ndarray,
+    y: np.ndarray,
+    gpo: np.ndarray,
+    mu: np.ndarray,
+    gp: np.ndarray,
+    lam: float,
+) -> None:  # pragma: no cover
+    """The adjoint of the one-state component at position ``m0`` (active), then its push.
+
+    Its policy adjoint goes to ``gpo`` by :func:`_emit`. Without a cycle ``y`` is the
+    incoming sum; with self-loops it is in closed form (the adjoint is linear):
+    ``y = (y_in + sum_self pi g) / (1 - gamma cont sum_self pi wts)``.
+    """
+    n_a = table.shape[1]
+    n_b = table.shape[2]
+    t = perm[m0]
+    f = gamma * cont[t]
+    yt = _incoming(ybuf, m0)
+    if cyclic:
+        s_g = 0.0
+        s_w = 0.0
+        for a in range(n_a):
+            for b in range(n_b):
+                if table[m0, a, b] == m0:
+                    s_g += pi[t, b] * g[t, a]
+                    s_w += pi[t, b] * wts[t, a]
+        yt = (yt + s_g) / (1.0 - f * s_w)
+    y[t] = yt
+    for a in range(n_a):
+        mu[a] = g[t, a] + f * yt * wts[t, a]
+    _push_row(table, m0, t, pi, mu, bk_p, yrow, gp, m0, m0 + 1)
+    _emit(gpo, t, gp, pi, lam)
 
 
 @njit(parallel=True, cache=True)
@@ -462,26 +531,11 @@ def push_adjoint(
                 if comp_cyclic[j] and comp_ptr[j + 1] - m0 > 1:
                     fails[c] += _cyclic_push(
                         table, perm, m0, comp_ptr[j + 1], pi, g, cont, wts, bk_p, gamma, eps,
-                        max_inner, yrow, ybuf, y, gpo, gp,
+                        max_inner, yrow, ybuf, y, gpo, gp, 0.0,
                     )  # fmt: skip
                     continue
-                f = gamma * cont[t]
-                yt = _incoming(ybuf, m0)
-                if comp_cyclic[j]:  # one state with self-loops: closed form (linear)
-                    s_g = 0.0
-                    s_w = 0.0
-                    for a in range(n_a):
-                        for b in range(n_b):
-                            if table[m0, a, b] == m0:
-                                s_g += pi[t, b] * g[t, a]
-                                s_w += pi[t, b] * wts[t, a]
-                    yt = (yt + s_g) / (1.0 - f * s_w)
-                y[t] = yt
-                for a in range(n_a):
-                    mu[a] = g[t, a] + f * yt * wts[t, a]
-                _push_row(table, m0, t, pi, mu, bk_p, yrow, gp, m0, m0 + 1)
-                for b in range(n_b):
-                    gpo[t, b] = gp[b]
+                _single_push(table, perm, m0, comp_cyclic[j], pi, g, cont, wts, bk_p, gamma,
+                             yrow, ybuf, y, gpo, mu, gp, 0.0)  # fmt: skip
     for n in prange(n_s):  # inactive states last: every active state precedes them
         t = perm[n]
         if cont[t] == 0.0:

@@ -14,7 +14,7 @@ from numba import njit, prange
 
 import qlk.backends._threads  # noqa: F401  (thread policy before the first launch)
 
-__all__ = ["quantal_policy", "quantal_policy_grad"]
+__all__ = ["quantal_policy", "quantal_policy_grad", "reflex_level"]
 
 
 @njit(parallel=True, cache=True)
@@ -46,6 +46,41 @@ def _policy_grad(
                 mean += pi[s, a] * dq[s, a, w]
             for a in range(n_a):
                 out[s, a, w] = lam * pi[s, a] * (dq[s, a, w] - mean)
+
+
+@njit(parallel=True, cache=True)
+def _reflex(
+    reward: np.ndarray, reflex: np.ndarray, cont: np.ndarray, lam: float, q: np.ndarray,
+    pi: np.ndarray,
+) -> None:  # pragma: no cover
+    n_s, n_a = reflex.shape
+    for s in prange(n_s):
+        for a in range(n_a):
+            q[s, a] = reward[reflex[s, a]] * cont[s]
+    _policy(q, lam, pi)
+
+
+def reflex_level(
+    reward: np.ndarray, reflex_next: np.ndarray, cont: np.ndarray, rationality: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """ql-0: ``q0[s, a] = reward[reflex_next[s, a]] cont[s]`` and its quantal policy (eq. 4).
+
+    The same values as ``reward[reflex_next] * cont[:, None]`` and :func:`quantal_policy`.
+
+    Raises:
+        ValueError: if the shapes of ``reward`` ``[S]``, ``reflex_next`` ``[S, A]`` and
+            ``cont`` ``[S]`` disagree.
+    """
+    reward = np.ascontiguousarray(reward, dtype=np.float64)
+    cont = np.ascontiguousarray(cont, dtype=np.float64)
+    if reflex_next.ndim != 2 or cont.shape != (reflex_next.shape[0],) or reward.ndim != 1:
+        raise ValueError(f"reflex_next: expected [S, A] beside reward [S] and cont [S], got "
+                         f"{reflex_next.shape}, {reward.shape}, {cont.shape}")  # fmt: skip
+    q = np.empty(reflex_next.shape)
+    pi = np.empty_like(q)
+    _reflex(_readonly(reward), _readonly(np.ascontiguousarray(reflex_next)), _readonly(cont),
+            float(rationality), q, pi)  # fmt: skip
+    return q, pi
 
 
 def _readonly(arr: np.ndarray) -> np.ndarray:
