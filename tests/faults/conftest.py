@@ -180,26 +180,53 @@ def attempt(run: Path, run_id: str) -> str:
                ["attempt"])
 
 
+def shared_folder(factory: pytest.TempPathFactory, name: str,
+                  build: Callable[[Path], None]) -> Path:
+    """``build(folder)`` once for every test worker of the session (pytest-xdist), then reused.
+
+    The workers share the session's base temporary folder; a lock file there makes the first
+    worker build and the others wait for it. A failed build is retried by the next worker.
+    """
+    import fcntl
+
+    root = factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the base folder shared by the workers
+    folder, done = root / name, root / f"{name}.built"
+    with (root / f"{name}.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir(parents=True)
+            build(folder)
+            done.write_text("")
+    return folder
+
+
 @pytest.fixture(scope="session")
 def upstream(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The tiny experiment up to and including ``learn`` (no SUMO yet)."""
     pytest.importorskip("libsumo")
-    base = tmp_path_factory.mktemp("faults")
-    out = base / "upstream"
-    res = qlk("run", toml(base / "up.toml", out), "--stage", "learn", "--quiet")
-    assert res.returncode == 0, res.stderr
-    return out
+
+    def build(base: Path) -> None:
+        res = qlk("run", toml(base / "up.toml", base / "upstream"), "--stage", "learn",
+                  "--quiet")
+        assert res.returncode == 0, res.stderr
+
+    return shared_folder(tmp_path_factory, "faults-upstream", build) / "upstream"
 
 
 @pytest.fixture(scope="session")
 def reference(upstream: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The tiny experiment finished undisturbed (the tables every rerun must reproduce)."""
-    base = tmp_path_factory.mktemp("reference")
-    out = copy_run(upstream, base / "run")
-    res = qlk("run", toml(base / "ref.toml", out), "--quiet")
-    assert res.returncode == 0, res.stderr
-    assert all(tables(out).values())
-    return out
+
+    def build(base: Path) -> None:
+        out = copy_run(upstream, base / "run")
+        res = qlk("run", toml(base / "ref.toml", out), "--quiet")
+        assert res.returncode == 0, res.stderr
+        assert all(tables(out).values())
+
+    return shared_folder(tmp_path_factory, "faults-reference", build) / "run"
 
 
 @pytest.fixture
