@@ -182,9 +182,9 @@ def attempt(run: Path, run_id: str) -> str:
 
 def shared_folder(factory: pytest.TempPathFactory, name: str,
                   build: Callable[[Path], None]) -> Path:
-    """``build(folder)`` once for every test worker of the session (pytest-xdist), then reused.
+    """``build(folder)`` once for every test worker of the run (pytest-xdist), then reused.
 
-    The workers share the session's base temporary folder; a lock file there makes the first
+    The workers share the run's base temporary folder; a lock file there makes the first
     worker build and the others wait for it. A failed build is retried by the next worker.
     """
     import fcntl
