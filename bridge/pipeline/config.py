@@ -35,7 +35,6 @@ from pydantic import AfterValidator, Field, Strict, StrictBool, StrictInt, model
 from bridge.pipeline.config_drivers import DriversConfig, SwitchingConfig
 from bridge.settings import Settings, setting
 from bridge.sim.driver_settings import Backend, DriverSettings, Finite
-from qlk.fit import ALGORITHMS  # ours (latent ql-k levels), PR2-MaxEnt IRL, LF-MaxEnt IRL
 
 __all__ = [
     "ALGORITHMS",
@@ -56,14 +55,19 @@ __all__ = [
 
 
 class Algorithm(enum.StrEnum):
-    """A learning algorithm of ``[experiment.learner] algorithms`` (:data:`qlk.fit.ALGORITHMS`)."""
+    """A learning algorithm of ``[experiment.learner] algorithms`` (:data:`qlk.fit.ALGORITHMS`).
+
+    Ours (latent ql-k levels), PR2-MaxEnt IRL, LF-MaxEnt IRL.
+    """
 
     QLK = "qlk"
     PR2 = "pr2"
     LF = "lf"
 
 
-assert tuple(Algorithm) == ALGORITHMS, "the learner's algorithms are qlk.fit's"
+ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
+"""The learning algorithms' names (``tests/bridge/pipeline/test_config.py`` holds them to
+``qlk.fit``'s; this module does not import the learner)."""
 
 
 class Method(enum.StrEnum):

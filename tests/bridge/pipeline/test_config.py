@@ -82,6 +82,13 @@ def test_load_config_file_errors(tmp_path: Path):
         load_config(tmp_path / "absent.toml")
 
 
+def test_the_experiment_s_algorithms_are_the_learner_s() -> None:
+    from bridge.pipeline.config import ALGORITHMS
+    from qlk.fit import ALGORITHMS as FIT_ALGORITHMS
+
+    assert ALGORITHMS == FIT_ALGORITHMS == ("qlk", "pr2", "lf")
+
+
 def test_a_scenario_folder_is_named_relative_to_the_toml_file(tmp_path: Path, monkeypatch):
     from bridge.pipeline.batch import make_grid
 
