@@ -25,17 +25,16 @@ Merge frame
     - ``heading`` [rad]: direction of the reference line at ``s``, counter-clockwise from +x
       (the dataset's ``psi_rad`` convention).
 
-Before the first or after the last point of the reference line, ``s`` and ``lat`` continue along
-the extended first/last segment, so the mapping is defined everywhere near the carriageway.
+Beyond the reference line's ends, ``s`` and ``lat`` continue along its extended end segments.
 
-Any merge of any network (:mod:`.merges`: ``lane_end``, ``lane_drop``, ``on_ramp``,
-``zipper``) gets this frame: ``merge_zone(net, merge_id=ID)``. Where the target lane lies to
-the right of the ending lane (a left lane drops), ``lat`` is measured along the right-hand
-normal (``side = -1``); the side is the one the lanes' geometry shows where they run side
-by side, whatever their SUMO indices say. A shape the frame cannot describe (an ending lane
-on the target lane's centre line) raises one ``ValueError`` line naming the merge, its lanes
-and the shape (:func:`zone_of`). Where the ending lane's centre line comes in at an angle (more than
-``W + RIBBON_TOL`` from the target lane's: a ramp or a zipper), the frame is the ribbon of
+Any merge of any network (:mod:`.merges`: ``lane_end``, ``lane_drop``, ``on_ramp``, ``zipper``)
+gets this frame: ``merge_zone(net, merge_id=ID)``. Where the target lane lies to the right of
+the ending lane (a left lane drops), ``lat`` is measured along the right-hand normal (``side =
+-1``); the side is the one the lanes' geometry shows where they run side by side, whatever their
+SUMO indices say. A shape the frame cannot describe (an ending lane on the target lane's centre
+line) raises one ``ValueError`` line naming the merge, its lanes and the shape
+(:func:`zone_of`). Where the ending lane's centre line comes in at an angle (more than ``W +
+RIBBON_TOL`` from the target lane's: a ramp or a zipper), the frame is the ribbon of
 :mod:`.ribbon` between the two centre lines, with the same meaning of ``s`` and ``lat``; the
 lane spacing ``W`` is then the mean of the two lanes' widths.
 """
@@ -86,20 +85,14 @@ class LaneGeometry:
         if not self.width > 0:
             raise ValueError(f"LaneGeometry {self.id}.width: must be > 0 [m]")
         object.__setattr__(self, "length", float(np.hypot(*np.diff(self.shape, axis=0).T).sum()))
-        pad = self.width / 2 + 1e-5
+        pad = self.width / 2 + 1e-5  # the centre line's box grown by half the width
         object.__setattr__(self, "box", (*(self.shape.min(axis=0) - pad),
                                          *(self.shape.max(axis=0) + pad)))
 
     length: float = field(init=False, repr=False)
     """Length of the centre line [m]."""
     box: tuple[float, float, float, float] = field(init=False, repr=False)
-    """``(x_min, y_min, x_max, y_max)`` [m] of the lane: the centre line grown by half the
-    width (a point outside it is in no lane's area)."""
-
-    def may_hold(self, x: float, y: float) -> bool:
-        """Whether ``(x, y)`` [m] lies in :attr:`box` (a cheap test before the projection)."""
-        x0, y0, x1, y1 = self.box
-        return x0 <= x <= x1 and y0 <= y <= y1
+    """``(x_min, y_min, x_max, y_max)`` [m]: no point outside it is in the lane."""
 
 
 def _project(xy: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -136,13 +129,11 @@ class MergeZone:
     ending_lanes: tuple[str, ...]
     """SUMO lanes of the ending lane, upstream to downstream; the last has no outgoing link."""
     target_lanes: tuple[str, ...]
-    """SUMO lanes of the target lane (left neighbours of the ending lanes, then the lanes they
-    continue into downstream), upstream to downstream."""
+    """SUMO lanes of the target lane (beside the ending lanes, then downstream), in order."""
     lane_end: tuple[float, float]
     """End point ``(x, y)`` [m] of the ending lane (end of its SUMO shape)."""
     lane_offset: float
-    """Distance between the ending lane's and the target lane's centre lines [m] (lat of the
-    target lane's centre)."""
+    """Distance between the two lanes' centre lines [m] (the target lane centre's lat)."""
     reference: np.ndarray = field(repr=False)
     """Centre line of the target lanes, ``reference[i] = (x, y)`` [m], shape (n, 2)."""
     s0: float = field(repr=False)
@@ -152,8 +143,7 @@ class MergeZone:
     s_range: tuple[float, float] = (0.0, 0.0)
     """``(s_min, s_max)`` [m] covered by the reference line."""
     ending_start_s: float = 0.0
-    """s [m] of the upstream start of the ending lane (negative, about -118 on
-    DR_CHN_Merging_ZS)."""
+    """s [m] of the upstream start of the ending lane (about -118 on DR_CHN_Merging_ZS)."""
     merge_id: str = ""
     """Id of the merge (:class:`~sumo_scenarios.merges.Merge`; the last ending lane)."""
     kind: str = "lane_end"
@@ -226,7 +216,8 @@ class MergeZone:
         p = np.array([[x, y]], dtype=float)
         best, best_d = "", math.inf
         for lane in self.lanes:
-            if not lane.may_hold(x, y):
+            x0, y0, x1, y1 = lane.box
+            if not (x0 <= x <= x1 and y0 <= y <= y1):
                 continue
             s, d, dist = _project(p, lane.shape)
             if -1e-6 <= s[0] <= lane.length + 1e-6 and abs(d[0]) <= lane.width / 2 + 1e-9:
