@@ -27,14 +27,14 @@ Merge frame
 
 Beyond the reference line's ends, ``s`` and ``lat`` continue along its extended end segments.
 
-Any merge of any network (:mod:`.merges`: ``lane_end``, ``lane_drop``, ``on_ramp``, ``zipper``)
-gets this frame: ``merge_zone(net, merge_id=ID)``. Where the target lane lies to the right of
-the ending lane (a left lane drops), ``lat`` is measured along the right-hand normal (``side =
--1``); the side is the one the lanes' geometry shows where they run side by side, whatever their
-SUMO indices say. A shape the frame cannot describe (an ending lane on the target lane's centre
-line) raises one ``ValueError`` line naming the merge, its lanes and the shape
-(:func:`zone_of`). Where the ending lane's centre line comes in at an angle (more than ``W +
-RIBBON_TOL`` from the target lane's: a ramp or a zipper), the frame is the ribbon of
+Any merge of any network (:mod:`.merges`: ``lane_end``, ``lane_drop``, ``on_ramp``,
+``zipper``) gets this frame: ``merge_zone(net, merge_id=ID)``. Where the target lane lies to
+the right of the ending lane (a left lane drops), ``lat`` is measured along the right-hand
+normal (``side = -1``); the side is the one the lanes' geometry shows where they run side
+by side, whatever their SUMO indices say. A shape the frame cannot describe (an ending lane
+on the target lane's centre line) raises one ``ValueError`` line naming the merge, its lanes
+and the shape (:func:`zone_of`). Where the ending lane's centre line comes in at an angle (more than
+``W + RIBBON_TOL`` from the target lane's: a ramp or a zipper), the frame is the ribbon of
 :mod:`.ribbon` between the two centre lines, with the same meaning of ``s`` and ``lat``; the
 lane spacing ``W`` is then the mean of the two lanes' widths.
 """
@@ -51,16 +51,8 @@ import numpy as np
 from sumo_scenarios.merges import Merge, find_merges, read_net, via_lanes
 from sumo_scenarios.ribbon import ending_rungs, ribbon_point, ribbon_project
 
-__all__ = [
-    "LaneGeometry",
-    "MergeZone",
-    "default_merge",
-    "find_lane_drops",
-    "list_merges",
-    "merge_zone",
-    "smooth_reference",
-    "zone_of",
-]
+__all__ = ["LaneGeometry", "MergeZone", "default_merge", "find_lane_drops", "list_merges",
+           "merge_zone", "smooth_reference", "zone_of"]
 
 REF_SPACING = 0.5  # [m] point spacing of the reference line
 REF_SIGMA = 3.0  # [m] Gaussian smoothing of the reference line
