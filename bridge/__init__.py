@@ -10,12 +10,10 @@ Public entry points for a user's own code:
 * ``bridge.env.parallel_env(**options)``: a PettingZoo ``ParallelEnv`` of the SUMO merge.
 """
 
-from typing import Any
-
 __all__ = ["LearnedDrivers"]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     if name == "LearnedDrivers":  # lazy: importing bridge stays cheap and SUMO-free
         from bridge.sim.engine import LearnedDrivers
 

@@ -5,14 +5,19 @@ pay for all of them: a batch worker that needs ``bridge.pipeline.runs`` would im
 simulation, numba, pandas and pydantic first. :func:`lazy_face` gives the package a module
 ``__getattr__`` and ``__dir__`` that import a public name's module when the name is first
 read; ``from package import name`` works unchanged, and type checkers see the names through
-the package's ``if TYPE_CHECKING:`` imports.
+the package's ``if TYPE_CHECKING:`` imports. It imports nothing but :mod:`importlib`
+(loaded by the interpreter already): ``python -m bridge.cli`` imports it before the command
+line can catch a Ctrl-C.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Mapping
-from typing import Any
+
+TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing (start-up time)
+if TYPE_CHECKING:
+    from collections.abc import Callable, Mapping
+    from typing import Any
 
 
 def lazy_face(package: str, owners: Mapping[str, str]

@@ -5,9 +5,9 @@ this package before :mod:`bridge.cli.__main__`, which is where a Ctrl-C during t
 becomes exit 130 and one line.
 """
 
-from typing import TYPE_CHECKING
-
 from bridge._lazy import lazy_face
+
+TYPE_CHECKING = False  # as typing's, without importing typing before a Ctrl-C can be caught
 
 if TYPE_CHECKING:
     from bridge.cli.main import build_parser, main

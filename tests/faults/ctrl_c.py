@@ -9,7 +9,11 @@ process group, sends SIGINT to the group after a delay drawn uniformly from
 ``[0, 1.1 x its undisturbed time]`` and checks:
 
 * the exit code is 130 with exactly one line ``qlk-sumo CMD: interrupted...`` and no traceback
-  (or 0, when the command finished before the signal; counted apart);
+  (or 0, when the command finished before the signal; counted apart); a signal that lands
+  while the interpreter itself starts, before it runs any of the project's code, ends the
+  process as Python does (killed by SIGINT with nothing printed, or its ``init_import_site``
+  fatal error): such a trial is counted apart (``interpreter_start``) and its other checks
+  still apply;
 * no half-written file: no ``.*.tmp`` file, no scratch folder of the interrupted processes,
   and every result file present is byte-identical to the undisturbed one (a batch table of
   an interrupted batch holds the finished runs' rows of the undisturbed table);
@@ -60,6 +64,8 @@ class Trial:
     """From the SIGINT to the exit."""
     problems: str
     """``; ``-separated failed checks (empty: passed)."""
+    interpreter_start: bool = False
+    """The signal ended the interpreter's own start-up (module doc)."""
 
 
 def _args(command: str, work: Path, up: Path, cfg: Path) -> list[str | Path]:
@@ -206,11 +212,14 @@ def trial(index: int, command: str, delay: float, work: Path, up: Path,
         pass
     _, err = proc.communicate(timeout=600)
     took = time.monotonic() - t_sig
-    problems = []
+    problems: list[str] = []
     lines = [ln for ln in err.splitlines() if ln.startswith(f"qlk-sumo {command}: ")]
-    if "Traceback" in err:
+    early = _interpreter_start(proc.returncode, err)
+    if "Traceback" in err and not early:
         problems.append("a traceback on stderr")
-    if proc.returncode == 130:
+    if early:
+        pass
+    elif proc.returncode == 130:
         if len(lines) != 1 or "interrupted" not in lines[0] or len(err.splitlines()) != 1:
             problems.append(f"expected one 'interrupted' line, got {err.strip()[-300:]!r}")
     elif proc.returncode != 0:
@@ -230,7 +239,13 @@ def trial(index: int, command: str, delay: float, work: Path, up: Path,
     problems += [f"finished run {r} was rerun" for r, a in kept.items() if after.get(r) != a]
     shutil.rmtree(work, ignore_errors=True)
     return Trial(index, command, round(delay, 3), proc.returncode, round(took, 2),
-                 "; ".join(problems))
+                 "; ".join(problems), early)
+
+
+def _interpreter_start(code: int, err: str) -> bool:
+    """Whether the SIGINT ended the interpreter before it ran the project's first line."""
+    return (code == -signal.SIGINT and not err.strip()) or err.startswith(
+        "Fatal Python error: init_import_site")
 
 
 def upstream(base: Path) -> Path:
@@ -280,6 +295,7 @@ def summary(trials: Sequence[Trial]) -> dict[str, object]:
         "trials": len(trials),
         "exit_130": sum(t.code == 130 for t in trials),
         "finished_first": sum(t.code == 0 for t in trials),
+        "interpreter_start": sum(t.interpreter_start for t in trials),
         "failed": sum(bool(t.problems) for t in trials),
         "by_command": {c: {str(k): n for (cc, k), n in sorted(by.items()) if cc == c}
                        for c in dict.fromkeys(t.command for t in trials)},
