@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.pipeline.runs import RunSpec
+from tests.procs import children, cmdline, spawned_workers
 
 REPO = Path(__file__).resolve().parents[1]
 KNOWN = REPO / "results/known_levels/stages"
@@ -138,34 +139,9 @@ def _batch_command(batch: Path, grid: Path, workers: int) -> int:
 
 
 # ------------------------------------------------------------------ processes and faults
-def _proc_children(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z":
-            out.append(int(d.name))
-    return out
-
-
-def _cmdline(pid: int) -> list[str]:
-    try:
-        return (Path("/proc") / str(pid) / "cmdline").read_bytes().decode().split("\0")
-    except OSError:
-        return []
-
-
-def _workers(batch_pid: int) -> list[int]:
-    return [c for c in _proc_children(batch_pid) if "spawn_main" in " ".join(_cmdline(c))]
-
-
 def _sumos(batch_pid: int) -> list[int]:
-    return [s for w in _workers(batch_pid) for s in _proc_children(w)
-            if Path(_cmdline(s)[0] if _cmdline(s) else "").name.startswith("sumo")]
+    return [s for w in spawned_workers(batch_pid) for s in children(w)
+            if Path(cmdline(s)[0] if cmdline(s) else "").name.startswith("sumo")]
 
 
 def _kill_one(pids: Sequence[int], rng: Any) -> bool:
@@ -197,7 +173,7 @@ def _inject(kind: str, proc: subprocess.Popen[str], ctx: dict[str, Any]) -> bool
     """Inject one fault of ``kind`` into the batch process ``proc``; whether it happened."""
     rng = ctx["rng"]
     if kind == "worker":
-        return _kill_one(_workers(proc.pid), rng)
+        return _kill_one(spawned_workers(proc.pid), rng)
     if kind == "sumo":
         return _kill_one(_sumos(proc.pid), rng)
     if kind == "full":

@@ -123,29 +123,6 @@ def wait_for(predicate: Callable[[], object], *, timeout: float = 120.0, what: s
         time.sleep(0.01)
 
 
-def children(pid: int) -> list[int]:
-    """Live child processes of ``pid`` (Linux ``/proc``)."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat.rsplit(")", 1)[1].split()
-        if int(fields[1]) == pid and fields[0] != "Z":
-            out.append(int(d.name))
-    return out
-
-
-def cmdline(pid: int) -> str:
-    try:
-        return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-    except OSError:
-        return ""
-
-
 def kill(proc: subprocess.Popen[str], sig: int = signal.SIGKILL) -> tuple[int, str, str]:
     """Send ``sig`` and collect the process (exit code, stdout, stderr)."""
     proc.send_signal(sig)

@@ -17,8 +17,6 @@ from tests.faults.conftest import (
     ROOT,
     RUNS,
     attempt,
-    children,
-    cmdline,
     copy_run,
     error_line,
     faulty_env,
@@ -30,6 +28,7 @@ from tests.faults.conftest import (
     toml,
     wait_for,
 )
+from tests.procs import spawned_workers
 
 NET = ROOT / "sumo_scenarios/dr_chn_merging_zs/dr_chn_merging_zs.net.xml"
 REPORT = ("table1.csv", "table1_runs.csv", "sim_runs.csv", "sim_interactions.csv",
@@ -38,7 +37,7 @@ REPORT = ("table1.csv", "table1_runs.csv", "sim_runs.csv", "sim_interactions.csv
 
 def _worker_of(pid: int) -> int | None:
     """The batch worker process (``spawn_main``) among ``pid``'s children."""
-    workers = [c for c in children(pid) if "spawn_main" in cmdline(c)]
+    workers = spawned_workers(pid)
     return workers[0] if len(workers) == 1 else None
 
 
