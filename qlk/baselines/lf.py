@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qlk.backends import get_backend
-from qlk.demonstration import Demonstration, validate_demonstration
+from qlk.demonstration import Demonstration, validate_demonstrations
 from qlk.game import Game
 from qlk.hierarchy import QLKSettings, prepare_game, quantal_policy
 from qlk.smoothmax import SmoothMax, smooth_max, smooth_max_weights
@@ -238,11 +238,7 @@ def _check_inputs(
         if not 0 <= int(lead) < n:
             raise ValueError(f"leaders[{d}] = {lead}: expected an agent index in [0, {n})")
     if validate:
-        for d, demo in enumerate(demos):
-            try:
-                validate_demonstration(game, demo)
-            except ValueError as exc:
-                raise ValueError(f"demos[{d}]: {exc}") from exc
+        validate_demonstrations(game, demos, "demos")
 
 
 def _leader_loglik(
