@@ -8,8 +8,8 @@ machine-readable lines: ``markov_level_iteration_ratio=`` (one learner iteration
 Markov level model, :mod:`qlk.markov_objective`, over one of the fixed-level model, target
 <= 1.3), ``speedup_vs_reference=``, ``seconds_per_learner_iteration=``,
 ``bandwidth_fraction=``, ``peak_memory_gib=``, and the targets' lines
-``learner_iteration_speedup_vs_baseline=`` (the frozen copy of the solver in
-:mod:`benchmarks._baseline` over the code, paired in one process), ``peak_memory_gib_1m=``
+``learner_iteration_speedup_vs_baseline=`` (the solver pinned by
+:mod:`benchmarks.baseline` over the code, paired in one process), ``peak_memory_gib_1m=``
 and ``peak_memory_gib_4m=`` (4,000,000 states: 100 x 4 x 100 x 10 x 10).
 
 Afterwards the other groups' benchmark modules (:data:`OTHERS`) run, each in its own

@@ -4,8 +4,8 @@ Each runs in its own process (``python -m benchmarks.tasks NAME ...``, see
 :mod:`benchmarks.tasks`):
 
 * :func:`baseline`: one learner iteration (a warm-started objective + adjoint gradient at
-  the next weights of a learner run) with ``qlk`` and with the frozen copy of the solver in
-  :mod:`benchmarks._baseline`, alternately in this process; the ratio and the largest
+  the next weights of a learner run) with ``qlk`` and with the pinned solver
+  (:mod:`benchmarks.baseline`), alternately in this process; the ratio and the largest
   differences of their results.
 * :func:`profile`: where the time of one learner iteration goes (value passes, policies,
   level posterior, adjoint gradient and its parts, the rest), for both implementations.
@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.baseline import ensure_baseline
 from benchmarks.setup import TRUE_THETA, problem, settings, warm_up
 
 GIB = 2**30
@@ -36,7 +37,8 @@ def _maxrss_gib() -> float:
 
 
 def _objectives() -> dict[str, Callable[..., Any]]:
-    """``{"new": qlk's objective, "baseline": the frozen copy's}``."""
+    """``{"new": qlk's objective, "baseline": the pinned solver's}``."""
+    ensure_baseline()
     from benchmarks._baseline.objective import objective as base_objective
     from qlk.objective import objective
 
@@ -45,6 +47,7 @@ def _objectives() -> dict[str, Callable[..., Any]]:
 
 def _warm_up_baseline() -> None:
     """Load (or compile) the baseline's kernels on the small game, outside every timing."""
+    ensure_baseline()
     from benchmarks._baseline.objective import objective
     from qlk.demonstration import sample_demonstration
     from qlk.games.merge import make_merge_game, small_merge_config

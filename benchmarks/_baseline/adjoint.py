@@ -1,7 +1,6 @@
-# ruff: noqa: E501
 """Adjoint (reverse-mode) gradient of the IRL objective: cost independent of the weights.
 
-Tian, Tomizuka and Sun, IROS 2021. :func:`qlk.objective.objective` differentiates the
+Tian, Tomizuka and Sun, IROS 2021. :func:`benchmarks._baseline.objective.objective` differentiates the
 ql-k hierarchy forward (eq. 6-7): every level carries ``dq[s, a, w]`` for all ``W``
 weights. Here the hierarchy is solved once *without* gradients, and the exact gradient of
 the same objective (eq. 2, or eq. 1 with fixed levels) is obtained by one linear adjoint
@@ -23,7 +22,7 @@ solve per level, whose cost does not grow with ``W``:
 With per-agent lambdas the hierarchy holds one part per distinct lambda; each part is
 back-propagated separately (sources only from the agents reasoning with that lambda).
 Values (objective, posteriors, marginal likelihood) come from
-:func:`qlk.objective.objective` itself, which calls :func:`adjoint_gradient` with them
+:func:`benchmarks._baseline.objective.objective` itself, which calls :func:`adjoint_gradient` with them
 (this module never imports the objective: the dependency is one way); only the gradient
 differs in method, and it agrees with the forward gradient to the solver tolerance (tests).
 """
@@ -39,9 +38,9 @@ from benchmarks._baseline.backends import _kernels as K
 from benchmarks._baseline.backends._dependency_order import get_ordering, get_reverse
 from benchmarks._baseline.backends._workspace import scratch
 from benchmarks._baseline.backends.fast import readonly
-from benchmarks._baseline.hierarchy import Hierarchy, PreparedGame, QLKSettings, prepare_game
 from qlk.demonstration import Demonstration
 from qlk.game import Game
+from benchmarks._baseline.hierarchy import Hierarchy, PreparedGame, QLKSettings, prepare_game
 
 __all__ = ["adjoint_gradient"]
 

@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """The quantal level-k (ql-k) hierarchy and its forward gradients.
 
 Tian, Tomizuka and Sun, "Learning Human Rewards by Inferring Their Latent Intelligence
@@ -68,8 +67,8 @@ class QLKSettings:
     backend: str = "reference"
     """Backend name for :func:`benchmarks._baseline.backends.get_backend`."""
     gradient: str = "auto"
-    """How :func:`qlk.objective.objective` differentiates: ``"forward"`` (eq. 6-7, carries
-    ``dq[s, a, w]``), ``"adjoint"`` (:mod:`qlk.adjoint`, cost independent of the number of
+    """How :func:`benchmarks._baseline.objective.objective` differentiates: ``"forward"`` (eq. 6-7, carries
+    ``dq[s, a, w]``), ``"adjoint"`` (:mod:`benchmarks._baseline.adjoint`, cost independent of the number of
     weights) or ``"auto"`` (adjoint on the ``"fast"`` backend, forward on ``"reference"``)."""
 
     def __post_init__(self) -> None:

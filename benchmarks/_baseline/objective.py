@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """The cognition-aware IRL objective (eq. 2) and its exact gradient.
 
 Tian, Tomizuka and Sun, IROS 2021:
@@ -27,9 +26,9 @@ from dataclasses import replace
 import numpy as np
 
 from benchmarks._baseline.adjoint import adjoint_gradient
-from benchmarks._baseline.hierarchy import Hierarchy, QLKSettings, solve_hierarchy
 from qlk.demonstration import Demonstration
 from qlk.game import Game
+from benchmarks._baseline.hierarchy import Hierarchy, QLKSettings, solve_hierarchy
 from qlk.inference import level_posterior, resolve_prior, step_logliks
 from qlk.markov_objective import markov_objective
 from qlk.objective_result import ObjectiveResult, check_demos
@@ -207,7 +206,7 @@ def objective_adjoint(
     fixed_levels: Sequence[int] | None = None,
     validate: bool = True,
 ) -> ObjectiveResult:
-    """:func:`objective` with the gradient computed by the adjoint method (:mod:`qlk.adjoint`).
+    """:func:`objective` with the gradient computed by the adjoint method (:mod:`benchmarks._baseline.adjoint`).
 
     Same arguments and result (``result.hierarchy`` is solved without gradients; pass it
     as ``warm=`` to the next call).

@@ -3,7 +3,8 @@
 ``__init__.py``, ``__main__.py``, ``conftest.py`` and test files (``test_*.py``) may share
 one; any other two modules of one name would be told apart only by their folder, in
 tracebacks, in ``python -m`` commands and in the documentation. ``benchmarks/_baseline`` is
-a frozen copy of ``qlk``'s solver (the benchmarks' baseline) and keeps its modules' names.
+``qlk``'s solver as pinned, built from git by :mod:`benchmarks.baseline` (not tracked), and
+keeps its modules' names.
 """
 
 from __future__ import annotations

@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """Bellman kernels for the ql-k hierarchy, chosen in one place (:func:`get_backend`).
 
 * ``"reference"``: plain vectorised numpy (:mod:`benchmarks._baseline.backends.reference`), the yardstick.

@@ -1,7 +1,6 @@
-# ruff: noqa: E501
 """Numba kernels for the adjoint (reverse-mode) gradient of one ql-k level (eq. 3, 6-7).
 
-Private to :mod:`qlk.adjoint`. For one level's fixed point ``Q = F(Q)``,
+Private to :mod:`benchmarks._baseline.adjoint`. For one level's fixed point ``Q = F(Q)``,
 ``F(Q)[s, a] = sum_b pi[s, b] (reward[s'] + gamma cont[s'] V(Q)[s'])`` (active ``s``), and a
 source ``g[s, a] = dJ/dQ[s, a]``, the adjoint ``mu = (I - dF/dQ)^-T g`` solves
 

@@ -1,7 +1,6 @@
-# ruff: noqa: E501
 """Dependency order of a transition table: its SCCs by depth, and the table in solve order.
 
-Private to :mod:`benchmarks._baseline.backends.fast` and :mod:`qlk.adjoint`. ``Q[s, :]`` depends only on
+Private to :mod:`benchmarks._baseline.backends.fast` and :mod:`benchmarks._baseline.adjoint`. ``Q[s, :]`` depends only on
 ``V[s']`` of its successors ``s' = ns[s, a, b]`` (active ``s`` and ``s'`` only: terminal
 rows are 0 and a terminal ``V`` is multiplied by ``cont = 0``). The strongly connected
 components (SCCs) of that graph, ordered so that every component comes after all

@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """Numba kernels for Jacobi sweeps of one ql-k level (paper eq. 3) and its gradient (eq. 6-7).
 
 Private to :mod:`benchmarks._baseline.backends.fast`. Index order as in :mod:`benchmarks._baseline.backends.reference`:

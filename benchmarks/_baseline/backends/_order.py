@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """The dependency order and the ordered level solves under one name.
 
 The ordering lives in :mod:`benchmarks._baseline.backends._dependency_order`, the ordered solves in
@@ -8,12 +7,7 @@ them from here.
 
 from __future__ import annotations
 
-from benchmarks._baseline.backends._dependency_order import (
-    _CACHE,
-    Ordering,
-    get_ordering,
-    get_reverse,
-)
+from benchmarks._baseline.backends._dependency_order import _CACHE, Ordering, get_ordering, get_reverse
 from benchmarks._baseline.backends._wavefront import wave_grad, wave_value
 
 __all__ = ["_CACHE", "Ordering", "get_ordering", "get_reverse", "wave_grad", "wave_value"]

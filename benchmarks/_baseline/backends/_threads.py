@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """Thread policy of the numba kernels, applied before the first parallel launch.
 
 The fast kernels launch many short parallel regions (one per dependency depth, about 200

@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """Level solves that follow a dependency order: values (eq. 3) and gradients (eq. 6-7).
 
 Private to :mod:`benchmarks._baseline.backends.fast`. The states are solved component by component of the
@@ -15,13 +14,7 @@ from numba import njit, prange
 
 import benchmarks._baseline.backends._threads  # noqa: F401  (thread policy before the first launch)
 from benchmarks._baseline.backends._dependency_order import Ordering
-from benchmarks._baseline.backends._kernels import (
-    dq_state,
-    q_row,
-    q_state,
-    smooth_row,
-    smooth_weights_row,
-)
+from benchmarks._baseline.backends._kernels import dq_state, q_row, q_state, smooth_row, smooth_weights_row
 from benchmarks._baseline.backends._workspace import scratch
 
 __all__ = ["wave_grad", "wave_value"]

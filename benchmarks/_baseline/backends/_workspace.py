@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """Scratch arrays that survive between evaluations (private to the fast path).
 
 Every objective evaluation needs the same large temporaries (at 1,000,000 states with 10

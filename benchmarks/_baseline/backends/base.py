@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """The backend seam: one function, ``solve_level``, does the ql-k hot loop.
 
 A backend is any object (usually a module) with a :func:`solve_level` of the signature

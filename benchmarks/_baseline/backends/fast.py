@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """Fast backend: numba kernels with the contract of :mod:`benchmarks._baseline.backends.reference`.
 
 Solves one level of the ql-k hierarchy (Tian, Tomizuka and Sun, IROS 2021, eq. 3) and,

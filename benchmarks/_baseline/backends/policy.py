@@ -1,8 +1,7 @@
-# ruff: noqa: E501
 """Fused numba versions of the quantal policy (paper eq. 4) and its gradient.
 
-Same results as :func:`qlk.hierarchy.quantal_policy` and
-:func:`qlk.hierarchy.quantal_policy_grad` (to rounding), in one parallel pass over the
+Same results as :func:`benchmarks._baseline.hierarchy.quantal_policy` and
+:func:`benchmarks._baseline.hierarchy.quantal_policy_grad` (to rounding), in one parallel pass over the
 states instead of several full-size numpy temporaries (at 250,000 states with 10 actions
 and 6 weights each temporary is 120 MB). Index order: ``q[s, a]``, ``pi[s, a]``,
 ``dq[s, a, w]``, ``dpi[s, a, w]``.

@@ -1,4 +1,3 @@
-# ruff: noqa: E501
 """Reference backend: plain vectorised numpy (no Python loops over states).
 
 Solves one level of the ql-k hierarchy (Tian, Tomizuka and Sun, IROS 2021, eq. 3) by
