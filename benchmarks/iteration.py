@@ -74,6 +74,18 @@ def _learner_thetas(game: Any, demos: Any, iters: int) -> np.ndarray:
     return np.asarray(fit.history.weights)
 
 
+def _paired_setup(n_x: int, iters: int) -> tuple[Any, Any, Any, list[Any], dict[str, Any]]:
+    """Both implementations' kernels loaded, the problem, a learner run's weights, the objectives.
+
+    Returns:
+        ``(settings, merge game, demonstrations, thetas, {"new": ..., "baseline": ...})``.
+    """
+    warm_up()
+    _warm_up_baseline()
+    mg, demos = problem(n_x)
+    return settings("fast"), mg, demos, _learner_thetas(mg.game, demos, iters), _objectives()
+
+
 def baseline(n_x: int, iters: int) -> dict[str, Any]:
     """Learner iterations with ``qlk`` and with the baseline, paired, in this process.
 
@@ -83,12 +95,7 @@ def baseline(n_x: int, iters: int) -> dict[str, Any]:
     (the two evaluations of one iteration run back to back, so the machine's other
     tenants slow both alike); ``cold_speedup`` the same for the first, cold evaluation.
     """
-    warm_up()
-    _warm_up_baseline()
-    s = settings("fast")
-    mg, demos = problem(n_x)
-    thetas = _learner_thetas(mg.game, demos, iters)
-    fns = _objectives()
+    s, mg, demos, thetas, fns = _paired_setup(n_x, iters)
     warm: dict[str, Any] = {"new": None, "baseline": None}
     secs: dict[str, list[float]] = {"new": [], "baseline": []}
     value_diff = grad_diff = 0.0
@@ -178,12 +185,7 @@ def profile(n_x: int, iters: int) -> dict[str, Any]:
     The iterations evaluate the weights of a learner run, warm-started, as :func:`baseline`;
     the two implementations alternate. ``other`` is the iteration's time outside the parts.
     """
-    warm_up()
-    _warm_up_baseline()
-    s = settings("fast")
-    mg, demos = problem(n_x)
-    thetas = _learner_thetas(mg.game, demos, iters)
-    fns = _objectives()
+    s, mg, demos, thetas, fns = _paired_setup(n_x, iters)
     warm: dict[str, Any] = {"new": None, "baseline": None}
     rows: dict[str, list[dict[str, float]]] = {"new": [], "baseline": []}
     for j, theta in enumerate(thetas):
