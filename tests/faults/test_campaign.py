@@ -178,7 +178,7 @@ def test_full_disk_in_simulate_keeps_the_earlier_run(upstream: Path, tmp_path: P
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.name != "run.json"}
     res = qlk(*args, env=faulty_env(QLK_FAULT_ENOSPC=f"{out}|steps.csv"))
     line = error_line(res, "simulate", 74)
-    assert f"{out}: No space left on device" in line
+    assert f"{out / 'steps.csv'}: No space left on device" in line
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != "run.json"} == before
     assert sorted(p.name for p in out.iterdir()) == [
         "interactions.csv", "run.json", "ssm.csv", "ssm_pairs.csv", "steps.csv"]

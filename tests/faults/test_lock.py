@@ -71,8 +71,8 @@ def test_four_runs_within_one_second_exactly_one_runs(upstream: Path, reference:
     t0 = time.monotonic()
     for _ in range(4):
         procs.append(start("run", cfg, "--quiet"))
-        time.sleep(0.25)
-    assert time.monotonic() - t0 < 1.5
+        time.sleep(0.1)
+    assert time.monotonic() - t0 < 1.5  # all four start while the first holds the folder
     results = [(p.pid, p.wait(timeout=600), *p.communicate()) for p in procs]
     winners = [r for r in results if r[1] == 0]
     losers = [r for r in results if r[1] != 0]

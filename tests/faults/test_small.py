@@ -116,12 +116,13 @@ def test_ctrl_c_while_the_command_line_is_imported_is_one_line(tmp_path: Path, m
     import time
 
     from tests.faults.conftest import cmd, faulty_env, wait_for
+    from tests.procs import sigint_default
 
     flag = tmp_path / "importing"
     env = faulty_env(QLK_FAULT_SLOW_IMPORT=f"{module}|3|{flag}")
     args = ("learn", "--demonstrations", tmp_path / "none", "--out", tmp_path / "m.json")
-    proc = subprocess.Popen(cmd(*args), env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd(*args), env=env, text=True, preexec_fn=sigint_default,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
     wait_for(flag.exists, timeout=60, what=f"the import of {module}")
     time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
