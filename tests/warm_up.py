@@ -5,8 +5,8 @@ the cache is empty, and every test process that reaches a kernel before the cach
 compiles it again (the tests run on two workers, and many tests start ``qlk-sumo`` processes
 with two workers of their own). ``make test`` runs this module beside ruff and mypy, so the
 tests find the kernels compiled: one run of the tiny fault-campaign experiment with all three
-algorithms (their learners, the ql-k solver and a co-simulation), then the forward-mode
-gradient on a small merge game. It asserts nothing; the tests do.
+algorithms (their learners, the ql-k solver and a co-simulation) and, on the other core
+meanwhile, the forward-mode gradient on a small merge game. It asserts nothing; the tests do.
 """
 
 from __future__ import annotations
@@ -51,12 +51,13 @@ def main() -> int:
     t = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="qlk-warm-") as tmp:
         cfg = _experiment(Path(tmp))
-        subprocess.run([sys.executable, "-m", "bridge.cli", "run", str(cfg), "--quiet"],
-                       cwd=ROOT, capture_output=True, check=False)
-    try:
-        _forward_gradient()
-    except Exception as exc:  # noqa: BLE001 - the tests report what is broken
-        print(f"warm-up: the forward gradient did not run ({exc})", file=sys.stderr)
+        run = subprocess.Popen([sys.executable, "-m", "bridge.cli", "run", str(cfg), "--quiet"],
+                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:  # meanwhile, on the other core
+            _forward_gradient()
+        except Exception as exc:  # noqa: BLE001 - the tests report what is broken
+            print(f"warm-up: the forward gradient did not run ({exc})", file=sys.stderr)
+        run.wait()
     print(f"warm-up: numba kernels compiled in {time.perf_counter() - t:.0f} s")
     return 0
 
