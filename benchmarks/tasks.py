@@ -226,9 +226,9 @@ def reference_eval(n_x: int, tol: float) -> dict[str, Any]:
         out[f"seconds_{name}"] = t
         out[f"sweeps_{name}"] = [list(r) for r in res.hierarchy.sweeps]
         results[name] = res
-    from qlk.objective import objective_adjoint
-
-    t, adj = _timed(lambda: objective_adjoint(mg.game, theta, demos, settings("fast", tol=tol)))
+    t, adj = _timed(
+        lambda: objective(mg.game, theta, demos, settings("fast", tol=tol, gradient="adjoint"))
+    )
     out["seconds_adjoint"] = t
     f, r = results["fast"], results["reference"]
     out["value_diff"] = abs(f.value - r.value)

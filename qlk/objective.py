@@ -33,7 +33,7 @@ from qlk.inference import level_posterior, resolve_prior, step_logliks
 from qlk.markov_objective import markov_objective
 from qlk.objective_result import ObjectiveResult, check_demos
 
-__all__ = ["ObjectiveResult", "check_demos", "objective", "objective_adjoint"]
+__all__ = ["ObjectiveResult", "check_demos", "objective"]
 
 
 def objective(
@@ -85,10 +85,8 @@ def objective(
             prior=prior, gradients=gradients, warm=warm, validate=validate,
         )  # fmt: skip
     if gradients and settings.gradient_method == "adjoint":
-        return objective_adjoint(
-            game, theta, demos, settings, prior=prior, warm=warm, fixed_levels=fixed_levels,
-            validate=validate,
-        )  # fmt: skip
+        return _adjoint_objective(game, theta, demos, settings, prior, warm, fixed_levels,
+                                  validate)  # fmt: skip
     check_demos(game, demos, validate)
     if fixed_levels is not None:
         return _fixed_level_objective(game, theta, demos, settings, fixed_levels, gradients, warm)
@@ -194,22 +192,19 @@ def _posterior_objective(
     )
 
 
-def objective_adjoint(
+def _adjoint_objective(
     game: Game,
     theta: np.ndarray | Sequence[float],
     demos: Sequence[Demonstration],
     settings: QLKSettings,
-    *,
-    prior: np.ndarray | Sequence[float] | None = None,
-    gradients: bool = True,
-    warm: Hierarchy | None = None,
-    fixed_levels: Sequence[int] | None = None,
-    validate: bool = True,
+    prior: np.ndarray | Sequence[float] | None,
+    warm: Hierarchy | None,
+    fixed_levels: Sequence[int] | None,
+    validate: bool,
 ) -> ObjectiveResult:
-    """:func:`objective` with the gradient computed by the adjoint method (:mod:`qlk.adjoint`).
+    """:func:`objective` with the gradient by the adjoint method (:mod:`qlk.adjoint`).
 
-    Same arguments and result (``result.hierarchy`` is solved without gradients; pass it
-    as ``warm=`` to the next call).
+    ``result.hierarchy`` is solved without gradients (pass it as ``warm=`` to the next call).
 
     Raises:
         ValueError: as :func:`objective`.
@@ -219,8 +214,6 @@ def objective_adjoint(
         game, theta, demos, settings, prior=prior, gradients=False, warm=warm,
         fixed_levels=fixed_levels, validate=validate,
     )  # fmt: skip
-    if not gradients:
-        return res
     grad = adjoint_gradient(
         game, res.hierarchy, demos, settings, levels=res.levels, posterior=res.posterior,
         loglik=res.loglik, fixed_levels=fixed_levels,

@@ -8,7 +8,7 @@ import pytest
 from qlk.demonstration import sample_demonstration
 from qlk.games.merge import make_merge_game, small_merge_config
 from qlk.hierarchy import QLKSettings, solve_hierarchy
-from qlk.objective import objective, objective_adjoint
+from qlk.objective import objective
 from qlk.smoothmax import SmoothMax
 from tests.qlk.helpers import random_game
 
@@ -31,10 +31,8 @@ def _demos(game, theta, settings, rng, n=4, starts=None):
 def _compare(game, theta, demos, settings, **kw):
     fwd = objective(game, theta, demos, replace(settings, gradient="forward"), **kw)
     assert fwd.hierarchy.dq is not None  # really the forward recursion
-    adj = objective_adjoint(game, theta, demos, settings, **kw)
+    adj = objective(game, theta, demos, replace(settings, gradient="adjoint"), **kw)
     assert adj.value == fwd.value
-    auto = objective(game, theta, demos, replace(settings, gradient="adjoint"), **kw)
-    assert auto.hierarchy.dq is None and np.array_equal(auto.grad, adj.grad)
     scale = max(1.0, float(np.max(np.abs(fwd.grad))))
     assert np.max(np.abs(adj.grad - fwd.grad)) <= 1e-8 * scale, (adj.grad, fwd.grad)
     assert adj.hierarchy.dq is None  # the adjoint never forms dq[s, a, w]
@@ -92,7 +90,8 @@ def test_no_gradient_passthrough():
     theta = rng.normal(size=game.n_weights)
     settings = QLKSettings(levels=(0, 1), tol=1e-12)
     demos = _demos(game, theta, settings, rng, n=2)
-    res = objective_adjoint(game, theta, demos, settings, gradients=False)
+    settings = replace(settings, gradient="adjoint")
+    res = objective(game, theta, demos, settings, gradients=False)
     assert res.grad is None
     with pytest.raises(ValueError, match="demos"):
-        objective_adjoint(game, theta, [], settings)
+        objective(game, theta, [], settings)

@@ -59,9 +59,9 @@ def test_pair_pass_equals_one_agent_at_a_time(merge, temperature):
 def test_pair_adjoint_equals_one_agent_at_a_time(merge, monkeypatch):
     """The gradient with both agents' adjoints in one pass equals the one-agent passes'."""
     from qlk.demonstration import sample_demonstration
-    from qlk.objective import objective_adjoint
+    from qlk.objective import objective
 
-    settings = QLKSettings(levels=(0, 1, 2), backend="fast", tol=1e-12)
+    settings = QLKSettings(levels=(0, 1, 2), backend="fast", tol=1e-12, gradient="adjoint")
     theta = np.array([1.0, -0.5, 1.0, 1.0, -0.5, 1.0])
     truth = solve_hierarchy(merge, theta, settings, gradients=False)
     rng = np.random.default_rng(0)
@@ -69,9 +69,9 @@ def test_pair_adjoint_equals_one_agent_at_a_time(merge, monkeypatch):
         sample_demonstration(merge, truth, (k, 2 - k), start=int(s), max_steps=8, rng=rng)
         for k, s in enumerate(rng.choice(np.flatnonzero(~merge.terminal), 3))
     ]
-    both = objective_adjoint(merge, 0.5 * theta, demos, settings)
+    both = objective(merge, 0.5 * theta, demos, settings)
     adjoint = sys.modules["qlk.adjoint"]
     monkeypatch.setattr(adjoint, "_pair_adjoint", lambda *a, **k: None)
-    one = objective_adjoint(merge, 0.5 * theta, demos, settings)
+    one = objective(merge, 0.5 * theta, demos, settings)
     assert both.grad is not None and one.grad is not None
     assert np.max(np.abs(both.grad - one.grad)) <= 1e-10 * max(1.0, np.max(np.abs(one.grad)))

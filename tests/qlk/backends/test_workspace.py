@@ -1,13 +1,14 @@
 """Reusable scratch buffers of the fast path (qlk.backends._workspace)."""
 
 import threading
+from dataclasses import replace
 
 import numpy as np
 
 from qlk.backends import _workspace as W
 from qlk.demonstration import sample_demonstration
 from qlk.hierarchy import QLKSettings, solve_hierarchy
-from qlk.objective import objective_adjoint
+from qlk.objective import objective
 from tests.qlk.helpers import random_game
 
 
@@ -61,12 +62,13 @@ def test_adjoint_gradient_is_identical_when_buffers_are_reused_across_games():
             for k, s in enumerate(np.flatnonzero(~game.terminal)[:3])
         ]
         problems.append((game, theta, demos))
+    adjoint = replace(settings, gradient="adjoint")
     W.clear_scratch()
-    first = [objective_adjoint(g, th, d, settings).grad for g, th, d in problems]
+    first = [objective(g, th, d, adjoint).grad for g, th, d in problems]
     assert W.scratch_bytes() > 0  # the adjoint really used the pool
-    again = [objective_adjoint(g, th, d, settings).grad for g, th, d in problems]
+    again = [objective(g, th, d, adjoint).grad for g, th, d in problems]
     W.clear_scratch()
-    fresh = [objective_adjoint(g, th, d, settings).grad for g, th, d in problems]
+    fresh = [objective(g, th, d, adjoint).grad for g, th, d in problems]
     for a, b, c in zip(first, again, fresh, strict=True):
         assert np.any(a != 0.0)
         assert np.array_equal(a, b) and np.array_equal(a, c)
