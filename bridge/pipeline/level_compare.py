@@ -5,7 +5,8 @@
 probability for both cars learned with the weights (``qlk.fit.fit(level_switch="shared")``),
 from the same initial weights. It writes into ``out``:
 
-* ``models/fixed.json``, ``models/markov.json``;
+* ``models/fixed/qlk.json``, ``models/markov/qlk.json``: each a models folder like a run's
+  ``stages/learn/models``, so ``[experiment.live] models`` can name it;
 * ``comparison.csv``: per model ``rho``, the training and held-out (test split)
   log-likelihood per step (level paths summed out), and how often the smoothed MAP level
   of a car changes along a test interaction: ``changing_share`` (the share of test cars
@@ -95,7 +96,7 @@ def compare_level_models(
     rows, tables = [], []
     for name, switch in (("fixed", 0.0), ("markov", "shared")):
         log(f"level_compare: learning {name} on {extract}")
-        path = save_model(out / "models" / f"{name}.json",
+        path = save_model(out / "models" / name / "qlk.json",
                           _fit(extract, switch, max_iter=max_iter, restarts=restarts,
                                seed=seed, backend=backend))  # fmt: skip
         from qlk.model import load_model
