@@ -22,7 +22,7 @@ import math
 import types
 import typing
 from collections.abc import Iterable, Mapping
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -33,6 +33,7 @@ __all__ = [
     "describe",
     "error_line",
     "setting",
+    "standalone_table",
 ]
 
 
@@ -80,6 +81,9 @@ class Settings(BaseModel):
         Tuples become lists, enums their values, nested settings their dictionaries.
         """
         return {name: _plain(getattr(self, name)) for name in type(self).model_fields}
+
+
+S = TypeVar("S", bound=Settings)
 
 
 def _plain(value: Any) -> Any:
@@ -273,3 +277,28 @@ def _bounds(info: Any) -> str:
             if v is not None and not (isinstance(v, float) and math.isinf(v)):
                 parts.append(f"{op} {v}")
     return ", ".join(parts)
+
+
+def standalone_table(cls: type[S], data: Mapping[str, Any], source: str, key: str) -> S:
+    """A settings group read from ``[experiment.<key>]`` of a file that holds only that table.
+
+    Such a file (a live experiment, a grid-refinement study) has ``[experiment] name`` and
+    ``output`` (fields of ``cls``) and the one sub-table ``key``.
+
+    Raises:
+        ValueError: unknown or bad keys (one line naming ``source`` and the key).
+    """
+    exp = dict(data.get("experiment", {}))
+    table = dict(exp.pop(key, {}))
+    extra = sorted(set(exp) - {"name", "output"})
+    if extra:
+        raise ValueError(f"{source}: experiment: unknown key {extra[0]!r} in a file with "
+                         f"[experiment.{key}]")  # fmt: skip
+    unknown = sorted(set(table) - set(cls.model_fields) - {"name", "output"})
+    if unknown:
+        raise ValueError(f"{source}: experiment.{key}: unknown key {unknown[0]!r}")
+    kw: dict[str, Any] = {k: exp[k] for k in ("name", "output") if k in exp}
+    try:
+        return cls(**kw, **table)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None

@@ -11,6 +11,7 @@ __all__ = ["register"]
 def _run(args: argparse.Namespace) -> int:
     from bridge.pipeline.config import load_config
     from bridge.pipeline.live import has_live_section, run_live
+    from bridge.pipeline.refinement import has_refinement_section, run_refinement
     from bridge.pipeline.stages import STAGES, run_experiment
 
     if has_live_section(args.experiment):  # [experiment.live]: bridge.pipeline.live
@@ -19,6 +20,14 @@ def _run(args: argparse.Namespace) -> int:
         out = run_live(args.experiment, out=args.out, progress=not args.quiet,
                        force=args.force)
         print(f"live: {out / 'live.csv'}")
+        return 0
+    if has_refinement_section(args.experiment):  # [experiment.refinement]
+        if args.stage is not None:
+            raise ValueError("--stage: a grid-refinement study runs its runs whole (no --stage)")
+        out = run_refinement(args.experiment, out=args.out, progress=not args.quiet,
+                             force=args.force)
+        print(f"refinement: {out / 'refinement.csv'}")
+        print((out / "refinement.csv").read_text())
         return 0
 
     cfg = load_config(args.experiment)

@@ -58,7 +58,7 @@ from pydantic import Field, Strict, StrictInt, model_validator
 
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
 from bridge.pipeline.live_summary import format_summary, summarise_live
-from bridge.settings import Settings, setting
+from bridge.settings import Settings, setting, standalone_table
 from bridge.sim.driver_settings import Action, DriverSettings, Finite, LevelRule, OnOff
 from bridge.sim.engine import SSM_FILES
 from qlk.atomic import write_atomic
@@ -139,20 +139,7 @@ class LiveConfig(Settings):
         Raises:
             ValueError: unknown or bad keys (message names the file and key).
         """
-        exp = dict(data.get("experiment", {}))
-        live = dict(exp.pop("live", {}))
-        extra = sorted(set(exp) - {"name", "output"})
-        if extra:
-            raise ValueError(f"{source}: experiment: unknown key {extra[0]!r} in a live "
-                             f"experiment")  # fmt: skip
-        unknown = sorted(set(live) - set(cls.model_fields) - {"name", "output"})
-        if unknown:
-            raise ValueError(f"{source}: experiment.live: unknown key {unknown[0]!r}")
-        kw: dict[str, Any] = {k: exp[k] for k in ("name", "output") if k in exp}
-        try:
-            return cls(**kw, **live)
-        except ValueError as exc:
-            raise ValueError(f"{source}: {exc}") from None
+        return standalone_table(cls, data, source, "live")
 
 
 def has_live_section(path: str | Path) -> bool:

@@ -199,6 +199,7 @@ def toml_reference() -> str:
     """
     from bridge.pipeline.config import SECTIONS, ExperimentConfig
     from bridge.pipeline.live import LiveConfig
+    from bridge.pipeline.refinement import RefinementConfig
     from bridge.settings import describe
 
     def cell(text: Any) -> str:
@@ -246,6 +247,16 @@ def toml_reference() -> str:
         "`[experiment] name`, `output` and this table; it has no stages.",
         "",
         *rows(LiveConfig, {"name", "output"}),
+        "",
+        "## `[experiment.refinement]`: a grid-refinement study",
+        "",
+        "A file with an `[experiment.refinement]` table (`experiments/grid_refinement.toml`) runs",
+        "ordinary experiment files at several grid resolutions, each run in",
+        "`OUTPUT/stages/<name>_x<n_x>/`, and writes `OUTPUT/refinement.csv`",
+        "(`bridge.pipeline.refinement`). Such a file holds only `[experiment] name`, `output` and",
+        "this table.",
+        "",
+        *rows(RefinementConfig, {"name", "output"}),
     ]
     return "\n".join(out) + "\n"
 
@@ -260,6 +271,8 @@ def toml_value(value: Any) -> str:
         return f'"{value}"'
     if isinstance(value, tuple | list):
         return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + "}"
     return repr(value)
 
 

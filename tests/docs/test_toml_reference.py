@@ -8,6 +8,7 @@ from pathlib import Path
 from bridge.pipeline.config import ExperimentConfig, parse_config
 from bridge.pipeline.live import LiveConfig
 from bridge.pipeline.markdown import ROOT, TOML_REFERENCE, toml_reference
+from bridge.pipeline.refinement import RefinementConfig
 
 DOC = ROOT / TOML_REFERENCE
 
@@ -45,6 +46,8 @@ def config_keys() -> set[str]:
             keys.add(f"experiment.{name}")
     live = LiveConfig()
     keys |= {f"experiment.live.{k}" for k in vars(live) if k not in ("name", "output")}
+    study = RefinementConfig()
+    keys |= {f"experiment.refinement.{k}" for k in vars(study) if k not in ("name", "output")}
     return keys
 
 
@@ -63,17 +66,23 @@ def test_the_reference_names_every_key_and_no_other() -> None:
 def test_every_documented_key_is_accepted_with_its_documented_default() -> None:
     import tomllib
 
+    standalone = {"live": LiveConfig, "refinement": RefinementConfig}
     checked = 0
     for heading, key, default in table_rows(DOC.read_text(encoding="utf-8")):
         section = heading.removeprefix("experiment").removeprefix(".")
-        if section in ("", "live") or default == "unset":
+        if section == "" or default == "unset":
             continue
         value = tomllib.loads(f"v = {default}")["v"]
-        cfg = parse_config({"experiment": {section: {key: value}}})
-        got = getattr(cfg, section).to_dict()[key]
-        assert got == getattr(ExperimentConfig(), section).to_dict()[key]
+        data = {"experiment": {section: {key: value}}}
+        if section in standalone:
+            cls = standalone[section]
+            got = cls.from_toml(data, "<doc>").to_dict()[key]
+            assert got == cls().to_dict()[key], (section, key)
+        else:
+            got = getattr(parse_config(data), section).to_dict()[key]
+            assert got == getattr(ExperimentConfig(), section).to_dict()[key], (section, key)
         checked += 1
-    assert checked > 30
+    assert checked > 40
 
 
 def test_a_changed_definition_fails_the_check(tmp_path: Path) -> None:
