@@ -259,7 +259,7 @@ class MergeParallelEnv(ParallelEnv):  # type: ignore[misc]
         s2 = s1 + float(rng.uniform(*st["gap"]))
         v1, v2 = float(rng.uniform(*st["v1"])), float(rng.uniform(*st["v2"]))
         x1, y1, _ = self.frame.from_merge_frame(s1, 0.0)
-        x2, y2, _ = self.frame.from_merge_frame(s2, self.cfg.lane_width)
+        x2, y2, _ = self.frame.from_merge_frame(s2, self.frame.lane_offset)  # target centre
         t = conn.time()
         spec = PairSpec(_PID, t, CarState(float(x1), float(y1), v1),
                         CarState(float(x2), float(y2), v2), self.max_steps + 1)  # fmt: skip

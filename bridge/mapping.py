@@ -18,6 +18,12 @@ Traffic -> grid (observation):
 * **Coordinates.** ``(s, lat)`` [m] is the front bumper in the scenario's merge frame
   (``sumo_scenarios.MergeZone.project``): ``s`` along the carriageway (0 at the end of the
   ending lane), ``lat`` from the ending-lane centre toward the target lane.
+* **Lateral unit.** The game's lateral coordinate counts in lane spacings: ``lat`` [m] at a
+  merge whose target-lane centre is at ``lat = lane_spacing`` (its zone's
+  ``lane_offset``) is the game's ``lat * lane_width / lane_spacing``, so the game's lateral
+  cells (``n_y1`` of them from one lane centre to the other) fit every merge, and a model
+  learned at one merge drives at another (:attr:`GridMap.lane_spacing`; without it the
+  merge is taken to have the game's own ``lane_width``).
 * **Snapping.** Positions go to their nearest cell and ``lat`` to its nearest lateral
   cell, clipped at the grid's edges (:meth:`GridMap.cells`). The speed level is the game's
   own speed, the *cell displacement* over the last step (the game moves a car at level
@@ -120,6 +126,9 @@ class GridMap:
 
     grid: MergeGrid
     """The merge game's grid."""
+    lane_spacing: float | None = None
+    """The merge's centre-to-centre distance from the ending lane to the target lane [m]
+    (``MergeZone.lane_offset``); ``None``: the game's ``lane_width``."""
     _origin: tuple[float, ...] = field(init=False, repr=False)
     _spacing: tuple[float, ...] = field(init=False, repr=False)
     _changes: tuple[tuple[int, ...], tuple[int, ...]] = field(init=False, repr=False)
@@ -128,14 +137,34 @@ class GridMap:
         if not isinstance(self.grid, MergeGrid):
             raise TypeError(f"grid: expected a MergeGrid, got {type(self.grid).__name__}")
         cfg = self.grid.config
+        spacing = cfg.lane_width if self.lane_spacing is None else float(self.lane_spacing)
+        if not (math.isfinite(spacing) and spacing > 0):
+            raise ValueError(f"lane_spacing: expected a positive distance [m], got "
+                             f"{self.lane_spacing}")  # fmt: skip
+        object.__setattr__(self, "lane_spacing", spacing)
         object.__setattr__(self, "_origin", (cfg.x1_min, 0.0, cfg.x2_min, 0.0, 0.0))
-        object.__setattr__(self, "_spacing", (cfg.dx1, cfg.dy1, cfg.dx2, cfg.dv1, cfg.dv2))
+        object.__setattr__(self, "_spacing", (cfg.dx1, self.dy1, cfg.dx2, cfg.dv1, cfg.dv2))
         object.__setattr__(self, "_changes", (cfg.level_changes(1), cfg.level_changes(2)))
 
     @property
     def config(self) -> MergeConfig:
         """The grid's configuration."""
         return self.grid.config
+
+    @property
+    def dy1(self) -> float:
+        """Width of car 1's lateral cell at this merge [m]."""
+        return float(self.lane_spacing) / (self.config.n_y1 - 1)  # type: ignore[arg-type]
+
+    @property
+    def target_lat(self) -> float:
+        """``lat`` of the target lane's centre at this merge [m] (the lane spacing)."""
+        return float(self.lane_spacing)  # type: ignore[arg-type]
+
+    def decode(self, states: Any) -> tuple[Any, ...]:
+        """``(x1, lat1, x2, v1, v2)`` of grid states, ``lat1`` in this merge's metres."""
+        x1, y1, x2, v1, v2 = self.grid.decode(states)
+        return x1, y1 * (self.target_lat / self.config.lane_width), x2, v1, v2
 
     # ---- traffic -> grid -------------------------------------------------------------
     def cells(
@@ -220,7 +249,7 @@ class GridMap:
             raw[j][1:] = np.diff(raw[k])
         cells = np.stack([np.clip(r, 0, m - 1) for r, m in zip(raw, cfg.shape)], axis=1)
         states = np.asarray(self.grid.cell_index(*cells.T), dtype=np.int64)
-        err = np.abs(np.stack(self.grid.decode(states), axis=1) - np.stack(cols, axis=1))
+        err = np.abs(np.stack(self.decode(states), axis=1) - np.stack(cols, axis=1))
         for k, x0, dx, nx in (
             (0, cfg.x1_min, cfg.dx1, cfg.n_x1),
             (2, cfg.x2_min, cfg.dx2, cfg.n_x2),
@@ -242,10 +271,10 @@ class GridMap:
     def target_offset(self, lat2: Any) -> Any:
         """Signed distance of car 2's ``lat`` [m] from its lane centre, in lateral cells.
 
-        The game keeps car 2 at ``lat = lane_width``; ``|offset| > 0.5`` is off the grid.
+        The game keeps car 2 on the target lane's centre (:attr:`target_lat`);
+        ``|offset| > 0.5`` is off the grid.
         """
-        cfg = self.config
-        return (np.asarray(lat2, dtype=np.float64) - cfg.lane_width) / cfg.dy1
+        return (np.asarray(lat2, dtype=np.float64) - self.target_lat) / self.dy1
 
     def action_between(self, state: int, next_state: int) -> tuple[int, int] | None:
         """The game's joint action from ``state`` to ``next_state`` (``None`` if none)."""
@@ -305,7 +334,7 @@ class GridMap:
         c1, _, c2, _, _ = (int(v) for v in self.grid.cells(int(state)))
         v1 = self._speed(x1, c1, c1n, j1n, cfg.x1_min, cfg.dx1, cfg.dv1, cfg.n_x1)
         v2 = self._speed(x2, c2, c2n, j2n, cfg.x2_min, cfg.dx2, cfg.dv2, cfg.n_x2)
-        return Command(v1=v1, v2=v2, lat1=y1n * cfg.dy1, next_state=nxt)
+        return Command(v1=v1, v2=v2, lat1=y1n * self.dy1, next_state=nxt)
 
     def _speed(
         self, x: float, c: int, c_next: int, j_next: int, x0: float, dx: float, dv: float, n: int

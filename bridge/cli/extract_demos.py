@@ -96,7 +96,8 @@ def run_extract(args: argparse.Namespace) -> int:
         "seed": args.seed,
     }
     paths: tuple[Path, ...] = write_extraction(
-        interactions, report, args.out, grid=mg.grid, pairing=pairing, provenance=provenance
+        interactions, report, args.out, grid=mg.grid, pairing=pairing, provenance=provenance,
+        lane_spacing=zone.lane_offset,
     )
     print(report.summary())
     if controlled is not None:

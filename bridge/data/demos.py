@@ -40,6 +40,7 @@ import pandas as pd
 
 from bridge.data.extract import SPLITS, ExtractionReport, Interaction
 from bridge.data.pairs import PairingConfig
+from bridge.mapping import GridMap
 from qlk.atomic import write_atomic
 from qlk.demonstration import Demonstration, validate_demonstration
 from qlk.game import Game
@@ -126,8 +127,6 @@ class LoadedInteraction:
             raise ValueError("trajectory: expected one row per step and car")
 
 
-def _grid_values(grid: MergeGrid, states: np.ndarray) -> tuple[np.ndarray, ...]:
-    return grid.decode(states)
 
 
 def write_extraction(
@@ -138,18 +137,23 @@ def write_extraction(
     grid: MergeGrid,
     pairing: PairingConfig,
     provenance: dict[str, Any] | None = None,
+    lane_spacing: float | None = None,
 ) -> tuple[Path, Path, Path]:
     """Write an extraction directory (module docstring), each file atomically.
+
+    ``lane_spacing`` [m] is the merge's (:attr:`bridge.mapping.GridMap.lane_spacing`): the
+    grid's lateral values are written in its metres.
 
     Returns:
         Paths of ``interactions.csv``, ``trajectories.csv`` and ``extract.json``.
     """
     out = Path(out_dir)
     cfg = grid.config
-    unit = np.array([cfg.dx1, cfg.dy1, cfg.dx2, cfg.dv1, cfg.dv2])
+    gm = GridMap(grid, lane_spacing)
+    unit = np.array([cfg.dx1, gm.dy1, cfg.dx2, cfg.dv1, cfg.dv2])
     inter = pd.DataFrame([_interaction_row(it, unit) for it in interactions],
                          columns=list(INTERACTION_COLUMNS))  # fmt: skip
-    traj_parts = [part for it in interactions for part in _trajectory_rows(it, grid)]
+    traj_parts = [part for it in interactions for part in _trajectory_rows(it, gm)]
     traj = (
         pd.concat(traj_parts, ignore_index=True)
         .sort_values(["interaction_id", "step", "car"], kind="stable")
@@ -190,17 +194,17 @@ def _interaction_row(it: Interaction, unit: np.ndarray) -> dict[str, Any]:
     }
 
 
-def _trajectory_rows(it: Interaction, grid: MergeGrid) -> list[pd.DataFrame]:
+def _trajectory_rows(it: Interaction, gm: GridMap) -> list[pd.DataFrame]:
     """The rows of ``trajectories.csv`` of one interaction, car 1 then car 2."""
     p, tr, demo = it.pair, it.trajectory, it.demonstration
     n = len(tr)
-    gx1, glat1, gx2, gv1, gv2 = _grid_values(grid, demo.states)
+    gx1, glat1, gx2, gv1, gv2 = gm.decode(demo.states)
     act = np.full((n, 2), -1, dtype=np.int64)
     act[:-1] = demo.actions
     parts = []
     for car, track, gx, glat, gv in (
         (1, p.merger, gx1, glat1, gv1),
-        (2, p.target, gx2, np.full(n, grid.config.lane_width), gv2),
+        (2, p.target, gx2, np.full(n, gm.target_lat), gv2),
     ):
         parts.append(pd.DataFrame({
             "interaction_id": it.interaction_id,

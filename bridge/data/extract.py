@@ -172,13 +172,17 @@ class ExtractionReport:
         )
 
 
-def grid_fit(interactions: list[Interaction], grid: MergeGrid) -> dict[str, float]:
-    """:attr:`ExtractionReport.grid_fit` of the interactions' continuous samples."""
+def grid_fit(interactions: list[Interaction], grid: MergeGrid,
+             lane_spacing: float | None = None) -> dict[str, float]:  # fmt: skip
+    """:attr:`ExtractionReport.grid_fit` of the interactions' continuous samples.
+
+    ``lane_spacing`` [m]: the merge's (:attr:`bridge.mapping.GridMap.lane_spacing`).
+    """
     if not interactions:
         return {}
     tr = pd.concat([i.trajectory for i in interactions], ignore_index=True)
     cols = [tr[c].to_numpy(dtype=float) for c in ("s1", "lat1", "s2", "v1", "v2")]
-    gm = GridMap(grid)
+    gm = GridMap(grid, lane_spacing)
     off = np.abs(gm.offsets(*cols))  # [n, 5] in steps
     out = {f"near_{c}": float(np.mean(off[:, k] <= 0.25)) for k, c in enumerate(_COORDS)}
     # car 2 is on its lane's centre in the game: the share within a quarter lateral cell
@@ -226,6 +230,7 @@ def snap_pair(
     x2: np.ndarray,
     v1: np.ndarray,
     v2: np.ndarray,
+    lane_spacing: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Snap a continuous pair trajectory to grid cells: :meth:`bridge.mapping.GridMap.encode_track`.
 
@@ -236,13 +241,14 @@ def snap_pair(
         x2: car 2 front-bumper ``s`` per step ``[T + 1]`` [m].
         v1: car 1 measured speed per step ``[T + 1]`` [m/s].
         v2: car 2 measured speed per step ``[T + 1]`` [m/s].
+        lane_spacing: the merge's lane spacing [m] (:class:`bridge.mapping.GridMap`).
 
     Returns:
         ``(states[T + 1], cells[T + 1, 5], snap_error[T + 1, 5])``: snapped states, their
         cells ``(c1, y1, c2, j1, j2)`` and the absolute errors (x1, lat1, x2 [m], v1, v2
         [m/s]).
     """
-    return GridMap(grid).encode_track(x1, lat1, x2, v1, v2)
+    return GridMap(grid, lane_spacing).encode_track(x1, lat1, x2, v1, v2)
 
 
 def _miss_reasons(grid: MergeGrid, cells: np.ndarray, t: int) -> list[str]:
@@ -282,6 +288,7 @@ def _build(
     pair: MergePair,
     mapped_by_agent: dict[tuple[str, int, str], pd.DataFrame],
     mg: MergeGame,
+    lane_spacing: float | None,
 ) -> tuple[Interaction | None, list[str]]:
     """Interaction for one pair (None if shorter than one transition), miss reasons."""
     grid = mg.grid
@@ -296,6 +303,7 @@ def _build(
         r2["s_front"].to_numpy(),
         r1["v"].to_numpy(),
         r2["v"].to_numpy(),
+        lane_spacing,
     )
     term = np.flatnonzero(mg.game.terminal[observed])
     n_obs = int(term[0]) + 1 if term.size else len(observed)
@@ -445,6 +453,7 @@ def extract_interactions(
     mg = make_merge_game() if merge_game is None else merge_game
     cfg = pairing_for_grid(mg.config) if pairing is None else pairing
     mapped = map_to_merge_frame(tracks, zone)
+    spacing = getattr(zone, "lane_offset", None)  # the game's lateral unit at this merge
     search = find_merge_pairs(mapped, config=cfg) if pair_search is None else pair_search(mapped)
     by_agent = {
         (str(src), int(case), str(tid)): g
@@ -454,7 +463,7 @@ def extract_interactions(
     reasons: Counter[str] = Counter()
     dropped = Counter(search.dropped)
     for pair in search.pairs:
-        inter, why = _build(len(built), pair, by_agent, mg)
+        inter, why = _build(len(built), pair, by_agent, mg, spacing)
         if inter is None:
             dropped["terminal state at the start"] += 1
             continue
@@ -470,7 +479,7 @@ def extract_interactions(
     states = sum(len(i.trajectory) for i in built)
     on_path = sum(int(i.trajectory["on_path"].sum()) for i in built)
     cfgm = mg.config
-    unit = np.array([cfgm.dx1, cfgm.dy1, cfgm.dx2, cfgm.dv1, cfgm.dv2])
+    unit = np.array([cfgm.dx1, GridMap(mg.grid, spacing).dy1, cfgm.dx2, cfgm.dv1, cfgm.dv2])
     errs = np.concatenate([i.snap_error for i in built]) if built else np.zeros((0, 5))
     mean_cells = tuple(float(e) for e in (errs / unit).mean(axis=0)) if len(errs) else (0.0,) * 5
     report = ExtractionReport(
@@ -485,7 +494,7 @@ def extract_interactions(
         miss_reasons=dict(sorted(reasons.items())),
         decisions=dict(sorted(Counter(i.pair.merger_decision for i in built).items())),
         splits={s: int(np.sum(labels == s)) for s in SPLITS},
-        grid_fit=(fit := grid_fit(built, mg.grid)),
+        grid_fit=(fit := grid_fit(built, mg.grid, spacing)),
         warnings=grid_fit_warnings(fit, cfgm),
     )
     return built, report

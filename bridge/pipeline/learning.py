@@ -81,7 +81,8 @@ def extract_stage(ctx: Context, out: Path) -> None:
         pair_search=search,
     )
     ctx.log(report.summary())
-    write_extraction(interactions, report, out, grid=mg.grid, pairing=pairing, provenance={
+    write_extraction(interactions, report, out, grid=mg.grid, pairing=pairing,
+                     lane_spacing=zone.lane_offset, provenance={
         "stage": "extract", "tracks": [str(p) for p in track_report.files_used],
         "rows_used": track_report.rows_used, "net": str(scenario.net), "merge": zone.merge_id,
         "split_seed": cfg.data.split_seed,

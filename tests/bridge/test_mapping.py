@@ -145,3 +145,25 @@ def test_exited_is_the_games_exit_cell_where_the_other_car_is_no_obstacle() -> N
     assert not mg.collision[flags.any(axis=1)].any()
     both = gm.grid.cell_index(cfg.n_x1 - 1, cfg.n_y1 - 1, cfg.n_x2 - 1, 0, 0)
     assert gm.exited(int(both)) == (True, True) and mg.game.terminal[int(both)]
+
+
+def test_the_lateral_unit_is_the_merges_lane_spacing() -> None:
+    """At a merge 2.8 m wide the game's lateral cells span 2.8 m, not the game's 4 m."""
+    grid = make_merge_game(small_merge_config()).grid
+    cfg, narrow, own = grid.config, GridMap(grid, 2.8), GridMap(grid)
+    assert own.lane_spacing == cfg.lane_width and own.dy1 == cfg.dy1  # the default: the game's
+    assert narrow.dy1 == pytest.approx(2.8 / (cfg.n_y1 - 1)) and narrow.target_lat == 2.8
+    x1, x2, v = cfg.x1_min + 3 * cfg.dx1, cfg.x2_min + 4 * cfg.dx2, cfg.dv1
+    for k in range(cfg.n_y1):  # every lateral cell's centre at this merge maps to that cell
+        assert narrow.cells(x1, k * narrow.dy1, x2, v, v)[1][1] == k
+    assert narrow.cells(x1, 2.8, x2, v, v)[1][1] == cfg.n_y1 - 1  # the target lane's centre
+    assert own.cells(x1, 2.8, x2, v, v)[1][1] < cfg.n_y1 - 1  # in the game's metres: short of it
+    assert narrow.target_offset(2.8) == 0.0 and abs(own.target_offset(2.8)) > 0.5
+    state, _ = narrow.cells(x1, 2.8, x2, v, v)
+    assert narrow.decode(state)[1] == pytest.approx(2.8)
+    assert grid.decode(state)[1] == pytest.approx(cfg.lane_width)
+    for a1 in range(len(cfg.accelerations) * 2):  # a command lands on this merge's cells
+        cmd = narrow.command(state, a1, 0, x1=x1, x2=x2)
+        assert 0.0 <= cmd.lat1 <= 2.8 + 1e-12
+    with pytest.raises(ValueError, match="lane_spacing"):
+        GridMap(grid, -1.0)

@@ -181,7 +181,7 @@ def plan(ctx: StepContext, obs: PairObservation, decision: Decision) -> Plan:
     """
     conn, frame, cfg, m = ctx.conn, ctx.frame, ctx.cfg, obs.merger
     cmd = ctx.grid.command(obs.state, decision.a1, decision.a2, x1=m.s, x2=obs.target.s)
-    keep = int(obs.cells[1]) * cfg.dy1  # the centre of the merger's lateral cell
+    keep = int(obs.cells[1]) * ctx.grid.dy1  # the centre of the merger's lateral cell
     cross = cmd.lat1 > keep + _EPS  # the game moves it a cell toward the target lane
     lat_cmd, edge, jump = reachable_command(conn, frame, m.vid, m.lane, m.lat,
                                             m.s + cmd.v1 * cfg.step, cmd.lat1, cross=cross)
@@ -220,7 +220,7 @@ def bound(
     numbers = SumoNumbers(conn, brake, cfg.step)
     lane = planned.ending or m.lane
     applied, overrides = bound_pair(
-        conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step, target_lat=cfg.lane_width,
+        conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step, target_lat=ctx.grid.target_lat,
         brake=brake, drift=lambda s_next: lane_drift(frame, lane, m.s, s_next),
         numbers=numbers, exited=ctx.grid.exited(planned.cmd.next_state),
     )  # fmt: skip
@@ -259,7 +259,7 @@ def apply(ctx: StepContext, obs: PairObservation, planned: Plan, bounded: Bounde
     committed = {m.vid: ((applied.lat1 - m.lat, carried), applied.speed1),
                  obs.target.vid: ((), applied.speed2)}  # fmt: skip
     onto = None
-    if ctx.settings.safety and planned.cross and applied.lat1 >= (cfg.n_y1 - 1) * cfg.dy1 - _EPS:
+    if ctx.settings.safety and planned.cross and applied.lat1 >= ctx.grid.target_lat - _EPS:
         onto = lane_end_crossing(conn, frame, m.vid, m.lane, applied.speed1 * cfg.step)
     if onto is not None:
         veh.moveTo(m.vid, *onto)

@@ -124,10 +124,11 @@ class CoSimEngine:
         self.factory, self.settings, self.rng = factory, settings, rng
         self.n_levels = n_levels
         self.restore, self.exclude = restore, exclude
-        self.grid = GridMap(merge.grid)
         self.frame = frame = fast_frame(frame)
-        self.box = grid_box(frame, cfg)
         zone = getattr(frame, "zone", None) or frame
+        # the game's lateral unit is this merge's lane spacing (bridge.mapping)
+        self.grid = GridMap(merge.grid, getattr(zone, "lane_offset", None))
+        self.box = grid_box(frame, cfg, self.grid.target_lat)
         self.ending_lanes = tuple(getattr(zone, "ending_lanes", ()))
         self.target_lanes = tuple(getattr(zone, "target_lanes", ()))
         self.lane_ends = lane_ends = lane_end_s(conn, frame, self.ending_lanes + self.target_lanes)
@@ -255,7 +256,7 @@ class CoSimEngine:
         self, t: float
     ) -> tuple[set[str] | None, dict[str, tuple[float, float]] | None]:
         """Live mode: take over the pairs that formed; return what it read of the network."""
-        conn, settings, cfg = self.conn, self.settings, self.cfg
+        conn, settings = self.conn, self.settings
         present: set[str] | None = None
         positions: dict[str, tuple[float, float]] | None = None
         if settings.mode != "live" or self.n_live >= settings.live_max_pairs:
@@ -272,7 +273,7 @@ class CoSimEngine:
             present = set(conn.vehicle.getIDList())
             cand_pos = {vid: conn.vehicle.getPosition(vid) for vid in sorted(present)}
             found = find_live_pairs(
-                cand_pos, self.frame, exclude=blocked, lane_width=cfg.lane_width,
+                cand_pos, self.frame, exclude=blocked, lane_width=self.grid.target_lat,
                 merger_range=self.m_range, target_range=self.t_range,
                 max_gap=settings.live_max_gap, box=self.box,
             )  # fmt: skip

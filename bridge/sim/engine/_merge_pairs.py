@@ -364,8 +364,11 @@ def live_pairs_by_lane(
     return _paired(mergers, on(target_lanes, *target_range), max_gap)
 
 
-def grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
-    """Bounding box [m] of the grid's road section (10 m margins), for a cheap pre-filter."""
+def grid_box(frame: Any, cfg: Any, lane_spacing: float) -> tuple[float, float, float, float] | None:
+    """Bounding box [m] of the grid's road section (10 m margins), for a cheap pre-filter.
+
+    ``lane_spacing`` [m]: the merge's target-lane ``lat`` (:class:`bridge.mapping.GridMap`).
+    """
     if not hasattr(frame, "from_merge_frame"):
         return None
     s_lo = min(cfg.x1_min, cfg.x2_min) - 10.0
@@ -373,7 +376,7 @@ def grid_box(frame: Any, cfg: Any) -> tuple[float, float, float, float] | None:
     pts = [
         frame.from_merge_frame(float(s), float(lat))[:2]
         for s in np.linspace(s_lo, s_hi, 16)
-        for lat in (-cfg.lane_width, 2.0 * cfg.lane_width)
+        for lat in (-lane_spacing, 2.0 * lane_spacing)
     ]
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]
     margin = 10.0
