@@ -108,3 +108,24 @@ def test_split_sizes_accept_all_and_fractions() -> None:
         split_sizes(10, "all", "all")
     with pytest.raises(ValueError, match="fraction"):
         split_sizes(10, 1.5, 0)
+
+
+def test_the_round_trip_is_exact_at_a_merge_whose_lanes_are_not_4_m_apart(
+    tmp_path: Path,
+) -> None:
+    """The shipped road's westbound merge (lanes 2.8 m apart): the same known drivers."""
+    west = "e30036_30031_30015_30012_0"
+    model = truth_model(tmp_path / "true.json")
+    rec, out = tmp_path / "rec", tmp_path / "demos"
+    assert main(["record", "--drivers", str(model), "--driver-levels", "1,2", "--duration",
+                 "600", "--warmup", "60", "--seed", "22", "--merge", west, "--out",
+                 str(rec)]) == 0  # fmt: skip
+    (tmp_path / "grid.json").write_text(json.dumps(json.loads(model.read_text())["game_config"]))
+    assert main(["extract", "--tracks", str(rec), "--net", NET, "--out", str(out), "--pairs",
+                 "controlled", "--merge-config", str(tmp_path / "grid.json"), "--merge", west,
+                 "--n-train", "all", "--n-test", "0"]) == 0  # fmt: skip
+    fid = pd.read_csv(out / "fidelity.csv").iloc[0]
+    assert fid["pairs"] >= 5
+    assert fid["state_match"] == fid["merger_action_match"] == fid["on_grid"] == 1.0
+    traj = pd.read_csv(out / "trajectories.csv")
+    assert traj.loc[traj["car"] == 2, "grid_lat"].between(2.5, 3.2).all()  # this merge's metres
