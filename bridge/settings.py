@@ -19,9 +19,11 @@ from __future__ import annotations
 import argparse
 import enum
 import math
+import tomllib
 import types
 import typing
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -32,8 +34,8 @@ __all__ = [
     "add_flags",
     "describe",
     "error_line",
+    "StandaloneSettings",
     "setting",
-    "standalone_table",
 ]
 
 
@@ -279,26 +281,60 @@ def _bounds(info: Any) -> str:
     return ", ".join(parts)
 
 
-def standalone_table(cls: type[S], data: Mapping[str, Any], source: str, key: str) -> S:
-    """A settings group read from ``[experiment.<key>]`` of a file that holds only that table.
+
+class StandaloneSettings(Settings):
+    """The one table ``[experiment.<TABLE>]`` of a file that holds only it (module doc).
 
     Such a file (a live experiment, a grid-refinement study) has ``[experiment] name`` and
-    ``output`` (fields of ``cls``) and the one sub-table ``key``.
-
-    Raises:
-        ValueError: unknown or bad keys (one line naming ``source`` and the key).
+    ``output`` (fields of the subclass) and that one sub-table.
     """
-    exp = dict(data.get("experiment", {}))
-    table = dict(exp.pop(key, {}))
-    extra = sorted(set(exp) - {"name", "output"})
-    if extra:
-        raise ValueError(f"{source}: experiment: unknown key {extra[0]!r} in a file with "
-                         f"[experiment.{key}]")  # fmt: skip
-    unknown = sorted(set(table) - set(cls.model_fields) - {"name", "output"})
-    if unknown:
-        raise ValueError(f"{source}: experiment.{key}: unknown key {unknown[0]!r}")
-    kw: dict[str, Any] = {k: exp[k] for k in ("name", "output") if k in exp}
-    try:
-        return cls(**kw, **table)
-    except ValueError as exc:
-        raise ValueError(f"{source}: {exc}") from None
+
+    TABLE: ClassVar[str] = ""
+    """The sub-table's key, e.g. ``live``."""
+
+    @classmethod
+    def from_toml(cls: type[S], data: Mapping[str, Any], source: str) -> S:
+        """Parse a parsed TOML document.
+
+        Raises:
+            ValueError: unknown or bad keys (one line naming ``source`` and the key).
+        """
+        key = cls.TABLE  # type: ignore[attr-defined]
+        exp = dict(data.get("experiment", {}))
+        table = dict(exp.pop(key, {}))
+        extra = sorted(set(exp) - {"name", "output"})
+        if extra:
+            raise ValueError(f"{source}: experiment: unknown key {extra[0]!r} in a file with "
+                             f"[experiment.{key}]")  # fmt: skip
+        unknown = sorted(set(table) - set(cls.model_fields) - {"name", "output"})
+        if unknown:
+            raise ValueError(f"{source}: experiment.{key}: unknown key {unknown[0]!r}")
+        kw: dict[str, Any] = {k: exp[k] for k in ("name", "output") if k in exp}
+        try:
+            return cls(**kw, **table)
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
+
+    @classmethod
+    def read(cls: type[S], path: str | Path) -> S:
+        """:meth:`from_toml` of the TOML file ``path``.
+
+        Raises:
+            ValueError: TOML syntax errors (file and position), unknown or bad keys.
+            OSError: the file cannot be read.
+        """
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        return cls.from_toml(data, str(path))  # type: ignore[attr-defined, no-any-return]
+
+    @classmethod
+    def in_file(cls, path: str | Path) -> bool:
+        """Whether the TOML file ``path`` has this table; False if unreadable."""
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            return False
+        exp = data.get("experiment")
+        return isinstance(exp, dict) and cls.TABLE in exp

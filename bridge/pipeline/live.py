@@ -48,9 +48,7 @@ import csv
 import enum
 import re
 import shutil
-import tomllib
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, ClassVar
 
@@ -58,7 +56,7 @@ from pydantic import Field, Strict, StrictInt, model_validator
 
 from bridge.pipeline.batch import RunSpec, make_grid, run_batch
 from bridge.pipeline.live_summary import format_summary, summarise_live
-from bridge.settings import Settings, setting, standalone_table
+from bridge.settings import StandaloneSettings, setting
 from bridge.sim.driver_settings import Action, DriverSettings, Finite, LevelRule, OnOff
 from bridge.sim.engine import SSM_FILES
 from qlk.atomic import write_atomic
@@ -95,7 +93,7 @@ def _shared(name: str) -> Any:
     return DriverSettings.model_fields[name]
 
 
-class LiveConfig(Settings):
+class LiveConfig(StandaloneSettings):
     """A live experiment, ``[experiment.live]`` (validated on construction; errors name the key).
 
     ``safety``, ``action``, ``levels`` and ``level_switch`` are the co-simulation's own
@@ -103,6 +101,7 @@ class LiveConfig(Settings):
     """
 
     SECTION: ClassVar[str] = "experiment.live"
+    TABLE: ClassVar[str] = "live"
     name: str = setting("live", "Experiment name.")
     output: str = setting("results/live", "Output folder.")
     models: Annotated[str, Strict()] = setting(
@@ -132,24 +131,10 @@ class LiveConfig(Settings):
             raise ValueError("levels: 'history' needs a replay (live traffic has no record)")
         return self
 
-    @classmethod
-    def from_toml(cls, data: Mapping[str, Any], source: str) -> LiveConfig:
-        """Parse the ``[experiment]`` table of a live TOML file.
-
-        Raises:
-            ValueError: unknown or bad keys (message names the file and key).
-        """
-        return standalone_table(cls, data, source, "live")
-
 
 def has_live_section(path: str | Path) -> bool:
     """Whether a TOML experiment is a live one (``[experiment.live]``); False if unreadable."""
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError):
-        return False
-    exp = data.get("experiment")
-    return isinstance(exp, dict) and "live" in exp
+    return LiveConfig.in_file(path)
 
 
 def live_job(spec: RunSpec, out: Path) -> None:
@@ -293,11 +278,7 @@ def run_live(
         RuntimeError: runs failed (the message names one and its log).
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: {exc}") from exc
-    cfg = LiveConfig.from_toml(data, str(path))
+    cfg = LiveConfig.read(path)
     output = Path(out or cfg.output)
     if not cfg.models:
         raise ValueError(f"{path}: experiment.live.models: required (the folder of the learned "

@@ -36,7 +36,6 @@ import os
 import subprocess
 import sys
 import time
-import tomllib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Annotated, Any, ClassVar
@@ -46,7 +45,7 @@ import pandas as pd
 from pydantic import Field, Strict, StrictInt
 
 from bridge.pipeline.config import Algorithm, AlgorithmList, ExperimentConfig, load_config
-from bridge.settings import Settings, setting, standalone_table
+from bridge.settings import Settings, StandaloneSettings, setting
 from qlk.atomic import write_atomic
 from qlk.tables import frame_csv
 
@@ -83,10 +82,11 @@ class RefinementGrid(Settings):
         return tuple(float(unit * j) for j in range(-k, k + 1))
 
 
-class RefinementConfig(Settings):
+class RefinementConfig(StandaloneSettings):
     """A grid-refinement study, ``[experiment.refinement]`` (module doc)."""
 
     SECTION: ClassVar[str] = "experiment.refinement"
+    TABLE: ClassVar[str] = "refinement"
     name: str = setting("grid_refinement", "Study name.")
     output: str = setting("results/grid_refinement", "Output folder.")
     experiments: Annotated[tuple[Annotated[str, Strict()], ...], Field(min_length=1)] = setting(
@@ -110,24 +110,10 @@ class RefinementConfig(Settings):
                                 Field(min_length=1)] = setting(
         (0, 1), "Replay seeds of every run (replace the experiment's).")
 
-    @classmethod
-    def from_toml(cls, data: Mapping[str, Any], source: str) -> RefinementConfig:
-        """Parse a study's TOML document.
-
-        Raises:
-            ValueError: unknown or bad keys (message names the file and key).
-        """
-        return standalone_table(cls, data, source, "refinement")
-
 
 def has_refinement_section(path: str | Path) -> bool:
     """Whether a TOML file is a grid-refinement study; False if unreadable."""
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError):
-        return False
-    exp = data.get("experiment")
-    return isinstance(exp, dict) and "refinement" in exp
+    return RefinementConfig.in_file(path)
 
 
 def sub_config(base: ExperimentConfig, study: RefinementConfig, grid: RefinementGrid,
@@ -247,11 +233,7 @@ def run_refinement(
     from bridge.pipeline.stages import STAGES, run_experiment
 
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: {exc}") from exc
-    study = RefinementConfig.from_toml(data, str(path))
+    study = RefinementConfig.read(path)
     run_dir = Path(out or study.output)
     sink = log or (lambda m: print(m, flush=True))
     bases = [load_config(p) for p in study.experiments]
