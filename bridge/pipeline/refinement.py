@@ -154,32 +154,61 @@ def discretisation_error(trajectories: pd.DataFrame) -> tuple[float, float]:
 
 
 def learn_cost(sub: ExperimentConfig, out: Path, *, force: bool = False) -> dict[str, float]:
-    """Run ``sub``'s learn stage in a child process; its wall time [s] and peak RSS [GiB].
+    """Run ``sub``'s learn stage in a child process; its wall time [s] and peak memory [GiB].
 
-    The figures go to ``out`` (``learn_cost.json``) and are kept while the learn stage is up
-    to date (a rerun that finds it so returns them unchanged); ``force`` relearns.
+    The child first learns every algorithm of ``sub`` for one iteration on the small merge
+    game (so that no grid pays the numba kernels' compilation), then times the learn stage
+    and reads its own resident high-water mark (``VmHWM``: exec starts it afresh, unlike the
+    ``ru_maxrss`` a forked child inherits). The figures go to ``out/learn_cost.json`` and are
+    kept while the learn stage is up to date (a rerun that finds it so returns them
+    unchanged); ``force`` relearns.
 
     Raises:
         RuntimeError: the child failed (its exit status named).
     """
-    cfg_file = out / "refinement_config.json"
+    cfg_file, cost_file = out / "refinement_config.json", out / "learn_cost.json"
     write_atomic(cfg_file, json.dumps(sub.to_dict(), indent=2, sort_keys=True) + "\n")
     manifest = Path(sub.output) / "stages" / "learn" / "manifest.json"
     before = manifest.read_bytes() if manifest.is_file() else b""
-    start = time.perf_counter()
-    child = subprocess.Popen([sys.executable, "-m", "bridge.pipeline.refinement",
-                              "--learn-forced" if force else "--learn", str(cfg_file)])
-    _, status, usage = os.wait4(child.pid, 0)
-    seconds = time.perf_counter() - start
-    child.returncode = os.waitstatus_to_exitcode(status)
-    if child.returncode:
-        raise RuntimeError(f"{sub.output}: the learn stage failed (exit {child.returncode})")
-    cost_file = out / "learn_cost.json"
+    measured = out / "learn_cost.new.json"
+    code = subprocess.call([sys.executable, "-m", "bridge.pipeline.refinement",
+                            "--learn-forced" if force else "--learn", str(cfg_file),
+                            str(measured)])  # fmt: skip
+    if code:
+        raise RuntimeError(f"{sub.output}: the learn stage failed (exit {code})")
     if manifest.read_bytes() == before and cost_file.is_file():
+        measured.unlink(missing_ok=True)
         return dict(json.loads(cost_file.read_text()))
-    cost = {"learn_seconds": seconds, "learn_peak_gib": usage.ru_maxrss / 2**20}
-    write_atomic(cost_file, json.dumps(cost, indent=2) + "\n")
-    return cost
+    os.replace(measured, cost_file)
+    return dict(json.loads(cost_file.read_text()))
+
+
+def _peak_gib() -> float:
+    """This process's resident high-water mark [GiB] (``/proc/self/status``, else rusage)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 2**20  # kB
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+def _warm_up(algorithms: tuple[str, ...], backend: str) -> None:
+    """One iteration of each algorithm on the small merge game (compiles the kernels)."""
+    from qlk import QLKSettings, fit, sample_demonstration, solve_hierarchy
+    from qlk.games import make_game
+
+    merge = make_game("merge-small")
+    settings = QLKSettings(backend=backend)
+    theta = merge.game.join_weights([[1.0, -0.5, 1.0], [1.0, -0.5, 1.0]])
+    truth = solve_hierarchy(merge.game, theta, settings, gradients=False)
+    rng = np.random.default_rng(0)
+    demo = sample_demonstration(merge.game, truth, (1, 0), start=0, max_steps=5, rng=rng)
+    for alg in algorithms:
+        fit(alg, merge, [demo], rng=rng, settings=settings, max_iter=1)
 
 
 def refinement_row(sub: ExperimentConfig, grid: RefinementGrid, experiment: str,
@@ -305,16 +334,21 @@ def plot_refinement(table: pd.DataFrame, path: Path) -> Path:
     return path
 
 
-def _learn_child(config_file: str, force: bool) -> int:
-    """The child process of :func:`learn_cost`: the learn stage of one run."""
+def _learn_child(config_file: str, force: bool, cost_file: str) -> int:
+    """The child process of :func:`learn_cost`: warm-up, then the timed learn stage."""
     from bridge.pipeline.stages import run_experiment
 
     cfg = ExperimentConfig(**json.loads(Path(config_file).read_text()))
+    _warm_up(tuple(a.value for a in cfg.learner.algorithms), cfg.learner.backend)
+    start = time.perf_counter()
     run_experiment(cfg, stage="learn", progress=False, force=force)
+    cost = {"learn_seconds": time.perf_counter() - start, "learn_peak_gib": _peak_gib()}
+    write_atomic(Path(cost_file), json.dumps(cost, indent=2) + "\n")
     return 0
 
 
 if __name__ == "__main__":  # pragma: no cover - the child of learn_cost
-    if len(sys.argv) != 3 or sys.argv[1] not in ("--learn", "--learn-forced"):
-        raise SystemExit("usage: python -m bridge.pipeline.refinement --learn CONFIG.json")
-    raise SystemExit(_learn_child(sys.argv[2], sys.argv[1] == "--learn-forced"))
+    if len(sys.argv) != 4 or sys.argv[1] not in ("--learn", "--learn-forced"):
+        raise SystemExit("usage: python -m bridge.pipeline.refinement --learn CONFIG.json "
+                         "COST.json")
+    raise SystemExit(_learn_child(sys.argv[2], sys.argv[1] == "--learn-forced", sys.argv[3]))

@@ -87,6 +87,7 @@ def test_a_study_of_two_grids_runs_measures_and_keeps_its_figures(tmp_path: Path
     coarse, fine = table.iloc[0], table.iloc[1]
     assert 0 < fine["discretisation_m"] < coarse["discretisation_m"] < 3.0
     assert (table["learn_seconds"] > 0).all() and (table["learn_peak_gib"] > 0.05).all()
+    assert fine["learn_peak_gib"] > coarse["learn_peak_gib"]  # 11x the states: the child's own
     assert (table["iterations"] >= 1).all()
     assert np.isfinite(table["qlk_traj_score"]).all()
     t1 = pd.read_csv(out / "table1.csv")
