@@ -128,7 +128,9 @@ class GridMap:
     """The merge game's grid."""
     lane_spacing: float | None = None
     """The merge's centre-to-centre distance from the ending lane to the target lane [m]
-    (``MergeZone.lane_offset``); ``None``: the game's ``lane_width``."""
+    (``MergeZone.lane_offset``); ``None``: the game's ``lane_width`` (:attr:`target_lat`
+    is the one in use)."""
+    _lane: float = field(init=False, repr=False)
     _origin: tuple[float, ...] = field(init=False, repr=False)
     _spacing: tuple[float, ...] = field(init=False, repr=False)
     _changes: tuple[tuple[int, ...], tuple[int, ...]] = field(init=False, repr=False)
@@ -141,7 +143,7 @@ class GridMap:
         if not (math.isfinite(spacing) and spacing > 0):
             raise ValueError(f"lane_spacing: expected a positive distance [m], got "
                              f"{self.lane_spacing}")  # fmt: skip
-        object.__setattr__(self, "lane_spacing", spacing)
+        object.__setattr__(self, "_lane", spacing)
         object.__setattr__(self, "_origin", (cfg.x1_min, 0.0, cfg.x2_min, 0.0, 0.0))
         object.__setattr__(self, "_spacing", (cfg.dx1, self.dy1, cfg.dx2, cfg.dv1, cfg.dv2))
         object.__setattr__(self, "_changes", (cfg.level_changes(1), cfg.level_changes(2)))
@@ -154,12 +156,12 @@ class GridMap:
     @property
     def dy1(self) -> float:
         """Width of car 1's lateral cell at this merge [m]."""
-        return float(self.lane_spacing) / (self.config.n_y1 - 1)  # type: ignore[arg-type]
+        return self._lane / (self.config.n_y1 - 1)
 
     @property
     def target_lat(self) -> float:
         """``lat`` of the target lane's centre at this merge [m] (the lane spacing)."""
-        return float(self.lane_spacing)  # type: ignore[arg-type]
+        return self._lane
 
     def decode(self, states: Any) -> tuple[Any, ...]:
         """``(x1, lat1, x2, v1, v2)`` of grid states, ``lat1`` in this merge's metres."""

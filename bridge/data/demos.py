@@ -127,8 +127,6 @@ class LoadedInteraction:
             raise ValueError("trajectory: expected one row per step and car")
 
 
-
-
 def write_extraction(
     interactions: list[Interaction],
     report: ExtractionReport,

@@ -307,6 +307,15 @@ _PANELS: tuple[tuple[str, tuple[str, ...], str], ...] = (
 """The figure's panels: title, ``refinement.csv`` columns, y label."""
 
 
+_COLOURS = {"qlk": "C0", "pr2": "C1", "lf": "C2", "true": "C3", "pcc": "C0", "scc": "C1",
+            "level": "C2", "state": "C3"}  # fmt: skip
+"""One colour per algorithm (or figure) across the panels: the column name's first word."""
+
+
+def _colour(column: str) -> str:
+    return _COLOURS.get(column.split("_")[0], "C0")
+
+
 def plot_refinement(table: pd.DataFrame, path: Path) -> Path:
     """Every figure of ``refinement.csv`` against the cell length, one line per experiment."""
     import matplotlib
@@ -319,8 +328,8 @@ def plot_refinement(table: pd.DataFrame, path: Path) -> Path:
         for ls, (name, g) in zip(("-", "--", ":"), table.groupby("experiment", sort=False),
                                  strict=False):  # fmt: skip
             g = g.sort_values("cell_m")
-            for j, col in enumerate(c for c in columns if c in g and g[c].notna().any()):
-                ax.plot(g["cell_m"], g[col], ls, marker="o", color=f"C{j}",
+            for col in (c for c in columns if c in g and g[c].notna().any()):
+                ax.plot(g["cell_m"], g[col], ls, marker="o", color=_colour(col),
                         label=f"{name}: {col}")  # fmt: skip
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("cell length [m]", fontsize=8)

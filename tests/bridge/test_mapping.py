@@ -151,7 +151,7 @@ def test_the_lateral_unit_is_the_merges_lane_spacing() -> None:
     """At a merge 2.8 m wide the game's lateral cells span 2.8 m, not the game's 4 m."""
     grid = make_merge_game(small_merge_config()).grid
     cfg, narrow, own = grid.config, GridMap(grid, 2.8), GridMap(grid)
-    assert own.lane_spacing == cfg.lane_width and own.dy1 == cfg.dy1  # the default: the game's
+    assert own.target_lat == cfg.lane_width and own.dy1 == cfg.dy1  # the default: the game's
     assert narrow.dy1 == pytest.approx(2.8 / (cfg.n_y1 - 1)) and narrow.target_lat == 2.8
     x1, x2, v = cfg.x1_min + 3 * cfg.dx1, cfg.x2_min + 4 * cfg.dx2, cfg.dv1
     for k in range(cfg.n_y1):  # every lateral cell's centre at this merge maps to that cell
