@@ -48,9 +48,11 @@ def two_nodes() -> Iterator[tuple[Any, Any]]:
         cluster.shutdown()
 
 
-def _grid(tmp: Path, n: int, sleep: float) -> tuple[Any, ...]:
+def _grid(tmp: Path, n: int, sleep: float, hold: Path | None = None) -> tuple[Any, ...]:
+    extra = {"hold": str(hold)} if hold is not None else {}
     return make_grid(seeds=range(n), scenarios=["toy"], models=["good"], demand=[1.0],
-                     params=lambda *a: {"sleep": sleep, "counter": str(tmp / "counter")})
+                     params=lambda *a: {"sleep": sleep, "counter": str(tmp / "counter"),
+                                        **extra})  # fmt: skip
 
 
 def _tables(out: Path) -> dict[str, bytes]:
@@ -76,7 +78,8 @@ def test_a_batch_on_two_nodes_matches_the_process_pool(tmp_path: Path, two_nodes
 
 def test_killing_the_worker_node_mid_batch_reruns_its_run(tmp_path: Path, two_nodes, capsys):
     cluster, node = two_nodes
-    specs = _grid(tmp_path, 4, 2.0)
+    go = tmp_path / "go"  # every run waits for it: none ends before the node is killed
+    specs = _grid(tmp_path, 4, 0.0, hold=go)
     counter = tmp_path / "counter"
     killed: list[float] = []
 
@@ -87,8 +90,10 @@ def test_killing_the_worker_node_mid_batch_reruns_its_run(tmp_path: Path, two_no
                 time.sleep(0.5)
                 cluster.remove_node(node, allow_graceful=False)
                 killed.append(time.monotonic())
+                go.write_text("")
                 return
             time.sleep(0.05)
+        go.write_text("")
 
     killer = threading.Thread(target=kill_node, daemon=True)
     killer.start()
