@@ -24,7 +24,7 @@ import types
 import typing
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, Self
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -83,9 +83,6 @@ class Settings(BaseModel):
         Tuples become lists, enums their values, nested settings their dictionaries.
         """
         return {name: _plain(getattr(self, name)) for name in type(self).model_fields}
-
-
-S = TypeVar("S", bound=Settings)
 
 
 def _plain(value: Any) -> Any:
@@ -293,13 +290,13 @@ class StandaloneSettings(Settings):
     """The sub-table's key, e.g. ``live``."""
 
     @classmethod
-    def from_toml(cls: type[S], data: Mapping[str, Any], source: str) -> S:
+    def from_toml(cls, data: Mapping[str, Any], source: str) -> Self:
         """Parse a parsed TOML document.
 
         Raises:
             ValueError: unknown or bad keys (one line naming ``source`` and the key).
         """
-        key = cls.TABLE  # type: ignore[attr-defined]
+        key = cls.TABLE
         exp = dict(data.get("experiment", {}))
         table = dict(exp.pop(key, {}))
         extra = sorted(set(exp) - {"name", "output"})
@@ -316,7 +313,7 @@ class StandaloneSettings(Settings):
             raise ValueError(f"{source}: {exc}") from None
 
     @classmethod
-    def read(cls: type[S], path: str | Path) -> S:
+    def read(cls, path: str | Path) -> Self:
         """:meth:`from_toml` of the TOML file ``path``.
 
         Raises:
@@ -327,7 +324,7 @@ class StandaloneSettings(Settings):
             data = tomllib.loads(Path(path).read_text())
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"{path}: {exc}") from None
-        return cls.from_toml(data, str(path))  # type: ignore[attr-defined, no-any-return]
+        return cls.from_toml(data, str(path))
 
     @classmethod
     def in_file(cls, path: str | Path) -> bool:

@@ -44,7 +44,13 @@ import numpy as np
 import pandas as pd
 from pydantic import Field, Strict, StrictInt
 
-from bridge.pipeline.config import Algorithm, AlgorithmList, ExperimentConfig, load_config
+from bridge.pipeline.config import (
+    Algorithm,
+    AlgorithmList,
+    ExperimentConfig,
+    Positive,
+    load_config,
+)
 from bridge.settings import Settings, StandaloneSettings, setting
 from qlk.atomic import write_atomic
 from qlk.tables import frame_csv
@@ -97,7 +103,7 @@ class RefinementConfig(StandaloneSettings):
          RefinementGrid(n_x=75, n_v=7)),
         "The resolutions, coarsest first: inline tables of `n_x` (longitudinal cells) and "
         "`n_v` (speed levels) of each car.")
-    max_acceleration: Annotated[float, Field(gt=0.0)] = setting(
+    max_acceleration: Positive = setting(
         12.0, "Both cars' accelerations at a grid are every multiple of its speed change per "
         "step within this bound.", unit="m/s^2")
     known_driver_algorithms: AlgorithmList = setting(
