@@ -142,7 +142,7 @@ def accel_ramp(d: Path, name: str, nodes: str, acc: str, *, ramp_lane: int) -> C
              _edge("down", "C", "D", 1, 3))
     net = _netconvert(d, name, nodes, edges, cons)
     r = _routes(d, {"main": "main acc down", "ramp": "ramp acc down"},
-                [("main", "car", "0", 0.3), ("ramp", "late", str(ramp_lane), 0.2)])
+                [("main", "car", "0", 0.3), ("ramp", "late", "0", 0.2)])  # one-lane ramp
     return ClassNet(name, "on_ramp", net, r, f"acc_{ramp_lane}", f"acc_{main_lane}")
 
 

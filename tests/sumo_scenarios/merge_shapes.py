@@ -172,8 +172,10 @@ def build_lanelet(name: str, d: Path) -> ClassNet:
     ways, lls = make()
     mp = write_lanelet_map(d / f"{name}.osm", ways, lls)
     res = build_network(mp, d, name=name)
-    main_lane = "1" if ramp_lane == "0" and routes["main"] == routes["ramp"] else "0"
-    r = _routes(d, routes, [("main", "car", main_lane, 0.25), ("ramp", "late", ramp_lane, 0.2)])
+    one_edge = routes["main"] == routes["ramp"]  # both start on the two-lane edge
+    main_lane = "1" if ramp_lane == "0" and one_edge else "0"
+    ramp_depart = ramp_lane if one_edge else "0"  # a ramp of its own has one lane
+    r = _routes(d, routes, [("main", "car", main_lane, 0.25), ("ramp", "late", ramp_depart, 0.2)])
     # the road joining at 15 deg is closer than a lane spacing over its last 13.1 m
     closing = LANE / math.tan(math.radians(15.0)) + 2.0 if name == "ll_zipper_left" else 9.0
     return ClassNet(name, kind, res.net, r, merge_id, target, mp, closing_m=closing)

@@ -17,7 +17,7 @@ import pytest
 from bridge.cli.main import main as cli_main
 from sumo_scenarios import merge_zone
 from sumo_scenarios.netcheck import reversed_internal_lanes
-from tests.sumo_scenarios import merge_shapes
+from tests.sumo_scenarios import merge_nets, merge_shapes
 from tests.sumo_scenarios.conftest import Way, lane_drop_ways, write_lanelet_map
 from tests.sumo_scenarios.merge_nets import LANE, _netconvert
 
@@ -121,3 +121,17 @@ def test_unsupported_shape_is_one_line(tmp_path: Path,
     assert cli_main(["net", "merges", "--net", str(net)]) == 1
     err_lines = capsys.readouterr().err.strip().splitlines()
     assert len(err_lines) == 1 and "merge up_0" in err_lines[0]
+
+
+@pytest.mark.parametrize("name", [*merge_shapes.NAMES, *merge_nets.NAMES])
+def test_every_networks_own_traffic_runs_in_sumo(name: str, tmp_path: Path) -> None:
+    """Each test network's route file loads and departs in SUMO (a bad departLane fails it)."""
+    import subprocess
+
+    import sumolib
+
+    build = merge_shapes.build if name in merge_shapes.NAMES else merge_nets.build
+    c = build(name, tmp_path)
+    res = subprocess.run([sumolib.checkBinary("sumo"), *c.sumo_args(), "--end", "40"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert res.returncode == 0, res.stderr[-500:]
