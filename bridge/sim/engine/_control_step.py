@@ -33,6 +33,7 @@ from bridge.sim.drivers._controllers import Controller, Observation
 from bridge.sim.engine._merge_pairs import MergeFrame
 from bridge.sim.engine._outlines import Outline
 from bridge.sim.engine._pair_observation import (
+    CarReading,
     PairObservation,
     frame_cars,
     observe_pair,
@@ -40,6 +41,7 @@ from bridge.sim.engine._pair_observation import (
 from bridge.sim.engine._pair_outcome import ActivePair, Assessment, assess, pair_outlines
 from bridge.sim.engine._sublane import (
     ending_lane,
+    lane_carry,
     lane_drift,
     lane_end_crossing,
     lane_hold,
@@ -215,13 +217,14 @@ def bound(
     cars = [(c.vid, c.s, c.lat, c.speed) for c in (m, g, *obs.neighbours)]
     fc = frame_cars(frame, cars, outlines)
     fc[2:] = [_as_seen(c, planned.side * conn.vehicle.getLateralSpeed(c.vid) * cfg.step,
-                       committed) for c in fc[2:]]  # fmt: skip
+                       committed, carried=_carried(frame, n))
+              for c, n in zip(fc[2:], obs.neighbours, strict=True)]  # fmt: skip
     brake = -min(cfg.accelerations)
     numbers = SumoNumbers(conn, brake, cfg.step)
     lane = planned.ending or m.lane
     applied, overrides = bound_pair(
         conn, fc[0], fc[1], applied, fc[2:], dt=cfg.step, target_lat=ctx.grid.target_lat,
-        brake=brake, drift=lambda s_next: lane_drift(frame, lane, m.s, s_next),
+        brake=brake, drift=lambda s_next: lane_carry(frame, lane, m.s, m.lat, s_next),
         numbers=numbers, exited=ctx.grid.exited(planned.cmd.next_state),
     )  # fmt: skip
     edge, jump = planned.edge, planned.jump
@@ -255,7 +258,7 @@ def apply(ctx: StepContext, obs: PairObservation, planned: Plan, bounded: Bounde
     lane = planned.ending or m.lane
     s_next = m.s + applied.speed1 * cfg.step
     # the merger goes to its commanded offset, or its lane carries it (the drift)
-    carried = lane_drift(frame, lane, m.s, s_next)
+    carried = lane_carry(frame, lane, m.s, m.lat, s_next)
     committed = {m.vid: ((applied.lat1 - m.lat, carried), applied.speed1),
                  obs.target.vid: ((), applied.speed2)}  # fmt: skip
     onto = None
@@ -351,8 +354,33 @@ def step_pair(
     return StepOutcome(judged.reason, rows, assists, mine)
 
 
-def _as_seen(car: FrameCar, lateral: float, committed: Committed | None) -> FrameCar:
+CARRY_HORIZON = 2.0  # [s] how far ahead a background car's converging lane is looked along
+CARRY_CREEP = 2.0  # [m/s] the least speed it is taken at (a standing car may start)
+
+
+def _carried(frame: MergeFrame, n: CarReading) -> float:
+    """How far [m] a neighbour's ending lane carries it toward the target lane, soon.
+
+    The carry of its lane (:func:`~._sublane.lane_carry`; 0 off the ending lanes) over the
+    next ``CARRY_HORIZON`` at its speed, at least ``CARRY_CREEP``. Where the two lanes
+    converge (a zipper, whose junction lanes meet), a SUMO car that keeps its lane is carried
+    into the target lane beside a pair car: SUMO's zipper rule lets it go, and a controlled
+    car (speed mode :data:`~bridge.sim.safety.CONTROLLED_SPEED_MODE`) ignores right of way.
+    Seen over that carry, the car is a leader of the pair car it will be carried in front
+    of. Without it, 10 live seeds of 300 s at the netconvert zipper give 2 background
+    collisions, both a converging SUMO car and a target car
+    (``python -m tests.sumo_scenarios.live_shapes``).
+    """
+    reach = max(n.speed, CARRY_CREEP) * CARRY_HORIZON
+    return max(lane_carry(frame, n.lane, n.s, n.lat, n.s + reach), 0.0)
+
+
+def _as_seen(car: FrameCar, lateral: float, committed: Committed | None, *,
+             carried: float = 0.0) -> FrameCar:
     """A neighbour as the layer sees it in this step: swept over its lateral move.
+
+    A background car is swept over its lane's coming drift too (``carried`` [m],
+    :func:`_carried`).
 
     The move is ``lateral`` [m] (SUMO's lateral speed over the step), or, for a car of a
     pair stepped earlier in this step, every move it was given (its footprint swept over
@@ -362,7 +390,7 @@ def _as_seen(car: FrameCar, lateral: float, committed: Committed | None) -> Fram
     layer had judged the other car where it was.
     """
     if committed is None or car.vid not in committed:
-        return swept(car, lateral)
+        return swept(swept(car, lateral), carried) if carried > 0.0 else swept(car, lateral)
     moves, speed = committed[car.vid]
     moves = moves or (lateral,)
     out = swept(swept(car, min(*moves, 0.0)), max(*moves, 0.0))

@@ -29,6 +29,7 @@ __all__ = [
     "lane_centre_lat",
     "lane_crossing",
     "ending_lane",
+    "lane_carry",
     "lane_drift",
     "lane_hold",
     "lane_end_crossing",
@@ -146,6 +147,21 @@ def lane_crossing(
     return (edge, drawn - (geoms[here].width + beside.width) / 2)
 
 
+def _chain_profile(frame: MergeFrame, lane: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(s, lat)`` of an ending lane's centre, on to the next ending lane (``None``: none)."""
+    zone = zone_of(frame)
+    chain = list(getattr(zone, "ending_lanes", ()))
+    geoms = {g.id: g for g in getattr(zone, "lanes", ())}
+    if lane not in chain or lane not in geoms:
+        return None
+    ss, ll = _lane_profile(frame, geoms[lane])
+    nxt = chain.index(lane) + 1
+    if nxt < len(chain) and chain[nxt] in geoms:
+        s2, l2 = _lane_profile(frame, geoms[chain[nxt]])
+        ss, ll = np.concatenate([ss, s2[s2 > ss[-1]]]), np.concatenate([ll, l2[s2 > ss[-1]]])
+    return ss, ll
+
+
 def lane_drift(frame: MergeFrame, lane: str, s: float, s_next: float) -> float:
     """How far [m] an ending lane's centre moves toward the target lane from ``s`` to ``s_next``.
 
@@ -154,17 +170,30 @@ def lane_drift(frame: MergeFrame, lane: str, s: float, s_next: float) -> float:
     lane (the shipped taper: frame lat 0 upstream, 2.3 m at its end), a car that keeps its
     offset moves that much sideways with it. 0 off the ending lanes.
     """
-    zone = zone_of(frame)
-    chain = list(getattr(zone, "ending_lanes", ()))
-    geoms = {g.id: g for g in getattr(zone, "lanes", ())}
-    if lane not in chain or lane not in geoms:
+    prof = _chain_profile(frame, lane)
+    if prof is None:
         return 0.0
-    ss, ll = _lane_profile(frame, geoms[lane])
-    nxt = chain.index(lane) + 1
-    if nxt < len(chain) and chain[nxt] in geoms:
-        s2, l2 = _lane_profile(frame, geoms[chain[nxt]])
-        ss, ll = np.concatenate([ss, s2[s2 > ss[-1]]]), np.concatenate([ll, l2[s2 > ss[-1]]])
+    ss, ll = prof
     return float(np.interp(s_next, ss, ll) - np.interp(s, ss, ll))
+
+
+def lane_carry(frame: MergeFrame, lane: str, s: float, lat: float, s_next: float) -> float:
+    """The most [m] a car on an ending lane is carried toward the target lane by ``s_next``.
+
+    The larger of its lane's drift with the car keeping its offset (:func:`lane_drift`)
+    and the way back to its lane's centre at ``s_next``: a car that keeps no lateral
+    command of its own is also taken back to its lane's centre by SUMO's lateral alignment.
+    Traced at the angled zipper (``tests/sumo_scenarios/live_shapes.py``, seed 2): a held
+    merger 0.59 m off the centre of its converging junction lane ended the step on it, 0.6 m
+    further toward the target lane than its lane's drift, beside a background car. 0 off the
+    ending lanes.
+    """
+    prof = _chain_profile(frame, lane)
+    if prof is None:
+        return 0.0
+    ss, ll = prof
+    centre = float(np.interp(s_next, ss, ll))
+    return max(centre - float(np.interp(s, ss, ll)), centre - lat)
 
 
 JUMP_MIN = 0.05  # [m] a lane-spacing error SUMO adds that the bridge leaves alone

@@ -20,10 +20,7 @@ they would drive a controlled car into a car that is *not its partner*:
    sideways in one step (DEVELOPERS.md). A step that does take the merger's centre off
    its lane lands where it is commanded: the bridge subtracts SUMO's lane-spacing error
    (:func:`bridge.sim.engine._sublane.sumo_lateral_move`), so the layer judges the commanded
-   offset. (Moves under way used to be left alone because a
-   merger released astride stood at the lane end for good; that was the bridge's own
-   lateral request outliving the release, which every release now cancels.) A safe gap
-   means:
+   offset. A safe gap means:
    no longitudinal overlap; at least the standstill gap ``minGap`` of the rear car;
    a car ahead must not force the merger to brake harder than its vType's
    ``emergencyDecel`` (SUMO's car-following answer ``vehicle.getFollowSpeed`` for the
@@ -106,9 +103,8 @@ seen at what it was commanded (:attr:`FrameCar.commanded`, its footprint swept o
 commanded lateral move and, for a merger, over its lane's drift): a follower moves on at
 its command, a leader is taken at the lower of its speed and its command. A car of a pair
 bounded later is taken as it is; that pair's layer then sees this pair's commands.
-(Before, each pair's layer judged the other pair's cars where they were: a merger stepped
-into the target lane in front of another pair's target car, which the same step
-accelerated into it; DEVELOPERS.md.)
+A background car on a converging ending lane is seen over the drift its lane will carry it
+by (the engine's ``_carried``): at a zipper, the leader of the pair car it will be ahead of.
 
 Gaps and lane bands use each car's *footprint* in the merge frame (the outline's corners
 projected), so that a car SUMO turned while moving sideways at low speed, or one standing
@@ -155,7 +151,12 @@ from bridge.sim.safety._frame_cars import (
     overlaps,
 )
 from bridge.sim.safety._override_log import Override, PairCommand
-from bridge.sim.safety._partner_rules import partner_drift_speed, partner_hold, partner_speed
+from bridge.sim.safety._partner_rules import (
+    drifted_partner_speed,
+    partner_drift_speed,
+    partner_hold,
+    partner_speed,
+)
 
 __all__ = ["bound_pair"]
 
@@ -344,6 +345,10 @@ def _bounded_speed(
         v_d = partner_drift_speed(sumo, car, partner, v_up, cmd.speed2, cmd.lat1, drift)
         if v_d < v_max:  # the partner too: the game does not know the drift
             v_max, lead_who, bound = v_d, partner.vid, "drift"
+    if role == "target" and drift is not None and _stays_on_its_lane(merger, cmd):
+        v_d = drifted_partner_speed(sumo, car, partner, v_up, cmd.speed1, cmd.lat1, drift, lo, hi)
+        if v_d < v_max:  # the merger ahead, carried into this car's band
+            v_max, lead_who, bound = v_d, partner.vid, "drift"
     if exited:  # the partner has left the game's road
         v_x = partner_speed(sumo, car, partner, v_up, lo, hi, **at)
         if v_x < v_max:
@@ -410,8 +415,9 @@ def _drift_speed(
     moves the merger sideways by ``drift(s_next)`` [m] on top of its command. Where that
     brings its footprint into the band of a car on the target side whose gap is not safe
     one step ahead (the side guard's rule), the merger goes only as far along its lane as
-    keeps it out (at least what braking as hard as it can leaves). ``(inf, "")``: no such
-    car.
+    keeps it out (at least what braking as hard as it can leaves); a car behind that does
+    not close in is no conflict (else a merger stopped in a zipper's junction ahead of a
+    standing SUMO car waits for it for good). ``(inf, "")``: no such car.
     """
     dt = sumo.dt
     v_lo = sumo.within_braking(m.vid, m.speed, 0.0)
@@ -427,6 +433,8 @@ def _drift_speed(
                 return True
             if not overlaps(n, m.lo + min(step, 0.0), m.hi + max(step, 0.0) + carried):
                 return True
+            if n.front <= m.rear and sumo.step_speed(n) <= v:
+                return True  # a car behind that does not close in
             return not _lane_gap_conflict(sumo, m, v, n, dt, steps=1, under_way=True)
 
         if clear(v_cmd):

@@ -19,6 +19,12 @@ step (its commanded speed and lateral move, both known to the layer):
   game does not know. A merger behind its partner goes only as fast as keeps that drift
   from bringing the two within ``minGap`` where the game's plan would not have (traced
   twice, PR2 and LF: mergers carried 0.73 m sideways into their partner's rear);
+* :func:`drifted_partner_speed` (the same, for the target car, logged ``drift``): where the
+  merger's lane carries it toward the target lane ahead of its partner (converging lanes
+  at a zipper: the lanes meet over the junction), the target car follows it in the band
+  the drift sweeps it into. Without it, 10 live seeds of 300 s at the netconvert zipper
+  (``python -m tests.sumo_scenarios.live_shapes``) give 5 pair collisions, each a merger
+  carried beside or ahead of its partner while the layer held it in its lane;
 * :func:`partner_hold` (logged ``side`` with the partner as the obstacle): the merger's
   lateral step toward the target lane is cut short at the partner's band when, at the
   bounded speeds, the two outlines end the step closer than the rear car's ``minGap`` and
@@ -45,7 +51,8 @@ from bridge.sim.safety._frame_cars import (
     swept,
 )
 
-__all__ = ["partner_drift_speed", "partner_hold", "partner_speed", "step_gap"]
+__all__ = ["drifted_partner_speed", "partner_drift_speed", "partner_hold", "partner_speed",
+           "step_gap"]
 
 
 def partner_speed(
@@ -198,3 +205,38 @@ def partner_drift_speed(
     if v_lo >= v_cmd or not clear(v_lo):
         return min(v_lo, v_cmd)
     return edge_speed(clear, v_cmd, v_lo)
+
+
+def drifted_partner_speed(
+    sumo: SumoNumbers,
+    target: FrameCar,
+    merger: FrameCar,
+    v_cmd: float,
+    v_merger: float,
+    lat1: float,
+    drift: Callable[[float], float],
+    lo: float,
+    hi: float,
+) -> float:
+    """Safe speed [m/s] of the target car behind a merger its lane carries into its band.
+
+    Args:
+        sumo: the step's vType numbers.
+        target: the target-lane car at the start of the step.
+        merger: its partner, the merger, at the start of the step (ahead, or no bound).
+        v_cmd: the target car's commanded speed [m/s].
+        v_merger: the merger's commanded speed [m/s].
+        lat1: the merger's commanded lateral offset [m].
+        drift: ``drift(s_next)`` [m] (:func:`partner_drift_speed`).
+        lo: lower edge of the band the target car sweeps in this step [m].
+        hi: upper edge of that band [m].
+
+    The merger's footprint is swept over its commanded move plus the drift of this step;
+    when that meets the target's band the target follows it (:func:`partner_speed`).
+    ``inf``: no drift, or the merger is not ahead.
+    """
+    carried = max(drift(merger.s + max(v_merger, 0.0) * sumo.dt), 0.0)
+    if carried <= TOL:
+        return math.inf
+    return partner_speed(sumo, target, merger, v_cmd, lo, hi, v_partner=v_merger,
+                         partner_move=lat1 - merger.lat + carried)  # fmt: skip
