@@ -3,10 +3,10 @@
 :func:`bound_pair` is the entry point: it takes the pair's commanded speeds and the
 merger's lateral target (:class:`PairCommand`) and returns them bounded, with the overrides
 it made (:func:`log_fields` turns them into the ``steps.csv`` columns). The rules, in
-full, are in :func:`bound_pair`'s module; the follow and rear bounds, the partner's rules,
-the footprints of the cars around the pair (:class:`FrameCar`) and the SUMO drivers who
-lost sight of a pair car (:class:`SightAssist`) are its private modules. Nothing here
-imports SUMO; every function receives the connection.
+full, are in :func:`bound_pair`'s module; the follow and rear bounds, the drift rules, the
+partner's rules, the footprints of the cars around the pair (:class:`FrameCar`) and the
+SUMO drivers who lost sight of a pair car (:class:`SightAssist`) are its private modules.
+Nothing here imports SUMO; every function receives the connection.
 """
 
 from bridge.sim.safety._frame_cars import (

@@ -65,8 +65,8 @@ they would drive a controlled car into a car that is *not its partner*:
    closer to its partner ahead than following it allows (the partner bound's rule): the
    layer does not drive a car into its partner. Logged as ``rear`` (speed added).
 
-4. **Drift bound** (the merger, :func:`_drift_speed`). A merger that stays on its ending
-   lane keeps its offset from the lane's centre, and on a taper that centre runs toward
+4. **Drift bound** (the merger, :func:`._drift_bounds.drift_speed`). A merger that stays on
+   its ending lane keeps its offset from the lane's centre, and on a taper that centre runs toward
    the target lane (on the shipped one from frame lat 0 to 2.3 m): a held merger driving
    on along it is carried sideways into the band of a target-lane car beside it, which the
    side guard (judging the commanded offset only) let happen. The merger then goes only
@@ -134,20 +134,24 @@ of the bridge before the layer existed.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
 
-from bridge.sim.safety._follow_bounds import REAR_MARGIN, rear_bound, speed_bound
+from bridge.sim.safety._drift_bounds import (
+    carry_beyond,
+    drift_speed,
+    final_drift,
+    lane_gap_conflict,
+    stays_on_its_lane,
+)
+from bridge.sim.safety._follow_bounds import rear_bound, speed_bound
 from bridge.sim.safety._frame_cars import (
     LAT_MARGIN,
     TOL,
     FrameCar,
     SumoNumbers,
     band,
-    edge_speed,
-    min_future_gap,
     overlaps,
 )
 from bridge.sim.safety._override_log import Override, PairCommand
@@ -163,47 +167,6 @@ __all__ = ["bound_pair"]
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
 
 
-def _lane_gap_conflict(
-    sumo: SumoNumbers,
-    m: FrameCar,
-    v_cmd: float,
-    n: FrameCar,
-    dt: float,
-    *,
-    steps: int,
-    under_way: bool = False,
-) -> bool:
-    """Whether the merger entering ``n``'s lane band leaves an unsafe gap (module doc).
-
-    Judged when the merger's footprint meets ``n``'s band, ``steps`` steps from now: until
-    then ``n`` does not react (it may accelerate; a car already commanded in this step moves
-    at its command in it) and the merger keeps ``v_cmd``. A car
-    ahead must leave the merger room to stop behind it when both brake as hard as they
-    can; a car behind must be able to stop behind the merger with its comfortable
-    ``decel`` while the merger brakes as hard as that car's ``emergencyDecel`` (``under_way``,
-    a step of a move already started: with its ``emergencyDecel`` too, the rear bound's
-    worst case); no overlap, and at least each rear car's ``minGap``.
-    """
-    v_n = n.speed
-    n_front, n_rear = n.front, n.rear
-    for k in range(steps):  # a car already commanded in this step moves as commanded
-        v_n = sumo.step_speed(n) if k == 0 else sumo.next_speed(n.vid, v_n)
-        n_front, n_rear = n_front + v_n * dt, n_rear + v_n * dt
-    m_front, m_rear = m.front + v_cmd * dt * steps, m.rear + v_cmd * dt * steps
-    ahead, behind = n_rear - m_front, m_rear - n_front
-    if ahead < 0.0 and behind < 0.0:
-        return True  # side by side
-    if ahead >= 0.0:
-        if ahead < sumo.min_gap(m.vid):
-            return True
-        g = min_future_gap(ahead, v_n, sumo.capacity(n.vid), v_cmd,
-                           sumo.emergency_decel(m.vid), dt)  # fmt: skip
-        return g < REAR_MARGIN
-    if behind < sumo.min_gap(n.vid):
-        return True
-    b_n = sumo.decel(n.vid) if not (under_way or sumo.controlled(n.vid)) else sumo.capacity(n.vid)
-    g = min_future_gap(behind, v_cmd, sumo.emergency_decel(n.vid), v_n, b_n, dt)
-    return g < REAR_MARGIN
 
 
 def bound_pair(
@@ -270,9 +233,13 @@ def bound_pair(
     if held is not None:
         out.append(Override("merger", "side", target.vid, cmd.lat1 - held))
         cmd = replace(cmd, lat1=held)
-    if _stays_on_its_lane(merger, cmd):
+    if stays_on_its_lane(merger, cmd):
         cmd = _lane_end_bound(sumo, merger, target, cmd, out)
+    if drift is not None:  # the drift once more, at the final lateral command and speed
+        cmd = final_drift(sumo, merger, target, cmd, others, drift, out)
     return cmd, tuple(sorted(out, key=lambda o: o.role != "merger"))  # merger first
+
+
 
 
 def _lane_gap_hold(
@@ -301,7 +268,7 @@ def _lane_gap_hold(
         k = 1
         while k < 8 and merger.hi + k * step + LAT_MARGIN <= n.lo:
             k += 1
-        if _lane_gap_conflict(sumo, merger, cmd.speed1, n, dt, steps=k):
+        if lane_gap_conflict(sumo, merger, cmd.speed1, n, dt, steps=k):
             out.append(Override("merger", "lane_gap", n.vid, cmd.lat1 - cmd.lat1_keep))
             return replace(cmd, lat1=cmd.lat1_keep)
     return cmd
@@ -338,15 +305,17 @@ def _bounded_speed(
         v_up = max(v_cmd, min(v_up, partner_speed(sumo, car, partner, v_up, lo, hi, **at)))
     v_max, lead_who = speed_bound(conn, sumo, car, partner.vid, v_up, lo, hi, others)
     bound = "follow"
-    if role == "merger" and drift is not None and _stays_on_its_lane(merger, cmd):
-        v_d, d_who = _drift_speed(sumo, car, cmd, v_up, others, drift)
+    carry = None if drift is None else carry_beyond(drift, merger, cmd)
+    if role == "merger" and carry is not None:  # judged at the speed the leaders leave
+        v_d, d_who = drift_speed(sumo, car, cmd, min(v_up, v_max), others, carry)
         if v_d < v_max:
             v_max, lead_who, bound = v_d, d_who, "drift"
-        v_d = partner_drift_speed(sumo, car, partner, v_up, cmd.speed2, cmd.lat1, drift)
+        v_d = partner_drift_speed(sumo, car, partner, min(v_up, v_max), cmd.speed2, cmd.lat1,
+                                  carry)  # fmt: skip
         if v_d < v_max:  # the partner too: the game does not know the drift
             v_max, lead_who, bound = v_d, partner.vid, "drift"
-    if role == "target" and drift is not None and _stays_on_its_lane(merger, cmd):
-        v_d = drifted_partner_speed(sumo, car, partner, v_up, cmd.speed1, cmd.lat1, drift, lo, hi)
+    if role == "target" and carry is not None:
+        v_d = drifted_partner_speed(sumo, car, partner, v_up, cmd.speed1, cmd.lat1, carry, lo, hi)
         if v_d < v_max:  # the merger ahead, carried into this car's band
             v_max, lead_who, bound = v_d, partner.vid, "drift"
     if exited:  # the partner has left the game's road
@@ -387,65 +356,12 @@ def _lane_end_bound(
     return cmd
 
 
-def _stays_on_its_lane(m: FrameCar, cmd: PairCommand) -> bool:
-    """Whether the merger is still on its ending lane after the step.
-
-    It is on one now (``lat1_hold`` finite) and is commanded no further toward the target
-    lane than its hold, or than it already is: SUMO puts a car onto the next lane only
-    when a lateral move takes its centre past its lane's edge; the lane's drift carries it
-    along on the same lane. (Judged by the hold alone, a merger the taper had already
-    carried past its hold and that kept its cell was left to the drift: traced, PR2 seed
-    22, carried 0.98 m into a car beside; DEVELOPERS.md.)
-    """
-    return cmd.lat1_hold < math.inf and cmd.lat1 <= max(cmd.lat1_hold, m.lat) + TOL
 
 
-def _drift_speed(
-    sumo: SumoNumbers,
-    m: FrameCar,
-    cmd: PairCommand,
-    v_cmd: float,
-    others: Sequence[FrameCar],
-    drift: Callable[[float], float],
-) -> tuple[float, str]:
-    """Most speed [m/s] at which the lane's drift does not carry the merger into a car.
 
-    The **drift bound**. A merger that stays on its ending lane keeps its offset from the
-    lane's centre, and on a taper that centre runs toward the target lane: driving on
-    moves the merger sideways by ``drift(s_next)`` [m] on top of its command. Where that
-    brings its footprint into the band of a car on the target side whose gap is not safe
-    one step ahead (the side guard's rule), the merger goes only as far along its lane as
-    keeps it out (at least what braking as hard as it can leaves); a car behind that does
-    not close in is no conflict (else a merger stopped in a zipper's junction ahead of a
-    standing SUMO car waits for it for good). ``(inf, "")``: no such car.
-    """
-    dt = sumo.dt
-    v_lo = sumo.within_braking(m.vid, m.speed, 0.0)
-    step = cmd.lat1 - m.lat
-    best, who = math.inf, ""
-    for n in others:
-        if n.lat <= m.lat:
-            continue
 
-        def clear(v: float, n: FrameCar = n) -> bool:
-            carried = drift(m.s + v * dt)
-            if carried <= TOL:  # nothing toward the car beyond the command (the side guard's)
-                return True
-            if not overlaps(n, m.lo + min(step, 0.0), m.hi + max(step, 0.0) + carried):
-                return True
-            if n.front <= m.rear and sumo.step_speed(n) <= v:
-                return True  # a car behind that does not close in
-            return not _lane_gap_conflict(sumo, m, v, n, dt, steps=1, under_way=True)
 
-        if clear(v_cmd):
-            continue
-        if not clear(v_lo):
-            need = v_lo
-        else:
-            need = edge_speed(clear, v_cmd, v_lo)
-        if need < best:
-            best, who = need, n.vid
-    return best, who
+
 
 
 def _lane_end_speed(sumo: SumoNumbers, m: FrameCar, v_cmd: float) -> float:
@@ -474,7 +390,7 @@ def _side_guard(
 
     Every step toward the target lane (a move under way too) is checked against each
     non-partner car on the target side whose band the merger's footprint meets during the
-    step: the gap to it must be safe one step ahead (:func:`_lane_gap_conflict` with
+    step: the gap to it must be safe one step ahead (:func:`lane_gap_conflict` with
     ``steps=1``; a car behind may brake as hard as it can, as in the rear bound: judged with
     its comfortable ``decel`` like a move's start, held mergers waited at the lane end in
     29% of the paper replays, DEVELOPERS.md). When it is not, the merger moves at most
@@ -489,7 +405,7 @@ def _side_guard(
     for n in sorted(others, key=lambda c: (abs(c.s - m.s), c.vid)):
         if n.lat <= m.lat or not overlaps(n, m.lo, m.hi + d):
             continue
-        if _lane_gap_conflict(sumo, m, cmd.speed1, n, dt, steps=1, under_way=True):
+        if lane_gap_conflict(sumo, m, cmd.speed1, n, dt, steps=1, under_way=True):
             clear = max(n.lo - LAT_MARGIN - m.hi - TOL, 0.0)
             if clear < room:
                 room, who = clear, n.vid

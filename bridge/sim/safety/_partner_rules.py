@@ -183,8 +183,11 @@ def partner_drift_speed(
 
     At speed ``v`` the step is *clear* unless, at its end (:func:`step_gap`), the merger
     carried by the drift is closer to its partner than its ``minGap`` and closer than at
-    ``lat1`` itself (the game's plan). ``inf`` when ``v_cmd`` is clear; else the speed
-    nearest ``v_cmd`` that is (at least what the merger's hardest braking leaves).
+    ``lat1`` itself (the game's plan), or the drift alone takes its outline into the
+    partner's band (the plan only within the band's margin: traced at a Lanelet2 zipper,
+    a merger one cell from its partner carried 1 m into it). ``inf`` when ``v_cmd`` is
+    clear; else the speed nearest ``v_cmd`` that is (at least what the merger's hardest
+    braking leaves).
     """
     if target.lat <= merger.lat or target.s <= merger.s:
         return math.inf
@@ -197,6 +200,9 @@ def partner_drift_speed(
         gap, rear = step_gap(sumo, merger, target, v, v_target, lat1 + carried)
         if rear != merger.vid or not gap < sumo.min_gap(rear):
             return True
+        planned_hi = merger.hi + max(lat1 - merger.lat, 0.0)
+        if planned_hi <= target.lo < planned_hi + carried:
+            return False  # the drift alone takes the outlines into each other
         return not gap < step_gap(sumo, merger, target, v, v_target, lat1)[0] - TOL
 
     if clear(v_cmd):
