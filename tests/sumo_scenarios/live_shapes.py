@@ -1,11 +1,13 @@
 """Learned drivers at every merge shape: live runs of the paper model on the test networks.
 
-Each network of :mod:`.merge_nets` and :mod:`.merge_shapes` goes the way a user's road goes:
+Each network of :mod:`.merge_nets` and :mod:`.merge_shapes`
 
-1. built (netconvert, netgenerate, or the Lanelet2 converter, as ``net build`` does);
-2. given traffic by ``scenario new`` (:func:`sumo_scenarios.new_scenario.write_scenario`:
-   streams through its merge, the shipped vType mix; departures from seed 0);
-3. driven by the live experiment (:mod:`bridge.pipeline.live`, ``qlk-sumo run``): the
+1. is built (netconvert, netgenerate, or the Lanelet2 converter, as ``net build`` does);
+2. keeps its own traffic (:attr:`~.merge_nets.ClassNet.routes`: dense, with late-merging
+   cars in the ending lane, so that pairs form on the merge grid; the demand of ``scenario
+   new`` gives 2-8 pairs in 10 runs at the lane drops, where SUMO's drivers change lanes
+   early), in a scenario folder (:func:`scenario_folder`);
+3. is driven by the live experiment (:mod:`bridge.pipeline.live`, ``qlk-sumo run``): the
    paper run's ql-k model (``results/paper/stages/learn/models``, learned on the shipped
    road) with the driver settings of ``experiments/live.toml``, and SUMO's own drivers on
    the same pair detection, :data:`SEEDS` seeds of :data:`DURATION` s, the safety layer on.
@@ -21,14 +23,12 @@ defaults to ``results/merge_shapes``; finished runs are kept when rerun) writes
   same without the layer;
 - ``OUT/shapes.csv``: one row per network, drivers and safety setting (:data:`COLUMNS`),
   the summary's figures beside the network's merge;
-- ``OUT/networks/`` and ``OUT/scenarios/`` (the built networks and their scenario folders,
-  registered in ``OUT/scenarios/index.json``, not the user's index).
+- ``OUT/networks/`` and ``OUT/scenarios/`` (the built networks and their scenario folders).
 """
 
 from __future__ import annotations
 
 import csv
-import os
 import sys
 from pathlib import Path
 
@@ -37,7 +37,7 @@ from qlk.atomic import write_atomic
 from qlk.tables import csv_text
 from tests.sumo_scenarios import merge_nets, merge_shapes
 
-__all__ = ["COLUMNS", "CONVERGING", "DURATION", "SEEDS", "ZIPPER_SEEDS", "main"]
+__all__ = ["COLUMNS", "CONVERGING", "DURATION", "SEEDS", "ZIPPER_SEEDS", "main", "scenario_folder"]
 
 MODELS = "results/paper/stages/learn/models"
 LIVE = "experiments/live.toml"
@@ -85,16 +85,40 @@ workers = 2
     return path
 
 
+def scenario_folder(built: merge_nets.ClassNet, folder: Path) -> Path:
+    """A scenario folder (:mod:`sumo_scenarios.folders`) of a test network and its traffic.
+
+    The network and route file are copied (the routes carry their vTypes); the streams are
+    the route file's own, so ``scenario.json`` lists none.
+    """
+    import json
+    import shutil
+
+    from sumo_scenarios.demand import write_sumocfg
+    from sumo_scenarios.folders import SCENARIO_JSON
+
+    folder.mkdir(parents=True, exist_ok=True)
+    files = {"net": built.net.name, "routes": "traffic.rou.xml", "vtypes": "vtypes.add.xml",
+             "sumocfg": f"{built.name}.sumocfg"}  # fmt: skip
+    shutil.copyfile(built.net, folder / files["net"])
+    shutil.copyfile(built.routes, folder / files["routes"])
+    write_atomic(folder / files["vtypes"], "<additional/>\n")
+    write_sumocfg(folder / files["sumocfg"], net=folder / files["net"],
+                  routes=folder / files["routes"], vtypes=folder / files["vtypes"])  # fmt: skip
+    info = {"name": built.name, **files, "merges": [built.merge_id], "routes_table": {},
+            "streams": []}  # fmt: skip
+    write_atomic(folder / SCENARIO_JSON, json.dumps(info, indent=2) + "\n")
+    return folder
+
+
 def _network(name: str, root: Path) -> tuple[Path, dict[str, str]]:
     """Build network ``name`` and its scenario folder; return the folder and its merge."""
     from sumo_scenarios import merge_zone
     from sumo_scenarios.merges import find_merges, read_net
-    from sumo_scenarios.new_scenario import write_scenario
 
     build = merge_shapes.build if name in merge_shapes.NAMES else merge_nets.build
     built = build(name, root / "networks" / name)
-    folder = root / "scenarios" / name
-    write_scenario(built.net, folder, merge_ids=[built.merge_id])
+    folder = scenario_folder(built, root / "scenarios" / name)
     (m,) = [m for m in find_merges(read_net(built.net)) if m.id == built.merge_id]
     spacing = merge_zone(built.net, merge_id=m.id).lane_offset
     return folder, {"network": name, "kind": m.kind, "merge": m.id,
@@ -106,7 +130,6 @@ def main(argv: list[str] | None = None) -> int:
     """Run the study (module doc); return 0."""
     args = sys.argv[1:] if argv is None else argv
     root = Path(args[0] if args else "results/merge_shapes")
-    os.environ["QLK_SUMO_SCENARIOS"] = str((root / "scenarios" / "index.json").resolve())
     rows = []
     for k, name in enumerate(NAMES):
         print(f"[{k + 1}/{len(NAMES)}] {name}", flush=True)
