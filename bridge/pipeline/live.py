@@ -115,7 +115,8 @@ class LiveConfig(StandaloneSettings):
         min_length=1)
     duration: Annotated[Finite, Field(gt=0.0)] = setting(600.0, "Simulated time of each run.",
                                                          unit="s")
-    scenario: str = setting("dr_chn_merging_zs", "Shipped scenario.")
+    scenario: str = setting("dr_chn_merging_zs", "Shipped scenario, or a scenario folder "
+                            "(`qlk-sumo scenario new`: its path or registered name).")
     safety: OnOff = _shared("safety")
     action: Action = _shared("action")
     levels: LevelRule = _shared("levels")
