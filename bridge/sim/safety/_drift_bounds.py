@@ -73,6 +73,7 @@ def lane_gap_conflict(
     g = min_future_gap(behind, v_cmd, sumo.emergency_decel(n.vid), v_n, b_n, dt)
     return g < REAR_MARGIN
 
+
 def stays_on_its_lane(m: FrameCar, cmd: PairCommand) -> bool:
     """Whether the merger is still on its ending lane after the step.
 
@@ -85,8 +86,10 @@ def stays_on_its_lane(m: FrameCar, cmd: PairCommand) -> bool:
     """
     return cmd.lat1_hold < math.inf and cmd.lat1 <= max(cmd.lat1_hold, m.lat) + TOL
 
-def carry_beyond(drift: Callable[[float], float], m: FrameCar, cmd: PairCommand
-                  ) -> Callable[[float], float]:
+
+def carry_beyond(
+    drift: Callable[[float], float], m: FrameCar, cmd: PairCommand
+) -> Callable[[float], float]:
     """How far [m] the lane carries the merger beyond its commanded ``lat1``, by ``s_next``.
 
     A merger that stays on its lane is carried by its lane's whole drift. One that moves
@@ -97,6 +100,7 @@ def carry_beyond(drift: Callable[[float], float], m: FrameCar, cmd: PairCommand
     if stays_on_its_lane(m, cmd):
         return drift
     return lambda s_next: max(m.lat + drift(s_next) - cmd.lat1, 0.0)
+
 
 def drift_speed(
     sumo: SumoNumbers,
@@ -145,6 +149,7 @@ def drift_speed(
             best, who = need, n.vid
     return best, who
 
+
 def _yields_to(sumo: SumoNumbers, m: FrameCar, v: float, n: FrameCar,
               drift: Callable[[float], float], move: float) -> bool:
     """Whether car ``n`` stays behind the merger carried by its lane at speed ``v``.
@@ -160,6 +165,7 @@ def _yields_to(sumo: SumoNumbers, m: FrameCar, v: float, n: FrameCar,
     if n_front <= m.rear + v * sumo.dt:
         return True  # wholly behind
     return m.hi + move + drift(n_front) + LAT_MARGIN <= n.lo
+
 
 def final_drift(
     sumo: SumoNumbers,
