@@ -390,7 +390,7 @@ def _as_seen(car: FrameCar, lateral: float, committed: Committed | None, *,
     layer had judged the other car where it was.
     """
     if committed is None or car.vid not in committed:
-        return swept(swept(car, lateral), carried) if carried > 0.0 else swept(car, lateral)
+        return swept(swept(car, lateral), carried)
     moves, speed = committed[car.vid]
     moves = moves or (lateral,)
     out = swept(swept(car, min(*moves, 0.0)), max(*moves, 0.0))

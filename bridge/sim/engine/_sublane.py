@@ -147,8 +147,24 @@ def lane_crossing(
     return (edge, drawn - (geoms[here].width + beside.width) / 2)
 
 
+_CHAINS: dict[tuple[int, str], tuple[Any, tuple[np.ndarray, np.ndarray] | None]] = {}
+
+
 def _chain_profile(frame: MergeFrame, lane: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(s, lat)`` of an ending lane's centre, on to the next ending lane (``None``: none)."""
+    """``(s, lat)`` of an ending lane's centre, on to the next ending lane (``None``: none).
+
+    Computed once per frame and lane (every neighbour of every pair asks, every step).
+    """
+    key = (id(frame), lane)
+    hit = _CHAINS.get(key)
+    if hit is None or hit[0] is not frame:
+        if len(_CHAINS) > 256:
+            _CHAINS.clear()
+        hit = _CHAINS[key] = (frame, _chain_profile_of(frame, lane))
+    return hit[1]
+
+
+def _chain_profile_of(frame: MergeFrame, lane: str) -> tuple[np.ndarray, np.ndarray] | None:
     zone = zone_of(frame)
     chain = list(getattr(zone, "ending_lanes", ()))
     geoms = {g.id: g for g in getattr(zone, "lanes", ())}

@@ -167,8 +167,6 @@ __all__ = ["bound_pair"]
 LANE_END_MARGIN = 0.5  # [m] a held merger stops this far before the end of its lane
 
 
-
-
 def bound_pair(
     conn: Any,
     merger: FrameCar,
@@ -238,8 +236,6 @@ def bound_pair(
     if drift is not None:  # the drift once more, at the final lateral command and speed
         cmd = final_drift(sumo, merger, target, cmd, others, drift, out)
     return cmd, tuple(sorted(out, key=lambda o: o.role != "merger"))  # merger first
-
-
 
 
 def _lane_gap_hold(
@@ -354,14 +350,6 @@ def _lane_end_bound(
         out.append(Override("target", "partner", merger.vid, cmd.speed2 - v_p))
         cmd = replace(cmd, speed2=v_p)
     return cmd
-
-
-
-
-
-
-
-
 
 
 def _lane_end_speed(sumo: SumoNumbers, m: FrameCar, v_cmd: float) -> float:
